@@ -1,0 +1,18 @@
+"""Finite-element core: hexahedral elements, quadrature, meshes, materials, assembly, solvers."""
+
+from models.fe.assembly import face_traction, mass, point_load, stiffness
+from models.fe.dirichlet import Dirichlet, solve_static
+from models.fe.elements import ELEMENTS, Hex8, Hex20, Hex27, Hex32, HexElement, element_by_name
+from models.fe.generate import box_hex8, box_mesh, elevate
+from models.fe.material import Material, RayleighDamping
+from models.fe.mesh import FaceSet, Mesh
+from models.fe.meshfile import read_mesh, write_mesh
+from models.fe.quadrature import gauss_legendre_hex, gauss_legendre_quad
+from models.fe.solvers import factorize
+
+__all__ = [
+    "ELEMENTS", "Dirichlet", "FaceSet", "Hex8", "Hex20", "Hex27", "Hex32", "HexElement", "Material",
+    "Mesh", "RayleighDamping", "box_hex8", "box_mesh", "elevate", "element_by_name", "face_traction",
+    "factorize", "gauss_legendre_hex", "gauss_legendre_quad", "mass", "point_load", "read_mesh",
+    "solve_static", "stiffness", "write_mesh",
+]

@@ -1,0 +1,102 @@
+"""Sparse assembly of stiffness K, consistent mass M and face loads for hexahedral meshes.
+
+Element matrices are computed for all elements at once:
+
+    K_e[a i, b j] = sum_q w_q det J (lambda G_ai G_bj + mu G_aj G_bi + mu delta_ij G_ak G_bk),
+    M_e[a i, b j] = rho delta_ij sum_q w_q det J N_a N_b,
+
+with G_ai = dN_a/dx_i at quadrature point q. DOFs are node-major: dof = 3 * node + component.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+
+from models.errors import LoadError
+from models.fe.elements import FACES
+from models.fe.material import Material
+from models.fe.mesh import FaceSet, Mesh
+from models.fe.quadrature import gauss_legendre_hex, gauss_legendre_quad
+
+
+def _select(mesh: Mesh, elements):
+    cells = mesh.cells if elements is None else mesh.cells[np.asarray(elements, dtype=np.int64)]
+    return cells
+
+
+def _geometry(mesh: Mesh, cells, quadrature_order):
+    points, weights = gauss_legendre_hex(quadrature_order or mesh.element.quadrature_order)
+    N = mesh.element.shape(points)
+    dN = mesh.element.shape_derivatives(points)
+    J = np.einsum("qaj,eai->eqij", dN, mesh.nodes[cells])
+    detj = np.linalg.det(J)
+    G = np.einsum("qaj,eqji->eqai", dN, np.linalg.inv(J))
+    return N, G, weights * detj
+
+
+def _element_dofs(cells):
+    return (3 * cells[:, :, None] + np.arange(3)).reshape(len(cells), -1)
+
+
+def _scatter(cells, blocks, n_dofs):
+    dofs = _element_dofs(cells)
+    nd = dofs.shape[1]
+    rows = np.repeat(dofs, nd, axis=1).ravel()
+    cols = np.tile(dofs, (1, nd)).ravel()
+    return sp.csr_matrix((blocks.ravel(), (rows, cols)), shape=(n_dofs, n_dofs))
+
+
+def stiffness(mesh: Mesh, material: Material, elements=None, quadrature_order=None) -> sp.csr_matrix:
+    """Stiffness matrix K (n_dofs x n_dofs, N/m), over all elements or the given element indices."""
+    cells = _select(mesh, elements)
+    _, G, wdet = _geometry(mesh, cells, quadrature_order)
+    ne, nq, na, _ = G.shape
+    Gf = G.reshape(ne, nq, 3 * na)
+    A = np.matmul((Gf * wdet[:, :, None]).transpose(0, 2, 1), Gf).reshape(ne, na, 3, na, 3)
+    lam, mu = material.lame
+    trace = np.einsum("eakbk->eab", A)
+    Ke = lam * A + mu * A.swapaxes(2, 4)
+    Ke += mu * trace[:, :, None, :, None] * np.eye(3)[None, None, :, None, :]
+    return _scatter(cells, Ke, mesh.n_dofs)
+
+
+def mass(mesh: Mesh, material: Material, elements=None, quadrature_order=None) -> sp.csr_matrix:
+    """Consistent mass matrix M (n_dofs x n_dofs, kg)."""
+    cells = _select(mesh, elements)
+    N, _, wdet = _geometry(mesh, cells, quadrature_order)
+    m = material.rho * np.einsum("eq,qa,qb->eab", wdet, N, N)
+    Me = m[:, :, None, :, None] * np.eye(3)[None, None, :, None, :]
+    return _scatter(cells, Me, mesh.n_dofs)
+
+
+def face_traction(mesh: Mesh, faces: FaceSet, traction) -> np.ndarray:
+    """Consistent nodal forces (n_dofs,) of a uniform traction vector (3,) in Pa on ``faces``."""
+    traction = np.asarray(traction, dtype=float)
+    if traction.shape != (3,) or not np.all(np.isfinite(traction)):
+        raise LoadError(f"traction must be 3 finite numbers (Pa), got {traction!r}")
+    f = np.zeros(mesh.n_dofs)
+    points2, weights2 = gauss_legendre_quad(mesh.element.quadrature_order)
+    for face in np.unique(faces.faces):
+        axis, side = FACES[face]
+        tangents = [d for d in range(3) if d != axis]
+        points = np.empty((len(points2), 3))
+        points[:, tangents] = points2
+        points[:, axis] = side
+        cells = mesh.cells[faces.elements[faces.faces == face]]
+        N = mesh.element.shape(points)
+        J = np.einsum("qaj,eai->eqij", mesh.element.shape_derivatives(points), mesh.nodes[cells])
+        area = np.linalg.norm(np.cross(J[..., tangents[0]], J[..., tangents[1]]), axis=-1)
+        nodal = np.einsum("eq,q,qa->ea", area, weights2, N)  # (e, a) integral of N_a over the face
+        np.add.at(f.reshape(-1, 3), cells.ravel(), nodal.ravel()[:, None] * traction)
+    return f
+
+
+def point_load(mesh: Mesh, node: int, force) -> np.ndarray:
+    """Nodal force vector (n_dofs,) with ``force`` (3,) in N at ``node``."""
+    force = np.asarray(force, dtype=float)
+    if force.shape != (3,) or not np.all(np.isfinite(force)):
+        raise LoadError(f"point load must be 3 finite numbers (N), got {force!r}")
+    if not 0 <= int(node) < mesh.n_nodes:
+        raise LoadError(f"point load on node {node}, but the mesh has nodes 0..{mesh.n_nodes - 1}")
+    f = np.zeros(mesh.n_dofs)
+    f[3 * int(node): 3 * int(node) + 3] = force
+    return f

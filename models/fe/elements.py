@@ -1,0 +1,136 @@
+"""Isoparametric hexahedra: Hex8, Hex20 (serendipity), Hex27 (Lagrange), Hex32 (cubic serendipity).
+
+Written by hand because no maintained Python library provides the 32-node cubic serendipity brick.
+Each element is data: reference nodes plus the monomials that span its space. The shape functions
+are the nodal basis of that space,
+
+    N_a(xi) = sum_m P_m(xi) C[m, a],   C = V^-1,   V[b, m] = P_m(xi_b),
+
+so N_a(xi_b) = delta_ab by construction. The serendipity spaces hold every monomial
+xi^i eta^j zeta^k with i, j, k <= p and at most one exponent above 1; the Lagrange space holds all
+of them. Node order follows VTK: 8 corners, then the interior points of the 12 edges (edge by edge,
+from the edge's first corner), then for Hex27 the face centres (-x, +x, -y, +y, -z, +z) and the centre.
+"""
+
+from dataclasses import dataclass, field
+from itertools import product
+
+import numpy as np
+
+from models.errors import MeshError
+
+CORNERS = np.array(
+    [[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
+     [-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], dtype=float)
+EDGES = ((0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7))
+# Faces as (axis, side), in the order -x, +x, -y, +y, -z, +z; corner loops seen from outside.
+FACES = ((0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1))
+FACE_CORNERS = ((0, 4, 7, 3), (1, 2, 6, 5), (0, 1, 5, 4), (3, 7, 6, 2), (0, 3, 2, 1), (4, 5, 6, 7))
+
+
+def _reference_nodes(order: int, lagrange: bool) -> np.ndarray:
+    nodes = [c for c in CORNERS]
+    for a, b in EDGES:
+        for k in range(1, order):
+            nodes.append(CORNERS[a] + (CORNERS[b] - CORNERS[a]) * k / order)
+    if lagrange and order == 2:
+        for axis, side in FACES:
+            centre = np.zeros(3)
+            centre[axis] = side
+            nodes.append(centre)
+        nodes.append(np.zeros(3))
+    return np.array(nodes)
+
+
+def _exponents(order: int, lagrange: bool) -> np.ndarray:
+    exps = [e for e in product(range(order + 1), repeat=3) if lagrange or sum(k > 1 for k in e) <= 1]
+    return np.array(exps, dtype=int)
+
+
+@dataclass(frozen=True, eq=False)
+class HexElement:
+    """A hexahedral element type on the reference cube [-1, 1]^3.
+
+    Attributes:
+        name: "Hex8", "Hex20", "Hex27" or "Hex32".
+        order: polynomial degree along an edge.
+        nodes: (n_nodes, 3) reference coordinates of the nodes.
+        quadrature_order: Gauss points per direction used by default for stiffness and mass.
+    """
+
+    name: str
+    order: int
+    lagrange: bool
+    quadrature_order: int
+    nodes: np.ndarray = field(init=False, repr=False)
+    exponents: np.ndarray = field(init=False, repr=False)
+    _coefficients: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        nodes = _reference_nodes(self.order, self.lagrange)
+        exps = _exponents(self.order, self.lagrange)
+        if len(nodes) != len(exps):
+            raise MeshError(f"{self.name}: {len(nodes)} nodes but {len(exps)} monomials")
+        object.__setattr__(self, "nodes", nodes)
+        object.__setattr__(self, "exponents", exps)
+        vandermonde = self._monomials(nodes)
+        object.__setattr__(self, "_coefficients", np.linalg.inv(vandermonde))
+        for arr in (self.nodes, self.exponents, self._coefficients):
+            arr.setflags(write=False)
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.nodes)
+
+    @property
+    def n_corners(self) -> int:
+        return 8
+
+    def face_nodes(self, face: int) -> np.ndarray:
+        """Local indices of the nodes on face ``face`` (0..5 in the order -x, +x, -y, +y, -z, +z)."""
+        axis, side = FACES[face]
+        return np.flatnonzero(np.isclose(self.nodes[:, axis], side))
+
+    def _powers(self, xi: np.ndarray) -> np.ndarray:
+        # pw[q, d, k] = xi[q, d] ** k
+        return np.asarray(xi, dtype=float)[:, :, None] ** np.arange(self.order + 1)
+
+    def _monomials(self, xi: np.ndarray) -> np.ndarray:
+        pw = self._powers(np.atleast_2d(xi))
+        e = self.exponents
+        return pw[:, 0, e[:, 0]] * pw[:, 1, e[:, 1]] * pw[:, 2, e[:, 2]]
+
+    def shape(self, xi: np.ndarray) -> np.ndarray:
+        """Shape functions N at points ``xi`` (n_points, 3): returns (n_points, n_nodes)."""
+        return self._monomials(xi) @ self._coefficients
+
+    def shape_derivatives(self, xi: np.ndarray) -> np.ndarray:
+        """dN/dxi at points ``xi`` (n_points, 3): returns (n_points, n_nodes, 3)."""
+        xi = np.atleast_2d(np.asarray(xi, dtype=float))
+        pw = self._powers(xi)
+        k = np.arange(self.order + 1)
+        dpw = np.zeros_like(pw)
+        dpw[:, :, 1:] = k[1:] * pw[:, :, :-1]
+        e = self.exponents
+        p = [pw[:, d, e[:, d]] for d in range(3)]
+        dp = [dpw[:, d, e[:, d]] for d in range(3)]
+        dmono = np.stack([dp[0] * p[1] * p[2], p[0] * dp[1] * p[2], p[0] * p[1] * dp[2]], axis=-1)
+        return np.einsum("qmd,ma->qad", dmono, self._coefficients)
+
+
+Hex8 = HexElement("Hex8", order=1, lagrange=False, quadrature_order=2)
+Hex20 = HexElement("Hex20", order=2, lagrange=False, quadrature_order=3)
+Hex27 = HexElement("Hex27", order=2, lagrange=True, quadrature_order=3)
+Hex32 = HexElement("Hex32", order=3, lagrange=False, quadrature_order=4)
+
+ELEMENTS = {e.name: e for e in (Hex8, Hex20, Hex27, Hex32)}
+
+
+def element_by_name(name: str) -> HexElement:
+    """The element type called ``name``; raises MeshError listing the known ones otherwise."""
+    if isinstance(name, HexElement):
+        return name
+    try:
+        return ELEMENTS[name]
+    except (KeyError, TypeError):
+        raise MeshError(f"unknown element type {name!r}; known: {', '.join(ELEMENTS)}") from None

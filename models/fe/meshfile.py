@@ -1,0 +1,66 @@
+"""Hexahedral meshes from and to files, through meshio (VTK node order on both sides)."""
+
+from pathlib import Path
+
+import meshio
+import numpy as np
+
+from models.errors import MeshError
+from models.fe.elements import element_by_name
+from models.fe.generate import elevate
+from models.fe.mesh import Mesh
+
+# meshio cell type for each of our element types that a file can hold as such.
+MESHIO_TYPES = {"Hex8": "hexahedron", "Hex20": "hexahedron20", "Hex27": "hexahedron27"}
+
+
+def read_mesh(path, element=None, file_format=None) -> Mesh:
+    """Read the hexahedra of a mesh file.
+
+    Args:
+        path: any format meshio reads (.vtu, .msh, .inp, ...).
+        element: the element type wanted; default the file's own. A type other than the file's is
+            made from the cells' corners (straight-edged geometry), e.g. Hex32 from a Hex8 file.
+        file_format: meshio's format name when the suffix is ambiguous (".msh" is "gmsh" or "ansys").
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MeshError(f"{path}: no such mesh file")
+    try:
+        data = meshio.read(path, file_format=file_format)
+    except (Exception, SystemExit) as exc:  # meshio raises many types, and exits on some files
+        raise MeshError(f"{path}: cannot read as a mesh ({exc or type(exc).__name__})") from None
+    by_type = {block.type: block.data for block in data.cells}
+    present = [name for name, mtype in MESHIO_TYPES.items() if mtype in by_type]
+    if not present:
+        raise MeshError(f"{path}: no hexahedral cells (found {', '.join(by_type) or 'none'})")
+    if len(present) > 1:
+        raise MeshError(f"{path}: mixed hexahedron types {present}; use one type per file")
+    own = present[0]
+    cells = by_type[MESHIO_TYPES[own]]
+    target = element_by_name(element or own)
+    if target.name == own:
+        return _compact(data.points[:, :3], cells, own)
+    return elevate(*_compact(data.points[:, :3], cells[:, :8], "Hex8", as_mesh=False), target)
+
+
+def _compact(points, cells, element, as_mesh=True):
+    # Drop points no hexahedron uses (files often carry lower-dimensional cells too).
+    used, inverse = np.unique(cells, return_inverse=True)
+    nodes, cells = points[used], inverse.reshape(cells.shape)
+    return Mesh(nodes, cells, element) if as_mesh else (nodes, cells)
+
+
+def write_mesh(mesh: Mesh, path, point_data=None, file_format=None):
+    """Write ``mesh`` with optional point data (name -> (n_nodes, k) arrays).
+
+    Hex32 has no VTK cell type: it is written as Hex8 cells over its corners, with every node kept
+    so point data stay complete.
+    """
+    mtype = MESHIO_TYPES.get(mesh.element.name)
+    cells = mesh.cells if mtype else mesh.cells[:, :8]
+    try:
+        meshio.write(path, meshio.Mesh(mesh.nodes, [(mtype or "hexahedron", cells)], point_data=point_data or {}),
+                     file_format=file_format)
+    except KeyError as exc:  # meshio's way of saying the format has no such cell type
+        raise MeshError(f"{path}: this file format cannot hold {mesh.element.name} cells ({exc})") from None

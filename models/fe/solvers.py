@@ -1,0 +1,96 @@
+"""Sparse factorizations behind one interface: factor once, solve many times.
+
+The default was chosen by tests/benchmarks/bench_fe.py (see results/benchmarks/fe.md).
+"""
+
+import numpy as np
+import scipy.linalg as la
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from models.errors import ModelError
+
+DEFAULT_METHOD = "splu-mmd"
+
+
+class Factorization:
+    """A factored square matrix; ``solve(b)`` for b of shape (n,) or (n, k)."""
+
+    def __init__(self, A, method: str):
+        self.method = method
+        self.shape = A.shape
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class _SuperLU(Factorization):
+    def __init__(self, A, method, permc_spec):
+        super().__init__(A, method)
+        self._lu = spla.splu(sp.csc_matrix(A), permc_spec=permc_spec)
+
+    def solve(self, b):
+        return self._lu.solve(np.asarray(b, dtype=float))
+
+
+class _DenseCholesky(Factorization):
+    def __init__(self, A, method):
+        super().__init__(A, method)
+        self._c = la.cho_factor(A.toarray() if sp.issparse(A) else np.asarray(A), check_finite=False)
+
+    def solve(self, b):
+        return la.cho_solve(self._c, np.asarray(b, dtype=float), check_finite=False)
+
+
+class _Cholespy(Factorization):
+    def __init__(self, A, method):
+        import cholespy
+
+        super().__init__(A, method)
+        A = sp.csr_matrix(A)
+        self._solver = cholespy.CholeskySolverD(
+            A.shape[0], A.indptr.astype(np.int32), A.indices.astype(np.int32), A.data.astype(float),
+            cholespy.MatrixType.CSR)
+
+    def solve(self, b):
+        b = np.ascontiguousarray(b, dtype=float)
+        x = np.empty_like(b)
+        self._solver.solve(b, x)
+        return x
+
+
+class _Pardiso(Factorization):
+    def __init__(self, A, method):
+        import pypardiso
+
+        super().__init__(A, method)
+        self._solver = pypardiso.PyPardisoSolver(mtype=2)  # real symmetric positive definite
+        self._A = sp.csr_matrix(sp.triu(A, format="csr"))
+        self._solver.factorize(self._A)
+
+    def solve(self, b):
+        return self._solver.solve(self._A, np.asarray(b, dtype=float))
+
+
+METHODS = {
+    "splu-colamd": lambda A, m: _SuperLU(A, m, "COLAMD"),
+    "splu-mmd": lambda A, m: _SuperLU(A, m, "MMD_AT_PLUS_A"),
+    "dense-cholesky": _DenseCholesky,
+    "cholespy": _Cholespy,
+    "pardiso": _Pardiso,
+}
+
+
+def factorize(A, method: str | None = None) -> Factorization:
+    """Factor the symmetric positive definite matrix ``A`` with ``method`` (default DEFAULT_METHOD)."""
+    method = method or DEFAULT_METHOD
+    if method not in METHODS:
+        raise ModelError(f"unknown factorization {method!r}; known: {', '.join(METHODS)}")
+    if A.shape[0] != A.shape[1]:
+        raise ModelError(f"cannot factor a non-square matrix of shape {A.shape}")
+    try:
+        return METHODS[method](A, method)
+    except ImportError as exc:
+        raise ModelError(f"factorization {method!r} needs a package that is not installed: {exc}") from None
+    except (RuntimeError, la.LinAlgError) as exc:
+        raise ModelError(f"matrix cannot be factored ({exc}): is the body held against rigid motion?") from None

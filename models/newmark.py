@@ -1,0 +1,108 @@
+"""Average-acceleration Newmark time stepping with a prefactored effective matrix.
+
+With gamma = 1/2, beta = 1/4 the scheme is unconditionally stable and, for linear undamped
+systems, conserves E = 1/2 v^T M v + 1/2 u^T K u exactly. Each step solves, for the new
+acceleration a on the free DOFs,
+
+    M~ a = f - C v* - K u*,   M~ = M + gamma dt C + beta dt^2 K,
+    u* = u + dt v + (1/2 - beta) dt^2 a_old,   v* = v + (1 - gamma) dt a_old,
+
+then u = u* + beta dt^2 a, v = v* + gamma dt a. M~ is factored once, at construction.
+"""
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+
+from models.errors import LoadError, ModelError
+from models.fe.dirichlet import Dirichlet
+from models.fe.solvers import factorize
+
+GAMMA, BETA = 0.5, 0.25
+
+
+class Newmark:
+    """Newmark stepper for M a + C v + K u = f.
+
+    Args:
+        M, C, K: (n, n) sparse mass (kg), damping (N s/m) and stiffness (N/m); C may be None.
+        dt: step in s.
+        bc: fixed DOFs; their displacement is prescribed per step (default zero).
+        method: factorization name (see models.fe.solvers).
+    """
+
+    def __init__(self, M, C, K, dt: float, bc: Dirichlet | None = None, method: str | None = None):
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ModelError(f"time step must be a positive number of seconds, got {dt!r}")
+        self.M = sp.csr_matrix(M)
+        self.K = sp.csr_matrix(K)
+        self.C = sp.csr_matrix(C) if C is not None else sp.csr_matrix(self.M.shape)
+        n = self.M.shape[0]
+        if self.K.shape != (n, n) or self.C.shape != (n, n):
+            raise ModelError(f"M, C, K must have one shape, got {self.M.shape}, {self.C.shape}, {self.K.shape}")
+        self.dt = float(dt)
+        self.bc = bc or Dirichlet(n)
+        effective = (self.M + GAMMA * self.dt * self.C + BETA * self.dt**2 * self.K).tocsr()
+        self.effective = effective
+        self._factor = factorize(self.bc.reduce(effective), method)
+        self._effective_fc = effective[self.bc.free][:, self.bc.fixed]
+        self.u = np.zeros(n)
+        self.v = np.zeros(n)
+        self.a = np.zeros(n)
+        self.steps = 0
+
+    @property
+    def n_dofs(self) -> int:
+        return self.M.shape[0]
+
+    @property
+    def time(self) -> float:
+        return self.steps * self.dt
+
+    def initialize(self, u0=None, v0=None, f0=None):
+        """Set u, v and the consistent acceleration M a = f0 - C v - K u (free DOFs)."""
+        self.u = self._vector(u0, "initial displacement")
+        self.v = self._vector(v0, "initial velocity")
+        r = self._vector(f0, "initial load") - self.C @ self.v - self.K @ self.u
+        free = self.bc.free
+        self.a = np.zeros(self.n_dofs)
+        self.a[free] = factorize(self.bc.reduce(self.M)).solve(r[free])
+        self.steps = 0
+
+    def step(self, f=None, u_fixed=None) -> np.ndarray:
+        """Advance one step under load ``f`` (n,) at the step's end; returns the new displacement.
+
+        ``u_fixed`` gives the fixed DOFs' displacement at the step's end (default zero).
+        """
+        f = self._vector(f, "load")
+        dt = self.dt
+        u_pred = self.u + dt * self.v + (0.5 - BETA) * dt**2 * self.a
+        v_pred = self.v + (1 - GAMMA) * dt * self.a
+        a = np.zeros(self.n_dofs)
+        fixed, free = self.bc.fixed, self.bc.free
+        if fixed.size:
+            target = self.bc.fixed_values(0.0 if u_fixed is None else u_fixed)
+            a[fixed] = (target - u_pred[fixed]) / (BETA * dt**2)
+        r = f - self.C @ v_pred - self.K @ u_pred
+        rhs = r[free] - (self._effective_fc @ a[fixed] if fixed.size else 0.0)
+        a[free] = self._factor.solve(rhs)
+        self.u = u_pred + BETA * dt**2 * a
+        self.v = v_pred + GAMMA * dt * a
+        self.a = a
+        self.steps += 1
+        return self.u
+
+    def energy(self) -> tuple[float, float]:
+        """(kinetic, strain) energy in J."""
+        return 0.5 * self.v @ (self.M @ self.v), 0.5 * self.u @ (self.K @ self.u)
+
+    def _vector(self, x, what) -> np.ndarray:
+        if x is None:
+            return np.zeros(self.n_dofs)
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n_dofs,):
+            raise LoadError(f"{what} must have shape ({self.n_dofs},), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise LoadError(f"{what} contains NaN or Inf (first at DOF {np.flatnonzero(~np.isfinite(x))[0]})")
+        return x

@@ -1,0 +1,108 @@
+"""Average-acceleration Newmark: energy conservation, damped decay, prescribed motion, bad input."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from models.errors import LoadError, ModelError
+from models.fe import Dirichlet, RayleighDamping, solve_static
+from models.newmark import Newmark
+from tests.beams import Cantilever
+
+
+def sdof(m=2.0, k=800.0, c=0.0):
+    return [sp.csr_matrix([[x]]) for x in (m, c, k)]
+
+
+def total_energy(stepper):
+    return sum(stepper.energy())
+
+
+def test_undamped_single_dof_conserves_energy_over_ten_thousand_steps():
+    M, C, K = sdof()
+    period = 2 * np.pi / np.sqrt(800.0 / 2.0)
+    stepper = Newmark(M, C, K, dt=period / 20)
+    stepper.initialize(u0=[0.01], v0=[0.3])
+    e0 = total_energy(stepper)
+    drift = 0.0
+    for _ in range(10_000):
+        stepper.step()
+        drift = max(drift, abs(total_energy(stepper) - e0))
+    assert drift / e0 < 1e-9
+
+
+def test_undamped_cantilever_conserves_energy_over_ten_thousand_steps():
+    beam = Cantilever("Hex20", (5, 1, 1))
+    u0 = solve_static(beam.K, beam.tip_load([0.0, 0.0, -1.0]), beam.bc)
+    stepper = Newmark(beam.M, None, beam.K, dt=1e-4, bc=beam.bc)
+    stepper.initialize(u0=u0)
+    e0 = total_energy(stepper)
+    worst = 0.0
+    for _ in range(10_000):
+        stepper.step()
+        worst = max(worst, abs(total_energy(stepper) - e0))
+    assert worst / e0 < 1e-9
+    assert np.abs(stepper.u[beam.bc.fixed]).max() == 0.0
+
+
+def peaks(signal):
+    i = np.flatnonzero((signal[1:-1] > signal[:-2]) & (signal[1:-1] >= signal[2:])) + 1
+    return signal[i]
+
+
+def test_damped_single_dof_matches_analytic_logarithmic_decrement():
+    m, k, zeta = 2.0, 800.0, 0.05
+    omega = np.sqrt(k / m)
+    M, C, K = sdof(m, k, 2 * zeta * m * omega)
+    stepper = Newmark(M, C, K, dt=2 * np.pi / omega / 400)
+    stepper.initialize(u0=[0.01])
+    u = np.array([stepper.step()[0] for _ in range(4000)])
+    p = peaks(u)
+    measured = np.log(p[0] / p[-1]) / (len(p) - 1)
+    expected = 2 * np.pi * zeta / np.sqrt(1 - zeta**2)
+    assert abs(measured / expected - 1) < 0.01
+
+
+def test_rayleigh_damped_cantilever_decays_at_the_modal_ratio():
+    beam = Cantilever("Hex20", (10, 1, 1), slenderness=20)
+    K, M = beam.bc.reduce(beam.K), beam.bc.reduce(beam.M)
+    w2, modes = spla.eigsh(K, k=1, M=M, sigma=0.0)
+    f1 = np.sqrt(w2[0]) / (2 * np.pi)
+    damping = RayleighDamping.from_ratios(0.02, f1, 0.02, 10 * f1)
+    assert np.isclose(damping.ratio(f1), 0.02) and np.isclose(damping.ratio(10 * f1), 0.02)
+    stepper = Newmark(beam.M, damping.matrix(beam.M, beam.K), beam.K, dt=1 / f1 / 200, bc=beam.bc)
+    mode = beam.bc.expand(modes[:, 0])
+    stepper.initialize(u0=mode * 1e-3 / beam.tip_deflection(mode))  # tip starts at +1 mm
+    tip = np.array([beam.tip_deflection(stepper.step()) for _ in range(2000)])
+    p = peaks(tip)
+    assert len(p) >= 8
+    measured = np.log(p[0] / p[-1]) / (len(p) - 1)
+    assert abs(measured / (2 * np.pi * 0.02 / np.sqrt(1 - 0.02**2)) - 1) < 0.01
+
+
+def test_prescribed_support_motion_drives_the_free_mass():
+    # Mass m on a spring k to a support moved as A sin(W t): u = A / (1 - r^2) (sin W t - r sin w t).
+    m, k, A, W = 1.0, 400.0, 1e-3, 7.0
+    M = sp.diags([1e-3, m]).tocsr()
+    K = sp.csr_matrix(k * np.array([[1.0, -1.0], [-1.0, 1.0]]))
+    dt = 1e-4
+    stepper = Newmark(M, None, K, dt=dt, bc=Dirichlet(2, [0]))
+    w, r = np.sqrt(k / m), W / np.sqrt(k / m)
+    t = dt * np.arange(1, 5001)
+    u = np.array([stepper.step(u_fixed=A * np.sin(W * ti)).copy() for ti in t])
+    exact = A / (1 - r**2) * (np.sin(W * t) - r * np.sin(w * t))
+    assert np.allclose(u[:, 0], A * np.sin(W * t), atol=1e-15)
+    assert np.abs(u[:, 1] - exact).max() < 1e-3 * A
+
+
+def test_nan_load_is_rejected_with_the_dof_named():
+    stepper = Newmark(*sdof(), dt=1e-3)
+    with pytest.raises(LoadError, match="NaN or Inf.*DOF 0"):
+        stepper.step(f=[np.nan])
+
+
+@pytest.mark.parametrize("dt", [0.0, -1e-3, float("nan"), "1ms"])
+def test_bad_time_step_is_rejected(dt):
+    with pytest.raises(ModelError, match="time step"):
+        Newmark(*sdof(), dt=dt)
