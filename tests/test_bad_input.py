@@ -98,11 +98,18 @@ def test_nan_in_loads():
         solve_static(K, f, bc)
 
 
-def test_unsupported_body_is_reported_not_crashed():
+@pytest.mark.parametrize("method", ["auto", "dense-cholesky", "cholespy"])
+def test_unsupported_body_is_reported_not_crashed(method):
     mesh = box_mesh("Hex8", 1, 1, 1)
     K = stiffness(mesh, Material(5e3, 0.3, 1000.0))
     with pytest.raises(ModelError, match="rigid motion"):
-        solve_static(K, np.ones(mesh.n_dofs), Dirichlet(mesh.n_dofs), method="dense-cholesky")
+        solve_static(K, np.ones(mesh.n_dofs), Dirichlet(mesh.n_dofs), method=method)
+
+
+def test_unknown_factorization():
+    with pytest.raises(ModelError, match="unknown factorization 'lu'.*auto, splu-colamd"):
+        solve_static(stiffness(box_mesh("Hex8", 1, 1, 1), Material(5e3, 0.3, 1000.0)), np.zeros(24),
+                     Dirichlet(24, range(24)), method="lu")
 
 
 def test_mesh_file_errors(tmp_path):

@@ -1,6 +1,9 @@
 """Sparse factorizations behind one interface: factor once, solve many times.
 
-The default was chosen by tests/benchmarks/bench_fe.py (see results/benchmarks/fe.md).
+The default was chosen by tests/benchmarks/bench_fe.py (see results/benchmarks/fe.md): cholespy's
+sparse Cholesky solves 2-3x faster per step than SuperLU at the paper's sizes. Where cholespy is not
+installed (an FMU on a host with only numpy and scipy), "auto" falls back to SuperLU with the
+minimum-degree ordering on A^T + A, the faster of the two SuperLU orderings measured.
 """
 
 import numpy as np
@@ -10,7 +13,7 @@ import scipy.sparse.linalg as spla
 
 from models.errors import ModelError
 
-DEFAULT_METHOD = "splu-mmd"
+DEFAULT_METHOD = "auto"
 
 
 class Factorization:
@@ -81,16 +84,26 @@ METHODS = {
 }
 
 
+def _auto() -> str:
+    try:
+        import cholespy  # noqa: F401
+    except ImportError:
+        return "splu-mmd"
+    return "cholespy"
+
+
 def factorize(A, method: str | None = None) -> Factorization:
     """Factor the symmetric positive definite matrix ``A`` with ``method`` (default DEFAULT_METHOD)."""
     method = method or DEFAULT_METHOD
+    if method == "auto":
+        method = _auto()
     if method not in METHODS:
-        raise ModelError(f"unknown factorization {method!r}; known: {', '.join(METHODS)}")
+        raise ModelError(f"unknown factorization {method!r}; known: auto, {', '.join(METHODS)}")
     if A.shape[0] != A.shape[1]:
         raise ModelError(f"cannot factor a non-square matrix of shape {A.shape}")
     try:
         return METHODS[method](A, method)
     except ImportError as exc:
         raise ModelError(f"factorization {method!r} needs a package that is not installed: {exc}") from None
-    except (RuntimeError, la.LinAlgError) as exc:
+    except (RuntimeError, ValueError, la.LinAlgError) as exc:  # cholespy says "not positive definite"
         raise ModelError(f"matrix cannot be factored ({exc}): is the body held against rigid motion?") from None
