@@ -1,0 +1,348 @@
+"""Parent and child as systems, a monolithic reference, and the two-level driver (no FMI).
+
+DOF numbering (3 per node, node-major):
+- provider (parent complement): the parent's outside nodes, ``region.outside_nodes`` order;
+- consumer (child): its interior fine nodes, then the shared parent nodes;
+- monolithic reference: the outside nodes, then the interior fine nodes.
+Fine interface nodes are eliminated through u = T u_shared; fine nodes on fixed parent faces are zero.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from models.errors import LoadError, ModelError
+from models.fe import Dirichlet, Material, RayleighDamping, mass, stiffness
+from models.multilayer import ChildRegion, MultiLayerMesh
+from models.newmark import Newmark
+from models.norton import DRIFT_GAIN, ConsumerPort, ProviderPort
+
+
+def _node_dofs(nodes) -> np.ndarray:
+    return (3 * np.asarray(nodes, dtype=np.int64)[:, None] + np.arange(3)).ravel()
+
+
+def _expand(Q_nodes: sp.spmatrix) -> sp.csr_matrix:
+    return sp.kron(Q_nodes, sp.eye(3), format="csr")
+
+
+@dataclass
+class System:
+    """M, C, K (sparse, same shape), fixed DOFs, and named DOF groups of one assembled system."""
+
+    M: sp.csr_matrix
+    C: sp.csr_matrix
+    K: sp.csr_matrix
+    bc: Dirichlet
+    groups: dict = field(default_factory=dict)
+
+    def stepper(self, dt, method=None) -> Newmark:
+        return Newmark(self.M, self.C, self.K, dt, bc=self.bc, method=method)
+
+
+class CoupledBody:
+    """Parent + one active child region of a multi-layer mesh, as matrices.
+
+    Args:
+        layers: the multi-layer mesh (its fixed faces are fixed here too).
+        region: index of the active child region.
+        material, damping: shared by parent and child.
+    """
+
+    def __init__(self, layers: MultiLayerMesh, region: int, material: Material, damping=RayleighDamping()):
+        if not 0 <= region < len(layers.regions):
+            raise ModelError(f"no child region {region}; there are {len(layers.regions)}")
+        self.layers = layers
+        self.region: ChildRegion = layers.regions[region]
+        self.material = material
+        self.damping = damping
+        r, parent = self.region, layers.parent
+        self.n_outside = r.outside_nodes.size
+        self.n_interior = r.interior_nodes.size
+        self.n_shared = r.shared_nodes.size
+        fixed_parent = layers.parent_fixed_nodes()
+        self._shared_in_outside = np.searchsorted(r.outside_nodes, r.shared_nodes)
+        self._interior_pos = {int(n): i for i, n in enumerate(r.interior_nodes)}
+
+        outside_elements = np.setdiff1d(np.arange(parent.n_elements), r.elements)
+        odofs = _node_dofs(r.outside_nodes)
+        Kp = stiffness(parent, material, elements=outside_elements)[odofs][:, odofs]
+        Mp = mass(parent, material, elements=outside_elements)[odofs][:, odofs]
+        self.fixed_outside = np.flatnonzero(np.isin(r.outside_nodes, fixed_parent))
+        self.provider = System(Mp, damping.matrix(Mp, Kp), Kp,
+                               Dirichlet(3 * self.n_outside, _node_dofs(self.fixed_outside)))
+        Kf, Mf = stiffness(r.mesh, material), mass(r.mesh, material)
+        self.fine_matrices = (Mf, Kf)
+
+        # consumer: [interior | shared]
+        Qc = self._fine_prolongation(interior_offset=0, shared_columns=self.n_interior + np.arange(self.n_shared),
+                                     n_columns=self.n_interior + self.n_shared)
+        Kc, Mc = Qc.T @ Kf @ Qc, Qc.T @ Mf @ Qc
+        fixed_shared = np.flatnonzero(np.isin(r.shared_nodes, fixed_parent))
+        self.consumer_prolongation = Qc
+        self.consumer = System(Mc.tocsr(), damping.matrix(Mc, Kc).tocsr(), Kc.tocsr(),
+                               Dirichlet(Kc.shape[0], _node_dofs(self.n_interior + fixed_shared)))
+
+        # port: shared DOFs that are not fixed, in (node, component) order
+        keep = ~np.isin(r.shared_nodes, fixed_parent)
+        components = np.tile(np.arange(3), keep.sum())
+        self.port_provider = (3 * np.repeat(self._shared_in_outside[keep], 3) + components)
+        self.port_consumer = (3 * np.repeat(self.n_interior + np.flatnonzero(keep), 3) + components)
+
+        # monolithic: [outside | interior]
+        n_mono = self.n_outside + self.n_interior
+        Qm = self._fine_prolongation(interior_offset=self.n_outside, shared_columns=self._shared_in_outside,
+                                     n_columns=n_mono)
+        pad = sp.csr_matrix((3 * self.n_interior, 3 * self.n_interior))
+        Km = sp.csr_matrix(Qm.T @ Kf @ Qm + sp.block_diag((Kp, pad)))
+        Mm = sp.csr_matrix(Qm.T @ Mf @ Qm + sp.block_diag((Mp, pad)))
+        self.monolithic_prolongation = Qm
+        self.monolithic = System(Mm, damping.matrix(Mm, Km).tocsr(), Km,
+                                 Dirichlet(3 * n_mono, _node_dofs(self.fixed_outside)))
+
+    def _fine_prolongation(self, interior_offset, shared_columns, n_columns) -> sp.csr_matrix:
+        """Fine DOFs from a system's DOFs: interior nodes copied, interface nodes through T."""
+        r = self.region
+        rows = [r.interior_nodes]
+        cols = [interior_offset + np.arange(self.n_interior)]
+        vals = [np.ones(self.n_interior)]
+        T = r.trace.tocoo()
+        rows.append(r.interface_nodes[T.row])
+        cols.append(np.asarray(shared_columns)[T.col])
+        vals.append(T.data)
+        Q = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(r.mesh.n_nodes, n_columns))
+        return _expand(Q)
+
+    # --- locating the load point -------------------------------------------------------------
+    def surface_node_nearest(self, point) -> int:
+        """Fine node on the child's free surface (an interior node) nearest ``point`` (3,)."""
+        r = self.region
+        boundary = r.mesh.face_nodes(r.mesh.boundary_faces())
+        candidates = np.intersect1d(boundary, r.interior_nodes)
+        if not candidates.size:
+            raise LoadError("the child region has no free surface to load")
+        d = np.linalg.norm(r.mesh.nodes[candidates] - np.asarray(point, dtype=float), axis=1)
+        return int(candidates[np.argmin(d)])
+
+    def consumer_dof(self, fine_node: int, component: int) -> int:
+        return 3 * self._interior_pos[int(fine_node)] + component
+
+    def monolithic_dof(self, fine_node: int, component: int) -> int:
+        return 3 * (self.n_outside + self._interior_pos[int(fine_node)]) + component
+
+
+def _with_fixed(system: System, extra_dofs) -> Dirichlet:
+    extra = np.atleast_1d(np.asarray(extra_dofs, dtype=np.int64))
+    return Dirichlet(system.bc.n_dofs, np.concatenate([system.bc.fixed, extra]))
+
+
+def _residual(stepper: Newmark, dof: int) -> float:
+    """(M a + C v + K u) at ``dof``: the force needed there, N."""
+    return float(sum((A[[dof]] @ x)[0] for A, x in ((stepper.M, stepper.a), (stepper.C, stepper.v),
+                                                      (stepper.K, stepper.u))))
+
+
+@dataclass
+class Load:
+    """What is done to the child's surface node ``node`` along ``component``.
+
+    Either a prescribed displacement ``displacement(t)`` (m) or a force ``force(t)`` (N).
+    """
+
+    node: int
+    component: int = 2
+    displacement: object = None
+    force: object = None
+
+    def __post_init__(self):
+        if (self.displacement is None) == (self.force is None):
+            raise LoadError("a load is either a prescribed displacement or a force, not both or neither")
+
+
+def smooth_indentation(depth: float, frequency: float = 1.0):
+    """Indentation u(t) = -depth (1 - cos 2 pi f t) / 2, m."""
+    return lambda t: -depth * 0.5 * (1.0 - np.cos(2.0 * np.pi * frequency * t))
+
+
+def half_sine_pulse(amplitude: float, duration: float):
+    """Force pulse amplitude * sin(pi t / duration) for t < duration, then zero, N."""
+    return lambda t: amplitude * np.sin(np.pi * t / duration) if t < duration else 0.0
+
+
+class Record(dict):
+    """Time series of a run, one array per key (time, load_u, load_f, energy, port_u_provider, ...)."""
+
+    def finish(self):
+        for k in list(self):
+            self[k] = np.asarray(self[k])
+        return self
+
+
+class Monolithic:
+    """The reference: parent outside the region plus the child's fine mesh, one system, one step."""
+
+    def __init__(self, body: CoupledBody, dt: float, load: Load, method=None):
+        self.body = body
+        self.load = load
+        self.dof = body.monolithic_dof(load.node, load.component)
+        sys_ = body.monolithic
+        bc = _with_fixed(sys_, self.dof) if load.displacement is not None else sys_.bc
+        self.system = System(sys_.M, sys_.C, sys_.K, bc)
+        self.stepper = self.system.stepper(dt, method)
+        self._fixed_pos = np.searchsorted(bc.fixed, self.dof)
+
+    def step(self):
+        s, load = self.stepper, self.load
+        t = s.time + s.dt
+        f = np.zeros(s.n_dofs)
+        u_fixed = None
+        if load.displacement is not None:
+            u_fixed = np.zeros(s.bc.fixed.size)
+            u_fixed[self._fixed_pos] = load.displacement(t)
+        else:
+            f[self.dof] = load.force(t)
+        s.step(f, u_fixed)
+        self._f = f
+
+    def load_force(self) -> float:
+        """Force the load exerts on the body at the load DOF, N (the reaction for an indentation)."""
+        s = self.stepper
+        if self.load.force is not None:
+            return float(self._f[self.dof])
+        return _residual(s, self.dof)
+
+    def energy(self) -> float:
+        return sum(self.stepper.energy())
+
+    def port_displacement(self) -> np.ndarray:
+        return self.stepper.u[self.body.port_provider]
+
+    def run(self, n_steps: int, every: int = 1) -> Record:
+        rec = Record(time=[], load_u=[], load_f=[], energy=[])
+        for i in range(1, n_steps + 1):
+            self.step()
+            if i % every == 0:
+                rec["time"].append(self.stepper.time)
+                rec["load_u"].append(self.stepper.u[self.dof])
+                rec["load_f"].append(self.load_force())
+                rec["energy"].append(self.energy())
+        return rec.finish()
+
+
+class TwoLevel:
+    """Parent (provider, step H = m h) and child (consumer, step h) coupled through a Norton port.
+
+    Args:
+        body: the coupled body.
+        h: child step, s; m: steps of the child per parent step.
+        load: applied to the child.
+        mode: "dynamic" (default), "static-diagonal" (the paper's) or "static-schur".
+        drift_gain: interface drift correction of the consumer (see ConsumerPort); 0 switches it off.
+    """
+
+    def __init__(self, body: CoupledBody, h: float, m: int, load: Load, mode="dynamic", method=None,
+                 drift_gain: float = DRIFT_GAIN):
+        if int(m) != m or m < 1:
+            raise ModelError(f"the rate ratio m must be a positive integer, got {m!r}")
+        self.body, self.h, self.m, self.load = body, h, int(m), load
+        self.provider = ProviderPort(body.provider.stepper(self.m * h, method), body.port_provider, mode)
+        self.dof = body.consumer_dof(load.node, load.component)
+        csys = body.consumer
+        bc = _with_fixed(csys, self.dof) if load.displacement is not None else csys.bc
+        self.consumer = ConsumerPort(csys.M, csys.C, csys.K, h, body.port_consumer, self.provider.matrix,
+                                     mode, bc=bc, method=method, drift_gain=drift_gain)
+        self._fixed_pos = np.searchsorted(bc.fixed, self.dof)
+        self.intervals = 0
+
+    @property
+    def time(self) -> float:
+        return self.intervals * self.m * self.h
+
+    def interval(self):
+        """One coarse interval: provider free step, m consumer steps, port force back, correction."""
+        u_port = self.provider.stepper.u[self.provider.port]  # before the free step: u(t_n)
+        f_eq0, f_eq1 = self.provider.free_step()
+        self.consumer.start_interval(f_eq0, f_eq1, self.m * self.h, u_port)
+        t0 = self.time
+        s = self.consumer.stepper
+        for k in range(1, self.m + 1):
+            f = np.zeros(s.n_dofs)
+            u_fixed = None
+            t = t0 + k * self.h
+            if self.load.displacement is not None:
+                u_fixed = np.zeros(s.bc.fixed.size)
+                u_fixed[self._fixed_pos] = self.load.displacement(t)
+            else:
+                f[self.dof] = self.load.force(t)
+            self._f = f
+            self.consumer.step(k / self.m, f, u_fixed)
+        self.provider.correct(self.consumer.port_force())
+        self.intervals += 1
+
+    def load_force(self) -> float:
+        s = self.consumer.stepper
+        if self.load.force is not None:
+            return float(self._f[self.dof])
+        return _residual(s, self.dof)  # not a port DOF, so the port matrix does not enter this row
+
+    def energy(self) -> float:
+        """Total (kinetic + strain) energy of parent and child, J, at a coarse point."""
+        return sum(self.provider.stepper.energy()) + sum(self.consumer.energy())
+
+    def port_displacements(self) -> tuple[np.ndarray, np.ndarray]:
+        """(provider side, consumer side) displacements of the port DOFs, m."""
+        return (self.provider.stepper.u[self.body.port_provider],
+                self.consumer.stepper.u[self.body.port_consumer])
+
+    def run(self, n_intervals: int) -> Record:
+        rec = Record(time=[], load_u=[], load_f=[], energy=[], drift=[])
+        for _ in range(n_intervals):
+            self.interval()
+            up, uc = self.port_displacements()
+            rec["time"].append(self.time)
+            rec["load_u"].append(self.consumer.stepper.u[self.dof])
+            rec["load_f"].append(self.load_force())
+            rec["energy"].append(self.energy())
+            rec["drift"].append(np.abs(up - uc).max())
+        return rec.finish()
+
+
+def static_solutions(body: CoupledBody, node: int, component: int = 2, force=None, displacement=None):
+    """Static response to a force or a prescribed displacement at a child surface node, two ways.
+
+    Returns (coupled, monolithic), both in the monolithic DOF numbering: the coupled one solves the
+    child against the parent's static Schur complement at the port, then the parent under the port
+    force; the monolithic one solves the joined system.
+    """
+    from models.fe import solve_static
+
+    if (force is None) == (displacement is None):
+        raise LoadError("give either a force or a displacement")
+    psys, csys, msys = body.provider, body.consumer, body.monolithic
+    provider = ProviderPort(psys.stepper(1.0), body.port_provider, "static-schur")
+    S = provider.matrix
+    n_c = csys.K.shape[0]
+    L = sp.csr_matrix((np.ones(body.port_consumer.size), (body.port_consumer, np.arange(body.port_consumer.size))),
+                      shape=(n_c, body.port_consumer.size))
+    Kc = csys.K + L @ sp.csr_matrix(S) @ L.T
+    dof_c, dof_m = body.consumer_dof(node, component), body.monolithic_dof(node, component)
+
+    def solve(K, system, dof):
+        f = np.zeros(K.shape[0])
+        if force is not None:
+            f[dof] = force
+            return solve_static(K, f, system.bc)
+        bc = _with_fixed(system, dof)
+        u_fixed = np.zeros(bc.fixed.size)
+        u_fixed[np.searchsorted(bc.fixed, dof)] = displacement
+        return solve_static(K, f, bc, u_fixed=u_fixed)
+
+    u_c = solve(Kc, csys, dof_c)
+    port_force = S @ u_c[body.port_consumer]
+    f_p = np.zeros(psys.K.shape[0])
+    f_p[body.port_provider] = port_force
+    u_p = solve_static(psys.K, f_p, psys.bc)
+    coupled = np.concatenate([u_p, u_c[: 3 * body.n_interior]])
+    return coupled, solve(msys.K, msys, dof_m)

@@ -1,0 +1,169 @@
+"""Multi-layer mesh: a coarse parent mesh and child regions refined into fine meshes.
+
+Written by hand: no library builds a fine mesh inside a coarse one's isoparametric map with the trace
+constraint between them. For a child region (a set of parent elements):
+
+- its fine mesh subdivides each parent element n x n x n *in the parent element's own map*, so curved
+  parent elements give curved children, and merges the nodes that coincide;
+- its **shared nodes** are the parent nodes of the region that elements outside it also use;
+- the fine nodes on the interface Gamma (parent faces between the region and the rest) follow the
+  parent's face interpolation of the shared nodes: u_fine = T u_shared (T is scalar, per component);
+- the **parent complement** (K*, M*, C*) is the parent without the region's elements, on the nodes
+  the outside elements use.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from models.errors import MeshError
+from models.fe import FaceSet, Mesh, element_by_name
+from models.fe.elements import FACE_CORNERS, FACES
+
+
+@dataclass
+class ChildRegion:
+    """One child region and its fine mesh.
+
+    Attributes:
+        elements: parent element indices of the region.
+        mesh: the fine mesh.
+        parent_element, parent_xi: for each fine node, a parent element it lies in and its reference
+            coordinates there (n_fine,), (n_fine, 3).
+        shared_nodes: parent node indices shared with the rest of the body (sorted).
+        outside_nodes: parent node indices used by elements outside the region (sorted).
+        interface_nodes: fine node indices on Gamma (sorted).
+        trace: T, (len(interface_nodes), len(shared_nodes)) sparse: u_fine[interface] = T u_shared.
+        fixed_nodes: fine nodes on the parent's fixed faces and not on Gamma.
+        interior_nodes: the other fine nodes (free surface and inside).
+    """
+
+    index: int
+    elements: np.ndarray
+    mesh: Mesh
+    parent_element: np.ndarray
+    parent_xi: np.ndarray
+    shared_nodes: np.ndarray
+    outside_nodes: np.ndarray
+    interface_nodes: np.ndarray
+    trace: sp.csr_matrix
+    fixed_nodes: np.ndarray
+    interior_nodes: np.ndarray
+
+    def interpolate_parent(self, parent_mesh: Mesh, u_parent: np.ndarray) -> np.ndarray:
+        """Parent displacement field (n_parent_nodes, 3) evaluated at every fine node: (n_fine, 3)."""
+        element = parent_mesh.element
+        out = np.empty((self.mesh.n_nodes, 3))
+        for p in np.unique(self.parent_element):
+            nodes = np.flatnonzero(self.parent_element == p)
+            out[nodes] = element.shape(self.parent_xi[nodes]) @ u_parent[parent_mesh.cells[p]]
+        return out
+
+
+def _face_keys(cells):
+    keys = np.sort(cells[:, np.array(FACE_CORNERS)], axis=2)  # (ne, 6, 4)
+    return [tuple(k) for k in keys.reshape(-1, 4)]
+
+
+def subdivide(parent: Mesh, elements, n: int, child_element):
+    """Fine mesh of ``elements`` of ``parent``, each split n x n x n in its own isoparametric map.
+
+    Returns (mesh, generated) where ``generated`` lists, for every node of every sub-element before
+    merging, (fine node, parent element, parent reference coordinates).
+    """
+    child = element_by_name(child_element)
+    if int(n) != n or n < 1:
+        raise MeshError(f"subdivision must be a positive integer, got {n!r}")
+    n = int(n)
+    offsets = np.array([(i, j, k) for k in range(n) for j in range(n) for i in range(n)], dtype=float)
+    # parent reference coordinates of every child node of every sub-element: (n^3, nc, 3)
+    xi = -1.0 + (2.0 * offsets[:, None, :] + child.nodes[None, :, :] + 1.0) / n
+    xi_flat = xi.reshape(-1, 3)
+    N = parent.element.shape(xi_flat)
+    points, owners = [], []
+    for p in elements:
+        points.append(N @ parent.nodes[parent.cells[p]])
+        owners.append(np.full(len(xi_flat), p))
+    points = np.vstack(points)
+    owners = np.concatenate(owners)
+    xi_all = np.tile(xi_flat, (len(elements), 1))
+    size = np.ptp(parent.nodes[parent.cells[elements]], axis=1).min()
+    representative = np.array([b[0] for b in cKDTree(points).query_ball_point(points, 1e-9 * size,
+                                                                              return_sorted=True)])
+    unique, fine_of = np.unique(representative, return_inverse=True)
+    mesh = Mesh(points[unique], fine_of.reshape(-1, child.n_nodes), child)
+    return mesh, (fine_of, owners, xi_all)
+
+
+class MultiLayerMesh:
+    """A parent mesh with child regions, everything prepared before the run.
+
+    Args:
+        parent: the coarse mesh.
+        regions: one sequence of parent element indices per child region.
+        child_element: element type of the fine meshes ("Hex32", "Hex20", ...).
+        subdivision: n, each parent element of a region becomes n^3 fine elements.
+        fixed_faces: the parent's faces held fixed (their fine nodes are fixed too).
+    """
+
+    def __init__(self, parent: Mesh, regions, child_element="Hex32", subdivision=2,
+                 fixed_faces: FaceSet | None = None):
+        self.parent = parent
+        self.child_element = element_by_name(child_element)
+        self.subdivision = subdivision
+        self.fixed_faces = fixed_faces if fixed_faces is not None else FaceSet(np.zeros(0, int), np.zeros(0, int))
+        self.regions = [self._build(i, r) for i, r in enumerate(regions)]
+
+    def parent_fixed_nodes(self) -> np.ndarray:
+        """Parent nodes on the fixed faces."""
+        return self.parent.face_nodes(self.fixed_faces)
+
+    def _build(self, index, elements) -> ChildRegion:
+        parent = self.parent
+        elements = np.unique(np.asarray(elements, dtype=np.int64))
+        if not elements.size:
+            raise MeshError(f"region {index} has no elements")
+        if elements[0] < 0 or elements[-1] >= parent.n_elements:
+            raise MeshError(f"region {index} names element outside 0..{parent.n_elements - 1}")
+        outside = np.setdiff1d(np.arange(parent.n_elements), elements)
+        if not outside.size:
+            raise MeshError(f"region {index} covers the whole parent: nothing is left to couple to")
+        outside_nodes = np.unique(parent.cells[outside])
+        shared = np.intersect1d(np.unique(parent.cells[elements]), outside_nodes)
+        mesh, (fine_of, owners, xi) = subdivide(parent, elements, self.subdivision, self.child_element)
+
+        outside_faces = set(_face_keys(parent.cells[outside]))
+        region_keys = _face_keys(parent.cells[elements])
+        interface = [(elements[i // 6], i % 6) for i, k in enumerate(region_keys) if k in outside_faces]
+        fixed = {(e, f) for e, f in zip(self.fixed_faces.elements, self.fixed_faces.faces)}
+        on_fixed = [(e, f) for e in elements for f in range(6) if (e, f) in fixed]
+
+        shared_pos = {int(s): i for i, s in enumerate(shared)}
+        rows: dict[int, np.ndarray] = {}
+        for p, f in interface:
+            axis, side = FACES[f]
+            local = parent.element.face_nodes(f)
+            sel = np.flatnonzero((owners == p) & np.isclose(xi[:, axis], side))
+            weights = parent.element.shape(xi[sel])[:, local]
+            cols = np.array([shared_pos[int(g)] for g in parent.cells[p, local]])
+            for node, w in zip(fine_of[sel], weights):
+                row = np.zeros(len(shared))
+                row[cols] = w
+                rows.setdefault(int(node), row)
+        interface_nodes = np.array(sorted(rows), dtype=np.int64)
+        trace = sp.csr_matrix(np.array([rows[i] for i in interface_nodes]).reshape(-1, len(shared)))
+        trace.data[np.abs(trace.data) < 1e-14] = 0.0
+        trace.eliminate_zeros()
+
+        fixed_nodes = set()
+        for p, f in on_fixed:
+            axis, side = FACES[f]
+            fixed_nodes.update(fine_of[(owners == p) & np.isclose(xi[:, axis], side)].tolist())
+        fixed_nodes = np.setdiff1d(np.array(sorted(fixed_nodes), dtype=np.int64), interface_nodes)
+        interior = np.setdiff1d(np.arange(mesh.n_nodes), np.concatenate([interface_nodes, fixed_nodes]))
+
+        first = np.unique(fine_of, return_index=True)[1]
+        return ChildRegion(index, elements, mesh, owners[first], xi[first], shared, outside_nodes,
+                           interface_nodes, trace, fixed_nodes, interior)

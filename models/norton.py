@@ -1,0 +1,201 @@
+"""The Norton port: a slow provider (step H) seen by a fast consumer (step h = H / m).
+
+Written by hand: this is the project's coupling scheme (DESIGN.md section 4). The port joins n DOFs of
+the provider (selected by L) to n DOFs of the consumer. lambda is the force the consumer exerts on the
+provider at the port; the provider exerts -lambda on the consumer.
+
+Dynamic mode (the default), per coarse interval [t_n, t_n + H]:
+
+- provider: Z = (gamma H L M~^-1 L^T)^-1 (N s/m). It takes a free Newmark step with lambda_n held,
+  giving v_free, and offers f_eq0 = lambda_n - Z v(t_n), f_eq1 = lambda_n - Z v_free;
+- consumer: at each substep, force on its port -(f_eq(theta) + Z v_port), f_eq linear in
+  theta = (t - t_n) / H; Z sits in its damping matrix (implicit, factored once); at t_n + H it
+  returns lambda = f_eq1 + Z v_port;
+- provider: corrects its free state by M~^-1 L^T (lambda - lambda_n), which is exactly the step it
+  would have taken under lambda, so the port velocities agree at every coarse point.
+
+Velocity continuity at coarse points leaves the port displacements of the two sides free to creep
+apart (trapezoidal rule over H on one side, over h on the other). Measured on the paper's body, the
+gap does not grow without bound but locks in: after an undamped pulse at m = 10 it stays at 2% of the
+peak response once the motion has died out. The consumer therefore closes it: knowing the provider's
+port displacement u_P(t_n) (the port's ``u`` output), it adds to f_eq the bias g Z (u_c - u_P) / H,
+a velocity target that closes the gap in about H / g. The bias reaches the provider through lambda,
+so action equals reaction. At m = 1 the gap is zero and the scheme stays exact. The bias is an explicit
+spring between the two sides, so the gain is bounded: g = 1 made the undamped paper body grow after
+about 3000 intervals at m = 3, while g = 0.3 and 0.5 stayed bounded over 10^4 intervals for m = 2..20
+(tests/benchmarks/bench_coupling.py); DRIFT_GAIN = 0.3 keeps a margin.
+
+Static comparison modes (Astley & Hayward 1998, and its exact version): the provider is quasi-static
+and offers a static stiffness S instead of Z: one value per port DOF, S_ii = F_i / u_i with the rest of
+the parent free (the paper's), or the full Schur complement (L K*^-1 L^T)^-1. Over each interval it
+solves K* u = L^T lambda_n and offers the constant f_eq = lambda_n - S u_port; the consumer feels a
+spring S plus -f_eq and returns lambda = f_eq + S u_port. With the full Schur complement f_eq is zero
+and the consumer sees the exact static condensation of the parent.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+
+from models.errors import ModelError
+from models.fe.solvers import factorize
+from models.newmark import BETA, GAMMA, Newmark
+
+MODES = ("dynamic", "static-diagonal", "static-schur")
+DRIFT_GAIN = 0.3
+
+
+def _check_port(stepper: Newmark, port_dofs) -> np.ndarray:
+    port = np.asarray(port_dofs, dtype=np.int64)
+    if port.ndim != 1 or not port.size:
+        raise ModelError("a port needs at least one DOF")
+    if len(np.unique(port)) != port.size:
+        raise ModelError("a port lists a DOF twice")
+    if np.isin(port, stepper.bc.fixed).any():
+        raise ModelError(f"port DOF {port[np.isin(port, stepper.bc.fixed)][0]} is fixed; ports join free DOFs")
+    return port
+
+
+class ProviderPort:
+    """Provider side of a Norton port on a Newmark body.
+
+    Args:
+        stepper: the provider's stepper, step H.
+        port_dofs: (n,) indices of the port DOFs in the stepper's DOF vector.
+        mode: "dynamic" (impedance Z), "static-diagonal" or "static-schur" (stiffness S).
+
+    Attributes:
+        matrix: Z (N s/m) in dynamic mode, S (N/m) in the static modes; (n, n).
+        force: lambda, the last port force on the provider (n,), N.
+    """
+
+    def __init__(self, stepper: Newmark, port_dofs, mode: str = "dynamic"):
+        if mode not in MODES:
+            raise ModelError(f"unknown coupling mode {mode!r}; known: {', '.join(MODES)}")
+        self.stepper = stepper
+        self.port = _check_port(stepper, port_dofs)
+        self.mode = mode
+        free = stepper.bc.free
+        self._free_index = np.searchsorted(free, self.port)
+        rhs = np.zeros((free.size, self.port.size))
+        rhs[self._free_index, np.arange(self.port.size)] = 1.0
+        if mode == "dynamic":
+            self._response = stepper._factor.solve(rhs)  # M~^-1 L^T on the free DOFs
+            self.matrix = np.linalg.inv(GAMMA * stepper.dt * self._response[self._free_index])
+        else:
+            self._static = factorize(stepper.bc.reduce(stepper.K))
+            flexibility = self._static.solve(rhs)[self._free_index]
+            self.matrix = (np.diag(1.0 / np.diag(flexibility)) if mode == "static-diagonal"
+                           else np.linalg.inv(flexibility))
+        self.matrix = 0.5 * (self.matrix + self.matrix.T)
+        self.force = np.zeros(self.port.size)
+
+    @property
+    def n(self) -> int:
+        return self.port.size
+
+    def port_state(self) -> np.ndarray:
+        """The port quantity the equivalent force refers to: velocity (dynamic) or displacement (static)."""
+        x = self.stepper.v if self.mode == "dynamic" else self.stepper.u
+        return x[self.port]
+
+    def free_step(self, f_ext=None) -> tuple[np.ndarray, np.ndarray]:
+        """Step over [t_n, t_n + H] with the last port force held; returns (f_eq0, f_eq1), N."""
+        f_eq0 = self.force - self.matrix @ self.port_state()
+        f = np.zeros(self.stepper.n_dofs) if f_ext is None else np.array(f_ext, dtype=float)
+        f[self.port] += self.force
+        if self.mode == "dynamic":
+            self.stepper.step(f)
+        else:
+            self._static_step(f)
+            f_eq0 = self.force - self.matrix @ self.port_state()
+        return f_eq0, self.force - self.matrix @ self.port_state()
+
+    def _static_step(self, f):
+        s = self.stepper
+        s.u = s.bc.expand(self._static.solve(f[s.bc.free]))
+        s.v = np.zeros(s.n_dofs)
+        s.a = np.zeros(s.n_dofs)
+        s.steps += 1
+
+    def correct(self, port_force):
+        """Take the consumer's port force lambda (n,) at t_n + H."""
+        port_force = np.asarray(port_force, dtype=float)
+        if port_force.shape != (self.n,):
+            raise ModelError(f"port force must have {self.n} components, got shape {port_force.shape}")
+        if not np.all(np.isfinite(port_force)):
+            raise ModelError(f"port force is not finite after {self.stepper.steps} provider steps: "
+                             f"the {self.mode} coupling diverged")
+        if self.mode == "dynamic":
+            s = self.stepper
+            da = np.zeros(s.n_dofs)
+            da[s.bc.free] = self._response @ (port_force - self.force)
+            s.u = s.u + BETA * s.dt**2 * da
+            s.v = s.v + GAMMA * s.dt * da
+            s.a = s.a + da
+        self.force = port_force
+
+
+class ConsumerPort:
+    """Consumer side: builds the consumer's stepper with the port matrix inside, applies f_eq(theta).
+
+    Args:
+        M, C, K: the consumer's matrices (C may be None).
+        h: consumer step, s.
+        port_dofs: (n,) consumer DOFs of the port, in the provider's port order.
+        matrix: the provider's Z (dynamic) or S (static), (n, n).
+        mode: as the provider's.
+        bc, method: passed to Newmark.
+        drift_gain: g of the drift correction (dynamic mode only); 0 switches it off.
+    """
+
+    def __init__(self, M, C, K, h, port_dofs, matrix, mode="dynamic", bc=None, method=None, drift_gain=None):
+        self.mode = mode
+        self.drift_gain = (DRIFT_GAIN if drift_gain is None else float(drift_gain)) if mode == "dynamic" else 0.0
+        self.matrix = np.asarray(matrix, dtype=float)
+        n_dofs = M.shape[0]
+        port = np.asarray(port_dofs, dtype=np.int64)
+        if self.matrix.shape != (port.size, port.size):
+            raise ModelError(f"port matrix must be {port.size} x {port.size}, got {self.matrix.shape}")
+        L = sp.csr_matrix((np.ones(port.size), (port, np.arange(port.size))), shape=(n_dofs, port.size))
+        added = L @ sp.csr_matrix(self.matrix) @ L.T
+        C = sp.csr_matrix(C) if C is not None else sp.csr_matrix((n_dofs, n_dofs))
+        self.own_K = sp.csr_matrix(K)
+        if mode == "dynamic":
+            C = C + added
+        else:
+            K = K + added
+        self.stepper = Newmark(M, C, K, h, bc=bc, method=method)
+        self.port = _check_port(self.stepper, port)
+        self.f_eq0 = self.f_eq1 = np.zeros(port.size)
+
+    def start_interval(self, f_eq0, f_eq1, H=None, provider_displacement=None):
+        """Receive the provider's equivalent forces for the coming coarse interval of length H.
+
+        ``provider_displacement``: the provider's port displacement at the interval's start, for the
+        drift correction (skipped when not given).
+        """
+        bias = 0.0
+        if self.drift_gain and provider_displacement is not None:
+            gap = self.stepper.u[self.port] - np.asarray(provider_displacement, dtype=float)
+            bias = self.drift_gain * self.matrix @ gap / H
+        self.f_eq0 = np.asarray(f_eq0, dtype=float) + bias
+        self.f_eq1 = np.asarray(f_eq1, dtype=float) + bias
+
+    def step(self, theta: float, f_ext=None, u_fixed=None) -> np.ndarray:
+        """One consumer step ending at fraction ``theta`` of the coarse interval."""
+        f = np.zeros(self.stepper.n_dofs) if f_ext is None else np.array(f_ext, dtype=float)
+        f[self.port] -= (1.0 - theta) * self.f_eq0 + theta * self.f_eq1
+        return self.stepper.step(f, u_fixed)
+
+    def port_state(self) -> np.ndarray:
+        x = self.stepper.v if self.mode == "dynamic" else self.stepper.u
+        return x[self.port]
+
+    def energy(self) -> tuple[float, float]:
+        """(kinetic, strain) energy of the consumer's own body, without the port's spring, J."""
+        s = self.stepper
+        return 0.5 * s.v @ (s.M @ s.v), 0.5 * s.u @ (self.own_K @ s.u)
+
+    def port_force(self) -> np.ndarray:
+        """lambda = f_eq1 + matrix @ (port velocity or displacement), at the interval's end, N."""
+        return self.f_eq1 + self.matrix @ self.port_state()

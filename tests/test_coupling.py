@@ -1,0 +1,126 @@
+"""Norton coupling of the paper's body against the monolithic reference.
+
+    parent (Hex20, 36 outside bricks) --region port, 135 DOFs-- child (32 Hex32 bricks) <- load
+
+Static exactness, m = 1 exactness, stability for m = 2..20 undamped, accuracy at m = 10 damped.
+"""
+
+import numpy as np
+import pytest
+
+from models.coupled import Load, Monolithic, TwoLevel, half_sine_pulse, smooth_indentation, static_solutions
+from models.errors import ModelError
+from tests.layered import CENTRE_TOP, coupled_body
+
+H_FINE = 1e-3  # s
+
+
+def load_node(body):
+    return body.surface_node_nearest(CENTRE_TOP)
+
+
+@pytest.mark.parametrize("kind", ["force", "displacement"])
+def test_static_coupled_solution_equals_monolithic(kind):
+    body = coupled_body()
+    value = {"force": {"force": -0.05}, "displacement": {"displacement": -2e-3}}[kind]
+    coupled, mono = static_solutions(body, load_node(body), 2, **value)
+    assert np.abs(coupled - mono).max() < 1e-9 * np.abs(mono).max()
+    assert np.abs(mono).max() > 1e-4  # the body did deform
+
+
+def test_m1_trajectory_equals_monolithic_over_1000_steps():
+    body = coupled_body()
+    load = Load(load_node(body), 2, force=half_sine_pulse(0.05, 0.05))
+    coupled = TwoLevel(body, H_FINE, 1, load)
+    mono = Monolithic(body, H_FINE, load)
+    worst_load, worst_port, scale = 0.0, 0.0, 0.0
+    for _ in range(1000):
+        coupled.interval()
+        mono.step()
+        u_load = coupled.consumer.stepper.u[coupled.dof]
+        worst_load = max(worst_load, abs(u_load - mono.stepper.u[mono.dof]))
+        scale = max(scale, abs(mono.stepper.u[mono.dof]))
+        up, uc = coupled.port_displacements()
+        worst_port = max(worst_port, np.abs(up - mono.port_displacement()).max(),
+                         np.abs(uc - mono.port_displacement()).max())
+    assert scale > 1e-4
+    assert worst_load < 1e-9 * scale
+    assert worst_port < 1e-9 * scale
+
+
+@pytest.mark.parametrize("m", [2, 3, 5, 10, 20])
+def test_undamped_energy_stays_bounded_after_a_pulse(m):
+    body = coupled_body(damped=False)
+    pulse_intervals = 5
+    load = Load(load_node(body), 2, force=half_sine_pulse(0.05, pulse_intervals * m * H_FINE))
+    run = TwoLevel(body, H_FINE, m, load).run(3000)  # a too-large drift gain grows after ~2000 at m = 3
+    after_pulse = run["energy"][pulse_intervals - 1]
+    assert after_pulse > 0
+    assert run["energy"][pulse_intervals:].max() <= 1.02 * after_pulse
+    assert np.all(np.isfinite(run["load_u"]))
+
+
+def test_m10_force_error_no_larger_than_monolithic_at_the_coarse_step():
+    body = coupled_body()
+    m, n_fine = 10, 2000
+    load = Load(load_node(body), 2, displacement=smooth_indentation(2e-3, frequency=1.0))
+    reference = Monolithic(body, H_FINE, load).run(n_fine, every=m)["load_f"]
+    coupled = TwoLevel(body, H_FINE, m, load).run(n_fine // m)["load_f"]
+    coarse = Monolithic(body, m * H_FINE, load).run(n_fine // m)["load_f"]
+
+    def rms_error(x):
+        return np.sqrt(np.mean((x - reference) ** 2)) / np.sqrt(np.mean(reference**2))
+
+    assert np.abs(reference).max() > 1e-2  # N: the indentation is felt
+    assert rms_error(coupled) <= rms_error(coarse)
+    assert rms_error(coupled) < 1e-3
+
+
+def test_drift_correction_releases_the_locked_in_interface_gap():
+    body = coupled_body(damped=False)
+    load = Load(load_node(body), 2, force=half_sine_pulse(0.05, 0.05))
+    plain = TwoLevel(body, H_FINE, 10, load, drift_gain=0.0).run(1000)["drift"]
+    corrected = TwoLevel(body, H_FINE, 10, load).run(1000)["drift"]
+    # without correction the gap stays; with it, it dies out
+    assert plain[-100:].max() > 0.5 * plain.max()
+    assert corrected[-100:].max() < 1e-2 * plain[-100:].max()
+
+
+def test_static_schur_mode_runs_and_is_less_accurate_than_dynamic():
+    body = coupled_body()
+    m, n_fine = 10, 1000
+    load = Load(load_node(body), 2, displacement=smooth_indentation(2e-3, frequency=1.0))
+    reference = Monolithic(body, H_FINE, load).run(n_fine, every=m)["load_f"]
+    errors = {mode: np.abs(TwoLevel(body, H_FINE, m, load, mode=mode).run(n_fine // m)["load_f"] - reference).max()
+              for mode in ("dynamic", "static-schur")}
+    assert errors["dynamic"] < errors["static-schur"] < 0.05 * np.abs(reference).max()
+
+
+def test_paper_diagonal_mode_grows_without_bound_on_this_body():
+    # Measured, not hidden: one stiffness per port DOF ignores the strong coupling between
+    # neighbouring port nodes, and the port-force feedback then grows without bound.
+    body = coupled_body()
+    load = Load(load_node(body), 2, displacement=smooth_indentation(2e-3, frequency=1.0))
+    force = TwoLevel(body, H_FINE, 10, load, mode="static-diagonal").run(200)["load_f"]
+    assert np.abs(force[-10:]).max() > 1e6 * np.abs(force[:10]).max()
+
+
+def test_a_diverged_port_force_is_reported_as_such():
+    body = coupled_body()
+    coupled = TwoLevel(body, H_FINE, 2, Load(load_node(body), 2, force=lambda t: 0.0))
+    with pytest.raises(ModelError, match="port force is not finite after 0 provider steps"):
+        coupled.provider.correct(np.full(coupled.provider.n, np.nan))
+    with pytest.raises(ModelError, match="port force must have 135 components"):
+        coupled.provider.correct(np.zeros(3))
+
+
+@pytest.mark.parametrize("kwargs,message", [
+    ({"m": 2.5}, "rate ratio m must be a positive integer"),
+    ({"m": 0}, "rate ratio m must be a positive integer"),
+    ({"mode": "thevenin"}, "unknown coupling mode"),
+])
+def test_bad_driver_arguments(kwargs, message):
+    body = coupled_body()
+    args = {"h": H_FINE, "m": 2, "load": Load(load_node(body), 2, force=lambda t: 0.0)} | kwargs
+    with pytest.raises(ModelError, match=message):
+        TwoLevel(body, **args)
