@@ -24,6 +24,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,bench]'
 	$(PY) tests/benchmarks/bench_fe.py
+	$(PY) tests/benchmarks/bench_coupling.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -15,8 +15,14 @@ def sdof(m=2.0, k=800.0, c=0.0):
     return [sp.csr_matrix([[x]]) for x in (m, c, k)]
 
 
-def total_energy(stepper):
-    return sum(stepper.energy())
+def relative_energy_drift(stepper, steps=10_000):
+    """Largest |E(t) - E(0)| / E(0) over ``steps`` unloaded steps."""
+    e0 = sum(stepper.energy())
+    worst = 0.0
+    for _ in range(steps):
+        stepper.step()
+        worst = max(worst, abs(sum(stepper.energy()) - e0))
+    return worst / e0
 
 
 def test_undamped_single_dof_conserves_energy_over_ten_thousand_steps():
@@ -24,12 +30,7 @@ def test_undamped_single_dof_conserves_energy_over_ten_thousand_steps():
     period = 2 * np.pi / np.sqrt(800.0 / 2.0)
     stepper = Newmark(M, C, K, dt=period / 20)
     stepper.initialize(u0=[0.01], v0=[0.3])
-    e0 = total_energy(stepper)
-    drift = 0.0
-    for _ in range(10_000):
-        stepper.step()
-        drift = max(drift, abs(total_energy(stepper) - e0))
-    assert drift / e0 < 1e-9
+    assert relative_energy_drift(stepper) < 1e-9
 
 
 def test_undamped_cantilever_conserves_energy_over_ten_thousand_steps():
@@ -37,12 +38,7 @@ def test_undamped_cantilever_conserves_energy_over_ten_thousand_steps():
     u0 = solve_static(beam.K, beam.tip_load([0.0, 0.0, -1.0]), beam.bc)
     stepper = Newmark(beam.M, None, beam.K, dt=1e-4, bc=beam.bc)
     stepper.initialize(u0=u0)
-    e0 = total_energy(stepper)
-    worst = 0.0
-    for _ in range(10_000):
-        stepper.step()
-        worst = max(worst, abs(total_energy(stepper) - e0))
-    assert worst / e0 < 1e-9
+    assert relative_energy_drift(stepper) < 1e-9
     assert np.abs(stepper.u[beam.bc.fixed]).max() == 0.0
 
 

@@ -6,7 +6,7 @@ from models.fe.elements import ELEMENTS, Hex8, Hex20, Hex27, Hex32, HexElement, 
 from models.fe.generate import box_hex8, box_mesh, elevate
 from models.fe.material import Material, RayleighDamping
 from models.fe.mesh import FaceSet, Mesh
-from models.fe.meshfile import read_mesh, write_mesh
+from models.fe.meshfile import read_mesh, write_mesh  # meshio is imported when a file is read or written
 from models.fe.quadrature import gauss_legendre_hex, gauss_legendre_quad
 from models.fe.solvers import factorize
 

@@ -2,7 +2,6 @@
 
 from pathlib import Path
 
-import meshio
 import numpy as np
 
 from models.errors import MeshError
@@ -26,6 +25,8 @@ def read_mesh(path, element=None, file_format=None) -> Mesh:
     path = Path(path)
     if not path.is_file():
         raise MeshError(f"{path}: no such mesh file")
+    import meshio  # here, not at module level: an FMU needs only numpy and scipy on its host
+
     try:
         data = meshio.read(path, file_format=file_format)
     except (Exception, SystemExit) as exc:  # meshio raises many types, and exits on some files
@@ -57,6 +58,8 @@ def write_mesh(mesh: Mesh, path, point_data=None, file_format=None):
     Hex32 has no VTK cell type: it is written as Hex8 cells over its corners, with every node kept
     so point data stay complete.
     """
+    import meshio
+
     mtype = MESHIO_TYPES.get(mesh.element.name)
     cells = mesh.cells if mtype else mesh.cells[:, :8]
     try:
