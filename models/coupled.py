@@ -8,6 +8,7 @@ Fine interface nodes are eliminated through u = T u_shared; fine nodes on fixed 
 """
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -57,7 +58,7 @@ class CoupledBody:
         self.region: ChildRegion = layers.regions[region]
         self.material = material
         self.damping = damping
-        r, parent = self.region, layers.parent
+        r = self.region
         self.n_outside = r.outside_nodes.size
         self.n_interior = r.interior_nodes.size
         self.n_shared = r.shared_nodes.size
@@ -65,41 +66,64 @@ class CoupledBody:
         self._shared_in_outside = np.searchsorted(r.outside_nodes, r.shared_nodes)
         self._interior_pos = {int(n): i for i, n in enumerate(r.interior_nodes)}
 
-        outside_elements = np.setdiff1d(np.arange(parent.n_elements), r.elements)
-        odofs = _node_dofs(r.outside_nodes)
-        Kp = stiffness(parent, material, elements=outside_elements)[odofs][:, odofs]
-        Mp = mass(parent, material, elements=outside_elements)[odofs][:, odofs]
         self.fixed_outside = np.flatnonzero(np.isin(r.outside_nodes, fixed_parent))
-        self.provider = System(Mp, damping.matrix(Mp, Kp), Kp,
-                               Dirichlet(3 * self.n_outside, _node_dofs(self.fixed_outside)))
-        Kf, Mf = stiffness(r.mesh, material), mass(r.mesh, material)
-        self.fine_matrices = (Mf, Kf)
-
-        # consumer: [interior | shared]
-        Qc = self._fine_prolongation(interior_offset=0, shared_columns=self.n_interior + np.arange(self.n_shared),
-                                     n_columns=self.n_interior + self.n_shared)
-        Kc, Mc = Qc.T @ Kf @ Qc, Qc.T @ Mf @ Qc
-        fixed_shared = np.flatnonzero(np.isin(r.shared_nodes, fixed_parent))
-        self.consumer_prolongation = Qc
-        self.consumer = System(Mc.tocsr(), damping.matrix(Mc, Kc).tocsr(), Kc.tocsr(),
-                               Dirichlet(Kc.shape[0], _node_dofs(self.n_interior + fixed_shared)))
-
+        self._fixed_parent = fixed_parent
         # port: shared DOFs that are not fixed, in (node, component) order
         keep = ~np.isin(r.shared_nodes, fixed_parent)
         components = np.tile(np.arange(3), keep.sum())
         self.port_provider = (3 * np.repeat(self._shared_in_outside[keep], 3) + components)
         self.port_consumer = (3 * np.repeat(self.n_interior + np.flatnonzero(keep), 3) + components)
 
-        # monolithic: [outside | interior]
-        n_mono = self.n_outside + self.n_interior
-        Qm = self._fine_prolongation(interior_offset=self.n_outside, shared_columns=self._shared_in_outside,
-                                     n_columns=n_mono)
+    @cached_property
+    def provider(self) -> System:
+        """The parent without the region (K*, M*, C*) on its outside nodes; fixed faces fixed."""
+        r, parent = self.region, self.layers.parent
+        outside_elements = np.setdiff1d(np.arange(parent.n_elements), r.elements)
+        odofs = _node_dofs(r.outside_nodes)
+        Kp = stiffness(parent, self.material, elements=outside_elements)[odofs][:, odofs]
+        Mp = mass(parent, self.material, elements=outside_elements)[odofs][:, odofs]
+        return System(Mp, self.damping.matrix(Mp, Kp), Kp,
+                      Dirichlet(3 * self.n_outside, _node_dofs(self.fixed_outside)))
+
+    @cached_property
+    def fine_matrices(self):
+        """(M, K) of the whole fine mesh, before the trace elimination."""
+        mesh = self.region.mesh
+        return mass(mesh, self.material), stiffness(mesh, self.material)
+
+    @cached_property
+    def consumer_prolongation(self) -> sp.csr_matrix:
+        """Fine DOFs from the consumer's [interior | shared] DOFs."""
+        return self._fine_prolongation(interior_offset=0,
+                                       shared_columns=self.n_interior + np.arange(self.n_shared),
+                                       n_columns=self.n_interior + self.n_shared)
+
+    @cached_property
+    def consumer(self) -> System:
+        """The child on [interior fine nodes | shared nodes]; fixed shared nodes stay fixed."""
+        Mf, Kf = self.fine_matrices
+        Q = self.consumer_prolongation
+        Kc, Mc = (Q.T @ Kf @ Q).tocsr(), (Q.T @ Mf @ Q).tocsr()
+        fixed_shared = np.flatnonzero(np.isin(self.region.shared_nodes, self._fixed_parent))
+        return System(Mc, self.damping.matrix(Mc, Kc).tocsr(), Kc,
+                      Dirichlet(Kc.shape[0], _node_dofs(self.n_interior + fixed_shared)))
+
+    @cached_property
+    def monolithic_prolongation(self) -> sp.csr_matrix:
+        return self._fine_prolongation(interior_offset=self.n_outside, shared_columns=self._shared_in_outside,
+                                       n_columns=self.n_outside + self.n_interior)
+
+    @cached_property
+    def monolithic(self) -> System:
+        """Parent outside the region and the child's fine mesh as one system: the reference."""
+        Mf, Kf = self.fine_matrices
+        Q = self.monolithic_prolongation
+        Kp, Mp = self.provider.K, self.provider.M
         pad = sp.csr_matrix((3 * self.n_interior, 3 * self.n_interior))
-        Km = sp.csr_matrix(Qm.T @ Kf @ Qm + sp.block_diag((Kp, pad)))
-        Mm = sp.csr_matrix(Qm.T @ Mf @ Qm + sp.block_diag((Mp, pad)))
-        self.monolithic_prolongation = Qm
-        self.monolithic = System(Mm, damping.matrix(Mm, Km).tocsr(), Km,
-                                 Dirichlet(3 * n_mono, _node_dofs(self.fixed_outside)))
+        Km = sp.csr_matrix(Q.T @ Kf @ Q + sp.block_diag((Kp, pad)))
+        Mm = sp.csr_matrix(Q.T @ Mf @ Q + sp.block_diag((Mp, pad)))
+        return System(Mm, self.damping.matrix(Mm, Km).tocsr(), Km,
+                      Dirichlet(Km.shape[0], _node_dofs(self.fixed_outside)))
 
     def _fine_prolongation(self, interior_offset, shared_columns, n_columns) -> sp.csr_matrix:
         """Fine DOFs from a system's DOFs: interior nodes copied, interface nodes through T."""

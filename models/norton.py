@@ -181,11 +181,15 @@ class ConsumerPort:
         self.f_eq0 = np.asarray(f_eq0, dtype=float) + bias
         self.f_eq1 = np.asarray(f_eq1, dtype=float) + bias
 
-    def step(self, theta: float, f_ext=None, u_fixed=None) -> np.ndarray:
-        """One consumer step ending at fraction ``theta`` of the coarse interval."""
+    def load(self, theta: float, f_ext=None) -> np.ndarray:
+        """The consumer's load vector for a step ending at fraction ``theta``: f_ext - L^T f_eq(theta)."""
         f = np.zeros(self.stepper.n_dofs) if f_ext is None else np.array(f_ext, dtype=float)
         f[self.port] -= (1.0 - theta) * self.f_eq0 + theta * self.f_eq1
-        return self.stepper.step(f, u_fixed)
+        return f
+
+    def step(self, theta: float, f_ext=None, u_fixed=None) -> np.ndarray:
+        """One consumer step ending at fraction ``theta`` of the coarse interval."""
+        return self.stepper.step(self.load(theta, f_ext), u_fixed)
 
     def port_state(self) -> np.ndarray:
         x = self.stepper.v if self.mode == "dynamic" else self.stepper.u
