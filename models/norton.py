@@ -200,6 +200,6 @@ class ConsumerPort:
         s = self.stepper
         return 0.5 * s.v @ (s.M @ s.v), 0.5 * s.u @ (self.own_K @ s.u)
 
-    def port_force(self) -> np.ndarray:
-        """lambda = f_eq1 + matrix @ (port velocity or displacement), at the interval's end, N."""
-        return self.f_eq1 + self.matrix @ self.port_state()
+    def port_force(self, theta: float = 1.0) -> np.ndarray:
+        """lambda = f_eq(theta) + matrix @ (port velocity or displacement), N; theta = 1 at the interval's end."""
+        return (1.0 - theta) * self.f_eq0 + theta * self.f_eq1 + self.matrix @ self.port_state()

@@ -1,0 +1,1 @@
+"""The co-simulation units as plain Python objects (no FMI): what each FMU facade delegates to."""

@@ -1,0 +1,167 @@
+"""The haptic device unit: consumer of the `tool` port, with a scripted operator and unilateral contact.
+
+The device is a point mass per axis with damping, pushed by the operator's PD pull towards a reference
+trajectory. At every device step it solves the contact with the body from the body's Norton model at
+the contact point: the body's point velocity is v_b = Z^-1 (lambda - f_eq(theta)), lambda the force on
+the body. Contact is frictionless along the body's outward normal n: lambda = -lambda_n n with
+lambda_n >= 0. When the free motion would close the gap within the step, lambda_n makes the normal
+velocities of tool and body agree at the step's end, less a term that removes a fraction GAP_GAIN of any
+penetration per step (a velocity-level constraint: the Norton model is a damper, so a position-level one
+chatters at device substeps); otherwise lambda = 0. The actuator cannot exceed f_max: beyond it
+lambda_n is clipped and the tool sinks in (reported as saturated).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from models.errors import ModelError
+from models.newmark import BETA, GAMMA
+
+SURFACE_Z = 0.04  # m, top of the paper's block
+GAP_GAIN = 0.2
+
+
+def _preset(name: str, start, depth: float, slide: float):
+    x0 = np.asarray(start, dtype=float)
+    down = np.array([0.0, 0.0, -1.0])
+
+    def press(t):  # smooth descent over 1 s to `depth` below the start, then hold
+        s = np.clip(t, 0.0, 1.0)
+        return x0 + down * depth * 0.5 * (1 - np.cos(np.pi * s))
+
+    def press_and_slide(t):  # press for 1 s, then slide `slide` along x over 2 s
+        s = np.clip(t - 1.0, 0.0, 2.0) / 2.0
+        return press(t) + np.array([slide * 0.5 * (1 - np.cos(np.pi * s)), 0.0, 0.0])
+
+    def release(t):  # press for 1 s, hold 0.5 s, come back up over 1 s
+        s = np.clip(t - 1.5, 0.0, 1.0)
+        return press(t) - down * depth * 0.5 * (1 - np.cos(np.pi * s))
+
+    presets = {"press": press, "press-and-slide": press_and_slide, "release": release}
+    if name not in presets:
+        raise ModelError(f"unknown operator preset {name!r}; known: {', '.join(presets)}")
+    return presets[name]
+
+
+def trajectory_from_csv(path):
+    """Reference x(t) (3,) interpolated from a CSV of columns time, x, y, z (header allowed)."""
+    try:
+        data = np.loadtxt(path, delimiter=",", ndmin=2, skiprows=_header_rows(path))
+    except (OSError, ValueError) as exc:
+        raise ModelError(f"{path}: cannot read a trajectory of time,x,y,z ({exc})") from None
+    if data.shape[1] != 4 or len(data) < 2 or np.any(np.diff(data[:, 0]) <= 0) or not np.all(np.isfinite(data)):
+        raise ModelError(f"{path}: a trajectory needs >= 2 rows of time,x,y,z with increasing time")
+    return lambda t: np.array([np.interp(t, data[:, 0], data[:, k]) for k in (1, 2, 3)])
+
+
+def _header_rows(path) -> int:
+    with open(path) as f:
+        first = f.readline()
+    try:
+        [float(x) for x in first.split(",")]
+        return 0
+    except ValueError:
+        return 1
+
+
+@dataclass
+class DeviceUnit:
+    """Haptic device with scripted operator. Units: kg, N s/m, N/m, N, m, s."""
+
+    h: float
+    mass: np.ndarray = field(default_factory=lambda: np.full(3, 0.05))
+    damping: np.ndarray = field(default_factory=lambda: np.full(3, 0.5))
+    kp: float = 50.0
+    kd: float = 2.0
+    f_max: float = 3.3
+    preset: str = "press"
+    start: tuple = (0.04, 0.04, SURFACE_Z + 0.003)
+    depth: float = 0.005
+    slide: float = 0.04
+    trajectory: object = None
+
+    def __post_init__(self):
+        self.mass = np.broadcast_to(np.asarray(self.mass, dtype=float), (3,)).copy()
+        self.damping = np.broadcast_to(np.asarray(self.damping, dtype=float), (3,)).copy()
+        if np.any(self.mass <= 0) or np.any(self.damping < 0) or self.f_max <= 0 or self.h <= 0:
+            raise ModelError("device mass and step must be positive, damping non-negative, f_max positive")
+        if self.trajectory is None:
+            self.trajectory = _preset(self.preset, self.start, self.depth, self.slide)
+        self.x = np.asarray(self.trajectory(0.0), dtype=float).copy()
+        self.v = np.zeros(3)
+        self.a = np.zeros(3)
+        self.x_body = np.full(3, np.nan)
+        self.v_body = np.zeros(3)
+        self.force = np.zeros(3)  # lambda: force on the body
+        self.contact = False
+        self.saturated = False
+        self.port = dict(Z=np.zeros((3, 3)), f_eq0=np.zeros(3), f_eq1=np.zeros(3), x=np.full(3, np.nan),
+                         normal=np.array([0.0, 0.0, 1.0]), v=np.zeros(3), t0=0.0, H=0.0, version=0)
+        self._based_t0 = None
+        self.time = 0.0
+
+    def set_tool(self, **port):
+        self.port.update({k: np.asarray(v, dtype=float) if k not in ("t0", "H", "version") else v
+                          for k, v in port.items()})
+
+    def _operator_force(self, t):
+        return self.kp * (np.asarray(self.trajectory(t)) - self.x) - self.kd * self.v
+
+    def step(self, t: float):
+        """Advance [t, t + h]."""
+        p, h = self.port, self.h
+        t_end = t + h
+        if p["t0"] != self._based_t0 and np.all(np.isfinite(p["x"])):
+            self.x_body, self.v_body = np.array(p["x"], dtype=float), np.array(p["v"], dtype=float)
+            self._based_t0 = p["t0"]
+        theta = 1.0 if p["H"] <= 0 else min(max((t_end - p["t0"]) / p["H"], 0.0), 1.0)
+        f_eq = (1 - theta) * p["f_eq0"] + theta * p["f_eq1"]
+        m_eff = self.mass + GAMMA * h * self.damping
+        v_pred = self.v + (1 - GAMMA) * h * self.a
+        a_free = (self._operator_force(t_end) - self.damping * v_pred) / m_eff
+        has_body = p["version"] > 0 and np.all(np.isfinite(self.x_body)) and np.abs(p["Z"]).max() > 0
+        lam = np.zeros(3)
+        self.contact = self.saturated = False
+        if has_body:
+            n = p["normal"] / np.linalg.norm(p["normal"])
+            mobility = np.linalg.inv(p["Z"])
+            v_free = v_pred + GAMMA * h * a_free
+            v_body_free = -mobility @ f_eq
+            gap = (self.x - self.x_body) @ n
+            approach = n @ (v_free - v_body_free)  # relative normal velocity at the step's end, free
+            slope = GAMMA * h * (n @ (n / m_eff)) + n @ mobility @ n  # its growth per unit lambda_n
+            lam_n = (-GAP_GAIN * min(gap, 0.0) / h - approach) / slope
+            if gap + h * approach < 0 and lam_n > 0:  # the free motion would penetrate: push back
+                self.contact = True
+                if lam_n > self.f_max:
+                    lam_n, self.saturated = self.f_max, True
+                lam = -lam_n * n
+            v_body_new = mobility @ (lam - f_eq)
+            self.x_body = self.x_body + 0.5 * h * (self.v_body + v_body_new)
+            self.v_body = v_body_new
+        a = a_free - lam / m_eff  # the device feels -lambda
+        self.x = self.x + h * self.v + (0.5 - BETA) * h**2 * self.a + BETA * h**2 * a
+        self.v = v_pred + GAMMA * h * a
+        self.a = a
+        self.force = lam
+        self.time = t_end
+
+    @property
+    def rendered_force(self) -> np.ndarray:
+        """Force the device renders to the operator's hand (the contact reaction), N."""
+        return -self.force
+
+    def state(self) -> dict:
+        keys = ("x", "v", "a", "x_body", "v_body", "force")
+        out = {k: np.copy(getattr(self, k)) for k in keys}
+        out.update(contact=self.contact, saturated=self.saturated, time=self.time, based=self._based_t0,
+                   port={k: np.copy(v) for k, v in self.port.items()})
+        return out
+
+    def restore(self, state: dict):
+        for k in ("x", "v", "a", "x_body", "v_body", "force"):
+            setattr(self, k, np.copy(state[k]))
+        self.contact, self.saturated, self.time = state["contact"], state["saturated"], state["time"]
+        self._based_t0 = state["based"]
+        self.port = {k: np.copy(v) for k, v in state["port"].items()}

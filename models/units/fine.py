@@ -1,0 +1,147 @@
+"""The fine mesh unit: consumer of the `region` port, provider of the `tool` port at the contact point."""
+
+import numpy as np
+
+from models.coupled import CoupledBody
+from models.errors import ModelError
+from models.fe.elements import FACES
+from models.norton import ConsumerPort, ProviderPort
+
+
+def surface_normals(mesh, nodes) -> np.ndarray:
+    """Outward unit normals (len(nodes), 3) at ``nodes``, averaged over the boundary faces they touch."""
+    acc = np.zeros((mesh.n_nodes, 3))
+    faces = mesh.boundary_faces()
+    for e, f in zip(faces.elements, faces.faces):
+        axis, side = FACES[f]
+        xi = np.zeros((1, 3))
+        xi[0, axis] = side
+        J = np.einsum("qaj,ai->qij", mesh.element.shape_derivatives(xi), mesh.nodes[mesh.cells[e]])[0]
+        t = [d for d in range(3) if d != axis]
+        n = np.cross(J[:, t[0]], J[:, t[1]])
+        if n @ (side * J[:, axis]) < 0:
+            n = -n
+        acc[mesh.cells[e, mesh.element.face_nodes(f)]] += n
+    out = acc[nodes]
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+class FineUnit:
+    """The child region's fine mesh between the parent (slower) and the tool (faster).
+
+    Region inputs (from the parent, held for [t0, t0 + H]): Z (n x n), f_eq0, f_eq1, u (the parent's
+    port displacement at t0), version. Tool side: the contact point is the free-surface node nearest
+    the tool tip; the unit offers the tool port's Z (3 x 3) and equivalent forces over its own step h.
+
+    The tool's equivalent forces for [t, t + h] need the parent's newest data, so they are computed
+    when first asked for (``tool_outputs``), after the region inputs of time t are set: a direct
+    feedthrough. ``step(t, tool_force)`` then completes the step with the tool's port force.
+    """
+
+    def __init__(self, layers, material, damping, h: float, region: int, width: int, method=None):
+        self.body = CoupledBody(layers, region, material, damping)
+        self.n = self.body.port_consumer.size
+        if self.n > width:
+            raise ModelError(f"region {region} has {self.n} port DOFs, more than the port width {width}")
+        self.width, self.h, self.method = width, h, method
+        self.region_in = dict(Z=np.zeros((self.n, self.n)), f_eq0=np.zeros(self.n), f_eq1=np.zeros(self.n),
+                              u=np.zeros(self.n), t0=0.0, H=0.0, version=0)
+        mesh = self.body.region.mesh
+        boundary = mesh.face_nodes(mesh.boundary_faces())
+        self.surface = np.intersect1d(boundary, self.body.region.interior_nodes)
+        self.normals = surface_normals(mesh, self.surface)
+        self.consumer = None
+        self._built_version = None
+        self._started_t0 = None
+        self.tool = None
+        self.contact_node = None
+        self.tool_version = 0
+        self.pending = None  # (t, f_eq0, f_eq1) of a free step taken and not yet corrected
+        self.time = 0.0
+
+    # --- region side ---------------------------------------------------------------------------
+    def set_region(self, Z, f_eq0, f_eq1, u, t0, H, version):
+        """Region port inputs; only the first n entries of padded vectors are used."""
+        n = self.n
+        self.region_in = dict(Z=np.asarray(Z, dtype=float)[:n, :n], f_eq0=np.asarray(f_eq0, float)[:n],
+                              f_eq1=np.asarray(f_eq1, float)[:n], u=np.asarray(u, float)[:n], t0=float(t0),
+                              H=float(H), version=int(version))
+
+    def _ensure_consumer(self):
+        r = self.region_in
+        if self.consumer is not None and r["version"] == self._built_version:
+            return
+        csys = self.body.consumer
+        old = self.consumer.stepper if self.consumer is not None else None
+        self.consumer = ConsumerPort(csys.M, csys.C, csys.K, self.h, self.body.port_consumer, r["Z"],
+                                     bc=csys.bc, method=self.method)
+        if old is not None:
+            s = self.consumer.stepper
+            s.u, s.v, s.a, s.steps = old.u, old.v, old.a, old.steps
+        self._built_version = r["version"]
+        self._started_t0 = None
+        force = self.tool.force if self.tool is not None else np.zeros(3)
+        self.tool = None
+        self._select_contact(self.contact_node, force)
+
+    def _theta(self, t_end):
+        r = self.region_in
+        return 1.0 if r["H"] <= 0 else min(max((t_end - r["t0"]) / r["H"], 0.0), 1.0)
+
+    # --- tool side -----------------------------------------------------------------------------
+    def contact_node_for(self, position) -> int:
+        x = self.body.region.mesh.nodes[self.surface]
+        d = np.linalg.norm((x - np.asarray(position, dtype=float))[:, :2], axis=1)
+        return int(self.surface[np.argmin(d)])
+
+    def _select_contact(self, node, force=None):
+        if node is None:
+            node = int(self.surface[0])
+        if self.tool is not None and node == self.contact_node:
+            return
+        force = self.tool.force if force is None and self.tool is not None else force
+        dofs = [self.body.consumer_dof(node, c) for c in range(3)]
+        self.tool = ProviderPort(self.consumer.stepper, dofs)
+        if force is not None:
+            self.tool.force = np.array(force, dtype=float)
+        self.contact_node = node
+        self.tool_version += 1
+
+    def tool_outputs(self, tool_position, t: float) -> dict:
+        """Tool port data for [t, t + h]: Z, f_eq0, f_eq1, x, normal, u, v, version (free step on first call)."""
+        if self.pending is None:
+            self._ensure_consumer()
+            self._select_contact(self.contact_node_for(tool_position))
+            s = self.consumer.stepper
+            dofs = self.tool.port
+            u0, v0 = s.u[dofs].copy(), s.v[dofs].copy()
+            r = self.region_in
+            if self._started_t0 != r["t0"]:
+                self.consumer.start_interval(r["f_eq0"], r["f_eq1"], r["H"] or None,
+                                             r["u"] if r["H"] > 0 else None)
+                self._started_t0 = r["t0"]
+            f_eq0, f_eq1 = self.tool.free_step(self.consumer.load(self._theta(t + self.h)))
+            self.pending = dict(t=t, f_eq0=f_eq0, f_eq1=f_eq1, u=u0, v=v0)
+        k = int(np.searchsorted(self.surface, self.contact_node))
+        x = self.body.region.mesh.nodes[self.contact_node] + self.pending["u"]
+        return dict(Z=self.tool.matrix, f_eq0=self.pending["f_eq0"], f_eq1=self.pending["f_eq1"], x=x,
+                    normal=self.normals[k], u=self.pending["u"], v=self.pending["v"], t0=self.pending["t"],
+                    H=self.h, version=self.tool_version)
+
+    def step(self, t: float, tool_position, tool_force):
+        """Complete the step [t, t + h] with the tool's port force (3,) at t + h."""
+        if self.pending is None:
+            self.tool_outputs(tool_position, t)
+        self.tool.correct(np.asarray(tool_force, dtype=float))
+        self.pending = None
+        self.time = t + self.h
+
+    def region_force(self) -> np.ndarray:
+        """lambda on the region port at the current time (padded to the port width), N."""
+        out = np.zeros(self.width)
+        if self.consumer is not None:
+            out[: self.n] = self.consumer.port_force(self._theta(self.time))
+        return out
+
+    def energy(self) -> float:
+        return sum(self.consumer.energy()) if self.consumer is not None else 0.0

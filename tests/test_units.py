@@ -1,0 +1,105 @@
+"""The units the FMUs wrap, run by a hand-written loop (no FMI): coarse + fine + device."""
+
+import numpy as np
+import pytest
+
+from models.body import SOFT_TISSUE
+from models.coupled import Load, TwoLevel, half_sine_pulse
+from models.errors import ModelError
+from models.units.coarse import CoarseUnit
+from models.units.device import DeviceUnit, trajectory_from_csv
+from models.units.fine import FineUnit
+from tests.layered import CENTRE_TOP, DAMPED, coupled_body, layers
+
+H_FINE, M = 1e-3, 10
+WIDTH = 135
+
+
+def run_chain(n_intervals, device=None, tool_force=None, position=None):
+    """coarse -> fine -> device, fast-first, the way the master will; returns the units and a log."""
+    coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, M * H_FINE, WIDTH)
+    fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH)
+    coarse.start()
+    log = []
+    for n in range(n_intervals):
+        fine.set_region(coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
+                        coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version)
+        for k in range(M):
+            t = (n * M + k) * H_FINE
+            where = device.x if device is not None else position
+            port = fine.tool_outputs(where, t)
+            if device is not None:
+                device.set_tool(**{key: port[key] for key in ("Z", "f_eq0", "f_eq1", "x", "normal", "v", "t0", "H",
+                                                              "version")})
+                substeps = int(round(H_FINE / device.h))
+                for j in range(substeps):
+                    device.step(t + j * device.h)
+                force = device.force
+            else:
+                force = tool_force(t + H_FINE)
+            fine.step(t, where, force)
+        coarse.step(fine.region_force())
+        log.append((coarse.t0, fine.consumer.stepper.u.copy(), None if device is None else device.force.copy()))
+    return coarse, fine, log
+
+
+def test_coarse_and_fine_units_reproduce_the_two_level_driver():
+    body = coupled_body()
+    node = body.surface_node_nearest(CENTRE_TOP)
+    pulse = half_sine_pulse(0.05, 0.05)
+    reference = TwoLevel(body, H_FINE, M, Load(node, 2, force=pulse))
+    _, fine, log = run_chain(60, tool_force=lambda t: np.array([0.0, 0.0, pulse(t)]),
+                             position=body.region.mesh.nodes[node])
+    dof = body.consumer_dof(node, 2)
+    worst, scale = 0.0, 0.0
+    for _, u, _ in log:
+        reference.interval()
+        worst = max(worst, np.abs(u - reference.consumer.stepper.u).max())
+        scale = max(scale, abs(reference.consumer.stepper.u[dof]))
+    assert scale > 1e-4
+    assert worst < 1e-9 * scale
+
+
+@pytest.mark.parametrize("substeps", [1, 4])
+def test_device_press_comes_to_rest_on_the_body_with_the_operator_force(substeps):
+    device = DeviceUnit(H_FINE / substeps, preset="press")
+    _, fine, log = run_chain(150, device=device)
+    assert device.contact and not device.saturated
+    pd_force = device.kp * (device.trajectory(1.5) - device.x) - device.kd * device.v
+    # at rest the contact reaction balances the operator's pull (normal is +z on the top face)
+    assert abs(device.rendered_force[2] - (-pd_force[2])) < 0.02 * abs(pd_force[2])
+    assert device.rendered_force[2] > 0.01  # N, pushing the tool back up
+    # the tool sits on the indented surface, within a micrometre
+    x_surface = fine.tool_outputs(device.x, fine.time)["x"]
+    assert abs(device.x[2] - x_surface[2]) < 1e-6
+    assert x_surface[2] < 0.04 - 1e-3  # indented by more than a millimetre
+
+
+def test_device_without_a_body_follows_its_reference():
+    device = DeviceUnit(1e-3, preset="press")
+    for i in range(3000):
+        device.step(i * 1e-3)
+    assert not device.contact
+    assert np.allclose(device.x, device.trajectory(3.0), atol=1e-4)
+
+
+def test_force_saturation_is_reported():
+    device = DeviceUnit(H_FINE, preset="press", f_max=0.01)
+    run_chain(150, device=device)
+    assert device.saturated
+    assert np.isclose(np.linalg.norm(device.force), 0.01)
+
+
+def test_trajectory_from_csv_and_bad_inputs(tmp_path):
+    path = tmp_path / "path.csv"
+    path.write_text("time,x,y,z\n0,0,0,0.05\n1,0.01,0,0.04\n")
+    ref = trajectory_from_csv(path)
+    assert np.allclose(ref(0.5), [0.005, 0.0, 0.045])
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,x\n0,1\n")
+    with pytest.raises(ModelError, match="time,x,y,z"):
+        trajectory_from_csv(bad)
+    with pytest.raises(ModelError, match="unknown operator preset 'poke'"):
+        DeviceUnit(1e-3, preset="poke")
+    with pytest.raises(ModelError, match="mass and step must be positive"):
+        DeviceUnit(1e-3, mass=-1.0)
