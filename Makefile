@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench venv clean
+.PHONY: demo test bench fmus venv clean
 
 venv: $(STAMP)
 
@@ -20,6 +20,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+fmus: $(STAMP)
+	$(VENV)/bin/norton-cosim build
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,bench]'

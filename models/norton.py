@@ -119,7 +119,7 @@ class ProviderPort:
 
     def correct(self, port_force):
         """Take the consumer's port force lambda (n,) at t_n + H."""
-        port_force = np.asarray(port_force, dtype=float)
+        port_force = np.array(port_force, dtype=float)  # a copy: callers pass views of their input buffers
         if port_force.shape != (self.n,):
             raise ModelError(f"port force must have {self.n} components, got shape {port_force.shape}")
         if not np.all(np.isfinite(port_force)):

@@ -3,6 +3,7 @@
 import argparse
 import sys
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 
 
 def _version() -> str:
@@ -12,20 +13,85 @@ def _version() -> str:
         return "unknown"
 
 
+def _port(text: str):
+    name, sep, role = text.partition(":")
+    if not sep or role not in ("provider", "consumer") or not name:
+        raise argparse.ArgumentTypeError(f"expected NAME:provider or NAME:consumer, got {text!r}")
+    return name, role
+
+
+def cmd_build(args) -> int:
+    from fmus.build import build_all, load_config
+    from orchestrator.conformance import check_fmu
+
+    config = load_config(args.config)
+    paths = build_all(config, args.out)
+    failed = False
+    for path in paths:
+        if args.no_validate:
+            print(f"built {path}")
+            continue
+        problems = check_fmu(path)
+        failed |= bool(problems)
+        print(f"built {path}: " + ("conforms" if not problems else f"{len(problems)} problems"))
+        for p in problems:
+            print(f"  {p}")
+    return 1 if failed else 0
+
+
+def cmd_check(args) -> int:
+    from orchestrator.conformance import check_fmu
+
+    status = 0
+    for fmu in args.fmu:
+        ports = dict(args.port) if args.port else None
+        problems = check_fmu(fmu, ports, validate_model=not args.ports_only)
+        if problems:
+            status = 1
+            print(f"{fmu}: {len(problems)} problem{'s' if len(problems) > 1 else ''}")
+            for p in problems:
+                print(f"  {p}")
+        else:
+            print(f"{fmu}: conforms")
+    return status
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="norton-cosim",
         description="Multi-rate finite-element haptics as an FMI co-simulation (Norton-equivalent coupling).",
-        epilog="The run, check, build and plot commands arrive with the orchestrator and the FMUs; "
-               "until then `make demo` runs the finite-element example (python -m models.demo).")
+        epilog="The run and plot commands arrive with the orchestrator; "
+               "`make demo` runs the finite-element example (python -m models.demo).")
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = parser.add_subparsers(dest="command")
+    b = sub.add_parser("build", help="build the FMUs (CoarseMesh, FineMesh, HapticDevice)")
+    b.add_argument("--config", type=Path, help="build configuration (TOML); default: the paper's body")
+    b.add_argument("--out", type=Path, default=Path("fmus/build"), help="where to write the FMUs")
+    b.add_argument("--no-validate", action="store_true", help="skip fmpy validation and the port check")
+    b.set_defaults(func=cmd_build)
+    c = sub.add_parser("check", help="check FMUs: fmpy validation plus the Norton port rules")
+    c.add_argument("fmu", nargs="+", type=Path)
+    c.add_argument("--port", action="append", type=_port, metavar="NAME:ROLE",
+                   help="port to check, role provider or consumer (default: the ports the FMU appears to offer)")
+    c.add_argument("--ports-only", action="store_true", help="skip fmpy's validation (slow on wide ports)")
+    c.set_defaults(func=cmd_check)
     return parser
 
 
 def main(argv=None) -> int:
-    build_parser().parse_args(argv)
-    build_parser().print_help()
-    return 0
+    from models.errors import ModelError
+    from orchestrator.errors import CosimError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return args.func(args)
+    except (CosimError, ModelError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -108,9 +108,9 @@ class DeviceUnit:
     def _operator_force(self, t):
         return self.kp * (np.asarray(self.trajectory(t)) - self.x) - self.kd * self.v
 
-    def step(self, t: float):
-        """Advance [t, t + h]."""
-        p, h = self.port, self.h
+    def step(self, t: float, h: float | None = None):
+        """Advance [t, t + h] (h defaults to the unit's step)."""
+        p, h = self.port, self.h if h is None else h
         t_end = t + h
         if p["t0"] != self._based_t0 and np.all(np.isfinite(p["x"])):
             self.x_body, self.v_body = np.array(p["x"], dtype=float), np.array(p["v"], dtype=float)

@@ -145,3 +145,29 @@ class FineUnit:
 
     def energy(self) -> float:
         return sum(self.consumer.energy()) if self.consumer is not None else 0.0
+
+    def state(self) -> dict:
+        """Everything that evolves, for save and restore."""
+        s = self.consumer.stepper if self.consumer is not None else None
+        copy = (lambda d: None if d is None else {k: np.copy(v) for k, v in d.items()})  # noqa: E731
+        return dict(region_in=copy(self.region_in), pending=copy(self.pending), time=self.time,
+                    stepper=None if s is None else (s.u.copy(), s.v.copy(), s.a.copy(), s.steps),
+                    f_eq=None if s is None else (self.consumer.f_eq0.copy(), self.consumer.f_eq1.copy()),
+                    started=self._started_t0, contact=self.contact_node, tool_version=self.tool_version,
+                    tool_force=None if self.tool is None else self.tool.force.copy())
+
+    def restore(self, state: dict):
+        self.region_in = {k: np.copy(v) for k, v in state["region_in"].items()}
+        if state["stepper"] is None:
+            return
+        self._ensure_consumer()
+        s = self.consumer.stepper
+        s.u, s.v, s.a = (np.copy(x) for x in state["stepper"][:3])
+        s.steps = state["stepper"][3]
+        self.consumer.f_eq0, self.consumer.f_eq1 = (np.copy(x) for x in state["f_eq"])
+        self._started_t0 = state["started"]
+        self.tool = None
+        self._select_contact(state["contact"], state["tool_force"])
+        self.tool_version = state["tool_version"]
+        self.pending = None if state["pending"] is None else {k: np.copy(v) for k, v in state["pending"].items()}
+        self.time = state["time"]

@@ -1,0 +1,123 @@
+"""Build the FMUs: stage the sources, run pythonfmu, and complete the model description.
+
+pythonfmu 0.7 writes no InitialUnknowns and no output dependencies, so its FMUs fail
+fmpy.validation.validate_fmu; ``finish_model_description`` adds both (dependencies from each
+facade's declared direct feedthrough) and declares canGetAndSetFMUstate.
+"""
+
+import json
+import shutil
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+ROOT = Path(__file__).resolve().parents[1]
+FACADES = {
+    "CoarseMesh": "coarse_mesh_fmu.py",
+    "FineMesh": "fine_mesh_fmu.py",
+    "HapticDevice": "haptic_device_fmu.py",
+}
+DEFAULT_OUT = ROOT / "fmus" / "build"
+
+
+def load_config(path=None) -> dict:
+    """Build configuration from a TOML file (keys of models.bodyconfig.BodyConfig); default: the paper's body."""
+    import tomllib
+
+    from models.bodyconfig import BodyConfig
+
+    data = {}
+    if path is not None:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            from models.errors import ModelError
+
+            raise ModelError(f"{path}: cannot read the build configuration ({exc})") from None
+    return BodyConfig.from_dict(data.get("body", data)).to_dict()
+
+
+def build_all(config: dict, out_dir: Path = DEFAULT_OUT, names=None, progress=print) -> list[Path]:
+    """Build every facade (or ``names``) for ``config``; returns the FMU paths."""
+    paths = []
+    for name in names or FACADES:
+        progress(f"building {name} ...")
+        paths.append(build_fmu(name, config, out_dir))
+    return paths
+
+
+def stage(config: dict, into: Path) -> list[Path]:
+    """Copy the packages an FMU carries (models/, fmus/facade.py) and the build configuration."""
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "build")
+    shutil.copytree(ROOT / "models", into / "models", ignore=ignore)
+    (into / "fmus").mkdir()
+    shutil.copy2(ROOT / "fmus" / "__init__.py", into / "fmus" / "__init__.py")
+    shutil.copy2(ROOT / "fmus" / "facade.py", into / "fmus" / "facade.py")
+    (into / "build_config.json").write_text(json.dumps(config, indent=1))
+    return [into / "models", into / "fmus", into / "build_config.json"]
+
+
+def build_fmu(name: str, config: dict, out_dir: Path = DEFAULT_OUT) -> Path:
+    """Build one FMU (``name`` in FACADES) into ``out_dir``; returns its path."""
+    from pythonfmu.builder import FmuBuilder
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="norton_stage_") as tmp:
+        files = stage(config, Path(tmp))
+        path = FmuBuilder.build_FMU(ROOT / "fmus" / FACADES[name], dest=out_dir, project_files=files,
+                                    canGetAndSetFMUstate=True, needsExecutionTool=True,
+                                    canHandleVariableCommunicationStepSize=False)
+    finish_model_description(Path(path), feedthrough_of(name, config))
+    return Path(path)
+
+
+def feedthrough_of(name: str, config: dict) -> dict:
+    """Output name -> input names it depends on directly, from a facade instance."""
+    import importlib.util
+    import sys
+
+    module_path = ROOT / "fmus" / FACADES[name]
+    spec = importlib.util.spec_from_file_location(f"_norton_build_{name}", module_path)
+    module = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(ROOT))
+    try:
+        spec.loader.exec_module(module)
+        with tempfile.TemporaryDirectory() as tmp:
+            (Path(tmp) / "build_config.json").write_text(json.dumps(config))
+            slave = getattr(module, name)(instance_name="build", resources=tmp)
+    finally:
+        sys.path.remove(str(ROOT))
+    return slave.ports.feedthrough
+
+
+def finish_model_description(fmu: Path, feedthrough: dict):
+    """Rewrite modelDescription.xml inside ``fmu`` with a complete ModelStructure."""
+    with zipfile.ZipFile(fmu) as z:
+        entries = {n: z.read(n) for n in z.namelist()}
+    root = ET.fromstring(entries["modelDescription.xml"])
+    variables = root.find("ModelVariables").findall("ScalarVariable")
+    index = {v.get("name"): i + 1 for i, v in enumerate(variables)}
+    structure = root.find("ModelStructure")
+    if structure is not None:
+        root.remove(structure)
+    structure = ET.SubElement(root, "ModelStructure")
+    outputs = [v for v in variables if v.get("causality") == "output"]
+    if outputs:
+        node = ET.SubElement(structure, "Outputs")
+        initial = ET.SubElement(structure, "InitialUnknowns")
+        for v in outputs:
+            deps = " ".join(str(index[d]) for d in feedthrough.get(v.get("name"), []))
+            attrib = {"index": str(index[v.get("name")]), "dependencies": deps}
+            ET.SubElement(node, "Unknown", attrib)
+            ET.SubElement(initial, "Unknown", attrib)
+    root.find("CoSimulation").set("canGetAndSetFMUstate", "true")
+    ET.indent(root)
+    entries["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    tmp = fmu.with_suffix(".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        for n, data in entries.items():
+            z.writestr(n, data)
+    tmp.replace(fmu)

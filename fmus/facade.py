@@ -1,0 +1,102 @@
+"""What every facade shares: the build configuration, array-backed port variables, guarded calls.
+
+Travels inside each FMU (as resources/fmus/facade.py) next to the `models` package.
+"""
+
+import json
+import traceback
+from pathlib import Path
+
+import numpy as np
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
+
+CONFIG_NAME = "build_config.json"
+INPUT, OUTPUT, PARAMETER = Fmi2Causality.input, Fmi2Causality.output, Fmi2Causality.parameter
+
+
+def read_config(resources) -> dict:
+    """The build configuration shipped in the FMU's resources (or, at build time, next to the script)."""
+    path = Path(resources or ".") / CONFIG_NAME
+    if not path.is_file():
+        path = Path(__file__).resolve().parent / CONFIG_NAME
+    return json.loads(path.read_text())
+
+
+class PortVariables:
+    """Registers FMI scalars that read and write numpy arrays held by the facade.
+
+    Names are structured: ``name[i]`` for vectors and ``name[i,j]`` for matrices, indices from 1.
+    ``feedthrough`` records, per output name, the input names it depends on directly (for the model
+    description's dependencies).
+    """
+
+    def __init__(self, slave: Fmi2Slave):
+        self.slave = slave
+        self.feedthrough: dict[str, list[str]] = {}
+
+    def _register(self, var, depends_on=None):
+        self.slave.register_variable(var, nested=False)
+        if var.causality == OUTPUT:
+            self.feedthrough[var.name] = list(depends_on or [])
+
+    def vector(self, name, owner, attr, size, causality, depends_on=None, description=None):
+        """``owner.attr`` is a numpy vector of ``size``; its entries become ``name[1..size]``."""
+        for i in range(size):
+            getter = (lambda i=i: float(getattr(owner, attr)[i]))
+            setter = (lambda v, i=i: getattr(owner, attr).__setitem__(i, v)) if causality != OUTPUT else None
+            self._register(Real(f"{name}[{i + 1}]", causality=causality, description=description,
+                                variability=_variability(causality), getter=getter, setter=setter), depends_on)
+
+    def matrix(self, name, owner, attr, rows, cols, causality, depends_on=None, description=None):
+        for i in range(rows):
+            for j in range(cols):
+                getter = (lambda i=i, j=j: float(getattr(owner, attr)[i, j]))
+                setter = ((lambda v, i=i, j=j: getattr(owner, attr).__setitem__((i, j), v))
+                          if causality != OUTPUT else None)
+                self._register(Real(f"{name}[{i + 1},{j + 1}]", causality=causality, description=description,
+                                    variability=_variability(causality), getter=getter, setter=setter),
+                               depends_on)
+
+    def text(self, name, owner, attr, description=None):
+        """A String parameter."""
+        self._register(String(name, causality=PARAMETER, variability=Fmi2Variability.fixed, description=description,
+                              getter=lambda: getattr(owner, attr), setter=lambda v: setattr(owner, attr, v)))
+
+    def scalar(self, name, owner, attr, causality, kind=Real, depends_on=None, description=None):
+        getter = lambda: getattr(owner, attr)  # noqa: E731
+        setter = (lambda v: setattr(owner, attr, v)) if causality != OUTPUT else None
+        var = kind(name, causality=causality, description=description, variability=_variability(causality, kind),
+                   getter=getter, setter=setter)
+        self._register(var, depends_on)
+
+
+def _variability(causality, kind=Real):
+    if causality == PARAMETER:
+        return Fmi2Variability.fixed
+    return Fmi2Variability.continuous if kind is Real else Fmi2Variability.discrete
+
+
+def guarded(slave: Fmi2Slave, what: str, fn, *args):
+    """Run ``fn``; on an exception, log its message and traceback as an FMI error and return False.
+
+    pythonfmu turns an exception into status fatal and drops the log queue, so the user would see only
+    "fatal". Logging and returning False instead lets the message reach the master's logger (do_step
+    returns fmi2Discard or fmi2Error). A failed initialization is remembered: every later step fails
+    with its message.
+    """
+    failed = getattr(slave, "_failure", None)
+    if failed:
+        slave.log(failed, Fmi2Status.error)
+        return False
+    try:
+        return fn(*args)
+    except Exception as exc:
+        message = f"{slave.instance_name}: {what} failed: {type(exc).__name__}: {exc}"
+        slave.log(f"{message}\n{traceback.format_exc()}", Fmi2Status.error)
+        slave._failure = message
+        return False
+
+
+__all__ = ["Boolean", "CONFIG_NAME", "INPUT", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real",
+           "guarded", "read_config", "np"]

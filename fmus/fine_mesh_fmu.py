@@ -1,0 +1,127 @@
+"""FineMesh FMU: consumer of `region`, provider of `tool` (thin facade over models.units.fine)."""
+
+import fmus
+
+fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
+
+import numpy as np  # noqa: E402
+from pythonfmu import DefaultExperiment, Fmi2Slave, Fmi2Variability
+
+from fmus.facade import INPUT, OUTPUT, PARAMETER, Integer, PortVariables, guarded, read_config
+from models.bodyconfig import BodyConfig
+from models.fe import Material, RayleighDamping
+from models.units.fine import FineUnit
+
+REGION_INPUTS = ("Z", "f_eq0", "f_eq1", "u", "t0", "H", "version", "n")
+
+
+class FineMesh(Fmi2Slave):
+    """One child region's fine mesh (parameter region_index)."""
+
+    author = "norton-cosim"
+    description = "Fine child mesh: consumer of the region port, provider of the tool port"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.config = BodyConfig.from_dict(read_config(self.resources))
+        w = self.width = read_config(self.resources)["width"]
+        self.step_size, self.region_index = 1e-3, 0
+        self.E, self.nu, self.rho, self.alpha, self.beta = 5.0e3, 0.45, 1000.0, 2.0, 1e-3
+        self.rZ = np.zeros((w, w))
+        self.r_f_eq0, self.r_f_eq1, self.r_u, self.f_out = (np.zeros(w) for _ in range(4))
+        self.r_t0, self.r_H, self.r_version, self.r_n = 0.0, 0.0, 0, 0
+        self.tool_position, self.tool_force = np.array([0.04, 0.04, 0.05]), np.zeros(3)
+        self.time, self.energy, self.contact_node = 0.0, 0.0, 0
+        self.unit = None
+        self._tool = None
+        v = PortVariables(self)
+        v.scalar("step", self, "step_size", PARAMETER, description="communication step h, s")
+        v.scalar("region_index", self, "region_index", PARAMETER, kind=Integer, description="which child region")
+        for name, doc in (("E", "Young's modulus, Pa"), ("nu", "Poisson's ratio"), ("rho", "density, kg/m^3"),
+                          ("alpha", "Rayleigh mass coefficient, 1/s"), ("beta", "Rayleigh stiffness coefficient, s")):
+            v.scalar(name, self, name, PARAMETER, description=doc)
+        v.matrix("region.Z", self, "rZ", w, w, INPUT)
+        v.vector("region.f_eq0", self, "r_f_eq0", w, INPUT)
+        v.vector("region.f_eq1", self, "r_f_eq1", w, INPUT)
+        v.vector("region.u", self, "r_u", w, INPUT, description="parent's port displacement at t0 (drift correction)")
+        v.scalar("region.t0", self, "r_t0", INPUT)
+        v.scalar("region.H", self, "r_H", INPUT)
+        v.scalar("region.version", self, "r_version", INPUT, kind=Integer)
+        v.scalar("region.n", self, "r_n", INPUT, kind=Integer)
+        v.vector("region.f", self, "f_out", w, OUTPUT, description="port force on the parent, N")
+        v.vector("tool.position", self, "tool_position", 3, INPUT, description="tool tip, m")
+        v.vector("tool.f", self, "tool_force", 3, INPUT, description="force of the tool on the body, N")
+        feed = [f"region.{n}" for n in ("t0", "H", "version", "n")] + [f"tool.position[{i}]" for i in (1, 2, 3)]
+        feed += [f"region.{n}[{i + 1}]" for n in ("f_eq0", "f_eq1", "u") for i in range(w)]
+        feed += [f"region.Z[{i + 1},{j + 1}]" for i in range(w) for j in range(w)]
+        self._tool_matrix = np.zeros((3, 3))
+        self._tool_vectors = {k: np.zeros(3) for k in ("f_eq0", "f_eq1", "x", "normal", "u", "v")}
+        self._tool_scalars = {"t0": 0.0, "H": 0.0, "version": 0}
+        for i in range(3):
+            for j in range(3):
+                v._register(_lazy_real(self, f"tool.Z[{i + 1},{j + 1}]", lambda i=i, j=j: self._tool_out()["Z"][i, j]),
+                            feed)
+        for key in self._tool_vectors:
+            for i in range(3):
+                v._register(_lazy_real(self, f"tool.{key}[{i + 1}]", lambda key=key, i=i: self._tool_out()[key][i]),
+                            feed)
+        v._register(_lazy_real(self, "tool.t0", lambda: self._tool_out()["t0"]), feed)
+        v._register(_lazy_real(self, "tool.H", lambda: self._tool_out()["H"]), feed)
+        v._register(Integer("tool.version", causality=OUTPUT, variability=Fmi2Variability.discrete,
+                            getter=lambda: int(self._tool_out()["version"])), feed)
+        v.scalar("contact_node", self, "contact_node", OUTPUT, kind=Integer)
+        v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
+        self.ports = v
+
+    def exit_initialization_mode(self):
+        guarded(self, "initialization", self._build)
+
+    def _build(self):
+        material = Material(self.E, self.nu, self.rho)
+        damping = RayleighDamping(self.alpha, self.beta)
+        self.unit = FineUnit(self.config.layers(), material, damping, self.step_size, self.region_index, self.width)
+
+    def _tool_out(self) -> dict:
+        """Tool port data for [time, time + h]: the free step runs on first read (direct feedthrough)."""
+        if self.unit is None:
+            return {"Z": self._tool_matrix, **self._tool_vectors, **self._tool_scalars}
+        if self._tool is None:
+            self._push_region()
+            self._tool = guarded(self, "tool outputs", self.unit.tool_outputs, self.tool_position, self.time)
+        return self._tool
+
+    def _push_region(self):
+        self.unit.set_region(self.rZ, self.r_f_eq0, self.r_f_eq1, self.r_u, self.r_t0, self.r_H, self.r_version)
+
+    def do_step(self, current_time, step_size):
+        return guarded(self, f"step at t = {current_time:g} s", self._step, current_time, step_size)
+
+    def _step(self, t, h):
+        if not np.isclose(h, self.step_size, rtol=1e-9):
+            raise ValueError(f"communication step {h} s differs from the parameter step = {self.step_size} s")
+        self.time = t
+        self._tool_out()
+        self.unit.step(t, self.tool_position, self.tool_force)
+        self._tool = None
+        self.time = t + h
+        self.f_out[:] = self.unit.region_force()
+        self.energy = self.unit.energy()
+        self.contact_node = int(self.unit.contact_node or 0)
+        return True
+
+    def _get_fmu_state(self):
+        return {"unit": self.unit.state(), "time": self.time, "tool": self._tool,
+                "arrays": [a.copy() for a in (self.f_out, self.tool_force, self.tool_position)]}
+
+    def _set_fmu_state(self, state):
+        self.unit.restore(state["unit"])
+        self.time, self._tool = state["time"], state["tool"]
+        for a, b in zip((self.f_out, self.tool_force, self.tool_position), state["arrays"]):
+            a[:] = b
+
+
+def _lazy_real(slave, name, getter):
+    from pythonfmu import Real
+
+    return Real(name, causality=OUTPUT, getter=lambda: float(getter()))

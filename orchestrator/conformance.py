@@ -1,0 +1,147 @@
+"""Port conformance: does an FMU offer a Norton port with every variable the protocol needs?
+
+DESIGN.md section 4 fixes the variables of a port P with n DOFs (indices from 1):
+provider outputs P.Z[i,j] (n x n), P.f_eq0[i], P.f_eq1[i], P.t0, P.H and the Integer P.version; the
+provider's input is P.f[i]. The consumer has the same names with the causalities swapped. The `tool`
+port adds P.x[3], P.normal[3] (provider outputs) and P.position[3] (consumer output, provider input).
+Each rule returns a list of problems; an empty list is a pass.
+"""
+
+import re
+from collections import defaultdict
+
+from orchestrator.fmi import Variable
+
+ROLES = ("provider", "consumer")
+# name -> (shape, type, provider causality); shape "n", "nxn", "1", or a fixed length
+PORT_VARIABLES = {
+    "Z": ("nxn", "Real", "output"),
+    "f_eq0": ("n", "Real", "output"),
+    "f_eq1": ("n", "Real", "output"),
+    "t0": ("1", "Real", "output"),
+    "H": ("1", "Real", "output"),
+    "version": ("1", "Integer", "output"),
+    "f": ("n", "Real", "input"),
+}
+TOOL_VARIABLES = {
+    "x": (3, "Real", "output"),
+    "normal": (3, "Real", "output"),
+    "position": (3, "Real", "input"),
+}
+_INDEXED = re.compile(r"^(?P<base>.+)\[(?P<idx>\d+(?:,\d+)?)\]$")
+
+
+def _flip(causality: str, role: str) -> str:
+    if role == "provider":
+        return causality
+    return {"output": "input", "input": "output"}[causality]
+
+
+def _group(variables, prefix):
+    """base name -> {index tuple or (): Variable} for the variables under ``prefix.``."""
+    groups = defaultdict(dict)
+    for v in variables:
+        if not v.name.startswith(prefix + "."):
+            continue
+        rest = v.name[len(prefix) + 1:]
+        m = _INDEXED.match(rest)
+        if m:
+            groups[m["base"]][tuple(int(i) for i in m["idx"].split(","))] = v
+        else:
+            groups[rest][()] = v
+    return groups
+
+
+def detect_ports(variables) -> dict:
+    """Ports an FMU appears to offer: prefix -> role, from where its P.f_eq0[...] variables point."""
+    ports = {}
+    for v in variables:
+        m = re.match(r"^(?P<prefix>[\w.]+)\.f_eq0\[\d+\]$", v.name)
+        if m:
+            ports[m["prefix"]] = "provider" if v.causality == "output" else "consumer"
+    return ports
+
+
+def check_port(variables: list[Variable], prefix: str, role: str) -> list[str]:
+    """Every problem with port ``prefix`` in role ``role`` ("provider" or "consumer")."""
+    if role not in ROLES:
+        return [f"port {prefix}: role must be provider or consumer, got {role!r}"]
+    groups = _group(variables, prefix)
+    problems = []
+    spec = dict(PORT_VARIABLES)
+    if prefix == "tool" or "normal" in groups:
+        spec.update(TOOL_VARIABLES)
+    n = _port_size(groups)
+    if n is None:
+        return [f"port {prefix}: no {prefix}.f_eq0[i] variables, so no port of that name"]
+    if "n" in groups:  # a wide port: n is the live count, vectors carry padding
+        problems += _check_scalar(groups["n"], f"{prefix}.n", "Integer", _flip("output", role))
+    for base, (shape, vtype, provider_causality) in spec.items():
+        name = f"{prefix}.{base}"
+        causality = _flip(provider_causality, role)
+        entries = groups.get(base)
+        if not entries:
+            problems.append(f"{name}: missing ({causality} {vtype}{'' if shape == '1' else ' ' + _shape_text(shape, n)})")
+            continue
+        if shape == "1":
+            problems += _check_scalar(entries, name, vtype, causality)
+            continue
+        expected = _indices(shape, n)
+        for idx in sorted(set(expected) - set(entries)):
+            problems.append(f"{name}[{','.join(map(str, idx))}]: missing (the port has n = {n})")
+        for idx in sorted(set(entries) - set(expected)):
+            problems.append(f"{entries[idx].name}: outside the port's size (n = {n})")
+        for idx, v in sorted(entries.items()):
+            problems += _check_kind(v, vtype, causality)
+    return problems
+
+
+def _shape_text(shape, n):
+    return f"{n} x {n}" if shape == "nxn" else f"[{n if shape == 'n' else shape}]"
+
+
+def _port_size(groups):
+    sizes = [max(i[0] for i in groups[b]) for b in ("f_eq0", "f_eq1", "f") if b in groups and () not in groups[b]]
+    return max(sizes) if sizes else None
+
+
+def _indices(shape, n):
+    if shape == "nxn":
+        return [(i, j) for i in range(1, n + 1) for j in range(1, n + 1)]
+    return [(i,) for i in range(1, (n if shape == "n" else shape) + 1)]
+
+
+def _check_scalar(entries, name, vtype, causality):
+    if () not in entries:
+        return [f"{name}: expected a scalar, found indexed variables"]
+    return _check_kind(entries[()], vtype, causality)
+
+
+def _check_kind(v: Variable, vtype, causality):
+    problems = []
+    if v.type != vtype:
+        problems.append(f"{v.name}: type {v.type}, expected {vtype}")
+    if v.causality != causality:
+        problems.append(f"{v.name}: causality {v.causality}, expected {causality}")
+    allowed = ("continuous", "discrete") if vtype == "Real" else ("discrete",)
+    if v.variability not in allowed:
+        problems.append(f"{v.name}: variability {v.variability}, expected {' or '.join(allowed)}")
+    return problems
+
+
+def check_fmu(path, ports: dict | None = None, validate_model=True) -> list[str]:
+    """fmpy validation plus the port rules; ``ports`` maps prefix -> role (default: detected)."""
+    from orchestrator.errors import ScenarioError
+    from orchestrator.fmi import read_variables, validate
+
+    problems = validate(path) if validate_model else []
+    try:
+        variables = read_variables(path)
+    except ScenarioError as exc:
+        return problems + exc.problems
+    ports = ports if ports is not None else detect_ports(variables)
+    if not ports:
+        problems.append(f"{path}: offers no Norton port (no P.f_eq0[i] variables)")
+    for prefix, role in ports.items():
+        problems += check_port(variables, prefix, role)
+    return problems

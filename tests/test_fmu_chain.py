@@ -1,0 +1,108 @@
+"""Coarse, fine and device FMUs stepped by a hand-written multi-rate loop equal the units without FMI.
+
+    CoarseMesh (H = 10 ms) --region-- FineMesh (h = 1 ms) --tool-- HapticDevice (h / 4)
+
+The loop is the order the master will use: slower outputs first, fast-first stepping.
+"""
+
+import numpy as np
+
+from fmus.build import load_config
+from models.bodyconfig import BodyConfig
+from models.fe import Material, RayleighDamping
+from models.units.coarse import CoarseUnit
+from models.units.device import DeviceUnit
+from models.units.fine import FineUnit
+from orchestrator.fmi import FmuSlave
+from tests.test_fmus import TINY, tiny  # noqa: F401 (session fixture)
+
+H, h, SUB = 0.01, 1e-3, 4
+REGION = ("Z", "f_eq0", "f_eq1", "u")
+TOOL_IN = ("f_eq0", "f_eq1", "x", "normal", "v")
+DEVICE = dict(preset="press", start=(0.01, 0.01, 0.023), depth=0.005)
+
+
+def names(prefix, key, n, matrix=False):
+    if matrix:
+        return [f"{prefix}.{key}[{i + 1},{j + 1}]" for i in range(n) for j in range(n)]
+    return [f"{prefix}.{key}[{i + 1}]" for i in range(n)]
+
+
+def move(src, dst, keys):
+    dst.set(src.get(keys))
+
+
+def fmi_chain(paths, width, intervals):
+    coarse = FmuSlave(paths["CoarseMesh"], "coarse", {"step": H})
+    fine = FmuSlave(paths["FineMesh"], "fine", {"step": h})
+    device = FmuSlave(paths["HapticDevice"], "device", {"step": h / SUB, "operator.start[1]": DEVICE["start"][0],
+                                                        "operator.start[2]": DEVICE["start"][1],
+                                                        "operator.start[3]": DEVICE["start"][2],
+                                                        "operator.depth": DEVICE["depth"]})
+    region_keys = [n for k in REGION for n in names("region", k, width, k == "Z")]
+    region_keys += ["region.t0", "region.H", "region.version", "region.n"]
+    tool_keys = names("tool", "Z", 3, True) + [n for k in TOOL_IN for n in names("tool", k, 3)]
+    tool_keys += ["tool.t0", "tool.H", "tool.version"]
+    log = []
+    try:
+        for s in (coarse, fine, device):
+            s.setup()
+        for n in range(intervals):
+            move(coarse, fine, region_keys)
+            for k in range(int(round(H / h))):
+                t = n * H + k * h
+                move(device, fine, names("tool", "position", 3))
+                move(fine, device, tool_keys)
+                for j in range(SUB):
+                    device.do_step(t + j * h / SUB, h / SUB)
+                move(device, fine, names("tool", "f", 3) + names("tool", "position", 3))
+                fine.do_step(t, h)
+            move(fine, coarse, names("region", "f", width))
+            coarse.do_step(n * H, H)
+            log.append([device.get(names("tool", "f", 3)).values(), device.get(names("tool", "position", 3)).values()])
+    finally:
+        for s in (coarse, fine, device):
+            s.terminate()
+    return np.array([[list(a), list(b)] for a, b in log])
+
+
+def unit_chain(config: BodyConfig, width, intervals):
+    layers = config.layers()
+    material, damping = Material(5e3, 0.45, 1000.0), RayleighDamping(2.0, 1e-3)
+    coarse = CoarseUnit(layers, material, damping, H, width)
+    fine = FineUnit(layers, material, damping, h, 0, width)
+    device = DeviceUnit(h / SUB, **DEVICE)
+    coarse.start()
+    log = []
+    for n in range(intervals):
+        fine.set_region(coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
+                        coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version)
+        for k in range(int(round(H / h))):
+            t = n * H + k * h
+            port = fine.tool_outputs(device.x, t)
+            device.set_tool(**{key: port[key] for key in ("Z", *TOOL_IN, "t0", "H", "version")})
+            for j in range(SUB):
+                device.step(t + j * h / SUB)
+            fine.step(t, device.x, device.force)
+        coarse.step(fine.region_force())
+        log.append([device.force.copy(), device.x.copy()])
+    return np.array(log)
+
+
+def test_fmus_in_a_multirate_loop_equal_the_units(tiny):  # noqa: F811
+    config_dict = load_config_from_text(TINY)
+    width = config_dict["width"]
+    through_fmi = fmi_chain(tiny, width, 80)
+    plain = unit_chain(BodyConfig.from_dict(config_dict), width, 80)
+    assert np.abs(plain[:, 0]).max() > 1e-3  # N: the tool pressed the body
+    assert np.abs(through_fmi - plain).max() < 1e-9 * np.abs(plain).max()
+
+
+def load_config_from_text(text):
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "body.toml"
+        path.write_text(text)
+        return load_config(path)

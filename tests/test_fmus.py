@@ -1,0 +1,189 @@
+"""The FMUs: validation, port conformance, broken FMUs, save/restore, running alone, error messages.
+
+A tiny body (2 x 2 x 1 Hex20 parent, one-brick regions) keeps the ports narrow, so fmpy's validation
+(which parses every variable name) stays quick; the paper-size FMUs are validated once at the end.
+"""
+
+import shutil
+import zipfile
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+from fmpy.validation import validate_fmu
+
+from fmus.build import build_all, load_config
+from orchestrator.conformance import check_fmu
+from orchestrator.errors import SimulationError
+from orchestrator.fmi import FmuSlave
+
+TINY = """
+[body]
+element = "Hex20"
+divisions = [2, 2, 1]
+size = [0.04, 0.04, 0.02]
+child_element = "Hex20"
+subdivision = 2
+patch = [1, 1]
+region_origins = [[0, 0], [1, 1]]
+"""
+PORTS = {
+    "CoarseMesh": {"region": "provider"},
+    "FineMesh": {"region": "consumer", "tool": "provider"},
+    "HapticDevice": {"tool": "consumer"},
+}
+STEPS = {"CoarseMesh": 0.01, "FineMesh": 1e-3, "HapticDevice": 2.5e-4}
+
+
+@pytest.fixture(scope="session")
+def tiny(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fmus")
+    config_file = folder / "tiny.toml"
+    config_file.write_text(TINY)
+    paths = build_all(load_config(config_file), folder / "build", progress=lambda *_: None)
+    return {p.stem: p for p in paths}
+
+
+@pytest.mark.parametrize("name", list(PORTS))
+def test_fmu_validates_and_conforms_to_its_ports(tiny, name):
+    assert validate_fmu(str(tiny[name])) == []
+    assert check_fmu(tiny[name], PORTS[name], validate_model=False) == []
+    # the ports found without being told are the same
+    assert check_fmu(tiny[name], validate_model=False) == []
+
+
+def broken_copy(src, dst, edit):
+    """Copy an FMU with its model description changed by ``edit(root)``."""
+    with zipfile.ZipFile(src) as z:
+        entries = {n: z.read(n) for n in z.namelist()}
+    root = ET.fromstring(entries["modelDescription.xml"])
+    edit(root)
+    for unknowns in root.find("ModelStructure"):  # indices shift when a variable goes: drop the lists
+        unknowns.clear()
+    entries["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+    with zipfile.ZipFile(dst, "w") as z:
+        for n, data in entries.items():
+            z.writestr(n, data)
+    return dst
+
+
+def variable(root, name):
+    return next(v for v in root.find("ModelVariables") if v.get("name") == name)
+
+
+def port_size(path):
+    with zipfile.ZipFile(path) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    return sum(1 for v in root.find("ModelVariables") if v.get("name").startswith("region.f_eq0["))
+
+
+def test_missing_port_force_is_named(tiny, tmp_path):
+    n = port_size(tiny["CoarseMesh"])
+    bad = broken_copy(tiny["CoarseMesh"], tmp_path / "bad.fmu",
+                      lambda root: root.find("ModelVariables").remove(variable(root, "region.f[3]")))
+    problems = check_fmu(bad, PORTS["CoarseMesh"], validate_model=False)
+    assert any(p.startswith("region.f[3]: missing") and f"n = {n}" in p for p in problems), problems
+
+
+def test_wrong_causality_is_named(tiny, tmp_path):
+    bad = broken_copy(tiny["HapticDevice"], tmp_path / "bad.fmu",
+                      lambda root: variable(root, "tool.f[1]").set("causality", "input"))
+    problems = check_fmu(bad, PORTS["HapticDevice"], validate_model=False)
+    assert "tool.f[1]: causality input, expected output" in problems
+
+
+def test_size_mismatch_is_named(tiny, tmp_path):
+    n = port_size(tiny["FineMesh"])
+    bad = broken_copy(tiny["FineMesh"], tmp_path / "bad.fmu",
+                      lambda root: root.find("ModelVariables").remove(variable(root, f"region.Z[{n},{n}]")))
+    problems = check_fmu(bad, PORTS["FineMesh"], validate_model=False)
+    assert f"region.Z[{n},{n}]: missing (the port has n = {n})" in problems
+
+
+def test_wrong_type_wrong_role_and_no_port_at_all(tiny, tmp_path):
+    def real_version(root):
+        variable(root, "region.version").find("Integer").tag = "Real"
+
+    bad = broken_copy(tiny["CoarseMesh"], tmp_path / "bad.fmu", real_version)
+    assert "region.version: type Real, expected Integer" in check_fmu(bad, PORTS["CoarseMesh"], validate_model=False)
+    wrong_role = check_fmu(tiny["CoarseMesh"], {"region": "consumer"}, validate_model=False)
+    assert "region.Z[1,1]: causality output, expected input" in wrong_role
+    problems = check_fmu(tiny["HapticDevice"], {"region": "provider"}, validate_model=False)
+    assert problems == ["port region: no region.f_eq0[i] variables, so no port of that name"]
+
+
+def test_not_an_fmu(tmp_path):
+    junk = tmp_path / "junk.fmu"
+    junk.write_text("not a zip")
+    problems = check_fmu(junk)
+    assert problems and all("junk.fmu" in p for p in problems)
+
+
+@pytest.mark.parametrize("name", list(PORTS))
+def test_each_fmu_runs_alone_in_simulate_fmu(tiny, name):
+    result = simulate_fmu(str(tiny[name]), stop_time=0.03)
+    assert len(result) > 1
+    assert all(np.all(np.isfinite(result[c])) for c in result.dtype.names)
+
+
+def drive(slave, name, t, steps):
+    """Step ``slave`` with a non-trivial input so that save/restore has something to restore."""
+    h = STEPS[name]
+    out = []
+    for k in range(steps):
+        if name == "FineMesh":
+            slave.set({"tool.f[3]": -0.01 * np.sin(40 * (t + h))})
+        if name == "CoarseMesh":
+            slave.set({"region.f[3]": 0.01 * np.sin(40 * (t + h))})
+        slave.do_step(t, h)
+        t += h
+        names = [n for n in slave.variables if slave.variables[n].causality == "output"
+                 and slave.variables[n].type == "Real"]
+        out.append([slave.get([n])[n] for n in names])
+    return t, np.array(out)
+
+
+@pytest.mark.parametrize("name", list(PORTS))
+def test_save_run_restore_run_gives_identical_outputs(tiny, name):
+    slave = FmuSlave(tiny[name], name.lower())
+    try:
+        slave.setup()
+        t, _ = drive(slave, name, 0.0, 3)
+        state = slave.save()
+        _, first = drive(slave, name, t, 4)
+        slave.restore(state)
+        _, second = drive(slave, name, t, 4)
+    finally:
+        slave.terminate()
+    assert np.abs(first).max() > 0
+    assert np.array_equal(first, second)
+
+
+def test_python_error_in_a_unit_reaches_the_user_with_its_message(tiny):
+    slave = FmuSlave(tiny["FineMesh"], "fine", {"nu": 0.5})
+    try:
+        with pytest.raises(SimulationError, match=r"unit fine: .*Poisson's ratio nu must lie in \(-1, 0.5\)"):
+            slave.setup()
+            slave.do_step(0.0, 1e-3)
+    finally:
+        slave.terminate()
+
+
+def test_step_other_than_the_parameter_is_refused_with_a_reason(tiny):
+    slave = FmuSlave(tiny["CoarseMesh"], "coarse")
+    try:
+        slave.setup()
+        with pytest.raises(SimulationError, match="communication step 0.02 s differs from the parameter step"):
+            slave.do_step(0.0, 0.02)
+    finally:
+        slave.terminate()
+
+
+def test_paper_size_fmus_validate(tmp_path):
+    # 135 port DOFs: 18,225 impedance entries per FMU; fmpy's validation takes about half a minute each.
+    paths = build_all(load_config(None), tmp_path, progress=lambda *_: None)
+    for path in paths:
+        assert validate_fmu(str(path)) == [], path.name
+        assert check_fmu(path, PORTS[path.stem], validate_model=False) == []
+    shutil.rmtree(tmp_path, ignore_errors=True)
