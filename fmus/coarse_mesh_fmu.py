@@ -7,9 +7,9 @@ fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
 import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave
 
-from fmus.facade import INPUT, OUTPUT, PARAMETER, Integer, PortVariables, guarded, read_config
+from fmus.facade import (INPUT, OUTPUT, Integer, PortVariables, body_material, body_parameters, check_step, guarded,
+                         read_config)
 from models.bodyconfig import BodyConfig
-from models.fe import Material, RayleighDamping
 from models.units.coarse import CoarseUnit
 
 
@@ -22,20 +22,15 @@ class CoarseMesh(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.config = BodyConfig.from_dict(read_config(self.resources))
-        w = self.width = read_config(self.resources)["width"]
-        self.step_size, self.region_index = 0.01, 0
-        self.E, self.nu, self.rho, self.alpha, self.beta = 5.0e3, 0.45, 1000.0, 2.0, 1e-3
+        config = read_config(self.resources)
+        self.config = BodyConfig.from_dict(config)
+        w = self.width = config["width"]
         self.Z = np.zeros((w, w))
         self.f_eq0, self.f_eq1, self.u0, self.v0, self.f_in = (np.zeros(w) for _ in range(5))
         self.t0, self.H, self.port_version, self.n, self.energy = 0.0, 0.0, 0, 0, 0.0
         self.unit = None
         v = PortVariables(self)
-        v.scalar("step", self, "step_size", PARAMETER, description="communication step H, s")
-        v.scalar("region_index", self, "region_index", PARAMETER, kind=Integer, description="active child region")
-        for name, doc in (("E", "Young's modulus, Pa"), ("nu", "Poisson's ratio"), ("rho", "density, kg/m^3"),
-                          ("alpha", "Rayleigh mass coefficient, 1/s"), ("beta", "Rayleigh stiffness coefficient, s")):
-            v.scalar(name, self, name, PARAMETER, description=doc)
+        body_parameters(v, self, 0.01, "active child region")
         v.matrix("region.Z", self, "Z", w, w, OUTPUT, description="equivalent impedance, N s/m")
         v.vector("region.f_eq0", self, "f_eq0", w, OUTPUT, description="equivalent force at t0, N")
         v.vector("region.f_eq1", self, "f_eq1", w, OUTPUT, description="equivalent force at t0 + H, N")
@@ -53,8 +48,7 @@ class CoarseMesh(Fmi2Slave):
         guarded(self, "initialization", self._build)
 
     def _build(self):
-        material = Material(self.E, self.nu, self.rho)
-        damping = RayleighDamping(self.alpha, self.beta)
+        material, damping = body_material(self)
         self.unit = CoarseUnit(self.config.layers(), material, damping, self.step_size, self.width,
                                region=self.region_index)
         self.unit.start(0.0)
@@ -64,8 +58,7 @@ class CoarseMesh(Fmi2Slave):
         return guarded(self, f"step at t = {current_time:g} s", self._step, current_time, step_size)
 
     def _step(self, t, h):
-        if not np.isclose(h, self.step_size, rtol=1e-9):
-            raise ValueError(f"communication step {h} s differs from the parameter step = {self.step_size} s")
+        check_step(h, self.step_size)
         self.unit.step(self.f_in)
         self._publish()
         return True

@@ -77,6 +77,32 @@ def _variability(causality, kind=Real):
     return Fmi2Variability.continuous if kind is Real else Fmi2Variability.discrete
 
 
+BODY_PARAMETERS = (("E", "Young's modulus, Pa"), ("nu", "Poisson's ratio"), ("rho", "density, kg/m^3"),
+                   ("alpha", "Rayleigh mass coefficient, 1/s"), ("beta", "Rayleigh stiffness coefficient, s"))
+
+
+def body_parameters(ports: PortVariables, slave, step: float, region_doc: str):
+    """Register the parameters every mesh unit has: step, region_index, material and damping."""
+    slave.step_size, slave.region_index = step, 0
+    slave.E, slave.nu, slave.rho, slave.alpha, slave.beta = 5.0e3, 0.45, 1000.0, 2.0, 1e-3
+    ports.scalar("step", slave, "step_size", PARAMETER, description="communication step, s")
+    ports.scalar("region_index", slave, "region_index", PARAMETER, kind=Integer, description=region_doc)
+    for name, doc in BODY_PARAMETERS:
+        ports.scalar(name, slave, name, PARAMETER, description=doc)
+
+
+def body_material(slave):
+    """(Material, RayleighDamping) from a mesh facade's parameters; raises ModelError when out of range."""
+    from models.fe import Material, RayleighDamping
+
+    return Material(slave.E, slave.nu, slave.rho), RayleighDamping(slave.alpha, slave.beta)
+
+
+def check_step(h: float, step: float):
+    if not np.isclose(h, step, rtol=1e-9):
+        raise ValueError(f"communication step {h} s differs from the parameter step = {step} s")
+
+
 def guarded(slave: Fmi2Slave, what: str, fn, *args):
     """Run ``fn``; on an exception, log its message and traceback as an FMI error and return False.
 
@@ -99,4 +125,4 @@ def guarded(slave: Fmi2Slave, what: str, fn, *args):
 
 
 __all__ = ["Boolean", "CONFIG_NAME", "INPUT", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real",
-           "guarded", "read_config", "np"]
+           "body_material", "body_parameters", "check_step", "guarded", "read_config", "np"]

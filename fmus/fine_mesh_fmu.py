@@ -7,13 +7,10 @@ fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
 import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave, Fmi2Variability
 
-from fmus.facade import INPUT, OUTPUT, PARAMETER, Integer, PortVariables, guarded, read_config
+from fmus.facade import (INPUT, OUTPUT, Integer, PortVariables, body_material, body_parameters, check_step, guarded,
+                         read_config)
 from models.bodyconfig import BodyConfig
-from models.fe import Material, RayleighDamping
 from models.units.fine import FineUnit
-
-REGION_INPUTS = ("Z", "f_eq0", "f_eq1", "u", "t0", "H", "version", "n")
-
 
 class FineMesh(Fmi2Slave):
     """One child region's fine mesh (parameter region_index)."""
@@ -24,10 +21,9 @@ class FineMesh(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.config = BodyConfig.from_dict(read_config(self.resources))
-        w = self.width = read_config(self.resources)["width"]
-        self.step_size, self.region_index = 1e-3, 0
-        self.E, self.nu, self.rho, self.alpha, self.beta = 5.0e3, 0.45, 1000.0, 2.0, 1e-3
+        config = read_config(self.resources)
+        self.config = BodyConfig.from_dict(config)
+        w = self.width = config["width"]
         self.rZ = np.zeros((w, w))
         self.r_f_eq0, self.r_f_eq1, self.r_u, self.f_out = (np.zeros(w) for _ in range(4))
         self.r_t0, self.r_H, self.r_version, self.r_n = 0.0, 0.0, 0, 0
@@ -36,11 +32,7 @@ class FineMesh(Fmi2Slave):
         self.unit = None
         self._tool = None
         v = PortVariables(self)
-        v.scalar("step", self, "step_size", PARAMETER, description="communication step h, s")
-        v.scalar("region_index", self, "region_index", PARAMETER, kind=Integer, description="which child region")
-        for name, doc in (("E", "Young's modulus, Pa"), ("nu", "Poisson's ratio"), ("rho", "density, kg/m^3"),
-                          ("alpha", "Rayleigh mass coefficient, 1/s"), ("beta", "Rayleigh stiffness coefficient, s")):
-            v.scalar(name, self, name, PARAMETER, description=doc)
+        body_parameters(v, self, 1e-3, "which child region this mesh refines")
         v.matrix("region.Z", self, "rZ", w, w, INPUT)
         v.vector("region.f_eq0", self, "r_f_eq0", w, INPUT)
         v.vector("region.f_eq1", self, "r_f_eq1", w, INPUT)
@@ -78,8 +70,7 @@ class FineMesh(Fmi2Slave):
         guarded(self, "initialization", self._build)
 
     def _build(self):
-        material = Material(self.E, self.nu, self.rho)
-        damping = RayleighDamping(self.alpha, self.beta)
+        material, damping = body_material(self)
         self.unit = FineUnit(self.config.layers(), material, damping, self.step_size, self.region_index, self.width)
 
     def _tool_out(self) -> dict:
@@ -88,7 +79,10 @@ class FineMesh(Fmi2Slave):
             return {"Z": self._tool_matrix, **self._tool_vectors, **self._tool_scalars}
         if self._tool is None:
             self._push_region()
-            self._tool = guarded(self, "tool outputs", self.unit.tool_outputs, self.tool_position, self.time)
+            result = guarded(self, "tool outputs", self.unit.tool_outputs, self.tool_position, self.time)
+            if result is False:  # logged; the next step reports the failure
+                return {"Z": self._tool_matrix, **self._tool_vectors, **self._tool_scalars}
+            self._tool = result
         return self._tool
 
     def _push_region(self):
@@ -98,8 +92,7 @@ class FineMesh(Fmi2Slave):
         return guarded(self, f"step at t = {current_time:g} s", self._step, current_time, step_size)
 
     def _step(self, t, h):
-        if not np.isclose(h, self.step_size, rtol=1e-9):
-            raise ValueError(f"communication step {h} s differs from the parameter step = {self.step_size} s")
+        check_step(h, self.step_size)
         self.time = t
         self._tool_out()
         self.unit.step(t, self.tool_position, self.tool_force)
