@@ -28,6 +28,12 @@ class CoarseMesh(Fmi2Slave):
         self.Z = np.zeros((w, w))
         self.f_eq0, self.f_eq1, self.u0, self.v0, self.f_in = (np.zeros(w) for _ in range(5))
         self.t0, self.H, self.port_version, self.n, self.energy = 0.0, 0.0, 0, 0, 0.0
+        self.n_handover = 3 * config["region_nodes"]
+        self.tool_position = np.full(3, -1.0)  # over no region: keep the active one
+        self.release_u, self.release_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
+        self.release_region = -1
+        self.handover_u, self.handover_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
+        self.active_region, self.handover_version = 0, 0
         self.unit = None
         v = PortVariables(self)
         body_parameters(v, self, 0.01, "active child region")
@@ -42,6 +48,18 @@ class CoarseMesh(Fmi2Slave):
         v.scalar("region.n", self, "n", OUTPUT, kind=Integer, description="live port DOFs (the rest is padding)")
         v.vector("region.f", self, "f_in", w, INPUT, description="port force on the parent at t0 + H, N")
         v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
+        v.vector("tool_position", self, "tool_position", 3, INPUT, description="tool tip: picks the active region, m")
+        v.scalar("active_region", self, "active_region", OUTPUT, kind=Integer)
+        v.vector("handover.u", self, "handover_u", self.n_handover, OUTPUT,
+                 description="active region's parent-node displacements for its child's start, m")
+        v.vector("handover.v", self, "handover_v", self.n_handover, OUTPUT, description="same, velocities, m/s")
+        v.scalar("handover.version", self, "handover_version", OUTPUT, kind=Integer,
+                 description="changes when a child should start from the hand-over")
+        v.vector("release.u", self, "release_u", self.n_handover, INPUT,
+                 description="the active child's state at its parent nodes, taken back on a switch, m")
+        v.vector("release.v", self, "release_v", self.n_handover, INPUT, description="same, velocities, m/s")
+        v.scalar("release.region", self, "release_region", INPUT, kind=Integer,
+                 description="region the release values belong to (-1: none)")
         self.ports = v
 
     def exit_initialization_mode(self):
@@ -59,7 +77,16 @@ class CoarseMesh(Fmi2Slave):
 
     def _step(self, t, h):
         check_step(h, self.step_size)
-        self.unit.step(self.f_in)
+        u = self.unit
+        release = None
+        if self.release_region == u.active:
+            k = 3 * u.region_node_count(u.active)
+            release = (self.release_u[:k], self.release_v[:k])
+        position = self.tool_position if np.all(np.isfinite(self.tool_position)) else None
+        switches = u.switches
+        u.step(self.f_in, position, release)
+        if u.switches != switches:
+            self.handover_version += 1
         self._publish()
         return True
 
@@ -70,11 +97,17 @@ class CoarseMesh(Fmi2Slave):
         self.u0[:], self.v0[:] = u.padded(u.u0), u.padded(u.v0)
         self.t0, self.H, self.port_version, self.n = u.t0, u.H, u.version, u.n
         self.energy = u.energy()
+        self.active_region = u.active
+        hu, hv = u.hand_over()
+        self.handover_u[:] = 0.0
+        self.handover_v[:] = 0.0
+        self.handover_u[: hu.size], self.handover_v[: hv.size] = hu, hv
 
     def _get_fmu_state(self):
-        return {"unit": self.unit.state(), "f_in": self.f_in.copy()}
+        return {"unit": self.unit.state(), "f_in": self.f_in.copy(), "handover_version": self.handover_version}
 
     def _set_fmu_state(self, state):
         self.unit.restore(state["unit"])
         self.f_in[:] = state["f_in"]
+        self.handover_version = state["handover_version"]
         self._publish()

@@ -29,6 +29,12 @@ class FineMesh(Fmi2Slave):
         self.r_t0, self.r_H, self.r_version, self.r_n = 0.0, 0.0, 0, 0
         self.tool_position, self.tool_force = np.array([0.04, 0.04, 0.05]), np.zeros(3)
         self.time, self.energy, self.contact_node = 0.0, 0.0, 0
+        self.n_handover = 3 * config["region_nodes"]
+        self.handover_u, self.handover_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
+        self.handover_version, self._taken_version = 0, 0
+        self.active_region = 0
+        self.release_u, self.release_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
+        self.release_region = -1
         self.unit = None
         self._tool = None
         v = PortVariables(self)
@@ -62,6 +68,14 @@ class FineMesh(Fmi2Slave):
         v._register(_lazy_real(self, "tool.H", lambda: self._tool_out()["H"]), feed)
         v._register(Integer("tool.version", causality=OUTPUT, variability=Fmi2Variability.discrete,
                             getter=lambda: int(self._tool_out()["version"])), feed)
+        v.vector("handover.u", self, "handover_u", self.n_handover, INPUT, description="parent state to start from, m")
+        v.vector("handover.v", self, "handover_v", self.n_handover, INPUT, description="same, velocities, m/s")
+        v.scalar("handover.version", self, "handover_version", INPUT, kind=Integer)
+        v.scalar("active_region", self, "active_region", INPUT, kind=Integer,
+                 description="the parent's active region: a hand-over is taken only when it is this one")
+        v.vector("release.u", self, "release_u", self.n_handover, OUTPUT, description="state at the parent nodes, m")
+        v.vector("release.v", self, "release_v", self.n_handover, OUTPUT, description="same, velocities, m/s")
+        v.scalar("release.region", self, "release_region", OUTPUT, kind=Integer)
         v.scalar("contact_node", self, "contact_node", OUTPUT, kind=Integer)
         v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
         self.ports = v
@@ -94,6 +108,12 @@ class FineMesh(Fmi2Slave):
     def _step(self, t, h):
         check_step(h, self.step_size)
         self.time = t
+        if self.handover_version != self._taken_version and self.active_region == self.region_index:
+            self._push_region()
+            k = 3 * self.unit.parent_nodes.size
+            self.unit.take_over(self.handover_u[:k], self.handover_v[:k])
+            self._taken_version = self.handover_version
+            self._tool = None
         self._tool_out()
         self.unit.step(t, self.tool_position, self.tool_force)
         self._tool = None
@@ -101,15 +121,18 @@ class FineMesh(Fmi2Slave):
         self.f_out[:] = self.unit.region_force()
         self.energy = self.unit.energy()
         self.contact_node = int(self.unit.contact_node or 0)
+        ru, rv = self.unit.release()
+        self.release_u[: ru.size], self.release_v[: rv.size] = ru, rv
+        self.release_region = self.region_index
         return True
 
     def _get_fmu_state(self):
-        return {"unit": self.unit.state(), "time": self.time, "tool": self._tool,
+        return {"unit": self.unit.state(), "time": self.time, "tool": self._tool, "taken": self._taken_version,
                 "arrays": [a.copy() for a in (self.f_out, self.tool_force, self.tool_position)]}
 
     def _set_fmu_state(self, state):
         self.unit.restore(state["unit"])
-        self.time, self._tool = state["time"], state["tool"]
+        self.time, self._tool, self._taken_version = state["time"], state["tool"], state["taken"]
         for a, b in zip((self.f_out, self.tool_force, self.tool_position), state["arrays"]):
             a[:] = b
 

@@ -29,16 +29,20 @@ class BodyConfig:
     @classmethod
     def from_dict(cls, data: dict) -> "BodyConfig":
         known = {k for k in cls.__dataclass_fields__}
-        unknown = set(data) - known - {"width"}
+        derived = {"width", "region_nodes"}
+        unknown = set(data) - known - derived
         if unknown:
             raise ModelError(f"unknown build configuration keys: {', '.join(sorted(unknown))}")
         tuples = {k: tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v
-                  for k, v in data.items() if k != "width"}
+                  for k, v in data.items() if k not in derived}
         return cls(**tuples)
 
     def to_dict(self) -> dict:
+        """The configuration with what it implies: port width and the largest region's node count."""
         d = asdict(self)
-        d["width"] = self.port_width()
+        layers = self.layers()
+        d["width"] = self.port_width(layers)
+        d["region_nodes"] = max(len(np.unique(layers.parent.cells[r.elements])) for r in layers.regions)
         return d
 
     def layers(self) -> MultiLayerMesh:
@@ -47,8 +51,8 @@ class BodyConfig:
         regions = top_patches(mesh, patch=self.patch, origin_elements=[tuple(o) for o in self.region_origins])
         return MultiLayerMesh(mesh, regions, self.child_element, self.subdivision, fixed)
 
-    def port_width(self) -> int:
+    def port_width(self, layers=None) -> int:
         """DOFs of the widest region port (3 per free shared node)."""
-        layers = self.layers()
+        layers = layers or self.layers()
         fixed = layers.parent_fixed_nodes()
         return max(3 * int((~np.isin(r.shared_nodes, fixed)).sum()) for r in layers.regions)

@@ -1,10 +1,20 @@
-"""The coarse mesh unit: provider of the `region` port for the active child region."""
+"""The coarse mesh unit: provider of the `region` port for the active child region, and its switches."""
 
 import numpy as np
 
 from models.coupled import CoupledBody
 from models.errors import ModelError
+from models.fe import stiffness
 from models.norton import ProviderPort
+
+
+def node_dofs(nodes) -> np.ndarray:
+    return (3 * np.asarray(nodes, dtype=np.int64)[:, None] + np.arange(3)).ravel()
+
+
+def region_nodes(layers, region: int) -> np.ndarray:
+    """Parent nodes of a region's elements (sorted): the nodes a hand-over or a release carries."""
+    return np.unique(layers.parent.cells[layers.regions[region].elements])
 
 
 class CoarseUnit:
@@ -14,23 +24,107 @@ class CoarseUnit:
         layers: the multi-layer body; material, damping: as for CoupledBody.
         H: communication step, s.
         width: port width (the largest region's port DOF count); outputs are zero-padded to it.
-        region: index of the active child region.
+        region: index of the region active at the start.
+        hysteresis: fraction of a region's size the tool must be inside another region before switching.
 
-    After ``start()`` the outputs hold for [t0, t0 + H]; ``step(port_force)`` takes the child's port
-    force at t0 + H, corrects, and prepares the next interval.
+    After ``start()`` the outputs hold for [t0, t0 + H]; ``step(port_force, tool_position, release)``
+    takes the child's port force at t0 + H, corrects, switches region if the tool asks for it, and
+    predicts the next interval.
     """
 
-    def __init__(self, layers, material, damping, H: float, width: int, region: int = 0, method=None):
-        self.body = CoupledBody(layers, region, material, damping)
-        n = self.body.port_provider.size
-        if n > width:
-            raise ModelError(f"region {region} has {n} port DOFs, more than the port width {width}")
-        self.width, self.n, self.H = width, n, H
-        self.port = ProviderPort(self.body.provider.stepper(H, method), self.body.port_provider)
-        self.version = 1
+    def __init__(self, layers, material, damping, H: float, width: int, region: int = 0, method=None,
+                 hysteresis: float = 0.1):
+        self.layers, self.material, self.damping, self.H, self.width = layers, material, damping, H, width
+        self.method, self.hysteresis = method, hysteresis
+        self._ports: dict[int, tuple] = {}
+        n_dofs = layers.parent.n_dofs
+        self.full_u, self.full_v = np.zeros(n_dofs), np.zeros(n_dofs)
+        xy = [layers.parent.nodes[region_nodes(layers, r)][:, :2] for r in range(len(layers.regions))]
+        self.boxes = [(p.min(0), p.max(0)) for p in xy]
+        self.version = 0
         self.t0 = 0.0
-        self.f_eq0 = self.f_eq1 = self.u0 = self.v0 = np.zeros(n)
+        self.active = None
+        self.switches = 0
+        self._activate(region, lam=None)
 
+    # --- the active region ---------------------------------------------------------------------
+    def _port_for(self, region):
+        if region not in self._ports:
+            body = CoupledBody(self.layers, region, self.material, self.damping)
+            n = body.port_provider.size
+            if n > self.width:
+                raise ModelError(f"region {region} has {n} port DOFs, more than the port width {self.width}")
+            port = ProviderPort(body.provider.stepper(self.H, self.method), body.port_provider)
+            K_region = stiffness(self.layers.parent, self.material, elements=body.region.elements)
+            self._ports[region] = (body, port, K_region)
+        return self._ports[region]
+
+    def _activate(self, region, lam):
+        if not 0 <= region < len(self.layers.regions):
+            raise ModelError(f"no child region {region}; there are {len(self.layers.regions)}")
+        self.body, self.port, _ = self._port_for(region)
+        self.active, self.n = region, self.body.port_provider.size
+        self.version += 1
+        s = self.port.stepper
+        dofs = node_dofs(self.body.region.outside_nodes)
+        u, v = self.full_u[dofs], self.full_v[dofs]
+        lam = np.zeros(self.n) if lam is None else lam
+        f = np.zeros(s.n_dofs)
+        f[self.port.port] = lam
+        s.initialize(u, v, f)
+        self.port.force = lam
+
+    def region_for(self, position) -> int:
+        """The region the tool tip is over (with hysteresis); the active one when it is over none."""
+        if position is None or not np.all(np.isfinite(position)):
+            return self.active
+        xy = np.asarray(position, dtype=float)[:2]
+        lo, hi = self.boxes[self.active]
+        if np.all(xy >= lo) and np.all(xy <= hi):
+            return self.active
+        for r, (lo, hi) in enumerate(self.boxes):
+            margin = self.hysteresis * (hi - lo)
+            if np.all(xy >= lo + margin) and np.all(xy <= hi - margin):
+                return r
+        return self.active
+
+    def switch(self, region: int, release=None):
+        """Make ``region`` active at the current coarse point.
+
+        ``release``: (u, v), the old child's displacement and velocity at the old region's parent nodes
+        (``region_nodes`` order, 3 per node); without it those nodes keep their last parent values.
+        """
+        s, old = self.port.stepper, self.body.region
+        outside = node_dofs(old.outside_nodes)
+        self.full_u[outside], self.full_v[outside] = s.u, s.v
+        if release is not None:
+            inner = np.setdiff1d(region_nodes(self.layers, self.active), old.outside_nodes)
+            pos = np.searchsorted(region_nodes(self.layers, self.active), inner)
+            u_rel, v_rel = (np.asarray(x, dtype=float).reshape(-1, 3) for x in release)
+            self.full_u[node_dofs(inner)] = u_rel[pos].ravel()
+            self.full_v[node_dofs(inner)] = v_rel[pos].ravel()
+        body, port, K_region = self._port_for(region)
+        # the new region's bricks, seen from the rest of the body, push back with their elastic and
+        # damping forces: the first port force of the new child (inertia of the bricks neglected)
+        C_region = self.damping.beta * K_region
+        inside_force = -(K_region @ self.full_u + C_region @ self.full_v)
+        shared_dofs = node_dofs(body.region.outside_nodes)[port.port]
+        self._activate(region, lam=inside_force[shared_dofs])
+        self.switches += 1
+
+    def region_node_count(self, region: int) -> int:
+        return region_nodes(self.layers, region).size
+
+    def hand_over(self) -> tuple[np.ndarray, np.ndarray]:
+        """(u, v) of the active region's parent nodes, ``region_nodes`` order: the child's start."""
+        s = self.port.stepper
+        full_u, full_v = self.full_u.copy(), self.full_v.copy()
+        outside = node_dofs(self.body.region.outside_nodes)
+        full_u[outside], full_v[outside] = s.u, s.v
+        dofs = node_dofs(region_nodes(self.layers, self.active))
+        return full_u[dofs], full_v[dofs]
+
+    # --- stepping ------------------------------------------------------------------------------
     def start(self, t0: float = 0.0):
         """Free step over the first interval."""
         self.t0 = t0
@@ -42,11 +136,14 @@ class CoarseUnit:
         self.v0 = s.v[self.port.port].copy()
         self.f_eq0, self.f_eq1 = self.port.free_step()
 
-    def step(self, port_force):
-        """Take lambda at t0 + H (width,), correct, and predict the next interval."""
+    def step(self, port_force, tool_position=None, release=None):
+        """Take lambda at t0 + H (width,), correct, switch region if asked, predict the next interval."""
         port_force = np.asarray(port_force, dtype=float)
         self.port.correct(port_force[: self.n])
         self.t0 += self.H
+        wanted = self.region_for(tool_position)
+        if wanted != self.active:
+            self.switch(wanted, release)
         self._predict()
 
     def padded(self, x) -> np.ndarray:
@@ -67,14 +164,19 @@ class CoarseUnit:
     def state(self) -> dict:
         """Everything that evolves, for save and restore."""
         s = self.port.stepper
-        return {k: np.copy(v) for k, v in dict(u=s.u, v=s.v, a=s.a, force=self.port.force, f_eq0=self.f_eq0,
-                                                f_eq1=self.f_eq1, u0=self.u0, v0=self.v0).items()} | \
-            {"steps": s.steps, "t0": self.t0, "version": self.version}
+        arrays = dict(u=s.u, v=s.v, a=s.a, force=self.port.force, f_eq0=self.f_eq0, f_eq1=self.f_eq1, u0=self.u0,
+                      v0=self.v0, full_u=self.full_u, full_v=self.full_v)
+        return {k: np.copy(v) for k, v in arrays.items()} | {"steps": s.steps, "t0": self.t0, "version": self.version,
+                                                             "active": self.active, "switches": self.switches}
 
     def restore(self, state: dict):
+        if state["active"] != self.active:
+            self.body, self.port, _ = self._port_for(state["active"])
+            self.active, self.n = state["active"], self.body.port_provider.size
         s = self.port.stepper
         s.u, s.v, s.a = (np.copy(state[k]) for k in ("u", "v", "a"))
         s.steps = state["steps"]
         self.port.force = np.copy(state["force"])
-        self.f_eq0, self.f_eq1, self.u0, self.v0 = (np.copy(state[k]) for k in ("f_eq0", "f_eq1", "u0", "v0"))
-        self.t0, self.version = state["t0"], state["version"]
+        for k in ("f_eq0", "f_eq1", "u0", "v0", "full_u", "full_v"):
+            setattr(self, k, np.copy(state[k]))
+        self.t0, self.version, self.switches = state["t0"], state["version"], state["switches"]

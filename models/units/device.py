@@ -1,13 +1,14 @@
 """The haptic device unit: consumer of the `tool` port, with a scripted operator and unilateral contact.
 
 The device is a point mass per axis with damping, pushed by the operator's PD pull towards a reference
-trajectory. At every device step it solves the contact with the body from the body's Norton model at
+trajectory, stepped by implicit (backward) Euler: with the trapezoidal rule, a velocity-level contact
+constraint leaves an undamped period-2 ringing in the contact force (seen while sliding). At every device step it solves the contact with the body from the body's Norton model at
 the contact point: the body's point velocity is v_b = Z^-1 (lambda - f_eq(theta)), lambda the force on
 the body. Contact is frictionless along the body's outward normal n: lambda = -lambda_n n with
-lambda_n >= 0. When the free motion would close the gap within the step, lambda_n makes the normal
-velocities of tool and body agree at the step's end, less a term that removes a fraction GAP_GAIN of any
-penetration per step (a velocity-level constraint: the Norton model is a damper, so a position-level one
-chatters at device substeps); otherwise lambda = 0. The actuator cannot exceed f_max: beyond it
+lambda_n >= 0. When the free motion would close the gap within the step, or the tool was pressing already,
+lambda_n makes the normal velocities of tool and body agree at the step's end, less a term that removes a
+fraction GAP_GAIN of the gap per step (a velocity-level constraint: the Norton model is a damper, so a
+position-level one chatters at device substeps); a pull (lambda_n < 0) releases the contact. The actuator cannot exceed f_max: beyond it
 lambda_n is clipped and the tool sinks in (reported as saturated).
 """
 
@@ -16,7 +17,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from models.errors import ModelError
-from models.newmark import BETA, GAMMA
 
 SURFACE_Z = 0.04  # m, top of the paper's block
 GAP_GAIN = 0.2
@@ -95,6 +95,7 @@ class DeviceUnit:
         self.v_body = np.zeros(3)
         self.force = np.zeros(3)  # lambda: force on the body
         self.contact = False
+        self._touching = False
         self.saturated = False
         self.port = dict(Z=np.zeros((3, 3)), f_eq0=np.zeros(3), f_eq1=np.zeros(3), x=np.full(3, np.nan),
                          normal=np.array([0.0, 0.0, 1.0]), v=np.zeros(3), t0=0.0, H=0.0, version=0)
@@ -117,32 +118,35 @@ class DeviceUnit:
             self._based_t0 = p["t0"]
         theta = 1.0 if p["H"] <= 0 else min(max((t_end - p["t0"]) / p["H"], 0.0), 1.0)
         f_eq = (1 - theta) * p["f_eq0"] + theta * p["f_eq1"]
-        m_eff = self.mass + GAMMA * h * self.damping
-        v_pred = self.v + (1 - GAMMA) * h * self.a
-        a_free = (self._operator_force(t_end) - self.damping * v_pred) / m_eff
+        m_eff = self.mass + h * self.damping
+        # backward Euler: v_new = v + h a_new, x_new = x + h v_new; the operator's PD force is taken
+        # at the predicted position x + h v (its stiffness enters explicitly)
+        a_free = (self._operator_force(t_end) - self.damping * self.v) / m_eff
         has_body = p["version"] > 0 and np.all(np.isfinite(self.x_body)) and np.abs(p["Z"]).max() > 0
         lam = np.zeros(3)
-        self.contact = self.saturated = False
+        self._touching, self.contact, self.saturated = self.contact, False, False
         if has_body:
             n = p["normal"] / np.linalg.norm(p["normal"])
             mobility = np.linalg.inv(p["Z"])
-            v_free = v_pred + GAMMA * h * a_free
+            v_free = self.v + h * a_free
             v_body_free = -mobility @ f_eq
             gap = (self.x - self.x_body) @ n
             approach = n @ (v_free - v_body_free)  # relative normal velocity at the step's end, free
-            slope = GAMMA * h * (n @ (n / m_eff)) + n @ mobility @ n  # its growth per unit lambda_n
-            lam_n = (-GAP_GAIN * min(gap, 0.0) / h - approach) / slope
-            if gap + h * approach < 0 and lam_n > 0:  # the free motion would penetrate: push back
+            slope = h * (n @ (n / m_eff)) + n @ mobility @ n  # its growth per unit lambda_n
+            lam_n = (-GAP_GAIN * gap / h - approach) / slope
+            touching = gap + h * approach < 0 or self._touching
+            if touching and lam_n > 0:  # it would penetrate (or stays pressed): push back
                 self.contact = True
                 if lam_n > self.f_max:
                     lam_n, self.saturated = self.f_max, True
                 lam = -lam_n * n
             v_body_new = mobility @ (lam - f_eq)
+            # trapezoidal, as the body's own Newmark step moves the contact node
             self.x_body = self.x_body + 0.5 * h * (self.v_body + v_body_new)
             self.v_body = v_body_new
         a = a_free - lam / m_eff  # the device feels -lambda
-        self.x = self.x + h * self.v + (0.5 - BETA) * h**2 * self.a + BETA * h**2 * a
-        self.v = v_pred + GAMMA * h * a
+        self.v = self.v + h * a
+        self.x = self.x + h * self.v
         self.a = a
         self.force = lam
         self.time = t_end

@@ -2,8 +2,11 @@
 
 import numpy as np
 
+from scipy.spatial import cKDTree
+
 from models.coupled import CoupledBody
 from models.errors import ModelError
+from models.units.coarse import region_nodes
 from models.fe.elements import FACES
 from models.norton import ConsumerPort, ProviderPort
 
@@ -50,6 +53,11 @@ class FineUnit:
         boundary = mesh.face_nodes(mesh.boundary_faces())
         self.surface = np.intersect1d(boundary, self.body.region.interior_nodes)
         self.normals = surface_normals(mesh, self.surface)
+        self.parent_nodes = region_nodes(layers, region)
+        distance, self._parent_fine = cKDTree(mesh.nodes).query(layers.parent.nodes[self.parent_nodes])
+        if distance.max() > 1e-9 * np.ptp(mesh.nodes, axis=0).max():
+            raise ModelError(f"region {region}: some parent nodes are not fine nodes (use an even subdivision), "
+                             "so the child cannot hand its state back")
         self.consumer = None
         self._built_version = None
         self._started_t0 = None
@@ -87,6 +95,34 @@ class FineUnit:
     def _theta(self, t_end):
         r = self.region_in
         return 1.0 if r["H"] <= 0 else min(max((t_end - r["t0"]) / r["H"], 0.0), 1.0)
+
+    # --- hand-over and release ---------------------------------------------------------------------
+    def release(self) -> tuple[np.ndarray, np.ndarray]:
+        """(u, v) of the child at its region's parent nodes (``parent_nodes`` order, 3 per node)."""
+        if self.consumer is None:
+            n = 3 * self.parent_nodes.size
+            return np.zeros(n), np.zeros(n)
+        Q = self.body.consumer_prolongation
+        s = self.consumer.stepper
+        pick = (3 * self._parent_fine[:, None] + np.arange(3)).ravel()
+        return (Q @ s.u)[pick], (Q @ s.v)[pick]
+
+    def take_over(self, u_parent, v_parent):
+        """Start from the parent's state at the region's parent nodes (``parent_nodes`` order)."""
+        self._ensure_consumer()
+        parent = self.body.layers.parent
+        r = self.body.region
+        fields = []
+        for values in (u_parent, v_parent):
+            full = np.zeros((parent.n_nodes, 3))
+            full[self.parent_nodes] = np.asarray(values, dtype=float).reshape(-1, 3)
+            fine = r.interpolate_parent(parent, full)
+            fields.append(np.concatenate([fine[r.interior_nodes].ravel(), full[r.shared_nodes].ravel()]))
+        u, v = fields
+        fixed = self.consumer.stepper.bc.fixed
+        u[fixed], v[fixed] = 0.0, 0.0
+        self.consumer.stepper.initialize(u, v, self.consumer.load(0.0))
+        self.pending = None
 
     # --- tool side -----------------------------------------------------------------------------
     def contact_node_for(self, position) -> int:
