@@ -17,7 +17,9 @@ FACADES = {
     "CoarseMesh": "coarse_mesh_fmu.py",
     "FineMesh": "fine_mesh_fmu.py",
     "HapticDevice": "haptic_device_fmu.py",
+    "Cutting": "cutting_fmu.py",
 }
+SHARED = ("__init__.py", "facade.py", "child_facade.py")  # the fmus/ modules every FMU carries
 DEFAULT_OUT = ROOT / "fmus" / "build"
 
 
@@ -53,8 +55,8 @@ def stage(config: dict, into: Path) -> list[Path]:
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "build")
     shutil.copytree(ROOT / "models", into / "models", ignore=ignore)
     (into / "fmus").mkdir()
-    shutil.copy2(ROOT / "fmus" / "__init__.py", into / "fmus" / "__init__.py")
-    shutil.copy2(ROOT / "fmus" / "facade.py", into / "fmus" / "facade.py")
+    for name in SHARED:
+        shutil.copy2(ROOT / "fmus" / name, into / "fmus" / name)
     (into / "build_config.json").write_text(json.dumps(config, indent=1))
     return [into / "models", into / "fmus", into / "build_config.json"]
 

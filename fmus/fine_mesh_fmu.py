@@ -4,140 +4,19 @@ import fmus
 
 fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
 
-import numpy as np  # noqa: E402
-from pythonfmu import DefaultExperiment, Fmi2Slave, Fmi2Variability
+from pythonfmu import DefaultExperiment  # noqa: E402
 
-from fmus.facade import (INPUT, OUTPUT, Integer, PortVariables, body_material, body_parameters, check_step, guarded,
-                         read_config)
-from models.bodyconfig import BodyConfig
-from models.units.fine import FineUnit
+# pythonfmu's loader finds the model class by the text "class NAME(Fmi2Slave):", so the shared base
+# goes by that name here.
+from fmus.child_facade import ChildMesh as Fmi2Slave  # noqa: E402
+from models.units.fine import FineUnit  # noqa: E402
+
 
 class FineMesh(Fmi2Slave):
     """One child region's fine mesh (parameter region_index)."""
 
-    author = "norton-cosim"
     description = "Fine child mesh: consumer of the region port, provider of the tool port"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        config = read_config(self.resources)
-        self.config = BodyConfig.from_dict(config)
-        w = self.width = config["width"]
-        self.rZ = np.zeros((w, w))
-        self.r_f_eq0, self.r_f_eq1, self.r_u, self.f_out = (np.zeros(w) for _ in range(4))
-        self.r_t0, self.r_H, self.r_version, self.r_n = 0.0, 0.0, 0, 0
-        self.tool_position, self.tool_force = np.array([0.04, 0.04, 0.05]), np.zeros(3)
-        self.time, self.energy, self.contact_node = 0.0, 0.0, 0
-        self.n_handover = 3 * config["region_nodes"]
-        self.handover_u, self.handover_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
-        self.handover_version, self._taken_version = 0, 0
-        self.active_region = 0
-        self.release_u, self.release_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
-        self.release_region = -1
-        self.unit = None
-        self._tool = None
-        v = PortVariables(self)
-        body_parameters(v, self, 1e-3, "which child region this mesh refines")
-        v.matrix("region.Z", self, "rZ", w, w, INPUT)
-        v.vector("region.f_eq0", self, "r_f_eq0", w, INPUT)
-        v.vector("region.f_eq1", self, "r_f_eq1", w, INPUT)
-        v.vector("region.u", self, "r_u", w, INPUT, description="parent's port displacement at t0 (drift correction)")
-        v.scalar("region.t0", self, "r_t0", INPUT)
-        v.scalar("region.H", self, "r_H", INPUT)
-        v.scalar("region.version", self, "r_version", INPUT, kind=Integer)
-        v.scalar("region.n", self, "r_n", INPUT, kind=Integer)
-        v.vector("region.f", self, "f_out", w, OUTPUT, description="port force on the parent, N")
-        v.vector("tool.position", self, "tool_position", 3, INPUT, description="tool tip, m")
-        v.vector("tool.f", self, "tool_force", 3, INPUT, description="force of the tool on the body, N")
-        feed = [f"region.{n}" for n in ("t0", "H", "version", "n")] + [f"tool.position[{i}]" for i in (1, 2, 3)]
-        feed += [f"region.{n}[{i + 1}]" for n in ("f_eq0", "f_eq1", "u") for i in range(w)]
-        feed += [f"region.Z[{i + 1},{j + 1}]" for i in range(w) for j in range(w)]
-        self._tool_matrix = np.zeros((3, 3))
-        self._tool_vectors = {k: np.zeros(3) for k in ("f_eq0", "f_eq1", "x", "normal", "u", "v")}
-        self._tool_scalars = {"t0": 0.0, "H": 0.0, "version": 0}
-        for i in range(3):
-            for j in range(3):
-                v._register(_lazy_real(self, f"tool.Z[{i + 1},{j + 1}]", lambda i=i, j=j: self._tool_out()["Z"][i, j]),
-                            feed)
-        for key in self._tool_vectors:
-            for i in range(3):
-                v._register(_lazy_real(self, f"tool.{key}[{i + 1}]", lambda key=key, i=i: self._tool_out()[key][i]),
-                            feed)
-        v._register(_lazy_real(self, "tool.t0", lambda: self._tool_out()["t0"]), feed)
-        v._register(_lazy_real(self, "tool.H", lambda: self._tool_out()["H"]), feed)
-        v._register(Integer("tool.version", causality=OUTPUT, variability=Fmi2Variability.discrete,
-                            getter=lambda: int(self._tool_out()["version"])), feed)
-        v.vector("handover.u", self, "handover_u", self.n_handover, INPUT, description="parent state to start from, m")
-        v.vector("handover.v", self, "handover_v", self.n_handover, INPUT, description="same, velocities, m/s")
-        v.scalar("handover.version", self, "handover_version", INPUT, kind=Integer)
-        v.scalar("active_region", self, "active_region", INPUT, kind=Integer,
-                 description="the parent's active region: a hand-over is taken only when it is this one")
-        v.vector("release.u", self, "release_u", self.n_handover, OUTPUT, description="state at the parent nodes, m")
-        v.vector("release.v", self, "release_v", self.n_handover, OUTPUT, description="same, velocities, m/s")
-        v.scalar("release.region", self, "release_region", OUTPUT, kind=Integer)
-        v.scalar("contact_node", self, "contact_node", OUTPUT, kind=Integer)
-        v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
-        self.ports = v
-
-    def exit_initialization_mode(self):
-        guarded(self, "initialization", self._build)
-
-    def _build(self):
-        material, damping = body_material(self)
-        self.unit = FineUnit(self.config.layers(), material, damping, self.step_size, self.region_index, self.width)
-
-    def _tool_out(self) -> dict:
-        """Tool port data for [time, time + h]: the free step runs on first read (direct feedthrough)."""
-        if self.unit is None:
-            return {"Z": self._tool_matrix, **self._tool_vectors, **self._tool_scalars}
-        if self._tool is None:
-            self._push_region()
-            result = guarded(self, "tool outputs", self.unit.tool_outputs, self.tool_position, self.time)
-            if result is False:  # logged; the next step reports the failure
-                return {"Z": self._tool_matrix, **self._tool_vectors, **self._tool_scalars}
-            self._tool = result
-        return self._tool
-
-    def _push_region(self):
-        self.unit.set_region(self.rZ, self.r_f_eq0, self.r_f_eq1, self.r_u, self.r_t0, self.r_H, self.r_version)
-
-    def do_step(self, current_time, step_size):
-        return guarded(self, f"step at t = {current_time:g} s", self._step, current_time, step_size)
-
-    def _step(self, t, h):
-        check_step(h, self.step_size)
-        self.time = t
-        if self.handover_version != self._taken_version and self.active_region == self.region_index:
-            self._push_region()
-            k = 3 * self.unit.parent_nodes.size
-            self.unit.take_over(self.handover_u[:k], self.handover_v[:k])
-            self._taken_version = self.handover_version
-            self._tool = None
-        self._tool_out()
-        self.unit.step(t, self.tool_position, self.tool_force)
-        self._tool = None
-        self.time = t + h
-        self.f_out[:] = self.unit.region_force()
-        self.energy = self.unit.energy()
-        self.contact_node = int(self.unit.contact_node or 0)
-        ru, rv = self.unit.release()
-        self.release_u[: ru.size], self.release_v[: rv.size] = ru, rv
-        self.release_region = self.region_index
-        return True
-
-    def _get_fmu_state(self):
-        return {"unit": self.unit.state(), "time": self.time, "tool": self._tool, "taken": self._taken_version,
-                "arrays": [a.copy() for a in (self.f_out, self.tool_force, self.tool_position)]}
-
-    def _set_fmu_state(self, state):
-        self.unit.restore(state["unit"])
-        self.time, self._tool, self._taken_version = state["time"], state["tool"], state["taken"]
-        for a, b in zip((self.f_out, self.tool_force, self.tool_position), state["arrays"]):
-            a[:] = b
-
-
-def _lazy_real(slave, name, getter):
-    from pythonfmu import Real
-
-    return Real(name, causality=OUTPUT, getter=lambda: float(getter()))
+    def make_unit(self, layers, material, damping):
+        return FineUnit(layers, material, damping, self.step_size, self.region_index, self.width)

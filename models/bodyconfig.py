@@ -51,6 +51,11 @@ class BodyConfig:
         regions = top_patches(mesh, patch=self.patch, origin_elements=[tuple(o) for o in self.region_origins])
         return MultiLayerMesh(mesh, regions, self.child_element, self.subdivision, fixed)
 
+    def fine_element_count(self) -> int:
+        """Fine elements of the largest region."""
+        n3 = self.subdivision**3
+        return n3 * self.patch[0] * self.patch[1]
+
     def port_width(self, layers=None) -> int:
         """DOFs of the widest region port (3 per free shared node)."""
         layers = layers or self.layers()

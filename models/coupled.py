@@ -101,12 +101,24 @@ class CoupledBody:
     @cached_property
     def consumer(self) -> System:
         """The child on [interior fine nodes | shared nodes]; fixed shared nodes stay fixed."""
-        Mf, Kf = self.fine_matrices
+        return self.consumer_without(())
+
+    def consumer_without(self, removed_elements) -> System:
+        """The child with some fine elements cut away; interior nodes no element uses any more are fixed."""
+        mesh = self.region.mesh
+        removed = np.asarray(removed_elements, dtype=np.int64)
+        if removed.size:
+            keep = np.setdiff1d(np.arange(mesh.n_elements), removed)
+            Mf, Kf = mass(mesh, self.material, elements=keep), stiffness(mesh, self.material, elements=keep)
+        else:
+            keep = np.arange(mesh.n_elements)
+            Mf, Kf = self.fine_matrices
         Q = self.consumer_prolongation
         Kc, Mc = (Q.T @ Kf @ Q).tocsr(), (Q.T @ Mf @ Q).tocsr()
         fixed_shared = np.flatnonzero(np.isin(self.region.shared_nodes, self._fixed_parent))
-        return System(Mc, self.damping.matrix(Mc, Kc).tocsr(), Kc,
-                      Dirichlet(Kc.shape[0], _node_dofs(self.n_interior + fixed_shared)))
+        orphans = np.flatnonzero(~np.isin(self.region.interior_nodes, np.unique(mesh.cells[keep])))
+        fixed = np.concatenate([_node_dofs(orphans), _node_dofs(self.n_interior + fixed_shared)])
+        return System(Mc, self.damping.matrix(Mc, Kc).tocsr(), Kc, Dirichlet(Kc.shape[0], fixed))
 
     @cached_property
     def monolithic_prolongation(self) -> sp.csr_matrix:

@@ -32,9 +32,9 @@ def move(src, dst, keys):
     dst.set(src.get(keys))
 
 
-def fmi_chain(paths, width, intervals):
+def fmi_chain(paths, width, intervals, child="FineMesh", child_parameters=None, watch=()):
     coarse = FmuSlave(paths["CoarseMesh"], "coarse", {"step": H})
-    fine = FmuSlave(paths["FineMesh"], "fine", {"step": h})
+    fine = FmuSlave(paths[child], "fine", {"step": h} | (child_parameters or {}))
     device = FmuSlave(paths["HapticDevice"], "device", {"step": h / SUB, "operator.start[1]": DEVICE["start"][0],
                                                         "operator.start[2]": DEVICE["start"][1],
                                                         "operator.start[3]": DEVICE["start"][2],
@@ -60,10 +60,12 @@ def fmi_chain(paths, width, intervals):
             move(fine, coarse, names("region", "f", width))
             coarse.do_step(n * H, H)
             log.append([device.get(names("tool", "f", 3)).values(), device.get(names("tool", "position", 3)).values()])
+        watched = fine.get(list(watch))
     finally:
         for s in (coarse, fine, device):
             s.terminate()
-    return np.array([[list(a), list(b)] for a, b in log])
+    result = np.array([[list(a), list(b)] for a, b in log])
+    return (result, watched) if watch else result
 
 
 def unit_chain(config: BodyConfig, width, intervals):
@@ -106,3 +108,11 @@ def load_config_from_text(text):
         path = Path(tmp) / "body.toml"
         path.write_text(text)
         return load_config(path)
+
+
+def test_cutting_unit_swapped_in_runs_and_cuts(tiny):  # noqa: F811
+    width = load_config_from_text(TINY)["width"]
+    log, watched = fmi_chain(tiny, width, 100, child="Cutting", child_parameters={"cut_force": 0.005},
+                             watch=["cut.count", "cut.removed[1]"])
+    assert np.all(np.isfinite(log))
+    assert watched["cut.count"] > 0

@@ -32,8 +32,9 @@ PORTS = {
     "CoarseMesh": {"region": "provider"},
     "FineMesh": {"region": "consumer", "tool": "provider"},
     "HapticDevice": {"tool": "consumer"},
+    "Cutting": {"region": "consumer", "tool": "provider"},
 }
-STEPS = {"CoarseMesh": 0.01, "FineMesh": 1e-3, "HapticDevice": 2.5e-4}
+STEPS = {"CoarseMesh": 0.01, "FineMesh": 1e-3, "HapticDevice": 2.5e-4, "Cutting": 1e-3}
 
 
 @pytest.fixture(scope="session")
@@ -132,7 +133,7 @@ def drive(slave, name, t, steps):
     h = STEPS[name]
     out = []
     for k in range(steps):
-        if name == "FineMesh":
+        if name in ("FineMesh", "Cutting"):
             slave.set({"tool.f[3]": -0.01 * np.sin(40 * (t + h))})
         if name == "CoarseMesh":
             slave.set({"region.f[3]": 0.01 * np.sin(40 * (t + h))})
@@ -187,3 +188,12 @@ def test_paper_size_fmus_validate(tmp_path):
         assert validate_fmu(str(path)) == [], path.name
         assert check_fmu(path, PORTS[path.stem], validate_model=False) == []
     shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+def test_cutting_offers_exactly_the_ports_of_the_fine_mesh(tiny):
+    from orchestrator.fmi import read_variables
+
+    def port_variables(path):
+        return {(v.name, v.type, v.causality) for v in read_variables(path) if v.name.startswith(("region.", "tool."))}
+
+    assert port_variables(tiny["Cutting"]) == port_variables(tiny["FineMesh"])

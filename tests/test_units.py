@@ -103,3 +103,42 @@ def test_trajectory_from_csv_and_bad_inputs(tmp_path):
         DeviceUnit(1e-3, preset="poke")
     with pytest.raises(ModelError, match="mass and step must be positive"):
         DeviceUnit(1e-3, mass=-1.0)
+
+
+def cutting_chain(cut_force, intervals=120):
+    from models.units.cutting import CuttingUnit
+
+    coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, M * H_FINE, WIDTH)
+    child = CuttingUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH, cut_force=cut_force)
+    device = DeviceUnit(H_FINE, preset="press")
+    coarse.start()
+    forces = []
+    for n in range(intervals):
+        child.set_region(coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
+                         coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version)
+        for k in range(M):
+            t = (n * M + k) * H_FINE
+            port = child.tool_outputs(device.x, t)
+            device.set_tool(**{key: port[key] for key in ("Z", "f_eq0", "f_eq1", "x", "normal", "v", "t0", "H",
+                                                          "version")})
+            device.step(t)
+            child.step(t, device.x, device.force)
+        coarse.step(child.region_force())
+        forces.append(child.region_force())
+    return child, device, np.array(forces)
+
+
+def test_cutting_removes_elements_under_a_hard_press_and_keeps_the_port_valid():
+    child, device, port_forces = cutting_chain(cut_force=0.02)
+    assert child.cut_count > 0
+    mesh = child.body.region.mesh
+    cut_centroids = mesh.nodes[mesh.cells[child.removed, :8]].mean(axis=1)
+    assert np.all(np.linalg.norm(cut_centroids[:, :2] - device.x[:2], axis=1) < 0.02)  # under the tool
+    assert np.all(np.isfinite(port_forces)) and np.abs(port_forces).max() > 0
+    # the tool went deeper than the intact surface allowed: the material under it is gone
+    assert device.x[2] < 0.0385
+
+
+def test_no_cut_below_the_cutting_force():
+    child, _, _ = cutting_chain(cut_force=1.0)
+    assert child.cut_count == 0

@@ -95,13 +95,14 @@ class Mesh:
             raise MeshError(f"node predicate must return one bool per node, got shape {mask.shape}")
         return np.flatnonzero(mask)
 
-    def boundary_faces(self) -> FaceSet:
-        """Faces that belong to exactly one element."""
-        corners = self.cells[:, np.array(FACE_CORNERS)]  # (ne, 6, 4)
+    def boundary_faces(self, elements=None) -> FaceSet:
+        """Faces that belong to exactly one element (of all, or of the given element indices)."""
+        elements = np.arange(self.n_elements) if elements is None else np.asarray(elements, dtype=np.int64)
+        corners = self.cells[elements][:, np.array(FACE_CORNERS)]  # (ne, 6, 4)
         keys = np.sort(corners.reshape(-1, 4), axis=1)
         _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
         on_boundary = np.flatnonzero(counts[inverse.ravel()] == 1)
-        return FaceSet(elements=on_boundary // 6, faces=on_boundary % 6)
+        return FaceSet(elements=elements[on_boundary // 6], faces=on_boundary % 6)
 
     def face_set(self, predicate: Predicate) -> FaceSet:
         """Boundary faces all of whose nodes satisfy ``predicate(x)``."""

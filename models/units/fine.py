@@ -11,10 +11,10 @@ from models.fe.elements import FACES
 from models.norton import ConsumerPort, ProviderPort
 
 
-def surface_normals(mesh, nodes) -> np.ndarray:
-    """Outward unit normals (len(nodes), 3) at ``nodes``, averaged over the boundary faces they touch."""
+def surface_normals(mesh, nodes, faces=None) -> np.ndarray:
+    """Outward unit normals (len(nodes), 3) at ``nodes``, averaged over the boundary ``faces`` they touch."""
     acc = np.zeros((mesh.n_nodes, 3))
-    faces = mesh.boundary_faces()
+    faces = mesh.boundary_faces() if faces is None else faces
     for e, f in zip(faces.elements, faces.faces):
         axis, side = FACES[f]
         xi = np.zeros((1, 3))
@@ -50,9 +50,7 @@ class FineUnit:
         self.region_in = dict(Z=np.zeros((self.n, self.n)), f_eq0=np.zeros(self.n), f_eq1=np.zeros(self.n),
                               u=np.zeros(self.n), t0=0.0, H=0.0, version=0)
         mesh = self.body.region.mesh
-        boundary = mesh.face_nodes(mesh.boundary_faces())
-        self.surface = np.intersect1d(boundary, self.body.region.interior_nodes)
-        self.normals = surface_normals(mesh, self.surface)
+        self._set_surface(mesh.boundary_faces())
         self.parent_nodes = region_nodes(layers, region)
         distance, self._parent_fine = cKDTree(mesh.nodes).query(layers.parent.nodes[self.parent_nodes])
         if distance.max() > 1e-9 * np.ptp(mesh.nodes, axis=0).max():
@@ -67,6 +65,14 @@ class FineUnit:
         self.pending = None  # (t, f_eq0, f_eq1) of a free step taken and not yet corrected
         self.time = 0.0
 
+    def _set_surface(self, faces):
+        mesh = self.body.region.mesh
+        boundary = mesh.face_nodes(faces)
+        self.surface = np.intersect1d(boundary, self.body.region.interior_nodes)
+        if not self.surface.size:
+            raise ModelError("the child region has no free surface left to touch")
+        self.normals = surface_normals(mesh, self.surface, faces)
+
     # --- region side ---------------------------------------------------------------------------
     def set_region(self, Z, f_eq0, f_eq1, u, t0, H, version):
         """Region port inputs; only the first n entries of padded vectors are used."""
@@ -79,18 +85,23 @@ class FineUnit:
         r = self.region_in
         if self.consumer is not None and r["version"] == self._built_version:
             return
-        csys = self.body.consumer
+        csys = self.consumer_system()
         old = self.consumer.stepper if self.consumer is not None else None
         self.consumer = ConsumerPort(csys.M, csys.C, csys.K, self.h, self.body.port_consumer, r["Z"],
                                      bc=csys.bc, method=self.method)
         if old is not None:
             s = self.consumer.stepper
-            s.u, s.v, s.a, s.steps = old.u, old.v, old.a, old.steps
+            s.u, s.v, s.a, s.steps = old.u.copy(), old.v.copy(), old.a.copy(), old.steps
+            s.u[s.bc.fixed] = s.v[s.bc.fixed] = s.a[s.bc.fixed] = 0.0
         self._built_version = r["version"]
         self._started_t0 = None
         force = self.tool.force if self.tool is not None else np.zeros(3)
         self.tool = None
         self._select_contact(self.contact_node, force)
+
+    def consumer_system(self):
+        """The child's matrices (a cutting unit returns them without the cut elements)."""
+        return self.body.consumer
 
     def _theta(self, t_end):
         r = self.region_in

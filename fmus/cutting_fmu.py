@@ -1,0 +1,38 @@
+"""Cutting FMU: drop-in for FineMesh whose blade removes the elements it presses through."""
+
+import fmus
+
+fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
+
+import numpy as np  # noqa: E402
+from pythonfmu import DefaultExperiment  # noqa: E402
+
+# pythonfmu's loader finds the model class by the text "class NAME(Fmi2Slave):", so the shared base
+# goes by that name here.
+from fmus.child_facade import ChildMesh as Fmi2Slave  # noqa: E402
+from fmus.facade import OUTPUT, PARAMETER, Integer  # noqa: E402
+from models.units.cutting import CuttingUnit  # noqa: E402
+
+
+class Cutting(Fmi2Slave):
+    """A child region that can be cut: same ports as FineMesh."""
+
+    description = "Cutting unit: a fine child mesh with a blade; same ports as FineMesh"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+
+    def more_variables(self, ports):
+        self.cut_force, self.cut_count = 0.02, 0
+        self.n_fine = self.config.fine_element_count()
+        self.removed = np.zeros(self.n_fine)
+        ports.scalar("cut_force", self, "cut_force", PARAMETER, description="blade force that cuts, N")
+        ports.scalar("cut.count", self, "cut_count", OUTPUT, kind=Integer, description="fine elements removed")
+        ports.vector("cut.removed", self, "removed", self.n_fine, OUTPUT,
+                     description="1 for each fine element the blade removed (fine mesh order)")
+
+    def make_unit(self, layers, material, damping):
+        return CuttingUnit(layers, material, damping, self.step_size, self.region_index, self.width,
+                           cut_force=self.cut_force)
+
+    def publish_more(self):
+        self.removed[:] = self.unit.removed
+        self.cut_count = self.unit.cut_count
