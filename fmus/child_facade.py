@@ -31,6 +31,7 @@ class ChildMesh(Fmi2Slave):
         self.tool_position, self.tool_force = np.array([0.04, 0.04, 0.05]), np.zeros(3)
         self.time, self.energy, self.contact_node = 0.0, 0.0, 0
         self.n_handover = 3 * config["region_nodes"]
+        self.field = np.zeros(3 * config["fine_nodes"])
         self.handover_u, self.handover_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
         self.handover_version, self._taken_version = 0, 0
         self.active_region = 0
@@ -78,6 +79,8 @@ class ChildMesh(Fmi2Slave):
         v.vector("release.v", self, "release_v", self.n_handover, OUTPUT, description="same, velocities, m/s")
         v.scalar("release.region", self, "release_region", OUTPUT, kind=Integer)
         v.scalar("contact_node", self, "contact_node", OUTPUT, kind=Integer)
+        v.vector("field.u", self, "field", self.field.size, OUTPUT,
+                 description="displacement of every fine node (node-major x, y, z), m; read at a visual rate")
         v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
         self.more_variables(v)
         self.ports = v
@@ -135,6 +138,8 @@ class ChildMesh(Fmi2Slave):
         ru, rv = self.unit.release()
         self.release_u[: ru.size], self.release_v[: rv.size] = ru, rv
         self.release_region = self.region_index
+        u_fine = self.unit.fine_displacement()
+        self.field[: u_fine.size] = u_fine
         self.publish_more()
         return True
 

@@ -34,6 +34,7 @@ class CoarseMesh(Fmi2Slave):
         self.release_region = -1
         self.handover_u, self.handover_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
         self.active_region, self.handover_version = 0, 0
+        self.field = np.zeros(3 * config["parent_nodes"])
         self.unit = None
         v = PortVariables(self)
         body_parameters(v, self, 0.01, "active child region")
@@ -60,6 +61,8 @@ class CoarseMesh(Fmi2Slave):
         v.vector("release.v", self, "release_v", self.n_handover, INPUT, description="same, velocities, m/s")
         v.scalar("release.region", self, "release_region", INPUT, kind=Integer,
                  description="region the release values belong to (-1: none)")
+        v.vector("field.u", self, "field", self.field.size, OUTPUT,
+                 description="displacement of every parent node (node-major x, y, z), m; read at a visual rate")
         self.ports = v
 
     def exit_initialization_mode(self):
@@ -102,6 +105,8 @@ class CoarseMesh(Fmi2Slave):
         self.handover_u[:] = 0.0
         self.handover_v[:] = 0.0
         self.handover_u[: hu.size], self.handover_v[: hv.size] = hu, hv
+        k = 3 * u.region_node_count(u.active)
+        self.field[:] = u.field(self.release_u[:k] if self.release_region == u.active else None)
 
     def _get_fmu_state(self):
         return {"unit": self.unit.state(), "f_in": self.f_in.copy(), "handover_version": self.handover_version}

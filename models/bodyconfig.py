@@ -29,7 +29,7 @@ class BodyConfig:
     @classmethod
     def from_dict(cls, data: dict) -> "BodyConfig":
         known = {k for k in cls.__dataclass_fields__}
-        derived = {"width", "region_nodes"}
+        derived = {"width", "region_nodes", "parent_nodes", "fine_nodes"}
         unknown = set(data) - known - derived
         if unknown:
             raise ModelError(f"unknown build configuration keys: {', '.join(sorted(unknown))}")
@@ -43,6 +43,8 @@ class BodyConfig:
         layers = self.layers()
         d["width"] = self.port_width(layers)
         d["region_nodes"] = max(len(np.unique(layers.parent.cells[r.elements])) for r in layers.regions)
+        d["parent_nodes"] = layers.parent.n_nodes
+        d["fine_nodes"] = max(r.mesh.n_nodes for r in layers.regions)
         return d
 
     def layers(self) -> MultiLayerMesh:

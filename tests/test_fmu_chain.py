@@ -88,6 +88,7 @@ def unit_chain(config: BodyConfig, width, intervals):
             fine.step(t, device.x, device.force)
         coarse.step(fine.region_force())
         log.append([device.force.copy(), device.x.copy()])
+    unit_chain.last_fine = fine
     return np.array(log)
 
 
@@ -116,3 +117,15 @@ def test_cutting_unit_swapped_in_runs_and_cuts(tiny):  # noqa: F811
                              watch=["cut.count", "cut.removed[1]"])
     assert np.all(np.isfinite(log))
     assert watched["cut.count"] > 0
+
+
+def test_fine_mesh_field_output_is_the_units_displacement(tiny):  # noqa: F811
+    config = load_config_from_text(TINY)
+    n = 3 * config["fine_nodes"]
+    field_names = [f"field.u[{i + 1}]" for i in range(n)]
+    _, watched = fmi_chain(tiny, config["width"], 80, watch=field_names)
+    unit_chain(BodyConfig.from_dict(config), config["width"], 80)
+    expected = unit_chain.last_fine.fine_displacement()
+    through_fmi = np.array([watched[k] for k in field_names])[: expected.size]
+    assert np.abs(expected).max() > 1e-4
+    assert np.abs(through_fmi - expected).max() < 1e-9 * np.abs(expected).max()

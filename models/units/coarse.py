@@ -115,6 +115,17 @@ class CoarseUnit:
     def region_node_count(self, region: int) -> int:
         return region_nodes(self.layers, region).size
 
+    def field(self, release_u=None) -> np.ndarray:
+        """Displacement of every parent node (n_parent_dofs,), m: the provider's, and inside the active
+        region the child's released values when given (else the last parent values there)."""
+        u = self.full_u.copy()
+        u[node_dofs(self.body.region.outside_nodes)] = self.port.stepper.u
+        if release_u is not None:
+            nodes = region_nodes(self.layers, self.active)
+            inner = ~np.isin(nodes, self.body.region.outside_nodes)
+            u[node_dofs(nodes[inner])] = np.asarray(release_u, dtype=float).reshape(-1, 3)[inner].ravel()
+        return u
+
     def hand_over(self) -> tuple[np.ndarray, np.ndarray]:
         """(u, v) of the active region's parent nodes, ``region_nodes`` order: the child's start."""
         s = self.port.stepper

@@ -118,6 +118,12 @@ class FineUnit:
         pick = (3 * self._parent_fine[:, None] + np.arange(3)).ravel()
         return (Q @ s.u)[pick], (Q @ s.v)[pick]
 
+    def fine_displacement(self) -> np.ndarray:
+        """Displacement of every fine node (n_fine_dofs,), m."""
+        if self.consumer is None:
+            return np.zeros(self.body.region.mesh.n_dofs)
+        return self.body.consumer_prolongation @ self.consumer.stepper.u
+
     def take_over(self, u_parent, v_parent):
         """Start from the parent's state at the region's parent nodes (``parent_nodes`` order)."""
         self._ensure_consumer()
