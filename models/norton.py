@@ -60,7 +60,9 @@ class ProviderPort:
 
     Args:
         stepper: the provider's stepper, step H.
-        port_dofs: (n,) indices of the port DOFs in the stepper's DOF vector.
+        port_dofs: (n,) indices of the port DOFs in the stepper's DOF vector, or
+        interpolation: L itself, (n, n_dofs), when the port is a point between nodes (port velocity
+            L v, port force entering as L^T lambda); its entries on fixed DOFs are ignored.
         mode: "dynamic" (impedance Z), "static-diagonal" or "static-schur" (stiffness S).
 
     Attributes:
@@ -68,41 +70,51 @@ class ProviderPort:
         force: lambda, the last port force on the provider (n,), N.
     """
 
-    def __init__(self, stepper: Newmark, port_dofs, mode: str = "dynamic"):
+    def __init__(self, stepper: Newmark, port_dofs=None, mode: str = "dynamic", interpolation=None):
         if mode not in MODES:
             raise ModelError(f"unknown coupling mode {mode!r}; known: {', '.join(MODES)}")
         self.stepper = stepper
-        self.port = _check_port(stepper, port_dofs)
         self.mode = mode
+        if interpolation is None:
+            self.port = _check_port(stepper, port_dofs)
+            n = self.port.size
+            self.L = sp.csr_matrix((np.ones(n), (np.arange(n), self.port)), shape=(n, stepper.n_dofs))
+        else:
+            self.port = None
+            self.L = sp.csr_matrix(interpolation)
+            if self.L.shape[1] != stepper.n_dofs or not self.L.shape[0]:
+                raise ModelError(f"port interpolation must be (n, {stepper.n_dofs}), got {self.L.shape}")
         free = stepper.bc.free
-        self._free_index = np.searchsorted(free, self.port)
-        rhs = np.zeros((free.size, self.port.size))
-        rhs[self._free_index, np.arange(self.port.size)] = 1.0
+        L_free = self.L[:, free]
+        rhs = L_free.T.toarray()
         if mode == "dynamic":
             self._response = stepper._factor.solve(rhs)  # M~^-1 L^T on the free DOFs
-            self.matrix = np.linalg.inv(GAMMA * stepper.dt * self._response[self._free_index])
+            self.matrix = np.linalg.inv(GAMMA * stepper.dt * (L_free @ self._response))
         else:
             self._static = factorize(stepper.bc.reduce(stepper.K))
-            flexibility = self._static.solve(rhs)[self._free_index]
+            flexibility = L_free @ self._static.solve(rhs)
             self.matrix = (np.diag(1.0 / np.diag(flexibility)) if mode == "static-diagonal"
                            else np.linalg.inv(flexibility))
         self.matrix = 0.5 * (self.matrix + self.matrix.T)
-        self.force = np.zeros(self.port.size)
+        self.force = np.zeros(self.n)
 
     @property
     def n(self) -> int:
-        return self.port.size
+        return self.L.shape[0]
+
+    def values(self, x) -> np.ndarray:
+        """Port values L x of a DOF vector x."""
+        return self.L @ x
 
     def port_state(self) -> np.ndarray:
         """The port quantity the equivalent force refers to: velocity (dynamic) or displacement (static)."""
-        x = self.stepper.v if self.mode == "dynamic" else self.stepper.u
-        return x[self.port]
+        return self.values(self.stepper.v if self.mode == "dynamic" else self.stepper.u)
 
     def free_step(self, f_ext=None) -> tuple[np.ndarray, np.ndarray]:
         """Step over [t_n, t_n + H] with the last port force held; returns (f_eq0, f_eq1), N."""
         f_eq0 = self.force - self.matrix @ self.port_state()
         f = np.zeros(self.stepper.n_dofs) if f_ext is None else np.array(f_ext, dtype=float)
-        f[self.port] += self.force
+        f += self.L.T @ self.force
         if self.mode == "dynamic":
             self.stepper.step(f)
         else:

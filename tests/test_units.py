@@ -142,3 +142,17 @@ def test_cutting_removes_elements_under_a_hard_press_and_keeps_the_port_valid():
 def test_no_cut_below_the_cutting_force():
     child, _, _ = cutting_chain(cut_force=1.0)
     assert child.cut_count == 0
+
+
+def test_contact_point_lies_under_the_tool_between_nodes():
+    fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH)
+    tip = np.array([0.0413, 0.0377, 0.05])  # between fine nodes
+    point = fine.contact_point_for(tip)
+    assert point.key[0] == "face"
+    weights = point.L.toarray()
+    assert np.allclose(weights.sum(axis=1), 1.0)  # the point moves with an average of its face's nodes
+    assert np.count_nonzero(weights[2]) > 4
+    assert np.allclose(point.rest[:2], tip[:2], atol=1e-12) and np.isclose(point.rest[2], 0.04)
+    assert np.allclose(point.normal, [0.0, 0.0, 1.0])
+    # beyond the region the nearest free-surface node stands in
+    assert fine.contact_point_for([0.09, 0.07, 0.05]).key[0] == "node"

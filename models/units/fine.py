@@ -1,7 +1,10 @@
 """The fine mesh unit: consumer of the `region` port, provider of the `tool` port at the contact point."""
 
+from dataclasses import dataclass
+
 import numpy as np
 
+import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from models.coupled import CoupledBody
@@ -27,6 +30,38 @@ def surface_normals(mesh, nodes, faces=None) -> np.ndarray:
         acc[mesh.cells[e, mesh.element.face_nodes(f)]] += n
     out = acc[nodes]
     return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+@dataclass(frozen=True, eq=False)
+class ContactPoint:
+    """Where the tool touches: a point of a free-surface face (or a node), as an interpolation.
+
+    Attributes: key (identifies the point), L (3, n_fine_dofs) so that the point's displacement is
+    L u_fine, rest (3,) its undeformed position, normal (3,) the outward normal, node the nearest node.
+    """
+
+    key: tuple
+    L: sp.csr_matrix
+    rest: np.ndarray
+    normal: np.ndarray
+    node: int
+
+
+def _point_on_face(mesh, e, f, xy, iterations=8):
+    """Reference coordinates (3,) of the point of face f of element e above ``xy``, or None."""
+    axis, side = FACES[f]
+    tangents = [d for d in range(3) if d != axis]
+    xi = np.zeros(3)
+    xi[axis] = side
+    X = mesh.nodes[mesh.cells[e]]
+    for _ in range(iterations):
+        x = mesh.element.shape(xi[None])[0] @ X
+        J = (mesh.element.shape_derivatives(xi[None])[0].T @ X).T  # J[i, j] = dx_i / dxi_j
+        step = np.linalg.solve(J[:2][:, tangents], xy - x[:2])
+        xi[tangents] += step
+        if np.abs(step).max() < 1e-13:
+            break
+    return xi if np.all(np.abs(xi[tangents]) <= 1 + 1e-9) else None
 
 
 class FineUnit:
@@ -60,7 +95,7 @@ class FineUnit:
         self._built_version = None
         self._started_t0 = None
         self.tool = None
-        self.contact_node = None
+        self.contact = None
         self.tool_version = 0
         self.pending = None  # (t, f_eq0, f_eq1) of a free step taken and not yet corrected
         self.time = 0.0
@@ -72,6 +107,18 @@ class FineUnit:
         if not self.surface.size:
             raise ModelError("the child region has no free surface left to touch")
         self.normals = surface_normals(mesh, self.surface, faces)
+        # faces the tool can touch from above: facing up, and not wholly on the interface or fixed
+        constrained = set(self.body.region.interface_nodes.tolist()) | set(self.body.region.fixed_nodes.tolist())
+        self.top_faces = []
+        for e, f in zip(faces.elements, faces.faces):
+            local = mesh.element.face_nodes(f)
+            nodes = mesh.cells[e, local]
+            if all(int(n) in constrained for n in nodes):
+                continue
+            normal = surface_normals(mesh, nodes[:1], type(faces)(np.array([e]), np.array([f])))[0]
+            if normal[2] > 0.5:
+                xy = mesh.nodes[nodes][:, :2]
+                self.top_faces.append((int(e), int(f), xy.min(0) - 1e-12, xy.max(0) + 1e-12, normal))
 
     # --- region side ---------------------------------------------------------------------------
     def set_region(self, Z, f_eq0, f_eq1, u, t0, H, version):
@@ -97,7 +144,7 @@ class FineUnit:
         self._started_t0 = None
         force = self.tool.force if self.tool is not None else np.zeros(3)
         self.tool = None
-        self._select_contact(self.contact_node, force)
+        self._select_contact(self.contact, force)
 
     def consumer_system(self):
         """The child's matrices (a cutting unit returns them without the cut elements)."""
@@ -147,27 +194,59 @@ class FineUnit:
         d = np.linalg.norm((x - np.asarray(position, dtype=float))[:, :2], axis=1)
         return int(self.surface[np.argmin(d)])
 
-    def _select_contact(self, node, force=None):
-        if node is None:
-            node = int(self.surface[0])
-        if self.tool is not None and node == self.contact_node:
+    @property
+    def contact_node(self):
+        return None if self.contact is None else self.contact.node
+
+    def contact_point_for(self, position) -> ContactPoint:
+        """The free-surface point under the tool tip (highest face above its x, y), else the nearest node."""
+        mesh = self.body.region.mesh
+        xy = np.asarray(position, dtype=float)[:2]
+        best = None
+        for e, f, lo, hi, normal in self.top_faces:
+            if np.any(xy < lo) or np.any(xy > hi):
+                continue
+            xi = _point_on_face(mesh, e, f, xy)
+            if xi is None:
+                continue
+            N = mesh.element.shape(xi[None])[0]
+            z = (N @ mesh.nodes[mesh.cells[e]])[2]
+            if best is None or z > best[0]:
+                best = (z, e, f, xi, N, normal)
+        if best is None:
+            node = self.contact_node_for(position)
+            k = int(np.searchsorted(self.surface, node))
+            L = sp.csr_matrix((np.ones(3), (np.arange(3), 3 * node + np.arange(3))), shape=(3, mesh.n_dofs))
+            return ContactPoint(("node", node), L, mesh.nodes[node].copy(), self.normals[k], node)
+        _, e, f, xi, N, normal = best
+        local = mesh.element.face_nodes(f)
+        nodes = mesh.cells[e, local]
+        weights = N[local]
+        rows = np.repeat(np.arange(3), nodes.size)
+        cols = (3 * np.tile(nodes, 3) + rows)
+        L = sp.csr_matrix((np.tile(weights, 3), (rows, cols)), shape=(3, mesh.n_dofs))
+        nearest = int(nodes[np.argmax(weights)])
+        return ContactPoint(("face", e, f, *np.round(xi, 12)), L, N @ mesh.nodes[mesh.cells[e]], normal, nearest)
+
+    def _select_contact(self, point, force=None):
+        if point is None:
+            point = self.contact_point_for(self.body.region.mesh.nodes[self.surface[0]])
+        if self.tool is not None and self.contact is not None and point.key == self.contact.key:
             return
         force = self.tool.force if force is None and self.tool is not None else force
-        dofs = [self.body.consumer_dof(node, c) for c in range(3)]
-        self.tool = ProviderPort(self.consumer.stepper, dofs)
+        self.tool = ProviderPort(self.consumer.stepper, interpolation=point.L @ self.body.consumer_prolongation)
         if force is not None:
             self.tool.force = np.array(force, dtype=float)
-        self.contact_node = node
+        self.contact = point
         self.tool_version += 1
 
     def tool_outputs(self, tool_position, t: float) -> dict:
         """Tool port data for [t, t + h]: Z, f_eq0, f_eq1, x, normal, u, v, version (free step on first call)."""
         if self.pending is None:
             self._ensure_consumer()
-            self._select_contact(self.contact_node_for(tool_position))
+            self._select_contact(self.contact_point_for(tool_position))
             s = self.consumer.stepper
-            dofs = self.tool.port
-            u0, v0 = s.u[dofs].copy(), s.v[dofs].copy()
+            u0, v0 = self.tool.values(s.u), self.tool.values(s.v)
             r = self.region_in
             if self._started_t0 != r["t0"]:
                 self.consumer.start_interval(r["f_eq0"], r["f_eq1"], r["H"] or None,
@@ -175,10 +254,9 @@ class FineUnit:
                 self._started_t0 = r["t0"]
             f_eq0, f_eq1 = self.tool.free_step(self.consumer.load(self._theta(t + self.h)))
             self.pending = dict(t=t, f_eq0=f_eq0, f_eq1=f_eq1, u=u0, v=v0)
-        k = int(np.searchsorted(self.surface, self.contact_node))
-        x = self.body.region.mesh.nodes[self.contact_node] + self.pending["u"]
+        x = self.contact.rest + self.pending["u"]
         return dict(Z=self.tool.matrix, f_eq0=self.pending["f_eq0"], f_eq1=self.pending["f_eq1"], x=x,
-                    normal=self.normals[k], u=self.pending["u"], v=self.pending["v"], t0=self.pending["t"],
+                    normal=self.contact.normal, u=self.pending["u"], v=self.pending["v"], t0=self.pending["t"],
                     H=self.h, version=self.tool_version)
 
     def step(self, t: float, tool_position, tool_force):
@@ -206,7 +284,7 @@ class FineUnit:
         return dict(region_in=copy(self.region_in), pending=copy(self.pending), time=self.time,
                     stepper=None if s is None else (s.u.copy(), s.v.copy(), s.a.copy(), s.steps),
                     f_eq=None if s is None else (self.consumer.f_eq0.copy(), self.consumer.f_eq1.copy()),
-                    started=self._started_t0, contact=self.contact_node, tool_version=self.tool_version,
+                    started=self._started_t0, contact=self.contact, tool_version=self.tool_version,
                     tool_force=None if self.tool is None else self.tool.force.copy())
 
     def restore(self, state: dict):
