@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench fmus venv clean
+.PHONY: demo fe-demo test bench fmus venv clean
 
 venv: $(STAMP)
 
@@ -15,14 +15,24 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-demo: $(STAMP)
-	$(PY) -m models.demo --out results/fe-demo
+FMU_SOURCES := $(wildcard models/*.py models/*/*.py fmus/*.py)
+FMUS := fmus/build/CoarseMesh.fmu fmus/build/FineMesh.fmu fmus/build/HapticDevice.fmu fmus/build/Cutting.fmu
+
+# Built again only when a source changed; `make fmus` also validates them (slow on wide ports).
+$(FMUS) &: $(STAMP) $(FMU_SOURCES)
+	$(VENV)/bin/norton-cosim build --no-validate
+
+demo: $(FMUS)
+	$(VENV)/bin/norton-cosim run models/systems/palpation.toml
 
 test: $(STAMP)
 	$(PY) -m pytest -q
 
 fmus: $(STAMP)
 	$(VENV)/bin/norton-cosim build
+
+fe-demo: $(STAMP)
+	$(PY) -m models.demo --out results/fe-demo
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,bench]'

@@ -55,6 +55,8 @@ class ChildMesh(Fmi2Slave):
         feed = [f"region.{n}" for n in ("t0", "H", "version", "n")] + [f"tool.position[{i}]" for i in (1, 2, 3)]
         feed += [f"region.{n}[{i + 1}]" for n in ("f_eq0", "f_eq1", "u") for i in range(w)]
         feed += [f"region.Z[{i + 1},{j + 1}]" for i in range(w) for j in range(w)]
+        feed += ["handover.version", "active_region"]
+        feed += [f"handover.{n}[{i + 1}]" for n in ("u", "v") for i in range(self.n_handover)]
         self._tool_matrix = np.zeros((3, 3))
         self._tool_vectors = {k: np.zeros(3) for k in ("f_eq0", "f_eq1", "x", "normal", "u", "v")}
         self._tool_scalars = {"t0": 0.0, "H": 0.0, "version": 0}
@@ -107,11 +109,19 @@ class ChildMesh(Fmi2Slave):
             return {"Z": self._tool_matrix, **self._tool_vectors, **self._tool_scalars}
         if self._tool is None:
             self._push_region()
+            self._maybe_take_over()
             result = guarded(self, "tool outputs", self.unit.tool_outputs, self.tool_position, self.time)
             if result is False:  # logged; the next step reports the failure
                 return {"Z": self._tool_matrix, **self._tool_vectors, **self._tool_scalars}
             self._tool = result
         return self._tool
+
+    def _maybe_take_over(self):
+        """Start from the parent's hand-over when it is new and meant for this region."""
+        if self.handover_version != self._taken_version and self.active_region == self.region_index:
+            k = 3 * self.unit.parent_nodes.size
+            self.unit.take_over(self.handover_u[:k], self.handover_v[:k])
+            self._taken_version = self.handover_version
 
     def _push_region(self):
         self.unit.set_region(self.rZ, self.r_f_eq0, self.r_f_eq1, self.r_u, self.r_t0, self.r_H, self.r_version)
@@ -122,12 +132,6 @@ class ChildMesh(Fmi2Slave):
     def _step(self, t, h):
         check_step(h, self.step_size)
         self.time = t
-        if self.handover_version != self._taken_version and self.active_region == self.region_index:
-            self._push_region()
-            k = 3 * self.unit.parent_nodes.size
-            self.unit.take_over(self.handover_u[:k], self.handover_v[:k])
-            self._taken_version = self.handover_version
-            self._tool = None
         self._tool_out()
         self.unit.step(t, self.tool_position, self.tool_force)
         self._tool = None

@@ -56,14 +56,37 @@ def cmd_check(args) -> int:
     return status
 
 
+def cmd_run(args) -> int:
+    from orchestrator.run import run_system
+
+    folder = run_system(args.file, stop_time=args.stop_time, out=args.out)
+    print(f"results in {folder}")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from orchestrator.run import plot_signals
+
+    out = plot_signals(args.result)
+    print(f"wrote {out}" if out else f"{args.result}: no signals to plot")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="norton-cosim",
         description="Multi-rate finite-element haptics as an FMI co-simulation (Norton-equivalent coupling).",
-        epilog="The run and plot commands arrive with the orchestrator; "
-               "`make demo` runs the finite-element example (python -m models.demo).")
+        epilog="`make demo` runs the default co-simulation (models/systems/palpation.toml).")
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command")
+    r = sub.add_parser("run", help="run a system description")
+    r.add_argument("file", type=Path)
+    r.add_argument("--stop-time", type=float, help="override the description's stop time, s")
+    r.add_argument("--out", type=Path, help="results folder (default: results/<system>-<timestamp>)")
+    r.set_defaults(func=cmd_run)
+    p = sub.add_parser("plot", help="figures from a run's results folder")
+    p.add_argument("result", type=Path)
+    p.set_defaults(func=cmd_plot)
     b = sub.add_parser("build", help="build the FMUs (CoarseMesh, FineMesh, HapticDevice)")
     b.add_argument("--config", type=Path, help="build configuration (TOML); default: the paper's body")
     b.add_argument("--out", type=Path, default=Path("fmus/build"), help="where to write the FMUs")

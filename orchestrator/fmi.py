@@ -4,6 +4,7 @@ This is the only module of the orchestrator that imports fmpy.
 """
 
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 from orchestrator.errors import ScenarioError
@@ -20,17 +21,27 @@ class Variable:
     value_reference: int
 
 
-def read_variables(fmu) -> list[Variable]:
-    """The variables of ``fmu`` (path to a .fmu or an extracted folder)."""
-    from fmpy import read_model_description
-
+def model_description(fmu):
+    """fmpy's ModelDescription of ``fmu``, read once per file version (wide ports make it slow to parse)."""
     path = Path(fmu)
     if not path.exists():
         raise ScenarioError(f"{path}: no such FMU")
+    return _model_description(str(path.resolve()), path.stat().st_mtime_ns)
+
+
+@lru_cache(maxsize=32)
+def _model_description(path, mtime):
+    from fmpy import read_model_description
+
     try:
-        md = read_model_description(str(path), validate=False)
+        return read_model_description(path, validate=False)
     except Exception as exc:  # fmpy raises bare Exceptions for unreadable files
         raise ScenarioError(f"{path}: not a readable FMU ({exc})") from None
+
+
+def read_variables(fmu) -> list[Variable]:
+    """The variables of ``fmu`` (path to a .fmu or an extracted folder)."""
+    md = model_description(fmu)
     return [Variable(v.name, v.type, v.causality, v.variability, v.valueReference) for v in md.modelVariables]
 
 
@@ -58,13 +69,13 @@ class FmuSlave:
     """
 
     def __init__(self, path, name: str, parameters: dict | None = None):
-        from fmpy import extract, read_model_description
+        from fmpy import extract
         from fmpy.fmi2 import FMU2Slave
 
         self.path, self.name = Path(path), name
         if not self.path.is_file():
             raise ScenarioError(f"{self.path}: no such FMU (unit {name})")
-        self.md = read_model_description(str(self.path), validate=False)
+        self.md = model_description(self.path)
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.messages: list[str] = []
         self._dir = extract(str(self.path))
@@ -106,6 +117,7 @@ class FmuSlave:
             raise ScenarioError(f"unit {self.name}: no variable {name!r} in {self.path.name}") from None
 
     def setup(self, start_time=0.0):
+        """Set up the experiment, apply the parameters and initialize."""
         self._call("setup", self.fmu.setupExperiment, None, start_time)
         self._call("initialization", self.fmu.enterInitializationMode)
         for name, value in self.parameters.items():
@@ -123,7 +135,7 @@ class FmuSlave:
                    "String": self.fmu.setString}
         for vtype, (vrs, vals) in by_type.items():
             if vtype == "String":
-                vals = [str(x).encode("utf-8") for x in vals]
+                vals = [str(x) for x in vals]  # fmpy encodes them
             self._call(f"setting {vtype} values", setters[vtype], vrs, vals)
 
     def get(self, names) -> dict:
@@ -133,6 +145,14 @@ class FmuSlave:
             v = self.variables.get(name) or self.vr(name)
             out[name] = self._call(f"reading {name}", getters[v.type], [v.valueReference])[0]
         return out
+
+    def get_values(self, vtype: str, refs: list) -> list:
+        getter = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger, "Boolean": self.fmu.getBoolean}[vtype]
+        return self._call("reading outputs", getter, refs)
+
+    def set_values(self, vtype: str, refs: list, values):
+        setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean}[vtype]
+        self._call("setting inputs", setter, refs, list(values))
 
     def get_reals(self, vrs):
         return self._call("reading outputs", self.fmu.getReal, vrs)
@@ -157,3 +177,13 @@ class FmuSlave:
             self.fmu.freeInstance()
         finally:
             shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def read_dependencies(fmu) -> dict:
+    """Output name -> names of the inputs it depends on directly (empty: none declared)."""
+    md = model_description(fmu)
+    out = {}
+    for unknown in md.outputs:
+        deps = unknown.dependencies
+        out[unknown.variable.name] = [] if deps is None else [d.name for d in deps]
+    return out

@@ -14,6 +14,7 @@ from models.units.coarse import CoarseUnit
 from models.units.device import DeviceUnit
 from models.units.fine import FineUnit
 from orchestrator.fmi import FmuSlave
+from tests.chains import coarse_interval
 from tests.test_fmus import TINY, tiny  # noqa: F401 (session fixture)
 
 H, h, SUB = 0.01, 1e-3, 4
@@ -68,25 +69,17 @@ def fmi_chain(paths, width, intervals, child="FineMesh", child_parameters=None, 
     return (result, watched) if watch else result
 
 
-def unit_chain(config: BodyConfig, width, intervals):
+def unit_chain(config: BodyConfig, width, intervals, coarse_step=H, with_start=False):
+    """The same loop without FMI; rows of (device force, device position) per coarse interval."""
     layers = config.layers()
     material, damping = Material(5e3, 0.45, 1000.0), RayleighDamping(2.0, 1e-3)
-    coarse = CoarseUnit(layers, material, damping, H, width)
+    coarse = CoarseUnit(layers, material, damping, coarse_step, width)
     fine = FineUnit(layers, material, damping, h, 0, width)
     device = DeviceUnit(h / SUB, **DEVICE)
     coarse.start()
-    log = []
+    log = [[device.force.copy(), device.x.copy()]] if with_start else []
     for n in range(intervals):
-        fine.set_region(coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
-                        coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version)
-        for k in range(int(round(H / h))):
-            t = n * H + k * h
-            port = fine.tool_outputs(device.x, t)
-            device.set_tool(**{key: port[key] for key in ("Z", *TOOL_IN, "t0", "H", "version")})
-            for j in range(SUB):
-                device.step(t + j * h / SUB)
-            fine.step(t, device.x, device.force)
-        coarse.step(fine.region_force())
+        coarse_interval(coarse, fine, n, h, device=device)
         log.append([device.force.copy(), device.x.copy()])
     unit_chain.last_fine = fine
     return np.array(log)

@@ -11,6 +11,7 @@ from models.units.coarse import CoarseUnit
 from models.units.device import DeviceUnit
 from models.units.fine import FineUnit
 from orchestrator.fmi import FmuSlave
+from tests.chains import coarse_interval, hand_region_data
 from tests.layered import DAMPED
 from tests.test_fmus import tiny  # noqa: F401 (session fixture)
 
@@ -26,23 +27,17 @@ def slide(intervals=300):
     log, takeovers, active = [], [], coarse.active
     for n in range(intervals):
         fine = fines[coarse.active]
-        fine.set_region(coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
-                        coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version)
         if coarse.active != active:
+            hand_region_data(coarse, fine)
             handed = coarse.hand_over()
             fine.take_over(*handed)
             takeovers.append((handed, fine.release()))
             active = coarse.active
-        for k in range(M):
-            t = (n * M + k) * H_FINE
-            port = fine.tool_outputs(device.x, t)
-            device.set_tool(**{key: port[key] for key in ("Z", "f_eq0", "f_eq1", "x", "normal", "v", "t0", "H",
-                                                          "version")})
-            device.step(t)
-            fine.step(t, device.x, device.force)
-            log.append((t + H_FINE, device.x[0], device.rendered_force[2], coarse.active,
-                        coarse.energy() + fine.energy()))
-        coarse.step(fine.region_force(), device.x, fine.release())
+
+        def record(t, fine=fine):
+            log.append((t, device.x[0], device.rendered_force[2], coarse.active, coarse.energy() + fine.energy()))
+
+        coarse_interval(coarse, fine, n, H_FINE, device=device, on_step=record)
     return coarse, np.array(log), takeovers
 
 

@@ -9,6 +9,7 @@ from models.errors import ModelError
 from models.units.coarse import CoarseUnit
 from models.units.device import DeviceUnit, trajectory_from_csv
 from models.units.fine import FineUnit
+from tests.chains import coarse_interval
 from tests.layered import CENTRE_TOP, DAMPED, coupled_body, layers
 
 H_FINE, M = 1e-3, 10
@@ -22,23 +23,7 @@ def run_chain(n_intervals, device=None, tool_force=None, position=None):
     coarse.start()
     log = []
     for n in range(n_intervals):
-        fine.set_region(coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
-                        coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version)
-        for k in range(M):
-            t = (n * M + k) * H_FINE
-            where = device.x if device is not None else position
-            port = fine.tool_outputs(where, t)
-            if device is not None:
-                device.set_tool(**{key: port[key] for key in ("Z", "f_eq0", "f_eq1", "x", "normal", "v", "t0", "H",
-                                                              "version")})
-                substeps = int(round(H_FINE / device.h))
-                for j in range(substeps):
-                    device.step(t + j * device.h)
-                force = device.force
-            else:
-                force = tool_force(t + H_FINE)
-            fine.step(t, where, force)
-        coarse.step(fine.region_force())
+        coarse_interval(coarse, fine, n, H_FINE, device=device, tool_force=tool_force, position=position)
         log.append((coarse.t0, fine.consumer.stepper.u.copy(), None if device is None else device.force.copy()))
     return coarse, fine, log
 
@@ -114,16 +99,7 @@ def cutting_chain(cut_force, intervals=120):
     coarse.start()
     forces = []
     for n in range(intervals):
-        child.set_region(coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
-                         coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version)
-        for k in range(M):
-            t = (n * M + k) * H_FINE
-            port = child.tool_outputs(device.x, t)
-            device.set_tool(**{key: port[key] for key in ("Z", "f_eq0", "f_eq1", "x", "normal", "v", "t0", "H",
-                                                          "version")})
-            device.step(t)
-            child.step(t, device.x, device.force)
-        coarse.step(child.region_force())
+        coarse_interval(coarse, child, n, H_FINE, device=device)
         forces.append(child.region_force())
     return child, device, np.array(forces)
 

@@ -1,0 +1,211 @@
+"""System descriptions: units, connections, timing and what to record, read from TOML and checked.
+
+    name = "palpation"
+    stop_time = 3.0                    # s
+    output_interval = 0.01             # s, signals are recorded at this rate
+    real_time = false
+
+    [units.coarse]
+    fmu = "../../fmus/build/CoarseMesh.fmu"   # relative to this file
+    step = 0.01
+    parameters = { E = 5e3 }
+
+    [units.fine0]
+    fmu = "../../fmus/build/FineMesh.fmu"
+    step = 0.001
+    parameters = { region_index = 0 }
+    active_when = "coarse.active_region == 0"
+
+    [[connections]]
+    ports = ["coarse.region", "fine0.region"]      # every output under one prefix to the same input under the other
+    [[connections]]
+    signal = ["device.tool.position", "coarse.tool_position"]   # from, to; a vector name covers all its entries
+
+    [record]
+    signals = ["device.rendered_force", "device.tool.position"]
+    fields = ["coarse.field.u"]
+
+This module checks the description on its own (shapes, types, names of units); orchestrator.system
+checks it against the FMUs. Every problem is collected and reported at once.
+"""
+
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from orchestrator.errors import ScenarioError
+
+_CONDITION = re.compile(r"^\s*(?P<unit>\w+)\.(?P<var>[\w.\[\],]+)\s*==\s*(?P<value>-?\d+)\s*$")
+_UNIT_KEYS = {"fmu", "step", "parameters", "active_when"}
+_TOP_KEYS = {"name", "stop_time", "start_time", "output_interval", "real_time", "base_tick", "units", "connections",
+             "record", "visual_interval"}
+
+
+@dataclass(frozen=True)
+class Condition:
+    """``unit.variable == value`` (Integer)."""
+
+    unit: str
+    variable: str
+    value: int
+
+
+@dataclass(frozen=True)
+class UnitSpec:
+    name: str
+    fmu: Path
+    step: float
+    parameters: dict = field(default_factory=dict)
+    active_when: Condition | None = None
+
+
+@dataclass(frozen=True)
+class ConnectionSpec:
+    """kind "ports" joins two prefixes both ways; kind "signal" moves one variable (or vector) one way."""
+
+    kind: str
+    source: tuple  # (unit, name)
+    target: tuple
+
+
+@dataclass(frozen=True)
+class SystemDescription:
+    name: str
+    path: Path
+    units: dict
+    connections: list
+    stop_time: float
+    start_time: float = 0.0
+    output_interval: float | None = None
+    visual_interval: float | None = None
+    real_time: bool = False
+    base_tick: float | None = None
+    record_signals: list = field(default_factory=list)
+    record_fields: list = field(default_factory=list)
+
+
+def _number(problems, where, value, positive=True, allow_zero=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        problems.append(f"{where}: must be a number, got {value!r}")
+        return None
+    if positive and (value < 0 or (value == 0 and not allow_zero)):
+        problems.append(f"{where}: must be {'non-negative' if allow_zero else 'positive'}, got {value}")
+        return None
+    return float(value)
+
+
+def _split(problems, where, text, units):
+    if not isinstance(text, str) or "." not in text:
+        problems.append(f"{where}: expected 'unit.variable', got {text!r}")
+        return None
+    unit, name = text.split(".", 1)
+    if unit not in units:
+        problems.append(f"{where}: unknown unit {unit!r} (units: {', '.join(sorted(units)) or 'none'})")
+        return None
+    return unit, name
+
+
+def load_description(path) -> SystemDescription:
+    """Read and check a system description; raises ScenarioError listing every problem."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such system description") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return parse_description(data, path)
+
+
+def parse_description(data: dict, path: Path) -> SystemDescription:
+    problems = []
+    where = str(path)
+    for key in sorted(set(data) - _TOP_KEYS):
+        problems.append(f"{where}: unknown key {key!r}")
+    units_data = data.get("units")
+    if not isinstance(units_data, dict) or not units_data:
+        problems.append(f"{where}: no [units.NAME] tables")
+        units_data = {}
+    units = {}
+    for name, spec in units_data.items():
+        w = f"{where}: unit {name}"
+        if not isinstance(spec, dict):
+            problems.append(f"{w}: must be a table")
+            continue
+        for key in sorted(set(spec) - _UNIT_KEYS):
+            problems.append(f"{w}: unknown key {key!r}")
+        fmu = spec.get("fmu")
+        if not isinstance(fmu, str) or not fmu:
+            problems.append(f"{w}: 'fmu' must name an FMU file")
+            fmu_path = None
+        else:
+            fmu_path = (path.parent / fmu).resolve()
+            if not fmu_path.is_file():
+                problems.append(f"{w}: FMU file {fmu_path} is missing (run `norton-cosim build`?)")
+        step = _number(problems, f"{w}: step", spec.get("step", None)) if "step" in spec else None
+        if "step" not in spec:
+            problems.append(f"{w}: 'step' (communication step, s) is missing")
+        parameters = spec.get("parameters", {})
+        if not isinstance(parameters, dict):
+            problems.append(f"{w}: 'parameters' must be a table")
+            parameters = {}
+        condition = None
+        if "active_when" in spec:
+            m = _CONDITION.match(str(spec["active_when"]))
+            if not m:
+                problems.append(f"{w}: active_when must read 'unit.variable == integer', got {spec['active_when']!r}")
+            else:
+                condition = Condition(m["unit"], m["var"], int(m["value"]))
+        units[name] = UnitSpec(name, fmu_path, step, dict(parameters), condition)
+    for u in units.values():
+        if u.active_when and u.active_when.unit not in units:
+            problems.append(f"{where}: unit {u.name}: active_when names unknown unit {u.active_when.unit!r}")
+
+    connections = []
+    for i, c in enumerate(data.get("connections", [])):
+        w = f"{where}: connection {i + 1}"
+        if not isinstance(c, dict) or len([k for k in ("ports", "signal") if k in c]) != 1:
+            problems.append(f"{w}: must have exactly one of 'ports' or 'signal'")
+            continue
+        kind = "ports" if "ports" in c else "signal"
+        ends = c[kind]
+        if not isinstance(ends, list) or len(ends) != 2:
+            problems.append(f"{w}: {kind} must list two ends, got {ends!r}")
+            continue
+        a, b = (_split(problems, w, e, units) for e in ends)
+        if a and b:
+            if a[0] == b[0]:
+                problems.append(f"{w}: joins unit {a[0]} to itself")
+            connections.append(ConnectionSpec(kind, a, b))
+
+    stop = _number(problems, f"{where}: stop_time", data.get("stop_time")) if "stop_time" in data else None
+    if "stop_time" not in data:
+        problems.append(f"{where}: stop_time is missing")
+    start = _number(problems, f"{where}: start_time", data.get("start_time", 0.0), allow_zero=True)
+    if stop is not None and start is not None and stop <= start:
+        problems.append(f"{where}: stop_time {stop} is not after start_time {start}")
+    interval = _number(problems, f"{where}: output_interval", data["output_interval"]) \
+        if "output_interval" in data else None
+    visual = _number(problems, f"{where}: visual_interval", data["visual_interval"]) \
+        if "visual_interval" in data else None
+    tick = _number(problems, f"{where}: base_tick", data["base_tick"]) if "base_tick" in data else None
+    real_time = data.get("real_time", False)
+    if not isinstance(real_time, bool):
+        problems.append(f"{where}: real_time must be true or false")
+    record = data.get("record", {})
+    signals, fields = [], []
+    if not isinstance(record, dict):
+        problems.append(f"{where}: [record] must be a table")
+        record = {}
+    for kind, out in (("signals", signals), ("fields", fields)):
+        for text in record.get(kind, []):
+            end = _split(problems, f"{where}: record.{kind}", text, units)
+            if end:
+                out.append(end)
+    if problems:
+        raise ScenarioError(problems)
+    return SystemDescription(str(data.get("name", path.stem)), path, units, connections, stop, start, interval,
+                             visual, real_time, tick, signals, fields)

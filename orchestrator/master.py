@@ -1,0 +1,163 @@
+"""The generic multi-rate master: integer ticks, fast-first stepping, values moved in dependency order.
+
+Written by hand: no co-simulation library offers the order the Norton port needs. At each tick T:
+
+1. the active units whose step ends at T step, fastest first; before its step a unit receives the
+   outputs of the faster units that have just reached T (a slower unit steps [T - H, T] only after
+   every faster unit has finished that interval);
+2. the activation conditions are evaluated;
+3. the outputs of the units that stepped are moved to the active units, in the order of the declared
+   direct-feedthrough dependencies (coarse outputs, then fine inputs, then fine outputs, then device
+   inputs); a unit that has just become active receives all its inputs.
+
+Between its communication points a faster unit keeps reading a slower unit's outputs as they were at
+the slower unit's last communication point. The master knows slaves, links and ticks, nothing else.
+"""
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from orchestrator.errors import SimulationError
+from orchestrator.system import ResolvedSystem
+
+
+class Slave(Protocol):
+    """What the master needs of a unit (orchestrator.fmi.FmuSlave implements it for FMUs)."""
+
+    def setup(self, start_time: float) -> None: ...
+    def get_values(self, vtype: str, refs: list) -> list: ...
+    def set_values(self, vtype: str, refs: list, values) -> None: ...
+    def do_step(self, t: float, h: float) -> None: ...
+    def terminate(self) -> None: ...
+
+
+@dataclass
+class Batch:
+    """Links from one source to one target, of one type, moved with one get and one set."""
+
+    source: str
+    target: str
+    vtype: str
+    out_refs: list
+    in_refs: list
+    names: list  # output names, for error messages
+
+
+def batches_of(system: ResolvedSystem) -> list[Batch]:
+    out = []
+    for link in system.links:
+        key = (link.source, link.target, link.output.type)
+        if out and (out[-1].source, out[-1].target, out[-1].vtype) == key:
+            b = out[-1]
+        else:
+            b = Batch(*key, [], [], [])
+            out.append(b)
+        b.out_refs.append(link.output.value_reference)
+        b.in_refs.append(link.input.value_reference)
+        b.names.append(link.output.name)
+    return out
+
+
+class Master:
+    """Steps ``slaves`` (unit name -> Slave) as ``system`` says; observers get ``on_tick(master, T)``."""
+
+    def __init__(self, system: ResolvedSystem, slaves: dict, observers=()):
+        self.system, self.slaves, self.observers = system, slaves, list(observers)
+        self.ticks = system.ticks
+        self.units = [u for u in system.step_order() if u in slaves]  # fastest first
+        self.batches = batches_of(system)
+        self.into = {u: [b for b in self.batches if b.target == u] for u in slaves}
+        self.tick = 0
+        self.active = set(slaves)
+        self.steps = {u: 0 for u in slaves}
+
+    def time_of(self, tick: int) -> float:
+        return float(self.system.description.start_time + tick * self.system.base_tick)
+
+    # --- moving values ---------------------------------------------------------------------------
+    def _move(self, b: Batch):
+        values = self.slaves[b.source].get_values(b.vtype, b.out_refs)
+        if b.vtype == "Real":
+            bad = ~np.isfinite(np.asarray(values, dtype=float))
+            if bad.any():
+                name = b.names[int(np.flatnonzero(bad)[0])]
+                raise SimulationError(f"unit {b.source}: output {name} is {values[int(np.flatnonzero(bad)[0])]} "
+                                      f"at t = {self.time_of(self.tick):g} s")
+        self.slaves[b.target].set_values(b.vtype, b.in_refs, values)
+
+    def _pulled_before_step(self, b: Batch) -> bool:
+        """A slower target whose step is a multiple of the source's gets these values right before
+        its own step (phase 1), so moving them at every one of the source's points is wasted work."""
+        ks, kt = self.ticks[b.source], self.ticks[b.target]
+        return kt > ks and kt % ks == 0
+
+    def _evaluate_activation(self):
+        active = set()
+        for u in self.slaves:
+            cond = self.system.description.units[u].active_when
+            if cond is None:
+                active.add(u)
+                continue
+            ref = self.system.variables[cond.unit][cond.variable].value_reference
+            if int(self.slaves[cond.unit].get_values("Integer", [ref])[0]) == cond.value:
+                active.add(u)
+        newly = active - self.active
+        self.active = active
+        return newly
+
+    # --- running -----------------------------------------------------------------------------------
+    def initialize(self):
+        start = self.system.description.start_time
+        for u in self.units:
+            self.slaves[u].setup(start)
+        self.active = set()
+        self._evaluate_activation()
+        for b in self.batches:
+            if b.source in self.active and b.target in self.active:
+                self._move(b)
+        for o in self.observers:
+            o.on_tick(self, 0)
+
+    def step_tick(self):
+        """Advance one base tick."""
+        T = self.tick + 1
+        self.tick = T
+        ending = [u for u in self.units if u in self.active and T % self.ticks[u] == 0]
+        stepped = set()
+        for u in ending:
+            for b in self.into[u]:
+                if b.source in stepped:
+                    self._move(b)
+            k = self.ticks[u]
+            t0 = self.time_of(T - k)
+            self.slaves[u].do_step(t0, self.time_of(T) - t0)
+            self.steps[u] += 1
+            stepped.add(u)
+        newly = self._evaluate_activation()
+        for b in self.batches:
+            if b.target in newly or (b.target in self.active and b.source in stepped and b.source in self.active
+                                     and not self._pulled_before_step(b)):
+                self._move(b)
+        for o in self.observers:
+            o.on_tick(self, T)
+
+    def run(self, stop_time: float | None = None):
+        stop = self.system.description.stop_time if stop_time is None else stop_time
+        end = self.system.tick_of(stop - self.system.description.start_time)
+        if self.tick == 0:
+            self.initialize()
+        while self.tick < end:
+            self.step_tick()
+
+    def terminate(self):
+        problems = []
+        for u, s in self.slaves.items():
+            try:
+                s.terminate()
+            except Exception as exc:  # gather them all: one unit failing to stop must not hide another
+                problems.append(f"unit {u}: terminate failed: {exc}")
+        if problems:
+            raise SimulationError("; ".join(problems))
+

@@ -1,0 +1,246 @@
+"""Running a system description: FMUs opened, the master run, results written as it goes.
+
+A run writes results/<system>-<timestamp>/: run.toml (the description as resolved), signals.csv
+(flushed as it goes, so a failed run keeps what it had), fields/*.npz (field snapshots at the visual
+rate), timing.json (wall time per unit, achieved rates) and signals.png.
+"""
+
+import csv
+import json
+import time
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.description import load_description
+from orchestrator.errors import CosimError, SimulationError
+from orchestrator.fmi import FmuSlave, read_dependencies, read_variables
+from orchestrator.master import Master
+from orchestrator.system import _expand, resolve
+
+
+class TimedSlave:
+    """Wraps a slave and adds up the wall time of its steps."""
+
+    def __init__(self, slave):
+        self.slave, self.seconds, self.steps = slave, 0.0, 0
+
+    def do_step(self, t, h):
+        t0 = time.perf_counter()
+        self.slave.do_step(t, h)
+        self.seconds += time.perf_counter() - t0
+        self.steps += 1
+
+    def __getattr__(self, name):
+        return getattr(self.slave, name)
+
+
+class SignalRecorder:
+    """Writes the recorded signals to CSV every ``every`` ticks, flushing as it goes."""
+
+    def __init__(self, system, path: Path, every: int):
+        self.every = max(1, every)
+        self.columns = []
+        for unit, name in system.description.record_signals:
+            for n in _expand(system.variables[unit], name):
+                v = system.variables[unit][n]
+                self.columns.append((unit, v))
+        self.file = open(path, "w", newline="")
+        self.writer = csv.writer(self.file)
+        self.writer.writerow(["time"] + [f"{u}.{v.name}" for u, v in self.columns])
+        self.rows = 0
+
+    def on_tick(self, master, tick):
+        if tick % self.every:
+            return
+        row = [master.time_of(tick)]
+        for unit, v in self.columns:
+            row.append(master.slaves[unit].get_values(v.type, [v.value_reference])[0]
+                       if unit in master.active else "")
+        self.writer.writerow(row)
+        self.rows += 1
+        if self.rows % 50 == 0:
+            self.file.flush()
+
+    def close(self):
+        self.file.close()
+
+
+class FieldRecorder:
+    """Snapshots of vector outputs (node displacements) at the visual rate, one .npz per field."""
+
+    def __init__(self, system, folder: Path, every: int):
+        self.every, self.folder = max(1, every), folder
+        self.fields = {f"{u}.{n}": (u, [system.variables[u][x].value_reference for x in _expand(system.variables[u], n)])
+                       for u, n in system.description.record_fields}
+        self.times, self.frames = [], {k: [] for k in self.fields}
+        folder.mkdir(parents=True, exist_ok=True)
+
+    def on_tick(self, master, tick):
+        if tick % self.every:
+            return
+        self.times.append(master.time_of(tick))
+        for key, (unit, refs) in self.fields.items():
+            active = unit in master.active
+            self.frames[key].append(np.asarray(master.slaves[unit].get_values("Real", refs)) if active
+                                    else np.full(len(refs), np.nan))
+
+    def close(self):
+        for key, frames in self.frames.items():
+            np.savez_compressed(self.folder / f"{key}.npz", time=np.array(self.times), values=np.array(frames))
+
+
+class Progress:
+    def __init__(self, total_ticks):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total_ticks, unit="tick", desc="co-simulation", disable=None, mininterval=0.5)
+
+    def on_tick(self, master, tick):
+        self.bar.update(1)
+
+    def close(self):
+        self.bar.close()
+
+
+def new_run_folder(root: Path, name: str) -> Path:
+    """results/<name>-<timestamp>, never an existing folder."""
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    folder, k = root / f"{name}-{stamp}", 1
+    while folder.exists():
+        k += 1
+        folder = root / f"{name}-{stamp}-{k}"
+    folder.mkdir(parents=True)
+    return folder
+
+
+def open_system(path):
+    """Description, resolved system and slaves (not yet set up). Raises ScenarioError before t = 0."""
+    desc = load_description(path)
+    variables = {u.name: read_variables(u.fmu) for u in desc.units.values()}
+    dependencies = {u.name: read_dependencies(u.fmu) for u in desc.units.values()}
+    system = resolve(desc, variables, dependencies)
+    slaves = {}
+    try:
+        for u in desc.units.values():
+            params = dict(u.parameters)
+            if "step" in system.variables[u.name] and "step" not in params:
+                params["step"] = u.step  # the FMU's own step parameter follows the description
+            slaves[u.name] = FmuSlave(u.fmu, u.name, params)
+    except CosimError:
+        for s in slaves.values():
+            s.terminate()
+        raise
+    return desc, system, slaves
+
+
+def write_resolved(desc, system, folder: Path):
+    lines = [f'name = "{desc.name}"', f"stop_time = {desc.stop_time}", f"start_time = {desc.start_time}",
+             f"base_tick = {float(system.base_tick)}", f"real_time = {str(desc.real_time).lower()}", ""]
+    for u in desc.units.values():
+        lines += [f"[units.{u.name}]", f'fmu = "{u.fmu}"', f"step = {u.step}", f"ticks = {system.ticks[u.name]}"]
+        if u.parameters:
+            lines.append("parameters = { " + ", ".join(f"{k} = {json.dumps(v)}" for k, v in u.parameters.items())
+                         + " }")
+        if u.active_when:
+            lines.append(f'active_when = "{u.active_when.unit}.{u.active_when.variable} == {u.active_when.value}"')
+        lines.append("")
+    lines.append(f"# {len(system.links)} links, in the order the master moves them")
+    (folder / "run.toml").write_text("\n".join(lines) + "\n")
+
+
+def run_system(path, results=Path("results"), stop_time=None, out=None, progress=True) -> Path:
+    """Run the description at ``path``; returns the run folder. Raises ScenarioError or SimulationError."""
+    desc, system, slaves = open_system(path)
+    folder = Path(out) if out else new_run_folder(Path(results), desc.name)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_resolved(desc, system, folder)
+    timed = {u: TimedSlave(s) for u, s in slaves.items()}
+    stop = desc.stop_time if stop_time is None else stop_time
+    ticks_total = system.tick_of(stop - desc.start_time)
+    out_every = system.tick_of(desc.output_interval) if desc.output_interval else 1
+    vis_every = system.tick_of(desc.visual_interval) if desc.visual_interval else max(out_every, 1)
+    signals = SignalRecorder(system, folder / "signals.csv", out_every)
+    fields = FieldRecorder(system, folder / "fields", vis_every)
+    observers = [signals, fields] + ([Progress(ticks_total)] if progress else [])
+    master = Master(system, timed, observers)
+    wall0 = time.perf_counter()
+    error = None
+    try:
+        master.run(stop)
+    except (SimulationError, KeyboardInterrupt) as exc:
+        error = exc
+    finally:
+        wall = time.perf_counter() - wall0
+        for o in observers:
+            o.close()
+        simulated = master.time_of(master.tick) - desc.start_time
+        timing = {"wall_seconds": wall, "simulated_seconds": simulated,
+                  "real_time_factor": simulated / wall if wall > 0 else None,
+                  "units": {u: {"steps": t.steps, "step_seconds": t.seconds,
+                                "achieved_rate_hz": t.steps / wall if wall > 0 else None,
+                                "nominal_rate_hz": 1.0 / desc.units[u].step} for u, t in timed.items()}}
+        (folder / "timing.json").write_text(json.dumps(timing, indent=1))
+        try:
+            master.terminate()
+        except SimulationError:
+            pass
+    if error is not None:
+        (folder / "error.txt").write_text(f"{error}\n")
+        if isinstance(error, KeyboardInterrupt):
+            raise SimulationError(f"interrupted at t = {master.time_of(master.tick):g} s; results so far in {folder}")
+        raise SimulationError(f"{error} (results up to then in {folder})")
+    plot_signals(folder)
+    return folder
+
+
+def plot_signals(folder: Path):
+    """signals.png: one panel per recorded signal (a vector's entries together); rates.png from timing.json."""
+    import re
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    path = folder / "signals.csv"
+    if not path.is_file():
+        return None
+    with open(path) as f:
+        header = next(csv.reader(f))
+    data = np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2)
+    if data.size == 0 or len(header) < 2:
+        return None
+    groups = {}
+    for k, h in enumerate(header[1:], start=1):
+        groups.setdefault(re.sub(r"\[[\d,]+\]$", "", h), []).append((k, h))
+    fig, axes = plt.subplots(len(groups), 1, figsize=(9, 1.9 * len(groups) + 0.6), sharex=True, squeeze=False)
+    for ax, (name, cols) in zip(axes[:, 0], groups.items()):
+        for k, h in cols:
+            ax.plot(data[:, 0], data[:, k], lw=0.9, label=h[len(name):] or name)
+        ax.set_ylabel(name, fontsize=8)
+        if len(cols) > 1:
+            ax.legend(fontsize=7, loc="upper right", ncol=len(cols))
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    out = folder / "signals.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    timing = folder / "timing.json"
+    if timing.is_file():
+        units = json.loads(timing.read_text())["units"]
+        fig, ax = plt.subplots(figsize=(6, 3))
+        names = list(units)
+        x = np.arange(len(names))
+        ax.bar(x - 0.2, [units[u]["nominal_rate_hz"] for u in names], 0.4, label="nominal")
+        ax.bar(x + 0.2, [units[u]["achieved_rate_hz"] or 0 for u in names], 0.4, label="achieved (wall clock)")
+        ax.set_xticks(x, names)
+        ax.set_yscale("log")
+        ax.set_ylabel("steps per second")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(folder / "rates.png", dpi=110)
+        plt.close(fig)
+    return out

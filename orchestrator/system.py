@@ -1,0 +1,205 @@
+"""A description checked against its units' variables: the links the master moves, in order.
+
+Everything here works on names and Variables, so tests can resolve a system of mock units.
+"""
+
+import re
+from dataclasses import dataclass, field
+from fractions import Fraction
+from graphlib import CycleError, TopologicalSorter
+
+from orchestrator.description import SystemDescription
+from orchestrator.errors import ScenarioError
+
+_INDEX = re.compile(r"^(?P<base>.+?)\[(?P<idx>[\d,]+)\]$")
+
+
+@dataclass(frozen=True)
+class Link:
+    """One value moved from an output of ``source`` unit to an input of ``target``."""
+
+    source: str
+    output: object  # Variable
+    target: str
+    input: object  # Variable
+
+
+@dataclass
+class ResolvedSystem:
+    description: SystemDescription
+    variables: dict  # unit -> {name: Variable}
+    links: list  # in dependency order
+    ticks: dict  # unit -> communication step in base ticks
+    base_tick: Fraction
+    dependencies: dict = field(default_factory=dict)
+    port_pairs: list = field(default_factory=list)  # (provider, consumer) of each port connection
+
+    def step_order(self) -> list[str]:
+        """Units fastest first; at equal rates a port's consumer before its provider (the provider's
+        step takes the consumer's port force at the end of the interval)."""
+        graph = TopologicalSorter({u: set() for u in self.ticks})
+        for provider, consumer in self.port_pairs:
+            if self.ticks[provider] == self.ticks[consumer]:
+                graph.add(provider, consumer)
+        rank = {u: i for i, u in enumerate(graph.static_order())}
+        return sorted(self.ticks, key=lambda u: (self.ticks[u], rank[u], u))
+
+    def tick_of(self, seconds: float) -> int:
+        return int(round(Fraction(seconds).limit_denominator(10**9) / self.base_tick))
+
+
+def _expand(names: dict, name: str) -> list[str]:
+    """``name`` itself, or all entries ``name[...]`` of a vector or matrix, in index order."""
+    if name in names:
+        return [name]
+    entries = [n for n in names if n.startswith(name + "[") and _INDEX.match(n) and _INDEX.match(n)["base"] == name]
+    return sorted(entries, key=lambda n: tuple(int(i) for i in _INDEX.match(n)["idx"].split(",")))
+
+
+def _exclusive(desc: SystemDescription, a: str, b: str) -> bool:
+    ca, cb = desc.units[a].active_when, desc.units[b].active_when
+    return bool(ca and cb and (ca.unit, ca.variable) == (cb.unit, cb.variable) and ca.value != cb.value)
+
+
+def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None = None) -> ResolvedSystem:
+    """Check ``desc`` against ``variables`` (unit -> list of Variable) and order its links.
+
+    ``dependencies``: unit -> {output: [inputs it depends on directly]}. Raises ScenarioError listing
+    every problem, each naming the file, the unit and the variable.
+    """
+    where = str(desc.path)
+    problems = []
+    by_unit = {u: {v.name: v for v in vs} for u, vs in variables.items()}
+    dependencies = dependencies or {}
+    links = []
+    port_pairs = []
+
+    def var(unit, name, causality=None, what="variable"):
+        v = by_unit[unit].get(name)
+        if v is None:
+            problems.append(f"{where}: unit {unit}: no {what} {name!r}")
+        elif causality and v.causality != causality:
+            problems.append(f"{where}: unit {unit}: {name} is {v.causality}, expected {causality}")
+            return None
+        return v
+
+    # parameters, activation conditions, records
+    for u in desc.units.values():
+        for p in u.parameters:
+            var(u.name, p, "parameter", "parameter")
+        if u.active_when:
+            var(u.active_when.unit, u.active_when.variable, "output", "output for active_when")
+    for unit, name in desc.record_signals + desc.record_fields:
+        if not _expand(by_unit[unit], name):
+            problems.append(f"{where}: unit {unit}: nothing named {name!r} to record")
+
+    for c in desc.connections:
+        (a, pa), (b, pb) = c.source, c.target
+        if c.kind == "signal":
+            outs, ins = _expand(by_unit[a], pa), _expand(by_unit[b], pb)
+            if not outs:
+                problems.append(f"{where}: unit {a}: no output {pa!r}")
+                continue
+            if not ins:
+                problems.append(f"{where}: unit {b}: no input {pb!r}")
+                continue
+            if len(outs) != len(ins):
+                problems.append(f"{where}: {a}.{pa} has {len(outs)} entries but {b}.{pb} has {len(ins)}")
+                continue
+            for o, i in zip(outs, ins):
+                vo, vi = var(a, o, "output"), var(b, i, "input")
+                if vo and vi:
+                    if vo.type != vi.type:
+                        problems.append(f"{where}: {a}.{o} is {vo.type} but {b}.{i} is {vi.type}")
+                    else:
+                        links.append(Link(a, vo, b, vi))
+            continue
+        # port connection: both ways, by name under the prefixes
+        sides = {a: pa, b: pb}
+        providers = [u for u, p in sides.items() if (by_unit[u].get(f"{p}.f_eq0[1]") or _Missing).causality == "output"]
+        if len(providers) == 2:
+            problems.append(f"{where}: {a}.{pa} and {b}.{pb} are both providers (both output {pa}.f_eq0)")
+            continue
+        if len(providers) == 1:
+            port_pairs.append((providers[0], b if providers[0] == a else a))
+        sizes = {u: len(_expand(by_unit[u], f"{p}.f_eq0")) for u, p in sides.items()}
+        if len(set(sizes.values())) > 1:
+            problems.append(f"{where}: port sizes differ: {a}.{pa} has n = {sizes[a]}, {b}.{pb} has n = {sizes[b]}")
+            continue
+        for src, dst in ((a, b), (b, a)):
+            ps, pd = sides[src], sides[dst]
+            outs = {n[len(ps) + 1:]: v for n, v in by_unit[src].items() if n.startswith(ps + ".")
+                    and v.causality == "output"}
+            ins = {n[len(pd) + 1:]: v for n, v in by_unit[dst].items() if n.startswith(pd + ".")
+                   and v.causality == "input"}
+            for rest, vi in ins.items():
+                vo = outs.get(rest)
+                if vo is None:
+                    problems.append(f"{where}: unit {dst}: input {pd}.{rest} has no matching output {ps}.{rest} in {src}")
+                elif vo.type != vi.type:
+                    problems.append(f"{where}: {src}.{ps}.{rest} is {vo.type} but {dst}.{pd}.{rest} is {vi.type}")
+                else:
+                    links.append(Link(src, vo, dst, vi))
+
+    # every input has a source; several only when their units are never active together
+    sources = {}
+    for link in links:
+        sources.setdefault((link.target, link.input.name), []).append(link.source)
+    for unit, names in by_unit.items():
+        for name, v in names.items():
+            if v.causality != "input":
+                continue
+            src = sources.get((unit, name), [])
+            if not src:
+                problems.append(f"{where}: unit {unit}: input {name} is not connected")
+            elif len(src) > 1 and not all(_exclusive(desc, x, y) for i, x in enumerate(src) for y in src[i + 1:]):
+                problems.append(f"{where}: unit {unit}: input {name} has two sources ({', '.join(src)}) "
+                                "that can be active together")
+
+    # steps on a common integer tick
+    steps = {u.name: Fraction(u.step).limit_denominator(10**9) for u in desc.units.values() if u.step}
+    tick = Fraction(desc.base_tick).limit_denominator(10**9) if desc.base_tick else (min(steps.values()) if steps
+                                                                                       else Fraction(1))
+    ticks = {}
+    for u, s in steps.items():
+        ratio = s / tick
+        if abs(ratio - round(ratio)) > 1e-9 * max(1, ratio) or round(ratio) < 1:
+            problems.append(f"{where}: unit {u}: step {float(s)} s is not a whole multiple of the base tick "
+                            f"{float(tick)} s")
+        ticks[u] = max(1, int(round(ratio)))
+
+    ordered = []
+    if not problems:
+        ordered = _order(links, dependencies, problems, where)
+    if problems:
+        raise ScenarioError(problems)
+    return ResolvedSystem(desc, by_unit, ordered, ticks, tick, dependencies, port_pairs)
+
+
+class _Missing:
+    causality = None
+
+
+def _order(links, dependencies, problems, where):
+    """Links sorted so that an output is read after the inputs it depends on were set; loops are errors.
+
+    A link's depth is the length of the longest chain of direct feedthrough behind it; links move in
+    order of depth, and in description order within one depth.
+    """
+    into = {}
+    for i, link in enumerate(links):
+        into.setdefault((link.target, link.input.name), []).append(i)
+    before = {i: [j for dep in dependencies.get(link.source, {}).get(link.output.name, [])
+                  for j in into.get((link.source, dep), [])] for i, link in enumerate(links)}
+    graph = TopologicalSorter(before)
+    try:
+        order = list(graph.static_order())
+    except CycleError as exc:
+        cycle = exc.args[1]
+        names = " -> ".join(f"{links[i].source}.{links[i].output.name}" for i in cycle[:-1])
+        problems.append(f"{where}: direct-feedthrough loop between units: {names}")
+        return []
+    depth = {}
+    for i in order:  # predecessors come first
+        depth[i] = 1 + max((depth[j] for j in before[i]), default=-1)
+    return [links[i] for i in sorted(range(len(links)), key=lambda i: (depth[i], i))]

@@ -1,0 +1,236 @@
+"""The multi-rate master with mock units: when each unit steps, what it receives, and validation.
+
+    slow (H = 10 ticks) -> mid (2 ticks) -> fast (1 tick), each passing a counter down and up.
+"""
+
+from pathlib import Path
+
+import pytest
+
+from orchestrator.description import parse_description
+from orchestrator.errors import ScenarioError, SimulationError
+from orchestrator.master import Master
+from orchestrator.system import resolve
+from tests.mock_slave import MockSlave
+
+
+def description(tmp_path, units, connections, stop_time=0.02, **extra):
+    fmu = tmp_path / "unit.fmu"
+    fmu.write_bytes(b"")
+    data = {"stop_time": stop_time, "units": {n: {"fmu": str(fmu), **u} for n, u in units.items()},
+            "connections": connections, **extra}
+    return parse_description(data, tmp_path / "system.toml")
+
+
+def counting(slave, t, h):
+    slave.values["y"] = round(t + h, 12)  # each unit outputs the time it has reached
+
+
+def chain(tmp_path, steps):
+    """Three units; each sends its time down (to faster) and receives the faster one's time back."""
+    names = ["slow", "mid", "fast"][: len(steps)]
+    log = []
+    slaves = {}
+    for i, n in enumerate(names):
+        inputs = [x for x, ok in (("from_slower", i > 0), ("from_faster", i < len(names) - 1)) if ok]
+        slaves[n] = MockSlave(n, inputs=inputs, outputs=["y"], step=counting, log=log)
+    conns = []
+    for a, b in zip(names, names[1:]):
+        conns += [{"signal": [f"{a}.y", f"{b}.from_slower"]}, {"signal": [f"{b}.y", f"{a}.from_faster"]}]
+    desc = description(tmp_path, {n: {"step": s} for n, s in zip(names, steps)}, conns)
+    system = resolve(desc, {n: s.variables for n, s in slaves.items()})
+    return Master(system, slaves), log
+
+
+def steps_of(log):
+    return [(e[1], e[2]) for e in log if e[0] == "step"]
+
+
+def test_rates_1_2_10_step_fast_first_and_slow_units_wait_for_faster_ones(tmp_path):
+    master, log = chain(tmp_path, [0.010, 0.002, 0.001])
+    master.run(0.02)
+    order = steps_of(log)
+    # every unit steps [t, t + H] only after the faster ones have reached t + H
+    assert order[:4] == [("fast", 0.0), ("fast", 0.001), ("mid", 0.0), ("fast", 0.002)]
+    i_slow = order.index(("slow", 0.0))
+    assert order[i_slow - 2: i_slow] == [("fast", 0.009), ("mid", 0.008)]
+    assert [u for u, _ in order].count("fast") == 20 and [u for u, _ in order].count("slow") == 2
+    # before its step the slow unit has the mid unit's output at the end of the interval
+    slow_steps = [e for e in log if e[0] == "step" and e[1] == "slow"]
+    assert slow_steps[0][4]["from_faster"] == 0.01 and slow_steps[1][4]["from_faster"] == 0.02
+
+
+def test_faster_units_read_slower_outputs_held_from_their_last_communication_point(tmp_path):
+    master, log = chain(tmp_path, [0.010, 0.002, 0.001])
+    master.run(0.02)
+    fast = [e for e in log if e[0] == "step" and e[1] == "fast"]
+    received = [e[4]["from_slower"] for e in fast]
+    # mid outputs the time it reached at each of its communication points, held in between
+    assert received[:6] == [0, 0, 0.002, 0.002, 0.004, 0.004]
+    mid = [e for e in log if e[0] == "step" and e[1] == "mid"]
+    assert [e[4]["from_slower"] for e in mid][:6] == [0, 0, 0, 0, 0, 0.01]
+
+
+def test_rates_1_3(tmp_path):
+    master, log = chain(tmp_path, [0.003, 0.001])
+    master.run(0.009)
+    assert steps_of(log) == [("mid", 0.0), ("mid", 0.001), ("mid", 0.002), ("slow", 0.0), ("mid", 0.003),
+                             ("mid", 0.004), ("mid", 0.005), ("slow", 0.003), ("mid", 0.006), ("mid", 0.007),
+                             ("mid", 0.008), ("slow", 0.006)]
+
+
+def port_units():
+    provider_out = ["p.Z[1,1]", "p.Z[1,2]", "p.Z[2,1]", "p.Z[2,2]", "p.f_eq0[1]", "p.f_eq0[2]", "p.f_eq1[1]",
+                    "p.f_eq1[2]", "p.t0", "p.H", "p.version"]
+    consumer_in = list(provider_out)
+    provider = MockSlave("coarse", inputs=["p.f[1]", "p.f[2]"], outputs=provider_out, integer=["p.version"])
+    consumer = MockSlave("fine", inputs=consumer_in, outputs=["p.f[1]", "p.f[2]"], integer=["p.version"])
+    return provider, consumer
+
+
+def test_port_connection_joins_every_output_to_the_same_input_both_ways(tmp_path):
+    provider, consumer = port_units()
+    desc = description(tmp_path, {"coarse": {"step": 0.01}, "fine": {"step": 0.001}},
+                       [{"ports": ["coarse.p", "fine.p"]}])
+    system = resolve(desc, {"coarse": provider.variables, "fine": consumer.variables})
+    pairs = {(l.source, l.output.name, l.target, l.input.name) for l in system.links}
+    assert ("coarse", "p.Z[2,1]", "fine", "p.Z[2,1]") in pairs and ("fine", "p.f[2]", "coarse", "p.f[2]") in pairs
+    assert len(pairs) == 11 + 2
+
+
+def test_feedthrough_outputs_move_after_the_inputs_they_depend_on(tmp_path):
+    coarse = MockSlave("coarse", inputs=[], outputs=["a"])
+    fine = MockSlave("fine", inputs=["a"], outputs=["b"])
+    device = MockSlave("device", inputs=["b"], outputs=[])
+    desc = description(tmp_path, {"coarse": {"step": 0.01}, "fine": {"step": 0.001}, "device": {"step": 0.001}},
+                       [{"signal": ["fine.b", "device.b"]}, {"signal": ["coarse.a", "fine.a"]}])
+    system = resolve(desc, {u.name: u.variables for u in (coarse, fine, device)}, {"fine": {"b": ["a"]}})
+    assert [(l.source, l.output.name) for l in system.links] == [("coarse", "a"), ("fine", "b")]
+    # without the declared dependency, description order stands
+    plain = resolve(desc, {u.name: u.variables for u in (coarse, fine, device)})
+    assert [(l.source, l.output.name) for l in plain.links] == [("fine", "b"), ("coarse", "a")]
+
+
+def test_conditional_activation_steps_only_the_active_unit(tmp_path):
+    log = []
+
+    def switcher(slave, t, h):
+        slave.values["active"] = 1 if t + h >= 0.005 else 0
+
+    coarse = MockSlave("coarse", outputs=["active", "y"], step=switcher, log=log, integer=["active"])
+    fines = [MockSlave(f"fine{i}", inputs=["y"], outputs=[], log=log) for i in range(2)]
+    desc = description(tmp_path, {"coarse": {"step": 0.005},
+                                  "fine0": {"step": 0.001, "active_when": "coarse.active == 0"},
+                                  "fine1": {"step": 0.001, "active_when": "coarse.active == 1"}},
+                       [{"signal": ["coarse.y", "fine0.y"]}, {"signal": ["coarse.y", "fine1.y"]}], stop_time=0.01)
+    system = resolve(desc, {u.name: u.variables for u in (coarse, *fines)})
+    Master(system, {u.name: u for u in (coarse, *fines)}).run()
+    order = steps_of(log)
+    assert [t for u, t in order if u == "fine0"] == [0.0, 0.001, 0.002, 0.003, 0.004]
+    assert [t for u, t in order if u == "fine1"] == [0.005, 0.006, 0.007, 0.008, 0.009]
+
+
+def test_nan_output_stops_the_run_naming_unit_time_and_variable(tmp_path):
+    def diverge(slave, t, h):
+        slave.values["y"] = float("nan") if t > 0.003 else 1.0
+
+    a = MockSlave("a", outputs=["y"], step=diverge)
+    b = MockSlave("b", inputs=["x"])
+    desc = description(tmp_path, {"a": {"step": 0.001}, "b": {"step": 0.001}}, [{"signal": ["a.y", "b.x"]}])
+    master = Master(resolve(desc, {"a": a.variables, "b": b.variables}), {"a": a, "b": b})
+    with pytest.raises(SimulationError, match=r"unit a: output y is nan at t = 0.005 s"):
+        master.run()
+
+
+# --- validation: every problem at once, each naming file, unit and variable --------------------------
+def problems_of(tmp_path, units, connections, variables, dependencies=None, **extra):
+    with pytest.raises(ScenarioError) as info:
+        resolve(description(tmp_path, units, connections, **extra), variables, dependencies)
+    return info.value.problems
+
+
+def test_validation_reports_all_problems_together(tmp_path):
+    provider, consumer = port_units()
+    other = MockSlave("other", inputs=["x", "z"], outputs=["y"])
+    problems = problems_of(
+        tmp_path, {"coarse": {"step": 0.01}, "fine": {"step": 0.0015}, "other": {"step": 0.001}},
+        [{"ports": ["coarse.p", "fine.p"]}, {"signal": ["other.nope", "coarse.p.f[1]"]},
+         {"signal": ["fine.p.f[1]", "other.x"]}, {"signal": ["coarse.p.t0", "other.x"]}],
+        {"coarse": provider.variables, "fine": consumer.variables, "other": other.variables})
+    text = "\n".join(problems)
+    assert "unit other: no output 'nope'" in text
+    assert "unit other: input z is not connected" in text
+    assert "unit other: input x has two sources (fine, coarse)" in text
+    assert "unit fine: step 0.0015 s is not a whole multiple of the base tick 0.001 s" in text
+    assert all(p.startswith(str(tmp_path / "system.toml")) for p in problems)
+
+
+def test_port_size_mismatch_and_two_providers(tmp_path):
+    provider, consumer = port_units()
+    small = MockSlave("small", inputs=["p.f_eq0[1]"], outputs=[])
+    assert any("port sizes differ: coarse.p has n = 2, small.p has n = 1" in p for p in problems_of(
+        tmp_path, {"coarse": {"step": 0.01}, "small": {"step": 0.001}}, [{"ports": ["coarse.p", "small.p"]}],
+        {"coarse": provider.variables, "small": small.variables}))
+    other_provider, _ = port_units()
+    assert any("both providers" in p for p in problems_of(
+        tmp_path, {"coarse": {"step": 0.01}, "twin": {"step": 0.01}}, [{"ports": ["coarse.p", "twin.p"]}],
+        {"coarse": provider.variables, "twin": other_provider.variables}))
+
+
+def test_unmatched_port_input_is_named(tmp_path):
+    provider, consumer = port_units()
+    consumer.variables.append(type(consumer.variables[0])("p.extra", "Real", "input", "continuous", 99))
+    problems = problems_of(tmp_path, {"coarse": {"step": 0.01}, "fine": {"step": 0.001}},
+                           [{"ports": ["coarse.p", "fine.p"]}],
+                           {"coarse": provider.variables, "fine": consumer.variables})
+    assert any("unit fine: input p.extra has no matching output p.extra in coarse" in p for p in problems)
+
+
+def test_feedthrough_loop_is_an_error_before_t0(tmp_path):
+    a = MockSlave("a", inputs=["x"], outputs=["y"])
+    b = MockSlave("b", inputs=["x"], outputs=["y"])
+    problems = problems_of(tmp_path, {"a": {"step": 0.001}, "b": {"step": 0.001}},
+                           [{"signal": ["a.y", "b.x"]}, {"signal": ["b.y", "a.x"]}],
+                           {"a": a.variables, "b": b.variables}, {"a": {"y": ["x"]}, "b": {"y": ["x"]}})
+    assert any("direct-feedthrough loop" in p for p in problems)
+
+
+@pytest.mark.parametrize("data,message", [
+    ({"stop_time": 1.0}, r"no \[units.NAME\] tables"),
+    ({"units": {"a": {"fmu": "missing.fmu", "step": 0.001}}, "stop_time": 1.0}, "unit a: FMU file"),
+    ({"units": {"a": {"fmu": "x.fmu", "step": -1}}, "stop_time": 1.0}, "unit a: step: must be positive"),
+    ({"units": {"a": {"fmu": "x.fmu", "step": 0}}, "stop_time": 1.0}, "unit a: step: must be positive"),
+    ({"units": {"a": {"fmu": "x.fmu"}}, "stop_time": 1.0}, "unit a: 'step'"),
+    ({"units": {"a": {"fmu": "x.fmu", "step": 0.1}}, "stop_time": 1.0, "start_time": 2.0}, "not after start_time"),
+    ({"units": {"a": {"fmu": "x.fmu", "step": 0.1}}}, "stop_time is missing"),
+    ({"units": {"a": {"fmu": "x.fmu", "step": 0.1}}, "stop_time": 1.0,
+      "connections": [{"signal": ["ghost.y", "a.x"]}]}, "unknown unit 'ghost'"),
+    ({"units": {"a": {"fmu": "x.fmu", "step": 0.1, "active_when": "whenever"}}, "stop_time": 1.0}, "active_when must"),
+    ({"units": {"a": {"fmu": "x.fmu", "step": 0.1, "colour": "red"}}, "stop_time": 1.0}, "unknown key 'colour'"),
+])
+def test_description_errors(tmp_path, data, message):
+    (tmp_path / "x.fmu").write_bytes(b"")
+    with pytest.raises(ScenarioError, match=message):
+        parse_description(data, tmp_path / "system.toml")
+
+
+def test_malformed_toml_is_named(tmp_path):
+    from orchestrator.description import load_description
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[units\nx = ")
+    with pytest.raises(ScenarioError, match="bad.toml: not valid TOML"):
+        load_description(bad)
+    with pytest.raises(ScenarioError, match="no such system description"):
+        load_description(Path(tmp_path / "nope.toml"))
+
+
+def test_at_equal_rates_a_port_consumer_steps_before_its_provider(tmp_path):
+    provider, consumer = port_units()
+    log = []
+    provider.log = consumer.log = log
+    desc = description(tmp_path, {"coarse": {"step": 0.001}, "fine": {"step": 0.001}},
+                       [{"ports": ["coarse.p", "fine.p"]}], stop_time=0.002)
+    system = resolve(desc, {"coarse": provider.variables, "fine": consumer.variables})
+    Master(system, {"coarse": provider, "fine": consumer}).run()
+    assert steps_of(log) == [("fine", 0.0), ("coarse", 0.0), ("fine", 0.001), ("coarse", 0.001)]

@@ -1,0 +1,101 @@
+"""Running a system description end to end through FMI with the master.
+
+    coarse (H = m h) --region-- fine0 (h = 1 ms) --tool-- device (h / 4), the tiny body
+
+The master's run equals the hand-written unit loop (no FMI) at m = 1 and m = 10.
+"""
+
+import csv
+
+import numpy as np
+import pytest
+
+from models.bodyconfig import BodyConfig
+from orchestrator.errors import SimulationError
+from orchestrator.run import run_system
+from tests.test_fmu_chain import DEVICE, load_config_from_text, unit_chain
+from tests.test_fmus import TINY, tiny  # noqa: F401 (session fixture)
+
+h, SUB = 1e-3, 4
+
+
+def system_text(paths, H, stop, fine_params=""):
+    start = DEVICE["start"]
+    return f"""
+stop_time = {stop}
+output_interval = {H}
+[units.coarse]
+fmu = "{paths['CoarseMesh']}"
+step = {H}
+[units.fine0]
+fmu = "{paths['FineMesh']}"
+step = {h}
+parameters = {{ region_index = 0 {fine_params} }}
+active_when = "coarse.active_region == 0"
+[units.device]
+fmu = "{paths['HapticDevice']}"
+step = {h / SUB}
+parameters = {{ "operator.start[1]" = {start[0]}, "operator.start[2]" = {start[1]}, "operator.start[3]" = {start[2]}, "operator.depth" = {DEVICE['depth']} }}
+[[connections]]
+ports = ["coarse.region", "fine0.region"]
+[[connections]]
+ports = ["fine0.tool", "device.tool"]
+[[connections]]
+ports = ["coarse.handover", "fine0.handover"]
+[[connections]]
+ports = ["fine0.release", "coarse.release"]
+[[connections]]
+signal = ["coarse.active_region", "fine0.active_region"]
+[[connections]]
+signal = ["device.tool.position", "coarse.tool_position"]
+[record]
+signals = ["device.tool.f", "device.tool.position"]
+fields = ["coarse.field.u"]
+"""
+
+
+def units_reference(H, intervals):
+    config = load_config_from_text(TINY)
+    log = unit_chain(BodyConfig.from_dict(config), config["width"], intervals, coarse_step=H, with_start=True)
+    return log.reshape(len(log), 6)
+
+
+def read_signals(folder):
+    with open(folder / "signals.csv") as f:
+        rows = list(csv.reader(f))
+    return rows[0], np.array([[float(x) for x in r] for r in rows[1:]])
+
+
+@pytest.mark.parametrize("m", [1, 10])
+def test_master_run_equals_the_unit_loop(tiny, tmp_path, m):  # noqa: F811
+    H = m * h
+    stop = 0.8
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, H, stop))
+    folder = run_system(path, out=tmp_path / "out", progress=False)
+    header, data = read_signals(folder)
+    reference = units_reference(H, int(round(stop / H)))
+    assert data.shape == (len(reference), 7)
+    assert np.abs(reference[:, 2]).max() > 1e-3  # N: the tool pressed the body
+    assert np.abs(data[:, 1:] - reference).max() < 1e-9 * np.abs(reference).max()
+    for name in ("run.toml", "timing.json", "signals.png", "fields/coarse.field.u.npz"):
+        assert (folder / name).stat().st_size > 0
+
+
+def test_runs_never_overwrite_each_other(tiny, tmp_path):  # noqa: F811
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, 0.01, 0.02))
+    first = run_system(path, results=tmp_path / "results", progress=False)
+    second = run_system(path, results=tmp_path / "results", progress=False)
+    assert first != second and first.exists() and second.exists()
+
+
+def test_failing_unit_stops_the_run_and_keeps_what_was_recorded(tiny, tmp_path):  # noqa: F811
+    path = tmp_path / "system.toml"
+    # an impossible material for the child: its initialization fails inside the FMU
+    path.write_text(system_text(tiny, 0.01, 0.05, fine_params=", nu = 0.5"))
+    with pytest.raises(SimulationError, match=r"unit fine0: .*Poisson's ratio nu must lie in"):
+        run_system(path, out=tmp_path / "out", progress=False)
+    header, _ = read_signals(tmp_path / "out")
+    assert header[0] == "time"
+    assert (tmp_path / "out" / "error.txt").read_text().strip()
