@@ -50,15 +50,30 @@ def build_all(config: dict, out_dir: Path = DEFAULT_OUT, names=None, progress=pr
     return paths
 
 
+def write_field_meshes(config: dict, into: Path):
+    """The meshes the field outputs live on, for the recorder's VTU series: fields/field.u.vtu (parent)
+    and fields/field.u.<region>.vtu (each child region's fine mesh)."""
+    from models.bodyconfig import BodyConfig
+    from models.fe import write_mesh
+
+    layers = BodyConfig.from_dict(config).layers()
+    folder = into / "fields"
+    folder.mkdir()
+    write_mesh(layers.parent, folder / "coarse.field.u.vtu")
+    for k, region in enumerate(layers.regions):
+        write_mesh(region.mesh, folder / f"child.field.u.{k}.vtu")
+    return folder
+
+
 def stage(config: dict, into: Path) -> list[Path]:
-    """Copy the packages an FMU carries (models/, fmus/facade.py) and the build configuration."""
+    """Copy the packages an FMU carries (models/, fmus/facade.py), the build configuration and the field meshes."""
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "build")
     shutil.copytree(ROOT / "models", into / "models", ignore=ignore)
     (into / "fmus").mkdir()
     for name in SHARED:
         shutil.copy2(ROOT / "fmus" / name, into / "fmus" / name)
     (into / "build_config.json").write_text(json.dumps(config, indent=1))
-    return [into / "models", into / "fmus", into / "build_config.json"]
+    return [into / "models", into / "fmus", into / "build_config.json", write_field_meshes(config, into)]
 
 
 def build_fmu(name: str, config: dict, out_dir: Path = DEFAULT_OUT) -> Path:

@@ -59,7 +59,7 @@ def cmd_check(args) -> int:
 def cmd_run(args) -> int:
     from orchestrator.run import run_system
 
-    folder = run_system(args.file, stop_time=args.stop_time, out=args.out)
+    folder = run_system(args.file, stop_time=args.stop_time, out=args.out, real_time=args.real_time or None)
     print(f"results in {folder}")
     return 0
 
@@ -83,6 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("file", type=Path)
     r.add_argument("--stop-time", type=float, help="override the description's stop time, s")
     r.add_argument("--out", type=Path, help="results folder (default: results/<system>-<timestamp>)")
+    r.add_argument("--real-time", action="store_true", help="pace to the wall clock and count missed deadlines")
     r.set_defaults(func=cmd_run)
     p = sub.add_parser("plot", help="figures from a run's results folder")
     p.add_argument("result", type=Path)

@@ -110,6 +110,11 @@ class FmuSlave:
             detail = "; ".join(recent) or str(exc)
             raise SimulationError(f"unit {self.name}: {what} failed: {detail}") from None
 
+    @property
+    def resources(self) -> Path:
+        """The extracted FMU's resources folder."""
+        return Path(self._dir) / "resources"
+
     def vr(self, name):
         try:
             return self.variables[name].valueReference
@@ -175,6 +180,8 @@ class FmuSlave:
         try:
             self.fmu.terminate()
             self.fmu.freeInstance()
+            # unload now, while Python is fully alive: pythonfmu's library tears down Python objects
+            self.fmu.freeLibrary()
         finally:
             shutil.rmtree(self._dir, ignore_errors=True)
 

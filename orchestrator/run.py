@@ -70,10 +70,17 @@ class SignalRecorder:
 class FieldRecorder:
     """Snapshots of vector outputs (node displacements) at the visual rate, one .npz per field."""
 
-    def __init__(self, system, folder: Path, every: int):
+    def __init__(self, system, folder: Path, every: int, slaves=None):
         self.every, self.folder = max(1, every), folder
         self.fields = {f"{u}.{n}": (u, [system.variables[u][x].value_reference for x in _expand(system.variables[u], n)])
                        for u, n in system.description.record_fields}
+        self.meshes = {}
+        for u, n in system.description.record_fields:
+            resources = getattr((slaves or {}).get(u), "resources", None)
+            if resources is not None:
+                from orchestrator.fields import field_mesh
+
+                self.meshes[f"{u}.{n}"] = field_mesh(resources, n, system.description.units[u].parameters)
         self.times, self.frames = [], {k: [] for k in self.fields}
         folder.mkdir(parents=True, exist_ok=True)
 
@@ -87,8 +94,45 @@ class FieldRecorder:
                                     else np.full(len(refs), np.nan))
 
     def close(self):
+        from orchestrator.fields import write_series
+
         for key, frames in self.frames.items():
             np.savez_compressed(self.folder / f"{key}.npz", time=np.array(self.times), values=np.array(frames))
+            if self.meshes.get(key) is not None and frames:
+                write_series(self.folder, key, self.meshes[key], self.times, frames)
+
+
+class RealTimePacer:
+    """Sleeps so that simulated time keeps to the wall clock; counts deadlines missed per unit.
+
+    A deadline is missed at tick T when the wall clock is already past T's simulated time (by more
+    than one base tick); it is charged to the units whose step ended at T.
+    """
+
+    def __init__(self, system):
+        self.system = system
+        self.start = None
+        self.misses = {u: 0 for u in system.ticks}
+        self.worst_lag = 0.0
+
+    def on_tick(self, master, tick):
+        now = time.perf_counter()
+        if self.start is None:
+            self.start = now
+            return
+        due = self.start + (master.time_of(tick) - master.time_of(0))
+        if now < due:
+            time.sleep(due - now)
+            return
+        lag = now - due
+        self.worst_lag = max(self.worst_lag, lag)
+        if lag > float(self.system.base_tick):
+            for u, k in self.system.ticks.items():
+                if tick % k == 0 and u in master.active:
+                    self.misses[u] += 1
+
+    def close(self):
+        pass
 
 
 class Progress:
@@ -150,7 +194,7 @@ def write_resolved(desc, system, folder: Path):
     (folder / "run.toml").write_text("\n".join(lines) + "\n")
 
 
-def run_system(path, results=Path("results"), stop_time=None, out=None, progress=True) -> Path:
+def run_system(path, results=Path("results"), stop_time=None, out=None, progress=True, real_time=None) -> Path:
     """Run the description at ``path``; returns the run folder. Raises ScenarioError or SimulationError."""
     desc, system, slaves = open_system(path)
     folder = Path(out) if out else new_run_folder(Path(results), desc.name)
@@ -162,8 +206,9 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     out_every = system.tick_of(desc.output_interval) if desc.output_interval else 1
     vis_every = system.tick_of(desc.visual_interval) if desc.visual_interval else max(out_every, 1)
     signals = SignalRecorder(system, folder / "signals.csv", out_every)
-    fields = FieldRecorder(system, folder / "fields", vis_every)
-    observers = [signals, fields] + ([Progress(ticks_total)] if progress else [])
+    fields = FieldRecorder(system, folder / "fields", vis_every, slaves)
+    pacer = RealTimePacer(system) if (desc.real_time if real_time is None else real_time) else None
+    observers = [signals, fields] + ([pacer] if pacer else []) + ([Progress(ticks_total)] if progress else [])
     master = Master(system, timed, observers)
     wall0 = time.perf_counter()
     error = None
@@ -181,6 +226,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
                   "units": {u: {"steps": t.steps, "step_seconds": t.seconds,
                                 "achieved_rate_hz": t.steps / wall if wall > 0 else None,
                                 "nominal_rate_hz": 1.0 / desc.units[u].step} for u, t in timed.items()}}
+        if pacer is not None:
+            timing["real_time"] = {"deadline_misses": pacer.misses, "worst_lag_seconds": pacer.worst_lag}
         (folder / "timing.json").write_text(json.dumps(timing, indent=1))
         try:
             master.terminate()
@@ -192,7 +239,28 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
             raise SimulationError(f"interrupted at t = {master.time_of(master.tick):g} s; results so far in {folder}")
         raise SimulationError(f"{error} (results up to then in {folder})")
     plot_signals(folder)
+    picture_of(folder, fields)
     return folder
+
+
+def picture_of(folder: Path, fields: "FieldRecorder"):
+    """deformed.png: the first recorded field with a mesh, at its last frame, with the tool tip."""
+    from orchestrator.fields import deformed_picture
+
+    for key, mesh in fields.meshes.items():
+        frames = [f for f in fields.frames[key] if np.all(np.isfinite(f))]
+        if mesh is None or not frames:
+            continue
+        tool = None
+        path = Path(folder) / "signals.csv"
+        with open(path) as f:
+            header = next(csv.reader(f))
+        columns = [header.index(f"device.tool.position[{i}]") for i in (1, 2, 3) if f"device.tool.position[{i}]" in header]
+        if len(columns) == 3:
+            data = np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2)
+            tool = data[-1, columns]
+        return deformed_picture(mesh, frames[-1], Path(folder) / "deformed.png", tool, title=key)
+    return None
 
 
 def plot_signals(folder: Path):

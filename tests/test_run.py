@@ -99,3 +99,27 @@ def test_failing_unit_stops_the_run_and_keeps_what_was_recorded(tiny, tmp_path):
     header, _ = read_signals(tmp_path / "out")
     assert header[0] == "time"
     assert (tmp_path / "out" / "error.txt").read_text().strip()
+
+
+def test_swapping_in_the_cutting_unit_runs_to_the_end_and_the_cut_shows(tiny, tmp_path):  # noqa: F811
+    text = system_text(tiny, 0.01, 0.8, fine_params=", cut_force = 0.005").replace(str(tiny["FineMesh"]),
+                                                                                 str(tiny["Cutting"]))
+    text = text.replace('signals = ["device.tool.f", "device.tool.position"]',
+                        'signals = ["device.tool.f", "device.tool.position", "fine0.cut.count"]')
+    path = tmp_path / "cutting.toml"
+    path.write_text(text)
+    folder = run_system(path, out=tmp_path / "out", progress=False)
+    header, data = read_signals(folder)
+    assert data[-1, 0] == pytest.approx(0.8)
+    assert data[-1, header.index("fine0.cut.count")] > 0
+
+
+def test_real_time_mode_paces_to_the_wall_clock_and_reports_misses(tiny, tmp_path):  # noqa: F811
+    import json
+
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, 0.01, 0.2))
+    folder = run_system(path, out=tmp_path / "out", progress=False, real_time=True)
+    timing = json.loads((folder / "timing.json").read_text())
+    assert timing["wall_seconds"] >= 0.2  # never ahead of the clock
+    assert set(timing["real_time"]["deadline_misses"]) == {"coarse", "fine0", "device"}

@@ -1,0 +1,85 @@
+"""Field snapshots as VTU time series (ParaView opens the .pvd), and a picture of the deformed body.
+
+An FMU whose output vector ``field.u`` holds node displacements ships the mesh they live on in its
+resources: fields/coarse.field.u.vtu, or fields/child.field.u.<region_index>.vtu for a child mesh
+whose geometry depends on its region. The orchestrator reads that file; it knows no physics.
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+
+def field_mesh(resources: Path, field: str, parameters: dict):
+    """The meshio mesh for ``field`` in an FMU's resources, or None."""
+    import meshio
+
+    folder = Path(resources) / "fields"
+    if not folder.is_dir():
+        return None
+    region = parameters.get("region_index", 0)
+    for name in (f"coarse.{field}.vtu", f"child.{field}.{region}.vtu"):
+        if (folder / name).is_file():
+            return meshio.read(folder / name)
+    return None
+
+
+def write_series(folder: Path, key: str, mesh, times, frames) -> Path:
+    """frame_NNNN.vtu files plus a .pvd collection; displacement as point data (n_nodes, 3)."""
+    import meshio
+
+    out = Path(folder) / key
+    out.mkdir(parents=True, exist_ok=True)
+    n = len(mesh.points)
+    entries = []
+    for i, (t, values) in enumerate(zip(times, frames)):
+        if not np.all(np.isfinite(values)):
+            continue  # the unit was not active then
+        u = np.asarray(values, dtype=float)[: 3 * n].reshape(n, 3)
+        name = f"frame_{i:04d}.vtu"
+        meshio.write(out / name, meshio.Mesh(mesh.points, mesh.cells, point_data={"displacement": u}))
+        entries.append(f'    <DataSet timestep="{t:.9g}" file="{key}/{name}"/>')
+    pvd = Path(folder) / f"{key}.pvd"
+    pvd.write_text('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
+                   + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n")
+    return pvd
+
+
+HEX_FACES = ((0, 4, 7, 3), (1, 2, 6, 5), (0, 1, 5, 4), (3, 7, 6, 2), (0, 3, 2, 1), (4, 5, 6, 7))
+
+
+def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exaggeration=5.0):
+    """A 3-D picture of the mesh's boundary displaced by ``displacement`` (n, 3), coloured by |u|."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    cells = np.concatenate([c.data[:, :8] for c in mesh.cells if c.type.startswith("hexahedron")])
+    quads = cells[:, np.array(HEX_FACES)].reshape(-1, 4)
+    keys = np.sort(quads, axis=1)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    boundary = quads[counts[inverse.ravel()] == 1]
+    u = np.asarray(displacement, dtype=float).reshape(-1, 3)[: len(mesh.points)]
+    xyz = (mesh.points + exaggeration * u)[boundary] * 100
+    magnitude = np.linalg.norm(u, axis=1) * 1e3
+    colour = magnitude[boundary].max(axis=1)
+    fig = plt.figure(figsize=(7, 5))
+    ax = fig.add_subplot(projection="3d")
+    cmap = plt.get_cmap("viridis")
+    ax.add_collection3d(Poly3DCollection(xyz, facecolors=cmap(colour / max(colour.max(), 1e-30)), edgecolor="k",
+                                         linewidths=0.2))
+    if tool is not None and np.all(np.isfinite(tool)):
+        ax.scatter(*(np.asarray(tool) * 100), color="red", s=40, label="tool tip")
+        ax.legend(loc="upper left")
+    lo, hi = mesh.points.min(0) * 100, mesh.points.max(0) * 100
+    ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2] + 0.5), xlabel="x (cm)", ylabel="y (cm)",
+           zlabel="z (cm)", title=f"{title} (displacement x{exaggeration:g}, |u| up to {magnitude.max():.2f} mm)")
+    ax.set_box_aspect(np.maximum(hi - lo, 1e-9))
+    fig.colorbar(plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, magnitude.max())), ax=ax, shrink=0.6,
+                 pad=0.1, label="|u| (mm)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
