@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.description import load_description
-from orchestrator.errors import CosimError, SimulationError
+from orchestrator.errors import CosimError, ScenarioError, SimulationError
 from orchestrator.fmi import FmuSlave, read_dependencies, read_variables
 from orchestrator.master import Master
 from orchestrator.system import _expand, resolve
@@ -162,8 +162,15 @@ def new_run_folder(root: Path, name: str) -> Path:
 def open_system(path):
     """Description, resolved system and slaves (not yet set up). Raises ScenarioError before t = 0."""
     desc = load_description(path)
-    variables = {u.name: read_variables(u.fmu) for u in desc.units.values()}
-    dependencies = {u.name: read_dependencies(u.fmu) for u in desc.units.values()}
+    variables, dependencies, problems = {}, {}, []
+    for u in desc.units.values():
+        try:
+            variables[u.name] = read_variables(u.fmu)
+            dependencies[u.name] = read_dependencies(u.fmu)
+        except ScenarioError as exc:  # report every unreadable FMU, not just the first
+            problems += [f"{desc.path}: unit {u.name}: {p}" for p in exc.problems]
+    if problems:
+        raise ScenarioError(problems)
     system = resolve(desc, variables, dependencies)
     slaves = {}
     try:

@@ -123,3 +123,18 @@ def test_real_time_mode_paces_to_the_wall_clock_and_reports_misses(tiny, tmp_pat
     timing = json.loads((folder / "timing.json").read_text())
     assert timing["wall_seconds"] >= 0.2  # never ahead of the clock
     assert set(timing["real_time"]["deadline_misses"]) == {"coarse", "fine0", "device"}
+
+
+def test_every_unreadable_fmu_is_reported_at_once(tiny, tmp_path):  # noqa: F811
+    from orchestrator.errors import ScenarioError
+
+    junk = tmp_path / "junk.fmu"
+    junk.write_text("not a zip")
+    text = system_text(tiny, 0.01, 0.1).replace(str(tiny["FineMesh"]), str(junk)).replace(
+        str(tiny["HapticDevice"]), str(junk))
+    path = tmp_path / "system.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as info:
+        run_system(path, out=tmp_path / "out", progress=False)
+    units = [p for p in info.value.problems if "not a readable FMU" in p]
+    assert any("unit fine0" in p for p in units) and any("unit device" in p for p in units)
