@@ -43,16 +43,19 @@ class Batch:
     out_refs: list
     in_refs: list
     names: list  # output names, for error messages
+    gate: int | None = None  # value reference of the Integer that must change for the batch to move
+    moved_at: object = None  # the gate's value when the batch last moved
 
 
 def batches_of(system: ResolvedSystem) -> list[Batch]:
     out = []
     for link in system.links:
+        gate = link.gate.value_reference if link.gate is not None else None
         key = (link.source, link.target, link.output.type)
-        if out and (out[-1].source, out[-1].target, out[-1].vtype) == key:
+        if out and (out[-1].source, out[-1].target, out[-1].vtype) == key and out[-1].gate == gate:
             b = out[-1]
         else:
-            b = Batch(*key, [], [], [])
+            b = Batch(*key, [], [], [], gate)
             out.append(b)
         b.out_refs.append(link.output.value_reference)
         b.in_refs.append(link.input.value_reference)
@@ -71,13 +74,20 @@ class Master:
         self.into = {u: [b for b in self.batches if b.target == u] for u in slaves}
         self.tick = 0
         self.active = set(slaves)
+        self._conditions = [system.description.units[u].active_when for u in slaves
+                            if system.description.units[u].active_when is not None]
         self.steps = {u: 0 for u in slaves}
 
     def time_of(self, tick: int) -> float:
         return float(self.system.description.start_time + tick * self.system.base_tick)
 
     # --- moving values ---------------------------------------------------------------------------
-    def _move(self, b: Batch):
+    def _move(self, b: Batch, force=False):
+        if b.gate is not None:
+            version = self.slaves[b.source].get_values("Integer", [b.gate])[0]
+            if version == b.moved_at and not force:
+                return
+            b.moved_at = version
         values = self.slaves[b.source].get_values(b.vtype, b.out_refs)
         if b.vtype == "Real":
             bad = ~np.isfinite(np.asarray(values, dtype=float))
@@ -116,7 +126,7 @@ class Master:
         self._evaluate_activation()
         for b in self.batches:
             if b.source in self.active and b.target in self.active:
-                self._move(b)
+                self._move(b, force=True)
         for o in self.observers:
             o.on_tick(self, 0)
 
@@ -135,10 +145,13 @@ class Master:
             self.slaves[u].do_step(t0, self.time_of(T) - t0)
             self.steps[u] += 1
             stepped.add(u)
-        newly = self._evaluate_activation()
+        deciders = {c.unit for c in self._conditions}
+        newly = self._evaluate_activation() if deciders & stepped else set()
         for b in self.batches:
-            if b.target in newly or (b.target in self.active and b.source in stepped and b.source in self.active
-                                     and not self._pulled_before_step(b)):
+            if b.target in newly:
+                self._move(b, force=True)
+            elif (b.target in self.active and b.source in stepped and b.source in self.active
+                  and not self._pulled_before_step(b)):
                 self._move(b)
         for o in self.observers:
             o.on_tick(self, T)

@@ -22,6 +22,7 @@ class Link:
     output: object  # Variable
     target: str
     input: object  # Variable
+    gate: object = None  # a port's version Variable: the value moves only when it has changed
 
 
 @dataclass
@@ -139,7 +140,10 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                 elif vo.type != vi.type:
                     problems.append(f"{where}: {src}.{ps}.{rest} is {vo.type} but {dst}.{pd}.{rest} is {vi.type}")
                 else:
-                    links.append(Link(src, vo, dst, vi))
+                    # a port's impedance changes only with its version (DESIGN.md section 4)
+                    gate = by_unit[src].get(f"{ps}.version") if _INDEX.match(rest) and \
+                        _INDEX.match(rest)["base"] == "Z" else None
+                    links.append(Link(src, vo, dst, vi, gate))
 
     # every input has a source; several only when their units are never active together
     sources = {}

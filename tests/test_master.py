@@ -234,3 +234,23 @@ def test_at_equal_rates_a_port_consumer_steps_before_its_provider(tmp_path):
     system = resolve(desc, {"coarse": provider.variables, "fine": consumer.variables})
     Master(system, {"coarse": provider, "fine": consumer}).run()
     assert steps_of(log) == [("fine", 0.0), ("coarse", 0.0), ("fine", 0.001), ("coarse", 0.001)]
+
+
+def test_port_impedance_moves_only_when_its_version_changes(tmp_path):
+    provider, consumer = port_units()
+    log = []
+    consumer.log = log
+
+    def bump_at_3(slave, t, h):
+        slave.values["p.version"] = 2 if t + h > 0.0025 else 1
+
+    provider._step = bump_at_3
+    provider.values["p.version"] = 1
+    desc = description(tmp_path, {"coarse": {"step": 0.001}, "fine": {"step": 0.001}},
+                       [{"ports": ["coarse.p", "fine.p"]}], stop_time=0.005)
+    system = resolve(desc, {"coarse": provider.variables, "fine": consumer.variables})
+    Master(system, {"coarse": provider, "fine": consumer}).run()
+    z_sets = [e for e in log if e[0] == "set" and e[2] == "p.Z[1,1]"]
+    t0_sets = [e for e in log if e[0] == "set" and e[2] == "p.t0"]
+    assert len(z_sets) == 2  # at the start, and once after the version changed
+    assert len(t0_sets) == 6  # everything else moves at every communication point
