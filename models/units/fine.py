@@ -91,6 +91,8 @@ class FineUnit:
         if distance.max() > 1e-9 * np.ptp(mesh.nodes, axis=0).max():
             raise ModelError(f"region {region}: some parent nodes are not fine nodes (use an even subdivision), "
                              "so the child cannot hand its state back")
+        pick = (3 * self._parent_fine[:, None] + np.arange(3)).ravel()
+        self._release_rows = self.body.consumer_prolongation[pick]  # fine DOFs at the parent nodes
         self.consumer = None
         self._built_version = None
         self._started_t0 = None
@@ -160,10 +162,8 @@ class FineUnit:
         if self.consumer is None:
             n = 3 * self.parent_nodes.size
             return np.zeros(n), np.zeros(n)
-        Q = self.body.consumer_prolongation
         s = self.consumer.stepper
-        pick = (3 * self._parent_fine[:, None] + np.arange(3)).ravel()
-        return (Q @ s.u)[pick], (Q @ s.v)[pick]
+        return self._release_rows @ s.u, self._release_rows @ s.v
 
     def fine_displacement(self) -> np.ndarray:
         """Displacement of every fine node (n_fine_dofs,), m."""
