@@ -8,7 +8,7 @@ import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave
 
 from fmus.facade import (INPUT, OUTPUT, Integer, PortVariables, body_material, body_parameters, check_step, guarded,
-                         read_config)
+                         read_config, FMU_FACTORIZATION)
 from models.bodyconfig import BodyConfig
 from models.units.coarse import CoarseUnit
 
@@ -71,7 +71,7 @@ class CoarseMesh(Fmi2Slave):
     def _build(self):
         material, damping = body_material(self)
         self.unit = CoarseUnit(self.config.layers(), material, damping, self.step_size, self.width,
-                               region=self.region_index)
+                               region=self.region_index, method=FMU_FACTORIZATION)
         self.unit.start(0.0)
         self._publish()
 

@@ -10,7 +10,7 @@ from pythonfmu import DefaultExperiment  # noqa: E402
 # pythonfmu's loader finds the model class by the text "class NAME(Fmi2Slave):", so the shared base
 # goes by that name here.
 from fmus.child_facade import ChildMesh as Fmi2Slave  # noqa: E402
-from fmus.facade import OUTPUT, PARAMETER, Integer  # noqa: E402
+from fmus.facade import FMU_FACTORIZATION, OUTPUT, PARAMETER, Integer  # noqa: E402
 from models.units.cutting import CuttingUnit  # noqa: E402
 
 
@@ -31,7 +31,7 @@ class Cutting(Fmi2Slave):
 
     def make_unit(self, layers, material, damping):
         return CuttingUnit(layers, material, damping, self.step_size, self.region_index, self.width,
-                           cut_force=self.cut_force)
+                           method=FMU_FACTORIZATION, cut_force=self.cut_force)
 
     def publish_more(self):
         self.removed[:] = self.unit.removed

@@ -103,6 +103,12 @@ def check_step(h: float, step: float):
         raise ValueError(f"communication step {h} s differs from the parameter step = {step} s")
 
 
+# Inside an FMU the units factor with SuperLU: with cholespy loaded in FMUs, a process that ran three
+# different ones aborted at exit ("corrupted double-linked list") in about 9 runs out of 20, also
+# when the factor objects were freed at fmi2Terminate; with SuperLU, 0 of 20.
+FMU_FACTORIZATION = "splu-mmd"
+
+
 def guarded(slave: Fmi2Slave, what: str, fn, *args):
     """Run ``fn``; on an exception, log its message and traceback as an FMI error and return False.
 
@@ -125,4 +131,4 @@ def guarded(slave: Fmi2Slave, what: str, fn, *args):
 
 
 __all__ = ["Boolean", "CONFIG_NAME", "INPUT", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real",
-           "body_material", "body_parameters", "check_step", "guarded", "read_config", "np"]
+           "body_material", "body_parameters", "check_step", "guarded", "read_config", "FMU_FACTORIZATION", "np"]

@@ -9,6 +9,7 @@ from pythonfmu import DefaultExperiment  # noqa: E402
 # pythonfmu's loader finds the model class by the text "class NAME(Fmi2Slave):", so the shared base
 # goes by that name here.
 from fmus.child_facade import ChildMesh as Fmi2Slave  # noqa: E402
+from fmus.facade import FMU_FACTORIZATION  # noqa: E402
 from models.units.fine import FineUnit  # noqa: E402
 
 
@@ -19,4 +20,5 @@ class FineMesh(Fmi2Slave):
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
 
     def make_unit(self, layers, material, damping):
-        return FineUnit(layers, material, damping, self.step_size, self.region_index, self.width)
+        return FineUnit(layers, material, damping, self.step_size, self.region_index, self.width,
+                        method=FMU_FACTORIZATION)

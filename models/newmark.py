@@ -42,6 +42,7 @@ class Newmark:
         if self.K.shape != (n, n) or self.C.shape != (n, n):
             raise ModelError(f"M, C, K must have one shape, got {self.M.shape}, {self.C.shape}, {self.K.shape}")
         self.dt = float(dt)
+        self.method = method
         self.bc = bc or Dirichlet(n)
         effective = (self.M + GAMMA * self.dt * self.C + BETA * self.dt**2 * self.K).tocsr()
         self.effective = effective
@@ -67,7 +68,7 @@ class Newmark:
         r = self._vector(f0, "initial load") - self.C @ self.v - self.K @ self.u
         free = self.bc.free
         self.a = np.zeros(self.n_dofs)
-        self.a[free] = factorize(self.bc.reduce(self.M)).solve(r[free])
+        self.a[free] = factorize(self.bc.reduce(self.M), self.method).solve(r[free])
         self.steps = 0
 
     def step(self, f=None, u_fixed=None) -> np.ndarray:

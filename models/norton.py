@@ -91,7 +91,7 @@ class ProviderPort:
             self._response = stepper._factor.solve(rhs)  # M~^-1 L^T on the free DOFs
             self.matrix = np.linalg.inv(GAMMA * stepper.dt * (L_free @ self._response))
         else:
-            self._static = factorize(stepper.bc.reduce(stepper.K))
+            self._static = factorize(stepper.bc.reduce(stepper.K), stepper.method)
             flexibility = L_free @ self._static.solve(rhs)
             self.matrix = (np.diag(1.0 / np.diag(flexibility)) if mode == "static-diagonal"
                            else np.linalg.inv(flexibility))

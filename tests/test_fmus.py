@@ -4,8 +4,12 @@ A tiny body (2 x 2 x 1 Hex20 parent, one-brick regions) keeps the ports narrow, 
 (which parses every variable name) stays quick; the paper-size FMUs are validated once at the end.
 """
 
+import os
 import shutil
+import subprocess
+import sys
 import zipfile
+from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import numpy as np
@@ -197,3 +201,18 @@ def test_cutting_offers_exactly_the_ports_of_the_fine_mesh(tiny):
         return {(v.name, v.type, v.causality) for v in read_variables(path) if v.name.startswith(("region.", "tool."))}
 
     assert port_variables(tiny["Cutting"]) == port_variables(tiny["FineMesh"])
+
+
+def test_a_process_that_ran_several_fmus_exits_cleanly(tiny, tmp_path):
+    # With cholespy inside the FMUs such a process aborted at exit ("corrupted double-linked list")
+    # in about 9 runs of 20; five clean exits in a row make a regression very likely to show.
+    script = tmp_path / "three.py"
+    script.write_text(
+        "from orchestrator.fmi import FmuSlave\n"
+        "for name, h in (('CoarseMesh', 0.01), ('FineMesh', 0.001), ('HapticDevice', 0.00025)):\n"
+        f"    s = FmuSlave(r'{tiny['CoarseMesh'].parent}' + '/' + name + '.fmu', name)\n"
+        "    s.setup()\n    s.do_step(0.0, h)\n    s.terminate()\n")
+    for _ in range(5):
+        done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120,
+                              cwd=str(tmp_path.parent), env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+        assert done.returncode == 0, done.stderr[-500:]

@@ -3,8 +3,11 @@
 The default was chosen by tests/benchmarks/bench_fe.py (see results/benchmarks/fe.md): cholespy's
 sparse Cholesky solves 2-3x faster per step than SuperLU at the paper's sizes. Where cholespy is not
 installed (an FMU on a host with only numpy and scipy), "auto" falls back to SuperLU with the
-minimum-degree ordering on A^T + A, the faster of the two SuperLU orderings measured.
+minimum-degree ordering on A^T + A, the faster of the two SuperLU orderings measured. The environment
+variable NORTON_FACTORIZATION overrides the default (for example to compare methods in a benchmark).
 """
+
+import os
 
 import numpy as np
 import scipy.linalg as la
@@ -13,7 +16,7 @@ import scipy.sparse.linalg as spla
 
 from models.errors import ModelError
 
-DEFAULT_METHOD = "auto"
+DEFAULT_METHOD = os.environ.get("NORTON_FACTORIZATION", "auto")
 
 
 class Factorization:
