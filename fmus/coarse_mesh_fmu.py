@@ -35,6 +35,7 @@ class CoarseMesh(Fmi2Slave):
         self.handover_u, self.handover_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
         self.active_region, self.handover_version = 0, 0
         self.field = np.zeros(3 * config["parent_nodes"])
+        self.port_total = np.zeros(3)
         self.unit = None
         v = PortVariables(self)
         body_parameters(v, self, 0.01, "active child region")
@@ -49,6 +50,8 @@ class CoarseMesh(Fmi2Slave):
         v.scalar("region.n", self, "n", OUTPUT, kind=Integer, description="live port DOFs (the rest is padding)")
         v.vector("region.f", self, "f_in", w, INPUT, description="port force on the parent at t0 + H, N")
         v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
+        v.vector("port_force_total", self, "port_total", 3, OUTPUT,
+                 description="resultant of the port forces the child exerts on the parent, N")
         v.vector("tool_position", self, "tool_position", 3, INPUT, description="tool tip: picks the active region, m")
         v.scalar("active_region", self, "active_region", OUTPUT, kind=Integer)
         v.vector("handover.u", self, "handover_u", self.n_handover, OUTPUT,
@@ -100,6 +103,7 @@ class CoarseMesh(Fmi2Slave):
         self.u0[:], self.v0[:] = u.padded(u.u0), u.padded(u.v0)
         self.t0, self.H, self.port_version, self.n = u.t0, u.H, u.version, u.n
         self.energy = u.energy()
+        self.port_total[:] = u.port.force.reshape(-1, 3).sum(axis=0)
         self.active_region = u.active
         hu, hv = u.hand_over()
         self.handover_u[:] = 0.0

@@ -6,6 +6,7 @@ The loop is the order the master will use: slower outputs first, fast-first step
 """
 
 import numpy as np
+import pytest
 
 from fmus.build import load_config
 from models.bodyconfig import BodyConfig
@@ -122,3 +123,15 @@ def test_fine_mesh_field_output_is_the_units_displacement(tiny):  # noqa: F811
     through_fmi = np.array([watched[k] for k in field_names])[: expected.size]
     assert np.abs(expected).max() > 1e-4
     assert np.abs(through_fmi - expected).max() < 1e-9 * np.abs(expected).max()
+
+
+def test_coarse_reports_the_resultant_port_force(tiny):  # noqa: F811
+    coarse = FmuSlave(tiny["CoarseMesh"], "coarse")
+    try:
+        coarse.setup()
+        coarse.set({"region.f[1]": 0.5, "region.f[4]": 0.25, "region.f[3]": -1.0})  # x, x, z of two port nodes
+        coarse.do_step(0.0, 0.01)
+        total = coarse.get([f"port_force_total[{i}]" for i in (1, 2, 3)])
+    finally:
+        coarse.terminate()
+    assert list(total.values()) == pytest.approx([0.75, 0.0, -1.0])
