@@ -42,7 +42,7 @@ class BodyConfig:
         d = asdict(self)
         layers = self.layers()
         d["width"] = self.port_width(layers)
-        d["region_nodes"] = max(len(np.unique(layers.parent.cells[r.elements])) for r in layers.regions)
+        d["region_nodes"] = max(r.parent_nodes.size for r in layers.regions)
         d["parent_nodes"] = layers.parent.n_nodes
         d["fine_nodes"] = max(r.mesh.n_nodes for r in layers.regions)
         return d

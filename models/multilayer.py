@@ -29,6 +29,7 @@ class ChildRegion:
 
     Attributes:
         elements: parent element indices of the region.
+        parent_nodes: the parent nodes of those elements (sorted): what a hand-over or release carries.
         mesh: the fine mesh.
         parent_element, parent_xi: for each fine node, a parent element it lies in and its reference
             coordinates there (n_fine,), (n_fine, 3).
@@ -42,6 +43,7 @@ class ChildRegion:
 
     index: int
     elements: np.ndarray
+    parent_nodes: np.ndarray
     mesh: Mesh
     parent_element: np.ndarray
     parent_xi: np.ndarray
@@ -131,7 +133,8 @@ class MultiLayerMesh:
         if not outside.size:
             raise MeshError(f"region {index} covers the whole parent: nothing is left to couple to")
         outside_nodes = np.unique(parent.cells[outside])
-        shared = np.intersect1d(np.unique(parent.cells[elements]), outside_nodes)
+        parent_nodes = np.unique(parent.cells[elements])
+        shared = np.intersect1d(parent_nodes, outside_nodes)
         mesh, (fine_of, owners, xi) = subdivide(parent, elements, self.subdivision, self.child_element)
 
         outside_faces = set(_face_keys(parent.cells[outside]))
@@ -165,5 +168,5 @@ class MultiLayerMesh:
         interior = np.setdiff1d(np.arange(mesh.n_nodes), np.concatenate([interface_nodes, fixed_nodes]))
 
         first = np.unique(fine_of, return_index=True)[1]
-        return ChildRegion(index, elements, mesh, owners[first], xi[first], shared, outside_nodes,
+        return ChildRegion(index, elements, parent_nodes, mesh, owners[first], xi[first], shared, outside_nodes,
                            interface_nodes, trace, fixed_nodes, interior)

@@ -117,7 +117,8 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             continue
         # port connection: both ways, by name under the prefixes
         sides = {a: pa, b: pb}
-        providers = [u for u, p in sides.items() if (by_unit[u].get(f"{p}.f_eq0[1]") or _Missing).causality == "output"]
+        providers = [u for u, p in sides.items()
+                     if getattr(by_unit[u].get(f"{p}.f_eq0[1]"), "causality", None) == "output"]
         if len(providers) == 2:
             problems.append(f"{where}: {a}.{pa} and {b}.{pb} are both providers (both output {pa}.f_eq0)")
             continue
@@ -178,10 +179,6 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
     if problems:
         raise ScenarioError(problems)
     return ResolvedSystem(desc, by_unit, ordered, ticks, tick, dependencies, port_pairs)
-
-
-class _Missing:
-    causality = None
 
 
 def _order(links, dependencies, problems, where):

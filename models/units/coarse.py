@@ -12,11 +12,6 @@ def node_dofs(nodes) -> np.ndarray:
     return (3 * np.asarray(nodes, dtype=np.int64)[:, None] + np.arange(3)).ravel()
 
 
-def region_nodes(layers, region: int) -> np.ndarray:
-    """Parent nodes of a region's elements (sorted): the nodes a hand-over or a release carries."""
-    return np.unique(layers.parent.cells[layers.regions[region].elements])
-
-
 class CoarseUnit:
     """The parent without the active region, offering its Norton equivalent at step H.
 
@@ -39,7 +34,7 @@ class CoarseUnit:
         self._ports: dict[int, tuple] = {}
         n_dofs = layers.parent.n_dofs
         self.full_u, self.full_v = np.zeros(n_dofs), np.zeros(n_dofs)
-        xy = [layers.parent.nodes[region_nodes(layers, r)][:, :2] for r in range(len(layers.regions))]
+        xy = [layers.parent.nodes[r.parent_nodes][:, :2] for r in layers.regions]
         self.boxes = [(p.min(0), p.max(0)) for p in xy]
         self.version = 0
         self.t0 = 0.0
@@ -92,14 +87,14 @@ class CoarseUnit:
         """Make ``region`` active at the current coarse point.
 
         ``release``: (u, v), the old child's displacement and velocity at the old region's parent nodes
-        (``region_nodes`` order, 3 per node); without it those nodes keep their last parent values.
+        (``parent_nodes`` order of the region, 3 per node); without it those nodes keep their last parent values.
         """
         s, old = self.port.stepper, self.body.region
         outside = node_dofs(old.outside_nodes)
         self.full_u[outside], self.full_v[outside] = s.u, s.v
         if release is not None:
-            inner = np.setdiff1d(region_nodes(self.layers, self.active), old.outside_nodes)
-            pos = np.searchsorted(region_nodes(self.layers, self.active), inner)
+            inner = np.setdiff1d(old.parent_nodes, old.outside_nodes)
+            pos = np.searchsorted(old.parent_nodes, inner)
             u_rel, v_rel = (np.asarray(x, dtype=float).reshape(-1, 3) for x in release)
             self.full_u[node_dofs(inner)] = u_rel[pos].ravel()
             self.full_v[node_dofs(inner)] = v_rel[pos].ravel()
@@ -113,7 +108,7 @@ class CoarseUnit:
         self.switches += 1
 
     def region_node_count(self, region: int) -> int:
-        return region_nodes(self.layers, region).size
+        return self.layers.regions[region].parent_nodes.size
 
     def field(self, release_u=None) -> np.ndarray:
         """Displacement of every parent node (n_parent_dofs,), m: the provider's, and inside the active
@@ -121,18 +116,18 @@ class CoarseUnit:
         u = self.full_u.copy()
         u[node_dofs(self.body.region.outside_nodes)] = self.port.stepper.u
         if release_u is not None:
-            nodes = region_nodes(self.layers, self.active)
+            nodes = self.body.region.parent_nodes
             inner = ~np.isin(nodes, self.body.region.outside_nodes)
             u[node_dofs(nodes[inner])] = np.asarray(release_u, dtype=float).reshape(-1, 3)[inner].ravel()
         return u
 
     def hand_over(self) -> tuple[np.ndarray, np.ndarray]:
-        """(u, v) of the active region's parent nodes, ``region_nodes`` order: the child's start."""
+        """(u, v) of the active region's parent nodes, ``parent_nodes`` order: the child's start."""
         s = self.port.stepper
         full_u, full_v = self.full_u.copy(), self.full_v.copy()
         outside = node_dofs(self.body.region.outside_nodes)
         full_u[outside], full_v[outside] = s.u, s.v
-        dofs = node_dofs(region_nodes(self.layers, self.active))
+        dofs = node_dofs(self.body.region.parent_nodes)
         return full_u[dofs], full_v[dofs]
 
     # --- stepping ------------------------------------------------------------------------------

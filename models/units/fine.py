@@ -3,15 +3,24 @@
 from dataclasses import dataclass
 
 import numpy as np
-
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from models.coupled import CoupledBody
 from models.errors import ModelError
-from models.units.coarse import region_nodes
 from models.fe.elements import FACES
 from models.norton import ConsumerPort, ProviderPort
+
+
+def face_normal(mesh, e, f) -> np.ndarray:
+    """Outward normal (3,) of face ``f`` of element ``e`` at the face centre, scaled by its area element."""
+    axis, side = FACES[f]
+    xi = np.zeros((1, 3))
+    xi[0, axis] = side
+    J = np.einsum("qaj,ai->qij", mesh.element.shape_derivatives(xi), mesh.nodes[mesh.cells[e]])[0]
+    t = [d for d in range(3) if d != axis]
+    n = np.cross(J[:, t[0]], J[:, t[1]])
+    return -n if n @ (side * J[:, axis]) < 0 else n
 
 
 def surface_normals(mesh, nodes, faces=None) -> np.ndarray:
@@ -19,15 +28,7 @@ def surface_normals(mesh, nodes, faces=None) -> np.ndarray:
     acc = np.zeros((mesh.n_nodes, 3))
     faces = mesh.boundary_faces() if faces is None else faces
     for e, f in zip(faces.elements, faces.faces):
-        axis, side = FACES[f]
-        xi = np.zeros((1, 3))
-        xi[0, axis] = side
-        J = np.einsum("qaj,ai->qij", mesh.element.shape_derivatives(xi), mesh.nodes[mesh.cells[e]])[0]
-        t = [d for d in range(3) if d != axis]
-        n = np.cross(J[:, t[0]], J[:, t[1]])
-        if n @ (side * J[:, axis]) < 0:
-            n = -n
-        acc[mesh.cells[e, mesh.element.face_nodes(f)]] += n
+        acc[mesh.cells[e, mesh.element.face_nodes(f)]] += face_normal(mesh, e, f)
     out = acc[nodes]
     return out / np.linalg.norm(out, axis=1, keepdims=True)
 
@@ -86,7 +87,7 @@ class FineUnit:
                               u=np.zeros(self.n), t0=0.0, H=0.0, version=0)
         mesh = self.body.region.mesh
         self._set_surface(mesh.boundary_faces())
-        self.parent_nodes = region_nodes(layers, region)
+        self.parent_nodes = self.body.region.parent_nodes
         distance, self._parent_fine = cKDTree(mesh.nodes).query(layers.parent.nodes[self.parent_nodes])
         if distance.max() > 1e-9 * np.ptp(mesh.nodes, axis=0).max():
             raise ModelError(f"region {region}: some parent nodes are not fine nodes (use an even subdivision), "
@@ -117,7 +118,8 @@ class FineUnit:
             nodes = mesh.cells[e, local]
             if all(int(n) in constrained for n in nodes):
                 continue
-            normal = surface_normals(mesh, nodes[:1], type(faces)(np.array([e]), np.array([f])))[0]
+            normal = face_normal(mesh, e, f)
+            normal /= np.linalg.norm(normal)
             if normal[2] > 0.5:
                 xy = mesh.nodes[nodes][:, :2]
                 self.top_faces.append((int(e), int(f), xy.min(0) - 1e-12, xy.max(0) + 1e-12, normal))
