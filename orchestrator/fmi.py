@@ -1,4 +1,4 @@
-"""Everything that touches fmpy: reading and validating FMUs (and, later, the slave adapter).
+"""Everything that touches fmpy: reading and validating FMUs, and the slave adapter (FMI 2 and FMI 3).
 
 This is the only module of the orchestrator that imports fmpy.
 """
@@ -42,7 +42,7 @@ def _model_description(path, mtime):
 def read_variables(fmu) -> list[Variable]:
     """The variables of ``fmu`` (path to a .fmu or an extracted folder)."""
     md = model_description(fmu)
-    return [Variable(v.name, v.type, v.causality, v.variability, v.valueReference) for v in md.modelVariables]
+    return [Variable(v.name, kind(v.type), v.causality, v.variability, v.valueReference) for v in md.modelVariables]
 
 
 def validate(fmu) -> list[str]:
@@ -58,11 +58,21 @@ def validate(fmu) -> list[str]:
         return [f"{path.name}: cannot be validated ({exc})"]
 
 
-class FmuSlave:
-    """An FMI 2 co-simulation FMU behind the slave protocol (instantiate, set up, set/get, step, state).
+KINDS = {"Float64": "Real", "Float32": "Real", "Boolean": "Boolean", "String": "String", "Enumeration": "Integer",
+         **{f"{u}Int{b}": "Integer" for u in ("", "U") for b in (8, 16, 32, 64)}}
 
-    Messages the FMU logs are kept; a failing call raises SimulationError carrying them, so a Python
-    error inside a unit reaches the user with its own text.
+
+def kind(native: str) -> str:
+    """The FMI 2 type name (Real, Integer, Boolean, String) of an FMI 2 or FMI 3 variable type."""
+    return KINDS.get(native, native)
+
+
+class FmuSlave:
+    """An FMI 2 or FMI 3 co-simulation FMU behind the slave protocol (set up, set/get, step, state).
+
+    Values are exchanged by the FMI 2 type names (Real, Integer, Boolean); FMI 3's Float32/Float64,
+    the integer types and Boolean map onto them. Messages the FMU logs are kept; a failing call raises
+    SimulationError carrying them, so a Python error inside a unit reaches the user with its own text.
 
     Args:
         path: the .fmu file. name: instance name. parameters: start values by variable name.
@@ -70,28 +80,47 @@ class FmuSlave:
 
     def __init__(self, path, name: str, parameters: dict | None = None):
         from fmpy import extract
-        from fmpy.fmi2 import FMU2Slave
 
         self.path, self.name = Path(path), name
         if not self.path.is_file():
             raise ScenarioError(f"{self.path}: no such FMU (unit {name})")
         self.md = model_description(self.path)
+        if self.md.coSimulation is None:
+            raise ScenarioError(f"{self.path}: unit {name} is not a co-simulation FMU")
+        self.fmi3 = self.md.fmiVersion.startswith("3")
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.messages: list[str] = []
-        self._dir = extract(str(self.path))
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self._callbacks = self._make_callbacks()
-        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
         self.parameters = dict(parameters or {})
+        self._dir = extract(str(self.path))
+        args = dict(guid=self.md.guid, unzipDirectory=self._dir, modelIdentifier=self.md.coSimulation.modelIdentifier,
+                    instanceName=name)
+        if self.fmi3:
+            from fmpy.fmi3 import FMU3Slave
 
-    def _make_callbacks(self):
+            self.fmu = FMU3Slave(**args)
+            self._keep = self._fmi3_logger()
+            self._call("instantiation", self.fmu.instantiate, False, True, False, False, self._keep)
+            by_kind = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+            self._native = {v.valueReference: v.type for v in self.md.modelVariables}
+        else:
+            from fmpy.fmi2 import FMU2Slave
+
+            self.fmu = FMU2Slave(**args)
+            self._call("instantiation", self.fmu.instantiate, False, self._fmi2_callbacks(), True)
+            by_kind = {k: k for k in ("Real", "Integer", "Boolean", "String")}
+            self._native = None
+        self._get = {k: getattr(self.fmu, "get" + n) for k, n in by_kind.items() if k != "String"}
+        self._set = {k: getattr(self.fmu, "set" + n) for k, n in by_kind.items()}
+
+    def _keep_message(self, message):
+        self.messages.append(message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message))
+
+    def _fmi2_callbacks(self):
         from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
 
         def log(component, instance, status, category, message):
-            text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
-            self.messages.append(text)
+            self._keep_message(message)
 
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = fmi2CallbackLoggerTYPE(log)
@@ -99,6 +128,12 @@ class FmuSlave:
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self._keep = log  # ctypes keeps no reference of its own
         return callbacks
+
+    def _fmi3_logger(self):
+        def log(environment, status, category, message):
+            self._keep_message(message)
+
+        return log
 
     def _call(self, what, fn, *args):
         try:
@@ -121,10 +156,19 @@ class FmuSlave:
         except KeyError:
             raise ScenarioError(f"unit {self.name}: no variable {name!r} in {self.path.name}") from None
 
+    def _variable(self, name):
+        v = self.variables.get(name)
+        if v is None:
+            self.vr(name)  # raises, naming the variable
+        return v
+
     def setup(self, start_time=0.0):
         """Set up the experiment, apply the parameters and initialize."""
-        self._call("setup", self.fmu.setupExperiment, None, start_time)
-        self._call("initialization", self.fmu.enterInitializationMode)
+        if self.fmi3:
+            self._call("initialization", self.fmu.enterInitializationMode, None, start_time)
+        else:
+            self._call("setup", self.fmu.setupExperiment, None, start_time)
+            self._call("initialization", self.fmu.enterInitializationMode)
         for name, value in self.parameters.items():
             self.set({name: value})
         self._call("initialization", self.fmu.exitInitializationMode)
@@ -132,41 +176,61 @@ class FmuSlave:
     def set(self, values: dict):
         by_type = {}
         for name, value in values.items():
-            v = self.variables.get(name) or self.vr(name)
-            by_type.setdefault(v.type, ([], []))
-            by_type[v.type][0].append(v.valueReference)
-            by_type[v.type][1].append(value)
-        setters = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean,
-                   "String": self.fmu.setString}
-        for vtype, (vrs, vals) in by_type.items():
-            if vtype == "String":
-                vals = [str(x) for x in vals]  # fmpy encodes them
-            self._call(f"setting {vtype} values", setters[vtype], vrs, vals)
+            v = self._variable(name)
+            refs, vals = by_type.setdefault(kind(v.type), ([], []))
+            refs.append(v.valueReference)
+            vals.append(str(value) if kind(v.type) == "String" else value)  # fmpy encodes strings
+        for vtype, (refs, vals) in by_type.items():
+            self.set_values(vtype, refs, vals)
 
     def get(self, names) -> dict:
-        getters = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger, "Boolean": self.fmu.getBoolean}
         out = {}
         for name in names:
-            v = self.variables.get(name) or self.vr(name)
-            out[name] = self._call(f"reading {name}", getters[v.type], [v.valueReference])[0]
+            v = self._variable(name)
+            out[name] = self.get_values(kind(v.type), [v.valueReference])[0]
         return out
 
+    def _natives(self, refs):
+        """Groups of (native type, positions) when FMI 3 refs of one kind have several native types."""
+        groups = {}
+        for i, r in enumerate(refs):
+            groups.setdefault(self._native[r], []).append(i)
+        return groups
+
     def get_values(self, vtype: str, refs: list) -> list:
-        getter = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger, "Boolean": self.fmu.getBoolean}[vtype]
-        return self._call("reading outputs", getter, refs)
+        if self._native is None:
+            return self._call("reading outputs", self._get[vtype], refs)
+        groups = self._natives(refs)
+        if len(groups) == 1:
+            native, = groups
+            return self._call("reading outputs", getattr(self.fmu, "get" + native), refs)
+        out = [None] * len(refs)
+        for native, where in groups.items():
+            got = self._call("reading outputs", getattr(self.fmu, "get" + native), [refs[i] for i in where])
+            for i, x in zip(where, got):
+                out[i] = x
+        return out
 
     def set_values(self, vtype: str, refs: list, values):
-        setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean}[vtype]
-        self._call("setting inputs", setter, refs, list(values))
+        values = list(values)
+        if self._native is None:
+            return self._call(f"setting {vtype} values", self._set[vtype], refs, values)
+        for native, where in self._natives(refs).items():
+            self._call(f"setting {native} values", getattr(self.fmu, "set" + native), [refs[i] for i in where],
+                       [values[i] for i in where])
 
     def get_reals(self, vrs):
-        return self._call("reading outputs", self.fmu.getReal, vrs)
+        return self.get_values("Real", vrs)
 
     def set_reals(self, vrs, values):
-        self._call("setting inputs", self.fmu.setReal, vrs, values)
+        self.set_values("Real", vrs, values)
 
     def do_step(self, t, h):
-        self._call(f"step at t = {t:g} s", self.fmu.doStep, t, h)
+        result = self._call(f"step at t = {t:g} s", self.fmu.doStep, t, h)
+        if self.fmi3 and result[1]:
+            from orchestrator.errors import SimulationError
+
+            raise SimulationError(f"unit {self.name}: asked to terminate the simulation at t = {t + h:g} s")
 
     def save(self):
         return self._call("saving state", self.fmu.getFMUState)

@@ -3,8 +3,10 @@
 Written by hand: no co-simulation library offers the order the Norton port needs. At each tick T:
 
 1. the active units whose step ends at T step, fastest first; before its step a unit receives the
-   outputs of the faster units that have just reached T (a slower unit steps [T - H, T] only after
-   every faster unit has finished that interval);
+   outputs of the units that have just reached T before it (a slower unit steps [T - H, T] only after
+   every faster unit has finished that interval). Units of equal rate step in the description's order,
+   except that a port's consumer steps before its provider, and a later one reads an earlier one's new
+   outputs (Gauss-Seidel);
 2. the activation conditions are evaluated;
 3. the outputs of the units that stepped are moved to the active units, in the order of the declared
    direct-feedthrough dependencies (coarse outputs, then fine inputs, then fine outputs, then device

@@ -86,8 +86,10 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
 
     # parameters, activation conditions, records
     for u in desc.units.values():
-        for p in u.parameters:
-            var(u.name, p, "parameter", "parameter")
+        for p in u.parameters:  # parameters, or inputs held at a fixed value
+            v = var(u.name, p, what="parameter")
+            if v is not None and v.causality not in ("parameter", "input"):
+                problems.append(f"{where}: unit {u.name}: {p} is {v.causality}, expected parameter or input")
         if u.active_when:
             var(u.active_when.unit, u.active_when.variable, "output", "output for active_when")
     for unit, name in desc.record_signals + desc.record_fields:
@@ -146,7 +148,8 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                         _INDEX.match(rest)["base"] == "Z" else None
                     links.append(Link(src, vo, dst, vi, gate))
 
-    # every input has a source; several only when their units are never active together
+    # every input has a source (a link, or a fixed value in parameters); several only when their units
+    # are never active together
     sources = {}
     for link in links:
         sources.setdefault((link.target, link.input.name), []).append(link.source)
@@ -155,8 +158,9 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             if v.causality != "input":
                 continue
             src = sources.get((unit, name), [])
-            if not src:
-                problems.append(f"{where}: unit {unit}: input {name} is not connected")
+            if not src and name not in desc.units[unit].parameters:  # a fixed value counts as a source
+                problems.append(f"{where}: unit {unit}: input {name} is not connected "
+                                "(connect it, or give it a value under parameters)")
             elif len(src) > 1 and not all(_exclusive(desc, x, y) for i, x in enumerate(src) for y in src[i + 1:]):
                 problems.append(f"{where}: unit {unit}: input {name} has two sources ({', '.join(src)}) "
                                 "that can be active together")

@@ -165,6 +165,14 @@ def test_validation_reports_all_problems_together(tmp_path):
     assert all(p.startswith(str(tmp_path / "system.toml")) for p in problems)
 
 
+def test_an_input_given_a_fixed_value_needs_no_connection(tmp_path):
+    other = MockSlave("other", inputs=["x", "z"], outputs=["y"])
+    problems = problems_of(tmp_path, {"other": {"step": 0.001, "parameters": {"x": 1.5}}}, [],
+                           {"other": other.variables})
+    assert problems == [f"{tmp_path / 'system.toml'}: unit other: input z is not connected "
+                        "(connect it, or give it a value under parameters)"]
+
+
 def test_port_size_mismatch_and_two_providers(tmp_path):
     provider, consumer = port_units()
     small = MockSlave("small", inputs=["p.f_eq0[1]"], outputs=[])

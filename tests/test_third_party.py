@@ -1,0 +1,106 @@
+"""Other tools' FMUs in our master: an FMI 3 FMU made with pythonfmu3 and an FMI 2 one made with pythonfmu.
+
+    osc (FMI 3, damped oscillator) --x--> integ (FMI 2, integrator)
+
+Each alone through `norton-cosim run` equals fmpy.simulate_fmu on the same FMU; the pair runs too and
+equals the same pair stepped by hand.
+"""
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator.cli import main
+from orchestrator.fmi import FmuSlave, read_variables
+
+SOURCES = Path(__file__).parent / "fmu_sources"
+H, STOP = 0.01, 1.0
+
+
+@pytest.fixture(scope="session")
+def third_party(tmp_path_factory):
+    from pythonfmu.builder import FmuBuilder as Builder2
+    from pythonfmu3.builder import FmuBuilder as Builder3
+
+    folder = tmp_path_factory.mktemp("third_party")
+    return {"osc": Path(Builder3.build_FMU(SOURCES / "oscillator3.py", dest=folder)),
+            "integ": Path(Builder2.build_FMU(SOURCES / "integrator2.py", dest=folder))}
+
+
+def read_signals(folder):
+    with open(Path(folder) / "signals.csv") as f:
+        rows = list(csv.reader(f))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+def run_cli(tmp_path, text, name="system"):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    out = tmp_path / f"{name}-run"
+    assert main(["run", str(path), "--out", str(out)]) == 0
+    return read_signals(out)
+
+
+def test_fmi3_variables_read_as_fmi2_kinds(third_party):
+    kinds = {v.name: (v.type, v.causality) for v in read_variables(third_party["osc"])}
+    assert kinds["x"] == ("Real", "output") and kinds["F"] == ("Real", "input") and kinds["k"][1] == "parameter"
+
+
+def test_fmi3_fmu_alone_equals_simulate_fmu(third_party, tmp_path):
+    from fmpy import simulate_fmu
+
+    header, ours = run_cli(tmp_path, f"""
+stop_time = {STOP}
+output_interval = {H}
+[units.osc]
+fmu = "{third_party['osc']}"
+step = {H}
+parameters = {{ k = 25.0, F = 0.0 }}
+[record]
+signals = ["osc.x", "osc.v"]
+""")
+    ref = simulate_fmu(str(third_party["osc"]), stop_time=STOP, output_interval=H, start_values={"k": 25.0})
+    assert header[1:] == ["osc.x", "osc.v"]
+    np.testing.assert_allclose(ours[:, 0], ref["time"], atol=1e-12)
+    np.testing.assert_allclose(ours[:, 1], ref["x"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ours[:, 2], ref["v"], rtol=0, atol=1e-12)
+    assert np.ptp(ours[:, 1]) > 0.5  # it oscillated
+
+
+def test_fmi3_and_fmi2_units_joined_by_a_signal(third_party, tmp_path):
+    _, ours = run_cli(tmp_path, f"""
+stop_time = {STOP}
+output_interval = {H}
+[units.osc]
+fmu = "{third_party['osc']}"
+step = {H}
+parameters = {{ F = 0.0 }}
+[units.integ]
+fmu = "{third_party['integ']}"
+step = {H}
+parameters = {{ y0 = 0.5 }}
+[[connections]]
+signal = ["osc.x", "integ.u"]
+[record]
+signals = ["osc.x", "integ.y"]
+""")
+    # the same pair by hand: equal rates step in the description's order, and the integrator reads the x
+    # the oscillator has just reached (Gauss-Seidel)
+    osc, integ = FmuSlave(third_party["osc"], "osc"), FmuSlave(third_party["integ"], "integ", {"y0": 0.5})
+    try:
+        osc.setup(0.0)
+        integ.setup(0.0)
+        ref = [(osc.get(["x"])["x"], integ.get(["y"])["y"])]
+        for n in range(round(STOP / H)):
+            osc.do_step(n * H, H)
+            integ.set({"u": osc.get(["x"])["x"]})
+            integ.do_step(n * H, H)
+            ref.append((osc.get(["x"])["x"], integ.get(["y"])["y"]))
+    finally:
+        osc.terminate()
+        integ.terminate()
+    ref = np.array(ref)
+    np.testing.assert_allclose(ours[:, 1:], ref, rtol=0, atol=1e-12)
+    assert np.ptp(ours[:, 2]) > 0.05  # the integrator moved
