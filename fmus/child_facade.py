@@ -120,7 +120,7 @@ class ChildMesh(Fmi2Slave):
         """Start from the parent's hand-over when it is new and meant for this region."""
         if self.handover_version != self._taken_version and self.active_region == self.region_index:
             k = 3 * self.unit.parent_nodes.size
-            self.unit.take_over(self.handover_u[:k], self.handover_v[:k])
+            self.unit.take_over(self.handover_u[:k], self.handover_v[:k], self.tool_force.copy(), self.tool_position.copy())
             self._taken_version = self.handover_version
 
     def _push_region(self):

@@ -30,6 +30,7 @@ class CoarseMesh(Fmi2Slave):
         self.t0, self.H, self.port_version, self.n, self.energy = 0.0, 0.0, 0, 0, 0.0
         self.n_handover = 3 * config["region_nodes"]
         self.tool_position = np.full(3, -1.0)  # over no region: keep the active one
+        self.tool_force = np.zeros(3)
         self.release_u, self.release_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
         self.release_region = -1
         self.handover_u, self.handover_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
@@ -53,6 +54,8 @@ class CoarseMesh(Fmi2Slave):
         v.vector("port_force_total", self, "port_total", 3, OUTPUT,
                  description="resultant of the port forces the child exerts on the parent, N")
         v.vector("tool_position", self, "tool_position", 3, INPUT, description="tool tip: picks the active region, m")
+        v.vector("tool_force", self, "tool_force", 3, INPUT,
+                 description="force of the tool on the body: the new child's start at a switch, N")
         v.scalar("active_region", self, "active_region", OUTPUT, kind=Integer)
         v.vector("handover.u", self, "handover_u", self.n_handover, OUTPUT,
                  description="active region's parent-node displacements for its child's start, m")
@@ -90,7 +93,7 @@ class CoarseMesh(Fmi2Slave):
             release = (self.release_u[:k], self.release_v[:k])
         position = self.tool_position if np.all(np.isfinite(self.tool_position)) else None
         switches = u.switches
-        u.step(self.f_in, position, release)
+        u.step(self.f_in, position, release, self.tool_force.copy())
         if u.switches != switches:
             self.handover_version += 1
         self._publish()

@@ -23,12 +23,12 @@ class HapticDevice(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.step_size = 2.5e-4
-        self.mass = np.full(3, 0.05)
-        self.damping = np.full(3, 0.5)
-        self.kp, self.kd, self.f_max = 50.0, 2.0, 3.3
-        self.preset, self.trajectory_csv = "press", ""
-        self.start = np.array([0.04, 0.04, 0.043])
-        self.depth, self.slide = 0.005, 0.04
+        defaults = DeviceUnit(self.step_size)  # parameter start values: the unit's own defaults
+        self.mass, self.damping = defaults.mass.copy(), defaults.damping.copy()
+        self.kp, self.kd, self.f_max = defaults.kp, defaults.kd, defaults.f_max
+        self.preset, self.trajectory_csv = defaults.preset, ""
+        self.start = np.array(defaults.start, dtype=float)
+        self.depth, self.slide = defaults.depth, defaults.slide
         self.Z = np.zeros((3, 3))
         self.f_eq0, self.f_eq1 = np.zeros(3), np.zeros(3)
         self.x_in, self.normal, self.v_in = np.full(3, 0.0), np.array([0.0, 0.0, 1.0]), np.zeros(3)

@@ -12,10 +12,14 @@ from models.regions import top_patches
 
 @dataclass(frozen=True)
 class BodyConfig:
-    """A structured block, its bottom face fixed, with child regions tiling its top.
+    """A structured block, its bottom face fixed, with child regions on its top.
 
     Defaults: the paper's body, 5 x 4 x 2 Hex20 bricks (10 x 8 x 4 cm); two regions of 2 x 2 x 1
-    parent bricks, each refined 2 x 2 x 2 into Hex32 (32 cubic bricks per region).
+    parent bricks (x 2-6 cm and 4-8 cm, y 2-6 cm), each refined 2 x 2 x 2 into Hex32 (32 cubic bricks
+    per region). The regions overlap by one column of parent bricks so that a sliding tool changes
+    region where both children resolve it, away from their interfaces: with adjacent regions the tool
+    sits on the old child's interface just before the switch, where the rendered force rang by up to
+    29 mN on 36 mN against a monolithic reference (tests/test_region_switch.py measures both layouts).
     """
 
     element: str = "Hex20"
@@ -24,7 +28,7 @@ class BodyConfig:
     child_element: str = "Hex32"
     subdivision: int = 2
     patch: tuple = (2, 2)
-    region_origins: tuple = ((1, 1), (3, 1))
+    region_origins: tuple = ((1, 1), (2, 1))
 
     @classmethod
     def from_dict(cls, data: dict) -> "BodyConfig":

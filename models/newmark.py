@@ -43,8 +43,9 @@ class Newmark:
             raise ModelError(f"M, C, K must have one shape, got {self.M.shape}, {self.C.shape}, {self.K.shape}")
         self.dt = float(dt)
         self.method = method
+        self.gamma, self.beta = GAMMA, BETA  # the scheme, read by ports built on this stepper
         self.bc = bc or Dirichlet(n)
-        effective = (self.M + GAMMA * self.dt * self.C + BETA * self.dt**2 * self.K).tocsr()
+        effective = (self.M + self.gamma * self.dt * self.C + self.beta * self.dt**2 * self.K).tocsr()
         self.effective = effective
         self._factor = factorize(self.bc.reduce(effective), method)
         self._effective_fc = effective[self.bc.free][:, self.bc.fixed]
@@ -77,19 +78,19 @@ class Newmark:
         ``u_fixed`` gives the fixed DOFs' displacement at the step's end (default zero).
         """
         f = self._vector(f, "load")
-        dt = self.dt
-        u_pred = self.u + dt * self.v + (0.5 - BETA) * dt**2 * self.a
-        v_pred = self.v + (1 - GAMMA) * dt * self.a
+        dt, beta, gamma = self.dt, self.beta, self.gamma
+        u_pred = self.u + dt * self.v + (0.5 - beta) * dt**2 * self.a
+        v_pred = self.v + (1 - gamma) * dt * self.a
         a = np.zeros(self.n_dofs)
         fixed, free = self.bc.fixed, self.bc.free
         if fixed.size:
             target = self.bc.fixed_values(0.0 if u_fixed is None else u_fixed)
-            a[fixed] = (target - u_pred[fixed]) / (BETA * dt**2)
+            a[fixed] = (target - u_pred[fixed]) / (beta * dt**2)
         r = f - self.C @ v_pred - self.K @ u_pred
         rhs = r[free] - (self._effective_fc @ a[fixed] if fixed.size else 0.0)
         a[free] = self._factor.solve(rhs)
-        self.u = u_pred + BETA * dt**2 * a
-        self.v = v_pred + GAMMA * dt * a
+        self.u = u_pred + beta * dt**2 * a
+        self.v = v_pred + gamma * dt * a
         self.a = a
         self.steps += 1
         return self.u

@@ -38,7 +38,7 @@ import scipy.sparse as sp
 
 from models.errors import ModelError
 from models.fe.solvers import factorize
-from models.newmark import BETA, GAMMA, Newmark
+from models.newmark import Newmark
 
 MODES = ("dynamic", "static-diagonal", "static-schur")
 DRIFT_GAIN = 0.3
@@ -89,7 +89,7 @@ class ProviderPort:
         rhs = L_free.T.toarray()
         if mode == "dynamic":
             self._response = stepper._factor.solve(rhs)  # M~^-1 L^T on the free DOFs
-            self.matrix = np.linalg.inv(GAMMA * stepper.dt * (L_free @ self._response))
+            self.matrix = np.linalg.inv(stepper.gamma * stepper.dt * (L_free @ self._response))
         else:
             self._static = factorize(stepper.bc.reduce(stepper.K), stepper.method)
             flexibility = L_free @ self._static.solve(rhs)
@@ -141,8 +141,8 @@ class ProviderPort:
             s = self.stepper
             da = np.zeros(s.n_dofs)
             da[s.bc.free] = self._response @ (port_force - self.force)
-            s.u = s.u + BETA * s.dt**2 * da
-            s.v = s.v + GAMMA * s.dt * da
+            s.u = s.u + s.beta * s.dt**2 * da
+            s.v = s.v + s.gamma * s.dt * da
             s.a = s.a + da
         self.force = port_force
 

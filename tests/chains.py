@@ -29,4 +29,5 @@ def coarse_interval(coarse, fine, n, h, device=None, tool_force=None, position=N
         fine.step(t, where, force)
         if on_step is not None:
             on_step(t + h)
-    coarse.step(fine.region_force(), device.x if device is not None else None, fine.release())
+    coarse.step(fine.region_force(), device.x if device is not None else None, fine.release(),
+                device.force if device is not None else None)

@@ -1,69 +1,116 @@
-"""Switching the active child region as the tool slides: coarse hand-over and release, without FMI.
+"""Switching the active child region as the tool slides, against a monolithic reference (no FMI).
 
-    region 0 (x 2..6 cm) | region 1 (x 6..10 cm): the tool presses in region 0 and slides into region 1.
+    region 0 (x 2..6 cm) and region 1 (x 4..8 cm) overlap over x 4..6 cm; the tool presses at
+    x = 3.5 cm and slides 3 cm along x, so the active child changes once, in the overlap.
+
+The reference is the body refined over both regions and solved as one system at the fine step
+(models.units.reference), with the same device.
 """
 
 import numpy as np
+import pytest
 
 from models.body import SOFT_TISSUE
 from models.bodyconfig import BodyConfig
 from models.units.coarse import CoarseUnit
 from models.units.device import DeviceUnit
 from models.units.fine import FineUnit
+from models.units.reference import ReferenceBody, covering
 from orchestrator.fmi import FmuSlave
-from tests.chains import coarse_interval, hand_region_data
+from tests.chains import TOOL_KEYS, coarse_interval, hand_region_data
 from tests.layered import DAMPED
 from tests.test_fmus import tiny  # noqa: F401 (session fixture)
 
-H_FINE, M = 1e-3, 10
+H_FINE, M, INTERVALS = 1e-3, 10, 300
+PRESS_AND_SLIDE = dict(preset="press-and-slide")
 
 
-def slide(intervals=300):
-    layers = BodyConfig().layers()
+def slide(intervals=INTERVALS, config=BodyConfig(), **device):
+    """Co-simulation with the units: log rows (t, tool x, rendered force z, active region, energy)."""
+    layers = config.layers()
     coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, M * H_FINE, 135)
-    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, 135) for r in range(2)]
-    device = DeviceUnit(H_FINE, preset="press-and-slide", slide=0.04)
+    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, 135) for r in range(len(layers.regions))]
+    device = DeviceUnit(H_FINE, **(PRESS_AND_SLIDE | device))
     coarse.start()
-    log, takeovers, active = [], [], coarse.active
+    log, switches, active = [], [], coarse.active
     for n in range(intervals):
         fine = fines[coarse.active]
         if coarse.active != active:
+            old = fines[active]
+            before = old.contact_point_for(device.x).L @ old.fine_displacement()
             hand_region_data(coarse, fine)
             handed = coarse.hand_over()
-            fine.take_over(*handed)
-            takeovers.append((handed, fine.release()))
+            fine.take_over(*handed, device.force, device.x)
+            after = fine.contact_point_for(device.x).L @ fine.fine_displacement()
+            switches.append(dict(handed=handed, started=fine.release(), fine=fine, before=before, after=after))
             active = coarse.active
 
         def record(t, fine=fine):
             log.append((t, device.x[0], device.rendered_force[2], coarse.active, coarse.energy() + fine.energy()))
 
         coarse_interval(coarse, fine, n, H_FINE, device=device, on_step=record)
-    return coarse, np.array(log), takeovers
+    return coarse, np.array(log), switches
 
 
-def test_sliding_tool_switches_region_once_and_the_child_starts_from_the_parent():
-    coarse, log, takeovers = slide()
-    assert coarse.switches == 1 and coarse.active == 1
+def reference(steps, config=BodyConfig(), **device):
+    """The monolithic body under the same device: log rows as ``slide``'s (region -1)."""
+    body = ReferenceBody(covering(config).layers(), SOFT_TISSUE, DAMPED, H_FINE)
+    device = DeviceUnit(H_FINE, **(PRESS_AND_SLIDE | device))
+    log = []
+    for k in range(steps):
+        t = k * H_FINE
+        port = body.tool_outputs(device.x, t)
+        device.set_tool(**{key: port[key] for key in TOOL_KEYS})
+        device.step(t)
+        body.step(t, device.x, device.force)
+        log.append((t + H_FINE, device.x[0], device.rendered_force[2], -1, body.energy()))
+    return np.array(log)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    coarse, log, switches = slide()
+    return dict(coarse=coarse, log=log, switches=switches, ref=reference(len(log)))
+
+
+def test_sliding_tool_switches_once_in_the_middle_of_the_overlap(runs):
+    coarse, log, switches = runs["coarse"], runs["log"], runs["switches"]
+    assert coarse.switches == 1 and coarse.active == 1 and len(switches) == 1
     switch = np.flatnonzero(np.diff(log[:, 3]))[0]
-    assert 0.06 < log[switch, 1] < 0.066  # switched just past the border, by the hysteresis margin
-    (handed, released), = takeovers
-    # right after the hand-over the child sits exactly where the parent was, node for node
-    for parent_side, child_side in zip(handed, released):
-        assert np.abs(child_side - parent_side).max() <= 1e-12 + 1e-9 * np.abs(parent_side).max()
-    assert np.abs(handed[0]).max() > 1e-4  # m: the body was indented when the switch happened
+    # deeper in region 1 than in region 0 by the hysteresis (0.1 of 4 cm): 2 x - 10 cm > 0.4 cm
+    assert 0.052 < log[switch, 1] < 0.0526
 
 
-def test_switch_keeps_contact_energy_and_force_bounded():
-    _, log, _ = slide()
+def test_new_child_starts_on_the_parent_and_keeps_the_dent_under_the_tool(runs):
+    s, = runs["switches"]
+    fine = s["fine"]
+    shared = np.isin(fine.parent_nodes, fine.body.region.shared_nodes)
+    handed_u = s["handed"][0].reshape(-1, 3)[shared]
+    started_u = s["started"][0].reshape(-1, 3)[shared]
+    assert np.abs(started_u - handed_u).max() <= 1e-12 + 1e-9 * np.abs(handed_u).max()  # on the parent there
+    # under the tool, the new child's static rebuild lands on the old child's dynamic dent
+    assert s["before"][2] < -5e-4  # m: the body was indented
+    assert abs(s["after"][2] - s["before"][2]) < 0.02 * abs(s["before"][2])
+
+
+def test_rendered_force_has_no_jump_beyond_the_monolithic_reference_at_the_switch(runs):
+    log, ref = runs["log"], runs["ref"]
     switch = np.flatnonzero(np.diff(log[:, 3]))[0]
-    force, energy = log[:, 2], log[:, 4]
-    assert np.all(np.isfinite(energy)) and energy.max() < 10 * energy[switch]
-    assert force[switch - 5: switch + 20].min() > 0  # the tool stays in contact across the switch
-    # Measured, not good enough yet: the new child starts from the parent's coarse picture of the
-    # indentation, so the force drops by about half its value at the switch (0.022 of 0.041 N in one
-    # run; step-to-step ringing while sliding reaches 0.020 N). Bound it so a worse hand-over fails.
-    jump = np.abs(np.diff(force[switch - 2: switch + 3])).max()
-    assert jump < 0.6 * force[switch - 20: switch].mean()
+    window = slice(switch - 2, switch + 300)  # the switch and the 0.3 s after it
+    jump = np.abs(np.diff(log[window, 2])).max()
+    ref_jump = np.abs(np.diff(ref[window, 2])).max()
+    level = ref[window, 2].mean()
+    assert level > 0.02  # N: pressing
+    assert jump <= ref_jump + 0.05 * level
+    # and it follows the reference all along the slide
+    pressing = ref[:, 2] > 0.005
+    assert np.abs(log[pressing, 2] - ref[pressing, 2]).max() < 0.05 * ref[:, 2].max()
+
+
+def test_energy_stays_bounded_by_the_reference(runs):
+    log, ref = runs["log"], runs["ref"]
+    assert np.all(np.isfinite(log[:, 4]))
+    assert log[:, 4].max() < 1.2 * ref[:, 4].max()
 
 
 def test_coarse_fmu_switches_and_publishes_a_hand_over(tiny):  # noqa: F811

@@ -4,8 +4,9 @@ import numpy as np
 
 from models.coupled import CoupledBody
 from models.errors import ModelError
-from models.fe import stiffness
 from models.norton import ProviderPort
+from models.units.contact import region_surface
+from models.units.handover import ChildStart
 
 
 def node_dofs(nodes) -> np.ndarray:
@@ -50,8 +51,8 @@ class CoarseUnit:
             if n > self.width:
                 raise ModelError(f"region {region} has {n} port DOFs, more than the port width {self.width}")
             port = ProviderPort(body.provider.stepper(self.H, self.method), body.port_provider)
-            K_region = stiffness(self.layers.parent, self.material, elements=body.region.elements)
-            self._ports[region] = (body, port, K_region)
+            start = ChildStart(body, body.consumer, region_surface(body.region), self.method)
+            self._ports[region] = (body, port, start)
         return self._ports[region]
 
     def _activate(self, region, lam):
@@ -70,24 +71,28 @@ class CoarseUnit:
         self.port.force = lam
 
     def region_for(self, position) -> int:
-        """The region the tool tip is over (with hysteresis); the active one when it is over none."""
+        """The region the tool tip is deepest inside, in x and y (the active one unless another is deeper
+        by ``hysteresis`` times the region's size); the active one when the tool is over none.
+
+        Adjacent regions switch just past their common border; overlapping ones in the middle of the
+        overlap, where both children resolve the tool equally far from their interfaces."""
         if position is None or not np.all(np.isfinite(position)):
             return self.active
         xy = np.asarray(position, dtype=float)[:2]
-        lo, hi = self.boxes[self.active]
-        if np.all(xy >= lo) and np.all(xy <= hi):
+        depth = np.array([np.min(np.minimum(xy - lo, hi - xy)) for lo, hi in self.boxes])
+        best = int(np.argmax(depth))
+        lo, hi = self.boxes[best]
+        if depth[best] <= 0 or depth[best] - depth[self.active] <= self.hysteresis * np.min(hi - lo):
             return self.active
-        for r, (lo, hi) in enumerate(self.boxes):
-            margin = self.hysteresis * (hi - lo)
-            if np.all(xy >= lo + margin) and np.all(xy <= hi - margin):
-                return r
-        return self.active
+        return best
 
-    def switch(self, region: int, release=None):
+    def switch(self, region: int, release=None, tool_force=None, tool_position=None):
         """Make ``region`` active at the current coarse point.
 
         ``release``: (u, v), the old child's displacement and velocity at the old region's parent nodes
-        (``parent_nodes`` order of the region, 3 per node); without it those nodes keep their last parent values.
+        (``parent_nodes`` order of the region, 3 per node); without it those nodes keep their last parent
+        values. The new port starts from the force the new child will exert when it starts from the
+        hand-over with the tool's force (3,) at ``tool_position`` (models.units.handover).
         """
         s, old = self.port.stepper, self.body.region
         outside = node_dofs(old.outside_nodes)
@@ -98,13 +103,10 @@ class CoarseUnit:
             u_rel, v_rel = (np.asarray(x, dtype=float).reshape(-1, 3) for x in release)
             self.full_u[node_dofs(inner)] = u_rel[pos].ravel()
             self.full_v[node_dofs(inner)] = v_rel[pos].ravel()
-        body, port, K_region = self._port_for(region)
-        # the new region's bricks, seen from the rest of the body, push back with their elastic and
-        # damping forces: the first port force of the new child (inertia of the bricks neglected)
-        C_region = self.damping.beta * K_region
-        inside_force = -(K_region @ self.full_u + C_region @ self.full_v)
-        shared_dofs = node_dofs(body.region.outside_nodes)[port.port]
-        self._activate(region, lam=inside_force[shared_dofs])
+        body, _, start = self._port_for(region)
+        dofs = node_dofs(body.region.parent_nodes)
+        u, v, _, _ = start.state(self.full_u[dofs], self.full_v[dofs], tool_force, tool_position)
+        self._activate(region, lam=start.reaction(u, v))
         self.switches += 1
 
     def region_node_count(self, region: int) -> int:
@@ -114,7 +116,7 @@ class CoarseUnit:
         """Displacement of every parent node (n_parent_dofs,), m: the provider's, and inside the active
         region the child's released values when given (else the last parent values there)."""
         u = self.full_u.copy()
-        u[node_dofs(self.body.region.outside_nodes)] = self.port.stepper.u
+        u[node_dofs(self.body.region.outside_nodes)] = self.outside_u0
         if release_u is not None:
             nodes = self.body.region.parent_nodes
             inner = ~np.isin(nodes, self.body.region.outside_nodes)
@@ -122,11 +124,10 @@ class CoarseUnit:
         return u
 
     def hand_over(self) -> tuple[np.ndarray, np.ndarray]:
-        """(u, v) of the active region's parent nodes, ``parent_nodes`` order: the child's start."""
-        s = self.port.stepper
+        """(u, v) at t0 of the active region's parent nodes, ``parent_nodes`` order: the child's start."""
         full_u, full_v = self.full_u.copy(), self.full_v.copy()
         outside = node_dofs(self.body.region.outside_nodes)
-        full_u[outside], full_v[outside] = s.u, s.v
+        full_u[outside], full_v[outside] = self.outside_u0, self.outside_v0
         dofs = node_dofs(self.body.region.parent_nodes)
         return full_u[dofs], full_v[dofs]
 
@@ -138,18 +139,20 @@ class CoarseUnit:
 
     def _predict(self):
         s = self.port.stepper
+        self.outside_u0, self.outside_v0 = s.u.copy(), s.v.copy()  # the state at t0, before the free step
         self.u0 = s.u[self.port.port].copy()
         self.v0 = s.v[self.port.port].copy()
         self.f_eq0, self.f_eq1 = self.port.free_step()
 
-    def step(self, port_force, tool_position=None, release=None):
-        """Take lambda at t0 + H (width,), correct, switch region if asked, predict the next interval."""
+    def step(self, port_force, tool_position=None, release=None, tool_force=None):
+        """Take lambda at t0 + H (width,), correct, switch region if the tool at ``tool_position`` asks
+        for it (the new child starts under ``tool_force``, the tool's force on the body), predict."""
         port_force = np.asarray(port_force, dtype=float)
         self.port.correct(port_force[: self.n])
         self.t0 += self.H
         wanted = self.region_for(tool_position)
         if wanted != self.active:
-            self.switch(wanted, release)
+            self.switch(wanted, release, tool_force, tool_position)
         self._predict()
 
     def padded(self, x) -> np.ndarray:
@@ -171,7 +174,8 @@ class CoarseUnit:
         """Everything that evolves, for save and restore."""
         s = self.port.stepper
         arrays = dict(u=s.u, v=s.v, a=s.a, force=self.port.force, f_eq0=self.f_eq0, f_eq1=self.f_eq1, u0=self.u0,
-                      v0=self.v0, full_u=self.full_u, full_v=self.full_v)
+                      v0=self.v0, full_u=self.full_u, full_v=self.full_v, outside_u0=self.outside_u0,
+                      outside_v0=self.outside_v0)
         return {k: np.copy(v) for k, v in arrays.items()} | {"steps": s.steps, "t0": self.t0, "version": self.version,
                                                              "active": self.active, "switches": self.switches}
 
@@ -183,6 +187,6 @@ class CoarseUnit:
         s.u, s.v, s.a = (np.copy(state[k]) for k in ("u", "v", "a"))
         s.steps = state["steps"]
         self.port.force = np.copy(state["force"])
-        for k in ("f_eq0", "f_eq1", "u0", "v0", "full_u", "full_v"):
+        for k in ("f_eq0", "f_eq1", "u0", "v0", "full_u", "full_v", "outside_u0", "outside_v0"):
             setattr(self, k, np.copy(state[k]))
         self.t0, self.version, self.switches = state["t0"], state["version"], state["switches"]

@@ -38,7 +38,7 @@ class CuttingUnit(FineUnit):
         self.removed[around] = True
         self._set_surface(mesh.boundary_faces(np.flatnonzero(~self.removed)))
         self._built_version = None  # rebuild matrices and ports now, at the new surface
-        self.contact = self.contact_point_for(mesh.nodes[node])
+        self.tool.contact = self.contact_point_for(mesh.nodes[node])
         self._ensure_consumer()
 
     @property

@@ -76,9 +76,9 @@ class DeviceUnit:
     kd: float = 2.0
     f_max: float = 3.3
     preset: str = "press"
-    start: tuple = (0.04, 0.04, SURFACE_Z + 0.003)
+    start: tuple = (0.035, 0.04, SURFACE_Z + 0.003)
     depth: float = 0.005
-    slide: float = 0.04
+    slide: float = 0.03
     trajectory: object = None
 
     def __post_init__(self):

@@ -1,0 +1,199 @@
+"""Where a tool touches a fine mesh: free-surface faces, contact points on them, outward normals."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from models.errors import ModelError
+from models.fe.elements import FACES
+
+
+def face_normal(mesh, e, f) -> np.ndarray:
+    """Outward normal (3,) of face ``f`` of element ``e`` at the face centre, scaled by its area element."""
+    axis, side = FACES[f]
+    xi = np.zeros((1, 3))
+    xi[0, axis] = side
+    J = np.einsum("qaj,ai->qij", mesh.element.shape_derivatives(xi), mesh.nodes[mesh.cells[e]])[0]
+    t = [d for d in range(3) if d != axis]
+    n = np.cross(J[:, t[0]], J[:, t[1]])
+    return -n if n @ (side * J[:, axis]) < 0 else n
+
+
+def surface_normals(mesh, nodes, faces=None) -> np.ndarray:
+    """Outward unit normals (len(nodes), 3) at ``nodes``, averaged over the boundary ``faces`` they touch."""
+    acc = np.zeros((mesh.n_nodes, 3))
+    faces = mesh.boundary_faces() if faces is None else faces
+    for e, f in zip(faces.elements, faces.faces):
+        acc[mesh.cells[e, mesh.element.face_nodes(f)]] += face_normal(mesh, e, f)
+    out = acc[nodes]
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+@dataclass(frozen=True, eq=False)
+class ContactPoint:
+    """Where the tool touches: a point of a free-surface face (or a node), as an interpolation.
+
+    Attributes: key (identifies the point), L (3, n_fine_dofs) so that the point's displacement is
+    L u_fine, rest (3,) its undeformed position, normal (3,) the outward normal, node the nearest node.
+    """
+
+    key: tuple
+    L: sp.csr_matrix
+    rest: np.ndarray
+    normal: np.ndarray
+    node: int
+
+
+def _point_on_face(mesh, e, f, xy, iterations=8):
+    """Reference coordinates (3,) of the point of face f of element e above ``xy``, or None."""
+    axis, side = FACES[f]
+    tangents = [d for d in range(3) if d != axis]
+    xi = np.zeros(3)
+    xi[axis] = side
+    X = mesh.nodes[mesh.cells[e]]
+    for _ in range(iterations):
+        x = mesh.element.shape(xi[None])[0] @ X
+        J = (mesh.element.shape_derivatives(xi[None])[0].T @ X).T  # J[i, j] = dx_i / dxi_j
+        step = np.linalg.solve(J[:2][:, tangents], xy - x[:2])
+        xi[tangents] += step
+        if np.abs(step).max() < 1e-13:
+            break
+    return xi if np.all(np.abs(xi[tangents]) <= 1 + 1e-9) else None
+
+
+class ToolSurface:
+    """The faces of ``mesh`` a tool can touch from above, and the contact point under a tool tip.
+
+    Args:
+        mesh: the fine mesh; faces: its boundary faces (a FaceSet); free_nodes: nodes that may be
+        touched (not on an interface or a fixed face); constrained_nodes: a face wholly on these is not
+        touchable.
+    """
+
+    def __init__(self, mesh, faces, free_nodes, constrained_nodes):
+        self.mesh = mesh
+        self.surface = np.intersect1d(mesh.face_nodes(faces), free_nodes)
+        if not self.surface.size:
+            raise ModelError("the child region has no free surface left to touch")
+        self.normals = surface_normals(mesh, self.surface, faces)
+        constrained = set(np.asarray(constrained_nodes).tolist())
+        self.top_faces = []
+        for e, f in zip(faces.elements, faces.faces):
+            nodes = mesh.cells[e, mesh.element.face_nodes(f)]
+            if all(int(n) in constrained for n in nodes):
+                continue
+            normal = face_normal(mesh, e, f)
+            normal /= np.linalg.norm(normal)
+            if normal[2] > 0.5:
+                xy = mesh.nodes[nodes][:, :2]
+                self.top_faces.append((int(e), int(f), xy.min(0) - 1e-12, xy.max(0) + 1e-12, normal))
+
+    def nearest_node(self, position) -> int:
+        """The touchable surface node nearest the tool tip in x, y."""
+        x = self.mesh.nodes[self.surface]
+        d = np.linalg.norm((x - np.asarray(position, dtype=float))[:, :2], axis=1)
+        return int(self.surface[np.argmin(d)])
+
+    def point_for(self, position) -> ContactPoint:
+        """The free-surface point under the tool tip (highest face above its x, y), else the nearest node."""
+        mesh = self.mesh
+        xy = np.asarray(position, dtype=float)[:2]
+        best = None
+        for e, f, lo, hi, normal in self.top_faces:
+            if np.any(xy < lo) or np.any(xy > hi):
+                continue
+            xi = _point_on_face(mesh, e, f, xy)
+            if xi is None:
+                continue
+            N = mesh.element.shape(xi[None])[0]
+            z = (N @ mesh.nodes[mesh.cells[e]])[2]
+            if best is None or z > best[0]:
+                best = (z, e, f, xi, N, normal)
+        if best is None:
+            node = self.nearest_node(position)
+            k = int(np.searchsorted(self.surface, node))
+            L = sp.csr_matrix((np.ones(3), (np.arange(3), 3 * node + np.arange(3))), shape=(3, mesh.n_dofs))
+            return ContactPoint(("node", node), L, mesh.nodes[node].copy(), self.normals[k], node)
+        _, e, f, xi, N, normal = best
+        local = mesh.element.face_nodes(f)
+        nodes = mesh.cells[e, local]
+        weights = N[local]
+        rows = np.repeat(np.arange(3), nodes.size)
+        cols = (3 * np.tile(nodes, 3) + rows)
+        L = sp.csr_matrix((np.tile(weights, 3), (rows, cols)), shape=(3, mesh.n_dofs))
+        nearest = int(nodes[np.argmax(weights)])
+        return ContactPoint(("face", e, f, *np.round(xi, 12)), L, N @ mesh.nodes[mesh.cells[e]], normal, nearest)
+
+
+class ToolPort:
+    """The tool port of a body: a Norton provider at the contact point under the tool tip.
+
+    Args:
+        prolongation: fine-mesh DOFs from the stepper's DOFs (n_fine_dofs, n_dofs).
+        touch: the ToolSurface (replaced when the surface changes, as after a cut).
+
+    ``outputs`` takes the free step of [t, t + h] on first call (a direct feedthrough of the tool
+    position and whatever the body's load depends on); ``complete`` corrects it with the tool's force.
+    """
+
+    def __init__(self, prolongation, touch: ToolSurface):
+        self.prolongation, self.touch = prolongation, touch
+        self.port = None  # ProviderPort
+        self.contact: ContactPoint | None = None
+        self.version = 0
+        self.pending = None  # the free step taken and not yet corrected
+
+    @property
+    def force(self) -> np.ndarray:
+        return np.zeros(3) if self.port is None else self.port.force
+
+    def attach(self, stepper, point=None, force=None):
+        """Provide at ``point`` (default: the current contact, else the first surface node) on ``stepper``;
+        a new point or stepper makes a new port (version + 1) that keeps the last force."""
+        from models.norton import ProviderPort
+
+        if point is None:
+            point = self.contact or self.touch.point_for(self.touch.mesh.nodes[self.touch.surface[0]])
+        if self.port is not None and self.port.stepper is stepper and point.key == self.contact.key:
+            return
+        force = self.force if force is None else force
+        self.port = ProviderPort(stepper, interpolation=point.L @ self.prolongation)
+        self.port.force = np.array(force, dtype=float)
+        self.contact = point
+        self.version += 1
+
+    def outputs(self, stepper, position, t: float, h: float, load) -> dict:
+        """Z, f_eq0, f_eq1, x, normal, u, v, t0, H, version for [t, t + h]; ``load()`` gives the body's
+        other loads at t + h (called only for the free step)."""
+        if self.pending is None:
+            self.attach(stepper, self.touch.point_for(position))
+            u0, v0 = self.port.values(stepper.u), self.port.values(stepper.v)
+            f_eq0, f_eq1 = self.port.free_step(load())
+            self.pending = dict(t=t, f_eq0=f_eq0, f_eq1=f_eq1, u=u0, v=v0)
+        p = self.pending
+        return dict(Z=self.port.matrix, f_eq0=p["f_eq0"], f_eq1=p["f_eq1"], x=self.contact.rest + p["u"],
+                    normal=self.contact.normal, u=p["u"], v=p["v"], t0=p["t"], H=h, version=self.version)
+
+    def complete(self, force):
+        """End the step with the tool's force on the body at t + h (3,)."""
+        self.port.correct(np.asarray(force, dtype=float))
+        self.pending = None
+
+    def state(self) -> dict:
+        return dict(contact=self.contact, version=self.version, force=None if self.port is None else self.force.copy(),
+                    pending=None if self.pending is None else {k: np.copy(v) for k, v in self.pending.items()})
+
+    def restore(self, state: dict, stepper):
+        self.port = None
+        self.attach(stepper, state["contact"], state["force"])
+        self.version = state["version"]
+        self.pending = None if state["pending"] is None else {k: np.copy(v) for k, v in state["pending"].items()}
+
+
+def region_surface(region, faces=None) -> ToolSurface:
+    """The touchable surface of a child region's mesh: its free nodes, faces not wholly on the
+    interface or a fixed face (``faces``: the boundary faces, default the intact mesh's)."""
+    mesh = region.mesh
+    faces = mesh.boundary_faces() if faces is None else faces
+    return ToolSurface(mesh, faces, region.interior_nodes, np.union1d(region.interface_nodes, region.fixed_nodes))
