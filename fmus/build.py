@@ -51,15 +51,21 @@ def build_all(config: dict, out_dir: Path = DEFAULT_OUT, names=None, progress=pr
 
 
 def write_field_meshes(config: dict, into: Path):
-    """The meshes the field outputs live on, for the recorder's VTU series: fields/field.u.vtu (parent)
-    and fields/field.u.<region>.vtu (each child region's fine mesh)."""
+    """The meshes the field outputs live on, for the recorder's VTU series: fields/coarse.field.u.vtu
+    (parent, with cell data region_mask: bit k set on region k's elements) and
+    fields/child.field.u.<region>.vtu (each child region's fine mesh)."""
+    import numpy as np
+
     from models.bodyconfig import BodyConfig
     from models.fe import write_mesh
 
     layers = BodyConfig.from_dict(config).layers()
     folder = into / "fields"
     folder.mkdir()
-    write_mesh(layers.parent, folder / "coarse.field.u.vtu")
+    mask = np.zeros(layers.parent.n_elements, dtype=np.int64)  # bit k: the element belongs to region k
+    for k, region in enumerate(layers.regions):
+        mask[region.elements] |= 1 << k
+    write_mesh(layers.parent, folder / "coarse.field.u.vtu", cell_data={"region_mask": mask})
     for k, region in enumerate(layers.regions):
         write_mesh(region.mesh, folder / f"child.field.u.{k}.vtu")
     return folder

@@ -48,8 +48,10 @@ def write_series(folder: Path, key: str, mesh, times, frames) -> Path:
 HEX_FACES = ((0, 4, 7, 3), (1, 2, 6, 5), (0, 1, 5, 4), (3, 7, 6, 2), (0, 3, 2, 1), (4, 5, 6, 7))
 
 
-def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exaggeration=5.0):
-    """A 3-D picture of the mesh's boundary displaced by ``displacement`` (n, 3), coloured by |u|."""
+def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exaggeration=5.0, highlight=None,
+                     highlight_label="active region"):
+    """A 3-D picture of the mesh's boundary displaced by ``displacement`` (n, 3), coloured by |u|;
+    the boundary faces of the cells where ``highlight`` (bool per cell) is set are outlined in red."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -60,7 +62,9 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
     quads = cells[:, np.array(HEX_FACES)].reshape(-1, 4)
     keys = np.sort(quads, axis=1)
     _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    boundary = quads[counts[inverse.ravel()] == 1]
+    on_boundary = counts[inverse.ravel()] == 1
+    boundary = quads[on_boundary]
+    cell_of_face = np.repeat(np.arange(len(cells)), len(HEX_FACES))[on_boundary]
     u = np.asarray(displacement, dtype=float).reshape(-1, 3)[: len(mesh.points)]
     xyz = (mesh.points + exaggeration * u)[boundary] * 100
     magnitude = np.linalg.norm(u, axis=1) * 1e3
@@ -68,11 +72,22 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
     fig = plt.figure(figsize=(7, 5))
     ax = fig.add_subplot(projection="3d")
     cmap = plt.get_cmap("viridis")
-    ax.add_collection3d(Poly3DCollection(xyz, facecolors=cmap(colour / max(colour.max(), 1e-30)), edgecolor="k",
-                                         linewidths=0.2))
+    marked = np.zeros(len(boundary), bool) if highlight is None else np.asarray(highlight, bool)[cell_of_face]
+    faces = cmap(colour / max(colour.max(), 1e-30))
+    red = np.array([0.9, 0.1, 0.1, 1.0])
+    faces[marked] = 0.55 * faces[marked] + 0.45 * red  # tinted, so |u| still shows through
+    ax.add_collection3d(Poly3DCollection(xyz, facecolors=faces, edgecolor=np.where(marked[:, None], red, [0, 0, 0, 1.0]),
+                                         linewidths=np.where(marked, 1.0, 0.2)))
+    if marked.any():
+        from matplotlib.patches import Patch
+
+        legend = [Patch(facecolor=0.55 * np.array(cmap(0.0)) + 0.45 * red, edgecolor=red, label=highlight_label)]
+    else:
+        legend = []
     if tool is not None and np.all(np.isfinite(tool)):
-        ax.scatter(*(np.asarray(tool) * 100), color="red", s=40, label="tool tip")
-        ax.legend(loc="upper left")
+        legend.append(ax.scatter(*(np.asarray(tool) * 100), color="red", s=40, label="tool tip"))
+    if legend:
+        ax.legend(handles=legend, loc="upper left")
     lo, hi = mesh.points.min(0) * 100, mesh.points.max(0) * 100
     ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2] + 0.5), xlabel="x (cm)", ylabel="y (cm)",
            zlabel="z (cm)", title=f"{title} (displacement x{exaggeration:g}, |u| up to {magnitude.max():.2f} mm)")

@@ -258,15 +258,23 @@ def picture_of(folder: Path, fields: "FieldRecorder"):
         frames = [f for f in fields.frames[key] if np.all(np.isfinite(f))]
         if mesh is None or not frames:
             continue
-        tool = None
         path = Path(folder) / "signals.csv"
         with open(path) as f:
             header = next(csv.reader(f))
-        columns = [header.index(f"device.tool.position[{i}]") for i in (1, 2, 3) if f"device.tool.position[{i}]" in header]
-        if len(columns) == 3:
-            data = np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2)
-            tool = data[-1, columns]
-        return deformed_picture(mesh, frames[-1], Path(folder) / "deformed.png", tool, title=key)
+        data = np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2)
+        last = dict(zip(header, data[-1])) if data.size else {}
+        tool = [last.get(f"device.tool.position[{i}]") for i in (1, 2, 3)]
+        tool = None if None in tool else np.array(tool)
+        # the active region, when the field's mesh marks regions (bit k of region_mask) and the unit's
+        # active_region is recorded
+        unit = key.split(".")[0]
+        highlight, label = None, ""
+        masks = mesh.cell_data.get("region_mask")
+        if masks is not None and f"{unit}.active_region" in last:
+            active = int(last[f"{unit}.active_region"])
+            highlight, label = (np.concatenate(masks) >> active) & 1, f"active region {active}"
+        return deformed_picture(mesh, frames[-1], Path(folder) / "deformed.png", tool, title=key, highlight=highlight,
+                                highlight_label=label)
     return None
 
 

@@ -140,3 +140,44 @@ def test_every_unreadable_fmu_is_reported_at_once(tiny, tmp_path):  # noqa: F811
         run_system(path, out=tmp_path / "out", progress=False)
     units = [p for p in info.value.problems if "not a readable FMU" in p]
     assert any("unit fine0" in p for p in units) and any("unit device" in p for p in units)
+
+
+def red_pixels(png):
+    """Pixels redder than anything in the viridis colour map (the tool tip, a marked region)."""
+    import matplotlib.image as mpimg
+
+    rgb = mpimg.imread(png)[..., :3]
+    return int(np.count_nonzero(rgb[..., 0] - rgb[..., 1:].max(axis=-1) > 0.2))
+
+
+def test_deformed_picture_outlines_the_active_region(tiny, tmp_path):  # noqa: F811
+    import zipfile
+
+    import meshio
+
+    from orchestrator.fields import deformed_picture
+
+    with zipfile.ZipFile(tiny["CoarseMesh"]) as z:
+        z.extract("resources/fields/coarse.field.u.vtu", tmp_path)
+    mesh = meshio.read(tmp_path / "resources/fields/coarse.field.u.vtu")
+    masks = np.concatenate(mesh.cell_data["region_mask"])
+    assert set(np.unique(masks)) == {0, 1, 2}  # the tiny body: one parent brick per region, two regions
+    u = np.zeros((len(mesh.points), 3))
+    plain = deformed_picture(mesh, u, tmp_path / "plain.png")
+    marked = deformed_picture(mesh, u, tmp_path / "marked.png", highlight=(masks >> 1) & 1)
+    assert red_pixels(plain) == 0 and red_pixels(marked) > 2000
+
+
+def test_run_picture_marks_the_recorded_active_region(tiny, tmp_path):  # noqa: F811
+    text = system_text(tiny, 0.01, 0.05).replace('signals = ["device.tool.f", "device.tool.position"]',
+                                                   'signals = ["device.tool.position", "coarse.active_region"]')
+    path = tmp_path / "system.toml"
+    path.write_text(text)
+    folder = run_system(path, out=tmp_path / "out", progress=False)
+    assert red_pixels(folder / "deformed.png") > 2000 + red_pixels_of_tool_only(tiny, tmp_path)
+
+
+def red_pixels_of_tool_only(tiny, tmp_path):
+    path = tmp_path / "tool_only.toml"
+    path.write_text(system_text(tiny, 0.01, 0.05))
+    return red_pixels(run_system(path, out=tmp_path / "tool_only", progress=False) / "deformed.png")

@@ -52,8 +52,9 @@ def _compact(points, cells, element, as_mesh=True):
     return Mesh(nodes, cells, element) if as_mesh else (nodes, cells)
 
 
-def write_mesh(mesh: Mesh, path, point_data=None, file_format=None):
-    """Write ``mesh`` with optional point data (name -> (n_nodes, k) arrays).
+def write_mesh(mesh: Mesh, path, point_data=None, file_format=None, cell_data=None):
+    """Write ``mesh`` with optional point data (name -> (n_nodes, k) arrays) and cell data
+    (name -> (n_elements,) arrays).
 
     Hex32 has no VTK cell type: it is written as Hex8 cells over its corners, with every node kept
     so point data stay complete.
@@ -63,7 +64,8 @@ def write_mesh(mesh: Mesh, path, point_data=None, file_format=None):
     mtype = MESHIO_TYPES.get(mesh.element.name)
     cells = mesh.cells if mtype else mesh.cells[:, :8]
     try:
-        meshio.write(path, meshio.Mesh(mesh.nodes, [(mtype or "hexahedron", cells)], point_data=point_data or {}),
+        meshio.write(path, meshio.Mesh(mesh.nodes, [(mtype or "hexahedron", cells)], point_data=point_data or {},
+                                       cell_data={k: [np.asarray(v)] for k, v in (cell_data or {}).items()}),
                      file_format=file_format)
     except KeyError as exc:  # meshio's way of saying the format has no such cell type
         raise MeshError(f"{path}: this file format cannot hold {mesh.element.name} cells ({exc})") from None

@@ -4,6 +4,7 @@ import numpy as np
 
 from models.coupled import CoupledBody
 from models.errors import ModelError
+from models.fe.solvers import factorize
 from models.norton import ProviderPort
 from models.units.contact import region_surface
 from models.units.handover import ChildStart
@@ -104,10 +105,33 @@ class CoarseUnit:
             self.full_u[node_dofs(inner)] = u_rel[pos].ravel()
             self.full_v[node_dofs(inner)] = v_rel[pos].ravel()
         body, _, start = self._port_for(region)
+        if release is not None:
+            self._relax(body, np.setdiff1d(old.parent_nodes, old.outside_nodes))
         dofs = node_dofs(body.region.parent_nodes)
         u, v, _, _ = start.state(self.full_u[dofs], self.full_v[dofs], tool_force, tool_position)
         self._activate(region, lam=start.reaction(u, v))
         self.switches += 1
+
+    def _relax(self, body, inner_old):
+        """Put the old region's released nodes that the new provider owns (not its port) in static
+        equilibrium with the rest of the provider, displacements and velocities: sampled from the fine
+        field, they strain the coarse bricks far from any coarse equilibrium, and the coarse step's
+        undamped period-2H mode then rings in the port force (measured on the paper's slide: the port
+        force's x-resultant still swung by 3.4 mN 0.1-0.25 s after the switch without this, 1.4 mN with it)."""
+        r = body.region
+        released = np.setdiff1d(np.intersect1d(inner_old, r.outside_nodes), r.shared_nodes)
+        if not released.size:
+            return
+        K = body.provider.K
+        pos = node_dofs(np.searchsorted(r.outside_nodes, released))
+        fixed = body.provider.bc.fixed
+        pos = np.setdiff1d(pos, fixed)
+        rest = np.setdiff1d(np.arange(K.shape[0]), np.union1d(pos, fixed))
+        factor = factorize(K[pos][:, pos].tocsc(), self.method)
+        for full in (self.full_u, self.full_v):
+            x = full[node_dofs(r.outside_nodes)]
+            x[pos] = factor.solve(-(K[pos][:, rest] @ x[rest]))
+            full[node_dofs(r.outside_nodes)] = x
 
     def region_node_count(self, region: int) -> int:
         return self.layers.regions[region].parent_nodes.size

@@ -5,10 +5,10 @@ under a pressing tool, and the parent's own bricks, fed with nodal values sample
 fine field, are far from equilibrium: on the paper's body their elastic force on the port summed to
 0.22 N under a 0.036 N press. So both sides rebuild the same thing instead:
 
-- the child's field: the parent's displacement on the shared nodes, and inside the static shape under
-  the tool's force at the tool's position (K_ii u_i = f_i - K_ib u_b); velocities interpolated from the
-  parent (a quasi-static slide; making them the time derivative of the moving static shape changed the
-  rendered force by under 0.1 mN);
+- the child's field: the parent's values on the shared nodes; inside, the static shape under the tool's
+  force at the tool's position, K_ii u_i = f_i - K_ib u_b, and the quasi-static velocity
+  K_ii v_i = -K_ib v_b (interpolating the parent's velocities instead doubled the rendered force's
+  step at the switch, 0.33 against 0.17 mN, the monolithic reference's own being 0.18 mN);
 - the first port force the parent holds: the child's reaction lambda = -(K u + C v) at the port.
 
 The parent's unit (which knows the child's matrices, not its state) and the child's unit compute both
@@ -35,13 +35,12 @@ class ChildStart:
         self.free = np.setdiff1d(np.arange(system.K.shape[0]), held)
         self._factor = None
 
-    def interpolated(self, values) -> np.ndarray:
-        """Child DOFs (interior fine nodes, then shared nodes) from values at the region's parent nodes."""
-        parent, r = self.body.layers.parent, self.body.region
-        full = np.zeros((parent.n_nodes, 3))
-        full[r.parent_nodes] = np.asarray(values, dtype=float).reshape(-1, 3)
-        fine = r.interpolate_parent(parent, full)
-        out = np.concatenate([fine[r.interior_nodes].ravel(), full[r.shared_nodes].ravel()])
+    def boundary(self, values) -> np.ndarray:
+        """Child DOFs (interior fine nodes, then shared nodes) holding ``values`` (at the region's parent
+        nodes) on the shared nodes, zero elsewhere."""
+        r = self.body.region
+        at_nodes = np.asarray(values, dtype=float).reshape(-1, 3)[np.searchsorted(r.parent_nodes, r.shared_nodes)]
+        out = np.concatenate([np.zeros(3 * r.interior_nodes.size), at_nodes.ravel()])
         out[self.system.bc.fixed] = 0.0
         return out
 
@@ -55,13 +54,14 @@ class ChildStart:
 
     def state(self, u_parent, v_parent, tool_force=None, tool_position=None):
         """(u, v, contact point or None, load on the child from the tool or None)."""
-        u, v = self.interpolated(u_parent), self.interpolated(v_parent)
+        u, v = self.boundary(u_parent), self.boundary(v_parent)
         point, load = self.tool_load(tool_force, tool_position)
-        if load is not None:
-            K = self.system.K
-            if self._factor is None:
-                self._factor = factorize(K[self.free][:, self.free].tocsc(), self.method)
-            u[self.free] = self._factor.solve(load[self.free] - K[self.free][:, self.held] @ u[self.held])
+        K, free, held = self.system.K, self.free, self.held
+        if self._factor is None:
+            self._factor = factorize(K[free][:, free].tocsc(), self.method)
+        K_fh = K[free][:, held]
+        u[free] = self._factor.solve((0.0 if load is None else load[free]) - K_fh @ u[held])
+        v[free] = self._factor.solve(-(K_fh @ v[held]))
         return u, v, point, load
 
     def reaction(self, u, v) -> np.ndarray:
