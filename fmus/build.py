@@ -79,7 +79,19 @@ def stage(config: dict, into: Path) -> list[Path]:
     for name in SHARED:
         shutil.copy2(ROOT / "fmus" / name, into / "fmus" / name)
     (into / "build_config.json").write_text(json.dumps(config, indent=1))
-    return [into / "models", into / "fmus", into / "build_config.json", write_field_meshes(config, into)]
+    (into / "build_info.json").write_text(json.dumps(build_info(), indent=1))
+    return [into / "models", into / "fmus", into / "build_config.json", into / "build_info.json",
+            write_field_meshes(config, into)]
+
+
+def build_info() -> dict:
+    """Where the FMU was built from and a hash of every source it carries or was made from, so a run can
+    tell that the sources changed since (orchestrator.fmi.stale_sources)."""
+    import hashlib
+
+    files = sorted(p for p in (ROOT / "models").rglob("*.py")) + sorted((ROOT / "fmus").glob("*.py"))
+    return {"built_from": str(ROOT), "sources": {str(p.relative_to(ROOT)): hashlib.sha256(p.read_bytes()).hexdigest()
+                                                 for p in files}}
 
 
 def build_fmu(name: str, config: dict, out_dir: Path = DEFAULT_OUT) -> Path:

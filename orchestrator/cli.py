@@ -57,8 +57,15 @@ def cmd_check(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from orchestrator.run import run_system
+    from orchestrator.run import check_system, run_system, stale_warnings
 
+    if args.check_only:
+        desc, system = check_system(args.file)
+        for line in stale_warnings(desc):
+            print(f"warning: {line}", file=sys.stderr)
+        print(f"{args.file}: {len(desc.units)} units, {len(system.links)} links, base tick {float(system.base_tick):g} s: "
+              "ready to run")
+        return 0
     folder = run_system(args.file, stop_time=args.stop_time, out=args.out, real_time=args.real_time or None)
     print(f"results in {folder}")
     return 0
@@ -84,6 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stop-time", type=float, help="override the description's stop time, s")
     r.add_argument("--out", type=Path, help="results folder (default: results/<system>-<timestamp>)")
     r.add_argument("--real-time", action="store_true", help="pace to the wall clock and count missed deadlines")
+    r.add_argument("--check-only", action="store_true",
+                   help="check the description against its FMUs and stop (nothing is run or written)")
     r.set_defaults(func=cmd_run)
     p = sub.add_parser("plot", help="figures from a run's results folder")
     p.add_argument("result", type=Path)
@@ -104,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     from models.errors import ModelError
-    from orchestrator.errors import CosimError
+    from orchestrator.errors import CosimError, Interrupted
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -113,6 +122,9 @@ def main(argv=None) -> int:
         return 0
     try:
         return args.func(args)
+    except Interrupted as exc:
+        print(f"stopped: {exc}", file=sys.stderr)
+        return 130
     except (CosimError, ModelError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -38,6 +38,8 @@ from orchestrator.errors import ScenarioError
 
 _CONDITION = re.compile(r"^\s*(?P<unit>\w+)\.(?P<var>[\w.\[\],]+)\s*==\s*(?P<value>-?\d+)\s*$")
 _UNIT_KEYS = {"fmu", "step", "parameters", "active_when"}
+_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+_RECORD_KEYS = {"signals", "fields"}
 _TOP_KEYS = {"name", "stop_time", "start_time", "output_interval", "real_time", "base_tick", "units", "connections",
              "record", "visual_interval"}
 
@@ -165,7 +167,11 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
             problems.append(f"{where}: unit {u.name}: active_when names unknown unit {u.active_when.unit!r}")
 
     connections = []
-    for i, c in enumerate(data.get("connections", [])):
+    connection_list = data.get("connections", [])
+    if not isinstance(connection_list, list):
+        problems.append(f"{where}: connections must be a list of tables ([[connections]])")
+        connection_list = []
+    for i, c in enumerate(connection_list):
         w = f"{where}: connection {i + 1}"
         if not isinstance(c, dict) or len([k for k in ("ports", "signal") if k in c]) != 1:
             problems.append(f"{w}: must have exactly one of 'ports' or 'signal'")
@@ -200,12 +206,22 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
     if not isinstance(record, dict):
         problems.append(f"{where}: [record] must be a table")
         record = {}
+    for key in sorted(set(record) - _RECORD_KEYS):
+        problems.append(f"{where}: [record]: unknown key {key!r}")
     for kind, out in (("signals", signals), ("fields", fields)):
-        for text in record.get(kind, []):
+        names = record.get(kind, [])
+        if not isinstance(names, list):
+            problems.append(f"{where}: record.{kind} must be a list of 'unit.variable' names")
+            names = []
+        for text in names:
             end = _split(problems, f"{where}: record.{kind}", text, units)
             if end:
                 out.append(end)
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not _NAME.match(name):
+        problems.append(f"{where}: name {name!r} must be letters, digits, '_', '.' or '-' (it names the results "
+                        "folder)")
     if problems:
         raise ScenarioError(problems)
-    return SystemDescription(str(data.get("name", path.stem)), path, units, connections, stop, start, interval,
+    return SystemDescription(name, path, units, connections, stop, start, interval,
                              visual, real_time, tick, signals, fields)

@@ -15,3 +15,7 @@ class ScenarioError(CosimError):
 
 class SimulationError(CosimError):
     """A unit failed during the run: names the unit, the time and, where known, the variable."""
+
+
+class Interrupted(SimulationError):
+    """The user stopped the run (SIGINT); what was recorded is on disk."""

@@ -24,25 +24,37 @@ def field_mesh(resources: Path, field: str, parameters: dict):
     return None
 
 
-def write_series(folder: Path, key: str, mesh, times, frames) -> Path:
-    """frame_NNNN.vtu files plus a .pvd collection; displacement as point data (n_nodes, 3)."""
-    import meshio
+class VtuSeries:
+    """A field's frames as <key>/frame_NNNNNN.vtu, written as they come, and <key>.pvd listing them
+    (rewritten every ``every`` frames and at close, so a run stopped any way keeps a readable series).
+    Displacement is point data (n_nodes, 3); frames that are not finite (unit inactive) are skipped."""
 
-    out = Path(folder) / key
-    out.mkdir(parents=True, exist_ok=True)
-    n = len(mesh.points)
-    entries = []
-    for i, (t, values) in enumerate(zip(times, frames)):
+    def __init__(self, folder: Path, key: str, mesh, every: int = 20):
+        self.folder, self.key, self.mesh, self.every = Path(folder), key, mesh, every
+        (self.folder / key).mkdir(parents=True, exist_ok=True)
+        self.entries = []
+        self.count = 0
+
+    def add(self, t: float, values):
+        import meshio
+
+        index, self.count = self.count, self.count + 1
         if not np.all(np.isfinite(values)):
-            continue  # the unit was not active then
+            return
+        n = len(self.mesh.points)
         u = np.asarray(values, dtype=float)[: 3 * n].reshape(n, 3)
-        name = f"frame_{i:04d}.vtu"
-        meshio.write(out / name, meshio.Mesh(mesh.points, mesh.cells, point_data={"displacement": u}))
-        entries.append(f'    <DataSet timestep="{t:.9g}" file="{key}/{name}"/>')
-    pvd = Path(folder) / f"{key}.pvd"
-    pvd.write_text('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
-                   + "\n".join(entries) + "\n  </Collection>\n</VTKFile>\n")
-    return pvd
+        name = f"frame_{index:06d}.vtu"
+        meshio.write(self.folder / self.key / name, meshio.Mesh(self.mesh.points, self.mesh.cells,
+                                                                 point_data={"displacement": u}))
+        self.entries.append(f'    <DataSet timestep="{t:.9g}" file="{self.key}/{name}"/>')
+        if len(self.entries) % self.every == 1:
+            self.write_collection()
+
+    def write_collection(self) -> Path:
+        pvd = self.folder / f"{self.key}.pvd"
+        pvd.write_text('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
+                       + "\n".join(self.entries) + "\n  </Collection>\n</VTKFile>\n")
+        return pvd
 
 
 HEX_FACES = ((0, 4, 7, 3), (1, 2, 6, 5), (0, 1, 5, 4), (3, 7, 6, 2), (0, 3, 2, 1), (4, 5, 6, 7))

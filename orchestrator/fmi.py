@@ -29,14 +29,55 @@ def model_description(fmu):
     return _model_description(str(path.resolve()), path.stat().st_mtime_ns)
 
 
+def _unsafe_names(path) -> list[str]:
+    """Members of the FMU archive that would land outside its folder when extracted."""
+    import zipfile
+
+    if not zipfile.is_zipfile(path):
+        return []  # an extracted folder, or not a zip (reported when read)
+    with zipfile.ZipFile(path) as z:
+        names = z.namelist()
+    return [n for n in names if n.startswith(("/", "\\")) or ":" in n.split("/")[0]
+            or ".." in n.replace("\\", "/").split("/")]
+
+
 @lru_cache(maxsize=32)
 def _model_description(path, mtime):
     from fmpy import read_model_description
 
+    unsafe = _unsafe_names(path)
+    if unsafe:
+        raise ScenarioError(f"{path}: refused: the archive holds an unsafe path {unsafe[0]!r} (absolute or with ../)")
     try:
         return read_model_description(path, validate=False)
     except Exception as exc:  # fmpy raises bare Exceptions for unreadable files
         raise ScenarioError(f"{path}: not a readable FMU ({exc})") from None
+
+
+def binary_problem(fmu) -> str | None:
+    """Why ``fmu`` cannot run on this machine (no co-simulation binary for this platform), or None."""
+    import zipfile
+
+    from fmpy import platform, sharedLibraryExtension
+
+    md = model_description(fmu)
+    if md.coSimulation is None:
+        return f"{fmu}: not a co-simulation FMU"
+    if not zipfile.is_zipfile(fmu):
+        return None
+    with zipfile.ZipFile(fmu) as z:
+        names = z.namelist()
+    folder = "binaries/" + (platform if md.fmiVersion.startswith("2") else _fmi3_platform())
+    if f"{folder}/{md.coSimulation.modelIdentifier}{sharedLibraryExtension}" in names:
+        return None
+    has = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
+    return f"{fmu}: no binary for {folder.split('/')[1]} (has: {', '.join(has) or 'none'})"
+
+
+def _fmi3_platform() -> str:
+    from fmpy import platform_tuple
+
+    return platform_tuple
 
 
 def read_variables(fmu) -> list[Variable]:
@@ -248,6 +289,29 @@ class FmuSlave:
             self.fmu.freeLibrary()
         finally:
             shutil.rmtree(self._dir, ignore_errors=True)
+
+
+def stale_sources(fmu) -> list[str]:
+    """Source files (relative to the tree the FMU was built from) that changed or vanished since the
+    build, when the FMU records them (resources/build_info.json) and that tree is still there."""
+    import hashlib
+    import json
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(fmu) as z:
+            info = json.loads(z.read("resources/build_info.json"))
+        root, sources = Path(info["built_from"]), dict(info["sources"])
+    except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile):
+        return []
+    if not root.is_dir():
+        return []
+    changed = []
+    for rel, digest in sources.items():
+        path = root / rel
+        if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+            changed.append(rel)
+    return changed
 
 
 def read_dependencies(fmu) -> dict:

@@ -158,12 +158,13 @@ class Master:
         for o in self.observers:
             o.on_tick(self, T)
 
-    def run(self, stop_time: float | None = None):
+    def run(self, stop_time: float | None = None, should_stop=None):
+        """Run to ``stop_time`` (default the description's), or until ``should_stop()`` turns true."""
         stop = self.system.description.stop_time if stop_time is None else stop_time
         end = self.system.tick_of(stop - self.system.description.start_time)
         if self.tick == 0:
             self.initialize()
-        while self.tick < end:
+        while self.tick < end and not (should_stop and should_stop()):
             self.step_tick()
 
     def terminate(self):

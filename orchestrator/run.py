@@ -7,6 +7,7 @@ rate), timing.json (wall time per unit, achieved rates) and signals.png.
 
 import csv
 import json
+import sys
 import time
 from datetime import datetime
 from pathlib import Path
@@ -14,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator.description import load_description
-from orchestrator.errors import CosimError, ScenarioError, SimulationError
-from orchestrator.fmi import FmuSlave, read_dependencies, read_variables
+from orchestrator.errors import CosimError, Interrupted, ScenarioError, SimulationError
+from orchestrator.fmi import FmuSlave, binary_problem, read_dependencies, read_variables, stale_sources
 from orchestrator.master import Master
 from orchestrator.system import _expand, resolve
 
@@ -68,38 +69,54 @@ class SignalRecorder:
 
 
 class FieldRecorder:
-    """Snapshots of vector outputs (node displacements) at the visual rate, one .npz per field."""
+    """Snapshots of vector outputs (node displacements) at the visual rate, streamed to disk as they
+    come: a VTU series per field whose FMU ships its mesh, and raw frames turned into <field>.npz at
+    close. Memory holds only the last frame of each field."""
 
     def __init__(self, system, folder: Path, every: int, slaves=None):
+        from orchestrator.fields import VtuSeries, field_mesh
+
         self.every, self.folder = max(1, every), folder
         self.fields = {f"{u}.{n}": (u, [system.variables[u][x].value_reference for x in _expand(system.variables[u], n)])
                        for u, n in system.description.record_fields}
-        self.meshes = {}
+        folder.mkdir(parents=True, exist_ok=True)
+        self.meshes, self.series = {}, {}
         for u, n in system.description.record_fields:
             resources = getattr((slaves or {}).get(u), "resources", None)
-            if resources is not None:
-                from orchestrator.fields import field_mesh
-
-                self.meshes[f"{u}.{n}"] = field_mesh(resources, n, system.description.units[u].parameters)
-        self.times, self.frames = [], {k: [] for k in self.fields}
-        folder.mkdir(parents=True, exist_ok=True)
+            mesh = None if resources is None else field_mesh(resources, n, system.description.units[u].parameters)
+            self.meshes[f"{u}.{n}"] = mesh
+            if mesh is not None:
+                self.series[f"{u}.{n}"] = VtuSeries(folder, f"{u}.{n}", mesh)
+        self.times = []
+        self.raw = {k: open(folder / f"{k}.raw", "wb") for k in self.fields}
+        self.last = {k: None for k in self.fields}  # the last finite frame
 
     def on_tick(self, master, tick):
         if tick % self.every:
             return
-        self.times.append(master.time_of(tick))
+        t = master.time_of(tick)
+        self.times.append(t)
         for key, (unit, refs) in self.fields.items():
-            active = unit in master.active
-            self.frames[key].append(np.asarray(master.slaves[unit].get_values("Real", refs)) if active
-                                    else np.full(len(refs), np.nan))
+            values = (np.asarray(master.slaves[unit].get_values("Real", refs), dtype="<f8") if unit in master.active
+                      else np.full(len(refs), np.nan))
+            self.raw[key].write(values.tobytes())
+            if key in self.series:
+                self.series[key].add(t, values)
+            if np.all(np.isfinite(values)):
+                self.last[key] = values
 
     def close(self):
-        from orchestrator.fields import write_series
-
-        for key, frames in self.frames.items():
-            np.savez_compressed(self.folder / f"{key}.npz", time=np.array(self.times), values=np.array(frames))
-            if self.meshes.get(key) is not None and frames:
-                write_series(self.folder, key, self.meshes[key], self.times, frames)
+        for key, f in self.raw.items():
+            f.close()
+            raw = self.folder / f"{key}.raw"
+            n = len(self.fields[key][1])
+            values = np.fromfile(raw, dtype="<f8")
+            rows = min(values.size // n, len(self.times))  # a run stopped mid-tick may leave a frame short
+            np.savez_compressed(self.folder / f"{key}.npz", time=np.array(self.times[:rows]),
+                                values=values[: rows * n].reshape(rows, n))
+            raw.unlink()
+        for series in self.series.values():
+            series.write_collection()
 
 
 class RealTimePacer:
@@ -159,19 +176,40 @@ def new_run_folder(root: Path, name: str) -> Path:
     return folder
 
 
-def open_system(path):
-    """Description, resolved system and slaves (not yet set up). Raises ScenarioError before t = 0."""
+def check_system(path):
+    """Description and system resolved against its FMUs, nothing instantiated. Raises ScenarioError."""
     desc = load_description(path)
     variables, dependencies, problems = {}, {}, []
     for u in desc.units.values():
         try:
             variables[u.name] = read_variables(u.fmu)
             dependencies[u.name] = read_dependencies(u.fmu)
+            why = binary_problem(u.fmu)
+            if why:
+                problems.append(f"{desc.path}: unit {u.name}: {why}")
         except ScenarioError as exc:  # report every unreadable FMU, not just the first
             problems += [f"{desc.path}: unit {u.name}: {p}" for p in exc.problems]
     if problems:
         raise ScenarioError(problems)
-    system = resolve(desc, variables, dependencies)
+    return desc, resolve(desc, variables, dependencies)
+
+
+def stale_warnings(desc) -> list[str]:
+    """One line per FMU built from sources that have changed since."""
+    out = []
+    for fmu in dict.fromkeys(u.fmu for u in desc.units.values()):
+        changed = stale_sources(fmu)
+        if changed:
+            units = ", ".join(u.name for u in desc.units.values() if u.fmu == fmu)
+            more = f" and {len(changed) - 3} more" if len(changed) > 3 else ""
+            out.append(f"{fmu.name} (units {units}) is older than its sources: {', '.join(changed[:3])}{more} changed "
+                       "since it was built; rebuild it (`make fmus` or `norton-cosim build`)")
+    return out
+
+
+def open_system(path):
+    """Description, resolved system and slaves (not yet set up). Raises ScenarioError before t = 0."""
+    desc, system = check_system(path)
     slaves = {}
     try:
         for u in desc.units.values():
@@ -201,9 +239,46 @@ def write_resolved(desc, system, folder: Path):
     (folder / "run.toml").write_text("\n".join(lines) + "\n")
 
 
+class _Interrupt:
+    """While active, the first SIGINT (Ctrl-C) asks the master to stop at the next tick instead of
+    raising wherever Python happens to be (inside an FMU's step, an interrupt would surface as that
+    unit's failure); a second one interrupts at once."""
+
+    def __init__(self):
+        self.caught = False
+        self._previous = None
+
+    def requested(self) -> bool:
+        return self.caught
+
+    def _handle(self, signum, frame):
+        if self.caught:
+            raise KeyboardInterrupt
+        self.caught = True
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
+
+
 def run_system(path, results=Path("results"), stop_time=None, out=None, progress=True, real_time=None) -> Path:
     """Run the description at ``path``; returns the run folder. Raises ScenarioError or SimulationError."""
+    if out and Path(out).exists() and (not Path(out).is_dir() or any(Path(out).iterdir())):
+        raise ScenarioError(f"{out}: exists and is not empty; a run never overwrites another (choose another --out)")
     desc, system, slaves = open_system(path)
+    for line in stale_warnings(desc):
+        print(f"warning: {line}", file=sys.stderr)
     folder = Path(out) if out else new_run_folder(Path(results), desc.name)
     folder.mkdir(parents=True, exist_ok=True)
     write_resolved(desc, system, folder)
@@ -219,8 +294,10 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     master = Master(system, timed, observers)
     wall0 = time.perf_counter()
     error = None
+    interrupt = _Interrupt()
     try:
-        master.run(stop)
+        with interrupt:
+            master.run(stop, should_stop=interrupt.requested)
     except (SimulationError, KeyboardInterrupt) as exc:
         error = exc
     finally:
@@ -240,10 +317,14 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
             master.terminate()
         except SimulationError:
             pass
+    if error is None and interrupt.caught:
+        error = KeyboardInterrupt()
     if error is not None:
-        (folder / "error.txt").write_text(f"{error}\n")
         if isinstance(error, KeyboardInterrupt):
-            raise SimulationError(f"interrupted at t = {master.time_of(master.tick):g} s; results so far in {folder}")
+            error = Interrupted(f"interrupted at t = {master.time_of(master.tick):g} s; results so far in {folder}")
+            (folder / "error.txt").write_text(f"{error}\n")
+            raise error
+        (folder / "error.txt").write_text(f"{error}\n")
         raise SimulationError(f"{error} (results up to then in {folder})")
     plot_signals(folder)
     picture_of(folder, fields)
@@ -255,8 +336,7 @@ def picture_of(folder: Path, fields: "FieldRecorder"):
     from orchestrator.fields import deformed_picture
 
     for key, mesh in fields.meshes.items():
-        frames = [f for f in fields.frames[key] if np.all(np.isfinite(f))]
-        if mesh is None or not frames:
+        if mesh is None or fields.last[key] is None:
             continue
         path = Path(folder) / "signals.csv"
         with open(path) as f:
@@ -273,7 +353,7 @@ def picture_of(folder: Path, fields: "FieldRecorder"):
         if masks is not None and f"{unit}.active_region" in last:
             active = int(last[f"{unit}.active_region"])
             highlight, label = (np.concatenate(masks) >> active) & 1, f"active region {active}"
-        return deformed_picture(mesh, frames[-1], Path(folder) / "deformed.png", tool, title=key, highlight=highlight,
+        return deformed_picture(mesh, fields.last[key], Path(folder) / "deformed.png", tool, title=key, highlight=highlight,
                                 highlight_label=label)
     return None
 

@@ -5,6 +5,7 @@ Everything here works on names and Variables, so tests can resolve a system of m
 
 import re
 from dataclasses import dataclass, field
+import math
 from fractions import Fraction
 from graphlib import CycleError, TopologicalSorter
 
@@ -57,6 +58,17 @@ def _expand(names: dict, name: str) -> list[str]:
     return sorted(entries, key=lambda n: tuple(int(i) for i in _INDEX.match(n)["idx"].split(",")))
 
 
+def _fits(vtype: str, value) -> bool:
+    """Whether a TOML value can be given to a variable of FMI type ``vtype``."""
+    if vtype == "Real":
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if vtype == "Integer":
+        return isinstance(value, int) and not isinstance(value, bool) and -2**31 <= value < 2**31
+    if vtype == "Boolean":
+        return isinstance(value, bool)
+    return isinstance(value, str)
+
+
 def _exclusive(desc: SystemDescription, a: str, b: str) -> bool:
     ca, cb = desc.units[a].active_when, desc.units[b].active_when
     return bool(ca and cb and (ca.unit, ca.variable) == (cb.unit, cb.variable) and ca.value != cb.value)
@@ -86,10 +98,12 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
 
     # parameters, activation conditions, records
     for u in desc.units.values():
-        for p in u.parameters:  # parameters, or inputs held at a fixed value
+        for p, value in u.parameters.items():  # parameters, or inputs held at a fixed value
             v = var(u.name, p, what="parameter")
             if v is not None and v.causality not in ("parameter", "input"):
                 problems.append(f"{where}: unit {u.name}: {p} is {v.causality}, expected parameter or input")
+            elif v is not None and not _fits(v.type, value):
+                problems.append(f"{where}: unit {u.name}: parameter {p} is {v.type}, got {value!r}")
         if u.active_when:
             var(u.active_when.unit, u.active_when.variable, "output", "output for active_when")
     for unit, name in desc.record_signals + desc.record_fields:
@@ -105,6 +119,11 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                 continue
             if not ins:
                 problems.append(f"{where}: unit {b}: no input {pb!r}")
+                continue
+            wrong = [(u, n, c) for u, names, c in ((a, outs, "output"), (b, ins, "input")) for n in names[:1]
+                     if by_unit[u][n].causality != c]
+            if wrong:
+                problems += [f"{where}: unit {u}: {n} is {by_unit[u][n].causality}, not an {c}" for u, n, c in wrong]
                 continue
             if len(outs) != len(ins):
                 problems.append(f"{where}: {a}.{pa} has {len(outs)} entries but {b}.{pb} has {len(ins)}")
@@ -127,6 +146,11 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
         if len(providers) == 1:
             port_pairs.append((providers[0], b if providers[0] == a else a))
         sizes = {u: len(_expand(by_unit[u], f"{p}.f_eq0")) for u, p in sides.items()}
+        if 0 in sizes.values() and len(set(sizes.values())) > 1:
+            norton, plain = (a, b) if sizes[a] else (b, a)
+            problems.append(f"{where}: {norton}.{sides[norton]} is a Norton port (it has f_eq0) but "
+                            f"{plain}.{sides[plain]} is not")
+            continue
         if len(set(sizes.values())) > 1:
             problems.append(f"{where}: port sizes differ: {a}.{pa} has n = {sizes[a]}, {b}.{pb} has n = {sizes[b]}")
             continue

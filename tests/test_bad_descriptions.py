@@ -1,0 +1,236 @@
+"""Broken system descriptions and FMUs: one clear message naming file, unit and variable, exit code 2,
+never a traceback (`norton-cosim run`). The FMUs are the tiny body's (tests/test_fmus.py).
+
+Each case edits a valid description (tests/test_run.py's system) and lists what the message must say.
+A property-based test mutates the valid description at random and asserts the same: a message, no crash.
+"""
+
+import shutil
+import zipfile
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from orchestrator.cli import main
+from orchestrator.description import parse_description
+from orchestrator.errors import ScenarioError
+from orchestrator.fmi import read_dependencies, read_variables
+from orchestrator.system import resolve
+from tests.test_fmus import tiny  # noqa: F401 (session fixture)
+from tests.test_run import system_text
+
+TOOL_SIGNAL = 'signal = ["device.tool.position", "coarse.tool_position"]'
+
+
+def edit(old, new):
+    def apply(text, fmus):
+        assert old in text, old
+        return text.replace(old, new, 1)
+    return apply
+
+
+def append(extra):
+    return lambda text, fmus: text + "\n" + extra + "\n"
+
+
+def top(extra):  # top-level keys go before the first table
+    return lambda text, fmus: extra + "\n" + text
+
+
+def fmu_swap(unit_fmu, variant):
+    def apply(text, fmus):
+        return text.replace(str(fmus[unit_fmu]), str(fmus[variant]))
+    return apply
+
+
+CASES = {
+    "malformed TOML": (edit("stop_time = 0.05", "stop_time = = 0.05"), ["not valid TOML"]),
+    "empty file": (lambda text, fmus: "", ["no [units.NAME] tables", "stop_time is missing"]),
+    "unknown top-level key": (top('stoptime = 3'), ["unknown key 'stoptime'"]),
+    "unknown key in record": (append('every = 3'), ["[record]: unknown key 'every'"]),
+    "unknown unit key": (edit("[units.device]\n", "[units.device]\nrate = 4000\n"), ["unit device", "unknown key 'rate'"]),
+    "unit without fmu": (edit('[units.device]\nfmu = ', '[units.device]\nfmu_file = '),
+                         ["unit device", "'fmu' must name an FMU file"]),
+    "unit without step": (edit("step = 0.00025\n", ""), ["unit device", "'step'", "missing"]),
+    "step as text": (edit("step = 0.00025", 'step = "fast"'), ["unit device: step", "must be a number"]),
+    "negative step": (edit("step = 0.00025", "step = -0.00025"), ["unit device: step", "must be positive"]),
+    "zero step": (edit("step = 0.00025", "step = 0"), ["unit device: step", "must be positive"]),
+    "non-integer step ratio": (edit("step = 0.001\n", "step = 0.0003\n"),
+                               ["unit fine0: step 0.0003 s is not a whole multiple of the base tick 0.00025 s"]),
+    "stop before start": (top("start_time = 1.0"), ["stop_time 0.05 is not after start_time 1.0"]),
+    "no stop time": (edit("stop_time = 0.05\n", ""), ["stop_time is missing"]),
+    "zero output interval": (edit("output_interval = 0.01", "output_interval = 0"), ["output_interval", "positive"]),
+    "real_time not a boolean": (top('real_time = "yes"'), ["real_time must be true or false"]),
+    "unknown unit in a connection": (edit(TOOL_SIGNAL, 'signal = ["ghost.x", "coarse.tool_position"]'),
+                                     ["connection 6", "unknown unit 'ghost'"]),
+    "unknown variable in a connection": (edit(TOOL_SIGNAL, 'signal = ["device.tool.nope", "coarse.tool_position"]'),
+                                         ["unit device", "no output 'tool.nope'"]),
+    "signal into an output": (append('[[connections]]\nsignal = ["device.tool.position", "coarse.active_region"]'),
+                              ["unit coarse: active_region is output, not an input"]),
+    "connection to itself": (append('[[connections]]\nsignal = ["coarse.energy", "coarse.tool_position"]'),
+                             ["joins unit coarse to itself"]),
+    "both ports and signal": (append('[[connections]]\nports = ["a.b", "c.d"]\nsignal = ["a.b", "c.d"]'),
+                              ["must have exactly one of 'ports' or 'signal'"]),
+    "provider to provider": (append('[[connections]]\nports = ["coarse.region", "fine0.tool"]'),
+                             ["coarse.region and fine0.tool are both providers"]),
+    "ports of different names": (append('[[connections]]\nports = ["fine0.tool", "coarse.release"]'),
+                                 ["fine0.tool is a Norton port (it has f_eq0) but coarse.release is not"]),
+    "input left unconnected": (edit(TOOL_SIGNAL, 'signal = ["device.tool.position", "fine0.tool.position"]'),
+                               ["unit coarse: input tool_position[1] is not connected"]),
+    "two sources for one input": (append('[[connections]]\nsignal = ["coarse.energy", "device.tool.Z[1,1]"]'),
+                                  ["unit device: input tool.Z[1,1] has two sources"]),
+    "unknown parameter": (edit("region_index = 0", "region_index = 0, stiffness = 3"),
+                          ["unit fine0: no parameter 'stiffness'"]),
+    "parameter that is an output": (edit("region_index = 0", "region_index = 0, energy = 3"),
+                                    ["unit fine0: energy is output, expected parameter or input"]),
+    "bad activation condition": (edit('active_when = "coarse.active_region == 0"', 'active_when = "coarse.active_region = 0"'),
+                                 ["unit fine0: active_when must read 'unit.variable == integer'"]),
+    "activation on an unknown unit": (edit('active_when = "coarse.active_region == 0"', 'active_when = "ghost.x == 0"'),
+                                      ["unit fine0: active_when names unknown unit 'ghost'"]),
+    "record an unknown signal": (edit('signals = ["device.tool.f", "device.tool.position"]', 'signals = ["device.nope"]'),
+                                 ["unit device: nothing named 'nope' to record"]),
+    "connections not a list": (lambda text, fmus: "connections = 5\n" + text.replace("[[connections]]", "[[other]]"),
+                               ["connections must be a list of tables"]),
+    "record signals not a list": (edit('signals = ["device.tool.f", "device.tool.position"]', 'signals = "device.tool.f"'),
+                                  ["record.signals must be a list"]),
+    "name that is a path": (top('name = "../../elsewhere"'), ["name", "letters, digits"]),
+    "missing FMU file": (edit('[units.device]\nfmu = "', '[units.device]\nfmu = "/nonexistent/'),
+                         ["unit device: FMU file /nonexistent/", "is missing"]),
+    "file that is not a zip": (fmu_swap("HapticDevice", "junk"), ["unit device", "not a readable FMU"]),
+    "zip that is not an FMU": (fmu_swap("HapticDevice", "plain_zip"), ["unit device", "not a readable FMU"]),
+    "FMU for another platform": (fmu_swap("HapticDevice", "win64_only"),
+                                 ["unit device", "no binary for linux64", "win64"]),
+    "model description that does not parse": (fmu_swap("HapticDevice", "broken_xml"),
+                                              ["unit device", "not a readable FMU"]),
+    "FMU with a path outside its folder": (fmu_swap("HapticDevice", "zip_slip"),
+                                           ["unit device", "unsafe path", "../"]),
+}
+
+RUNTIME_CASES = {  # pass every check, fail when the FMU initializes
+    "Poisson's ratio 0.5": (edit("region_index = 0", "region_index = 0, nu = 0.5"),
+                            ["unit fine0", "Poisson's ratio nu must lie in"]),
+    "negative Young's modulus": (edit('[units.coarse]\nfmu = "', '[units.coarse]\nparameters = { E = -5e3 }\nfmu = "'),
+                                 ["unit coarse", "Young's modulus E must be positive"]),
+}
+
+
+@pytest.fixture(scope="module")
+def fmus(tiny, tmp_path_factory):  # noqa: F811
+    folder = tmp_path_factory.mktemp("broken_fmus")
+    out = dict(tiny)
+    out["junk"] = folder / "junk.fmu"
+    out["junk"].write_text("not a zip at all")
+    out["plain_zip"] = folder / "plain.fmu"
+    with zipfile.ZipFile(out["plain_zip"], "w") as z:
+        z.writestr("readme.txt", "an archive, but no modelDescription.xml")
+
+    def rewrite(name, change):
+        path = folder / f"{name}.fmu"
+        with zipfile.ZipFile(tiny["HapticDevice"]) as src, zipfile.ZipFile(path, "w") as dst:
+            for item in src.infolist():
+                for new_name, data in change(item.filename, src.read(item.filename)):
+                    dst.writestr(new_name, data)
+        out[name] = path
+
+    rewrite("win64_only", lambda n, d: [] if n.startswith("binaries/linux64/") else [(n, d)])
+    rewrite("broken_xml", lambda n, d: [(n, d[: len(d) // 2] if n == "modelDescription.xml" else d)])
+    rewrite("zip_slip", lambda n, d: [(n, d)] + ([("../outside.txt", b"escaped")] if n == "modelDescription.xml" else []))
+    return out
+
+
+def run_broken(tmp_path, capsys, fmus, change, check_only=True):
+    path = tmp_path / "broken.toml"
+    path.write_text(change(system_text(fmus, 0.01, 0.05), fmus))
+    rc = main(["run", str(path), "--out", str(tmp_path / "out")] + (["--check-only"] if check_only else []))
+    err = capsys.readouterr().err
+    return rc, err, path
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_broken_description_gives_one_clear_message(case, fmus, tmp_path, capsys):
+    change, expected = CASES[case]
+    rc, err, path = run_broken(tmp_path, capsys, fmus, change)
+    assert rc == 2 and "Traceback" not in err
+    assert err.startswith("error: ") and str(path) in err
+    for text in expected:
+        assert text in err, f"{text!r} not in {err!r}"
+
+
+@pytest.mark.parametrize("case", list(RUNTIME_CASES))
+def test_parameter_out_of_range_stops_at_initialization(case, fmus, tmp_path, capsys):
+    change, expected = RUNTIME_CASES[case]
+    rc, err, path = run_broken(tmp_path, capsys, fmus, change, check_only=False)
+    assert rc == 2 and "Traceback" not in err
+    for text in expected:
+        assert text in err, f"{text!r} not in {err!r}"
+
+
+def test_the_valid_description_passes_the_check(fmus, tmp_path, capsys):
+    rc, err, _ = run_broken(tmp_path, capsys, fmus, lambda text, fmus: text)
+    assert rc == 0 and err == ""
+    assert not (tmp_path / "out").exists()  # a check writes nothing
+
+
+# --- property-based: random mutations of the valid description never crash ----------------------
+def _values():
+    scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True),
+                        st.text(max_size=12), st.sampled_from(["coarse.x", "device.tool", "a.b.c", "..", "", "fine0"]))
+    return st.recursive(scalars.filter(lambda v: v is not None), lambda inner: st.one_of(
+        st.lists(inner, max_size=3), st.dictionaries(st.text(max_size=6), inner, max_size=3)), max_leaves=6)
+
+
+def _paths(node, prefix=()):
+    out = [prefix] if prefix else []
+    if isinstance(node, dict):
+        for k, v in node.items():
+            out += _paths(v, prefix + (k,))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            out += _paths(v, prefix + (i,))
+    return out
+
+
+def _mutate(data, draw, count):
+    """Up to ``count`` random edits: delete an entry, replace it by any value, or add a new one beside it."""
+    import copy
+
+    data = copy.deepcopy(data)
+    for _ in range(count):
+        paths = _paths(data)
+        if not paths:
+            break
+        path = draw(st.sampled_from(paths))
+        op, value = draw(st.sampled_from(["delete", "replace", "add"])), draw(_values())
+        parent = data
+        for key in path[:-1]:
+            parent = parent[key]
+        if op == "delete":
+            del parent[path[-1]]
+        elif op == "replace":
+            parent[path[-1]] = value
+        elif isinstance(parent, dict):
+            parent[draw(st.text(min_size=1, max_size=8))] = value
+        else:
+            parent.append(value)
+    return data
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data(), count=st.integers(1, 4))
+def test_mutated_descriptions_never_crash(fmus, tmp_path, data, count):
+    import tomllib
+
+    base = tomllib.loads(system_text(fmus, 0.01, 0.05))
+    variables = {u: read_variables(fmus[k]) for u, k in (("coarse", "CoarseMesh"), ("fine0", "FineMesh"),
+                                                          ("device", "HapticDevice"))}
+    dependencies = {u: read_dependencies(fmus[k]) for u, k in (("coarse", "CoarseMesh"), ("fine0", "FineMesh"),
+                                                                ("device", "HapticDevice"))}
+    mutated = _mutate(base, data.draw, count)
+    try:
+        desc = parse_description(mutated, tmp_path / "mutated.toml")
+        units = {u: variables[u] for u in desc.units if u in variables}
+        if set(units) == set(desc.units):
+            resolve(desc, units, {u: dependencies[u] for u in units})
+    except ScenarioError as exc:
+        assert exc.problems and all(str(tmp_path / "mutated.toml") in p for p in exc.problems)
