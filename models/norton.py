@@ -64,13 +64,14 @@ class ProviderPort:
         interpolation: L itself, (n, n_dofs), when the port is a point between nodes (port velocity
             L v, port force entering as L^T lambda); its entries on fixed DOFs are ignored.
         mode: "dynamic" (impedance Z), "static-diagonal" or "static-schur" (stiffness S).
+        response: M~^-1 L^T on the stepper's free DOFs, (n_free, n), when the caller has it (dynamic mode).
 
     Attributes:
         matrix: Z (N s/m) in dynamic mode, S (N/m) in the static modes; (n, n).
         force: lambda, the last port force on the provider (n,), N.
     """
 
-    def __init__(self, stepper: Newmark, port_dofs=None, mode: str = "dynamic", interpolation=None):
+    def __init__(self, stepper: Newmark, port_dofs=None, mode: str = "dynamic", interpolation=None, response=None):
         if mode not in MODES:
             raise ModelError(f"unknown coupling mode {mode!r}; known: {', '.join(MODES)}")
         self.stepper = stepper
@@ -86,9 +87,10 @@ class ProviderPort:
                 raise ModelError(f"port interpolation must be (n, {stepper.n_dofs}), got {self.L.shape}")
         free = stepper.bc.free
         L_free = self.L[:, free]
-        rhs = L_free.T.toarray()
+        rhs = L_free.T.toarray() if response is None or mode != "dynamic" else None
         if mode == "dynamic":
-            self._response = stepper._factor.solve(rhs)  # M~^-1 L^T on the free DOFs
+            # M~^-1 L^T on the free DOFs (a caller that knows it already may pass it as ``response``)
+            self._response = stepper._factor.solve(rhs) if response is None else np.asarray(response)
             self.matrix = np.linalg.inv(stepper.gamma * stepper.dt * (L_free @ self._response))
         else:
             self._static = factorize(stepper.bc.reduce(stepper.K), stepper.method)

@@ -132,6 +132,7 @@ class FmuSlave:
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.messages: list[str] = []
         self.parameters = dict(parameters or {})
+        self.failed = False  # a call has failed: the instance may only be freed
         self._dir = extract(str(self.path))
         args = dict(guid=self.md.guid, unzipDirectory=self._dir, modelIdentifier=self.md.coSimulation.modelIdentifier,
                     instanceName=name)
@@ -150,7 +151,8 @@ class FmuSlave:
             self._call("instantiation", self.fmu.instantiate, False, self._fmi2_callbacks(), True)
             by_kind = {k: k for k in ("Real", "Integer", "Boolean", "String")}
             self._native = None
-        self._get = {k: getattr(self.fmu, "get" + n) for k, n in by_kind.items() if k != "String"}
+        self._get = {k: getattr(self.fmu, "get" + n) for k, n in by_kind.items()}
+        self._buffers = {}
         self._set = {k: getattr(self.fmu, "set" + n) for k, n in by_kind.items()}
 
     def _keep_message(self, message):
@@ -182,6 +184,7 @@ class FmuSlave:
         except Exception as exc:
             from orchestrator.errors import SimulationError
 
+            self.failed = True
             recent = dict.fromkeys(m.splitlines()[0] for m in self.messages[-4:] if m.strip())
             detail = "; ".join(recent) or str(exc)
             raise SimulationError(f"unit {self.name}: {what} failed: {detail}") from None
@@ -238,9 +241,31 @@ class FmuSlave:
             groups.setdefault(self._native[r], []).append(i)
         return groups
 
+    def _prepared(self, op: str, vtype: str, refs) -> tuple:
+        """(function, value references, count, values buffer) for FMI 2 get/set of ``refs``, built once
+        per distinct list: fmpy's wrappers build both ctypes arrays on every call."""
+        key = (op, vtype, tuple(refs))
+        hit = self._buffers.get(key)
+        if hit is None:
+            from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
+
+            ctype = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}[vtype]
+            fn = self.fmu._functions[f"fmi2{op}{vtype}"]
+            hit = self._buffers[key] = (fn, (fmi2ValueReference * len(refs))(*refs), len(refs), (ctype * len(refs))())
+        return hit
+
+    def _raw_call(self, what, fn, *args):
+        status = fn(self.fmu.component, *args)
+        if status > 1:  # fmi2Warning: anything worse fails
+            self._call(what, _raise_status, status)
+
     def get_values(self, vtype: str, refs: list) -> list:
         if self._native is None:
-            return self._call("reading outputs", self._get[vtype], refs)
+            if vtype == "String":
+                return self._call("reading outputs", self._get[vtype], refs)
+            fn, vrs, n, values = self._prepared("Get", vtype, refs)
+            self._raw_call("reading outputs", fn, vrs, n, values)
+            return values[:]
         groups = self._natives(refs)
         if len(groups) == 1:
             native, = groups
@@ -255,7 +280,11 @@ class FmuSlave:
     def set_values(self, vtype: str, refs: list, values):
         values = list(values)
         if self._native is None:
-            return self._call(f"setting {vtype} values", self._set[vtype], refs, values)
+            if vtype == "String":
+                return self._call(f"setting {vtype} values", self._set[vtype], refs, values)
+            fn, vrs, n, buffer = self._prepared("Set", vtype, refs)
+            buffer[:] = values
+            return self._raw_call(f"setting {vtype} values", fn, vrs, n, buffer)
         for native, where in self._natives(refs).items():
             self._call(f"setting {native} values", getattr(self.fmu, "set" + native), [refs[i] for i in where],
                        [values[i] for i in where])
@@ -283,9 +312,15 @@ class FmuSlave:
         import shutil
 
         try:
-            self.fmu.terminate()
+            import gc
+
+            if not self.failed:  # after fmi2Error only fmi2FreeInstance is allowed (FMI 2.0.4, 2.1.3)
+                self.fmu.terminate()
             self.fmu.freeInstance()
-            # unload now, while Python is fully alive: pythonfmu's library tears down Python objects
+            # unload now, while Python is fully alive: pythonfmu's library tears down Python objects.
+            # Collect first: an exception a pythonfmu unit raised leaves cycles (traceback, frames) that
+            # reach into that library, and collecting them after the unload crashed the process.
+            gc.collect()
             self.fmu.freeLibrary()
         finally:
             shutil.rmtree(self._dir, ignore_errors=True)
@@ -312,6 +347,12 @@ def stale_sources(fmu) -> list[str]:
         if not path.is_file() or hashlib.sha256(path.read_bytes()).hexdigest() != digest:
             changed.append(rel)
     return changed
+
+
+def _raise_status(status):
+    from fmpy.fmi1 import FMICallException
+
+    raise FMICallException(function="fmi2 get/set", status=status)
 
 
 def read_dependencies(fmu) -> dict:

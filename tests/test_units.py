@@ -132,3 +132,20 @@ def test_contact_point_lies_under_the_tool_between_nodes():
     assert np.allclose(point.normal, [0.0, 0.0, 1.0])
     # beyond the region the nearest free-surface node stands in
     assert fine.contact_point_for([0.09, 0.07, 0.05]).key[0] == "node"
+
+
+def test_tool_port_from_cached_face_responses_equals_a_fresh_port():
+    from models.norton import ProviderPort
+
+    fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH)
+    fine.tool_outputs([0.0413, 0.0377, 0.05], 0.0)  # builds the consumer and the tool port
+    stepper = fine.consumer.stepper
+    solved = []
+    for tip in ([0.0413, 0.0377, 0.05], [0.0416, 0.0379, 0.05], [0.0501, 0.0377, 0.05], [0.09, 0.07, 0.05]):
+        point = fine.contact_point_for(tip)
+        fine.tool.attach(stepper, point)
+        fresh = ProviderPort(stepper, interpolation=point.L @ fine.body.consumer_prolongation)
+        assert np.abs(fine.tool.port.matrix - fresh.matrix).max() <= 1e-10 * np.abs(fresh.matrix).max()
+        assert np.abs(fine.tool.port._response - fresh._response).max() <= 1e-10 * np.abs(fresh._response).max()
+        solved.append(len(fine.tool._responses[1]))
+    assert solved[1] == solved[0] and solved[3] == solved[2] + 1  # the second point shares the first's face

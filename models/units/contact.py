@@ -35,7 +35,9 @@ class ContactPoint:
     """Where the tool touches: a point of a free-surface face (or a node), as an interpolation.
 
     Attributes: key (identifies the point), L (3, n_fine_dofs) so that the point's displacement is
-    L u_fine, rest (3,) its undeformed position, normal (3,) the outward normal, node the nearest node.
+    L u_fine, rest (3,) its undeformed position, normal (3,) the outward normal, node the nearest node,
+    support (the face, ("face", e, f), or ("node", n)) and nodes, weights: L is sum_k weights[k] times
+    the identity at nodes[k].
     """
 
     key: tuple
@@ -43,6 +45,9 @@ class ContactPoint:
     rest: np.ndarray
     normal: np.ndarray
     node: int
+    support: tuple = ()
+    nodes: np.ndarray = None
+    weights: np.ndarray = None
 
 
 def _point_on_face(mesh, e, f, xy, iterations=8):
@@ -79,6 +84,7 @@ class ToolSurface:
         self.normals = surface_normals(mesh, self.surface, faces)
         constrained = set(np.asarray(constrained_nodes).tolist())
         self.top_faces = []
+        self._last = None  # index into top_faces of the last face found: a sliding tool stays on it a while
         for e, f in zip(faces.elements, faces.faces):
             nodes = mesh.cells[e, mesh.element.face_nodes(f)]
             if all(int(n) in constrained for n in nodes):
@@ -88,6 +94,8 @@ class ToolSurface:
             if normal[2] > 0.5:
                 xy = mesh.nodes[nodes][:, :2]
                 self.top_faces.append((int(e), int(f), xy.min(0) - 1e-12, xy.max(0) + 1e-12, normal))
+        self._lo = np.array([face[2] for face in self.top_faces]).reshape(-1, 2)
+        self._hi = np.array([face[3] for face in self.top_faces]).reshape(-1, 2)
 
     def nearest_node(self, position) -> int:
         """The touchable surface node nearest the tool tip in x, y."""
@@ -95,27 +103,36 @@ class ToolSurface:
         d = np.linalg.norm((x - np.asarray(position, dtype=float))[:, :2], axis=1)
         return int(self.surface[np.argmin(d)])
 
+    def _on_face(self, k, xy):
+        """(z, k, xi, N) of the point of top face k above ``xy``, or None."""
+        mesh = self.mesh
+        e, f = self.top_faces[k][:2]
+        xi = _point_on_face(mesh, e, f, xy)
+        if xi is None:
+            return None
+        N = mesh.element.shape(xi[None])[0]
+        return (N @ mesh.nodes[mesh.cells[e]])[2], k, xi, N
+
     def point_for(self, position) -> ContactPoint:
         """The free-surface point under the tool tip (highest face above its x, y), else the nearest node."""
         mesh = self.mesh
         xy = np.asarray(position, dtype=float)[:2]
         best = None
-        for e, f, lo, hi, normal in self.top_faces:
-            if np.any(xy < lo) or np.any(xy > hi):
-                continue
-            xi = _point_on_face(mesh, e, f, xy)
-            if xi is None:
-                continue
-            N = mesh.element.shape(xi[None])[0]
-            z = (N @ mesh.nodes[mesh.cells[e]])[2]
-            if best is None or z > best[0]:
-                best = (z, e, f, xi, N, normal)
+        if self._last is not None and np.all(xy >= self._lo[self._last]) and np.all(xy <= self._hi[self._last]):
+            best = self._on_face(self._last, xy)  # the top of a block: one face above a point
+        if best is None:
+            candidates = np.flatnonzero(np.all((xy >= self._lo) & (xy <= self._hi), axis=1))
+            found = [hit for hit in (self._on_face(k, xy) for k in candidates) if hit is not None]
+            best = max(found, key=lambda hit: hit[0]) if found else None
         if best is None:
             node = self.nearest_node(position)
             k = int(np.searchsorted(self.surface, node))
             L = sp.csr_matrix((np.ones(3), (np.arange(3), 3 * node + np.arange(3))), shape=(3, mesh.n_dofs))
-            return ContactPoint(("node", node), L, mesh.nodes[node].copy(), self.normals[k], node)
-        _, e, f, xi, N, normal = best
+            return ContactPoint(("node", node), L, mesh.nodes[node].copy(), self.normals[k], node, ("node", node),
+                                np.array([node]), np.ones(1))
+        _, k, xi, N = best
+        self._last = k
+        e, f, _, _, normal = self.top_faces[k]
         local = mesh.element.face_nodes(f)
         nodes = mesh.cells[e, local]
         weights = N[local]
@@ -123,7 +140,8 @@ class ToolSurface:
         cols = (3 * np.tile(nodes, 3) + rows)
         L = sp.csr_matrix((np.tile(weights, 3), (rows, cols)), shape=(3, mesh.n_dofs))
         nearest = int(nodes[np.argmax(weights)])
-        return ContactPoint(("face", e, f, *np.round(xi, 12)), L, N @ mesh.nodes[mesh.cells[e]], normal, nearest)
+        return ContactPoint(("face", e, f, *np.round(xi, 12)), L, N @ mesh.nodes[mesh.cells[e]], normal, nearest,
+                            ("face", e, f), nodes, weights)
 
 
 class ToolPort:
@@ -140,6 +158,7 @@ class ToolPort:
     def __init__(self, prolongation, touch: ToolSurface):
         self.prolongation, self.touch = prolongation, touch
         self.port = None  # ProviderPort
+        self._responses = (None, {})  # (stepper, support -> M~^-1 of the support's node rows)
         self.contact: ContactPoint | None = None
         self.version = 0
         self.pending = None  # the free step taken and not yet corrected
@@ -158,10 +177,24 @@ class ToolPort:
         if self.port is not None and self.port.stepper is stepper and point.key == self.contact.key:
             return
         force = self.force if force is None else force
-        self.port = ProviderPort(stepper, interpolation=point.L @ self.prolongation)
+        self.port = ProviderPort(stepper, interpolation=point.L @ self.prolongation,
+                                 response=self._response(stepper, point))
         self.port.force = np.array(force, dtype=float)
         self.contact = point
         self.version += 1
+
+    def _response(self, stepper, point):
+        """M~^-1 L^T on the free DOFs for ``point``: from the responses to unit loads at the nodes of its
+        face, solved once per face and stepper (a sliding tool's point moves every step, its face seldom)."""
+        if self._responses[0] is not stepper:
+            self._responses = (stepper, {})
+        cache = self._responses[1]
+        if point.support not in cache:
+            dofs = (3 * np.asarray(point.nodes)[:, None] + np.arange(3)).ravel()
+            rows = self.prolongation[dofs][:, stepper.bc.free]
+            cache[point.support] = stepper._factor.solve(rows.T.toarray())  # (n_free, 3 n_nodes)
+        spread = np.kron(np.asarray(point.weights)[:, None], np.eye(3))  # (3 n_nodes, 3)
+        return cache[point.support] @ spread
 
     def outputs(self, stepper, position, t: float, h: float, load) -> dict:
         """Z, f_eq0, f_eq1, x, normal, u, v, t0, H, version for [t, t + h]; ``load()`` gives the body's
