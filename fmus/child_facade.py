@@ -29,13 +29,13 @@ class ChildMesh(Fmi2Slave):
         self.r_f_eq0, self.r_f_eq1, self.r_u, self.f_out = (np.zeros(w) for _ in range(4))
         self.r_t0, self.r_H, self.r_version, self.r_n = 0.0, 0.0, 0, 0
         self.tool_position, self.tool_force = np.array([0.04, 0.04, 0.05]), np.zeros(3)
-        self.time, self.energy, self.contact_node = 0.0, 0.0, 0
+        self.time, self.contact_node = 0.0, 0
         self.n_handover = 3 * config["region_nodes"]
-        self.field = np.zeros(3 * config["fine_nodes"])
+        self.n_field = 3 * config["fine_nodes"]
+        self._outputs = None  # release, field and energy: computed when first read after a step
         self.handover_u, self.handover_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
         self.handover_version, self._taken_version = 0, 0
         self.active_region = 0
-        self.release_u, self.release_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
         self.release_region = -1
         self.unit = None
         self._tool = None
@@ -81,7 +81,7 @@ class ChildMesh(Fmi2Slave):
         v.vector("release.v", self, "release_v", self.n_handover, OUTPUT, description="same, velocities, m/s")
         v.scalar("release.region", self, "release_region", OUTPUT, kind=Integer)
         v.scalar("contact_node", self, "contact_node", OUTPUT, kind=Integer)
-        v.vector("field.u", self, "field", self.field.size, OUTPUT,
+        v.vector("field.u", self, "field", self.n_field, OUTPUT,
                  description="displacement of every fine node (node-major x, y, z), m; read at a visual rate")
         v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
         self.more_variables(v)
@@ -122,6 +122,7 @@ class ChildMesh(Fmi2Slave):
             k = 3 * self.unit.parent_nodes.size
             self.unit.take_over(self.handover_u[:k], self.handover_v[:k], self.tool_force.copy(), self.tool_position.copy())
             self._taken_version = self.handover_version
+            self._outputs = None
 
     def _push_region(self):
         self.unit.set_region(self.rZ, self.r_f_eq0, self.r_f_eq1, self.r_u, self.r_t0, self.r_H, self.r_version)
@@ -137,15 +138,32 @@ class ChildMesh(Fmi2Slave):
         self._tool = None
         self.time = t + h
         self.f_out[:] = self.unit.region_force()
-        self.energy = self.unit.energy()
         self.contact_node = int(self.unit.contact_node or 0)
-        ru, rv = self.unit.release()
-        self.release_u[: ru.size], self.release_v[: rv.size] = ru, rv
         self.release_region = self.region_index
-        u_fine = self.unit.fine_displacement()
-        self.field[: u_fine.size] = u_fine
+        self._outputs = None
         self.publish_more()
         return True
+
+    def _derived(self) -> dict:
+        """Outputs that follow from the unit's state, computed on their first read after a step, a
+        hand-over or a restore: most steps nobody reads them, and each costs products with the whole
+        mesh (the field, the energy)."""
+        if self._outputs is None:
+            out = {"release_u": np.zeros(self.n_handover), "release_v": np.zeros(self.n_handover),
+                   "field": np.zeros(self.n_field), "energy": 0.0}
+            if self.unit is not None:
+                ru, rv = self.unit.release()
+                out["release_u"][: ru.size], out["release_v"][: rv.size] = ru, rv
+                u_fine = self.unit.fine_displacement()
+                out["field"][: u_fine.size] = u_fine
+                out["energy"] = self.unit.energy()
+            self._outputs = out
+        return self._outputs
+
+    release_u = property(lambda self: self._derived()["release_u"])
+    release_v = property(lambda self: self._derived()["release_v"])
+    field = property(lambda self: self._derived()["field"])
+    energy = property(lambda self: self._derived()["energy"])
 
     def _get_fmu_state(self):
         return {"unit": self.unit.state(), "time": self.time, "tool": self._tool, "taken": self._taken_version,
@@ -156,6 +174,7 @@ class ChildMesh(Fmi2Slave):
         self.time, self._tool, self._taken_version = state["time"], state["tool"], state["taken"]
         for a, b in zip((self.f_out, self.tool_force, self.tool_position), state["arrays"]):
             a[:] = b
+        self._outputs = None
 
 
 def _lazy_real(slave, name, getter):

@@ -44,6 +44,31 @@ MODES = ("dynamic", "static-diagonal", "static-schur")
 DRIFT_GAIN = 0.3
 
 
+class FactoredInterpolation:
+    """L = S^T P for a small dense S (k, n) and a sparse P (k, n_dofs), applied without forming L: a
+    point on a face is a few weights (S) on its nodes' rows (P), which change every step while the
+    face's rows do not. ``PT`` is P's transpose, kept by the caller with P."""
+
+    def __init__(self, S, P, PT):
+        self.S, self.P, self.PT = S, P, PT
+        self.shape = (S.shape[1], P.shape[1])
+
+    def __matmul__(self, x):
+        return self.S.T @ (self.P @ x)
+
+    @property
+    def T(self):
+        return _Transposed(self)
+
+
+class _Transposed:
+    def __init__(self, factored):
+        self.f = factored
+
+    def __matmul__(self, y):
+        return self.f.PT @ (self.f.S @ y)
+
+
 def _check_port(stepper: Newmark, port_dofs) -> np.ndarray:
     port = np.asarray(port_dofs, dtype=np.int64)
     if port.ndim != 1 or not port.size:
@@ -62,16 +87,19 @@ class ProviderPort:
         stepper: the provider's stepper, step H.
         port_dofs: (n,) indices of the port DOFs in the stepper's DOF vector, or
         interpolation: L itself, (n, n_dofs), when the port is a point between nodes (port velocity
-            L v, port force entering as L^T lambda); its entries on fixed DOFs are ignored.
+            L v, port force entering as L^T lambda); its entries on fixed DOFs are ignored. Sparse, or a
+            FactoredInterpolation (then ``response`` and ``gram`` must be given).
         mode: "dynamic" (impedance Z), "static-diagonal" or "static-schur" (stiffness S).
-        response: M~^-1 L^T on the stepper's free DOFs, (n_free, n), when the caller has it (dynamic mode).
+        response, gram: M~^-1 L^T on the stepper's free DOFs, (n_free, n), and L M~^-1 L^T, (n, n), when the
+            caller has them (dynamic mode; both or neither).
 
     Attributes:
         matrix: Z (N s/m) in dynamic mode, S (N/m) in the static modes; (n, n).
         force: lambda, the last port force on the provider (n,), N.
     """
 
-    def __init__(self, stepper: Newmark, port_dofs=None, mode: str = "dynamic", interpolation=None, response=None):
+    def __init__(self, stepper: Newmark, port_dofs=None, mode: str = "dynamic", interpolation=None, response=None,
+                 gram=None):
         if mode not in MODES:
             raise ModelError(f"unknown coupling mode {mode!r}; known: {', '.join(MODES)}")
         self.stepper = stepper
@@ -82,19 +110,20 @@ class ProviderPort:
             self.L = sp.csr_matrix((np.ones(n), (np.arange(n), self.port)), shape=(n, stepper.n_dofs))
         else:
             self.port = None
-            self.L = sp.csr_matrix(interpolation)
+            self.L = interpolation if isinstance(interpolation, FactoredInterpolation) else sp.csr_matrix(interpolation)
             if self.L.shape[1] != stepper.n_dofs or not self.L.shape[0]:
                 raise ModelError(f"port interpolation must be (n, {stepper.n_dofs}), got {self.L.shape}")
-        free = stepper.bc.free
-        L_free = self.L[:, free]
-        rhs = L_free.T.toarray() if response is None or mode != "dynamic" else None
-        if mode == "dynamic":
-            # M~^-1 L^T on the free DOFs (a caller that knows it already may pass it as ``response``)
-            self._response = stepper._factor.solve(rhs) if response is None else np.asarray(response)
+        if mode == "dynamic" and response is not None:
+            self._response = np.asarray(response)  # M~^-1 L^T on the free DOFs, as the caller solved it
+            self.matrix = np.linalg.inv(stepper.gamma * stepper.dt * np.asarray(gram))
+        elif mode == "dynamic":
+            L_free = self.L[:, stepper.bc.free]
+            self._response = stepper._factor.solve(L_free.T.toarray())
             self.matrix = np.linalg.inv(stepper.gamma * stepper.dt * (L_free @ self._response))
         else:
+            L_free = self.L[:, stepper.bc.free]
             self._static = factorize(stepper.bc.reduce(stepper.K), stepper.method)
-            flexibility = L_free @ self._static.solve(rhs)
+            flexibility = L_free @ self._static.solve(L_free.T.toarray())
             self.matrix = (np.diag(1.0 / np.diag(flexibility)) if mode == "static-diagonal"
                            else np.linalg.inv(flexibility))
         self.matrix = 0.5 * (self.matrix + self.matrix.T)

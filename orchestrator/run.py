@@ -22,16 +22,32 @@ from orchestrator.system import _expand, resolve
 
 
 class TimedSlave:
-    """Wraps a slave and adds up the wall time of its steps."""
+    """Wraps a slave and adds up the wall time of its steps and of the values read from and written to
+    it (an output computed when first read, like a port's free step, counts as exchange)."""
 
     def __init__(self, slave):
         self.slave, self.seconds, self.steps = slave, 0.0, 0
+        self.exchange_seconds = 0.0
 
     def do_step(self, t, h):
         t0 = time.perf_counter()
         self.slave.do_step(t, h)
         self.seconds += time.perf_counter() - t0
         self.steps += 1
+
+    def get_values(self, vtype, refs):
+        t0 = time.perf_counter()
+        try:
+            return self.slave.get_values(vtype, refs)
+        finally:
+            self.exchange_seconds += time.perf_counter() - t0
+
+    def set_values(self, vtype, refs, values):
+        t0 = time.perf_counter()
+        try:
+            return self.slave.set_values(vtype, refs, values)
+        finally:
+            self.exchange_seconds += time.perf_counter() - t0
 
     def __getattr__(self, name):
         return getattr(self.slave, name)
@@ -307,7 +323,7 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         simulated = master.time_of(master.tick) - desc.start_time
         timing = {"wall_seconds": wall, "simulated_seconds": simulated,
                   "real_time_factor": simulated / wall if wall > 0 else None,
-                  "units": {u: {"steps": t.steps, "step_seconds": t.seconds,
+                  "units": {u: {"steps": t.steps, "step_seconds": t.seconds, "exchange_seconds": t.exchange_seconds,
                                 "achieved_rate_hz": t.steps / wall if wall > 0 else None,
                                 "nominal_rate_hz": 1.0 / desc.units[u].step} for u, t in timed.items()}}
         if pacer is not None:

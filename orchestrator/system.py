@@ -220,7 +220,9 @@ def _order(links, dependencies, problems, where):
         into.setdefault((link.target, link.input.name), []).append(i)
     before = {i: [j for dep in dependencies.get(link.source, {}).get(link.output.name, [])
                   for j in into.get((link.source, dep), [])] for i, link in enumerate(links)}
-    graph = TopologicalSorter(before)
+    # only links on a feedthrough chain need sorting (a wide port's impedance entries are on none)
+    chained = {i for i, b in before.items() if b} | {j for b in before.values() for j in b}
+    graph = TopologicalSorter({i: before[i] for i in chained})
     try:
         order = list(graph.static_order())
     except CycleError as exc:
@@ -228,7 +230,7 @@ def _order(links, dependencies, problems, where):
         names = " -> ".join(f"{links[i].source}.{links[i].output.name}" for i in cycle[:-1])
         problems.append(f"{where}: direct-feedthrough loop between units: {names}")
         return []
-    depth = {}
+    depth = dict.fromkeys(range(len(links)), 0)
     for i in order:  # predecessors come first
         depth[i] = 1 + max((depth[j] for j in before[i]), default=-1)
     return [links[i] for i in sorted(range(len(links)), key=lambda i: (depth[i], i))]

@@ -13,6 +13,7 @@ from the edge's first corner), then for Hex27 the face centres (-x, +x, -y, +y, 
 """
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from itertools import product
 
 import numpy as np
@@ -88,8 +89,11 @@ class HexElement:
 
     def face_nodes(self, face: int) -> np.ndarray:
         """Local indices of the nodes on face ``face`` (0..5 in the order -x, +x, -y, +y, -z, +z)."""
-        axis, side = FACES[face]
-        return np.flatnonzero(np.isclose(self.nodes[:, axis], side))
+        return self._face_nodes[face]
+
+    @cached_property
+    def _face_nodes(self) -> tuple:
+        return tuple(np.flatnonzero(np.isclose(self.nodes[:, axis], side)) for axis, side in FACES)
 
     def _powers(self, xi: np.ndarray) -> np.ndarray:
         # pw[q, d, k] = xi[q, d] ** k

@@ -34,36 +34,51 @@ def surface_normals(mesh, nodes, faces=None) -> np.ndarray:
 class ContactPoint:
     """Where the tool touches: a point of a free-surface face (or a node), as an interpolation.
 
-    Attributes: key (identifies the point), L (3, n_fine_dofs) so that the point's displacement is
-    L u_fine, rest (3,) its undeformed position, normal (3,) the outward normal, node the nearest node,
-    support (the face, ("face", e, f), or ("node", n)) and nodes, weights: L is sum_k weights[k] times
-    the identity at nodes[k].
+    Attributes: key (identifies the point), rest (3,) its undeformed position, normal (3,) the outward
+    normal, node the nearest node, support (the face, ("face", e, f), or ("node", n)), nodes and
+    weights: the point's displacement is sum_k weights[k] u[nodes[k]]; n_dofs: the mesh's DOF count.
     """
 
     key: tuple
-    L: sp.csr_matrix
     rest: np.ndarray
     normal: np.ndarray
     node: int
-    support: tuple = ()
-    nodes: np.ndarray = None
-    weights: np.ndarray = None
+    support: tuple
+    nodes: np.ndarray
+    weights: np.ndarray
+    n_dofs: int
+
+    @property
+    def spread(self) -> np.ndarray:
+        """(3 len(nodes), 3): the point's 3 components from the nodes' DOFs (node-major)."""
+        S = np.zeros((3 * self.nodes.size, 3))
+        for d in range(3):
+            S[d::3, d] = self.weights
+        return S
+
+    @property
+    def L(self) -> sp.csr_matrix:
+        """(3, n_dofs) with L u = the point's displacement."""
+        rows = np.repeat(np.arange(3), self.nodes.size)
+        cols = 3 * np.tile(self.nodes, 3) + rows
+        return sp.csr_matrix((np.tile(self.weights, 3), (rows, cols)), shape=(3, self.n_dofs))
 
 
-def _point_on_face(mesh, e, f, xy, iterations=8):
-    """Reference coordinates (3,) of the point of face f of element e above ``xy``, or None."""
+def _point_on_face(mesh, e, f, xy, iterations=8, start=None):
+    """Reference coordinates (3,) of the point of face f of element e above ``xy``, or None (Newton,
+    from ``start`` when given: the last point of a sliding tool)."""
     axis, side = FACES[f]
     tangents = [d for d in range(3) if d != axis]
-    xi = np.zeros(3)
+    xi = np.zeros(3) if start is None else np.array(start, dtype=float)
     xi[axis] = side
     X = mesh.nodes[mesh.cells[e]]
+    tolerance = 1e-13 * np.ptp(X, axis=0).max()
     for _ in range(iterations):
-        x = mesh.element.shape(xi[None])[0] @ X
-        J = (mesh.element.shape_derivatives(xi[None])[0].T @ X).T  # J[i, j] = dx_i / dxi_j
-        step = np.linalg.solve(J[:2][:, tangents], xy - x[:2])
-        xi[tangents] += step
-        if np.abs(step).max() < 1e-13:
+        residual = xy - mesh.element.shape(xi[None])[0][None] @ X[:, :2]
+        if np.abs(residual).max() <= tolerance:
             break
+        J = (mesh.element.shape_derivatives(xi[None])[0].T @ X).T  # J[i, j] = dx_i / dxi_j
+        xi[tangents] += np.linalg.solve(J[:2][:, tangents], residual[0])
     return xi if np.all(np.abs(xi[tangents]) <= 1 + 1e-9) else None
 
 
@@ -84,7 +99,7 @@ class ToolSurface:
         self.normals = surface_normals(mesh, self.surface, faces)
         constrained = set(np.asarray(constrained_nodes).tolist())
         self.top_faces = []
-        self._last = None  # index into top_faces of the last face found: a sliding tool stays on it a while
+        self._last = None  # (index into top_faces, xi) of the last point found: a sliding tool stays a while
         for e, f in zip(faces.elements, faces.faces):
             nodes = mesh.cells[e, mesh.element.face_nodes(f)]
             if all(int(n) in constrained for n in nodes):
@@ -103,11 +118,11 @@ class ToolSurface:
         d = np.linalg.norm((x - np.asarray(position, dtype=float))[:, :2], axis=1)
         return int(self.surface[np.argmin(d)])
 
-    def _on_face(self, k, xy):
+    def _on_face(self, k, xy, start=None):
         """(z, k, xi, N) of the point of top face k above ``xy``, or None."""
         mesh = self.mesh
         e, f = self.top_faces[k][:2]
-        xi = _point_on_face(mesh, e, f, xy)
+        xi = _point_on_face(mesh, e, f, xy, start=start)
         if xi is None:
             return None
         N = mesh.element.shape(xi[None])[0]
@@ -118,8 +133,10 @@ class ToolSurface:
         mesh = self.mesh
         xy = np.asarray(position, dtype=float)[:2]
         best = None
-        if self._last is not None and np.all(xy >= self._lo[self._last]) and np.all(xy <= self._hi[self._last]):
-            best = self._on_face(self._last, xy)  # the top of a block: one face above a point
+        if self._last is not None:
+            k, xi = self._last
+            if np.all(xy >= self._lo[k]) and np.all(xy <= self._hi[k]):
+                best = self._on_face(k, xy, start=xi)  # the top of a block: one face above a point
         if best is None:
             candidates = np.flatnonzero(np.all((xy >= self._lo) & (xy <= self._hi), axis=1))
             found = [hit for hit in (self._on_face(k, xy) for k in candidates) if hit is not None]
@@ -127,21 +144,17 @@ class ToolSurface:
         if best is None:
             node = self.nearest_node(position)
             k = int(np.searchsorted(self.surface, node))
-            L = sp.csr_matrix((np.ones(3), (np.arange(3), 3 * node + np.arange(3))), shape=(3, mesh.n_dofs))
-            return ContactPoint(("node", node), L, mesh.nodes[node].copy(), self.normals[k], node, ("node", node),
-                                np.array([node]), np.ones(1))
+            return ContactPoint(("node", node), mesh.nodes[node].copy(), self.normals[k], node, ("node", node),
+                                np.array([node]), np.ones(1), mesh.n_dofs)
         _, k, xi, N = best
-        self._last = k
+        self._last = (k, xi)
         e, f, _, _, normal = self.top_faces[k]
         local = mesh.element.face_nodes(f)
         nodes = mesh.cells[e, local]
         weights = N[local]
-        rows = np.repeat(np.arange(3), nodes.size)
-        cols = (3 * np.tile(nodes, 3) + rows)
-        L = sp.csr_matrix((np.tile(weights, 3), (rows, cols)), shape=(3, mesh.n_dofs))
         nearest = int(nodes[np.argmax(weights)])
-        return ContactPoint(("face", e, f, *np.round(xi, 12)), L, N @ mesh.nodes[mesh.cells[e]], normal, nearest,
-                            ("face", e, f), nodes, weights)
+        return ContactPoint(("face", e, f, *np.round(xi, 12)), N @ mesh.nodes[mesh.cells[e]], normal, nearest,
+                            ("face", e, f), nodes, weights, mesh.n_dofs)
 
 
 class ToolPort:
@@ -170,31 +183,35 @@ class ToolPort:
     def attach(self, stepper, point=None, force=None):
         """Provide at ``point`` (default: the current contact, else the first surface node) on ``stepper``;
         a new point or stepper makes a new port (version + 1) that keeps the last force."""
-        from models.norton import ProviderPort
+        from models.norton import FactoredInterpolation, ProviderPort
 
         if point is None:
             point = self.contact or self.touch.point_for(self.touch.mesh.nodes[self.touch.surface[0]])
         if self.port is not None and self.port.stepper is stepper and point.key == self.contact.key:
             return
         force = self.force if force is None else force
-        self.port = ProviderPort(stepper, interpolation=point.L @ self.prolongation,
-                                 response=self._response(stepper, point))
+        rows, rows_t, response, gram = self._face(stepper, point)
+        S = point.spread
+        self.port = ProviderPort(stepper, interpolation=FactoredInterpolation(S, rows, rows_t), response=response @ S,
+                                 gram=S.T @ gram @ S)
         self.port.force = np.array(force, dtype=float)
         self.contact = point
         self.version += 1
 
-    def _response(self, stepper, point):
-        """M~^-1 L^T on the free DOFs for ``point``: from the responses to unit loads at the nodes of its
-        face, solved once per face and stepper (a sliding tool's point moves every step, its face seldom)."""
+    def _face(self, stepper, point):
+        """(P, P^T, R, G) of the point's face (or node): P the prolongation rows of its nodes' DOFs, R =
+        M~^-1 P^T on the free DOFs, G = P R. Solved once per face and stepper: a sliding tool's point
+        moves every step, its face seldom; the point's L is S^T P for its weights S."""
         if self._responses[0] is not stepper:
             self._responses = (stepper, {})
         cache = self._responses[1]
         if point.support not in cache:
             dofs = (3 * np.asarray(point.nodes)[:, None] + np.arange(3)).ravel()
-            rows = self.prolongation[dofs][:, stepper.bc.free]
-            cache[point.support] = stepper._factor.solve(rows.T.toarray())  # (n_free, 3 n_nodes)
-        spread = np.kron(np.asarray(point.weights)[:, None], np.eye(3))  # (3 n_nodes, 3)
-        return cache[point.support] @ spread
+            rows = sp.csr_matrix(self.prolongation[dofs])
+            free_rows = rows[:, stepper.bc.free]
+            response = stepper._factor.solve(free_rows.T.toarray())  # (n_free, 3 n_nodes)
+            cache[point.support] = (rows, rows.T.tocsr(), response, free_rows @ response)
+        return cache[point.support]
 
     def outputs(self, stepper, position, t: float, h: float, load) -> dict:
         """Z, f_eq0, f_eq1, x, normal, u, v, t0, H, version for [t, t + h]; ``load()`` gives the body's
