@@ -153,6 +153,7 @@ class FmuSlave:
             self._native = None
         self._get = {k: getattr(self.fmu, "get" + n) for k, n in by_kind.items()}
         self._buffers = {}
+        self._do_step = None if self.fmi3 else self.fmu._functions["fmi2DoStep"]
         self._set = {k: getattr(self.fmu, "set" + n) for k, n in by_kind.items()}
 
     def _keep_message(self, message):
@@ -296,8 +297,13 @@ class FmuSlave:
         self.set_values("Real", vrs, values)
 
     def do_step(self, t, h):
+        if not self.fmi3:  # straight to the library: fmpy's wrapper checks and logs on every call
+            status = self._do_step(self.fmu.component, t, h, 1)
+            if status > 1:
+                self._call(f"step at t = {t:g} s", _raise_status, status)
+            return
         result = self._call(f"step at t = {t:g} s", self.fmu.doStep, t, h)
-        if self.fmi3 and result[1]:
+        if result[1]:
             from orchestrator.errors import SimulationError
 
             raise SimulationError(f"unit {self.name}: asked to terminate the simulation at t = {t + h:g} s")
@@ -352,7 +358,7 @@ def stale_sources(fmu) -> list[str]:
 def _raise_status(status):
     from fmpy.fmi1 import FMICallException
 
-    raise FMICallException(function="fmi2 get/set", status=status)
+    raise FMICallException(function="fmi2", status=status)
 
 
 def read_dependencies(fmu) -> dict:

@@ -75,13 +75,33 @@ class Master:
         self.batches = batches_of(system)
         self.into = {u: [b for b in self.batches if b.target == u] for u in slaves}
         self.tick = 0
-        self.active = set(slaves)
+        self.active = frozenset(slaves)
         self._conditions = [system.description.units[u].active_when for u in slaves
                             if system.description.units[u].active_when is not None]
+        self._deciders = {c.unit for c in self._conditions}
         self.steps = {u: 0 for u in slaves}
+        # hot-path constants: float times (a unit's step exact), and per pattern of ticks the batches to move
+        self._start, self._base = float(system.description.start_time), float(system.base_tick)
+        self._h = {u: float(self.ticks[u] * system.base_tick) for u in slaves}
+        self._plans = {}
 
     def time_of(self, tick: int) -> float:
-        return float(self.system.description.start_time + tick * self.system.base_tick)
+        return self._start + tick * self._base
+
+    def _plan(self, ending: tuple) -> tuple:
+        """(batches pulled into each ending unit, batches moved after the tick) for units ``ending``
+        stepping with the current active set, in dependency order; computed once per pattern."""
+        key = (ending, self.active)
+        plan = self._plans.get(key)
+        if plan is None:
+            stepped, pulls = set(), {}
+            for u in ending:
+                pulls[u] = [b for b in self.into[u] if b.source in stepped]
+                stepped.add(u)
+            after = [b for b in self.batches if b.target in self.active and b.source in stepped
+                     and b.source in self.active and not self._pulled_before_step(b)]
+            plan = self._plans[key] = (pulls, after)
+        return plan
 
     # --- moving values ---------------------------------------------------------------------------
     def _move(self, b: Batch, force=False):
@@ -116,7 +136,7 @@ class Master:
             if int(self.slaves[cond.unit].get_values("Integer", [ref])[0]) == cond.value:
                 active.add(u)
         newly = active - self.active
-        self.active = active
+        self.active = frozenset(active)
         return newly
 
     # --- running -----------------------------------------------------------------------------------
@@ -124,7 +144,7 @@ class Master:
         start = self.system.description.start_time
         for u in self.units:
             self.slaves[u].setup(start)
-        self.active = set()
+        self.active = frozenset()
         self._evaluate_activation()
         for b in self.batches:
             if b.source in self.active and b.target in self.active:
@@ -136,25 +156,25 @@ class Master:
         """Advance one base tick."""
         T = self.tick + 1
         self.tick = T
-        ending = [u for u in self.units if u in self.active and T % self.ticks[u] == 0]
-        stepped = set()
+        ending = tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0)
+        pulls, after = self._plan(ending)
         for u in ending:
-            for b in self.into[u]:
-                if b.source in stepped:
-                    self._move(b)
-            k = self.ticks[u]
-            t0 = self.time_of(T - k)
-            self.slaves[u].do_step(t0, self.time_of(T) - t0)
-            self.steps[u] += 1
-            stepped.add(u)
-        deciders = {c.unit for c in self._conditions}
-        newly = self._evaluate_activation() if deciders & stepped else set()
-        for b in self.batches:
-            if b.target in newly:
-                self._move(b, force=True)
-            elif (b.target in self.active and b.source in stepped and b.source in self.active
-                  and not self._pulled_before_step(b)):
+            for b in pulls[u]:
                 self._move(b)
+            self.slaves[u].do_step(self.time_of(T - self.ticks[u]), self._h[u])
+            self.steps[u] += 1
+        before = self.active
+        newly = self._evaluate_activation() if self._deciders.intersection(ending) else set()
+        if self.active == before:
+            for b in after:
+                self._move(b)
+        else:  # a switch (rare): judged afresh against the new active set
+            for b in self.batches:
+                if b.target in newly:
+                    self._move(b, force=True)
+                elif (b.target in self.active and b.source in ending and b.source in self.active
+                      and not self._pulled_before_step(b)):
+                    self._move(b)
         for o in self.observers:
             o.on_tick(self, T)
 

@@ -69,7 +69,7 @@ class SignalRecorder:
         self.rows = 0
 
     def on_tick(self, master, tick):
-        if tick % self.every:
+        if tick % self.every or not self.columns:  # nothing recorded: the header alone
             return
         row = [master.time_of(tick)]
         for unit, v in self.columns:
@@ -357,7 +357,7 @@ def picture_of(folder: Path, fields: "FieldRecorder"):
         path = Path(folder) / "signals.csv"
         with open(path) as f:
             header = next(csv.reader(f))
-        data = np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2)
+        data = read_rows(path)
         last = dict(zip(header, data[-1])) if data.size else {}
         tool = [last.get(f"device.tool.position[{i}]") for i in (1, 2, 3)]
         tool = None if None in tool else np.array(tool)
@@ -372,6 +372,16 @@ def picture_of(folder: Path, fields: "FieldRecorder"):
         return deformed_picture(mesh, fields.last[key], Path(folder) / "deformed.png", tool, title=key, highlight=highlight,
                                 highlight_label=label)
     return None
+
+
+def read_rows(path) -> np.ndarray:
+    """The numbers of a signals.csv below its header, (rows, columns); empty when there are none."""
+    with open(path) as f:
+        next(f, None)
+        rows = [line for line in f if line.strip()]
+    if not rows:
+        return np.empty((0, 0))
+    return np.genfromtxt(rows, delimiter=",", ndmin=2)
 
 
 def plot_signals(folder: Path):
@@ -389,7 +399,7 @@ def plot_signals(folder: Path):
         return None
     with open(path) as f:
         header = next(csv.reader(f))
-    data = np.genfromtxt(path, delimiter=",", skip_header=1, ndmin=2)
+    data = read_rows(path)
     if data.size == 0 or len(header) < 2:
         return None
     groups = {}

@@ -1,0 +1,400 @@
+"""End to end through FMI: real time on the paper's configuration, where the time goes, and the alternatives.
+
+Run:  .venv/bin/python tests/benchmarks/bench_realtime.py        (about 4 minutes)
+Prints tables and writes results/benchmarks/performance.md. Not a test: timings depend on the machine,
+so compare ratios measured in one run.
+
+Sections:
+- realtime: models/systems/palpation.toml (paper's body, press-and-slide across two regions, coarse
+  100 Hz, fine 1 kHz) with the device at 1, 4 and 8 kHz: real-time factor, achieved rates, and per unit
+  the time in its steps and in value exchange; the same scenario with the units called directly (no
+  FMI) gives the units' own compute, so the rest is FMI, pythonfmu and the master.
+- monolithic: the same scenario against the body at fine resolution everywhere (10 x 8 x 4 Hex32,
+  one system stepped at 1 ms), and against the monolithic body with the same mesh (both regions
+  refined), unit level: cost per simulated second and the rendered-force difference.
+- overhead: a trivial FMU (y = k u) for 20000 steps: our master, a bare fmpy loop, libcosimpy.
+- scaling: cost per fine step against the fine mesh's size (subdivision 1, 2, 3) and the parent's
+  (5 x 4 x 2, 10 x 8 x 2, 15 x 12 x 3 bricks), and the device's step, unit level.
+"""
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from models.body import SOFT_TISSUE  # noqa: E402
+from models.bodyconfig import BodyConfig  # noqa: E402
+from models.fe import Dirichlet, box_mesh, mass, stiffness  # noqa: E402
+from models.newmark import Newmark  # noqa: E402
+from models.units.coarse import CoarseUnit  # noqa: E402
+from models.units.contact import ToolPort, ToolSurface  # noqa: E402
+from models.units.device import DeviceUnit  # noqa: E402
+from models.units.fine import FineUnit  # noqa: E402
+from models.units.reference import ReferenceBody, covering  # noqa: E402
+from tests.benchmarks.bench_fe import machine  # noqa: E402
+from tests.chains import TOOL_KEYS, hand_region_data  # noqa: E402
+from tests.layered import DAMPED  # noqa: E402
+
+H_FINE, H_COARSE = 1e-3, 1e-2
+PALPATION = ROOT / "models" / "systems" / "palpation.toml"
+FMU_METHOD = "splu-mmd"  # what the FMUs factor with (fmus/facade.py)
+
+
+# --- realtime: the palpation system through FMI -------------------------------------------------------
+def ensure_fmus():
+    build = ROOT / "fmus" / "build"
+    if not all((build / f"{n}.fmu").is_file() for n in ("CoarseMesh", "FineMesh", "HapticDevice")):
+        from fmus.build import build_all, load_config
+
+        build_all(load_config(None), build)
+
+
+def palpation_text(device_hz: float) -> str:
+    text = PALPATION.read_text().replace('"../../fmus/build/', f'"{ROOT / "fmus" / "build"}/')
+    return text.replace("step = 0.00025\n", f"step = {1.0 / device_hz:g}\n")
+
+
+def fmi_run(device_hz: float, folder: Path) -> dict:
+    from orchestrator.run import run_system
+
+    path = folder / f"palpation_{device_hz:g}.toml"
+    path.write_text(palpation_text(device_hz))
+    out = run_system(path, out=folder / f"run_{device_hz:g}", progress=False)
+    return json.loads((out / "timing.json").read_text())
+
+
+def unit_run(device_hz: float, seconds: float = 3.0, method=FMU_METHOD) -> dict:
+    """The palpation scenario with the units called directly: wall seconds per unit."""
+    layers = BodyConfig().layers()
+    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, H_COARSE, 135, method=method)
+    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, 135, method=method) for r in range(2)]
+    sub = int(round(device_hz * H_FINE))
+    device = DeviceUnit(H_FINE / sub, preset="press-and-slide", slide=0.03)
+    spent = {"coarse": 0.0, "fine": 0.0, "device": 0.0}
+    coarse.start()
+    active, m = coarse.active, int(round(H_COARSE / H_FINE))
+    for n in range(int(round(seconds / H_COARSE))):
+        fine = fines[coarse.active]
+        t0 = time.perf_counter()
+        hand_region_data(coarse, fine)
+        if coarse.active != active:
+            fine.take_over(*coarse.hand_over(), device.force, device.x)
+            active = coarse.active
+        spent["fine"] += time.perf_counter() - t0
+        for k in range(m):
+            t = (n * m + k) * H_FINE
+            t0 = time.perf_counter()
+            port = fine.tool_outputs(device.x, t)
+            t1 = time.perf_counter()
+            device.set_tool(**{key: port[key] for key in TOOL_KEYS})
+            for j in range(sub):
+                device.step(t + j * device.h)
+            t2 = time.perf_counter()
+            fine.step(t, device.x, device.force)
+            t3 = time.perf_counter()
+            spent["fine"] += (t1 - t0) + (t3 - t2)
+            spent["device"] += t2 - t1
+        t0 = time.perf_counter()
+        coarse.step(fine.region_force(), device.x, fine.release(), device.force)
+        spent["coarse"] += time.perf_counter() - t0
+    return spent
+
+
+def realtime_section(rates, folder):
+    lines = ["## Real time: the paper's configuration through FMI", "",
+             "`models/systems/palpation.toml`: 40 Hex20 parent bricks (coarse, 100 Hz), two overlapping regions",
+             "of 32 Hex32 (fine, 1 kHz, one active at a time), press-and-slide over 3 s with one region switch;",
+             "signals recorded at 200 Hz, the coarse field at 20 Hz. Each unit on one core in one process.", "",
+             "| device | wall (s) | real-time factor | achieved rate coarse / fine / device (Hz) |",
+             "|---:|---:|---:|---|"]
+    breakdown = ["", "Where the time goes (s of wall time; 'own compute' = the same units called directly, no FMI;",
+                 "'FMI + pythonfmu' = the unit's steps and value exchange through FMI minus its own compute;",
+                 "'master' = the rest: ticks, moving values, recorders):", "",
+                 "| device | unit | steps | exchange | own compute | FMI + pythonfmu |", "|---:|---|---:|---:|---:|---:|"]
+    summary = ["", "| device | wall | units' own compute | FMI + pythonfmu | master and recorders | "
+               "master + FMI share |", "|---:|---:|---:|---:|---:|---:|"]
+    results = {}
+    for hz in rates:
+        timing = fmi_run(hz, folder)
+        own = unit_run(hz)
+        units = timing["units"]
+        wall = timing["wall_seconds"]
+        rate = {u: units[u]["steps"] / wall for u in units}
+        fine_steps = sum(units[u]["steps"] for u in units if u.startswith("fine"))
+        lines.append(f"| {hz / 1e3:g} kHz | {wall:.2f} | {timing['real_time_factor']:.2f} | "
+                     f"{rate['coarse']:.0f} / {fine_steps / wall:.0f} / {rate['device']:.0f} |")
+        groups = {"coarse": ["coarse"], "fine": [u for u in units if u.startswith("fine")], "device": ["device"]}
+        fmi_total = 0.0
+        for name, members in groups.items():
+            steps = sum(units[u]["step_seconds"] for u in members)
+            exchange = sum(units[u]["exchange_seconds"] for u in members)
+            fmi = steps + exchange - own[name]
+            fmi_total += fmi
+            breakdown.append(f"| {hz / 1e3:g} kHz | {name} | {steps:.2f} | {exchange:.2f} | {own[name]:.2f} | "
+                             f"{fmi:.2f} |")
+        own_total = sum(own.values())
+        rest = wall - own_total - fmi_total
+        summary.append(f"| {hz / 1e3:g} kHz | {wall:.2f} | {own_total:.2f} | {fmi_total:.2f} | {rest:.2f} | "
+                       f"{(fmi_total + rest) / wall:.0%} |")
+        results[hz] = dict(timing=timing, own=own)
+    return lines + breakdown + summary, results
+
+
+# --- monolithic: fine everywhere and the same mesh as one system --------------------------------------
+class FineEverywhere:
+    """The whole block in Hex32 at the fine size (10 x 8 x 4), bottom fixed, under the tool: one system."""
+
+    def __init__(self, h=H_FINE, method=None):
+        mesh = box_mesh("Hex32", 10, 8, 4, size=(0.10, 0.08, 0.04))
+        K, M = stiffness(mesh, SOFT_TISSUE), mass(mesh, SOFT_TISSUE)
+        bottom = mesh.face_set(lambda x: np.isclose(x[:, 2], 0.0))
+        self.stepper = Newmark(M, DAMPED.matrix(M, K), K, h, bc=Dirichlet.faces(mesh, bottom), method=method)
+        fixed = mesh.face_nodes(bottom)
+        free = np.setdiff1d(np.arange(mesh.n_nodes), fixed)
+        import scipy.sparse as sp
+
+        self.tool = ToolPort(sp.identity(mesh.n_dofs, format="csr"),
+                             ToolSurface(mesh, mesh.boundary_faces(), free, fixed))
+        self.h, self.dofs, self._no_load = h, self.stepper.bc.free.size, np.zeros(mesh.n_dofs)
+
+    def tool_outputs(self, position, t):
+        return self.tool.outputs(self.stepper, position, t, self.h, lambda: self._no_load)
+
+    def step(self, t, position, force):
+        self.tool_outputs(position, t)
+        self.tool.complete(force)
+
+
+def body_run(body, seconds=3.0):
+    device = DeviceUnit(H_FINE, preset="press-and-slide", slide=0.03)
+    forces = []
+    t0 = time.perf_counter()
+    for k in range(int(round(seconds / H_FINE))):
+        t = k * H_FINE
+        port = body.tool_outputs(device.x, t)
+        device.set_tool(**{key: port[key] for key in TOOL_KEYS})
+        device.step(t)
+        body.step(t, device.x, device.force)
+        forces.append(device.rendered_force[2])
+    return time.perf_counter() - t0, np.array(forces)
+
+
+def cosim_forces(seconds=3.0, method=None):
+    layers = BodyConfig().layers()
+    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, H_COARSE, 135, method=method)
+    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, 135, method=method) for r in range(2)]
+    device = DeviceUnit(H_FINE, preset="press-and-slide", slide=0.03)
+    forces, active, m = [], 0, int(round(H_COARSE / H_FINE))
+    coarse.start()
+    t0 = time.perf_counter()
+    for n in range(int(round(seconds / H_COARSE))):
+        fine = fines[coarse.active]
+        hand_region_data(coarse, fine)
+        if coarse.active != active:
+            fine.take_over(*coarse.hand_over(), device.force, device.x)
+            active = coarse.active
+        for k in range(m):
+            t = (n * m + k) * H_FINE
+            port = fine.tool_outputs(device.x, t)
+            device.set_tool(**{key: port[key] for key in TOOL_KEYS})
+            device.step(t)
+            fine.step(t, device.x, device.force)
+            forces.append(device.rendered_force[2])
+        coarse.step(fine.region_force(), device.x, fine.release(), device.force)
+    return time.perf_counter() - t0, np.array(forces)
+
+
+def monolithic_section(seconds=3.0):
+    cost_c, f_c = cosim_forces(seconds)
+    same = ReferenceBody(covering(BodyConfig()).layers(), SOFT_TISSUE, DAMPED, H_FINE)
+    cost_s, f_s = body_run(same, seconds)
+    everywhere = FineEverywhere()
+    cost_e, f_e = body_run(everywhere, seconds)
+    pressing = f_e > 0.005
+
+    def diff(f, ref):
+        return np.sqrt(np.mean((f[pressing] - ref[pressing]) ** 2)) / np.sqrt(np.mean(ref[pressing] ** 2)), \
+            np.abs(f[pressing] - ref[pressing]).max() / np.abs(ref[pressing]).max()
+
+    rows = [("co-simulation (coarse 100 Hz + fine 1 kHz, Norton port)", cost_c, f_c),
+            (f"monolithic, same mesh (both regions refined, {same.stepper.bc.free.size} DOFs)", cost_s, f_s),
+            (f"fine everywhere (10 x 8 x 4 Hex32, {everywhere.dofs} DOFs)", cost_e, f_e)]
+    lines = ["## Against monolithic bodies, stepped at the fine step (unit level, device 1 kHz)", "",
+             f"Press-and-slide over {seconds:g} s; rendered force compared while pressing (> 5 mN), against the",
+             "fine-everywhere body and against the monolithic body of the same mesh. Factorization: the",
+             "default (cholespy).", "",
+             "| body | wall per simulated s | speedup of the co-simulation | RMS / max diff. to fine everywhere | "
+             "RMS / max diff. to same mesh |", "|---|---:|---:|---:|---:|"]
+    for label, cost, f in rows:
+        e_rms, e_max = diff(f, f_e)
+        s_rms, s_max = diff(f, f_s)
+        lines.append(f"| {label} | {cost / seconds:.2f} s | {cost / cost_c:.1f}x | {e_rms:.1%} / {e_max:.1%} | "
+                     f"{s_rms:.1%} / {s_max:.1%} |")
+    return lines
+
+
+# --- overhead: a trivial FMU ------------------------------------------------------------------------------
+def overhead_section(folder, steps=20000, h=1e-3):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from pythonfmu.builder import FmuBuilder
+
+    from orchestrator.run import run_system
+
+    fmu = Path(FmuBuilder.build_FMU(ROOT / "tests" / "fmu_sources" / "gain2.py", dest=folder))
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    stop = steps * h
+
+    def bare(pair):
+        slaves = []
+        for name in ("a", "b")[: 1 + pair]:
+            s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+            s.instantiate()
+            s.setupExperiment(startTime=0.0)
+            s.enterInitializationMode()
+            s.exitInitializationMode()
+            slaves.append(s)
+        t0 = time.perf_counter()
+        for n in range(steps):
+            for s in slaves:
+                s.doStep(n * h, h)
+            if pair:
+                slaves[1].setReal([vr["u"]], slaves[0].getReal([vr["y"]]))
+        wall = time.perf_counter() - t0
+        for s in slaves:
+            s.terminate()
+            s.freeInstance()
+        return wall
+
+    def ours(pair):
+        text = f"stop_time = {stop}\n[units.a]\nfmu = \"{fmu}\"\nstep = {h}\nparameters = {{ u = 1.0 }}\n"
+        if pair:
+            text += f"[units.b]\nfmu = \"{fmu}\"\nstep = {h}\n[[connections]]\nsignal = [\"a.y\", \"b.u\"]\n"
+        path = folder / f"trivial_{pair}.toml"
+        path.write_text(text)
+        out = run_system(path, out=folder / f"trivial_run_{pair}", progress=False)
+        timing = json.loads((out / "timing.json").read_text())
+        return timing["wall_seconds"]
+
+    def libcosim(pair):
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimSlave import CosimLocalSlave
+
+        execution = CosimExecution.from_step_size(step_size=int(h * 1e9))
+        index = [execution.add_local_slave(CosimLocalSlave(fmu_path=str(fmu), instance_name=name))
+                 for name in ("a", "b")[: 1 + pair]]
+        if pair:
+            execution.connect_real_variables(index[0], vr["y"], index[1], vr["u"])
+        t0 = time.perf_counter()
+        execution.simulate_until(target_time=int(round(stop * 1e9)))
+        return time.perf_counter() - t0
+
+    lines = [f"## Master overhead on a trivial FMU (pythonfmu, y = k u), {steps} steps of {h * 1e3:g} ms", "",
+             "One unit alone, and two with one value moved per step (a.y -> b.u). Wall time of the stepping loop;",
+             "ours is the whole `run_system` loop (no signals recorded).", "",
+             "| system | bare fmpy loop | norton-cosim master | libcosimpy | ours / bare | libcosimpy / bare |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for pair in (0, 1):
+        b, o = bare(pair), ours(pair)
+        try:
+            lc = libcosim(pair)
+        except Exception as exc:  # report, do not hide: the table says why
+            lc, note = None, f" (libcosimpy failed: {exc})"
+        else:
+            note = ""
+        label = "two units, one link" if pair else "one unit"
+        lines.append(f"| {label}{note} | {b:.3f} s | {o:.3f} s | {'-' if lc is None else f'{lc:.3f} s'} | "
+                     f"{o / b:.2f} | {'-' if lc is None else f'{lc / b:.2f}'} |")
+    return lines
+
+
+# --- scaling ---------------------------------------------------------------------------------------------
+def per_step_costs(config: BodyConfig, steps=200):
+    """(fine DOFs, parent DOFs, ms per fine step, ms per coarse step, ms per device step) pressing at rest."""
+    layers = config.layers()
+    width = config.port_width(layers)
+    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, H_COARSE, width)
+    fine = FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, 0, width)
+    x0 = layers.parent.nodes[layers.regions[0].parent_nodes].mean(axis=0)
+    device = DeviceUnit(H_FINE, preset="press", start=(x0[0], x0[1], config.size[2] + 0.003))
+    coarse.start()
+    t_fine = t_coarse = t_device = 0.0
+    m = int(round(H_COARSE / H_FINE))
+    for n in range(steps // m):
+        hand_region_data(coarse, fine)
+        for k in range(m):
+            t = (n * m + k) * H_FINE
+            t0 = time.perf_counter()
+            port = fine.tool_outputs(device.x, t)
+            t1 = time.perf_counter()
+            device.set_tool(**{key: port[key] for key in TOOL_KEYS})
+            device.step(t)
+            t2 = time.perf_counter()
+            fine.step(t, device.x, device.force)
+            t3 = time.perf_counter()
+            t_fine += (t1 - t0) + (t3 - t2)
+            t_device += t2 - t1
+        t0 = time.perf_counter()
+        coarse.step(fine.region_force(), device.x, fine.release(), device.force)
+        t_coarse += time.perf_counter() - t0
+    n_fine, n_coarse = steps, steps // m
+    return (fine.consumer.stepper.bc.free.size, coarse.port.stepper.bc.free.size, 1e3 * t_fine / n_fine,
+            1e3 * t_coarse / n_coarse, 1e3 * t_device / n_fine)
+
+
+def scaling_section():
+    lines = ["## Scaling (unit level, pressing in region 0, 200 fine steps)", "",
+             "| parent bricks | subdivision | fine DOFs | parent DOFs | ms per fine step | ms per coarse step | "
+             "ms per device step |", "|---|---:|---:|---:|---:|---:|---:|"]
+    configs = [((5, 4, 2), (0.10, 0.08, 0.04), s) for s in (1, 2, 3)]
+    configs += [((10, 8, 2), (0.20, 0.16, 0.04), 2), ((15, 12, 3), (0.30, 0.24, 0.06), 2)]
+    for divisions, size, sub in configs:
+        config = BodyConfig(divisions=divisions, size=size, subdivision=sub)
+        fine_dofs, parent_dofs, per_fine, per_coarse, per_device = per_step_costs(config)
+        lines.append(f"| {' x '.join(map(str, divisions))} | {sub} | {fine_dofs} | {parent_dofs} | {per_fine:.3f} | "
+                     f"{per_coarse:.3f} | {per_device:.4f} |")
+    return lines
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sections", default="realtime,monolithic,overhead,scaling")
+    parser.add_argument("--rates", default="1000,4000,8000", help="device rates of the real-time runs, Hz")
+    parser.add_argument("--out", type=Path, default=Path("results/benchmarks/performance.md"))
+    args = parser.parse_args()
+    sections = args.sections.split(",")
+    ensure_fmus()
+    folder = Path(tempfile.mkdtemp(prefix="norton_bench_"))
+    lines = ["# Performance benchmark", "", f"Machine: {machine()}.",
+             f"Command: `.venv/bin/python tests/benchmarks/bench_realtime.py --sections {args.sections} "
+             f"--rates {args.rates}`.", ""]
+    try:
+        if "realtime" in sections:
+            table, _ = realtime_section([float(r) for r in args.rates.split(",")], folder)
+            lines += table + [""]
+        if "monolithic" in sections:
+            lines += monolithic_section() + [""]
+        if "overhead" in sections:
+            lines += overhead_section(folder) + [""]
+        if "scaling" in sections:
+            lines += scaling_section() + [""]
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    text = "\n".join(lines) + "\n"
+    print(text)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+
+
+if __name__ == "__main__":
+    main()
