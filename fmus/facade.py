@@ -29,11 +29,19 @@ class PortVariables:
     Names are structured: ``name[i]`` for vectors and ``name[i,j]`` for matrices, indices from 1.
     ``feedthrough`` records, per output name, the input names it depends on directly (for the model
     description's dependencies).
+
+    It also takes over the slave's ``get_real``/``set_real``: pythonfmu calls a getter or setter per
+    value, which for a port's vectors (135 to 18,225 values) cost more than the step. Runs of value
+    references inside one registered vector or matrix are copied as slices instead; anything else goes
+    through its own getter or setter, as pythonfmu would.
     """
 
     def __init__(self, slave: Fmi2Slave):
         self.slave = slave
         self.feedthrough: dict[str, list[str]] = {}
+        self.blocks = []  # (first value reference, size, owner, attribute, causality) of each vector or matrix
+        self._plans = {}
+        slave.get_real, slave.set_real = self.get_real, self.set_real
 
     def _register(self, var, depends_on=None):
         self.slave.register_variable(var, nested=False)
@@ -42,6 +50,7 @@ class PortVariables:
 
     def vector(self, name, owner, attr, size, causality, depends_on=None, description=None):
         """``owner.attr`` is a numpy vector of ``size``; its entries become ``name[1..size]``."""
+        self.blocks.append((len(self.slave.vars), size, owner, attr, causality))
         for i in range(size):
             getter = (lambda i=i: float(getattr(owner, attr)[i]))
             setter = (lambda v, i=i: getattr(owner, attr).__setitem__(i, v)) if causality != OUTPUT else None
@@ -49,6 +58,7 @@ class PortVariables:
                                 variability=_variability(causality), getter=getter, setter=setter), depends_on)
 
     def matrix(self, name, owner, attr, rows, cols, causality, depends_on=None, description=None):
+        self.blocks.append((len(self.slave.vars), rows * cols, owner, attr, causality))  # row-major, as registered
         for i in range(rows):
             for j in range(cols):
                 getter = (lambda i=i, j=j: float(getattr(owner, attr)[i, j]))
@@ -62,6 +72,54 @@ class PortVariables:
         """A String parameter."""
         self._register(String(name, causality=PARAMETER, variability=Fmi2Variability.fixed, description=description,
                               getter=lambda: getattr(owner, attr), setter=lambda v: setattr(owner, attr, v)))
+
+    def _plan(self, vrs) -> list:
+        """Segments (block, start, stop) of consecutive entries of one block, or (None, vr, None)."""
+        key = tuple(vrs)
+        plan = self._plans.get(key)
+        if plan is None:
+            starts = np.array([b[0] for b in self.blocks], dtype=np.int64)
+            plan = []
+            for vr in key:
+                k = int(np.searchsorted(starts, vr, side="right")) - 1
+                inside = k >= 0 and vr < self.blocks[k][0] + self.blocks[k][1]
+                if inside and plan and plan[-1][0] == k and plan[-1][2] == vr - self.blocks[k][0]:
+                    plan[-1] = (k, plan[-1][1], plan[-1][2] + 1)
+                elif inside:
+                    plan.append((k, vr - self.blocks[k][0], vr - self.blocks[k][0] + 1))
+                else:
+                    plan.append((None, vr, None))
+            self._plans[key] = plan
+        return plan
+
+    def _scalar(self, vr):
+        var = self.slave.vars[vr]
+        if not isinstance(var, Real):
+            raise TypeError(f"Variable with valueReference={vr} is not of type Real!")
+        return var
+
+    def get_real(self, vrs):
+        out = []
+        for k, a, b in self._plan(vrs):
+            if k is None:
+                out.append(float(self._scalar(a).getter()))
+            else:
+                _, _, owner, attr, _ = self.blocks[k]
+                out.extend(np.ravel(getattr(owner, attr))[a:b].tolist())
+        return out
+
+    def set_real(self, vrs, values):
+        pos = 0
+        for k, a, b in self._plan(vrs):
+            if k is None:
+                self._scalar(a).setter(values[pos])
+                pos += 1
+            else:
+                start, _, owner, attr, causality = self.blocks[k]
+                if causality == OUTPUT:
+                    raise TypeError(f"Variable with valueReference={start + a} is an output: it cannot be set")
+                getattr(owner, attr).reshape(-1)[a:b] = values[pos: pos + b - a]
+                pos += b - a
 
     def scalar(self, name, owner, attr, causality, kind=Real, depends_on=None, description=None):
         getter = lambda: getattr(owner, attr)  # noqa: E731

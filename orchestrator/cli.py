@@ -112,7 +112,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from models.errors import ModelError
     from orchestrator.errors import CosimError, Interrupted
 
     parser = build_parser()
@@ -125,9 +124,14 @@ def main(argv=None) -> int:
     except Interrupted as exc:
         print(f"stopped: {exc}", file=sys.stderr)
         return 130
-    except (CosimError, ModelError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    except Exception as exc:
+        # models/ is imported only by the commands that use it (build): pythonfmu FMUs run in this
+        # interpreter and import the models/ they carry, unless the host has imported its own first
+        models_error = getattr(sys.modules.get("models.errors"), "ModelError", ())
+        if isinstance(exc, (CosimError, models_error)):
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        raise
 
 
 if __name__ == "__main__":

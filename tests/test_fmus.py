@@ -216,3 +216,21 @@ def test_a_process_that_ran_several_fmus_exits_cleanly(tiny, tmp_path):
         done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120,
                               cwd=str(tmp_path.parent), env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
         assert done.returncode == 0, done.stderr[-500:]
+
+
+def test_vector_exchange_in_slices_equals_value_by_value(tiny):
+    fine = FmuSlave(tiny["FineMesh"], "fine")
+    try:
+        fine.setup()
+        names = [n for n in fine.variables if n.startswith("region.f_eq0[")][:5] + ["region.t0", "tool.position[2]"]
+        names += [n for n in fine.variables if n.startswith("region.Z[1,")][:3]
+        refs = [fine.vr(n) for n in names]
+        values = [0.5 + k for k in range(len(refs))]
+        fine.set_values("Real", refs, values)
+        assert fine.get_values("Real", refs) == values
+        assert fine.get_values("Real", refs[::-1]) == values[::-1]  # any order, any mix
+        assert [fine.get_values("Real", [r])[0] for r in refs] == values  # one at a time, the same
+        with pytest.raises(SimulationError, match="setting Real values failed"):
+            fine.set_values("Real", [fine.vr("region.f[1]")], [1.0])  # an output
+    finally:
+        fine.terminate()

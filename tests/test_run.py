@@ -181,3 +181,19 @@ def red_pixels_of_tool_only(tiny, tmp_path):
     path = tmp_path / "tool_only.toml"
     path.write_text(system_text(tiny, 0.01, 0.05))
     return red_pixels(run_system(path, out=tmp_path / "tool_only", progress=False) / "deformed.png")
+
+
+def test_units_run_the_models_they_carry_not_the_hosts(tiny, tmp_path):  # noqa: F811
+    # pythonfmu runs every FMU in the host's interpreter: whichever models/ is imported first is the one
+    # all of them use. The command line must not import the project's own before the FMUs load theirs.
+    import subprocess
+    import sys
+
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, 0.01, 0.02))
+    script = (f"from orchestrator.cli import main; rc = main(['run', r'{path}', '--out', r'{tmp_path / 'out'}']); "
+              "import sys; print(rc, sys.modules['models'].__file__)")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                          cwd=str(tmp_path))
+    rc, models_file = done.stdout.split()[-2:]
+    assert rc == "0" and "/resources/models/" in models_file, done.stdout + done.stderr

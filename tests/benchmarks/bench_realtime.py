@@ -13,7 +13,7 @@ Sections:
   one system stepped at 1 ms), and against the monolithic body with the same mesh (both regions
   refined), unit level: cost per simulated second and the rendered-force difference.
 - overhead: a trivial FMU (y = k u) for 20000 steps: our master, a bare fmpy loop, libcosimpy.
-- scaling: cost per fine step against the fine mesh's size (subdivision 1, 2, 3) and the parent's
+- scaling: cost per fine step against the fine mesh's size (subdivision 2, 4, 6) and the parent's
   (5 x 4 x 2, 10 x 8 x 2, 15 x 12 x 3 bricks), and the device's step, unit level.
 """
 
@@ -242,14 +242,20 @@ def monolithic_section(seconds=3.0):
 
 
 # --- overhead: a trivial FMU ------------------------------------------------------------------------------
-def overhead_section(folder, steps=20000, h=1e-3):
+def build_trivial(folder) -> Path:
+    """Build before any FMU runs in this process: a loaded pythonfmu FMU puts its own copy of pythonfmu
+    (without the builder's binaries) first on sys.path."""
+    from pythonfmu.builder import FmuBuilder
+
+    return Path(FmuBuilder.build_FMU(ROOT / "tests" / "fmu_sources" / "gain2.py", dest=folder))
+
+
+def overhead_section(folder, fmu, steps=20000, h=1e-3):
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
-    from pythonfmu.builder import FmuBuilder
 
     from orchestrator.run import run_system
 
-    fmu = Path(FmuBuilder.build_FMU(ROOT / "tests" / "fmu_sources" / "gain2.py", dest=folder))
     md = read_model_description(str(fmu))
     vr = {v.name: v.valueReference for v in md.modelVariables}
     stop = steps * h
@@ -288,7 +294,10 @@ def overhead_section(folder, steps=20000, h=1e-3):
 
     def libcosim(pair):
         from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
         from libcosimpy.CosimSlave import CosimLocalSlave
+
+        log_output_level(CosimLogLevel.WARNING)
 
         execution = CosimExecution.from_step_size(step_size=int(h * 1e9))
         index = [execution.add_local_slave(CosimLocalSlave(fmu_path=str(fmu), instance_name=name))
@@ -319,7 +328,7 @@ def overhead_section(folder, steps=20000, h=1e-3):
 
 
 # --- scaling ---------------------------------------------------------------------------------------------
-def per_step_costs(config: BodyConfig, steps=200):
+def per_step_costs(config: BodyConfig, steps=100):
     """(fine DOFs, parent DOFs, ms per fine step, ms per coarse step, ms per device step) pressing at rest."""
     layers = config.layers()
     width = config.port_width(layers)
@@ -330,7 +339,9 @@ def per_step_costs(config: BodyConfig, steps=200):
     coarse.start()
     t_fine = t_coarse = t_device = 0.0
     m = int(round(H_COARSE / H_FINE))
-    for n in range(steps // m):
+    for n in range(steps // m + 1):
+        if n == 1:  # the first interval builds and factors the child: not a step's cost
+            t_fine = t_coarse = t_device = 0.0
         hand_region_data(coarse, fine)
         for k in range(m):
             t = (n * m + k) * H_FINE
@@ -353,10 +364,11 @@ def per_step_costs(config: BodyConfig, steps=200):
 
 
 def scaling_section():
-    lines = ["## Scaling (unit level, pressing in region 0, 200 fine steps)", "",
+    lines = ["## Scaling (unit level, pressing in region 0, 100 fine steps after a first interval, default "
+             "factorization)", "",
              "| parent bricks | subdivision | fine DOFs | parent DOFs | ms per fine step | ms per coarse step | "
              "ms per device step |", "|---|---:|---:|---:|---:|---:|---:|"]
-    configs = [((5, 4, 2), (0.10, 0.08, 0.04), s) for s in (1, 2, 3)]
+    configs = [((5, 4, 2), (0.10, 0.08, 0.04), s) for s in (2, 4, 6)]  # even: parent nodes are fine nodes
     configs += [((10, 8, 2), (0.20, 0.16, 0.04), 2), ((15, 12, 3), (0.30, 0.24, 0.06), 2)]
     for divisions, size, sub in configs:
         config = BodyConfig(divisions=divisions, size=size, subdivision=sub)
@@ -375,25 +387,28 @@ def main():
     sections = args.sections.split(",")
     ensure_fmus()
     folder = Path(tempfile.mkdtemp(prefix="norton_bench_"))
+    trivial = build_trivial(folder)
     lines = ["# Performance benchmark", "", f"Machine: {machine()}.",
              f"Command: `.venv/bin/python tests/benchmarks/bench_realtime.py --sections {args.sections} "
              f"--rates {args.rates}`.", ""]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+
+    def emit(section):  # each table is printed and kept as soon as it is measured
+        lines.extend(section + [""])
+        print("\n".join(section) + "\n", flush=True)
+        args.out.write_text("\n".join(lines) + "\n")
+
     try:
         if "realtime" in sections:
-            table, _ = realtime_section([float(r) for r in args.rates.split(",")], folder)
-            lines += table + [""]
+            emit(realtime_section([float(r) for r in args.rates.split(",")], folder)[0])
         if "monolithic" in sections:
-            lines += monolithic_section() + [""]
+            emit(monolithic_section())
         if "overhead" in sections:
-            lines += overhead_section(folder) + [""]
+            emit(overhead_section(folder, trivial))
         if "scaling" in sections:
-            lines += scaling_section() + [""]
+            emit(scaling_section())
     finally:
         shutil.rmtree(folder, ignore_errors=True)
-    text = "\n".join(lines) + "\n"
-    print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
 
 
 if __name__ == "__main__":
