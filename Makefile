@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[test,bench]'
 	$(PY) tests/benchmarks/bench_fe.py
 	$(PY) tests/benchmarks/bench_coupling.py
+	$(PY) tests/benchmarks/bench_realtime.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
