@@ -71,6 +71,15 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from orchestrator.sweep import sweep
+
+    folder = sweep(args.file, args.grid, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                   metric=args.metric)
+    print(f"results in {folder}")
+    return 0
+
+
 def cmd_plot(args) -> int:
     from orchestrator.run import plot_signals
 
@@ -94,6 +103,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--check-only", action="store_true",
                    help="check the description against its FMUs and stop (nothing is run or written)")
     r.set_defaults(func=cmd_run)
+    w = sub.add_parser("sweep", help="run a description for every combination of a parameter grid")
+    w.add_argument("file", type=Path)
+    w.add_argument("--grid", action="append", required=True, metavar="NAMES=VALUES",
+                   help="'unit.param[,unit.param...]=v1,v2,...' (repeat to multiply grids)")
+    w.add_argument("--workers", type=int, help="local processes (default: one per core)")
+    w.add_argument("--scheduler", help="address of a Dask distributed scheduler to run on instead")
+    w.add_argument("--metric", help="summary figure's y axis, e.g. 'peak:device.rendered_force[3]'")
+    w.add_argument("--out", type=Path, help="sweep folder (default: results/<system>-sweep-<timestamp>)")
+    w.set_defaults(func=cmd_sweep)
     p = sub.add_parser("plot", help="figures from a run's results folder")
     p.add_argument("result", type=Path)
     p.set_defaults(func=cmd_plot)

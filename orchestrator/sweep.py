@@ -1,0 +1,238 @@
+"""Parameter sweeps: every combination of a grid, one run folder each, a summary table and figure.
+
+    norton-cosim sweep models/systems/palpation.toml --grid 'coarse.E,fine0.E,fine1.E=3e3,5e3,8e3'
+
+A grid entry ``names=values`` gives one list of values to one or more ``unit.parameter`` names at once
+(all get the same value: a material shared by several units); several entries multiply. Each run is
+its own process (pythonfmu FMUs share their host's interpreter, so runs must not share one): local
+processes by default, or the workers of a Dask distributed cluster given its scheduler address. A run
+that fails is a row with its message; the others go on.
+"""
+
+import csv
+import itertools
+import json
+import math
+import time
+import tomllib
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+
+from orchestrator.errors import CosimError, ScenarioError
+
+
+@dataclass(frozen=True)
+class Axis:
+    names: tuple  # ("coarse.E", "fine0.E")
+    values: tuple
+
+
+def parse_grid(entries) -> list[Axis]:
+    axes, problems = [], []
+    for text in entries:
+        names, sep, values = str(text).partition("=")
+        names = tuple(n.strip() for n in names.split(",") if n.strip())
+        bad = [n for n in names if "." not in n]
+        try:
+            parsed = tuple(_value(v) for v in values.split(",") if v.strip())
+        except ValueError as exc:
+            problems.append(f"--grid {text!r}: {exc}")
+            continue
+        if not sep or not names or bad or not parsed:
+            problems.append(f"--grid {text!r}: expected 'unit.parameter[,unit.parameter...]=value,value,...'")
+            continue
+        axes.append(Axis(names, parsed))
+    if not axes and not problems:
+        problems.append("a sweep needs at least one --grid")
+    if problems:
+        raise ScenarioError(problems)
+    return axes
+
+
+def _value(text: str):
+    text = text.strip()
+    for kind in (int, float):
+        try:
+            value = kind(text)
+        except ValueError:
+            continue
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{text!r} is not a finite number")
+        return value
+    if text in ("true", "false"):
+        return text == "true"
+    return text
+
+
+def combinations(axes) -> list[dict]:
+    """Every point of the grid: {"unit.parameter": value}."""
+    out = []
+    for values in itertools.product(*(a.values for a in axes)):
+        point = {}
+        for axis, v in zip(axes, values):
+            point.update({n: v for n in axis.names})
+        out.append(point)
+    return out
+
+
+def variant_text(path: Path, point: dict) -> str:
+    """The description at ``path`` with ``point``'s parameters set, FMU paths made absolute."""
+    from orchestrator.description import load_description
+
+    desc = load_description(path)  # checks the base description, reports its problems
+    data = tomllib.loads(Path(path).read_text())
+    unknown = sorted({n.split(".", 1)[0] for n in point} - set(desc.units))
+    if unknown:
+        raise ScenarioError(f"{path}: the grid names unknown units: {', '.join(unknown)}")
+    for name, value in point.items():
+        unit, parameter = name.split(".", 1)
+        data["units"][unit].setdefault("parameters", {})[parameter] = value
+    for unit in desc.units.values():
+        data["units"][unit.name]["fmu"] = str(unit.fmu)
+    return _toml(data)
+
+
+def _toml(data: dict) -> str:
+    """Enough TOML for a system description (scalars, lists, inline tables, [units.X], [[connections]])."""
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{json.dumps(k)} = {value(x)}" for k, x in v.items()) + " }"
+        raise ScenarioError(f"cannot write {v!r} into a description")
+
+    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, (dict, list)) or
+             (isinstance(v, list) and not all(isinstance(x, dict) for x in v))]
+    for name, spec in data.get("units", {}).items():
+        lines += ["", f"[units.{name}]"] + [f"{k} = {value(v)}" for k, v in spec.items()]
+    for c in data.get("connections", []):
+        lines += ["", "[[connections]]"] + [f"{k} = {value(v)}" for k, v in c.items()]
+    if "record" in data:
+        lines += ["", "[record]"] + [f"{k} = {value(v)}" for k, v in data["record"].items()]
+    return "\n".join(lines) + "\n"
+
+
+def run_one(description: str, folder: str) -> dict:
+    """Run one variant in this process; never raises: the row says what happened."""
+    from orchestrator.run import run_system
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "description.toml"
+    path.write_text(description)
+    t0 = time.perf_counter()
+    try:
+        out = run_system(path, out=folder / "run", progress=False)
+    except CosimError as exc:
+        return {"status": f"failed: {str(exc).splitlines()[0]}", "wall_seconds": time.perf_counter() - t0}
+    except Exception as exc:  # a sweep reports every run, whatever went wrong in one
+        return {"status": f"failed: {type(exc).__name__}: {exc}", "wall_seconds": time.perf_counter() - t0}
+    return {"status": "ok", "wall_seconds": time.perf_counter() - t0, **signal_summary(out / "signals.csv")}
+
+
+def signal_summary(path: Path) -> dict:
+    """Per recorded signal: its largest magnitude ("peak:<name>") and its last value ("final:<name>")."""
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    header, data = rows[0], [[float(x) if x else math.nan for x in r] for r in rows[1:]]
+    out = {}
+    for k, name in enumerate(header[1:], start=1):
+        column = [r[k] for r in data if not math.isnan(r[k])]
+        if column:
+            out[f"peak:{name}"] = max(abs(x) for x in column)
+            out[f"final:{name}"] = column[-1]
+    return out
+
+
+def sweep(path, grid, results=Path("results"), out=None, workers=None, scheduler=None, metric=None,
+          progress=print) -> Path:
+    """Run every combination of ``grid`` (entries as for --grid); returns the sweep folder."""
+    path = Path(path)
+    axes = parse_grid(grid)
+    points = combinations(axes)
+    texts = [variant_text(path, p) for p in points]
+    name = tomllib.loads(path.read_text()).get("name", path.stem)
+    folder = Path(out) if out else Path(results) / f"{name}-sweep-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    if folder.exists() and any(folder.iterdir()):
+        raise ScenarioError(f"{folder}: exists and is not empty; a sweep never overwrites another")
+    folder.mkdir(parents=True, exist_ok=True)
+    run_dirs = [str(folder / f"run_{i:03d}") for i in range(len(points))]
+    progress(f"{len(points)} runs into {folder} ({'dask at ' + scheduler if scheduler else 'local processes'})")
+    if scheduler:
+        from dask.distributed import Client
+
+        with Client(scheduler) as client:
+            futures = client.map(run_one, texts, run_dirs, pure=False)
+            rows = client.gather(futures)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            rows = list(pool.map(run_one, texts, run_dirs))
+    table = write_summary(folder, points, run_dirs, rows)
+    plot_summary(folder, axes, points, rows, metric)
+    failed = sum(r["status"] != "ok" for r in rows)
+    progress(f"done: {len(rows) - failed} ok, {failed} failed; summary in {table}")
+    return folder
+
+
+def write_summary(folder: Path, points, run_dirs, rows) -> Path:
+    parameters = list(points[0])
+    metrics = sorted({k for r in rows for k in r if k not in ("status", "wall_seconds")})
+    path = folder / "summary.csv"
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["run"] + parameters + ["status", "wall_seconds"] + metrics)
+        for run, point, row in zip(run_dirs, points, rows):
+            w.writerow([Path(run).name] + [point[p] for p in parameters] + [row["status"], f"{row['wall_seconds']:.3f}"]
+                       + [row.get(m, "") for m in metrics])
+    return path
+
+
+def most_varied(rows) -> str | None:
+    """The peak metric that changes most across the runs, relative to its size: what the grid moved."""
+    best, spread = None, -1.0
+    for k in sorted({k for r in rows for k in r if k.startswith("peak:")}):
+        values = [r[k] for r in rows if k in r]
+        size = max(abs(v) for v in values)
+        relative = (max(values) - min(values)) / size if size > 0 else 0.0
+        if relative > spread:
+            best, spread = k, relative
+    return best
+
+
+def plot_summary(folder: Path, axes, points, rows, metric=None):
+    """summary.png: ``metric`` (default: the peak that varies most, ``most_varied``) against the first
+    grid axis, one line per combination of the other axes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = [(p, r) for p, r in zip(points, rows) if r["status"] == "ok"]
+    metric = metric or most_varied([r for _, r in ok])
+    if not ok or metric is None:
+        return None
+    x_name = axes[0].names[0]
+    lines = {}
+    for p, r in ok:
+        key = tuple((a.names[0], p[a.names[0]]) for a in axes[1:])
+        lines.setdefault(key, []).append((p[x_name], r.get(metric, math.nan)))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for key, xy in lines.items():
+        xy.sort()
+        ax.plot([a for a, _ in xy], [b for _, b in xy], "o-", label=", ".join(f"{n} = {v}" for n, v in key) or None)
+    ax.set(xlabel=", ".join(axes[0].names), ylabel=metric, title=f"sweep: {metric}")
+    if len(axes) > 1:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    out = folder / "summary.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

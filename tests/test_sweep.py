@@ -1,0 +1,67 @@
+"""Parameter sweeps: every combination runs in its own process, locally or on a Dask cluster; one
+folder per run, a summary table and figure; a failing run is a row, not the end of the sweep."""
+
+import csv
+
+import pytest
+
+from orchestrator.cli import main
+from orchestrator.errors import ScenarioError
+from orchestrator.sweep import combinations, parse_grid, sweep
+from tests.test_fmus import tiny  # noqa: F401 (session fixture)
+from tests.test_run import system_text
+
+FORCE = "peak:device.tool.f[3]"
+
+
+def read_summary(folder):
+    with open(folder / "summary.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_grid_entries_multiply_and_names_in_one_entry_share_values():
+    axes = parse_grid(["coarse.E,fine0.E=3e3,8e3", "fine0.nu=0.3,0.45"])
+    points = combinations(axes)
+    assert len(points) == 4
+    assert all(p["coarse.E"] == p["fine0.E"] for p in points)
+    assert {(p["coarse.E"], p["fine0.nu"]) for p in points} == {(3e3, 0.3), (3e3, 0.45), (8e3, 0.3), (8e3, 0.45)}
+    with pytest.raises(ScenarioError, match="expected 'unit.parameter"):
+        parse_grid(["E=3e3"])
+    with pytest.raises(ScenarioError, match="not a finite number"):
+        parse_grid(["coarse.E=nan"])
+
+
+def test_local_sweep_runs_every_point_and_a_failure_is_a_row(tiny, tmp_path, capsys):  # noqa: F811
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, 0.01, 0.8))
+    out = tmp_path / "sweep"
+    # nu = 0.5 is impossible: that run fails, the others go on
+    rc = main(["sweep", str(path), "--grid", "coarse.E,fine0.E=3e3,8e3", "--grid", "fine0.nu=0.3,0.5",
+               "--workers", "2", "--out", str(out)])
+    assert rc == 0 and "4 runs" in capsys.readouterr().out
+    rows = read_summary(out)
+    assert [r["run"] for r in rows] == ["run_000", "run_001", "run_002", "run_003"]
+    failed = [r for r in rows if r["status"] != "ok"]
+    assert [r["fine0.nu"] for r in failed] == ["0.5", "0.5"] and "Poisson" in failed[0]["status"]
+    ok = {float(r["coarse.E"]): float(r[FORCE]) for r in rows if r["status"] == "ok"}
+    assert ok[8e3] > ok[3e3] > 0  # a stiffer body pushes back harder on the same press
+    assert (out / "summary.png").stat().st_size > 0
+    from orchestrator.sweep import most_varied
+
+    assert most_varied([{k: float(v) for k, v in r.items() if k.startswith("peak:")} for r in rows
+                        if r["status"] == "ok"]) == FORCE  # the figure shows what the grid changed
+    assert (out / "run_000" / "run" / "signals.csv").is_file() and (out / "run_000" / "description.toml").is_file()
+
+
+def test_sweep_on_a_dask_cluster_gives_the_local_results(tiny, tmp_path):  # noqa: F811
+    from dask.distributed import LocalCluster
+
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, 0.01, 0.8))
+    local = sweep(path, ["coarse.E,fine0.E=3e3,8e3"], out=tmp_path / "local", workers=1, progress=lambda *_: None)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        remote = sweep(path, ["coarse.E,fine0.E=3e3,8e3"], out=tmp_path / "dask", scheduler=cluster.scheduler_address,
+                       progress=lambda *_: None)
+    a, b = read_summary(local), read_summary(remote)
+    assert [r["status"] for r in b] == ["ok", "ok"]
+    assert [r[FORCE] for r in a] == [r[FORCE] for r in b]  # the same runs, wherever they ran
