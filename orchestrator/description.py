@@ -41,7 +41,8 @@ _UNIT_KEYS = {"fmu", "step", "parameters", "active_when"}
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 _RECORD_KEYS = {"signals", "fields"}
 _TOP_KEYS = {"name", "stop_time", "start_time", "output_interval", "real_time", "base_tick", "units", "connections",
-             "record", "visual_interval"}
+             "record", "visual_interval", "algorithm"}
+ALGORITHMS = ("fast-first", "jacobi")
 
 
 @dataclass(frozen=True)
@@ -85,6 +86,7 @@ class SystemDescription:
     base_tick: float | None = None
     record_signals: list = field(default_factory=list)
     record_fields: list = field(default_factory=list)
+    algorithm: str = "fast-first"  # or "jacobi": every unit steps on the values of the last tick (as libcosim)
 
 
 def _number(problems, where, value, positive=True, allow_zero=False):
@@ -221,7 +223,10 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
     if not isinstance(name, str) or not _NAME.match(name):
         problems.append(f"{where}: name {name!r} must be letters, digits, '_', '.' or '-' (it names the results "
                         "folder)")
+    algorithm = data.get("algorithm", "fast-first")
+    if algorithm not in ALGORITHMS:
+        problems.append(f"{where}: algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
     if problems:
         raise ScenarioError(problems)
     return SystemDescription(name, path, units, connections, stop, start, interval,
-                             visual, real_time, tick, signals, fields)
+                             visual, real_time, tick, signals, fields, algorithm)

@@ -14,6 +14,10 @@ Written by hand: no co-simulation library offers the order the Norton port needs
 
 Between its communication points a faster unit keeps reading a slower unit's outputs as they were at
 the slower unit's last communication point. The master knows slaves, links and ticks, nothing else.
+
+``algorithm = "jacobi"`` in a description drops phase 1: every unit steps on the values moved at the
+last tick, as fixed-step masters such as libcosim do. That is only for comparisons: a Norton port's
+provider then corrects with the consumer's force of one step before (see README, "Other masters").
 """
 
 from dataclasses import dataclass
@@ -94,12 +98,13 @@ class Master:
         key = (ending, self.active)
         plan = self._plans.get(key)
         if plan is None:
+            jacobi = self.system.description.algorithm == "jacobi"
             stepped, pulls = set(), {}
             for u in ending:
-                pulls[u] = [b for b in self.into[u] if b.source in stepped]
+                pulls[u] = [] if jacobi else [b for b in self.into[u] if b.source in stepped]
                 stepped.add(u)
             after = [b for b in self.batches if b.target in self.active and b.source in stepped
-                     and b.source in self.active and not self._pulled_before_step(b)]
+                     and b.source in self.active and (jacobi or not self._pulled_before_step(b))]
             plan = self._plans[key] = (pulls, after)
         return plan
 
@@ -173,7 +178,7 @@ class Master:
                 if b.target in newly:
                     self._move(b, force=True)
                 elif (b.target in self.active and b.source in ending and b.source in self.active
-                      and not self._pulled_before_step(b)):
+                      and (self.system.description.algorithm == "jacobi" or not self._pulled_before_step(b))):
                     self._move(b)
         for o in self.observers:
             o.on_tick(self, T)

@@ -26,7 +26,7 @@ def counting(slave, t, h):
     slave.values["y"] = round(t + h, 12)  # each unit outputs the time it has reached
 
 
-def chain(tmp_path, steps):
+def chain(tmp_path, steps, **extra):
     """Three units; each sends its time down (to faster) and receives the faster one's time back."""
     names = ["slow", "mid", "fast"][: len(steps)]
     log = []
@@ -37,7 +37,7 @@ def chain(tmp_path, steps):
     conns = []
     for a, b in zip(names, names[1:]):
         conns += [{"signal": [f"{a}.y", f"{b}.from_slower"]}, {"signal": [f"{b}.y", f"{a}.from_faster"]}]
-    desc = description(tmp_path, {n: {"step": s} for n, s in zip(names, steps)}, conns)
+    desc = description(tmp_path, {n: {"step": s} for n, s in zip(names, steps)}, conns, **extra)
     system = resolve(desc, {n: s.variables for n, s in slaves.items()})
     return Master(system, slaves), log
 
@@ -69,6 +69,18 @@ def test_faster_units_read_slower_outputs_held_from_their_last_communication_poi
     assert received[:6] == [0, 0, 0.002, 0.002, 0.004, 0.004]
     mid = [e for e in log if e[0] == "step" and e[1] == "mid"]
     assert [e[4]["from_slower"] for e in mid][:6] == [0, 0, 0, 0, 0, 0.01]
+
+
+def test_jacobi_steps_every_unit_on_the_values_of_the_last_tick(tmp_path):
+    master, log = chain(tmp_path, [0.002, 0.001], algorithm="jacobi")
+    master.run(0.004)
+    slow = [e for e in log if e[0] == "step" and e[1] == "slow"]
+    # fast-first hands the slow unit the faster one's output at the end of the interval (0.002);
+    # Jacobi, the one of the last tick before it (0.001)
+    assert [e[4]["from_faster"] for e in slow] == [0.001, 0.003]
+    fast_first, log2 = chain(tmp_path, [0.002, 0.001])
+    fast_first.run(0.004)
+    assert [e[4]["from_faster"] for e in log2 if e[0] == "step" and e[1] == "slow"] == [0.002, 0.004]
 
 
 def test_rates_1_3(tmp_path):
