@@ -6,12 +6,12 @@ Travels inside those FMUs as resources/fmus/child_facade.py.
 import numpy as np
 from pythonfmu import Fmi2Slave, Fmi2Variability, Real
 
-from fmus.facade import (INPUT, OUTPUT, Integer, PortVariables, body_material, body_parameters, check_step, guarded,
+from fmus.facade import (INPUT, OUTPUT, Initialization, Integer, PortVariables, body_material, body_parameters, check_step, guarded,
                          read_config)
 from models.bodyconfig import BodyConfig
 
 
-class ChildMesh(Fmi2Slave):
+class ChildMesh(Initialization, Fmi2Slave):
     """A child region's fine mesh (parameter region_index): what FineMesh and Cutting share.
 
     Subclasses name the unit (``make_unit``) and may add variables (``more_variables``) and outputs
@@ -96,16 +96,13 @@ class ChildMesh(Fmi2Slave):
     def publish_more(self):
         """Refresh a subclass's own outputs after a step."""
 
-    def exit_initialization_mode(self):
-        guarded(self, "initialization", self._build)
-
     def _build(self):
         material, damping = body_material(self)
         self.unit = self.make_unit(self.config.layers(), material, damping)
 
     def _tool_out(self) -> dict:
         """Tool port data for [time, time + h]: the free step runs on first read (direct feedthrough)."""
-        if self.unit is None:
+        if self.unit is None or self._initializing:  # the free step waits for the first step's inputs
             return {"Z": self._tool_matrix, **self._tool_vectors, **self._tool_scalars}
         if self._tool is None:
             self._push_region()
@@ -115,6 +112,14 @@ class ChildMesh(Fmi2Slave):
                 return {"Z": self._tool_matrix, **self._tool_vectors, **self._tool_scalars}
             self._tool = result
         return self._tool
+
+    def inputs_changed(self):
+        """An input was set: tool outputs computed from the old inputs no longer hold (a master that
+        reads every output after a step, as libcosim's observers do, reads them before it sets the next
+        step's inputs)."""
+        if self._tool is not None:
+            self._tool = None
+            self.unit.discard_tool_outputs()
 
     def _maybe_take_over(self):
         """Start from the parent's hand-over when it is new and meant for this region."""

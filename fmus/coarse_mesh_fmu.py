@@ -7,13 +7,13 @@ fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
 import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave
 
-from fmus.facade import (INPUT, OUTPUT, Integer, PortVariables, body_material, body_parameters, check_step, guarded,
+from fmus.facade import (INPUT, OUTPUT, Initialization, Integer, PortVariables, body_material, body_parameters, check_step, guarded,
                          read_config, FMU_FACTORIZATION)
 from models.bodyconfig import BodyConfig
 from models.units.coarse import CoarseUnit
 
 
-class CoarseMesh(Fmi2Slave):
+class CoarseMesh(Initialization, Fmi2Slave):
     """The parent mesh without the active region, offering its Norton equivalent each step."""
 
     author = "norton-cosim"
@@ -70,9 +70,6 @@ class CoarseMesh(Fmi2Slave):
         v.vector("field.u", self, "field", self.field.size, OUTPUT,
                  description="displacement of every parent node (node-major x, y, z), m; read at a visual rate")
         self.ports = v
-
-    def exit_initialization_mode(self):
-        guarded(self, "initialization", self._build)
 
     def _build(self):
         material, damping = body_material(self)

@@ -40,11 +40,33 @@ class PortVariables:
         self.slave = slave
         self.feedthrough: dict[str, list[str]] = {}
         self.blocks = []  # (first value reference, size, owner, attribute, causality) of each vector or matrix
+        self.parameters = []
         self._plans = {}
         slave.get_real, slave.set_real = self.get_real, self.set_real
+        cls = type(slave)
+        slave.get_integer = lambda vrs: (self._prepare(), cls.get_integer(slave, vrs))[1]
+        slave.get_boolean = lambda vrs: (self._prepare(), cls.get_boolean(slave, vrs))[1]
+        slave.set_integer = lambda vrs, values: (cls.set_integer(slave, vrs, values), self._changed())[0]
+        slave.set_boolean = lambda vrs, values: (cls.set_boolean(slave, vrs, values), self._changed())[0]
+
+    def _changed(self):
+        hook = getattr(self.slave, "inputs_changed", None)
+        if hook is not None:
+            hook()
+
+    def _prepare(self):
+        hook = getattr(self.slave, "prepare_outputs", None)
+        if hook is not None:
+            hook()
+
+    def parameter_values(self) -> tuple:
+        """The current value of every parameter: a unit built from other values is stale."""
+        return tuple(v.getter() for v in self.parameters)
 
     def _register(self, var, depends_on=None):
         self.slave.register_variable(var, nested=False)
+        if var.causality == PARAMETER:
+            self.parameters.append(var)
         if var.causality == OUTPUT:
             self.feedthrough[var.name] = list(depends_on or [])
 
@@ -99,6 +121,7 @@ class PortVariables:
         return var
 
     def get_real(self, vrs):
+        self._prepare()
         out = []
         for k, a, b in self._plan(vrs):
             if k is None:
@@ -120,6 +143,7 @@ class PortVariables:
                     raise TypeError(f"Variable with valueReference={start + a} is an output: it cannot be set")
                 getattr(owner, attr).reshape(-1)[a:b] = values[pos: pos + b - a]
                 pos += b - a
+        self._changed()
 
     def scalar(self, name, owner, attr, causality, kind=Real, depends_on=None, description=None):
         getter = lambda: getattr(owner, attr)  # noqa: E731
@@ -167,6 +191,36 @@ def check_step(h: float, step: float):
 FMU_FACTORIZATION = "splu-mmd"
 
 
+class Initialization:
+    """Outputs that are right already in initialization mode, which other masters read (libcosim moves
+    them before the first step). The facade's unit is built from the parameters when an output is first
+    read there, and again at exitInitializationMode if a parameter changed since; a build that fails
+    during initialization is left for exitInitializationMode to report."""
+
+    unit = None
+    _initializing = False
+    _built_with = None
+
+    def enter_initialization_mode(self):
+        self._initializing = True
+
+    def prepare_outputs(self):
+        if self._initializing and self._stale():
+            try:
+                self._build()
+                self._built_with = self.ports.parameter_values()
+            except Exception:  # reported, with its message, when initialization ends
+                self.unit = None
+
+    def exit_initialization_mode(self):
+        self._initializing = False
+        if self._stale() and guarded(self, "initialization", self._build) is not False:
+            self._built_with = self.ports.parameter_values()
+
+    def _stale(self) -> bool:
+        return self.unit is None or self._built_with != self.ports.parameter_values()
+
+
 def guarded(slave: Fmi2Slave, what: str, fn, *args):
     """Run ``fn``; on an exception, log its message and traceback as an FMI error and return False.
 
@@ -188,5 +242,5 @@ def guarded(slave: Fmi2Slave, what: str, fn, *args):
         return False
 
 
-__all__ = ["Boolean", "CONFIG_NAME", "INPUT", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real",
+__all__ = ["Boolean", "CONFIG_NAME", "INPUT", "Initialization", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real",
            "body_material", "body_parameters", "check_step", "guarded", "read_config", "FMU_FACTORIZATION", "np"]

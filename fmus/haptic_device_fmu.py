@@ -7,13 +7,13 @@ fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
 import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave
 
-from fmus.facade import INPUT, OUTPUT, PARAMETER, Boolean, Integer, PortVariables, guarded
+from fmus.facade import INPUT, OUTPUT, PARAMETER, Boolean, Initialization, Integer, PortVariables, guarded
 from models.units.device import DeviceUnit, trajectory_from_csv
 
 PRESETS = ("press", "press-and-slide", "release")
 
 
-class HapticDevice(Fmi2Slave):
+class HapticDevice(Initialization, Fmi2Slave):
     """Point-mass device with a scripted operator and unilateral contact against the body's Norton model."""
 
     author = "norton-cosim"
@@ -66,9 +66,6 @@ class HapticDevice(Fmi2Slave):
         v.scalar("contact", self, "contact", OUTPUT, kind=Boolean)
         v.scalar("saturated", self, "saturated", OUTPUT, kind=Boolean)
         self.ports = v
-
-    def exit_initialization_mode(self):
-        guarded(self, "initialization", self._build)
 
     def _build(self):
         trajectory = trajectory_from_csv(self.trajectory_csv) if self.trajectory_csv else None

@@ -80,6 +80,25 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    from orchestrator.exchange import write_osp, write_ssp
+
+    if not (args.osp or args.ssp):
+        from orchestrator.errors import ScenarioError
+
+        raise ScenarioError("export: give --osp DIR and/or --ssp FILE")
+    for out in ([write_osp(args.file, args.osp)] if args.osp else []) + ([write_ssp(args.file, args.ssp)] if args.ssp else []):
+        print(f"wrote {out}")
+    return 0
+
+
+def cmd_import(args) -> int:
+    from orchestrator.exchange import read_ssp
+
+    print(f"wrote {read_ssp(args.archive, args.out)}")
+    return 0
+
+
 def cmd_plot(args) -> int:
     from orchestrator.run import plot_signals
 
@@ -112,6 +131,15 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--metric", help="summary figure's y axis, e.g. 'peak:device.rendered_force[3]'")
     w.add_argument("--out", type=Path, help="sweep folder (default: results/<system>-sweep-<timestamp>)")
     w.set_defaults(func=cmd_sweep)
+    e = sub.add_parser("export", help="write a description as an OSP system structure and/or an SSP archive")
+    e.add_argument("file", type=Path)
+    e.add_argument("--osp", type=Path, metavar="DIR", help="folder for OspSystemStructure.xml (libcosim)")
+    e.add_argument("--ssp", type=Path, metavar="FILE", help="SSP archive to write (.ssp)")
+    e.set_defaults(func=cmd_export)
+    i = sub.add_parser("import", help="unpack an SSP archive written by export and write a description")
+    i.add_argument("archive", type=Path)
+    i.add_argument("--out", type=Path, required=True, help="folder for the FMUs and <system>.toml")
+    i.set_defaults(func=cmd_import)
     p = sub.add_parser("plot", help="figures from a run's results folder")
     p.add_argument("result", type=Path)
     p.set_defaults(func=cmd_plot)

@@ -223,16 +223,22 @@ def stale_warnings(desc) -> list[str]:
     return out
 
 
+def start_values(desc, system, unit) -> dict:
+    """What a unit is given before t = 0: its parameters and fixed inputs, and its own ``step`` parameter
+    (when it has one) following the description."""
+    values = dict(desc.units[unit].parameters)
+    if "step" in system.variables[unit] and "step" not in values:
+        values["step"] = desc.units[unit].step
+    return values
+
+
 def open_system(path):
     """Description, resolved system and slaves (not yet set up). Raises ScenarioError before t = 0."""
     desc, system = check_system(path)
     slaves = {}
     try:
         for u in desc.units.values():
-            params = dict(u.parameters)
-            if "step" in system.variables[u.name] and "step" not in params:
-                params["step"] = u.step  # the FMU's own step parameter follows the description
-            slaves[u.name] = FmuSlave(u.fmu, u.name, params)
+            slaves[u.name] = FmuSlave(u.fmu, u.name, start_values(desc, system, u.name))
     except CosimError:
         for s in slaves.values():
             s.terminate()

@@ -149,3 +149,25 @@ def test_tool_port_from_cached_face_responses_equals_a_fresh_port():
         assert np.abs(fine.tool.port._response - fresh._response).max() <= 1e-10 * np.abs(fresh._response).max()
         solved.append(len(fine.tool._responses[1]))
     assert solved[1] == solved[0] and solved[3] == solved[2] + 1  # the second point shares the first's face
+
+
+def test_tool_outputs_read_before_new_region_inputs_are_redone_with_them():
+    coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, 10 * H_FINE, WIDTH)
+    coarse.start()
+    data = dict(Z=coarse.padded(coarse.Z), f_eq0=coarse.padded(coarse.f_eq0), f_eq1=coarse.padded(coarse.f_eq1),
+                u=coarse.padded(coarse.u0), t0=coarse.t0, H=coarse.H, version=coarse.version)
+    pushed = dict(data, f_eq0=data["f_eq0"] + 0.01, f_eq1=data["f_eq1"] + 0.02)
+    tip, force = np.array([0.04, 0.04, 0.05]), np.array([0.0, 0.0, -0.01])
+    late, fresh = (FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH) for _ in range(2))
+    late.set_region(**data)
+    late.tool_outputs(tip, 0.0)  # read with the old inputs...
+    late.set_region(**pushed)  # ...then new ones arrive before the step
+    late.discard_tool_outputs()
+    fresh.set_region(**pushed)
+    a, b = late.tool_outputs(tip, 0.0), fresh.tool_outputs(tip, 0.0)
+    for key in ("Z", "f_eq0", "f_eq1", "u", "v"):
+        np.testing.assert_allclose(a[key], b[key], rtol=0, atol=1e-15)
+    late.step(0.0, tip, force)
+    fresh.step(0.0, tip, force)
+    np.testing.assert_allclose(late.region_force(), fresh.region_force(), rtol=0, atol=1e-15)
+    assert np.abs(fresh.region_force()).max() > 0

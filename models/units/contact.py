@@ -219,11 +219,22 @@ class ToolPort:
         if self.pending is None:
             self.attach(stepper, self.touch.point_for(position))
             u0, v0 = self.port.values(stepper.u), self.port.values(stepper.v)
+            self._before = (stepper, stepper.u.copy(), stepper.v.copy(), stepper.a.copy(), stepper.steps,
+                            self.port.force.copy())
             f_eq0, f_eq1 = self.port.free_step(load())
             self.pending = dict(t=t, f_eq0=f_eq0, f_eq1=f_eq1, u=u0, v=v0)
         p = self.pending
         return dict(Z=self.port.matrix, f_eq0=p["f_eq0"], f_eq1=p["f_eq1"], x=self.contact.rest + p["u"],
                     normal=self.contact.normal, u=p["u"], v=p["v"], t0=p["t"], H=h, version=self.version)
+
+    def discard(self):
+        """Undo the free step of ``outputs`` (its inputs changed before the step was completed)."""
+        if self.pending is None:
+            return
+        stepper, u, v, a, steps, force = self._before
+        stepper.u, stepper.v, stepper.a, stepper.steps = u, v, a, steps
+        self.port.force = force
+        self.pending = None
 
     def complete(self, force):
         """End the step with the tool's force on the body at t + h (3,)."""

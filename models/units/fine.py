@@ -45,6 +45,7 @@ class FineUnit:
         self._built_version = None
         self._started_t0 = None
         self._start = None  # ChildStart of the current child system, for take_over
+        self._started_here = False  # the pending free step started a coarse interval
         self.time = 0.0
 
     def _set_surface(self, faces):
@@ -132,10 +133,21 @@ class FineUnit:
 
     def _region_load(self, t):
         r = self.region_in
-        if self._started_t0 != r["t0"]:
+        self._started_here = self._started_t0 != r["t0"]
+        if self._started_here:
+            self._interval_before = (self.consumer.f_eq0, self.consumer.f_eq1, self._started_t0)
             self.consumer.start_interval(r["f_eq0"], r["f_eq1"], r["H"] or None, r["u"] if r["H"] > 0 else None)
             self._started_t0 = r["t0"]
         return self.consumer.load(self._theta(t + self.h))
+
+    def discard_tool_outputs(self):
+        """Forget the free step ``tool_outputs`` took: its inputs (region data, tool position) changed
+        before the step, so the outputs must follow the new ones (they depend on them directly)."""
+        if self.tool.pending is None:
+            return
+        self.tool.discard()
+        if self._started_here:
+            self.consumer.f_eq0, self.consumer.f_eq1, self._started_t0 = self._interval_before
 
     def step(self, t: float, tool_position, tool_force):
         """Complete the step [t, t + h] with the tool's port force (3,) at t + h."""

@@ -1,0 +1,150 @@
+"""Our FMUs in another master (libcosim, through an OSP system structure we write), and SSP archives.
+
+    coarse (provider of `region`) <-> fine0 (consumer), one rate h = 1 ms, the tool pressing with a
+    fixed force (the tiny body)
+
+libcosim's fixed-step algorithm steps every unit on the values of the last communication point
+(Jacobi); our master does the same with algorithm = "jacobi", and then both give the same port forces.
+Our default order (a port's consumer steps first, the provider corrects with its new force) gives
+different ones: that is the scheme the Norton port needs.
+"""
+
+import csv
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator.cli import main
+from orchestrator.errors import ScenarioError
+from orchestrator.exchange import read_ssp, write_osp, write_ssp
+from orchestrator.run import run_system
+from tests.test_fmus import tiny  # noqa: F401 (session fixture)
+
+H, STEPS = 1e-3, 40
+PRESS = (0.0, 0.0, -0.02)  # N on the body at the tool
+
+
+def one_rate_text(fmus, algorithm="fast-first"):
+    tool = ", ".join(f'"tool.position[{i}]" = {x}' for i, x in zip((1, 2, 3), (0.01, 0.01, 0.02)))
+    force = ", ".join(f'"tool.f[{i}]" = {f}' for i, f in zip((1, 2, 3), PRESS))
+    coarse_in = ", ".join([f'"tool_position[{i}]" = {x}' for i, x in zip((1, 2, 3), (0.01, 0.01, 0.02))]
+                          + [f'"tool_force[{i}]" = {f}' for i, f in zip((1, 2, 3), PRESS)])
+    return f"""
+stop_time = {STEPS * H}
+output_interval = {H}
+algorithm = "{algorithm}"
+[units.coarse]
+fmu = "{fmus['CoarseMesh']}"
+step = {H}
+parameters = {{ {coarse_in} }}
+[units.fine0]
+fmu = "{fmus['FineMesh']}"
+step = {H}
+parameters = {{ region_index = 0, {tool}, {force} }}
+[[connections]]
+ports = ["coarse.region", "fine0.region"]
+[[connections]]
+ports = ["coarse.handover", "fine0.handover"]
+[[connections]]
+ports = ["fine0.release", "coarse.release"]
+[[connections]]
+signal = ["coarse.active_region", "fine0.active_region"]
+[record]
+signals = ["fine0.region.f", "coarse.port_force_total"]
+"""
+
+
+def ours(tmp_path, fmus, algorithm):
+    path = tmp_path / f"{algorithm}.toml"
+    path.write_text(one_rate_text(fmus, algorithm))
+    out = run_system(path, out=tmp_path / f"run_{algorithm}", progress=False)
+    with open(out / "signals.csv") as f:
+        rows = list(csv.reader(f))
+    return path, rows[0], np.array(rows[1:], dtype=float)
+
+
+def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces(tiny, tmp_path):  # noqa: F811
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    from orchestrator.fmi import read_variables
+
+    path, header, jacobi = ours(tmp_path, tiny, "jacobi")
+    structure = write_osp(path, tmp_path / "osp")
+    log_output_level(CosimLogLevel.ERROR)
+    execution = CosimExecution.from_osp_config_file(str(structure.parent))
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    index = {s.name.decode(): s.index for s in execution.slave_infos()}
+    refs = {v.name: v.value_reference for v in read_variables(tiny["FineMesh"])}
+    names = [h[len("fine0."):] for h in header if h.startswith("fine0.region.f[")]
+    theirs = []
+    for _ in range(STEPS):
+        assert execution.step()
+        theirs.append(observer.last_real_values(index["fine0"], [refs[n] for n in names]))
+    theirs = np.array(theirs)
+    mine = jacobi[1:, [header.index(f"fine0.{n}") for n in names]]
+    scale = np.abs(mine).max()
+    assert scale > 1e-4  # N: the press reached the parent
+    assert np.abs(theirs - mine).max() <= 1e-9 * scale
+    # our own order is another scheme: at one rate the provider corrects with the consumer's new force
+    _, _, fast_first = ours(tmp_path, tiny, "fast-first")
+    lag = np.abs(fast_first[1:, [header.index(f"fine0.{n}") for n in names]] - mine).max()
+    assert lag > 1e-3 * scale
+
+
+def test_osp_structure_lists_every_link_and_start_value(tiny, tmp_path):  # noqa: F811
+    from xml.etree import ElementTree as ET
+
+    from orchestrator.run import check_system
+
+    path = tmp_path / "system.toml"
+    path.write_text(one_rate_text(tiny, "jacobi"))
+    root = ET.parse(write_osp(path, tmp_path / "osp")).getroot()
+    ns = {"o": "http://opensimulationplatform.com/MSMI/OSPSystemStructure"}
+    _, system = check_system(path)
+    assert len(root.findall("o:Connections/o:VariableConnection", ns)) == len(system.links)
+    fine = root.find("o:Simulators/o:Simulator[@name='fine0']", ns)
+    values = {v.get("variable"): v[0].get("value") for v in fine.find("o:InitialValues", ns)}
+    assert values["region_index"] == "0" and float(values["tool.f[3]"]) == PRESS[2] and float(values["step"]) == H
+
+
+def test_ssp_round_trip_runs_to_the_same_results(tiny, tmp_path):  # noqa: F811
+    path, header, before = ours(tmp_path, tiny, "fast-first")
+    archive = write_ssp(path, tmp_path / "system.ssp")
+    with zipfile.ZipFile(archive) as z:
+        assert "SystemStructure.ssd" in z.namelist()
+        # in step order: the port's consumer (fine0) steps before its provider at equal rates
+        assert sorted(n for n in z.namelist() if n.endswith(".fmu")) == ["resources/00_FineMesh.fmu",
+                                                                         "resources/01_CoarseMesh.fmu"]
+    back = read_ssp(archive, tmp_path / "imported")
+    # SSP carries no recording: ask for the same signals at the same interval, then compare
+    back.write_text(f"output_interval = {H}\n" + back.read_text()
+                    + '\n[record]\nsignals = ["fine0.region.f", "coarse.port_force_total"]\n')
+    out = run_system(back, out=tmp_path / "run_back", progress=False)
+    with open(out / "signals.csv") as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == header
+    np.testing.assert_allclose(np.array(rows[1:], dtype=float), before, rtol=0, atol=1e-12)
+
+
+def test_exporting_conditional_units_or_importing_junk_is_refused(tiny, tmp_path, capsys):  # noqa: F811
+    from tests.test_run import system_text
+
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, 0.01, 0.05))  # fine0 has active_when
+    assert main(["export", str(path), "--osp", str(tmp_path / "osp")]) == 2
+    assert "fine0 have active_when; OSP and SSP have no conditional activation" in capsys.readouterr().err
+    junk = tmp_path / "junk.ssp"
+    junk.write_text("no zip")
+    with pytest.raises(ScenarioError, match="not an SSP archive"):
+        read_ssp(junk, tmp_path / "x")
+    slip = tmp_path / "slip.ssp"
+    with zipfile.ZipFile(slip, "w") as z:
+        z.writestr("../evil.txt", "x")
+        z.writestr("SystemStructure.ssd", "<x/>")
+    with pytest.raises(ScenarioError, match="unsafe path"):
+        read_ssp(slip, tmp_path / "y")
