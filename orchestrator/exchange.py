@@ -21,6 +21,7 @@ OSP_NS = "http://opensimulationplatform.com/MSMI/OSPSystemStructure"
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+STEPS_NS = "urn:norton-cosim:steps"  # our annotation: SSP has no per-component communication step
 _TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"}
 
 
@@ -80,6 +81,7 @@ def write_ssp(path, out) -> Path:
     ET.register_namespace("ssd", SSD_NS)
     ET.register_namespace("ssc", SSC_NS)
     ET.register_namespace("ssv", SSV_NS)
+    ET.register_namespace("nc", STEPS_NS)
     ssd = ET.Element(f"{{{SSD_NS}}}SystemStructureDescription", {"version": "1.0", "name": desc.name})
     sysel = ET.SubElement(ssd, f"{{{SSD_NS}}}System", {"name": desc.name})
     elements = ET.SubElement(sysel, f"{{{SSD_NS}}}Elements")
@@ -113,10 +115,11 @@ def write_ssp(path, out) -> Path:
                        "endElement": link.target, "endConnector": link.input.name})
     default = ET.SubElement(ssd, f"{{{SSD_NS}}}DefaultExperiment",
                             {"startTime": repr(desc.start_time), "stopTime": repr(desc.stop_time)})
-    notes = ET.SubElement(default, f"{{{SSC_NS}}}Annotations")
+    notes = ET.SubElement(default, f"{{{SSD_NS}}}Annotations")
     note = ET.SubElement(notes, f"{{{SSC_NS}}}Annotation", {"type": "org.norton-cosim.steps"})
+    steps = ET.SubElement(note, f"{{{STEPS_NS}}}Steps")  # an annotation holds one element
     for u in desc.units.values():  # SSP has no per-component step: ours travel in an annotation
-        ET.SubElement(note, "Step", {"element": u.name, "seconds": repr(u.step)})
+        ET.SubElement(steps, f"{{{STEPS_NS}}}Step", {"element": u.name, "seconds": repr(u.step)})
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
@@ -152,7 +155,7 @@ def read_ssp(archive, folder) -> Path:
     if system is None:
         raise ScenarioError(f"{archive}: SystemStructure.ssd has no System")
     name = root.get("name") or system.get("name") or archive.stem
-    steps = {s.get("element"): float(s.get("seconds")) for s in root.iter("Step")}
+    steps = {s.get("element"): float(s.get("seconds")) for s in root.iter(f"{{{STEPS_NS}}}Step")}
     default = root.find("ssd:DefaultExperiment", ns)
     stop = float(default.get("stopTime")) if default is not None and default.get("stopTime") else None
     lines = [f'name = "{name}"'] + ([f"stop_time = {stop!r}"] if stop else [])

@@ -120,6 +120,10 @@ def test_ssp_round_trip_runs_to_the_same_results(tiny, tmp_path):  # noqa: F811
         # in step order: the port's consumer (fine0) steps before its provider at equal rates
         assert sorted(n for n in z.namelist() if n.endswith(".fmu")) == ["resources/00_FineMesh.fmu",
                                                                          "resources/01_CoarseMesh.fmu"]
+    from fmpy.ssp.ssd import read_ssd
+
+    ssd = read_ssd(str(archive), validate=True)  # fmpy checks it against the SSP 1.0 schema
+    assert [c.name for c in ssd.system.elements] == ["fine0", "coarse"]
     back = read_ssp(archive, tmp_path / "imported")
     # SSP carries no recording: ask for the same signals at the same interval, then compare
     back.write_text(f"output_interval = {H}\n" + back.read_text()

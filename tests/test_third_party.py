@@ -1,9 +1,10 @@
-"""Other tools' FMUs in our master: an FMI 3 FMU made with pythonfmu3 and an FMI 2 one made with pythonfmu.
+"""Other tools' FMUs in our master: an FMI 3 FMU made with pythonfmu3, an FMI 2 one made with pythonfmu,
+and an FMI 2 FMU written in C and compiled here (no Python inside: as another tool would export one).
 
-    osc (FMI 3, damped oscillator) --x--> integ (FMI 2, integrator)
+    osc (FMI 3, damped oscillator) --x--> integ (FMI 2, integrator);   osc --x--> lag (FMI 2, C)
 
-Each alone through `norton-cosim run` equals fmpy.simulate_fmu on the same FMU; the pair runs too and
-equals the same pair stepped by hand.
+Each alone through `norton-cosim run` equals fmpy.simulate_fmu on the same FMU; the pairs run too and
+equal the same pair stepped by hand.
 """
 
 import csv
@@ -19,6 +20,27 @@ SOURCES = Path(__file__).parent / "fmu_sources"
 H, STOP = 0.01, 1.0
 
 
+def build_c_fmu(folder: Path) -> Path:
+    """tests/fmu_sources/lag_c compiled with the system's C compiler against fmpy's FMI 2 headers."""
+    import shutil
+    import subprocess
+    import zipfile
+
+    import fmpy
+
+    if shutil.which("cc") is None:
+        pytest.skip("no C compiler to build the C FMU")
+    source = SOURCES / "lag_c"
+    library = folder / "Lag.so"
+    subprocess.run(["cc", "-shared", "-fPIC", "-O2", "-I", str(Path(fmpy.__file__).parent / "c-code"),
+                    str(source / "lag.c"), "-o", str(library), "-lm"], check=True, capture_output=True)
+    fmu = folder / "Lag.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.write(source / "modelDescription.xml", "modelDescription.xml")
+        z.write(library, "binaries/linux64/Lag.so")
+    return fmu
+
+
 @pytest.fixture(scope="session")
 def third_party(tmp_path_factory):
     from pythonfmu.builder import FmuBuilder as Builder2
@@ -26,7 +48,8 @@ def third_party(tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("third_party")
     return {"osc": Path(Builder3.build_FMU(SOURCES / "oscillator3.py", dest=folder)),
-            "integ": Path(Builder2.build_FMU(SOURCES / "integrator2.py", dest=folder))}
+            "integ": Path(Builder2.build_FMU(SOURCES / "integrator2.py", dest=folder)),
+            "lag": build_c_fmu(folder)}
 
 
 def read_signals(folder):
@@ -104,3 +127,39 @@ signals = ["osc.x", "integ.y"]
     ref = np.array(ref)
     np.testing.assert_allclose(ours[:, 1:], ref, rtol=0, atol=1e-12)
     assert np.ptp(ours[:, 2]) > 0.05  # the integrator moved
+
+
+def test_c_fmu_alone_and_fed_by_the_fmi3_unit(third_party, tmp_path):
+    from fmpy import simulate_fmu
+
+    header, alone = run_cli(tmp_path, f"""
+stop_time = {STOP}
+output_interval = {H}
+[units.lag]
+fmu = "{third_party['lag']}"
+step = {H}
+parameters = {{ tau = 0.2, y0 = 1.0, u = 0.0 }}
+[record]
+signals = ["lag.y"]
+""", name="alone")
+    ref = simulate_fmu(str(third_party["lag"]), stop_time=STOP, output_interval=H, start_values={"tau": 0.2, "y0": 1.0})
+    np.testing.assert_allclose(alone[:, 1], ref["y"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(alone[-1, 1], np.exp(-STOP / 0.2), rtol=1e-9)  # the exact decay
+    _, pair = run_cli(tmp_path, f"""
+stop_time = {STOP}
+output_interval = {H}
+[units.osc]
+fmu = "{third_party['osc']}"
+step = {H}
+parameters = {{ F = 0.0 }}
+[units.lag]
+fmu = "{third_party['lag']}"
+step = {H}
+[[connections]]
+signal = ["osc.x", "lag.u"]
+[record]
+signals = ["osc.x", "lag.y"]
+""", name="pair")
+    x, y = pair[:, 1], pair[:, 2]
+    a = np.exp(-H / 0.1)  # tau's start value
+    np.testing.assert_allclose(y[1:], a * y[:-1] + (1 - a) * x[1:], rtol=0, atol=1e-12)  # Gauss-Seidel in order
