@@ -14,13 +14,13 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
-from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
 from fmus.build import build_all, load_config
 from orchestrator.conformance import check_fmu
 from orchestrator.errors import SimulationError
 from orchestrator.fmi import FmuSlave
+from tests.fmu_tools import simulate_and_unload
 
 TINY = """
 [body]
@@ -127,7 +127,7 @@ def test_not_an_fmu(tmp_path):
 
 @pytest.mark.parametrize("name", list(PORTS))
 def test_each_fmu_runs_alone_in_simulate_fmu(tiny, name):
-    result = simulate_fmu(str(tiny[name]), stop_time=0.03)
+    result = simulate_and_unload(tiny[name], stop_time=0.03)
     assert len(result) > 1
     assert all(np.all(np.isfinite(result[c])) for c in result.dtype.names)
 

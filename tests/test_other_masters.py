@@ -65,27 +65,44 @@ def ours(tmp_path, fmus, algorithm):
     return path, rows[0], np.array(rows[1:], dtype=float)
 
 
+LIBCOSIM_RUN = """
+import json, sys
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimObserver import CosimObserver
+structure, slave, refs, steps = sys.argv[1], sys.argv[2], json.loads(sys.argv[3]), int(sys.argv[4])
+log_output_level(CosimLogLevel.ERROR)
+execution = CosimExecution.from_osp_config_file(structure)
+observer = CosimObserver.create_last_value()
+execution.add_observer(observer)
+index = {s.name.decode(): s.index for s in execution.slave_infos()}[slave]
+rows = []
+for _ in range(steps):
+    if not execution.step():
+        sys.exit("libcosim: a step failed")
+    rows.append(observer.last_real_values(index, refs))
+print(json.dumps(rows))
+"""
+
+
 def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces(tiny, tmp_path):  # noqa: F811
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
+    import json
+    import subprocess
+    import sys
 
     from orchestrator.fmi import read_variables
 
     path, header, jacobi = ours(tmp_path, tiny, "jacobi")
     structure = write_osp(path, tmp_path / "osp")
-    log_output_level(CosimLogLevel.ERROR)
-    execution = CosimExecution.from_osp_config_file(str(structure.parent))
-    observer = CosimObserver.create_last_value()
-    execution.add_observer(observer)
-    index = {s.name.decode(): s.index for s in execution.slave_infos()}
     refs = {v.name: v.value_reference for v in read_variables(tiny["FineMesh"])}
     names = [h[len("fine0."):] for h in header if h.startswith("fine0.region.f[")]
-    theirs = []
-    for _ in range(STEPS):
-        assert execution.step()
-        theirs.append(observer.last_real_values(index["fine0"], [refs[n] for n in names]))
-    theirs = np.array(theirs)
+    # in a process of its own: libcosim loads and unloads the pythonfmu FMUs itself, and what they left
+    # in this interpreter crashed a later garbage collection
+    done = subprocess.run([sys.executable, "-c", LIBCOSIM_RUN, str(structure.parent), "fine0",
+                           json.dumps([refs[n] for n in names]), str(STEPS)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    theirs = np.array(json.loads(done.stdout.splitlines()[-1]))
     mine = jacobi[1:, [header.index(f"fine0.{n}") for n in names]]
     scale = np.abs(mine).max()
     assert scale > 1e-4  # N: the press reached the parent

@@ -15,6 +15,7 @@ import pytest
 
 from orchestrator.cli import main
 from orchestrator.fmi import FmuSlave, read_variables
+from tests.fmu_tools import simulate_and_unload
 
 SOURCES = Path(__file__).parent / "fmu_sources"
 H, STOP = 0.01, 1.0
@@ -72,8 +73,6 @@ def test_fmi3_variables_read_as_fmi2_kinds(third_party):
 
 
 def test_fmi3_fmu_alone_equals_simulate_fmu(third_party, tmp_path):
-    from fmpy import simulate_fmu
-
     header, ours = run_cli(tmp_path, f"""
 stop_time = {STOP}
 output_interval = {H}
@@ -84,7 +83,7 @@ parameters = {{ k = 25.0, F = 0.0 }}
 [record]
 signals = ["osc.x", "osc.v"]
 """)
-    ref = simulate_fmu(str(third_party["osc"]), stop_time=STOP, output_interval=H, start_values={"k": 25.0})
+    ref = simulate_and_unload(third_party["osc"], stop_time=STOP, output_interval=H, start_values={"k": 25.0})
     assert header[1:] == ["osc.x", "osc.v"]
     np.testing.assert_allclose(ours[:, 0], ref["time"], atol=1e-12)
     np.testing.assert_allclose(ours[:, 1], ref["x"], rtol=0, atol=1e-12)
@@ -130,8 +129,6 @@ signals = ["osc.x", "integ.y"]
 
 
 def test_c_fmu_alone_and_fed_by_the_fmi3_unit(third_party, tmp_path):
-    from fmpy import simulate_fmu
-
     header, alone = run_cli(tmp_path, f"""
 stop_time = {STOP}
 output_interval = {H}
@@ -142,7 +139,8 @@ parameters = {{ tau = 0.2, y0 = 1.0, u = 0.0 }}
 [record]
 signals = ["lag.y"]
 """, name="alone")
-    ref = simulate_fmu(str(third_party["lag"]), stop_time=STOP, output_interval=H, start_values={"tau": 0.2, "y0": 1.0})
+    ref = simulate_and_unload(third_party["lag"], stop_time=STOP, output_interval=H,
+                              start_values={"tau": 0.2, "y0": 1.0})
     np.testing.assert_allclose(alone[:, 1], ref["y"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(alone[-1, 1], np.exp(-STOP / 0.2), rtol=1e-9)  # the exact decay
     _, pair = run_cli(tmp_path, f"""

@@ -242,14 +242,18 @@ class ToolPort:
         self.pending = None
 
     def state(self) -> dict:
+        before = None if self.pending is None else tuple(np.copy(x) for x in self._before[1:])
         return dict(contact=self.contact, version=self.version, force=None if self.port is None else self.force.copy(),
-                    pending=None if self.pending is None else {k: np.copy(v) for k, v in self.pending.items()})
+                    pending=None if self.pending is None else {k: np.copy(v) for k, v in self.pending.items()},
+                    before=before)
 
     def restore(self, state: dict, stepper):
         self.port = None
         self.attach(stepper, state["contact"], state["force"])
         self.version = state["version"]
         self.pending = None if state["pending"] is None else {k: np.copy(v) for k, v in state["pending"].items()}
+        if state["before"] is not None:
+            self._before = (stepper, *(np.copy(x) for x in state["before"]))
 
 
 def region_surface(region, faces=None) -> ToolSurface:

@@ -46,6 +46,7 @@ class FineUnit:
         self._started_t0 = None
         self._start = None  # ChildStart of the current child system, for take_over
         self._started_here = False  # the pending free step started a coarse interval
+        self._interval_before = None  # the consumer's f_eq and interval start before that
         self.time = 0.0
 
     def _set_surface(self, faces):
@@ -172,7 +173,8 @@ class FineUnit:
         return dict(region_in=copy(self.region_in), time=self.time, tool=self.tool.state(),
                     stepper=None if s is None else (s.u.copy(), s.v.copy(), s.a.copy(), s.steps),
                     f_eq=None if s is None else (self.consumer.f_eq0.copy(), self.consumer.f_eq1.copy()),
-                    started=self._started_t0)
+                    started=self._started_t0, started_here=self._started_here,
+                    interval_before=self._interval_before)
 
     def restore(self, state: dict):
         self.region_in = {k: np.copy(v) for k, v in state["region_in"].items()}
@@ -184,5 +186,6 @@ class FineUnit:
         s.steps = state["stepper"][3]
         self.consumer.f_eq0, self.consumer.f_eq1 = (np.copy(x) for x in state["f_eq"])
         self._started_t0 = state["started"]
+        self._started_here, self._interval_before = state["started_here"], state["interval_before"]
         self.tool.restore(state["tool"], s)
         self.time = state["time"]
