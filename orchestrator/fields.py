@@ -62,8 +62,9 @@ HEX_FACES = ((0, 4, 7, 3), (1, 2, 6, 5), (0, 1, 5, 4), (3, 7, 6, 2), (0, 3, 2, 1
 
 def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exaggeration=5.0, highlight=None,
                      highlight_label="active region"):
-    """A 3-D picture of the mesh's boundary displaced by ``displacement`` (n, 3), coloured by |u|;
-    the boundary faces of the cells where ``highlight`` (bool per cell) is set are outlined in red."""
+    """A 3-D picture of the mesh's boundary displaced by ``displacement`` (n, 3), coloured by |u|; the
+    boundary faces of the cells where ``highlight`` (bool per cell) is set are outlined in red, and the
+    tool tip is drawn on top."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -80,24 +81,25 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
     u = np.asarray(displacement, dtype=float).reshape(-1, 3)[: len(mesh.points)]
     xyz = (mesh.points + exaggeration * u)[boundary] * 100
     magnitude = np.linalg.norm(u, axis=1) * 1e3
-    colour = magnitude[boundary].max(axis=1)
+    colour = magnitude[boundary].mean(axis=1)
     fig = plt.figure(figsize=(7, 5))
     ax = fig.add_subplot(projection="3d")
+    ax.computed_zorder = False  # overlays (region outline, tool) stay on top of the body
     cmap = plt.get_cmap("viridis")
+    ax.add_collection3d(Poly3DCollection(xyz, facecolors=cmap(colour / max(colour.max(), 1e-30)), edgecolor="k",
+                                         linewidths=0.2, zorder=1))
+    legend = []
     marked = np.zeros(len(boundary), bool) if highlight is None else np.asarray(highlight, bool)[cell_of_face]
-    faces = cmap(colour / max(colour.max(), 1e-30))
-    red = np.array([0.9, 0.1, 0.1, 1.0])
-    faces[marked] = 0.55 * faces[marked] + 0.45 * red  # tinted, so |u| still shows through
-    ax.add_collection3d(Poly3DCollection(xyz, facecolors=faces, edgecolor=np.where(marked[:, None], red, [0, 0, 0, 1.0]),
-                                         linewidths=np.where(marked, 1.0, 0.2)))
     if marked.any():
-        from matplotlib.patches import Patch
+        from matplotlib.lines import Line2D
+        from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-        legend = [Patch(facecolor=0.55 * np.array(cmap(0.0)) + 0.45 * red, edgecolor=red, label=highlight_label)]
-    else:
-        legend = []
+        edges = np.concatenate([xyz[marked][:, [k, (k + 1) % 4]] for k in range(4)])
+        ax.add_collection3d(Line3DCollection(edges, colors="red", linewidths=2.0, zorder=2))
+        legend.append(Line2D([], [], color="red", lw=2.0, label=highlight_label))
     if tool is not None and np.all(np.isfinite(tool)):
-        legend.append(ax.scatter(*(np.asarray(tool) * 100), color="red", s=40, label="tool tip"))
+        legend.append(ax.scatter(*(np.asarray(tool) * 100), color="red", edgecolor="k", s=60, depthshade=False,
+                                 zorder=3, label="tool tip"))
     if legend:
         ax.legend(handles=legend, loc="upper left")
     lo, hi = mesh.points.min(0) * 100, mesh.points.max(0) * 100

@@ -165,7 +165,7 @@ def test_deformed_picture_outlines_the_active_region(tiny, tmp_path):  # noqa: F
     u = np.zeros((len(mesh.points), 3))
     plain = deformed_picture(mesh, u, tmp_path / "plain.png")
     marked = deformed_picture(mesh, u, tmp_path / "marked.png", highlight=(masks >> 1) & 1)
-    assert red_pixels(plain) == 0 and red_pixels(marked) > 2000
+    assert red_pixels(plain) == 0 and red_pixels(marked) > 500
 
 
 def test_run_picture_marks_the_recorded_active_region(tiny, tmp_path):  # noqa: F811
@@ -174,7 +174,7 @@ def test_run_picture_marks_the_recorded_active_region(tiny, tmp_path):  # noqa: 
     path = tmp_path / "system.toml"
     path.write_text(text)
     folder = run_system(path, out=tmp_path / "out", progress=False)
-    assert red_pixels(folder / "deformed.png") > 2000 + red_pixels_of_tool_only(tiny, tmp_path)
+    assert red_pixels(folder / "deformed.png") > 500 + red_pixels_of_tool_only(tiny, tmp_path)
 
 
 def red_pixels_of_tool_only(tiny, tmp_path):
