@@ -86,6 +86,7 @@ class ChildMesh(Initialization, Fmi2Slave):
         v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
         self.more_variables(v)
         self.ports = v
+        self._interval_inputs = v.references([n for n in feed if not n.startswith("tool.")])
 
     def more_variables(self, ports: PortVariables):
         """Extra parameters and outputs of a subclass."""
@@ -113,11 +114,12 @@ class ChildMesh(Initialization, Fmi2Slave):
             self._tool = result
         return self._tool
 
-    def inputs_changed(self):
-        """An input was set: tool outputs computed from the old inputs no longer hold (a master that
+    def inputs_changed(self, vrs):
+        """Inputs were set: tool outputs computed from older region data no longer hold (a master that
         reads every output after a step, as libcosim's observers do, reads them before it sets the next
-        step's inputs)."""
-        if self._tool is not None:
+        step's region data). The tool's own inputs are not among them: the contact point of an interval
+        is chosen at its start, and tool.f and a later tool.position complete the step (fast-first)."""
+        if self._tool is not None and not self._interval_inputs.isdisjoint(vrs):
             self._tool = None
             self.unit.discard_tool_outputs()
 

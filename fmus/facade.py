@@ -46,13 +46,18 @@ class PortVariables:
         cls = type(slave)
         slave.get_integer = lambda vrs: (self._prepare(), cls.get_integer(slave, vrs))[1]
         slave.get_boolean = lambda vrs: (self._prepare(), cls.get_boolean(slave, vrs))[1]
-        slave.set_integer = lambda vrs, values: (cls.set_integer(slave, vrs, values), self._changed())[0]
-        slave.set_boolean = lambda vrs, values: (cls.set_boolean(slave, vrs, values), self._changed())[0]
+        slave.set_integer = lambda vrs, values: (cls.set_integer(slave, vrs, values), self._changed(vrs))[0]
+        slave.set_boolean = lambda vrs, values: (cls.set_boolean(slave, vrs, values), self._changed(vrs))[0]
 
-    def _changed(self):
+    def _changed(self, vrs):
         hook = getattr(self.slave, "inputs_changed", None)
         if hook is not None:
-            hook()
+            hook(vrs)
+
+    def references(self, names) -> set:
+        """Value references of the registered variables ``names``."""
+        by_name = {v.name: r for r, v in self.slave.vars.items()}
+        return {by_name[n] for n in names}
 
     def _prepare(self):
         hook = getattr(self.slave, "prepare_outputs", None)
@@ -143,7 +148,7 @@ class PortVariables:
                     raise TypeError(f"Variable with valueReference={start + a} is an output: it cannot be set")
                 getattr(owner, attr).reshape(-1)[a:b] = values[pos: pos + b - a]
                 pos += b - a
-        self._changed()
+        self._changed(vrs)
 
     def scalar(self, name, owner, attr, causality, kind=Real, depends_on=None, description=None):
         getter = lambda: getattr(owner, attr)  # noqa: E731

@@ -70,13 +70,17 @@ def fmi_chain(paths, width, intervals, child="FineMesh", child_parameters=None, 
     return (result, watched) if watch else result
 
 
-def unit_chain(config: BodyConfig, width, intervals, coarse_step=H, with_start=False):
-    """The same loop without FMI; rows of (device force, device position) per coarse interval."""
+def unit_chain(config: BodyConfig, width, intervals, coarse_step=H, with_start=False, trajectory=None):
+    """The same loop without FMI; rows of (device force, device position) per coarse interval.
+    ``trajectory``: a CSV of time,x,y,z for the operator instead of DEVICE's press."""
+    from models.units.device import trajectory_from_csv
+
     layers = config.layers()
     material, damping = Material(5e3, 0.45, 1000.0), RayleighDamping(2.0, 1e-3)
     coarse = CoarseUnit(layers, material, damping, coarse_step, width)
     fine = FineUnit(layers, material, damping, h, 0, width)
-    device = DeviceUnit(h / SUB, **DEVICE)
+    device = DeviceUnit(h / SUB, **DEVICE) if trajectory is None else \
+        DeviceUnit(h / SUB, trajectory=trajectory_from_csv(trajectory))
     coarse.start()
     log = [[device.force.copy(), device.x.copy()]] if with_start else []
     for n in range(intervals):

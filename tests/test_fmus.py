@@ -234,3 +234,17 @@ def test_vector_exchange_in_slices_equals_value_by_value(tiny):
             fine.set_values("Real", [fine.vr("region.f[1]")], [1.0])  # an output
     finally:
         fine.terminate()
+
+
+def test_tool_outputs_follow_new_region_data_but_not_a_later_tool_position(tiny):
+    fine = FmuSlave(tiny["FineMesh"], "fine")
+    try:
+        fine.setup()
+        fine.set({"region.t0": 0.0, "region.H": 0.01, "region.version": 1, "region.Z[1,1]": 5.0})
+        first = fine.get(["tool.f_eq1[3]", "tool.version"])
+        fine.set({"tool.position[1]": 0.013})  # the interval's contact point was chosen already
+        assert fine.get(["tool.f_eq1[3]", "tool.version"]) == first
+        fine.set({"region.f_eq1[3]": 0.5})  # region data of the interval changed: outputs follow it
+        assert fine.get(["tool.f_eq1[3]"]) != {"tool.f_eq1[3]": first["tool.f_eq1[3]"]}
+    finally:
+        fine.terminate()

@@ -56,9 +56,10 @@ fields = ["coarse.field.u"]
 """
 
 
-def units_reference(H, intervals):
+def units_reference(H, intervals, trajectory=None):
     config = load_config_from_text(TINY)
-    log = unit_chain(BodyConfig.from_dict(config), config["width"], intervals, coarse_step=H, with_start=True)
+    log = unit_chain(BodyConfig.from_dict(config), config["width"], intervals, coarse_step=H, with_start=True,
+                     trajectory=trajectory)
     return log.reshape(len(log), 6)
 
 
@@ -82,6 +83,23 @@ def test_master_run_equals_the_unit_loop(tiny, tmp_path, m):  # noqa: F811
     assert np.abs(data[:, 1:] - reference).max() < 1e-9 * np.abs(reference).max()
     for name in ("run.toml", "timing.json", "signals.png", "fields/coarse.field.u.npz"):
         assert (folder / name).stat().st_size > 0
+
+
+def test_master_run_equals_the_unit_loop_with_a_sliding_tool(tiny, tmp_path):  # noqa: F811
+    # the contact point moves every step: the fine FMU must keep each interval's tool port as it chose
+    # it at the interval's start, while the device's later position and force complete the step
+    from pathlib import Path
+
+    trajectory = Path(__file__).parent / "data" / "slide_tiny.csv"
+    H, stop = 10 * h, 0.8
+    text = system_text(tiny, H, stop).replace('"operator.depth" = 0.005', f'"operator.csv" = "{trajectory}"')
+    path = tmp_path / "system.toml"
+    path.write_text(text)
+    folder = run_system(path, out=tmp_path / "out", progress=False)
+    _, data = read_signals(folder)
+    reference = units_reference(H, int(round(stop / H)), trajectory=trajectory)
+    assert np.ptp(reference[:, 3]) > 0.004 and np.abs(reference[:, 2]).max() > 1e-3  # slid, pressing
+    assert np.abs(data[:, 1:] - reference).max() < 1e-9 * np.abs(reference).max()
 
 
 def test_runs_never_overwrite_each_other(tiny, tmp_path):  # noqa: F811
