@@ -43,11 +43,21 @@ class PortVariables:
         self.parameters = []
         self._plans = {}
         slave.get_real, slave.set_real = self.get_real, self.set_real
-        cls = type(slave)
-        slave.get_integer = lambda vrs: (self._prepare(), cls.get_integer(slave, vrs))[1]
-        slave.get_boolean = lambda vrs: (self._prepare(), cls.get_boolean(slave, vrs))[1]
-        slave.set_integer = lambda vrs, values: (cls.set_integer(slave, vrs, values), self._changed(vrs))[0]
-        slave.set_boolean = lambda vrs, values: (cls.set_boolean(slave, vrs, values), self._changed(vrs))[0]
+        for kind in ("integer", "boolean"):  # pythonfmu's own, with the same hooks as Real values
+            setattr(slave, f"get_{kind}", self._hooked_get(getattr(type(slave), f"get_{kind}")))
+            setattr(slave, f"set_{kind}", self._hooked_set(getattr(type(slave), f"set_{kind}")))
+
+    def _hooked_get(self, get):
+        def hooked(vrs):
+            self._prepare()
+            return get(self.slave, vrs)
+        return hooked
+
+    def _hooked_set(self, set_):
+        def hooked(vrs, values):
+            set_(self.slave, vrs, values)
+            self._changed(vrs)
+        return hooked
 
     def _changed(self, vrs):
         hook = getattr(self.slave, "inputs_changed", None)

@@ -247,18 +247,20 @@ def open_system(path):
 
 
 def write_resolved(desc, system, folder: Path):
-    lines = [f'name = "{desc.name}"', f"stop_time = {desc.stop_time}", f"start_time = {desc.start_time}",
-             f"base_tick = {float(system.base_tick)}", f"real_time = {str(desc.real_time).lower()}", ""]
+    """run.toml: the description as resolved (absolute FMU paths, the base tick, each unit's ticks)."""
+    import tomli_w
+
+    units = {}
     for u in desc.units.values():
-        lines += [f"[units.{u.name}]", f'fmu = "{u.fmu}"', f"step = {u.step}", f"ticks = {system.ticks[u.name]}"]
+        units[u.name] = {"fmu": str(u.fmu), "step": u.step, "ticks": system.ticks[u.name]}
         if u.parameters:
-            lines.append("parameters = { " + ", ".join(f"{k} = {json.dumps(v)}" for k, v in u.parameters.items())
-                         + " }")
+            units[u.name]["parameters"] = dict(u.parameters)
         if u.active_when:
-            lines.append(f'active_when = "{u.active_when.unit}.{u.active_when.variable} == {u.active_when.value}"')
-        lines.append("")
-    lines.append(f"# {len(system.links)} links, in the order the master moves them")
-    (folder / "run.toml").write_text("\n".join(lines) + "\n")
+            units[u.name]["active_when"] = f"{u.active_when.unit}.{u.active_when.variable} == {u.active_when.value}"
+    data = {"name": desc.name, "stop_time": desc.stop_time, "start_time": desc.start_time,
+            "base_tick": float(system.base_tick), "real_time": desc.real_time, "algorithm": desc.algorithm,
+            "units": units}
+    (folder / "run.toml").write_text(f"# {len(system.links)} links between the units\n" + tomli_w.dumps(data))
 
 
 class _Interrupt:

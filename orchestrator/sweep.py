@@ -11,7 +11,6 @@ that fails is a row with its message; the others go on.
 
 import csv
 import itertools
-import json
 import math
 import time
 import tomllib
@@ -91,33 +90,9 @@ def variant_text(path: Path, point: dict) -> str:
         data["units"][unit].setdefault("parameters", {})[parameter] = value
     for unit in desc.units.values():
         data["units"][unit.name]["fmu"] = str(unit.fmu)
-    return _toml(data)
+    import tomli_w
 
-
-def _toml(data: dict) -> str:
-    """Enough TOML for a system description (scalars, lists, inline tables, [units.X], [[connections]])."""
-    def value(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (int, float)):
-            return repr(v)
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, list):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        if isinstance(v, dict):
-            return "{ " + ", ".join(f"{json.dumps(k)} = {value(x)}" for k, x in v.items()) + " }"
-        raise ScenarioError(f"cannot write {v!r} into a description")
-
-    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, (dict, list)) or
-             (isinstance(v, list) and not all(isinstance(x, dict) for x in v))]
-    for name, spec in data.get("units", {}).items():
-        lines += ["", f"[units.{name}]"] + [f"{k} = {value(v)}" for k, v in spec.items()]
-    for c in data.get("connections", []):
-        lines += ["", "[[connections]]"] + [f"{k} = {value(v)}" for k, v in c.items()]
-    if "record" in data:
-        lines += ["", "[record]"] + [f"{k} = {value(v)}" for k, v in data["record"].items()]
-    return "\n".join(lines) + "\n"
+    return tomli_w.dumps(data)
 
 
 def run_one(description: str, folder: str) -> dict:

@@ -83,6 +83,11 @@ def test_master_run_equals_the_unit_loop(tiny, tmp_path, m):  # noqa: F811
     assert np.abs(data[:, 1:] - reference).max() < 1e-9 * np.abs(reference).max()
     for name in ("run.toml", "timing.json", "signals.png", "fields/coarse.field.u.npz"):
         assert (folder / name).stat().st_size > 0
+    import tomllib
+
+    resolved = tomllib.loads((folder / "run.toml").read_text())  # valid TOML, dotted names kept whole
+    assert resolved["units"]["device"]["parameters"]["operator.depth"] == 0.005
+    assert resolved["units"]["coarse"]["ticks"] == round(H / (h / SUB))
 
 
 def test_master_run_equals_the_unit_loop_with_a_sliding_tool(tiny, tmp_path):  # noqa: F811
