@@ -71,14 +71,16 @@ def fmi_run(device_hz: float, folder: Path) -> dict:
     return json.loads((out / "timing.json").read_text())
 
 
-def unit_run(device_hz: float, seconds: float = 3.0, method=FMU_METHOD) -> dict:
-    """The palpation scenario with the units called directly: wall seconds per unit."""
+def unit_run(device_hz: float, seconds: float = 3.0, method=FMU_METHOD):
+    """The palpation scenario with the units called directly: (wall seconds per unit, rendered force
+    z per fine step, total wall seconds)."""
     layers = BodyConfig().layers()
     coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, H_COARSE, 135, method=method)
     fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, 135, method=method) for r in range(2)]
     sub = int(round(device_hz * H_FINE))
     device = DeviceUnit(H_FINE / sub, preset="press-and-slide", slide=0.03)
-    spent = {"coarse": 0.0, "fine": 0.0, "device": 0.0}
+    spent, forces = {"coarse": 0.0, "fine": 0.0, "device": 0.0}, []
+    start = time.perf_counter()
     coarse.start()
     active, m = coarse.active, int(round(H_COARSE / H_FINE))
     for n in range(int(round(seconds / H_COARSE))):
@@ -102,10 +104,11 @@ def unit_run(device_hz: float, seconds: float = 3.0, method=FMU_METHOD) -> dict:
             t3 = time.perf_counter()
             spent["fine"] += (t1 - t0) + (t3 - t2)
             spent["device"] += t2 - t1
+            forces.append(device.rendered_force[2])
         t0 = time.perf_counter()
         coarse.step(fine.region_force(), device.x, fine.release(), device.force)
         spent["coarse"] += time.perf_counter() - t0
-    return spent
+    return spent, np.array(forces), time.perf_counter() - start
 
 
 def realtime_section(rates, folder):
@@ -124,7 +127,7 @@ def realtime_section(rates, folder):
     results = {}
     for hz in rates:
         timing = fmi_run(hz, folder)
-        own = unit_run(hz)
+        own = unit_run(hz)[0]
         units = timing["units"]
         wall = timing["wall_seconds"]
         rate = {u: units[u]["steps"] / wall for u in units}
@@ -187,33 +190,8 @@ def body_run(body, seconds=3.0):
     return time.perf_counter() - t0, np.array(forces)
 
 
-def cosim_forces(seconds=3.0, method=None):
-    layers = BodyConfig().layers()
-    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, H_COARSE, 135, method=method)
-    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, 135, method=method) for r in range(2)]
-    device = DeviceUnit(H_FINE, preset="press-and-slide", slide=0.03)
-    forces, active, m = [], 0, int(round(H_COARSE / H_FINE))
-    coarse.start()
-    t0 = time.perf_counter()
-    for n in range(int(round(seconds / H_COARSE))):
-        fine = fines[coarse.active]
-        hand_region_data(coarse, fine)
-        if coarse.active != active:
-            fine.take_over(*coarse.hand_over(), device.force, device.x)
-            active = coarse.active
-        for k in range(m):
-            t = (n * m + k) * H_FINE
-            port = fine.tool_outputs(device.x, t)
-            device.set_tool(**{key: port[key] for key in TOOL_KEYS})
-            device.step(t)
-            fine.step(t, device.x, device.force)
-            forces.append(device.rendered_force[2])
-        coarse.step(fine.region_force(), device.x, fine.release(), device.force)
-    return time.perf_counter() - t0, np.array(forces)
-
-
 def monolithic_section(seconds=3.0):
-    cost_c, f_c = cosim_forces(seconds)
+    _, f_c, cost_c = unit_run(1000.0, seconds, method=None)
     same = ReferenceBody(covering(BodyConfig()).layers(), SOFT_TISSUE, DAMPED, H_FINE)
     cost_s, f_s = body_run(same, seconds)
     everywhere = FineEverywhere()
