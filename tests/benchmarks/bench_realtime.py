@@ -71,19 +71,24 @@ def fmi_run(device_hz: float, folder: Path) -> dict:
     return json.loads((out / "timing.json").read_text())
 
 
-def unit_run(device_hz: float, seconds: float = 3.0, method=FMU_METHOD):
-    """The palpation scenario with the units called directly: (wall seconds per unit, rendered force
-    z per fine step, total wall seconds)."""
-    layers = BodyConfig().layers()
-    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, H_COARSE, 135, method=method)
-    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, 135, method=method) for r in range(2)]
+def unit_run(device_hz: float, seconds: float = 3.0, method=FMU_METHOD, config=BodyConfig(), device=None,
+             untimed=0, **operator):
+    """A scenario with the units called directly (default the palpation: press-and-slide 3 cm):
+    (wall seconds per unit, rendered force z per fine step, total wall seconds, the units). The first
+    ``untimed`` coarse intervals (building and factoring the child) are left out of the per-unit times."""
+    layers = config.layers()
+    width = config.port_width(layers)
+    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, H_COARSE, width, method=method)
+    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, width, method=method) for r in range(len(layers.regions))]
     sub = int(round(device_hz * H_FINE))
-    device = DeviceUnit(H_FINE / sub, preset="press-and-slide", slide=0.03)
+    device = device or DeviceUnit(H_FINE / sub, **({"preset": "press-and-slide", "slide": 0.03} | operator))
     spent, forces = {"coarse": 0.0, "fine": 0.0, "device": 0.0}, []
     start = time.perf_counter()
     coarse.start()
     active, m = coarse.active, int(round(H_COARSE / H_FINE))
     for n in range(int(round(seconds / H_COARSE))):
+        if n == untimed:
+            spent = dict.fromkeys(spent, 0.0)
         fine = fines[coarse.active]
         t0 = time.perf_counter()
         hand_region_data(coarse, fine)
@@ -108,7 +113,7 @@ def unit_run(device_hz: float, seconds: float = 3.0, method=FMU_METHOD):
         t0 = time.perf_counter()
         coarse.step(fine.region_force(), device.x, fine.release(), device.force)
         spent["coarse"] += time.perf_counter() - t0
-    return spent, np.array(forces), time.perf_counter() - start
+    return spent, np.array(forces), time.perf_counter() - start, (coarse, fines, device)
 
 
 def realtime_section(rates, folder):
@@ -191,7 +196,7 @@ def body_run(body, seconds=3.0):
 
 
 def monolithic_section(seconds=3.0):
-    _, f_c, cost_c = unit_run(1000.0, seconds, method=None)
+    _, f_c, cost_c, _ = unit_run(1000.0, seconds, method=None)
     same = ReferenceBody(covering(BodyConfig()).layers(), SOFT_TISSUE, DAMPED, H_FINE)
     cost_s, f_s = body_run(same, seconds)
     everywhere = FineEverywhere()
@@ -307,38 +312,17 @@ def overhead_section(folder, fmu, steps=20000, h=1e-3):
 
 # --- scaling ---------------------------------------------------------------------------------------------
 def per_step_costs(config: BodyConfig, steps=100):
-    """(fine DOFs, parent DOFs, ms per fine step, ms per coarse step, ms per device step) pressing at rest."""
+    """(fine DOFs, parent DOFs, ms per fine step, ms per coarse step, ms per device step) pressing in
+    region 0, after a first interval (which builds and factors the child)."""
     layers = config.layers()
-    width = config.port_width(layers)
-    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, H_COARSE, width)
-    fine = FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, 0, width)
     x0 = layers.parent.nodes[layers.regions[0].parent_nodes].mean(axis=0)
     device = DeviceUnit(H_FINE, preset="press", start=(x0[0], x0[1], config.size[2] + 0.003))
-    coarse.start()
-    t_fine = t_coarse = t_device = 0.0
     m = int(round(H_COARSE / H_FINE))
-    for n in range(steps // m + 1):
-        if n == 1:  # the first interval builds and factors the child: not a step's cost
-            t_fine = t_coarse = t_device = 0.0
-        hand_region_data(coarse, fine)
-        for k in range(m):
-            t = (n * m + k) * H_FINE
-            t0 = time.perf_counter()
-            port = fine.tool_outputs(device.x, t)
-            t1 = time.perf_counter()
-            device.set_tool(**{key: port[key] for key in TOOL_KEYS})
-            device.step(t)
-            t2 = time.perf_counter()
-            fine.step(t, device.x, device.force)
-            t3 = time.perf_counter()
-            t_fine += (t1 - t0) + (t3 - t2)
-            t_device += t2 - t1
-        t0 = time.perf_counter()
-        coarse.step(fine.region_force(), device.x, fine.release(), device.force)
-        t_coarse += time.perf_counter() - t0
+    spent, _, _, (coarse, fines, _) = unit_run(1000.0, (steps + m) * H_FINE, method=None, config=config,
+                                               device=device, untimed=1)
     n_fine, n_coarse = steps, steps // m
-    return (fine.consumer.stepper.bc.free.size, coarse.port.stepper.bc.free.size, 1e3 * t_fine / n_fine,
-            1e3 * t_coarse / n_coarse, 1e3 * t_device / n_fine)
+    return (fines[0].consumer.stepper.bc.free.size, coarse.port.stepper.bc.free.size, 1e3 * spent["fine"] / n_fine,
+            1e3 * spent["coarse"] / n_coarse, 1e3 * spent["device"] / n_fine)
 
 
 def scaling_section():
