@@ -142,19 +142,14 @@ class FmuSlave:
             self.fmu = FMU3Slave(**args)
             self._keep = self._fmi3_logger()
             self._call("instantiation", self.fmu.instantiate, False, True, False, False, self._keep)
-            by_kind = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
-            self._native = {v.valueReference: v.type for v in self.md.modelVariables}
+            self._native = {v.valueReference: v.type for v in self.md.modelVariables}  # FMI 3 type names
         else:
             from fmpy.fmi2 import FMU2Slave
 
             self.fmu = FMU2Slave(**args)
             self._call("instantiation", self.fmu.instantiate, False, self._fmi2_callbacks(), True)
-            by_kind = {k: k for k in ("Real", "Integer", "Boolean", "String")}
-            self._native = None
-        self._get = {k: getattr(self.fmu, "get" + n) for k, n in by_kind.items()}
+            self._do_step = self.fmu._functions["fmi2DoStep"]
         self._buffers = {}
-        self._do_step = None if self.fmi3 else self.fmu._functions["fmi2DoStep"]
-        self._set = {k: getattr(self.fmu, "set" + n) for k, n in by_kind.items()}
 
     def _keep_message(self, message):
         self.messages.append(message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message))
@@ -261,9 +256,9 @@ class FmuSlave:
             self._call(what, _raise_status, status)
 
     def get_values(self, vtype: str, refs: list) -> list:
-        if self._native is None:
+        if not self.fmi3:
             if vtype == "String":
-                return self._call("reading outputs", self._get[vtype], refs)
+                return self._call("reading outputs", self.fmu.getString, refs)
             fn, vrs, n, values = self._prepared("Get", vtype, refs)
             self._raw_call("reading outputs", fn, vrs, n, values)
             return values[:]
@@ -280,21 +275,15 @@ class FmuSlave:
 
     def set_values(self, vtype: str, refs: list, values):
         values = list(values)
-        if self._native is None:
+        if not self.fmi3:
             if vtype == "String":
-                return self._call(f"setting {vtype} values", self._set[vtype], refs, values)
+                return self._call("setting String values", self.fmu.setString, refs, values)
             fn, vrs, n, buffer = self._prepared("Set", vtype, refs)
             buffer[:] = values
             return self._raw_call(f"setting {vtype} values", fn, vrs, n, buffer)
         for native, where in self._natives(refs).items():
             self._call(f"setting {native} values", getattr(self.fmu, "set" + native), [refs[i] for i in where],
                        [values[i] for i in where])
-
-    def get_reals(self, vrs):
-        return self.get_values("Real", vrs)
-
-    def set_reals(self, vrs, values):
-        self.set_values("Real", vrs, values)
 
     def do_step(self, t, h):
         if not self.fmi3:  # straight to the library: fmpy's wrapper checks and logs on every call

@@ -88,6 +88,7 @@ class Master:
         self._start, self._base = float(system.description.start_time), float(system.base_tick)
         self._h = {u: float(self.ticks[u] * system.base_tick) for u in slaves}
         self._plans = {}
+        self._jacobi = system.description.algorithm == "jacobi"
 
     def time_of(self, tick: int) -> float:
         return self._start + tick * self._base
@@ -98,15 +99,17 @@ class Master:
         key = (ending, self.active)
         plan = self._plans.get(key)
         if plan is None:
-            jacobi = self.system.description.algorithm == "jacobi"
             stepped, pulls = set(), {}
             for u in ending:
-                pulls[u] = [] if jacobi else [b for b in self.into[u] if b.source in stepped]
+                pulls[u] = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped]
                 stepped.add(u)
-            after = [b for b in self.batches if b.target in self.active and b.source in stepped
-                     and b.source in self.active and (jacobi or not self._pulled_before_step(b))]
-            plan = self._plans[key] = (pulls, after)
+            plan = self._plans[key] = (pulls, [b for b in self.batches if self._moves_after(b, stepped)])
         return plan
+
+    def _moves_after(self, b: Batch, stepped) -> bool:
+        """Whether ``b`` moves after a tick in which ``stepped`` stepped (phase 3)."""
+        return (b.target in self.active and b.source in stepped and b.source in self.active
+                and (self._jacobi or not self._pulled_before_step(b)))
 
     # --- moving values ---------------------------------------------------------------------------
     def _move(self, b: Batch, force=False):
@@ -117,10 +120,9 @@ class Master:
             b.moved_at = version
         values = self.slaves[b.source].get_values(b.vtype, b.out_refs)
         if b.vtype == "Real":
-            bad = ~np.isfinite(np.asarray(values, dtype=float))
-            if bad.any():
-                name = b.names[int(np.flatnonzero(bad)[0])]
-                raise SimulationError(f"unit {b.source}: output {name} is {values[int(np.flatnonzero(bad)[0])]} "
+            bad = np.flatnonzero(~np.isfinite(np.asarray(values, dtype=float)))
+            if bad.size:
+                raise SimulationError(f"unit {b.source}: output {b.names[bad[0]]} is {values[bad[0]]} "
                                       f"at t = {self.time_of(self.tick):g} s")
         self.slaves[b.target].set_values(b.vtype, b.in_refs, values)
 
@@ -177,8 +179,7 @@ class Master:
             for b in self.batches:
                 if b.target in newly:
                     self._move(b, force=True)
-                elif (b.target in self.active and b.source in ending and b.source in self.active
-                      and (self.system.description.algorithm == "jacobi" or not self._pulled_before_step(b))):
+                elif self._moves_after(b, ending):
                     self._move(b)
         for o in self.observers:
             o.on_tick(self, T)

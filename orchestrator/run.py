@@ -346,10 +346,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     if error is not None:
         if isinstance(error, KeyboardInterrupt):
             error = Interrupted(f"interrupted at t = {master.time_of(master.tick):g} s; results so far in {folder}")
-            (folder / "error.txt").write_text(f"{error}\n")
-            raise error
         (folder / "error.txt").write_text(f"{error}\n")
-        raise SimulationError(f"{error} (results up to then in {folder})")
+        raise error if isinstance(error, Interrupted) else SimulationError(f"{error} (results up to then in {folder})")
     plot_signals(folder)
     picture_of(folder, fields)
     return folder
@@ -362,10 +360,7 @@ def picture_of(folder: Path, fields: "FieldRecorder"):
     for key, mesh in fields.meshes.items():
         if mesh is None or fields.last[key] is None:
             continue
-        path = Path(folder) / "signals.csv"
-        with open(path) as f:
-            header = next(csv.reader(f))
-        data = read_rows(path)
+        header, data = read_signals(Path(folder) / "signals.csv")
         last = dict(zip(header, data[-1])) if data.size else {}
         tool = [last.get(f"device.tool.position[{i}]") for i in (1, 2, 3)]
         tool = None if None in tool else np.array(tool)
@@ -382,14 +377,12 @@ def picture_of(folder: Path, fields: "FieldRecorder"):
     return None
 
 
-def read_rows(path) -> np.ndarray:
-    """The numbers of a signals.csv below its header, (rows, columns); empty when there are none."""
+def read_signals(path) -> tuple[list, np.ndarray]:
+    """(header, numbers below it as (rows, columns)) of a signals.csv; no rows gives an empty array."""
     with open(path) as f:
-        next(f, None)
+        header = next(csv.reader(f), [])
         rows = [line for line in f if line.strip()]
-    if not rows:
-        return np.empty((0, 0))
-    return np.genfromtxt(rows, delimiter=",", ndmin=2)
+    return header, np.genfromtxt(rows, delimiter=",", ndmin=2) if rows else np.empty((0, 0))
 
 
 def plot_signals(folder: Path):
@@ -405,9 +398,7 @@ def plot_signals(folder: Path):
     path = folder / "signals.csv"
     if not path.is_file():
         return None
-    with open(path) as f:
-        header = next(csv.reader(f))
-    data = read_rows(path)
+    header, data = read_signals(path)
     if data.size == 0 or len(header) < 2:
         return None
     groups = {}

@@ -115,15 +115,17 @@ def run_one(description: str, folder: str) -> dict:
 
 def signal_summary(path: Path) -> dict:
     """Per recorded signal: its largest magnitude ("peak:<name>") and its last value ("final:<name>")."""
-    with open(path) as f:
-        rows = list(csv.reader(f))
-    header, data = rows[0], [[float(x) if x else math.nan for x in r] for r in rows[1:]]
+    import numpy as np
+
+    from orchestrator.run import read_signals
+
+    header, data = read_signals(path)
     out = {}
     for k, name in enumerate(header[1:], start=1):
-        column = [r[k] for r in data if not math.isnan(r[k])]
-        if column:
-            out[f"peak:{name}"] = max(abs(x) for x in column)
-            out[f"final:{name}"] = column[-1]
+        column = data[:, k][np.isfinite(data[:, k])] if data.size else []
+        if len(column):
+            out[f"peak:{name}"] = float(np.abs(column).max())
+            out[f"final:{name}"] = float(column[-1])
     return out
 
 
