@@ -21,6 +21,7 @@ from orchestrator.errors import ScenarioError
 from orchestrator.exchange import read_ssp, write_osp, write_ssp
 from orchestrator.run import run_system
 from tests.test_fmus import tiny  # noqa: F401 (session fixture)
+from tests.test_run import PARENT_CHILD, system_text
 
 H, STEPS = 1e-3, 40
 PRESS = (0.0, 0.0, -0.02)  # N on the body at the tool
@@ -43,15 +44,7 @@ parameters = {{ {coarse_in} }}
 fmu = "{fmus['FineMesh']}"
 step = {H}
 parameters = {{ region_index = 0, {tool}, {force} }}
-[[connections]]
-ports = ["coarse.region", "fine0.region"]
-[[connections]]
-ports = ["coarse.handover", "fine0.handover"]
-[[connections]]
-ports = ["fine0.release", "coarse.release"]
-[[connections]]
-signal = ["coarse.active_region", "fine0.active_region"]
-[record]
+{PARENT_CHILD}[record]
 signals = ["fine0.region.f", "coarse.port_force_total"]
 """
 
@@ -153,8 +146,6 @@ def test_ssp_round_trip_runs_to_the_same_results(tiny, tmp_path):  # noqa: F811
 
 
 def test_exporting_conditional_units_or_importing_junk_is_refused(tiny, tmp_path, capsys):  # noqa: F811
-    from tests.test_run import system_text
-
     path = tmp_path / "system.toml"
     path.write_text(system_text(tiny, 0.01, 0.05))  # fine0 has active_when
     assert main(["export", str(path), "--osp", str(tmp_path / "osp")]) == 2

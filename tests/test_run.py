@@ -19,6 +19,18 @@ from tests.test_fmus import TINY, tiny  # noqa: F401 (session fixture)
 h, SUB = 1e-3, 4
 
 
+# what joins the coarse unit to the child fine0: the Norton port, the hand-over, the release, the switch
+PARENT_CHILD = """[[connections]]
+ports = ["coarse.region", "fine0.region"]
+[[connections]]
+ports = ["coarse.handover", "fine0.handover"]
+[[connections]]
+ports = ["fine0.release", "coarse.release"]
+[[connections]]
+signal = ["coarse.active_region", "fine0.active_region"]
+"""
+
+
 def system_text(paths, H, stop, fine_params=""):
     start = DEVICE["start"]
     return f"""
@@ -36,16 +48,8 @@ active_when = "coarse.active_region == 0"
 fmu = "{paths['HapticDevice']}"
 step = {h / SUB}
 parameters = {{ "operator.start[1]" = {start[0]}, "operator.start[2]" = {start[1]}, "operator.start[3]" = {start[2]}, "operator.depth" = {DEVICE['depth']} }}
-[[connections]]
-ports = ["coarse.region", "fine0.region"]
-[[connections]]
+{PARENT_CHILD}[[connections]]
 ports = ["fine0.tool", "device.tool"]
-[[connections]]
-ports = ["coarse.handover", "fine0.handover"]
-[[connections]]
-ports = ["fine0.release", "coarse.release"]
-[[connections]]
-signal = ["coarse.active_region", "fine0.active_region"]
 [[connections]]
 signal = ["device.tool.position", "coarse.tool_position"]
 [[connections]]

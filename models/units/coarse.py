@@ -98,15 +98,14 @@ class CoarseUnit:
         s, old = self.port.stepper, self.body.region
         outside = node_dofs(old.outside_nodes)
         self.full_u[outside], self.full_v[outside] = s.u, s.v
+        body, _, start = self._port_for(region)
         if release is not None:
             inner = np.setdiff1d(old.parent_nodes, old.outside_nodes)
             pos = np.searchsorted(old.parent_nodes, inner)
             u_rel, v_rel = (np.asarray(x, dtype=float).reshape(-1, 3) for x in release)
             self.full_u[node_dofs(inner)] = u_rel[pos].ravel()
             self.full_v[node_dofs(inner)] = v_rel[pos].ravel()
-        body, _, start = self._port_for(region)
-        if release is not None:
-            self._relax(body, np.setdiff1d(old.parent_nodes, old.outside_nodes))
+            self._relax(body, inner)
         dofs = node_dofs(body.region.parent_nodes)
         u, v, _, _ = start.state(self.full_u[dofs], self.full_v[dofs], tool_force, tool_position)
         self._activate(region, lam=start.reaction(u, v))
@@ -128,10 +127,11 @@ class CoarseUnit:
         pos = np.setdiff1d(pos, fixed)
         rest = np.setdiff1d(np.arange(K.shape[0]), np.union1d(pos, fixed))
         factor = factorize(K[pos][:, pos].tocsc(), self.method)
+        K_coupling, outside = K[pos][:, rest], node_dofs(r.outside_nodes)
         for full in (self.full_u, self.full_v):
-            x = full[node_dofs(r.outside_nodes)]
-            x[pos] = factor.solve(-(K[pos][:, rest] @ x[rest]))
-            full[node_dofs(r.outside_nodes)] = x
+            x = full[outside]
+            x[pos] = factor.solve(-(K_coupling @ x[rest]))
+            full[outside] = x
 
     def region_node_count(self, region: int) -> int:
         return self.layers.regions[region].parent_nodes.size

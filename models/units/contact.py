@@ -98,7 +98,7 @@ class ToolSurface:
             raise ModelError("the child region has no free surface left to touch")
         self.normals = surface_normals(mesh, self.surface, faces)
         constrained = set(np.asarray(constrained_nodes).tolist())
-        self.top_faces = []
+        self.top_faces, lo, hi = [], [], []  # (element, face, outward unit normal); x, y bounds of each
         self._last = None  # (index into top_faces, xi) of the last point found: a sliding tool stays a while
         for e, f in zip(faces.elements, faces.faces):
             nodes = mesh.cells[e, mesh.element.face_nodes(f)]
@@ -108,9 +108,10 @@ class ToolSurface:
             normal /= np.linalg.norm(normal)
             if normal[2] > 0.5:
                 xy = mesh.nodes[nodes][:, :2]
-                self.top_faces.append((int(e), int(f), xy.min(0) - 1e-12, xy.max(0) + 1e-12, normal))
-        self._lo = np.array([face[2] for face in self.top_faces]).reshape(-1, 2)
-        self._hi = np.array([face[3] for face in self.top_faces]).reshape(-1, 2)
+                self.top_faces.append((int(e), int(f), normal))
+                lo.append(xy.min(0) - 1e-12)
+                hi.append(xy.max(0) + 1e-12)
+        self._lo, self._hi = np.array(lo).reshape(-1, 2), np.array(hi).reshape(-1, 2)
 
     def nearest_node(self, position) -> int:
         """The touchable surface node nearest the tool tip in x, y."""
@@ -148,7 +149,7 @@ class ToolSurface:
                                 np.array([node]), np.ones(1), mesh.n_dofs)
         _, k, xi, N = best
         self._last = (k, xi)
-        e, f, _, _, normal = self.top_faces[k]
+        e, f, normal = self.top_faces[k]
         local = mesh.element.face_nodes(f)
         nodes = mesh.cells[e, local]
         weights = N[local]
