@@ -216,7 +216,9 @@ def _mutate(data, draw, count):
     return data
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+# health checks about generation speed and size are no verdict on the code (a loaded CI machine trips them)
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                  HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(data=st.data(), count=st.integers(1, 4))
 def test_mutated_descriptions_never_crash(fmus, tmp_path, data, count):
     import tomllib
