@@ -25,16 +25,8 @@ $(FMUS) &: $(STAMP) $(FMU_SOURCES)
 demo: $(FMUS)
 	$(VENV)/bin/norton-cosim run models/systems/palpation.toml
 
-# The tests that load FMUs run in a process of their own that factors with SuperLU throughout, as a
-# norton-cosim run does: pythonfmu FMUs and cholespy factors in one process have corrupted the heap
-# (README, "Benchmarks"). The rest run with the default factorization (cholespy).
-FMI_TESTS := tests/test_fmus.py tests/test_fmu_chain.py tests/test_run.py tests/test_region_switch.py \
-	tests/test_bad_descriptions.py tests/test_faults.py tests/test_third_party.py tests/test_other_masters.py \
-	tests/test_sweep.py
-
 test: $(STAMP)
-	$(PY) -m pytest -q $(addprefix --ignore=,$(FMI_TESTS))
-	NORTON_FACTORIZATION=splu-mmd $(PY) -m pytest -q $(FMI_TESTS)
+	$(PY) -m pytest -q
 
 fmus: $(STAMP)
 	$(VENV)/bin/norton-cosim build

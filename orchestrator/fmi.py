@@ -314,7 +314,11 @@ class FmuSlave:
             self.fmu.freeInstance()
             # unload now, while Python is fully alive: pythonfmu's library tears down Python objects.
             # Collect first: an exception a pythonfmu unit raised leaves cycles (traceback, frames) that
-            # reach into that library, and collecting them after the unload crashed the process.
+            # reach into that library, and collecting them after the unload crashed the process. The
+            # exception pythonfmu printed (PyErr_Print) also stays in sys.last_* until the next one.
+            import sys
+
+            sys.last_type = sys.last_value = sys.last_traceback = None
             gc.collect()
             self.fmu.freeLibrary()
         finally:

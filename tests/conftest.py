@@ -9,3 +9,16 @@ ELEMENT_NAMES = list(ELEMENTS)
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261212)
+
+
+@pytest.fixture(scope="session")
+def tiny(tmp_path_factory):
+    """The four FMUs of the tiny body (tests/test_fmus.py's TINY), built once per test session."""
+    from fmus.build import build_all, load_config
+    from tests.test_fmus import TINY
+
+    folder = tmp_path_factory.mktemp("fmus")
+    config_file = folder / "tiny.toml"
+    config_file.write_text(TINY)
+    paths = build_all(load_config(config_file), folder / "build", progress=lambda *_: None)
+    return {p.stem: p for p in paths}

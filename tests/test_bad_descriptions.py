@@ -17,7 +17,6 @@ from orchestrator.description import parse_description
 from orchestrator.errors import ScenarioError
 from orchestrator.fmi import read_dependencies, read_variables
 from orchestrator.system import resolve
-from tests.test_fmus import tiny  # noqa: F401 (session fixture)
 from tests.test_run import system_text
 
 TOOL_SIGNAL = 'signal = ["device.tool.position", "coarse.tool_position"]'
@@ -116,7 +115,7 @@ RUNTIME_CASES = {  # pass every check, fail when the FMU initializes
 
 
 @pytest.fixture(scope="module")
-def fmus(tiny, tmp_path_factory):  # noqa: F811
+def fmus(tiny, tmp_path_factory):
     folder = tmp_path_factory.mktemp("broken_fmus")
     out = dict(tiny)
     out["junk"] = folder / "junk.fmu"

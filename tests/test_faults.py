@@ -7,6 +7,7 @@ SIGINT. What was recorded up to the fault is on disk and readable (CSV, VTU seri
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -22,7 +23,6 @@ import pytest
 from orchestrator.cli import main
 from orchestrator.errors import ScenarioError, SimulationError
 from orchestrator.run import run_system
-from tests.test_fmus import tiny  # noqa: F401 (session fixture)
 from tests.test_run import system_text
 
 SOURCES = Path(__file__).parent / "fmu_sources"
@@ -36,7 +36,7 @@ def faulty(tmp_path_factory):
     return Path(FmuBuilder.build_FMU(SOURCES / "faulty2.py", dest=tmp_path_factory.mktemp("faulty")))
 
 
-def with_faulty(tiny, faulty, stop=0.2, fail_at=-1.0, nan_at=-1.0, second=False):  # noqa: F811
+def with_faulty(tiny, faulty, stop=0.2, fail_at=-1.0, nan_at=-1.0, second=False):
     text = system_text(tiny, 0.01, stop).replace('signals = ["device.tool.f", "device.tool.position"]',
                                                  'signals = ["device.tool.f", "faulty.y"]')
     text += f"""
@@ -71,12 +71,16 @@ def readable_fields(folder):
     return [float(d.get("timestep")) for d in pvd.iter("DataSet")], frames, npz
 
 
-def test_unit_raising_mid_run_keeps_signals_and_fields(tiny, faulty, tmp_path):  # noqa: F811
+def test_unit_raising_mid_run_keeps_signals_and_fields(tiny, faulty, tmp_path):
     path = tmp_path / "system.toml"
     path.write_text(with_faulty(tiny, faulty, fail_at=0.055))
+    # In a process of its own: when Python code raises inside a pythonfmu FMU, pythonfmu's handling of
+    # the exception left the heap corrupt, and a later garbage collection in the same process crashed.
+    done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(path), "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
     # the FMU says what it says (pythonfmu: "Fatal py exception encountered"); we add unit and time
-    with pytest.raises(SimulationError, match=r"unit faulty: step at t = 0.05 s failed: \S"):
-        run_system(path, out=tmp_path / "out", progress=False)
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert re.search(r"error: unit faulty: step at t = 0.05 s failed: \S", done.stderr), done.stderr[-1000:]
     header, data = read_csv(tmp_path / "out" / "signals.csv")
     assert header[:2] == ["time", "device.tool.f[1]"] and data[-1, 0] == pytest.approx(0.05)
     np.testing.assert_allclose(data[:, header.index("faulty.y")], data[:, 0])  # y = t: every row complete
@@ -86,7 +90,7 @@ def test_unit_raising_mid_run_keeps_signals_and_fields(tiny, faulty, tmp_path): 
     assert "unit faulty: step at t = 0.05 s failed" in (tmp_path / "out" / "error.txt").read_text()
 
 
-def test_nan_output_stops_the_run_naming_unit_variable_and_time(tiny, faulty, tmp_path):  # noqa: F811
+def test_nan_output_stops_the_run_naming_unit_variable_and_time(tiny, faulty, tmp_path):
     path = tmp_path / "system.toml"
     path.write_text(with_faulty(tiny, faulty, nan_at=0.03, second=True))
     with pytest.raises(SimulationError, match=r"unit faulty: output y is nan at t = 0.03 s"):
@@ -95,7 +99,7 @@ def test_nan_output_stops_the_run_naming_unit_variable_and_time(tiny, faulty, tm
     assert data[-1, 0] == pytest.approx(0.02) and np.isfinite(data).all()
 
 
-def test_diverging_parameter_choice_is_caught(tiny, tmp_path):  # noqa: F811
+def test_diverging_parameter_choice_is_caught(tiny, tmp_path):
     # the operator's PD stiffness enters the device explicitly: h^2 kp / m = 1250 per step diverges
     text = system_text(tiny, 0.01, 0.2).replace('"operator.depth"', '"operator.kp" = 1e9, "operator.depth"')
     path = tmp_path / "system.toml"
@@ -106,7 +110,7 @@ def test_diverging_parameter_choice_is_caught(tiny, tmp_path):  # noqa: F811
     assert len(data) >= 1 and data[0, 0] == 0.0
 
 
-def test_sigint_stops_cleanly_and_keeps_everything(tiny, faulty, tmp_path):  # noqa: F811
+def test_sigint_stops_cleanly_and_keeps_everything(tiny, faulty, tmp_path):
     path = tmp_path / "system.toml"
     path.write_text(with_faulty(tiny, faulty, stop=600.0))
     out = tmp_path / "out"
@@ -130,7 +134,7 @@ def test_sigint_stops_cleanly_and_keeps_everything(tiny, faulty, tmp_path):  # n
     assert json.loads((out / "timing.json").read_text())["simulated_seconds"] == pytest.approx(data[-1, 0], abs=0.011)
 
 
-def test_a_run_never_writes_into_a_used_folder(tiny, tmp_path):  # noqa: F811
+def test_a_run_never_writes_into_a_used_folder(tiny, tmp_path):
     path = tmp_path / "system.toml"
     path.write_text(system_text(tiny, 0.01, 0.02))
     out = tmp_path / "out"
@@ -141,7 +145,7 @@ def test_a_run_never_writes_into_a_used_folder(tiny, tmp_path):  # noqa: F811
     assert (out / "earlier.csv").read_text() == "precious" and len(list(out.iterdir())) == 1
 
 
-def test_fmus_older_than_their_sources_are_reported(tiny, tmp_path, capsys):  # noqa: F811
+def test_fmus_older_than_their_sources_are_reported(tiny, tmp_path, capsys):
     stale = tmp_path / "HapticDevice.fmu"
     with zipfile.ZipFile(tiny["HapticDevice"]) as src, zipfile.ZipFile(stale, "w") as dst:
         for name in src.namelist():

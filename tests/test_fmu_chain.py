@@ -16,7 +16,7 @@ from models.units.device import DeviceUnit
 from models.units.fine import FineUnit
 from orchestrator.fmi import FmuSlave
 from tests.chains import coarse_interval
-from tests.test_fmus import TINY, tiny  # noqa: F401 (session fixture)
+from tests.test_fmus import TINY
 
 H, h, SUB = 0.01, 1e-3, 4
 REGION = ("Z", "f_eq0", "f_eq1", "u")
@@ -90,7 +90,7 @@ def unit_chain(config: BodyConfig, width, intervals, coarse_step=H, with_start=F
     return np.array(log)
 
 
-def test_fmus_in_a_multirate_loop_equal_the_units(tiny):  # noqa: F811
+def test_fmus_in_a_multirate_loop_equal_the_units(tiny):
     config_dict = load_config_from_text(TINY)
     width = config_dict["width"]
     through_fmi = fmi_chain(tiny, width, 80)
@@ -109,7 +109,7 @@ def load_config_from_text(text):
         return load_config(path)
 
 
-def test_cutting_unit_swapped_in_runs_and_cuts(tiny):  # noqa: F811
+def test_cutting_unit_swapped_in_runs_and_cuts(tiny):
     width = load_config_from_text(TINY)["width"]
     log, watched = fmi_chain(tiny, width, 100, child="Cutting", child_parameters={"cut_force": 0.005},
                              watch=["cut.count", "cut.removed[1]"])
@@ -117,7 +117,7 @@ def test_cutting_unit_swapped_in_runs_and_cuts(tiny):  # noqa: F811
     assert watched["cut.count"] > 0
 
 
-def test_fine_mesh_field_output_is_the_units_displacement(tiny):  # noqa: F811
+def test_fine_mesh_field_output_is_the_units_displacement(tiny):
     config = load_config_from_text(TINY)
     n = 3 * config["fine_nodes"]
     field_names = [f"field.u[{i + 1}]" for i in range(n)]
@@ -129,7 +129,7 @@ def test_fine_mesh_field_output_is_the_units_displacement(tiny):  # noqa: F811
     assert np.abs(through_fmi - expected).max() < 1e-9 * np.abs(expected).max()
 
 
-def test_coarse_reports_the_resultant_port_force(tiny):  # noqa: F811
+def test_coarse_reports_the_resultant_port_force(tiny):
     coarse = FmuSlave(tiny["CoarseMesh"], "coarse")
     try:
         coarse.setup()

@@ -41,14 +41,6 @@ PORTS = {
 STEPS = {"CoarseMesh": 0.01, "FineMesh": 1e-3, "HapticDevice": 2.5e-4, "Cutting": 1e-3}
 
 
-@pytest.fixture(scope="session")
-def tiny(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("fmus")
-    config_file = folder / "tiny.toml"
-    config_file.write_text(TINY)
-    paths = build_all(load_config(config_file), folder / "build", progress=lambda *_: None)
-    return {p.stem: p for p in paths}
-
 
 @pytest.mark.parametrize("name", list(PORTS))
 def test_fmu_validates_and_conforms_to_its_ports(tiny, name):
@@ -230,10 +222,20 @@ def test_vector_exchange_in_slices_equals_value_by_value(tiny):
         assert fine.get_values("Real", refs) == values
         assert fine.get_values("Real", refs[::-1]) == values[::-1]  # any order, any mix
         assert [fine.get_values("Real", [r])[0] for r in refs] == values  # one at a time, the same
-        with pytest.raises(SimulationError, match="setting Real values failed"):
-            fine.set_values("Real", [fine.vr("region.f[1]")], [1.0])  # an output
     finally:
         fine.terminate()
+
+
+def test_setting_an_output_is_refused(tiny, tmp_path):
+    # In a process of its own: the refusal is a Python exception inside pythonfmu, whose handling of it
+    # left the heap corrupt (a later garbage collection in the same process crashed).
+    script = (f"from orchestrator.fmi import FmuSlave\nfrom orchestrator.errors import SimulationError\n"
+              f"fine = FmuSlave(r'{tiny['FineMesh']}', 'fine')\nfine.setup()\n"
+              "try:\n    fine.set_values('Real', [fine.vr('region.f[1]')], [1.0])\n"
+              "except SimulationError as exc:\n    print('refused:', exc)\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    assert "refused: unit fine: setting Real values failed" in done.stdout, done.stdout + done.stderr
 
 
 def test_tool_outputs_follow_new_region_data_but_not_a_later_tool_position(tiny):

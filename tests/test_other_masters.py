@@ -20,7 +20,6 @@ from orchestrator.cli import main
 from orchestrator.errors import ScenarioError
 from orchestrator.exchange import read_ssp, write_osp, write_ssp
 from orchestrator.run import run_system
-from tests.test_fmus import tiny  # noqa: F401 (session fixture)
 from tests.test_run import PARENT_CHILD, system_text
 
 H, STEPS = 1e-3, 40
@@ -78,7 +77,7 @@ print(json.dumps(rows))
 """
 
 
-def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces(tiny, tmp_path):  # noqa: F811
+def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces(tiny, tmp_path):
     import json
     import subprocess
     import sys
@@ -106,7 +105,7 @@ def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces
     assert lag > 1e-3 * scale
 
 
-def test_osp_structure_lists_every_link_and_start_value(tiny, tmp_path):  # noqa: F811
+def test_osp_structure_lists_every_link_and_start_value(tiny, tmp_path):
     from xml.etree import ElementTree as ET
 
     from orchestrator.run import check_system
@@ -122,7 +121,7 @@ def test_osp_structure_lists_every_link_and_start_value(tiny, tmp_path):  # noqa
     assert values["region_index"] == "0" and float(values["tool.f[3]"]) == PRESS[2] and float(values["step"]) == H
 
 
-def test_ssp_round_trip_runs_to_the_same_results(tiny, tmp_path):  # noqa: F811
+def test_ssp_round_trip_runs_to_the_same_results(tiny, tmp_path):
     path, header, before = ours(tmp_path, tiny, "fast-first")
     archive = write_ssp(path, tmp_path / "system.ssp")
     with zipfile.ZipFile(archive) as z:
@@ -145,7 +144,7 @@ def test_ssp_round_trip_runs_to_the_same_results(tiny, tmp_path):  # noqa: F811
     np.testing.assert_allclose(np.array(rows[1:], dtype=float), before, rtol=0, atol=1e-12)
 
 
-def test_exporting_conditional_units_or_importing_junk_is_refused(tiny, tmp_path, capsys):  # noqa: F811
+def test_exporting_conditional_units_or_importing_junk_is_refused(tiny, tmp_path, capsys):
     path = tmp_path / "system.toml"
     path.write_text(system_text(tiny, 0.01, 0.05))  # fine0 has active_when
     assert main(["export", str(path), "--osp", str(tmp_path / "osp")]) == 2

@@ -19,7 +19,6 @@ from models.units.reference import ReferenceBody, covering
 from orchestrator.fmi import FmuSlave
 from tests.chains import TOOL_KEYS, coarse_interval, hand_region_data
 from tests.layered import DAMPED
-from tests.test_fmus import tiny  # noqa: F401 (session fixture)
 
 H_FINE, M, INTERVALS = 1e-3, 10, 300
 PRESS_AND_SLIDE = dict(preset="press-and-slide")
@@ -113,7 +112,7 @@ def test_energy_stays_bounded_by_the_reference(runs):
     assert log[:, 4].max() < 1.2 * ref[:, 4].max()
 
 
-def test_coarse_fmu_switches_and_publishes_a_hand_over(tiny):  # noqa: F811
+def test_coarse_fmu_switches_and_publishes_a_hand_over(tiny):
     coarse = FmuSlave(tiny["CoarseMesh"], "coarse")
     try:
         coarse.setup()

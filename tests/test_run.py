@@ -14,7 +14,7 @@ from models.bodyconfig import BodyConfig
 from orchestrator.errors import SimulationError
 from orchestrator.run import run_system
 from tests.test_fmu_chain import DEVICE, load_config_from_text, unit_chain
-from tests.test_fmus import TINY, tiny  # noqa: F401 (session fixture)
+from tests.test_fmus import TINY
 
 h, SUB = 1e-3, 4
 
@@ -74,7 +74,7 @@ def read_signals(folder):
 
 
 @pytest.mark.parametrize("m", [1, 10])
-def test_master_run_equals_the_unit_loop(tiny, tmp_path, m):  # noqa: F811
+def test_master_run_equals_the_unit_loop(tiny, tmp_path, m):
     H = m * h
     stop = 0.8
     path = tmp_path / "system.toml"
@@ -94,7 +94,7 @@ def test_master_run_equals_the_unit_loop(tiny, tmp_path, m):  # noqa: F811
     assert resolved["units"]["coarse"]["ticks"] == round(H / (h / SUB))
 
 
-def test_master_run_equals_the_unit_loop_with_a_sliding_tool(tiny, tmp_path):  # noqa: F811
+def test_master_run_equals_the_unit_loop_with_a_sliding_tool(tiny, tmp_path):
     # the contact point moves every step: the fine FMU must keep each interval's tool port as it chose
     # it at the interval's start, while the device's later position and force complete the step
     from pathlib import Path
@@ -111,7 +111,7 @@ def test_master_run_equals_the_unit_loop_with_a_sliding_tool(tiny, tmp_path):  #
     assert np.abs(data[:, 1:] - reference).max() < 1e-9 * np.abs(reference).max()
 
 
-def test_runs_never_overwrite_each_other(tiny, tmp_path):  # noqa: F811
+def test_runs_never_overwrite_each_other(tiny, tmp_path):
     path = tmp_path / "system.toml"
     path.write_text(system_text(tiny, 0.01, 0.02))
     first = run_system(path, results=tmp_path / "results", progress=False)
@@ -119,7 +119,7 @@ def test_runs_never_overwrite_each_other(tiny, tmp_path):  # noqa: F811
     assert first != second and first.exists() and second.exists()
 
 
-def test_failing_unit_stops_the_run_and_keeps_what_was_recorded(tiny, tmp_path):  # noqa: F811
+def test_failing_unit_stops_the_run_and_keeps_what_was_recorded(tiny, tmp_path):
     path = tmp_path / "system.toml"
     # an impossible material for the child: its initialization fails inside the FMU
     path.write_text(system_text(tiny, 0.01, 0.05, fine_params=", nu = 0.5"))
@@ -130,7 +130,7 @@ def test_failing_unit_stops_the_run_and_keeps_what_was_recorded(tiny, tmp_path):
     assert (tmp_path / "out" / "error.txt").read_text().strip()
 
 
-def test_swapping_in_the_cutting_unit_runs_to_the_end_and_the_cut_shows(tiny, tmp_path):  # noqa: F811
+def test_swapping_in_the_cutting_unit_runs_to_the_end_and_the_cut_shows(tiny, tmp_path):
     text = system_text(tiny, 0.01, 0.8, fine_params=", cut_force = 0.005").replace(str(tiny["FineMesh"]),
                                                                                  str(tiny["Cutting"]))
     text = text.replace('signals = ["device.tool.f", "device.tool.position"]',
@@ -143,7 +143,7 @@ def test_swapping_in_the_cutting_unit_runs_to_the_end_and_the_cut_shows(tiny, tm
     assert data[-1, header.index("fine0.cut.count")] > 0
 
 
-def test_real_time_mode_paces_to_the_wall_clock_and_reports_misses(tiny, tmp_path):  # noqa: F811
+def test_real_time_mode_paces_to_the_wall_clock_and_reports_misses(tiny, tmp_path):
     import json
 
     path = tmp_path / "system.toml"
@@ -154,7 +154,7 @@ def test_real_time_mode_paces_to_the_wall_clock_and_reports_misses(tiny, tmp_pat
     assert set(timing["real_time"]["deadline_misses"]) == {"coarse", "fine0", "device"}
 
 
-def test_every_unreadable_fmu_is_reported_at_once(tiny, tmp_path):  # noqa: F811
+def test_every_unreadable_fmu_is_reported_at_once(tiny, tmp_path):
     from orchestrator.errors import ScenarioError
 
     junk = tmp_path / "junk.fmu"
@@ -177,7 +177,7 @@ def red_pixels(png):
     return int(np.count_nonzero(rgb[..., 0] - rgb[..., 1:].max(axis=-1) > 0.2))
 
 
-def test_deformed_picture_outlines_the_active_region(tiny, tmp_path):  # noqa: F811
+def test_deformed_picture_outlines_the_active_region(tiny, tmp_path):
     import zipfile
 
     import meshio
@@ -195,7 +195,7 @@ def test_deformed_picture_outlines_the_active_region(tiny, tmp_path):  # noqa: F
     assert red_pixels(plain) == 0 and red_pixels(marked) > 500
 
 
-def test_run_picture_marks_the_recorded_active_region(tiny, tmp_path):  # noqa: F811
+def test_run_picture_marks_the_recorded_active_region(tiny, tmp_path):
     text = system_text(tiny, 0.01, 0.05).replace('signals = ["device.tool.f", "device.tool.position"]',
                                                    'signals = ["device.tool.position", "coarse.active_region"]')
     path = tmp_path / "system.toml"
@@ -210,7 +210,7 @@ def red_pixels_of_tool_only(tiny, tmp_path):
     return red_pixels(run_system(path, out=tmp_path / "tool_only", progress=False) / "deformed.png")
 
 
-def test_units_run_the_models_they_carry_not_the_hosts(tiny, tmp_path):  # noqa: F811
+def test_units_run_the_models_they_carry_not_the_hosts(tiny, tmp_path):
     # pythonfmu runs every FMU in the host's interpreter: whichever models/ is imported first is the one
     # all of them use. The command line must not import the project's own before the FMUs load theirs.
     import subprocess

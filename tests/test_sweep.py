@@ -8,7 +8,6 @@ import pytest
 from orchestrator.cli import main
 from orchestrator.errors import ScenarioError
 from orchestrator.sweep import combinations, parse_grid, sweep
-from tests.test_fmus import tiny  # noqa: F401 (session fixture)
 from tests.test_run import system_text
 
 FORCE = "peak:device.tool.f[3]"
@@ -31,7 +30,7 @@ def test_grid_entries_multiply_and_names_in_one_entry_share_values():
         parse_grid(["coarse.E=nan"])
 
 
-def test_local_sweep_runs_every_point_and_a_failure_is_a_row(tiny, tmp_path, capsys):  # noqa: F811
+def test_local_sweep_runs_every_point_and_a_failure_is_a_row(tiny, tmp_path, capsys):
     path = tmp_path / "system.toml"
     path.write_text(system_text(tiny, 0.01, 0.8))
     out = tmp_path / "sweep"
@@ -53,7 +52,7 @@ def test_local_sweep_runs_every_point_and_a_failure_is_a_row(tiny, tmp_path, cap
     assert (out / "run_000" / "run" / "signals.csv").is_file() and (out / "run_000" / "description.toml").is_file()
 
 
-def test_sweep_on_a_dask_cluster_gives_the_local_results(tiny, tmp_path):  # noqa: F811
+def test_sweep_on_a_dask_cluster_gives_the_local_results(tiny, tmp_path):
     from dask.distributed import LocalCluster
 
     path = tmp_path / "system.toml"
