@@ -4,7 +4,7 @@ Travels inside those FMUs as resources/fmus/child_facade.py.
 """
 
 import numpy as np
-from pythonfmu import Fmi2Slave, Fmi2Variability, Real
+from pythonfmu import Fmi2Slave
 
 from fmus.facade import (INPUT, OUTPUT, Initialization, Integer, PortVariables, body_material, body_parameters, check_step, guarded,
                          read_config)
@@ -57,21 +57,14 @@ class ChildMesh(Initialization, Fmi2Slave):
         feed += [f"region.Z[{i + 1},{j + 1}]" for i in range(w) for j in range(w)]
         feed += ["handover.version", "active_region"]
         feed += [f"handover.{n}[{i + 1}]" for n in ("u", "v") for i in range(self.n_handover)]
-        self._tool_matrix = np.zeros((3, 3))
-        self._tool_vectors = {k: np.zeros(3) for k in ("f_eq0", "f_eq1", "x", "normal", "u", "v")}
-        self._tool_scalars = {"t0": 0.0, "H": 0.0, "version": 0}
-        for i in range(3):
-            for j in range(3):
-                v._register(_lazy_real(self, f"tool.Z[{i + 1},{j + 1}]", lambda i=i, j=j: self._tool_out()["Z"][i, j]),
-                            feed)
-        for key in self._tool_vectors:
-            for i in range(3):
-                v._register(_lazy_real(self, f"tool.{key}[{i + 1}]", lambda key=key, i=i: self._tool_out()[key][i]),
-                            feed)
-        v._register(_lazy_real(self, "tool.t0", lambda: self._tool_out()["t0"]), feed)
-        v._register(_lazy_real(self, "tool.H", lambda: self._tool_out()["H"]), feed)
-        v._register(Integer("tool.version", causality=OUTPUT, variability=Fmi2Variability.discrete,
-                            getter=lambda: int(self._tool_out()["version"])), feed)
+        self._tool_idle = {"Z": np.zeros((3, 3)), **{k: np.zeros(3) for k in TOOL_VECTORS}, "t0": 0.0, "H": 0.0,
+                           "version": 0}
+        v.matrix("tool.Z", self, "tool_Z", 3, 3, OUTPUT, depends_on=feed)
+        for key in TOOL_VECTORS:
+            v.vector(f"tool.{key}", self, f"tool_{key}", 3, OUTPUT, depends_on=feed)
+        v.scalar("tool.t0", self, "tool_t0", OUTPUT, depends_on=feed)
+        v.scalar("tool.H", self, "tool_H", OUTPUT, depends_on=feed)
+        v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed)
         v.vector("handover.u", self, "handover_u", self.n_handover, INPUT, description="parent state to start from, m")
         v.vector("handover.v", self, "handover_v", self.n_handover, INPUT, description="same, velocities, m/s")
         v.scalar("handover.version", self, "handover_version", INPUT, kind=Integer)
@@ -99,18 +92,18 @@ class ChildMesh(Initialization, Fmi2Slave):
 
     def _build(self):
         material, damping = body_material(self)
-        self.unit = self.make_unit(self.config.layers(), material, damping)
+        self.unit = self.make_unit(self.config.layers(), material, damping).prepare()  # no assembly mid-run
 
     def _tool_out(self) -> dict:
         """Tool port data for [time, time + h]: the free step runs on first read (direct feedthrough)."""
         if self.unit is None or self._initializing:  # the free step waits for the first step's inputs
-            return {"Z": self._tool_matrix, **self._tool_vectors, **self._tool_scalars}
+            return self._tool_idle
         if self._tool is None:
             self._push_region()
             self._maybe_take_over()
             result = guarded(self, "tool outputs", self.unit.tool_outputs, self.tool_position, self.time)
             if result is False:  # logged; the next step reports the failure
-                return {"Z": self._tool_matrix, **self._tool_vectors, **self._tool_scalars}
+                return self._tool_idle
             self._tool = result
         return self._tool
 
@@ -151,26 +144,33 @@ class ChildMesh(Initialization, Fmi2Slave):
         self.publish_more()
         return True
 
-    def _derived(self) -> dict:
-        """Outputs that follow from the unit's state, computed on their first read after a step, a
-        hand-over or a restore: most steps nobody reads them, and each costs products with the whole
-        mesh (the field, the energy)."""
+    def _derived(self, name):
+        """Outputs that follow from the unit's state, each computed on its first read after a step, a
+        hand-over or a restore: most steps nobody reads them, and some cost products with the whole mesh
+        (the field, the energy). The unit reports its state at its own time, also while the free step of
+        the next interval is pending."""
         if self._outputs is None:
-            out = {"release_u": np.zeros(self.n_handover), "release_v": np.zeros(self.n_handover),
-                   "field": np.zeros(self.n_field), "energy": 0.0}
-            if self.unit is not None:
-                ru, rv = self.unit.release()
-                out["release_u"][: ru.size], out["release_v"][: rv.size] = ru, rv
-                u_fine = self.unit.fine_displacement()
-                out["field"][: u_fine.size] = u_fine
-                out["energy"] = self.unit.energy()
-            self._outputs = out
-        return self._outputs
+            self._outputs = {}
+        out = self._outputs
+        if name not in out:
+            if name == "energy":
+                out[name] = 0.0 if self.unit is None else self.unit.energy()
+            elif name == "field":
+                out[name] = np.zeros(self.n_field)
+                if self.unit is not None:
+                    u_fine = self.unit.fine_displacement()
+                    out[name][: u_fine.size] = u_fine
+            else:
+                out["release_u"], out["release_v"] = np.zeros(self.n_handover), np.zeros(self.n_handover)
+                if self.unit is not None:
+                    ru, rv = self.unit.release()
+                    out["release_u"][: ru.size], out["release_v"][: rv.size] = ru, rv
+        return out[name]
 
-    release_u = property(lambda self: self._derived()["release_u"])
-    release_v = property(lambda self: self._derived()["release_v"])
-    field = property(lambda self: self._derived()["field"])
-    energy = property(lambda self: self._derived()["energy"])
+    release_u = property(lambda self: self._derived("release_u"))
+    release_v = property(lambda self: self._derived("release_v"))
+    field = property(lambda self: self._derived("field"))
+    energy = property(lambda self: self._derived("energy"))
 
     def _get_fmu_state(self):
         return {"unit": self.unit.state(), "time": self.time, "tool": self._tool, "taken": self._taken_version,
@@ -184,5 +184,9 @@ class ChildMesh(Initialization, Fmi2Slave):
         self._outputs = None
 
 
-def _lazy_real(slave, name, getter):
-    return Real(name, causality=OUTPUT, getter=lambda: float(getter()))
+TOOL_VECTORS = ("f_eq0", "f_eq1", "x", "normal", "u", "v")
+
+# The tool port's outputs, read through the free step of the coming interval (ChildMesh._tool_out).
+for _key in ("Z", *TOOL_VECTORS, "t0", "H"):
+    setattr(ChildMesh, f"tool_{_key}", property(lambda self, key=_key: self._tool_out()[key]))
+ChildMesh.tool_version = property(lambda self: int(self._tool_out()["version"]))

@@ -27,16 +27,15 @@ class CoarseMesh(Initialization, Fmi2Slave):
         w = self.width = config["width"]
         self.Z = np.zeros((w, w))
         self.f_eq0, self.f_eq1, self.u0, self.v0, self.f_in = (np.zeros(w) for _ in range(5))
-        self.t0, self.H, self.port_version, self.n, self.energy = 0.0, 0.0, 0, 0, 0.0
+        self.t0, self.H, self.port_version, self.n = 0.0, 0.0, 0, 0
         self.n_handover = 3 * config["region_nodes"]
         self.tool_position = np.full(3, -1.0)  # over no region: keep the active one
         self.tool_force = np.zeros(3)
         self.release_u, self.release_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
         self.release_region = -1
-        self.handover_u, self.handover_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
         self.active_region, self.handover_version = 0, 0
-        self.field = np.zeros(3 * config["parent_nodes"])
-        self.port_total = np.zeros(3)
+        self._outputs = {"energy": 0.0, "port_total": np.zeros(3), "handover_u": np.zeros(self.n_handover),
+                         "handover_v": np.zeros(self.n_handover), "field": np.zeros(3 * config["parent_nodes"])}
         self.unit = None
         v = PortVariables(self)
         body_parameters(v, self, 0.01, "active child region")
@@ -67,14 +66,14 @@ class CoarseMesh(Initialization, Fmi2Slave):
         v.vector("release.v", self, "release_v", self.n_handover, INPUT, description="same, velocities, m/s")
         v.scalar("release.region", self, "release_region", INPUT, kind=Integer,
                  description="region the release values belong to (-1: none)")
-        v.vector("field.u", self, "field", self.field.size, OUTPUT,
+        v.vector("field.u", self, "field", 3 * config["parent_nodes"], OUTPUT,
                  description="displacement of every parent node (node-major x, y, z), m; read at a visual rate")
         self.ports = v
 
     def _build(self):
         material, damping = body_material(self)
         self.unit = CoarseUnit(self.config.layers(), material, damping, self.step_size, self.width,
-                               region=self.region_index, method=FMU_FACTORIZATION)
+                               region=self.region_index, method=FMU_FACTORIZATION).prepare()  # no assembly mid-run
         self.unit.start(0.0)
         self._publish()
 
@@ -97,20 +96,41 @@ class CoarseMesh(Initialization, Fmi2Slave):
         return True
 
     def _publish(self):
+        """Outputs of the new interval: the port's every step, Z when the port changed; the rest
+        (energy, resultant, hand-over, field) on first read, as most steps nobody reads them."""
         u = self.unit
-        self.Z[:] = u.padded(u.Z)
+        if self.port_version != u.version:
+            self.Z[:] = u.padded(u.Z)
         self.f_eq0[:], self.f_eq1[:] = u.padded(u.f_eq0), u.padded(u.f_eq1)
         self.u0[:], self.v0[:] = u.padded(u.u0), u.padded(u.v0)
         self.t0, self.H, self.port_version, self.n = u.t0, u.H, u.version, u.n
-        self.energy = u.energy()
-        self.port_total[:] = u.port.force.reshape(-1, 3).sum(axis=0)
         self.active_region = u.active
-        hu, hv = u.hand_over()
-        self.handover_u[:] = 0.0
-        self.handover_v[:] = 0.0
-        self.handover_u[: hu.size], self.handover_v[: hv.size] = hu, hv
-        k = 3 * u.region_node_count(u.active)
-        self.field[:] = u.field(self.release_u[:k] if self.release_region == u.active else None)
+        self._outputs = None
+
+    def _derived(self, name):
+        """One output that follows from the unit's state, computed on its first read after a step."""
+        if self._outputs is None:
+            self._outputs = {}
+        if name not in self._outputs:
+            u = self.unit
+            if name == "energy":
+                self._outputs[name] = u.energy()
+            elif name == "port_total":
+                self._outputs[name] = u.port.force.reshape(-1, 3).sum(axis=0)
+            elif name == "field":
+                k = 3 * u.region_node_count(u.active)
+                self._outputs[name] = u.field(self.release_u[:k] if self.release_region == u.active else None)
+            else:
+                hu, hv = u.hand_over()
+                self._outputs["handover_u"], self._outputs["handover_v"] = (np.zeros(self.n_handover) for _ in "uv")
+                self._outputs["handover_u"][: hu.size], self._outputs["handover_v"][: hv.size] = hu, hv
+        return self._outputs[name]
+
+    energy = property(lambda self: self._derived("energy"))
+    port_total = property(lambda self: self._derived("port_total"))
+    handover_u = property(lambda self: self._derived("handover_u"))
+    handover_v = property(lambda self: self._derived("handover_v"))
+    field = property(lambda self: self._derived("field"))
 
     def _get_fmu_state(self):
         return {"unit": self.unit.state(), "f_in": self.f_in.copy(), "handover_version": self.handover_version}

@@ -196,14 +196,15 @@ def body_material(slave):
 
 
 def check_step(h: float, step: float):
-    if not np.isclose(h, step, rtol=1e-9):
+    if not abs(h - step) <= 1e-9 * abs(step) + 1e-8:  # np.isclose's tolerances, without its cost per step
         raise ValueError(f"communication step {h} s differs from the parameter step = {step} s")
 
 
-# Inside an FMU the units factor with SuperLU: with cholespy loaded in FMUs, a process that ran three
+# Inside an FMU the units factor with numpy and scipy only (SuperLU, or the dense inverse where
+# SuperLU's factors are dense: models.fe.solvers): with cholespy loaded in FMUs, a process that ran three
 # different ones aborted at exit ("corrupted double-linked list") in about 9 runs out of 20, also
-# when the factor objects were freed at fmi2Terminate; with SuperLU, 0 of 20.
-FMU_FACTORIZATION = "splu-mmd"
+# when the factor objects were freed at fmi2Terminate, and again once in two runs on 2026-12-12.
+FMU_FACTORIZATION = "splu-or-inverse"
 
 
 class Initialization:

@@ -37,6 +37,7 @@ class HapticDevice(Initialization, Fmi2Slave):
         self.rendered = np.zeros(3)
         self.contact, self.saturated = False, False
         self.unit = None
+        self._inputs_new = True  # the tool inputs changed since the unit last took them
 
         v = PortVariables(self)
         v.scalar("step", self, "step_size", PARAMETER, description="communication step, s")
@@ -77,10 +78,15 @@ class HapticDevice(Initialization, Fmi2Slave):
     def do_step(self, current_time, step_size):
         return guarded(self, f"step at t = {current_time:g} s", self._step, current_time, step_size)
 
+    def inputs_changed(self, vrs):
+        self._inputs_new = True
+
     def _step(self, t, h):
         u = self.unit
-        u.set_tool(Z=self.Z, f_eq0=self.f_eq0, f_eq1=self.f_eq1, x=self.x_in, normal=self.normal, v=self.v_in,
-                   t0=self.t0, H=self.H, version=self.port_version)
+        if self._inputs_new:  # the device steps 1 to 8 times on one set of the body's port data
+            u.set_tool(Z=self.Z.copy(), f_eq0=self.f_eq0.copy(), f_eq1=self.f_eq1.copy(), x=self.x_in.copy(),
+                       normal=self.normal.copy(), v=self.v_in.copy(), t0=self.t0, H=self.H, version=self.port_version)
+            self._inputs_new = False
         u.step(t, h)
         self._publish()
         return True
@@ -98,6 +104,7 @@ class HapticDevice(Initialization, Fmi2Slave):
 
     def _set_fmu_state(self, state):
         self.unit.restore(state["unit"])
+        self._inputs_new = True  # the inputs set since stay in force, as before the state was saved
         for a, b in zip((self.force, self.position, self.velocity, self.rendered), state["outputs"]):
             a[:] = b
         self.contact, self.saturated = state["flags"]

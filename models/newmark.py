@@ -105,6 +105,6 @@ class Newmark:
         x = np.asarray(x, dtype=float)
         if x.shape != (self.n_dofs,):
             raise LoadError(f"{what} must have shape ({self.n_dofs},), got {x.shape}")
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(x @ x) and not np.all(np.isfinite(x)):  # the product: a check per step at 1/5 the cost
             raise LoadError(f"{what} contains NaN or Inf (first at DOF {np.flatnonzero(~np.isfinite(x))[0]})")
         return x

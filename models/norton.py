@@ -33,6 +33,8 @@ spring S plus -f_eq and returns lambda = f_eq + S u_port. With the full Schur co
 and the consumer sees the exact static condensation of the parent.
 """
 
+import math
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -44,17 +46,43 @@ MODES = ("dynamic", "static-diagonal", "static-schur")
 DRIFT_GAIN = 0.3
 
 
+def inverse(A) -> np.ndarray:
+    """A^-1 of a square matrix; a 3 x 3 (a tool port's Z, every step) by its cofactors, which costs a
+    tenth of numpy's general inverse at that size."""
+    A = np.asarray(A, dtype=float)
+    if A.shape != (3, 3):
+        return np.linalg.inv(A)
+    (a, b, c), (d, e, f), (g, h, i) = A.tolist()
+    co = (e * i - f * h, f * g - d * i, d * h - e * g)
+    det = a * co[0] + b * co[1] + c * co[2]
+    if not det or not math.isfinite(det):
+        return np.linalg.inv(A)  # its error for a singular matrix
+    return np.array([[co[0], c * h - b * i, b * f - c * e],
+                     [co[1], a * i - c * g, c * d - a * f],
+                     [co[2], b * g - a * h, a * e - b * d]]) / det
+
+
 class FactoredInterpolation:
     """L = S^T P for a small dense S (k, n) and a sparse P (k, n_dofs), applied without forming L: a
     point on a face is a few weights (S) on its nodes' rows (P), which change every step while the
-    face's rows do not. ``PT`` is P's transpose, kept by the caller with P."""
+    face's rows do not. P is kept as its nonzero columns, dense: a sliding tool applies L four times a
+    step, and a sparse product's own overhead was most of that cost."""
 
-    def __init__(self, S, P, PT):
-        self.S, self.P, self.PT = S, P, PT
+    def __init__(self, S, P):
+        P = sp.csr_matrix(P)
+        self.S = S
+        self.columns = np.unique(P.indices)
+        self.block = P[:, self.columns].toarray()  # (k, len(columns))
         self.shape = (S.shape[1], P.shape[1])
 
+    def with_weights(self, S) -> "FactoredInterpolation":
+        """The same rows P under other weights S (a copy sharing P)."""
+        other = object.__new__(FactoredInterpolation)
+        other.__dict__.update(self.__dict__, S=S, shape=(S.shape[1], self.shape[1]))
+        return other
+
     def __matmul__(self, x):
-        return self.S.T @ (self.P @ x)
+        return self.S.T @ (self.block @ x[self.columns])
 
     @property
     def T(self):
@@ -66,7 +94,9 @@ class _Transposed:
         self.f = factored
 
     def __matmul__(self, y):
-        return self.f.PT @ (self.f.S @ y)
+        out = np.zeros(self.f.shape[1])
+        out[self.f.columns] = self.f.block.T @ (self.f.S @ y)
+        return out
 
 
 def _check_port(stepper: Newmark, port_dofs) -> np.ndarray:
@@ -115,7 +145,7 @@ class ProviderPort:
                 raise ModelError(f"port interpolation must be (n, {stepper.n_dofs}), got {self.L.shape}")
         if mode == "dynamic" and response is not None:
             self._response = np.asarray(response)  # M~^-1 L^T on the free DOFs, as the caller solved it
-            self.matrix = np.linalg.inv(stepper.gamma * stepper.dt * np.asarray(gram))
+            self.matrix = inverse(stepper.gamma * stepper.dt * np.asarray(gram))
         elif mode == "dynamic":
             L_free = self.L[:, stepper.bc.free]
             self._response = stepper._factor.solve(L_free.T.toarray())
@@ -128,6 +158,7 @@ class ProviderPort:
                            else np.linalg.inv(flexibility))
         self.matrix = 0.5 * (self.matrix + self.matrix.T)
         self.force = np.zeros(self.n)
+        self._LT = self.L.T if isinstance(self.L, FactoredInterpolation) else self.L.T.tocsr()  # once, not per step
 
     @property
     def n(self) -> int:
@@ -145,7 +176,7 @@ class ProviderPort:
         """Step over [t_n, t_n + H] with the last port force held; returns (f_eq0, f_eq1), N."""
         f_eq0 = self.force - self.matrix @ self.port_state()
         f = np.zeros(self.stepper.n_dofs) if f_ext is None else np.array(f_ext, dtype=float)
-        f += self.L.T @ self.force
+        f += self._LT @ self.force
         if self.mode == "dynamic":
             self.stepper.step(f)
         else:
@@ -238,10 +269,12 @@ class ConsumerPort:
         x = self.stepper.v if self.mode == "dynamic" else self.stepper.u
         return x[self.port]
 
-    def energy(self) -> tuple[float, float]:
-        """(kinetic, strain) energy of the consumer's own body, without the port's spring, J."""
+    def energy(self, u=None, v=None) -> tuple[float, float]:
+        """(kinetic, strain) energy of the consumer's own body, without the port's spring, J (of the state
+        ``u``, ``v`` when given)."""
         s = self.stepper
-        return 0.5 * s.v @ (s.M @ s.v), 0.5 * s.u @ (self.own_K @ s.u)
+        u, v = s.u if u is None else u, s.v if v is None else v
+        return 0.5 * v @ (s.M @ v), 0.5 * u @ (self.own_K @ u)
 
     def port_force(self, theta: float = 1.0) -> np.ndarray:
         """lambda = f_eq(theta) + matrix @ (port velocity or displacement), N; theta = 1 at the interval's end."""

@@ -273,6 +273,34 @@ class FmuSlave:
                 out[i] = x
         return out
 
+    def getter(self, vtype: str, refs: list):
+        """``get()`` -> the values of ``refs``, prepared once: the master moves the same lists every tick."""
+        if self.fmi3 or vtype == "String":
+            return lambda: self.get_values(vtype, refs)
+        fn, vrs, n, values = self._prepared("Get", vtype, refs)
+        component = self.fmu.component
+
+        def get():
+            status = fn(component, vrs, n, values)
+            if status > 1:
+                self._call("reading outputs", _raise_status, status)
+            return values[:]
+        return get
+
+    def setter(self, vtype: str, refs: list):
+        """``set(values)`` for ``refs``, prepared once."""
+        if self.fmi3 or vtype == "String":
+            return lambda values: self.set_values(vtype, refs, values)
+        fn, vrs, n, buffer = self._prepared("Set", vtype, refs)
+        component = self.fmu.component
+
+        def set_(values):
+            buffer[:] = values
+            status = fn(component, vrs, n, buffer)
+            if status > 1:
+                self._call(f"setting {vtype} values", _raise_status, status)
+        return set_
+
     def set_values(self, vtype: str, refs: list, values):
         values = list(values)
         if not self.fmi3:

@@ -20,6 +20,7 @@ last tick, as fixed-step masters such as libcosim do. That is only for compariso
 provider then corrects with the consumer's force of one step before (see README, "Other masters").
 """
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -41,7 +42,8 @@ class Slave(Protocol):
 
 @dataclass
 class Batch:
-    """Links from one source to one target, of one type, moved with one get and one set."""
+    """Links from one source to one target, of one type, moved with one get and one set. With a gate
+    (a port's version, an Integer of the source), the gated links move only when it has changed."""
 
     source: str
     target: str
@@ -49,23 +51,56 @@ class Batch:
     out_refs: list
     in_refs: list
     names: list  # output names, for error messages
-    gate: int | None = None  # value reference of the Integer that must change for the batch to move
+    gate: int | None = None  # value reference of the Integer that must change for the gated links to move
+    gated: list = None  # per link: whether the gate holds it back
     moved_at: object = None  # the gate's value when the batch last moved
+    ungated: tuple = None  # (out_refs, in_refs, names) of the links that move every time
+
+    def freeze(self):
+        keep = [i for i, g in enumerate(self.gated) if not g]
+        self.ungated = tuple([x[i] for i in keep] for x in (self.out_refs, self.in_refs, self.names))
+        self.self_gated = self.out_refs == [self.gate]  # the version link alone: the gate's value is the value
+
+
+def prepared(slave, kind: str, vtype: str, refs: list):
+    """``slave``'s prepared ``getter`` (-> values) or ``setter`` (values ->) of ``refs``, where it offers
+    them (FmuSlave: ctypes buffers built once), else one made of its get_values or set_values."""
+    make = getattr(slave, kind, None)
+    if make is not None:
+        return make(vtype, refs)
+    if kind == "getter":
+        return lambda: slave.get_values(vtype, refs)
+    return lambda values: slave.set_values(vtype, refs, values)
 
 
 def batches_of(system: ResolvedSystem) -> list[Batch]:
+    """The links grouped into batches, in the links' (dependency) order. A link joins the last batch
+    of its source, target and type unless an input of its source was set since (its value may follow
+    from it) or the batch has another gate."""
     out = []
     for link in system.links:
         gate = link.gate.value_reference if link.gate is not None else None
         key = (link.source, link.target, link.output.type)
-        if out and (out[-1].source, out[-1].target, out[-1].vtype) == key and out[-1].gate == gate:
-            b = out[-1]
-        else:
-            b = Batch(*key, [], [], [], gate)
+        b = None
+        for k in range(len(out) - 1, -1, -1):
+            if out[k].target == link.source:
+                break
+            if (out[k].source, out[k].target, out[k].vtype) == key and gate in (None, out[k].gate):
+                b = out[k]
+                break
+            if (out[k].source, out[k].target, out[k].vtype) == key and out[k].gate is None:
+                b = out[k]
+                break
+        if b is None:
+            b = Batch(*key, [], [], [], gate, [])
             out.append(b)
+        b.gate = b.gate if gate is None else gate
         b.out_refs.append(link.output.value_reference)
         b.in_refs.append(link.input.value_reference)
         b.names.append(link.output.name)
+        b.gated.append(gate is not None)
+    for b in out:
+        b.freeze()
     return out
 
 
@@ -77,6 +112,8 @@ class Master:
         self.ticks = system.ticks
         self.units = [u for u in system.step_order() if u in slaves]  # fastest first
         self.batches = batches_of(system)
+        for b in self.batches:
+            self._prepare_moves(b)
         self.into = {u: [b for b in self.batches if b.target == u] for u in slaves}
         self.tick = 0
         self.active = frozenset(slaves)
@@ -89,21 +126,33 @@ class Master:
         self._h = {u: float(self.ticks[u] * system.base_tick) for u in slaves}
         self._plans = {}
         self._jacobi = system.description.algorithm == "jacobi"
+        self._gates = {}  # (unit, value reference) -> a gate's value read since the unit last changed
+        period = math.lcm(*self.ticks.values()) if self.ticks else 1  # the pattern of ticks repeats with it
+        self._period = period if period <= 100_000 else None
+        # observers with an ``every`` (ticks) are called only then
+        self._observers = [(max(1, int(getattr(o, "every", 1) or 1)), o) for o in self.observers]
 
     def time_of(self, tick: int) -> float:
         return self._start + tick * self._base
 
-    def _plan(self, ending: tuple) -> tuple:
-        """(batches pulled into each ending unit, batches moved after the tick) for units ``ending``
-        stepping with the current active set, in dependency order; computed once per pattern."""
-        key = (ending, self.active)
+    def _plan(self, T: int) -> tuple:
+        """What tick T does with the current active set, computed once per phase of the tick cycle:
+        (per ending unit in step order: (name, batches pulled into it, its slave, its step in ticks,
+        its step in s), batches moved after the tick, whether a unit that decides activation stepped)."""
+        if self._period:
+            key = (T % self._period, self.active)
+        else:  # rates whose cycle is too long to keep a plan per phase: one per pattern of ending units
+            key = (tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0), self.active)
         plan = self._plans.get(key)
         if plan is None:
-            stepped, pulls = set(), {}
+            ending = tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0)
+            stepped, steps = set(), []
             for u in ending:
-                pulls[u] = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped]
+                pulls = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped]
+                steps.append((u, pulls, self.slaves[u], self.ticks[u], self._h[u]))
                 stepped.add(u)
-            plan = self._plans[key] = (pulls, [b for b in self.batches if self._moves_after(b, stepped)])
+            plan = self._plans[key] = (steps, [b for b in self.batches if self._moves_after(b, stepped)],
+                                       bool(self._deciders.intersection(ending)), ending)
         return plan
 
     def _moves_after(self, b: Batch, stepped) -> bool:
@@ -112,19 +161,47 @@ class Master:
                 and (self._jacobi or not self._pulled_before_step(b)))
 
     # --- moving values ---------------------------------------------------------------------------
+    def _prepare_moves(self, b: Batch):
+        """The batch's getters and setters, prepared once (all links; the ungated ones; the gate)."""
+        source, target = self.slaves[b.source], self.slaves[b.target]
+        b.get_all = prepared(source, "getter", b.vtype, b.out_refs)
+        b.set_all = prepared(target, "setter", b.vtype, b.in_refs)
+        b.get_gate = prepared(source, "getter", "Integer", [b.gate]) if b.gate is not None else None
+        out_refs, in_refs, _ = b.ungated
+        b.get_ungated = prepared(source, "getter", b.vtype, out_refs) if out_refs else None
+        b.set_ungated = prepared(target, "setter", b.vtype, in_refs) if out_refs else None
+
     def _move(self, b: Batch, force=False):
+        get, set_, names = b.get_all, b.set_all, b.names
         if b.gate is not None:
-            version = self.slaves[b.source].get_values("Integer", [b.gate])[0]
+            key = (b.source, b.gate)
+            version = self._gates.get(key)
+            if version is None:
+                version = self._gates[key] = b.get_gate()[0]
             if version == b.moved_at and not force:
-                return
-            b.moved_at = version
-        values = self.slaves[b.source].get_values(b.vtype, b.out_refs)
-        if b.vtype == "Real":
+                if b.get_ungated is None:
+                    return
+                get, set_, names = b.get_ungated, b.set_ungated, b.ungated[2]
+            else:
+                b.moved_at = version
+                if b.self_gated:  # the gate's value is the batch's one value
+                    set_([version])
+                    self._gates_stale(b.target)
+                    return
+        values = get()
+        if b.vtype == "Real" and not math.isfinite(sum(values)):
             bad = np.flatnonzero(~np.isfinite(np.asarray(values, dtype=float)))
             if bad.size:
-                raise SimulationError(f"unit {b.source}: output {b.names[bad[0]]} is {values[bad[0]]} "
+                raise SimulationError(f"unit {b.source}: output {names[bad[0]]} is {values[bad[0]]} "
                                       f"at t = {self.time_of(self.tick):g} s")
-        self.slaves[b.target].set_values(b.vtype, b.in_refs, values)
+        set_(values)
+        self._gates_stale(b.target)
+
+    def _gates_stale(self, unit):
+        """Forget the gate values read from ``unit``: it stepped or took inputs, so they may change."""
+        if self._gates:
+            for key in [k for k in self._gates if k[0] == unit]:
+                del self._gates[key]
 
     def _pulled_before_step(self, b: Batch) -> bool:
         """A slower target whose step is a multiple of the source's gets these values right before
@@ -163,16 +240,18 @@ class Master:
         """Advance one base tick."""
         T = self.tick + 1
         self.tick = T
-        ending = tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0)
-        pulls, after = self._plan(ending)
-        for u in ending:
-            for b in pulls[u]:
+        self._gates.clear()
+        steps, after, decides, ending = self._plan(T)
+        for u, pulls, slave, ticks, h in steps:
+            for b in pulls:
                 self._move(b)
-            self.slaves[u].do_step(self.time_of(T - self.ticks[u]), self._h[u])
+            slave.do_step(self._start + (T - ticks) * self._base, h)
+            self._gates_stale(u)
             self.steps[u] += 1
-        before = self.active
-        newly = self._evaluate_activation() if self._deciders.intersection(ending) else set()
-        if self.active == before:
+        if decides:
+            before = self.active
+            newly = self._evaluate_activation()
+        if not decides or self.active == before:
             for b in after:
                 self._move(b)
         else:  # a switch (rare): judged afresh against the new active set
@@ -181,8 +260,9 @@ class Master:
                     self._move(b, force=True)
                 elif self._moves_after(b, ending):
                     self._move(b)
-        for o in self.observers:
-            o.on_tick(self, T)
+        for every, o in self._observers:
+            if not T % every:
+                o.on_tick(self, T)
 
     def run(self, stop_time: float | None = None, should_stop=None):
         """Run to ``stop_time`` (default the description's), or until ``should_stop()`` turns true."""

@@ -17,7 +17,7 @@ import numpy as np
 from orchestrator.description import load_description
 from orchestrator.errors import CosimError, Interrupted, ScenarioError, SimulationError
 from orchestrator.fmi import FmuSlave, binary_problem, read_dependencies, read_variables, stale_sources
-from orchestrator.master import Master
+from orchestrator.master import Master, prepared
 from orchestrator.system import _expand, resolve
 
 
@@ -49,12 +49,32 @@ class TimedSlave:
         finally:
             self.exchange_seconds += time.perf_counter() - t0
 
+    def getter(self, vtype, refs):
+        get, clock = prepared(self.slave, "getter", vtype, refs), time.perf_counter
+
+        def timed():
+            t0 = clock()
+            values = get()
+            self.exchange_seconds += clock() - t0
+            return values
+        return timed
+
+    def setter(self, vtype, refs):
+        set_, clock = prepared(self.slave, "setter", vtype, refs), time.perf_counter
+
+        def timed(values):
+            t0 = clock()
+            set_(values)
+            self.exchange_seconds += clock() - t0
+        return timed
+
     def __getattr__(self, name):
         return getattr(self.slave, name)
 
 
 class SignalRecorder:
-    """Writes the recorded signals to CSV every ``every`` ticks, flushing as it goes."""
+    """Writes the recorded signals to CSV every ``every`` ticks, flushing as it goes. Reads each unit's
+    values of one type with one call."""
 
     def __init__(self, system, path: Path, every: int):
         self.every = max(1, every)
@@ -63,6 +83,11 @@ class SignalRecorder:
             for n in _expand(system.variables[unit], name):
                 v = system.variables[unit][n]
                 self.columns.append((unit, v))
+        self.groups = {}  # (unit, type) -> (value references, their columns)
+        for col, (unit, v) in enumerate(self.columns):
+            refs, cols = self.groups.setdefault((unit, v.type), ([], []))
+            refs.append(v.value_reference)
+            cols.append(col + 1)
         self.file = open(path, "w", newline="")
         self.writer = csv.writer(self.file)
         self.writer.writerow(["time"] + [f"{u}.{v.name}" for u, v in self.columns])
@@ -71,10 +96,11 @@ class SignalRecorder:
     def on_tick(self, master, tick):
         if tick % self.every or not self.columns:  # nothing recorded: the header alone
             return
-        row = [master.time_of(tick)]
-        for unit, v in self.columns:
-            row.append(master.slaves[unit].get_values(v.type, [v.value_reference])[0]
-                       if unit in master.active else "")
+        row = [master.time_of(tick)] + [""] * len(self.columns)
+        for (unit, vtype), (refs, cols) in self.groups.items():
+            if unit in master.active:
+                for col, value in zip(cols, master.slaves[unit].get_values(vtype, refs)):
+                    row[col] = value
         self.writer.writerow(row)
         self.rows += 1
         if self.rows % 50 == 0:

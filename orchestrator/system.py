@@ -167,9 +167,10 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                 elif vo.type != vi.type:
                     problems.append(f"{where}: {src}.{ps}.{rest} is {vo.type} but {dst}.{pd}.{rest} is {vi.type}")
                 else:
-                    # a port's impedance changes only with its version (DESIGN.md section 4)
-                    gate = by_unit[src].get(f"{ps}.version") if _INDEX.match(rest) and \
-                        _INDEX.match(rest)["base"] == "Z" else None
+                    # a port's impedance changes only with its version (DESIGN.md section 4), and the
+                    # version itself needs moving only when it changes
+                    is_z = _INDEX.match(rest) and _INDEX.match(rest)["base"] == "Z"
+                    gate = by_unit[src].get(f"{ps}.version") if is_z or rest == "version" else None
                     links.append(Link(src, vo, dst, vi, gate))
 
     # every input has a source (a link, or a fixed value in parameters); several only when their units

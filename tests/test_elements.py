@@ -98,3 +98,14 @@ def test_gauss_rule_integrates_its_degree_exactly(n):
     # one degree more is not integrated exactly: the check above is not vacuous
     over = weights @ points[:, 0] ** (2 * n)
     assert not np.isclose(over, 4 * 2 / (2 * n + 1), rtol=1e-10)
+
+
+@pytest.mark.parametrize("element", ELEMENTS_ALL, ids=lambda e: e.name)
+def test_face_polynomials_equal_the_shape_functions_on_each_face(element, rng):
+    for face, (axis, side) in enumerate([(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)]):
+        exps, B = element.face_polynomial(face)
+        xi = rng.uniform(-1, 1, size=(20, 3))
+        xi[:, axis] = side
+        s, t = (xi[:, d] for d in range(3) if d != axis)
+        monomials = s[:, None] ** exps[:, 0] * t[:, None] ** exps[:, 1]
+        assert np.abs(monomials @ B - element.shape(xi)).max() < 1e-12

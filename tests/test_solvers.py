@@ -25,3 +25,20 @@ def test_factorizations_agree(method):
         x = factorize(A, method).solve(b)
         assert x.shape == b.shape
         assert np.linalg.norm(A @ x - b) <= 1e-12 * np.linalg.norm(b)
+
+
+def test_splu_or_inverse_takes_the_inverse_only_where_the_factors_are_dense():
+    # a 3-D block of Hex32 couples most DOFs with most others (its factors are over half full); a long
+    # chain of springs couples each DOF with two neighbours only
+    mesh = box_mesh("Hex32", 2, 2, 2, size=(0.04, 0.04, 0.04))
+    material = Material(5e3, 0.45, 1000.0)
+    block = (mass(mesh, material) + 0.25e-6 * stiffness(mesh, material)).tocsr()
+    n = 2000
+    import scipy.sparse as sp
+
+    chain = sp.diags([np.full(n - 1, -1.0), np.full(n, 2.5), np.full(n - 1, -1.0)], [-1, 0, 1], format="csr")
+    for A, kind in ((block, "_DenseInverse"), (chain, "_SuperLU")):
+        f = factorize(A, "splu-or-inverse")
+        assert type(f).__name__ == kind
+        b = np.arange(A.shape[0], dtype=float)
+        assert np.linalg.norm(A @ f.solve(b) - b) <= 1e-12 * np.linalg.norm(b)

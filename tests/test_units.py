@@ -171,3 +171,48 @@ def test_tool_outputs_read_before_new_region_inputs_are_redone_with_them():
     fresh.step(0.0, tip, force)
     np.testing.assert_allclose(late.region_force(), fresh.region_force(), rtol=0, atol=1e-15)
     assert np.abs(fresh.region_force()).max() > 0
+
+
+def test_contact_point_on_a_curved_top_face_lies_on_the_face_under_the_tool(rng):
+    from models.fe import box_mesh
+    from models.units.contact import ToolSurface
+
+    mesh = box_mesh("Hex32", 2, 2, 1, size=(0.02, 0.02, 0.01))
+    x, y = mesh.nodes[:, 0], mesh.nodes[:, 1]
+    mesh.nodes[:, 2] *= 1.0 + 0.2 * np.sin(100 * x) * np.cos(80 * y)  # a curved top
+    mesh.nodes[:, 0] += 0.001 * np.sin(150 * y) * mesh.nodes[:, 2] / 0.01  # and skewed faces
+    faces = mesh.boundary_faces()
+    touch = ToolSurface(mesh, faces, np.arange(mesh.n_nodes), [])
+    for tip in rng.uniform([0.002, 0.002], [0.018, 0.018], size=(20, 2)):
+        point = touch.point_for([*tip, 0.05])
+        assert point.key[0] == "face"
+        e, f = point.support[1:]
+        assert np.allclose(point.rest[:2], tip, atol=1e-12)
+        # the same point from the element's own shape functions at its reference coordinates
+        axis, side = [(0, -1), (0, 1), (1, -1), (1, 1), (2, -1), (2, 1)][f]
+        xi = np.zeros(3)
+        xi[axis] = side
+        xi[[d for d in range(3) if d != axis]] = point.key[3:]
+        N = mesh.element.shape(xi[None])[0]
+        assert np.allclose(N @ mesh.nodes[mesh.cells[e]], point.rest, atol=1e-12)
+        assert np.allclose(N[mesh.element.face_nodes(f)], point.weights, atol=1e-12)
+
+
+def test_a_child_reports_its_state_at_its_time_while_the_next_free_step_is_pending():
+    coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, 10 * H_FINE, WIDTH)
+    coarse.start()
+    fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH)
+    from tests.chains import hand_region_data
+
+    hand_region_data(coarse, fine)
+    tip = np.array([0.04, 0.04, 0.0395])
+    for k in range(5):  # a press, so the state moves
+        fine.tool_outputs(tip, k * H_FINE)
+        fine.step(k * H_FINE, tip, np.array([0.0, 0.0, -0.02]))
+    now = fine.release(), fine.fine_displacement(), fine.energy()
+    fine.tool_outputs(tip, 5 * H_FINE)  # the free step of [5h, 6h] is taken, not yet completed
+    assert np.abs(fine.consumer.stepper.u - fine.tool.committed()[0]).max() > 0
+    pending = fine.release(), fine.fine_displacement(), fine.energy()
+    for a, b in zip(now[0] + now[1:2], pending[0] + pending[1:2]):
+        np.testing.assert_array_equal(a, b)
+    assert now[2] == pending[2] > 0

@@ -95,6 +95,29 @@ class HexElement:
     def _face_nodes(self) -> tuple:
         return tuple(np.flatnonzero(np.isclose(self.nodes[:, axis], side)) for axis, side in FACES)
 
+    def face_polynomial(self, face: int) -> tuple[np.ndarray, np.ndarray]:
+        """The shape functions restricted to face ``face`` as polynomials in its two tangent coordinates
+        (the other two reference axes, in increasing order): (exponents (k, 2), B (k, n_nodes)) with
+        N(xi on the face) = sum_j s^e[j, 0] t^e[j, 1] B[j]. Exact; a point search on a face then needs
+        k monomials instead of the element's (models.units.contact)."""
+        return self._face_polynomials[face]
+
+    @cached_property
+    def _face_polynomials(self) -> tuple:
+        out = []
+        for axis, side in FACES:
+            tangents = [d for d in range(3) if d != axis]
+            pairs = sorted({tuple(e[tangents]) for e in self.exponents})
+            index = {pair: j for j, pair in enumerate(pairs)}
+            A = np.zeros((len(pairs), len(self.exponents)))  # element monomial m -> face monomial j
+            for m, e in enumerate(self.exponents):
+                A[index[tuple(e[tangents])], m] = float(side) ** e[axis]
+            exps, B = np.array(pairs, dtype=int), A @ self._coefficients
+            exps.setflags(write=False)
+            B.setflags(write=False)
+            out.append((exps, B))
+        return tuple(out)
+
     def _powers(self, xi: np.ndarray) -> np.ndarray:
         # pw[q, d, k] = xi[q, d] ** k
         return np.asarray(xi, dtype=float)[:, :, None] ** np.arange(self.order + 1)

@@ -2,8 +2,9 @@
 
 The default was chosen by tests/benchmarks/bench_fe.py (see results/benchmarks/fe.md): cholespy's
 sparse Cholesky solves 2-3x faster per step than SuperLU at the paper's sizes. Where cholespy is not
-installed (an FMU on a host with only numpy and scipy), "auto" falls back to SuperLU with the
-minimum-degree ordering on A^T + A, the faster of the two SuperLU orderings measured. The environment
+installed (an FMU on a host with only numpy and scipy), "auto" falls back to "splu-or-inverse":
+SuperLU with the minimum-degree ordering on A^T + A (the faster of the two SuperLU orderings measured),
+or the dense inverse where SuperLU's factors are dense anyway. The environment
 variable NORTON_FACTORIZATION overrides the default (for example to compare methods in a benchmark).
 """
 
@@ -48,6 +49,34 @@ class _DenseCholesky(Factorization):
         return la.cho_solve(self._c, np.asarray(b, dtype=float), check_finite=False)
 
 
+class _DenseInverse(Factorization):
+    """A^-1 formed once: a solve is one dense product, which BLAS runs 3-4x faster per entry than
+    SuperLU's triangular solves walk their factors. Worth it when those factors are dense anyway."""
+
+    def __init__(self, A, method):
+        super().__init__(A, method)
+        self._inverse = np.linalg.inv(A.toarray() if sp.issparse(A) else np.asarray(A, dtype=float))
+
+    def solve(self, b):
+        return self._inverse @ np.asarray(b, dtype=float)
+
+
+def _splu_or_inverse(A, method):
+    """SuperLU (minimum degree), or the dense inverse when SuperLU's factors fill more than
+    DENSE_FILL of a dense matrix and it is at most DENSE_LIMIT rows: numpy and scipy only, for hosts
+    without cholespy (the FMUs). Measured (tests/benchmarks/bench_fe.py): a child region of 32 Hex32
+    (585 DOFs, factors 52% full) solves 2x faster with the inverse; the paper's parent (636 DOFs,
+    24% full) 1.6x faster with SuperLU."""
+    lu = _SuperLU(A, method, "MMD_AT_PLUS_A")
+    n = A.shape[0]
+    if n <= DENSE_LIMIT and lu._lu.L.nnz + lu._lu.U.nnz > DENSE_FILL * n * n:
+        return _DenseInverse(A, method)
+    return lu
+
+
+DENSE_FILL, DENSE_LIMIT = 0.3, 4000
+
+
 class _Cholespy(Factorization):
     def __init__(self, A, method):
         import cholespy
@@ -81,7 +110,9 @@ class _Pardiso(Factorization):
 METHODS = {
     "splu-colamd": lambda A, m: _SuperLU(A, m, "COLAMD"),
     "splu-mmd": lambda A, m: _SuperLU(A, m, "MMD_AT_PLUS_A"),
+    "splu-or-inverse": _splu_or_inverse,
     "dense-cholesky": _DenseCholesky,
+    "dense-inverse": _DenseInverse,
     "cholespy": _Cholespy,
     "pardiso": _Pardiso,
 }
@@ -91,7 +122,7 @@ def _auto() -> str:
     try:
         import cholespy  # noqa: F401
     except ImportError:
-        return "splu-mmd"
+        return "splu-or-inverse"
     return "cholespy"
 
 

@@ -44,6 +44,12 @@ class CoarseUnit:
         self.switches = 0
         self._activate(region, lam=None)
 
+    def prepare(self):
+        """Build every region's port and child start now (else at its first switch, mid-run)."""
+        for region in range(len(self.layers.regions)):
+            self._port_for(region)[2].prepare()
+        return self
+
     # --- the active region ---------------------------------------------------------------------
     def _port_for(self, region):
         if region not in self._ports:

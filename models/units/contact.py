@@ -64,22 +64,47 @@ class ContactPoint:
         return sp.csr_matrix((np.tile(self.weights, 3), (rows, cols)), shape=(3, self.n_dofs))
 
 
-def _point_on_face(mesh, e, f, xy, iterations=8, start=None):
-    """Reference coordinates (3,) of the point of face f of element e above ``xy``, or None (Newton,
-    from ``start`` when given: the last point of a sliding tool)."""
-    axis, side = FACES[f]
-    tangents = [d for d in range(3) if d != axis]
-    xi = np.zeros(3) if start is None else np.array(start, dtype=float)
-    xi[axis] = side
-    X = mesh.nodes[mesh.cells[e]]
-    tolerance = 1e-13 * np.ptp(X, axis=0).max()
-    for _ in range(iterations):
-        residual = xy - mesh.element.shape(xi[None])[0][None] @ X[:, :2]
-        if np.abs(residual).max() <= tolerance:
-            break
-        J = (mesh.element.shape_derivatives(xi[None])[0].T @ X).T  # J[i, j] = dx_i / dxi_j
-        xi[tangents] += np.linalg.solve(J[:2][:, tangents], residual[0])
-    return xi if np.all(np.abs(xi[tangents]) <= 1 + 1e-9) else None
+class _FacePatch:
+    """One top face as polynomials in its two tangent reference coordinates (s, t): the rest position
+    x(s, t) = m(s, t) @ G and the face nodes' weights m(s, t) @ W, m the face's monomials
+    (HexElement.face_polynomial). Exact for curved faces; a point search evaluates k <= 16 monomials."""
+
+    def __init__(self, mesh, e, f):
+        exps, B = mesh.element.face_polynomial(f)
+        self.local = mesh.element.face_nodes(f)
+        self.nodes = mesh.cells[e, self.local]
+        self.G = B @ mesh.nodes[mesh.cells[e]]  # (k, 3)
+        self.W = B[:, self.local]  # (k, n_face_nodes)
+        self.e0, self.e1 = exps[:, 0], exps[:, 1]
+        self.k = np.arange(mesh.element.order + 1)
+        self.tolerance = 1e-13 * np.ptp(mesh.nodes[self.nodes], axis=0).max()
+
+    def monomials(self, st, derivatives=False):
+        k = self.k
+        ps, pt = st[0] ** k, st[1] ** k
+        m = ps[self.e0] * pt[self.e1]
+        if not derivatives:
+            return m
+        dps, dpt = np.zeros_like(ps), np.zeros_like(pt)
+        dps[1:], dpt[1:] = k[1:] * ps[:-1], k[1:] * pt[:-1]
+        return m, dps[self.e0] * pt[self.e1], ps[self.e0] * dpt[self.e1]
+
+    def point_above(self, xy, start=None, iterations=8):
+        """(s, t) of the face's point above ``xy`` and its monomials, or None (Newton from ``start``: the
+        last point of a sliding tool)."""
+        st = np.zeros(2) if start is None else np.array(start, dtype=float)
+        G = self.G
+        for _ in range(iterations):
+            m, ms, mt = self.monomials(st, derivatives=True)
+            rx, ry = xy[0] - m @ G[:, 0], xy[1] - m @ G[:, 1]
+            if max(abs(rx), abs(ry)) <= self.tolerance:
+                break
+            a, b, c, d = ms @ G[:, 0], mt @ G[:, 0], ms @ G[:, 1], mt @ G[:, 1]  # dx/ds, dx/dt, dy/ds, dy/dt
+            det = a * d - b * c
+            st += ((d * rx - b * ry) / det, (a * ry - c * rx) / det)
+        else:
+            m = self.monomials(st)
+        return (st, m) if abs(st[0]) <= 1 + 1e-9 and abs(st[1]) <= 1 + 1e-9 else None
 
 
 class ToolSurface:
@@ -98,7 +123,7 @@ class ToolSurface:
             raise ModelError("the child region has no free surface left to touch")
         self.normals = surface_normals(mesh, self.surface, faces)
         constrained = set(np.asarray(constrained_nodes).tolist())
-        self.top_faces, lo, hi = [], [], []  # (element, face, outward unit normal); x, y bounds of each
+        self.top_faces, lo, hi = [], [], []  # (element, face, outward unit normal, patch); x, y bounds of each
         self._last = None  # (index into top_faces, xi) of the last point found: a sliding tool stays a while
         for e, f in zip(faces.elements, faces.faces):
             nodes = mesh.cells[e, mesh.element.face_nodes(f)]
@@ -108,7 +133,7 @@ class ToolSurface:
             normal /= np.linalg.norm(normal)
             if normal[2] > 0.5:
                 xy = mesh.nodes[nodes][:, :2]
-                self.top_faces.append((int(e), int(f), normal))
+                self.top_faces.append((int(e), int(f), normal, _FacePatch(mesh, e, f)))
                 lo.append(xy.min(0) - 1e-12)
                 hi.append(xy.max(0) + 1e-12)
         self._lo, self._hi = np.array(lo).reshape(-1, 2), np.array(hi).reshape(-1, 2)
@@ -120,14 +145,9 @@ class ToolSurface:
         return int(self.surface[np.argmin(d)])
 
     def _on_face(self, k, xy, start=None):
-        """(z, k, xi, N) of the point of top face k above ``xy``, or None."""
-        mesh = self.mesh
-        e, f = self.top_faces[k][:2]
-        xi = _point_on_face(mesh, e, f, xy, start=start)
-        if xi is None:
-            return None
-        N = mesh.element.shape(xi[None])[0]
-        return (N @ mesh.nodes[mesh.cells[e]])[2], k, xi, N
+        """(z, k, (s, t), monomials) of the point of top face k above ``xy``, or None."""
+        hit = self.top_faces[k][3].point_above(xy, start)
+        return None if hit is None else (hit[1] @ self.top_faces[k][3].G[:, 2], k, *hit)
 
     def point_for(self, position) -> ContactPoint:
         """The free-surface point under the tool tip (highest face above its x, y), else the nearest node."""
@@ -135,9 +155,9 @@ class ToolSurface:
         xy = np.asarray(position, dtype=float)[:2]
         best = None
         if self._last is not None:
-            k, xi = self._last
+            k, st = self._last
             if np.all(xy >= self._lo[k]) and np.all(xy <= self._hi[k]):
-                best = self._on_face(k, xy, start=xi)  # the top of a block: one face above a point
+                best = self._on_face(k, xy, start=st)  # the top of a block: one face above a point
         if best is None:
             candidates = np.flatnonzero(np.all((xy >= self._lo) & (xy <= self._hi), axis=1))
             found = [hit for hit in (self._on_face(k, xy) for k in candidates) if hit is not None]
@@ -147,15 +167,13 @@ class ToolSurface:
             k = int(np.searchsorted(self.surface, node))
             return ContactPoint(("node", node), mesh.nodes[node].copy(), self.normals[k], node, ("node", node),
                                 np.array([node]), np.ones(1), mesh.n_dofs)
-        _, k, xi, N = best
-        self._last = (k, xi)
-        e, f, normal = self.top_faces[k]
-        local = mesh.element.face_nodes(f)
-        nodes = mesh.cells[e, local]
-        weights = N[local]
-        nearest = int(nodes[np.argmax(weights)])
-        return ContactPoint(("face", e, f, *np.round(xi, 12)), N @ mesh.nodes[mesh.cells[e]], normal, nearest,
-                            ("face", e, f), nodes, weights, mesh.n_dofs)
+        _, k, st, m = best
+        self._last = (k, st)
+        e, f, normal, patch = self.top_faces[k]
+        weights = m @ patch.W
+        nearest = int(patch.nodes[np.argmax(weights)])
+        return ContactPoint(("face", e, f, round(float(st[0]), 12), round(float(st[1]), 12)), m @ patch.G, normal,
+                            nearest, ("face", e, f), patch.nodes, weights, mesh.n_dofs)
 
 
 class ToolPort:
@@ -184,25 +202,28 @@ class ToolPort:
     def attach(self, stepper, point=None, force=None):
         """Provide at ``point`` (default: the current contact, else the first surface node) on ``stepper``;
         a new point or stepper makes a new port (version + 1) that keeps the last force."""
-        from models.norton import FactoredInterpolation, ProviderPort
+        from models.norton import ProviderPort
 
         if point is None:
             point = self.contact or self.touch.point_for(self.touch.mesh.nodes[self.touch.surface[0]])
         if self.port is not None and self.port.stepper is stepper and point.key == self.contact.key:
             return
         force = self.force if force is None else force
-        rows, rows_t, response, gram = self._face(stepper, point)
+        rows, response, gram = self._face(stepper, point)
         S = point.spread
-        self.port = ProviderPort(stepper, interpolation=FactoredInterpolation(S, rows, rows_t), response=response @ S,
+        self.port = ProviderPort(stepper, interpolation=rows.with_weights(S), response=response @ S,
                                  gram=S.T @ gram @ S)
         self.port.force = np.array(force, dtype=float)
         self.contact = point
         self.version += 1
 
     def _face(self, stepper, point):
-        """(P, P^T, R, G) of the point's face (or node): P the prolongation rows of its nodes' DOFs, R =
-        M~^-1 P^T on the free DOFs, G = P R. Solved once per face and stepper: a sliding tool's point
-        moves every step, its face seldom; the point's L is S^T P for its weights S."""
+        """(P, R, G) of the point's face (or node): P the prolongation rows of its nodes' DOFs (as a
+        FactoredInterpolation without weights), R = M~^-1 P^T on the free DOFs, G = P R. Solved once
+        per face and stepper: a sliding tool's point moves every step, its face seldom; the point's L
+        is S^T P for its weights S."""
+        from models.norton import FactoredInterpolation
+
         if self._responses[0] is not stepper:
             self._responses = (stepper, {})
         cache = self._responses[1]
@@ -211,7 +232,7 @@ class ToolPort:
             rows = sp.csr_matrix(self.prolongation[dofs])
             free_rows = rows[:, stepper.bc.free]
             response = stepper._factor.solve(free_rows.T.toarray())  # (n_free, 3 n_nodes)
-            cache[point.support] = (rows, rows.T.tocsr(), response, free_rows @ response)
+            cache[point.support] = (FactoredInterpolation(np.eye(len(dofs)), rows), response, free_rows @ response)
         return cache[point.support]
 
     def outputs(self, stepper, position, t: float, h: float, load) -> dict:
@@ -227,6 +248,10 @@ class ToolPort:
         p = self.pending
         return dict(Z=self.port.matrix, f_eq0=p["f_eq0"], f_eq1=p["f_eq1"], x=self.contact.rest + p["u"],
                     normal=self.contact.normal, u=p["u"], v=p["v"], t0=p["t"], H=h, version=self.version)
+
+    def committed(self) -> tuple[np.ndarray, np.ndarray]:
+        """(u, v) of the body before the pending free step."""
+        return self._before[1], self._before[2]
 
     def discard(self):
         """Undo the free step of ``outputs`` (its inputs changed before the step was completed)."""

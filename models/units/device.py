@@ -12,31 +12,39 @@ position-level one chatters at device substeps); a pull (lambda_n < 0) releases 
 lambda_n is clipped and the tool sinks in (reported as saturated).
 """
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from models.errors import ModelError
+from models.norton import inverse
 
 SURFACE_Z = 0.04  # m, top of the paper's block
 GAP_GAIN = 0.2
+
+
+def _dot(a, b) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def _preset(name: str, start, depth: float, slide: float):
     x0 = np.asarray(start, dtype=float)
     down = np.array([0.0, 0.0, -1.0])
 
+    def ramp(s):  # 0 -> 1 smoothly for s in [0, 1]
+        return 0.5 * (1 - math.cos(math.pi * min(max(s, 0.0), 1.0)))
+
     def press(t):  # smooth descent over 1 s to `depth` below the start, then hold
-        s = np.clip(t, 0.0, 1.0)
-        return x0 + down * depth * 0.5 * (1 - np.cos(np.pi * s))
+        return x0 + down * (depth * ramp(t))
 
     def press_and_slide(t):  # press for 1 s, then slide `slide` along x over 2 s
-        s = np.clip(t - 1.0, 0.0, 2.0) / 2.0
-        return press(t) + np.array([slide * 0.5 * (1 - np.cos(np.pi * s)), 0.0, 0.0])
+        x = press(t)
+        x[0] += slide * ramp((t - 1.0) / 2.0)
+        return x
 
     def release(t):  # press for 1 s, hold 0.5 s, come back up over 1 s
-        s = np.clip(t - 1.5, 0.0, 1.0)
-        return press(t) - down * depth * 0.5 * (1 - np.cos(np.pi * s))
+        return press(t) - down * (depth * ramp(t - 1.5))
 
     presets = {"press": press, "press-and-slide": press_and_slide, "release": release}
     if name not in presets:
@@ -100,55 +108,73 @@ class DeviceUnit:
         self.port = dict(Z=np.zeros((3, 3)), f_eq0=np.zeros(3), f_eq1=np.zeros(3), x=np.full(3, np.nan),
                          normal=np.array([0.0, 0.0, 1.0]), v=np.zeros(3), t0=0.0, H=0.0, version=0)
         self._based_t0 = None
+        self._body = None
         self.time = 0.0
 
     def set_tool(self, **port):
         self.port.update({k: np.asarray(v, dtype=float) if k not in ("t0", "H", "version") else v
                           for k, v in port.items()})
+        self._body = None  # what the step derives from the port, redone on first use
 
-    def _operator_force(self, t):
-        return self.kp * (np.asarray(self.trajectory(t)) - self.x) - self.kd * self.v
+    def _body_model(self):
+        """(unit normal, mobility Z^-1, n . Z^-1 n) of the body at the contact point, as Python floats,
+        or () without a body."""
+        if self._body is None:
+            p = self.port
+            if p["version"] > 0 and np.abs(p["Z"]).max() > 0:
+                n = p["normal"] / np.linalg.norm(p["normal"])
+                mobility = inverse(p["Z"])
+                self._body = (n.tolist(), mobility.tolist(), float(n @ mobility @ n))
+            else:
+                self._body = ()
+        return self._body
 
     def step(self, t: float, h: float | None = None):
-        """Advance [t, t + h] (h defaults to the unit's step)."""
+        """Advance [t, t + h] (h defaults to the unit's step).
+
+        The 3-vectors are Python floats here: at this size numpy's cost per call is many times the
+        arithmetic, and the device steps up to eight times per fine step."""
         p, h = self.port, self.h if h is None else h
         t_end = t + h
-        if p["t0"] != self._based_t0 and np.all(np.isfinite(p["x"])):
+        if p["t0"] != self._based_t0 and np.isfinite(p["x"]).all():
             self.x_body, self.v_body = np.array(p["x"], dtype=float), np.array(p["v"], dtype=float)
             self._based_t0 = p["t0"]
         theta = 1.0 if p["H"] <= 0 else min(max((t_end - p["t0"]) / p["H"], 0.0), 1.0)
-        f_eq = (1 - theta) * p["f_eq0"] + theta * p["f_eq1"]
-        m_eff = self.mass + h * self.damping
+        f_eq = [(1 - theta) * a + theta * b for a, b in zip(p["f_eq0"].tolist(), p["f_eq1"].tolist())]
+        x, v, damping = self.x.tolist(), self.v.tolist(), self.damping.tolist()
+        m_eff = [m + h * d for m, d in zip(self.mass.tolist(), damping)]
         # backward Euler: v_new = v + h a_new, x_new = x + h v_new; the operator's PD force is taken
         # at the predicted position x + h v (its stiffness enters explicitly)
-        a_free = (self._operator_force(t_end) - self.damping * self.v) / m_eff
-        has_body = p["version"] > 0 and np.all(np.isfinite(self.x_body)) and np.abs(p["Z"]).max() > 0
-        lam = np.zeros(3)
+        target = np.asarray(self.trajectory(t_end), dtype=float).tolist()
+        a_free = [(self.kp * (r - xi) - self.kd * vi - d * vi) / m
+                  for r, xi, vi, d, m in zip(target, x, v, damping, m_eff)]
+        body = self._body_model()
+        lam = [0.0, 0.0, 0.0]
         self._touching, self.contact, self.saturated = self.contact, False, False
-        if has_body:
-            n = p["normal"] / np.linalg.norm(p["normal"])
-            mobility = np.linalg.inv(p["Z"])
-            v_free = self.v + h * a_free
-            v_body_free = -mobility @ f_eq
-            gap = (self.x - self.x_body) @ n
-            approach = n @ (v_free - v_body_free)  # relative normal velocity at the step's end, free
-            slope = h * (n @ (n / m_eff)) + n @ mobility @ n  # its growth per unit lambda_n
+        x_body = self.x_body.tolist()
+        if body and all(map(math.isfinite, x_body)):
+            n, mobility, n_mobility_n = body
+            v_free = [vi + h * ai for vi, ai in zip(v, a_free)]
+            v_body_free = [-_dot(row, f_eq) for row in mobility]
+            gap = _dot([xi - b for xi, b in zip(x, x_body)], n)
+            approach = _dot(n, [a - b for a, b in zip(v_free, v_body_free)])  # normal velocity at the end, free
+            slope = h * sum(ni * ni / m for ni, m in zip(n, m_eff)) + n_mobility_n  # its growth per unit lambda_n
             lam_n = (-GAP_GAIN * gap / h - approach) / slope
             touching = gap + h * approach < 0 or self._touching
             if touching and lam_n > 0:  # it would penetrate (or stays pressed): push back
                 self.contact = True
                 if lam_n > self.f_max:
                     lam_n, self.saturated = self.f_max, True
-                lam = -lam_n * n
-            v_body_new = mobility @ (lam - f_eq)
+                lam = [-lam_n * ni for ni in n]
+            v_body_new = [_dot(row, [a - b for a, b in zip(lam, f_eq)]) for row in mobility]
             # trapezoidal, as the body's own Newmark step moves the contact node
-            self.x_body = self.x_body + 0.5 * h * (self.v_body + v_body_new)
-            self.v_body = v_body_new
-        a = a_free - lam / m_eff  # the device feels -lambda
-        self.v = self.v + h * a
-        self.x = self.x + h * self.v
-        self.a = a
-        self.force = lam
+            self.x_body = np.array([xb + 0.5 * h * (vb + vn)
+                                    for xb, vb, vn in zip(x_body, self.v_body.tolist(), v_body_new)])
+            self.v_body = np.array(v_body_new)
+        a = [af - li / m for af, li, m in zip(a_free, lam, m_eff)]  # the device feels -lambda
+        v = [vi + h * ai for vi, ai in zip(v, a)]
+        self.x = np.array([xi + h * vi for xi, vi in zip(x, v)])
+        self.v, self.a, self.force = np.array(v), np.array(a), np.array(lam)
         self.time = t_end
 
     @property
@@ -169,3 +195,4 @@ class DeviceUnit:
         self.contact, self.saturated, self.time = state["contact"], state["saturated"], state["time"]
         self._based_t0 = state["based"]
         self.port = {k: np.copy(v) for k, v in state["port"].items()}
+        self._body = None

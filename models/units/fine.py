@@ -49,6 +49,15 @@ class FineUnit:
         self._interval_before = None  # the consumer's f_eq and interval start before that
         self.time = 0.0
 
+    def prepare(self):
+        """Assemble and factor what the child needs before its first step (its matrices, its start from
+        a hand-over), so that a switch to it in the middle of a run does not: only the factor with
+        the parent's impedance waits for the region data."""
+        self._csys = self.consumer_system()
+        if self._start is None or self._start.system is not self._csys:
+            self._start = ChildStart(self.body, self._csys, self.tool.touch, self.method).prepare()
+        return self
+
     def _set_surface(self, faces):
         self.tool.touch = region_surface(self.body.region, faces)
 
@@ -85,19 +94,26 @@ class FineUnit:
         return 1.0 if r["H"] <= 0 else min(max((t_end - r["t0"]) / r["H"], 0.0), 1.0)
 
     # --- hand-over and release ---------------------------------------------------------------------
+    def _now(self) -> tuple[np.ndarray, np.ndarray]:
+        """(u, v) of the child at its time, also while the free step of the next one is pending."""
+        if self.tool.pending is not None:
+            return self.tool.committed()
+        s = self.consumer.stepper
+        return s.u, s.v
+
     def release(self) -> tuple[np.ndarray, np.ndarray]:
         """(u, v) of the child at its region's parent nodes (``parent_nodes`` order, 3 per node)."""
         if self.consumer is None:
             n = 3 * self.parent_nodes.size
             return np.zeros(n), np.zeros(n)
-        s = self.consumer.stepper
-        return self._release_rows @ s.u, self._release_rows @ s.v
+        u, v = self._now()
+        return self._release_rows @ u, self._release_rows @ v
 
     def fine_displacement(self) -> np.ndarray:
         """Displacement of every fine node (n_fine_dofs,), m."""
         if self.consumer is None:
             return np.zeros(self.body.region.mesh.n_dofs)
-        return self.body.consumer_prolongation @ self.consumer.stepper.u
+        return self.body.consumer_prolongation @ self._now()[0]
 
     def take_over(self, u_parent, v_parent, tool_force=None, tool_position=None):
         """Start from the parent's state at the region's parent nodes (``parent_nodes`` order); with the
@@ -164,7 +180,7 @@ class FineUnit:
         return out
 
     def energy(self) -> float:
-        return sum(self.consumer.energy()) if self.consumer is not None else 0.0
+        return sum(self.consumer.energy(*self._now())) if self.consumer is not None else 0.0
 
     def state(self) -> dict:
         """Everything that evolves, for save and restore."""

@@ -52,14 +52,21 @@ class ChildStart:
         point = self.touch.point_for(tool_position)
         return point, (point.L @ self.body.consumer_prolongation).T @ force
 
+    def prepare(self) -> "ChildStart":
+        """Factor now (else at the first switch, in the middle of a run)."""
+        if self._factor is None:
+            K, free = self.system.K, self.free
+            self._factor = factorize(K[free][:, free].tocsc(), self.method)
+            self._K_fh = K[free][:, self.held]
+        return self
+
     def state(self, u_parent, v_parent, tool_force=None, tool_position=None):
         """(u, v, contact point or None, load on the child from the tool or None)."""
         u, v = self.boundary(u_parent), self.boundary(v_parent)
         point, load = self.tool_load(tool_force, tool_position)
-        K, free, held = self.system.K, self.free, self.held
-        if self._factor is None:
-            self._factor = factorize(K[free][:, free].tocsc(), self.method)
-        K_fh = K[free][:, held]
+        free, held = self.free, self.held
+        self.prepare()
+        K_fh = self._K_fh
         u[free] = self._factor.solve((0.0 if load is None else load[free]) - K_fh @ u[held])
         v[free] = self._factor.solve(-(K_fh @ v[held]))
         return u, v, point, load

@@ -45,7 +45,7 @@ from tests.layered import DAMPED  # noqa: E402
 
 H_FINE, H_COARSE = 1e-3, 1e-2
 PALPATION = ROOT / "models" / "systems" / "palpation.toml"
-FMU_METHOD = "splu-mmd"  # what the FMUs factor with (fmus/facade.py)
+FMU_METHOD = "splu-or-inverse"  # what the FMUs factor with (fmus/facade.py: FMU_FACTORIZATION)
 
 
 # --- realtime: the palpation system through FMI -------------------------------------------------------
@@ -78,8 +78,9 @@ def unit_run(device_hz: float, seconds: float = 3.0, method=FMU_METHOD, config=B
     ``untimed`` coarse intervals (building and factoring the child) are left out of the per-unit times."""
     layers = config.layers()
     width = config.port_width(layers)
-    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, H_COARSE, width, method=method)
-    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, width, method=method) for r in range(len(layers.regions))]
+    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, H_COARSE, width, method=method).prepare()  # as the FMUs do
+    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, width, method=method).prepare()
+             for r in range(len(layers.regions))]
     sub = int(round(device_hz * H_FINE))
     device = device or DeviceUnit(H_FINE / sub, **({"preset": "press-and-slide", "slide": 0.03} | operator))
     spent, forces = {"coarse": 0.0, "fine": 0.0, "device": 0.0}, []
