@@ -3,6 +3,7 @@ folder per run, a summary table and figure; a failing run is a row, not the end 
 
 import csv
 
+import numpy as np
 import pytest
 
 from orchestrator.cli import main
@@ -63,4 +64,6 @@ def test_sweep_on_a_dask_cluster_gives_the_local_results(tiny, tmp_path):
                        progress=lambda *_: None)
     a, b = read_summary(local), read_summary(remote)
     assert [r["status"] for r in b] == ["ok", "ok"]
-    assert [r[FORCE] for r in a] == [r[FORCE] for r in b]  # the same runs, wherever they ran
+    # the same runs, wherever they ran: to rounding, as Dask's workers run BLAS on one thread (the fine
+    # mesh's dense inverse then sums in another order)
+    np.testing.assert_allclose([float(r[FORCE]) for r in a], [float(r[FORCE]) for r in b], rtol=1e-12, atol=0)

@@ -1,14 +1,18 @@
 """End to end through FMI: real time on the paper's configuration, where the time goes, and the alternatives.
 
-Run:  .venv/bin/python tests/benchmarks/bench_realtime.py        (about 4 minutes)
+Run:  .venv/bin/python tests/benchmarks/bench_realtime.py        (about 6 minutes)
 Prints tables and writes results/benchmarks/performance.md. Not a test: timings depend on the machine,
-so compare ratios measured in one run.
+so compare ratios measured in one run. BLAS runs on one thread (the targets are for one core); each
+timed run is repeated and the fastest kept, as the shared machine's load varies between runs.
 
 Sections:
 - realtime: models/systems/palpation.toml (paper's body, press-and-slide across two regions, coarse
   100 Hz, fine 1 kHz) with the device at 1, 4 and 8 kHz: real-time factor, achieved rates, and per unit
   the time in its steps and in value exchange; the same scenario with the units called directly (no
-  FMI) gives the units' own compute, so the rest is FMI, pythonfmu and the master.
+  FMI) gives the units' own compute, so the rest is FMI, pythonfmu and the master; and, with py-spy
+  installed (the bench extra), the 1 kHz run sampled: the share of its samples inside the units' code
+  (models/), the facades (fmus/, pythonfmu's Python), FMI calls (ctypes and pythonfmu's C++) and the
+  master with its recorders.
 - monolithic: the same scenario against the body at fine resolution everywhere (10 x 8 x 4 Hex32,
   one system stepped at 1 ms), and against the monolithic body with the same mesh (both regions
   refined), unit level: cost per simulated second and the rendered-force difference.
@@ -19,13 +23,20 @@ Sections:
 
 import argparse
 import json
+import os
+import re
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
-import numpy as np
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # one core: BLAS too
+    os.environ.setdefault(_name, "1")
+
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
@@ -62,13 +73,62 @@ def palpation_text(device_hz: float) -> str:
     return text.replace("step = 0.00025\n", f"step = {1.0 / device_hz:g}\n")
 
 
+REPEATS = 2  # timed runs of each configuration; the fastest is kept
+
+
 def fmi_run(device_hz: float, folder: Path) -> dict:
+    """timing.json of the fastest of REPEATS runs of the palpation system."""
     from orchestrator.run import run_system
 
     path = folder / f"palpation_{device_hz:g}.toml"
     path.write_text(palpation_text(device_hz))
-    out = run_system(path, out=folder / f"run_{device_hz:g}", progress=False)
-    return json.loads((out / "timing.json").read_text())
+    runs = []
+    for k in range(REPEATS):
+        out = run_system(path, out=folder / f"run_{device_hz:g}_{k}", progress=False)
+        runs.append(json.loads((out / "timing.json").read_text()))
+    return min(runs, key=lambda t: t["wall_seconds"])
+
+
+SAMPLED = """
+import sys
+sys.path.insert(0, {root!r})
+from orchestrator.run import run_system
+run_system({path!r}, out={out!r}, progress=False)
+"""
+
+
+def sampled_shares(device_hz: float, folder: Path):
+    """Shares of the stepping loop's samples (py-spy, 500 Hz) by where the code runs, or None without
+    py-spy. A sample counts for the units when any frame of its stack is in models/."""
+    spy = shutil.which("py-spy") or (Path(sys.executable).parent / "py-spy")
+    if not Path(spy).exists():
+        return None
+    path = folder / f"sampled_{device_hz:g}.toml"
+    path.write_text(palpation_text(device_hz))
+    script = folder / "sampled.py"
+    script.write_text(SAMPLED.format(root=str(ROOT), path=str(path), out=str(folder / f"sampled_run_{device_hz:g}")))
+    raw = folder / "samples.txt"
+    subprocess.run([str(spy), "record", "-r", "500", "-f", "raw", "-o", str(raw), "--", sys.executable, str(script)],
+                   check=True, capture_output=True)
+    shares, total = Counter(), 0
+    for line in raw.read_text().splitlines():
+        stack, count = line.rsplit(" ", 1)
+        frames = stack.split(";")
+        if not any("Master.step_tick" in f for f in frames):
+            continue  # set-up, termination, plots
+        total += int(count)
+        shares[_where(frames)] += int(count)
+    return {k: v / total for k, v in shares.items()}
+
+
+def _where(frames) -> str:
+    if any(" (models/" in f for f in frames):
+        return "units"
+    if any(re.search(r" \((fmus/|pythonfmu/|\w+_fmu\.py)", f) for f in frames):
+        return "facades"
+    if "(orchestrator/fmi.py" in frames[-1]:
+        return "FMI calls"
+    return "master and recorders"
 
 
 def unit_run(device_hz: float, seconds: float = 3.0, method=FMU_METHOD, config=BodyConfig(), device=None,
@@ -133,7 +193,7 @@ def realtime_section(rates, folder):
     results = {}
     for hz in rates:
         timing = fmi_run(hz, folder)
-        own = unit_run(hz)[0]
+        own = min((unit_run(hz)[0] for _ in range(REPEATS)), key=lambda spent: sum(spent.values()))
         units = timing["units"]
         wall = timing["wall_seconds"]
         rate = {u: units[u]["steps"] / wall for u in units}
@@ -154,6 +214,13 @@ def realtime_section(rates, folder):
         summary.append(f"| {hz / 1e3:g} kHz | {wall:.2f} | {own_total:.2f} | {fmi_total:.2f} | {rest:.2f} | "
                        f"{(fmi_total + rest) / wall:.0%} |")
         results[hz] = dict(timing=timing, own=own)
+    sampled = sampled_shares(rates[0], folder)
+    if sampled:
+        keys = ("units", "facades", "FMI calls", "master and recorders")
+        summary += ["", f"Sampled (py-spy, 500 Hz) over the stepping loop at {rates[0] / 1e3:g} kHz: share of the samples "
+                    "whose stack is in", "", "| " + " | ".join(keys) + " | everything but the units |",
+                    "|" + "---:|" * (len(keys) + 1),
+                    "| " + " | ".join(f"{sampled.get(k, 0.0):.0%}" for k in keys) + f" | {1 - sampled.get('units', 0.0):.0%} |"]
     return lines + breakdown + summary, results
 
 
@@ -272,7 +339,7 @@ def overhead_section(folder, fmu, steps=20000, h=1e-3):
             text += f"[units.b]\nfmu = \"{fmu}\"\nstep = {h}\n[[connections]]\nsignal = [\"a.y\", \"b.u\"]\n"
         path = folder / f"trivial_{pair}.toml"
         path.write_text(text)
-        out = run_system(path, out=folder / f"trivial_run_{pair}", progress=False)
+        out = run_system(path, out=Path(tempfile.mkdtemp(dir=folder)) / "run", progress=False)
         timing = json.loads((out / "timing.json").read_text())
         return timing["wall_seconds"]
 
@@ -294,13 +361,14 @@ def overhead_section(folder, fmu, steps=20000, h=1e-3):
 
     lines = [f"## Master overhead on a trivial FMU (pythonfmu, y = k u), {steps} steps of {h * 1e3:g} ms", "",
              "One unit alone, and two with one value moved per step (a.y -> b.u). Wall time of the stepping loop;",
-             "ours is the whole `run_system` loop (no signals recorded).", "",
+             "ours is the whole `run_system` loop (no signals recorded). Fastest of three alternated runs (libcosimpy:",
+             f"of {REPEATS}).", "",
              "| system | bare fmpy loop | norton-cosim master | libcosimpy | ours / bare | libcosimpy / bare |",
              "|---|---:|---:|---:|---:|---:|"]
     for pair in (0, 1):
-        b, o = bare(pair), ours(pair)
+        b, o = (min(x) for x in zip(*((bare(pair), ours(pair)) for _ in range(3))))  # alternated, fastest kept
         try:
-            lc = libcosim(pair)
+            lc = min(libcosim(pair) for _ in range(REPEATS))
         except Exception as exc:  # report, do not hide: the table says why
             lc, note = None, f" (libcosimpy failed: {exc})"
         else:
