@@ -160,6 +160,13 @@ class ProviderPort:
         self.force = np.zeros(self.n)
         self._LT = self.L.T if isinstance(self.L, FactoredInterpolation) else self.L.T.tocsr()  # once, not per step
 
+    def move(self, interpolation: FactoredInterpolation, response, gram):
+        """The same port at another point of the same stepper (a sliding tool): L, M~^-1 L^T and
+        L M~^-1 L^T replaced, the force kept; what the constructor checked still holds."""
+        self.L, self._LT, self._response = interpolation, interpolation.T, response
+        matrix = inverse(self.stepper.gamma * self.stepper.dt * gram)
+        self.matrix = 0.5 * (matrix + matrix.T)
+
     @property
     def n(self) -> int:
         return self.L.shape[0]

@@ -211,8 +211,11 @@ class ToolPort:
         force = self.force if force is None else force
         rows, response, gram = self._face(stepper, point)
         S = point.spread
-        self.port = ProviderPort(stepper, interpolation=rows.with_weights(S), response=response @ S,
-                                 gram=S.T @ gram @ S)
+        if self.port is not None and self.port.stepper is stepper:
+            self.port.move(rows.with_weights(S), response @ S, S.T @ gram @ S)  # a point further on
+        else:
+            self.port = ProviderPort(stepper, interpolation=rows.with_weights(S), response=response @ S,
+                                     gram=S.T @ gram @ S)
         self.port.force = np.array(force, dtype=float)
         self.contact = point
         self.version += 1
