@@ -64,9 +64,9 @@ class _DenseInverse(Factorization):
 def _splu_or_inverse(A, method):
     """SuperLU (minimum degree), or the dense inverse when SuperLU's factors fill more than
     DENSE_FILL of a dense matrix and it is at most DENSE_LIMIT rows: numpy and scipy only, for hosts
-    without cholespy (the FMUs). Measured (tests/benchmarks/bench_fe.py): a child region of 32 Hex32
-    (585 DOFs, factors 52% full) solves 2x faster with the inverse; the paper's parent (636 DOFs,
-    24% full) 1.6x faster with SuperLU."""
+    without cholespy (the FMUs). Measured (tests/benchmarks/bench_fe.py, results/benchmarks/fe.md):
+    the fine region of 32 Hex32 (930 DOFs) solves 1.5x faster with the inverse, the paper's parent
+    (654 DOFs, factors 24% full) 1.7x faster with SuperLU."""
     lu = _SuperLU(A, method, "MMD_AT_PLUS_A")
     n = A.shape[0]
     if n <= DENSE_LIMIT and lu._lu.L.nnz + lu._lu.U.nnz > DENSE_FILL * n * n:

@@ -56,7 +56,7 @@ def measure(case, methods, steps):
     b = np.random.default_rng(0).normal(size=A.shape[0])
     rows = []
     for name in methods:
-        if name == "dense-cholesky" and A.shape[0] > 5000:
+        if name in ("dense-cholesky", "dense-inverse") and A.shape[0] > 5000:
             rows.append((label, bc.free.size, t_asm, name, None, None, None))
             continue
         t_fact = best_of(lambda: factorize(A, name), 3)
