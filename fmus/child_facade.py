@@ -6,12 +6,12 @@ Travels inside those FMUs as resources/fmus/child_facade.py.
 import numpy as np
 from pythonfmu import Fmi2Slave
 
-from fmus.facade import (INPUT, OUTPUT, Initialization, Integer, PortVariables, body_material, body_parameters, check_step, guarded,
-                         read_config)
+from fmus.facade import (INPUT, OUTPUT, DerivedOutputs, Initialization, Integer, PortVariables, body_material,
+                         body_parameters, check_step, guarded, read_config)
 from models.bodyconfig import BodyConfig
 
 
-class ChildMesh(Initialization, Fmi2Slave):
+class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
     """A child region's fine mesh (parameter region_index): what FineMesh and Cutting share.
 
     Subclasses name the unit (``make_unit``) and may add variables (``more_variables``) and outputs
@@ -32,7 +32,6 @@ class ChildMesh(Initialization, Fmi2Slave):
         self.time, self.contact_node = 0.0, 0
         self.n_handover = 3 * config["region_nodes"]
         self.n_field = 3 * config["fine_nodes"]
-        self._outputs = None  # release, field and energy: computed when first read after a step
         self.handover_u, self.handover_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
         self.handover_version, self._taken_version = 0, 0
         self.active_region = 0
@@ -122,7 +121,7 @@ class ChildMesh(Initialization, Fmi2Slave):
             k = 3 * self.unit.parent_nodes.size
             self.unit.take_over(self.handover_u[:k], self.handover_v[:k], self.tool_force.copy(), self.tool_position.copy())
             self._taken_version = self.handover_version
-            self._outputs = None
+            self.forget_outputs()
 
     def _push_region(self):
         self.unit.set_region(self.rZ, self.r_f_eq0, self.r_f_eq1, self.r_u, self.r_t0, self.r_H, self.r_version)
@@ -140,37 +139,31 @@ class ChildMesh(Initialization, Fmi2Slave):
         self.f_out[:] = self.unit.region_force()
         self.contact_node = int(self.unit.contact_node or 0)
         self.release_region = self.region_index
-        self._outputs = None
+        self.forget_outputs()
         self.publish_more()
         return True
 
-    def _derived(self, name):
-        """Outputs that follow from the unit's state, each computed on its first read after a step, a
-        hand-over or a restore: most steps nobody reads them, and some cost products with the whole mesh
-        (the field, the energy). The unit reports its state at its own time, also while the free step of
-        the next interval is pending."""
-        if self._outputs is None:
-            self._outputs = {}
-        out = self._outputs
-        if name not in out:
-            if name == "energy":
-                out[name] = 0.0 if self.unit is None else self.unit.energy()
-            elif name == "field":
-                out[name] = np.zeros(self.n_field)
-                if self.unit is not None:
-                    u_fine = self.unit.fine_displacement()
-                    out[name][: u_fine.size] = u_fine
-            else:
-                out["release_u"], out["release_v"] = np.zeros(self.n_handover), np.zeros(self.n_handover)
-                if self.unit is not None:
-                    ru, rv = self.unit.release()
-                    out["release_u"][: ru.size], out["release_v"][: rv.size] = ru, rv
-        return out[name]
+    def _energy(self):
+        return {"energy": 0.0 if self.unit is None else self.unit.energy()}
 
-    release_u = property(lambda self: self._derived("release_u"))
-    release_v = property(lambda self: self._derived("release_v"))
-    field = property(lambda self: self._derived("field"))
-    energy = property(lambda self: self._derived("energy"))
+    def _field(self):
+        field = np.zeros(self.n_field)
+        if self.unit is not None:  # the unit reports its state at its time, also while a free step is pending
+            u_fine = self.unit.fine_displacement()
+            field[: u_fine.size] = u_fine
+        return {"field": field}
+
+    def _release(self):
+        u, v = np.zeros(self.n_handover), np.zeros(self.n_handover)
+        if self.unit is not None:
+            ru, rv = self.unit.release()
+            u[: ru.size], v[: rv.size] = ru, rv
+        return {"release_u": u, "release_v": v}
+
+    release_u = property(lambda self: self.derived("release_u", self._release))
+    release_v = property(lambda self: self.derived("release_v", self._release))
+    field = property(lambda self: self.derived("field", self._field))
+    energy = property(lambda self: self.derived("energy", self._energy))
 
     def _get_fmu_state(self):
         return {"unit": self.unit.state(), "time": self.time, "tool": self._tool, "taken": self._taken_version,
@@ -181,7 +174,7 @@ class ChildMesh(Initialization, Fmi2Slave):
         self.time, self._tool, self._taken_version = state["time"], state["tool"], state["taken"]
         for a, b in zip((self.f_out, self.tool_force, self.tool_position), state["arrays"]):
             a[:] = b
-        self._outputs = None
+        self.forget_outputs()
 
 
 TOOL_VECTORS = ("f_eq0", "f_eq1", "x", "normal", "u", "v")

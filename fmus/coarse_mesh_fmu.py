@@ -7,13 +7,13 @@ fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
 import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave
 
-from fmus.facade import (INPUT, OUTPUT, Initialization, Integer, PortVariables, body_material, body_parameters, check_step, guarded,
-                         read_config, FMU_FACTORIZATION)
+from fmus.facade import (INPUT, OUTPUT, DerivedOutputs, Initialization, Integer, PortVariables, body_material,
+                         body_parameters, check_step, guarded, read_config, FMU_FACTORIZATION)
 from models.bodyconfig import BodyConfig
 from models.units.coarse import CoarseUnit
 
 
-class CoarseMesh(Initialization, Fmi2Slave):
+class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
     """The parent mesh without the active region, offering its Norton equivalent each step."""
 
     author = "norton-cosim"
@@ -34,8 +34,7 @@ class CoarseMesh(Initialization, Fmi2Slave):
         self.release_u, self.release_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
         self.release_region = -1
         self.active_region, self.handover_version = 0, 0
-        self._outputs = {"energy": 0.0, "port_total": np.zeros(3), "handover_u": np.zeros(self.n_handover),
-                         "handover_v": np.zeros(self.n_handover), "field": np.zeros(3 * config["parent_nodes"])}
+        self.n_field = 3 * config["parent_nodes"]
         self.unit = None
         v = PortVariables(self)
         body_parameters(v, self, 0.01, "active child region")
@@ -66,7 +65,7 @@ class CoarseMesh(Initialization, Fmi2Slave):
         v.vector("release.v", self, "release_v", self.n_handover, INPUT, description="same, velocities, m/s")
         v.scalar("release.region", self, "release_region", INPUT, kind=Integer,
                  description="region the release values belong to (-1: none)")
-        v.vector("field.u", self, "field", 3 * config["parent_nodes"], OUTPUT,
+        v.vector("field.u", self, "field", self.n_field, OUTPUT,
                  description="displacement of every parent node (node-major x, y, z), m; read at a visual rate")
         self.ports = v
 
@@ -105,32 +104,33 @@ class CoarseMesh(Initialization, Fmi2Slave):
         self.u0[:], self.v0[:] = u.padded(u.u0), u.padded(u.v0)
         self.t0, self.H, self.port_version, self.n = u.t0, u.H, u.version, u.n
         self.active_region = u.active
-        self._outputs = None
+        self.forget_outputs()
 
-    def _derived(self, name):
-        """One output that follows from the unit's state, computed on its first read after a step."""
-        if self._outputs is None:
-            self._outputs = {}
-        if name not in self._outputs:
-            u = self.unit
-            if name == "energy":
-                self._outputs[name] = u.energy()
-            elif name == "port_total":
-                self._outputs[name] = u.port.force.reshape(-1, 3).sum(axis=0)
-            elif name == "field":
-                k = 3 * u.region_node_count(u.active)
-                self._outputs[name] = u.field(self.release_u[:k] if self.release_region == u.active else None)
-            else:
-                hu, hv = u.hand_over()
-                self._outputs["handover_u"], self._outputs["handover_v"] = (np.zeros(self.n_handover) for _ in "uv")
-                self._outputs["handover_u"][: hu.size], self._outputs["handover_v"][: hv.size] = hu, hv
-        return self._outputs[name]
+    def _energy(self):
+        return {"energy": 0.0 if self.unit is None else self.unit.energy()}
 
-    energy = property(lambda self: self._derived("energy"))
-    port_total = property(lambda self: self._derived("port_total"))
-    handover_u = property(lambda self: self._derived("handover_u"))
-    handover_v = property(lambda self: self._derived("handover_v"))
-    field = property(lambda self: self._derived("field"))
+    def _port_total(self):
+        return {"port_total": np.zeros(3) if self.unit is None else self.unit.port.force.reshape(-1, 3).sum(axis=0)}
+
+    def _field(self):
+        u = self.unit
+        if u is None:
+            return {"field": np.zeros(self.n_field)}
+        k = 3 * u.region_node_count(u.active)
+        return {"field": u.field(self.release_u[:k] if self.release_region == u.active else None)}
+
+    def _handover(self):
+        out = {"handover_u": np.zeros(self.n_handover), "handover_v": np.zeros(self.n_handover)}
+        if self.unit is not None:
+            hu, hv = self.unit.hand_over()
+            out["handover_u"][: hu.size], out["handover_v"][: hv.size] = hu, hv
+        return out
+
+    energy = property(lambda self: self.derived("energy", self._energy))
+    port_total = property(lambda self: self.derived("port_total", self._port_total))
+    handover_u = property(lambda self: self.derived("handover_u", self._handover))
+    handover_v = property(lambda self: self.derived("handover_v", self._handover))
+    field = property(lambda self: self.derived("field", self._field))
 
     def _get_fmu_state(self):
         return {"unit": self.unit.state(), "f_in": self.f_in.copy(), "handover_version": self.handover_version}

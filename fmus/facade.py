@@ -237,6 +237,25 @@ class Initialization:
         return self.unit is None or self._built_with != self.ports.parameter_values()
 
 
+class DerivedOutputs:
+    """Outputs that follow from the unit's state, each computed on its first read after the state
+    changed (``forget_outputs``): most steps nobody reads them, and some cost products with a whole
+    mesh (a field, an energy). ``derived(name, compute)``: ``compute()`` gives a dict of one or more
+    outputs (values that come together, computed together)."""
+
+    _outputs = None
+
+    def forget_outputs(self):
+        self._outputs = {}
+
+    def derived(self, name, compute):
+        if self._outputs is None:
+            self._outputs = {}
+        if name not in self._outputs:
+            self._outputs.update(compute())
+        return self._outputs[name]
+
+
 def guarded(slave: Fmi2Slave, what: str, fn, *args):
     """Run ``fn``; on an exception, log its message and traceback as an FMI error and return False.
 
@@ -258,5 +277,5 @@ def guarded(slave: Fmi2Slave, what: str, fn, *args):
         return False
 
 
-__all__ = ["Boolean", "CONFIG_NAME", "INPUT", "Initialization", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real",
+__all__ = ["Boolean", "CONFIG_NAME", "DerivedOutputs", "INPUT", "Initialization", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real",
            "body_material", "body_parameters", "check_step", "guarded", "read_config", "FMU_FACTORIZATION", "np"]

@@ -55,11 +55,12 @@ class Batch:
     gated: list = None  # per link: whether the gate holds it back
     moved_at: object = None  # the gate's value when the batch last moved
     ungated: tuple = None  # (out_refs, in_refs, names) of the links that move every time
+    self_gated: bool = False  # the batch is the version link alone: the gate's value is its value
 
     def freeze(self):
         keep = [i for i, g in enumerate(self.gated) if not g]
         self.ungated = tuple([x[i] for i in keep] for x in (self.out_refs, self.in_refs, self.names))
-        self.self_gated = self.out_refs == [self.gate]  # the version link alone: the gate's value is the value
+        self.self_gated = self.out_refs == [self.gate]
 
 
 def prepared(slave, kind: str, vtype: str, refs: list):
@@ -85,10 +86,7 @@ def batches_of(system: ResolvedSystem) -> list[Batch]:
         for k in range(len(out) - 1, -1, -1):
             if out[k].target == link.source:
                 break
-            if (out[k].source, out[k].target, out[k].vtype) == key and gate in (None, out[k].gate):
-                b = out[k]
-                break
-            if (out[k].source, out[k].target, out[k].vtype) == key and out[k].gate is None:
+            if (out[k].source, out[k].target, out[k].vtype) == key and (gate is None or out[k].gate in (None, gate)):
                 b = out[k]
                 break
         if b is None:
@@ -139,13 +137,16 @@ class Master:
         """What tick T does with the current active set, computed once per phase of the tick cycle:
         (per ending unit in step order: (name, batches pulled into it, its slave, its step in ticks,
         its step in s), batches moved after the tick, whether a unit that decides activation stepped)."""
+        ending = None
         if self._period:
             key = (T % self._period, self.active)
         else:  # rates whose cycle is too long to keep a plan per phase: one per pattern of ending units
-            key = (tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0), self.active)
+            ending = tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0)
+            key = (ending, self.active)
         plan = self._plans.get(key)
         if plan is None:
-            ending = tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0)
+            if ending is None:
+                ending = tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0)
             stepped, steps = set(), []
             for u in ending:
                 pulls = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped]
