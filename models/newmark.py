@@ -17,7 +17,7 @@ import scipy.sparse as sp
 
 from models.errors import LoadError, ModelError
 from models.fe.dirichlet import Dirichlet
-from models.fe.solvers import factorize
+from models.fe.solvers import factorize, symmetric_product
 
 GAMMA, BETA = 0.5, 0.25
 
@@ -49,6 +49,8 @@ class Newmark:
         self.effective = effective
         self._factor = factorize(self.bc.reduce(effective), method)
         self._effective_fc = effective[self.bc.free][:, self.bc.fixed]
+        self._C, self._K = symmetric_product(self.C), symmetric_product(self.K)  # x -> C x, K x, every step
+        self._M = None  # x -> M x, for the energy, made on first use
         self.u = np.zeros(n)
         self.v = np.zeros(n)
         self.a = np.zeros(n)
@@ -86,7 +88,7 @@ class Newmark:
         if fixed.size:
             target = self.bc.fixed_values(0.0 if u_fixed is None else u_fixed)
             a[fixed] = (target - u_pred[fixed]) / (beta * dt**2)
-        r = f - self.C @ v_pred - self.K @ u_pred
+        r = f - self._C(v_pred) - self._K(u_pred)
         rhs = r[free] - (self._effective_fc @ a[fixed] if fixed.size else 0.0)
         a[free] = self._factor.solve(rhs)
         self.u = u_pred + beta * dt**2 * a
@@ -97,7 +99,9 @@ class Newmark:
 
     def energy(self) -> tuple[float, float]:
         """(kinetic, strain) energy in J."""
-        return 0.5 * self.v @ (self.M @ self.v), 0.5 * self.u @ (self.K @ self.u)
+        if self._M is None:
+            self._M = symmetric_product(self.M)
+        return 0.5 * self.v @ self._M(self.v), 0.5 * self.u @ self._K(self.u)
 
     def _vector(self, x, what) -> np.ndarray:
         if x is None:

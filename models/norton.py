@@ -63,10 +63,11 @@ def inverse(A) -> np.ndarray:
 
 
 class FactoredInterpolation:
-    """L = S^T P for a small dense S (k, n) and a sparse P (k, n_dofs), applied without forming L: a
-    point on a face is a few weights (S) on its nodes' rows (P), which change every step while the
-    face's rows do not. P is kept as its nonzero columns, dense: a sliding tool applies L four times a
-    step, and a sparse product's own overhead was most of that cost."""
+    """L = S^T P for a small dense S (k, n) and a sparse P (k, n_dofs): a point on a face is a few
+    weights (S) on its nodes' rows (P), which change every step while the face's rows do not. P is kept
+    as its nonzero columns, dense, and L = S^T P on those columns is formed per point (once per
+    step for a sliding tool, which applies it five times): a sparse product's own overhead was most
+    of that cost."""
 
     def __init__(self, S, P):
         P = sp.csr_matrix(P)
@@ -78,11 +79,18 @@ class FactoredInterpolation:
     def with_weights(self, S) -> "FactoredInterpolation":
         """The same rows P under other weights S (a copy sharing P)."""
         other = object.__new__(FactoredInterpolation)
-        other.__dict__.update(self.__dict__, S=S, shape=(S.shape[1], self.shape[1]))
+        other.__dict__.update(self.__dict__, S=S, shape=(S.shape[1], self.shape[1]), _L=None)
         return other
 
+    @property
+    def dense(self) -> np.ndarray:
+        """L on its nonzero columns, (k, len(columns)): S^T P, formed on first use."""
+        if getattr(self, "_L", None) is None:
+            self._L = self.S.T @ self.block
+        return self._L
+
     def __matmul__(self, x):
-        return self.S.T @ (self.block @ x[self.columns])
+        return self.dense @ x[self.columns]
 
     @property
     def T(self):
@@ -95,7 +103,7 @@ class _Transposed:
 
     def __matmul__(self, y):
         out = np.zeros(self.f.shape[1])
-        out[self.f.columns] = self.f.block.T @ (self.f.S @ y)
+        out[self.f.columns] = y @ self.f.dense
         return out
 
 

@@ -42,3 +42,20 @@ def test_splu_or_inverse_takes_the_inverse_only_where_the_factors_are_dense():
         assert type(f).__name__ == kind
         b = np.arange(A.shape[0], dtype=float)
         assert np.linalg.norm(A @ f.solve(b) - b) <= 1e-12 * np.linalg.norm(b)
+
+
+def test_symmetric_product_goes_dense_only_for_small_full_symmetric_matrices():
+    import scipy.sparse as sp
+
+    from models.fe.solvers import symmetric_product
+
+    mesh = box_mesh("Hex32", 2, 2, 1, size=(0.04, 0.04, 0.02))
+    K = stiffness(mesh, Material(5e3, 0.45, 1000.0)).tocsr()  # a third full, symmetric
+    rng = np.random.default_rng(2)
+    skew = K + sp.random(*K.shape, density=0.3, random_state=3, format="csr")  # as full, not symmetric
+    chain = sp.diags([np.full(99, -1.0), np.full(100, 2.0), np.full(99, -1.0)], [-1, 0, 1], format="csr")
+    for A, dense in ((K, True), (skew, False), (chain, False)):
+        x = rng.normal(size=A.shape[0])
+        product = symmetric_product(A)
+        assert (type(product).__name__ == "_DenseSymmetric") == dense
+        assert np.abs(product(x) - A @ x).max() <= 1e-12 * np.abs(A @ x).max()

@@ -12,6 +12,7 @@ import os
 
 import numpy as np
 import scipy.linalg as la
+from scipy.linalg import blas
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -50,23 +51,25 @@ class _DenseCholesky(Factorization):
 
 
 class _DenseInverse(Factorization):
-    """A^-1 formed once: a solve is one dense product, which BLAS runs 3-4x faster per entry than
-    SuperLU's triangular solves walk their factors. Worth it when those factors are dense anyway."""
+    """A^-1 formed once (A symmetric): a solve is BLAS's symmetric matrix-vector product, which reads
+    half the inverse and runs several times faster per entry than SuperLU's triangular solves walk
+    their factors. Worth it when those factors are not much sparser than the inverse."""
 
     def __init__(self, A, method):
         super().__init__(A, method)
-        self._inverse = np.linalg.inv(A.toarray() if sp.issparse(A) else np.asarray(A, dtype=float))
+        self._inverse = np.asfortranarray(np.linalg.inv(A.toarray() if sp.issparse(A) else np.asarray(A, dtype=float)))
 
     def solve(self, b):
-        return self._inverse @ np.asarray(b, dtype=float)
+        b = np.asarray(b, dtype=float)
+        if b.ndim == 1:
+            return blas.dsymv(1.0, self._inverse, b)
+        return self._inverse @ b
 
 
 def _splu_or_inverse(A, method):
     """SuperLU (minimum degree), or the dense inverse when SuperLU's factors fill more than
     DENSE_FILL of a dense matrix and it is at most DENSE_LIMIT rows: numpy and scipy only, for hosts
-    without cholespy (the FMUs). Measured (tests/benchmarks/bench_fe.py, results/benchmarks/fe.md):
-    the fine region of 32 Hex32 (930 DOFs) solves 1.5x faster with the inverse, the paper's parent
-    (654 DOFs, factors 24% full) 1.7x faster with SuperLU."""
+    without cholespy (the FMUs). Measured in tests/benchmarks/bench_fe.py (results/benchmarks/fe.md)."""
     lu = _SuperLU(A, method, "MMD_AT_PLUS_A")
     n = A.shape[0]
     if n <= DENSE_LIMIT and lu._lu.L.nnz + lu._lu.U.nnz > DENSE_FILL * n * n:
@@ -74,7 +77,30 @@ def _splu_or_inverse(A, method):
     return lu
 
 
-DENSE_FILL, DENSE_LIMIT = 0.3, 4000
+def symmetric_product(A):
+    """x -> A x for a sparse A, by BLAS's dense symmetric product where A is symmetric, at most
+    DENSE_LIMIT rows and holds more than DENSE_FILL of a dense matrix's entries, else by the sparse
+    product. The stiffness of a small block of cubic bricks is about a third full (the child region's:
+    103,000 entries in 585 x 585); reading half of it dense is faster than the sparse product's indirection
+    (tests/benchmarks/bench_fe.py)."""
+    A = sp.csr_matrix(A)
+    n = A.shape[0]
+    if n <= DENSE_LIMIT and A.nnz > DENSE_FILL * n * n and A.nnz:
+        asymmetry = abs(A - A.T).max() if n else 0.0
+        if asymmetry <= 1e-13 * abs(A).max():
+            return _DenseSymmetric(A)
+    return A.__matmul__
+
+
+class _DenseSymmetric:
+    def __init__(self, A):
+        self._a = np.asfortranarray(A.toarray())
+
+    def __call__(self, x):
+        return blas.dsymv(1.0, self._a, x)
+
+
+DENSE_FILL, DENSE_LIMIT = 0.2, 2000
 
 
 class _Cholespy(Factorization):

@@ -136,7 +136,7 @@ class DeviceUnit:
         arithmetic, and the device steps up to eight times per fine step."""
         p, h = self.port, self.h if h is None else h
         t_end = t + h
-        if p["t0"] != self._based_t0 and np.isfinite(p["x"]).all():
+        if p["t0"] != self._based_t0 and all(map(math.isfinite, p["x"].tolist())):
             self.x_body, self.v_body = np.array(p["x"], dtype=float), np.array(p["v"], dtype=float)
             self._based_t0 = p["t0"]
         theta = 1.0 if p["H"] <= 0 else min(max((t_end - p["t0"]) / p["H"], 0.0), 1.0)
