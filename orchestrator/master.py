@@ -147,14 +147,23 @@ class Master:
         if plan is None:
             if ending is None:
                 ending = tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0)
-            stepped, steps = set(), []
+            stepped, steps, pulled = set(), [], set()
             for u in ending:
                 pulls = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped]
                 steps.append((u, pulls, self.slaves[u], self.ticks[u], self._h[u]))
                 stepped.add(u)
-            plan = self._plans[key] = (steps, [b for b in self.batches if self._moves_after(b, stepped)],
-                                       bool(self._deciders.intersection(ending)), ending)
+                pulled.update(id(b) for b in pulls)
+            # a batch pulled into a unit that stepped after its source holds still, unless an output
+            # of it depends directly on inputs (moved after the tick)
+            after = [b for b in self.batches if self._moves_after(b, stepped)
+                     and not (id(b) in pulled and not self._feeds_through(b))]
+            plan = self._plans[key] = (steps, after, bool(self._deciders.intersection(ending)), ending)
         return plan
+
+    def _feeds_through(self, b: Batch) -> bool:
+        """Whether an output of ``b`` depends directly on an input of its source."""
+        declared = self.system.dependencies.get(b.source, {})
+        return any(declared.get(name) for name in b.names)
 
     def _moves_after(self, b: Batch, stepped) -> bool:
         """Whether ``b`` moves after a tick in which ``stepped`` stepped (phase 3)."""

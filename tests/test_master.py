@@ -274,3 +274,22 @@ def test_port_impedance_moves_only_when_its_version_changes(tmp_path):
     t0_sets = [e for e in log if e[0] == "set" and e[2] == "p.t0"]
     assert len(z_sets) == 2  # at the start, and once after the version changed
     assert len(t0_sets) == 6  # everything else moves at every communication point
+
+
+@pytest.mark.parametrize("feeds_through", [False, True])
+def test_values_pulled_within_a_tick_move_again_after_it_only_when_they_feed_through(tmp_path, feeds_through):
+    # two units at one rate: a steps first, b pulls a.y before its own step (Gauss-Seidel); a.y is
+    # moved again after the tick only when it depends directly on an input of a (set after the tick)
+    log = []
+    a = MockSlave("a", inputs=["u"], outputs=["y"], step=counting, log=log)
+    b = MockSlave("b", inputs=["u"], outputs=["y"], step=counting, log=log)
+    desc = description(tmp_path, {"a": {"step": 0.001}, "b": {"step": 0.001}},
+                       [{"signal": ["a.y", "b.u"]}, {"signal": ["b.y", "a.u"]}])
+    dependencies = {"a": {"y": ["u"] if feeds_through else []}, "b": {"y": []}}
+    system = resolve(desc, {"a": a.variables, "b": b.variables}, dependencies)
+    master = Master(system, {"a": a, "b": b})
+    master.run(0.005)
+    sets_into_b = [e for e in log if e[:3] == ("set", "b", "u")]
+    assert len(sets_into_b) == 1 + 5 * (2 if feeds_through else 1)  # initialization, then per tick
+    steps = [e for e in log if e[0] == "step" and e[1] == "b"]
+    assert [s[4]["u"] for s in steps] == [0.001, 0.002, 0.003, 0.004, 0.005]  # a's output of the same tick
