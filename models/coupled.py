@@ -37,9 +37,10 @@ class System:
     K: sp.csr_matrix
     bc: Dirichlet
     groups: dict = field(default_factory=dict)
+    rayleigh: tuple | None = None  # (alpha, beta) when C = alpha M + beta K
 
     def stepper(self, dt, method=None) -> Newmark:
-        return Newmark(self.M, self.C, self.K, dt, bc=self.bc, method=method)
+        return Newmark(self.M, self.C, self.K, dt, bc=self.bc, method=method, rayleigh=self.rayleigh)
 
 
 class CoupledBody:
@@ -58,6 +59,7 @@ class CoupledBody:
         self.region: ChildRegion = layers.regions[region]
         self.material = material
         self.damping = damping
+        self._rayleigh = (damping.alpha, damping.beta)  # the systems' C = alpha M + beta K
         r = self.region
         self.n_outside = r.outside_nodes.size
         self.n_interior = r.interior_nodes.size
@@ -83,7 +85,7 @@ class CoupledBody:
         Kp = stiffness(parent, self.material, elements=outside_elements)[odofs][:, odofs]
         Mp = mass(parent, self.material, elements=outside_elements)[odofs][:, odofs]
         return System(Mp, self.damping.matrix(Mp, Kp), Kp,
-                      Dirichlet(3 * self.n_outside, _node_dofs(self.fixed_outside)))
+                      Dirichlet(3 * self.n_outside, _node_dofs(self.fixed_outside)), rayleigh=self._rayleigh)
 
     @cached_property
     def fine_matrices(self):
@@ -118,7 +120,7 @@ class CoupledBody:
         fixed_shared = np.flatnonzero(np.isin(self.region.shared_nodes, self._fixed_parent))
         orphans = np.flatnonzero(~np.isin(self.region.interior_nodes, np.unique(mesh.cells[keep])))
         fixed = np.concatenate([_node_dofs(orphans), _node_dofs(self.n_interior + fixed_shared)])
-        return System(Mc, self.damping.matrix(Mc, Kc).tocsr(), Kc, Dirichlet(Kc.shape[0], fixed))
+        return System(Mc, self.damping.matrix(Mc, Kc).tocsr(), Kc, Dirichlet(Kc.shape[0], fixed), rayleigh=self._rayleigh)
 
     @cached_property
     def monolithic_prolongation(self) -> sp.csr_matrix:
@@ -135,7 +137,7 @@ class CoupledBody:
         Km = sp.csr_matrix(Q.T @ Kf @ Q + sp.block_diag((Kp, pad)))
         Mm = sp.csr_matrix(Q.T @ Mf @ Q + sp.block_diag((Mp, pad)))
         return System(Mm, self.damping.matrix(Mm, Km).tocsr(), Km,
-                      Dirichlet(Km.shape[0], _node_dofs(self.fixed_outside)))
+                      Dirichlet(Km.shape[0], _node_dofs(self.fixed_outside)), rayleigh=self._rayleigh)
 
     def _fine_prolongation(self, interior_offset, shared_columns, n_columns) -> sp.csr_matrix:
         """Fine DOFs from a system's DOFs: interior nodes copied, interface nodes through T."""
@@ -225,7 +227,7 @@ class Monolithic:
         self.dof = body.monolithic_dof(load.node, load.component)
         sys_ = body.monolithic
         bc = _with_fixed(sys_, self.dof) if load.displacement is not None else sys_.bc
-        self.system = System(sys_.M, sys_.C, sys_.K, bc)
+        self.system = System(sys_.M, sys_.C, sys_.K, bc, rayleigh=sys_.rayleigh)
         self.stepper = self.system.stepper(dt, method)
         self._fixed_pos = np.searchsorted(bc.fixed, self.dof)
 
@@ -288,7 +290,7 @@ class TwoLevel:
         csys = body.consumer
         bc = _with_fixed(csys, self.dof) if load.displacement is not None else csys.bc
         self.consumer = ConsumerPort(csys.M, csys.C, csys.K, h, body.port_consumer, self.provider.matrix,
-                                     mode, bc=bc, method=method, drift_gain=drift_gain)
+                                     mode, bc=bc, method=method, drift_gain=drift_gain, rayleigh=csys.rayleigh)
         self._fixed_pos = np.searchsorted(bc.fixed, self.dof)
         self.intervals = 0
 

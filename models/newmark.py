@@ -8,6 +8,16 @@ acceleration a on the free DOFs,
     u* = u + dt v + (1/2 - beta) dt^2 a_old,   v* = v + (1 - gamma) dt a_old,
 
 then u = u* + beta dt^2 a, v = v* + gamma dt a. M~ is factored once, at construction.
+
+With Rayleigh damping plus a small remainder, C = alpha_r M + beta_r K + R (R: a port's impedance on a
+few DOFs), M follows from M~, C and K, and the residual needs one product with K instead of one with
+C and one with K (written by hand; it is algebra on the scheme above):
+
+    C v* + K u* = alpha' M~ v* + K w + (1 - alpha' gamma dt) R v*,
+    alpha' = alpha_r / (1 + gamma dt alpha_r),  w = u* + (beta_r - alpha' (gamma dt beta_r + beta dt^2)) v*,
+
+so a = M~^-1 (f - K w - (1 - alpha' gamma dt) R v*) - alpha' v*. On the child region the products
+with C and K are each about a third of a step (memory-bound), so this saves about a fifth of it.
 """
 
 import math
@@ -30,9 +40,12 @@ class Newmark:
         dt: step in s.
         bc: fixed DOFs; their displacement is prescribed per step (default zero).
         method: factorization name (see models.fe.solvers).
+        rayleigh: (alpha_r, beta_r) when C = alpha_r M + beta_r K + R with R on few entries (a port's
+            impedance): each step then takes the product with K only (see above).
     """
 
-    def __init__(self, M, C, K, dt: float, bc: Dirichlet | None = None, method: str | None = None):
+    def __init__(self, M, C, K, dt: float, bc: Dirichlet | None = None, method: str | None = None,
+                 rayleigh=None):
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ModelError(f"time step must be a positive number of seconds, got {dt!r}")
         self.M = sp.csr_matrix(M)
@@ -51,10 +64,32 @@ class Newmark:
         self._effective_fc = effective[self.bc.free][:, self.bc.fixed]
         self._C, self._K = symmetric_product(self.C), symmetric_product(self.K)  # x -> C x, K x, every step
         self._M = None  # x -> M x, for the energy, made on first use
+        self._rayleigh = self._rayleigh_form(rayleigh)
         self.u = np.zeros(n)
         self.v = np.zeros(n)
         self.a = np.zeros(n)
         self.steps = 0
+
+    def _rayleigh_form(self, rayleigh):
+        """(alpha', coefficient of v* in w, 1 - alpha' gamma dt, R as (DOFs, dense block) or None), or
+        None when C is not Rayleigh plus a remainder on few entries."""
+        if rayleigh is None:
+            return None
+        alpha_r, beta_r = (float(x) for x in rayleigh)
+        R = (self.C - alpha_r * self.M - beta_r * self.K).tocsr()
+        scale = max(abs(self.C).max(), 1e-300) if self.C.nnz else 1.0
+        R.data[np.abs(R.data) <= 1e-13 * scale] = 0.0  # the rounding of the subtraction
+        R.eliminate_zeros()
+        if R.nnz > 0.25 * max(self.K.nnz, 1):
+            return None  # not worth it: the remainder is most of C
+        gdt = self.gamma * self.dt
+        alpha = alpha_r / (1.0 + gdt * alpha_r)
+        w_coefficient = beta_r - alpha * (gdt * beta_r + self.beta * self.dt**2)
+        block = None
+        if R.nnz:
+            dofs = np.unique(np.concatenate([R.indices, np.repeat(np.arange(R.shape[0]), np.diff(R.indptr))]))
+            block = (dofs, R[dofs][:, dofs].toarray())
+        return alpha, w_coefficient, 1.0 - alpha * gdt, block
 
     @property
     def n_dofs(self) -> int:
@@ -88,9 +123,18 @@ class Newmark:
         if fixed.size:
             target = self.bc.fixed_values(0.0 if u_fixed is None else u_fixed)
             a[fixed] = (target - u_pred[fixed]) / (beta * dt**2)
-        r = f - self._C(v_pred) - self._K(u_pred)
-        rhs = r[free] - (self._effective_fc @ a[fixed] if fixed.size else 0.0)
-        a[free] = self._factor.solve(rhs)
+        if self._rayleigh is None:
+            r = f - self._C(v_pred) - self._K(u_pred)
+            rhs = r[free] - (self._effective_fc @ a[fixed] if fixed.size else 0.0)
+            a[free] = self._factor.solve(rhs)
+        else:
+            alpha, w_coefficient, r_coefficient, block = self._rayleigh
+            r = f - self._K(u_pred + w_coefficient * v_pred)
+            if block is not None:
+                dofs, R = block
+                r[dofs] -= r_coefficient * (R @ v_pred[dofs])
+            rhs = r[free] - (self._effective_fc @ (a[fixed] + alpha * v_pred[fixed]) if fixed.size else 0.0)
+            a[free] = self._factor.solve(rhs) - alpha * v_pred[free]
         self.u = u_pred + beta * dt**2 * a
         self.v = v_pred + gamma * dt * a
         self.a = a

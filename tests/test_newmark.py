@@ -102,3 +102,34 @@ def test_nan_load_is_rejected_with_the_dof_named():
 def test_bad_time_step_is_rejected(dt):
     with pytest.raises(ModelError, match="time step"):
         Newmark(*sdof(), dt=dt)
+
+
+def test_rayleigh_form_steps_as_the_plain_scheme_with_a_remainder_and_moving_supports():
+    # C = alpha M + beta K + R, R a dense block on a few DOFs (a port's impedance): the step with one
+    # product (K) must equal the plain step with two (C and K), prescribed support motion included
+    beam = Cantilever("Hex20", (6, 1, 1), slenderness=12)
+    damping = RayleighDamping(alpha=3.0, beta=2e-4)
+    rng = np.random.default_rng(4)
+    port = (3 * beam.tip_nodes[:2, None] + np.arange(3)).ravel()
+    Z = rng.normal(size=(port.size, port.size))
+    R = sp.csr_matrix((beam.K.shape[0], beam.K.shape[0]))
+    R = sp.lil_matrix(R)
+    R[np.ix_(port, port)] = 5.0 * (Z @ Z.T + np.eye(port.size))
+    C = (damping.matrix(beam.M, beam.K) + R).tocsr()
+    dt = 2e-4
+    plain = Newmark(beam.M, C, beam.K, dt=dt, bc=beam.bc, method="splu-mmd")
+    fast = Newmark(beam.M, C, beam.K, dt=dt, bc=beam.bc, method="splu-mmd", rayleigh=(damping.alpha, damping.beta))
+    assert fast._rayleigh is not None and fast._rayleigh[3] is not None
+    load = beam.tip_load([0.0, 0.0, -0.5])
+    for k in range(400):
+        support = 1e-4 * np.sin(300.0 * k * dt)  # the clamp shakes along z
+        u_fixed = np.zeros(beam.bc.fixed.size)
+        u_fixed[2::3] = support
+        plain.step(load, u_fixed)
+        fast.step(load, u_fixed)
+    scale = np.abs(plain.u).max()
+    assert scale > 0
+    assert np.abs(fast.u - plain.u).max() <= 1e-10 * scale
+    assert np.abs(fast.v - plain.v).max() <= 1e-10 * np.abs(plain.v).max()
+    # a remainder as large as C itself: the plain scheme is kept
+    assert Newmark(beam.M, C, beam.K, dt=dt, bc=beam.bc, rayleigh=(0.0, 0.0))._rayleigh is None

@@ -76,7 +76,7 @@ class FineUnit:
         csys = self._csys = self.consumer_system()
         old = self.consumer.stepper if self.consumer is not None else None
         self.consumer = ConsumerPort(csys.M, csys.C, csys.K, self.h, self.body.port_consumer, r["Z"],
-                                     bc=csys.bc, method=self.method)
+                                     bc=csys.bc, method=self.method, rayleigh=csys.rayleigh)
         if old is not None:
             s = self.consumer.stepper
             s.u, s.v, s.a, s.steps = old.u.copy(), old.v.copy(), old.a.copy(), old.steps

@@ -232,7 +232,8 @@ class FineEverywhere:
         mesh = box_mesh("Hex32", 10, 8, 4, size=(0.10, 0.08, 0.04))
         K, M = stiffness(mesh, SOFT_TISSUE), mass(mesh, SOFT_TISSUE)
         bottom = mesh.face_set(lambda x: np.isclose(x[:, 2], 0.0))
-        self.stepper = Newmark(M, DAMPED.matrix(M, K), K, h, bc=Dirichlet.faces(mesh, bottom), method=method)
+        self.stepper = Newmark(M, DAMPED.matrix(M, K), K, h, bc=Dirichlet.faces(mesh, bottom), method=method,
+                               rayleigh=(DAMPED.alpha, DAMPED.beta))  # as the co-simulation's units
         fixed = mesh.face_nodes(bottom)
         free = np.setdiff1d(np.arange(mesh.n_nodes), fixed)
         import scipy.sparse as sp
