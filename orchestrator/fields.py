@@ -45,7 +45,8 @@ class VtuSeries:
         u = np.asarray(values, dtype=float)[: 3 * n].reshape(n, 3)
         name = f"frame_{index:06d}.vtu"
         meshio.write(self.folder / self.key / name, meshio.Mesh(self.mesh.points, self.mesh.cells,
-                                                                 point_data={"displacement": u}))
+                                                                 point_data={"displacement": u}),
+                     compression=None)  # written during the run: zlib cost more than the few kB it saves
         self.entries.append(f'    <DataSet timestep="{t:.9g}" file="{self.key}/{name}"/>')
         if len(self.entries) % self.every == 1:
             self.write_collection()

@@ -121,7 +121,7 @@ class DeviceUnit:
         or () without a body."""
         if self._body is None:
             p = self.port
-            if p["version"] > 0 and np.abs(p["Z"]).max() > 0:
+            if p["version"] > 0 and p["Z"].any():
                 n = p["normal"] / np.linalg.norm(p["normal"])
                 mobility = inverse(p["Z"])
                 self._body = (n.tolist(), mobility.tolist(), float(n @ mobility @ n))
