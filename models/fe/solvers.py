@@ -1,10 +1,12 @@
 """Sparse factorizations behind one interface: factor once, solve many times.
 
 The default was chosen by tests/benchmarks/bench_fe.py (see results/benchmarks/fe.md): cholespy's
-sparse Cholesky solves 2-3x faster per step than SuperLU at the paper's sizes. Where cholespy is not
-installed (an FMU on a host with only numpy and scipy), "auto" falls back to "splu-or-inverse":
-SuperLU with the minimum-degree ordering on A^T + A (the faster of the two SuperLU orderings measured),
-or the dense inverse where SuperLU's factors are dense anyway. The environment
+sparse Cholesky solves 2-3x faster per step than SuperLU at the paper's sizes, and the dense inverse
+(BLAS's symmetric product) faster still on small blocks whose factors are dense anyway (the child
+region), so "auto" takes the inverse there and cholespy elsewhere. Where cholespy is not installed (an
+FMU on a host with only numpy and scipy), "auto" falls back to "splu-or-inverse": SuperLU with the
+minimum-degree ordering on A^T + A (the faster of the two SuperLU orderings measured), or the dense
+inverse where SuperLU's factors are dense. The environment
 variable NORTON_FACTORIZATION overrides the default (for example to compare methods in a benchmark).
 """
 
@@ -144,25 +146,30 @@ METHODS = {
 }
 
 
-def _auto() -> str:
+def _auto(A, method) -> Factorization:
+    """The dense inverse where splu-or-inverse takes it (a small block whose factors are dense: its
+    symmetric product beats cholespy too, 0.03 against 0.05 ms on the child region), else cholespy,
+    else SuperLU."""
     try:
         import cholespy  # noqa: F401
     except ImportError:
-        return "splu-or-inverse"
-    return "cholespy"
+        return _splu_or_inverse(A, "splu-or-inverse")
+    if A.shape[0] <= DENSE_LIMIT:
+        chosen = _splu_or_inverse(A, "splu-or-inverse")
+        if isinstance(chosen, _DenseInverse):
+            return chosen
+    return _Cholespy(A, "cholespy")
 
 
 def factorize(A, method: str | None = None) -> Factorization:
     """Factor the symmetric positive definite matrix ``A`` with ``method`` (default DEFAULT_METHOD)."""
     method = method or DEFAULT_METHOD
-    if method == "auto":
-        method = _auto()
-    if method not in METHODS:
+    if method not in METHODS and method != "auto":
         raise ModelError(f"unknown factorization {method!r}; known: auto, {', '.join(METHODS)}")
     if A.shape[0] != A.shape[1]:
         raise ModelError(f"cannot factor a non-square matrix of shape {A.shape}")
     try:
-        return METHODS[method](A, method)
+        return _auto(A, method) if method == "auto" else METHODS[method](A, method)
     except ImportError as exc:
         raise ModelError(f"factorization {method!r} needs a package that is not installed: {exc}") from None
     except (RuntimeError, ValueError, la.LinAlgError) as exc:  # cholespy says "not positive definite"
