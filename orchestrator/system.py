@@ -214,24 +214,43 @@ def _order(links, dependencies, problems, where):
     """Links sorted so that an output is read after the inputs it depends on were set; loops are errors.
 
     A link's depth is the length of the longest chain of direct feedthrough behind it; links move in
-    order of depth, and in description order within one depth.
+    order of depth, and in description order within one depth. Outputs with the same inputs behind
+    them (a port's outputs behind a wide port's 18,000 inputs) share one junction in the graph, so it
+    has as many edges as there are links, not their product.
     """
     into = {}
     for i, link in enumerate(links):
         into.setdefault((link.target, link.input.name), []).append(i)
-    before = {i: [j for dep in dependencies.get(link.source, {}).get(link.output.name, [])
-                  for j in into.get((link.source, dep), [])] for i, link in enumerate(links)}
-    # only links on a feedthrough chain need sorting (a wide port's impedance entries are on none)
-    chained = {i for i, b in before.items() if b} | {j for b in before.values() for j in b}
-    graph = TopologicalSorter({i: before[i] for i in chained})
+    junctions, behind = {}, {}  # (unit, its inputs) -> junction number; link -> junction
+    for i, link in enumerate(links):
+        deps = tuple(dependencies.get(link.source, {}).get(link.output.name, []))
+        preds = None
+        if deps:
+            key = (link.source, deps)
+            if key not in junctions:
+                preds = [j for dep in deps for j in into.get((link.source, dep), [])]
+                junctions[key] = (len(junctions), preds)
+            number, preds = junctions[key]
+            if preds:
+                behind[i] = number
+    preds_of = {number: preds for number, preds in junctions.values() if preds}
+    graph = TopologicalSorter()
+    for i, number in behind.items():
+        graph.add(("link", i), ("junction", number))
+    for number, preds in preds_of.items():
+        graph.add(("junction", number), *(("link", j) for j in preds))
     try:
         order = list(graph.static_order())
     except CycleError as exc:
-        cycle = exc.args[1]
-        names = " -> ".join(f"{links[i].source}.{links[i].output.name}" for i in cycle[:-1])
+        cycle = [node[1] for node in exc.args[1][:-1] if node[0] == "link"]  # its first node ends it again
+        names = " -> ".join(f"{links[i].source}.{links[i].output.name}" for i in cycle)
         problems.append(f"{where}: direct-feedthrough loop between units: {names}")
         return []
     depth = dict.fromkeys(range(len(links)), 0)
-    for i in order:  # predecessors come first
-        depth[i] = 1 + max((depth[j] for j in before[i]), default=-1)
+    junction_depth = {}
+    for kind, k in order:  # predecessors come first
+        if kind == "junction":
+            junction_depth[k] = max(depth[j] for j in preds_of[k])
+        elif k in behind:
+            depth[k] = 1 + junction_depth[behind[k]]
     return [links[i] for i in sorted(range(len(links)), key=lambda i: (depth[i], i))]

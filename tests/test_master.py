@@ -212,7 +212,9 @@ def test_feedthrough_loop_is_an_error_before_t0(tmp_path):
     problems = problems_of(tmp_path, {"a": {"step": 0.001}, "b": {"step": 0.001}},
                            [{"signal": ["a.y", "b.x"]}, {"signal": ["b.y", "a.x"]}],
                            {"a": a.variables, "b": b.variables}, {"a": {"y": ["x"]}, "b": {"y": ["x"]}})
-    assert any("direct-feedthrough loop" in p for p in problems)
+    loop = next(p for p in problems if "direct-feedthrough loop" in p)
+    assert "a.y" in loop and "b.y" in loop  # the loop's links, each once
+    assert loop.count("a.y") == 1 and loop.count("b.y") == 1
 
 
 @pytest.mark.parametrize("data,message", [
