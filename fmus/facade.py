@@ -147,7 +147,7 @@ class PortVariables:
         return out
 
     def set_real(self, vrs, values):
-        pos = 0
+        pos, array = 0, np.asarray(values, dtype=float)  # one conversion, then slices of it
         for k, a, b in self._plan(vrs):
             if k is None:
                 self._scalar(a).setter(values[pos])
@@ -156,7 +156,7 @@ class PortVariables:
                 start, _, owner, attr, causality = self.blocks[k]
                 if causality == OUTPUT:
                     raise TypeError(f"Variable with valueReference={start + a} is an output: it cannot be set")
-                getattr(owner, attr).reshape(-1)[a:b] = values[pos: pos + b - a]
+                getattr(owner, attr).reshape(-1)[a:b] = array[pos: pos + b - a]
                 pos += b - a
         self._changed(vrs)
 
