@@ -119,3 +119,11 @@ def test_mesh_file_errors(tmp_path):
     junk.write_text("not a mesh")
     with pytest.raises(MeshError, match="cannot read"):
         read_mesh(junk)
+
+
+@pytest.mark.parametrize("method", ["dense-inverse", "splu-or-inverse"])
+def test_a_body_free_to_move_is_refused_by_the_dense_inverse(method):
+    mesh = box_mesh("Hex32", 1, 1, 1)  # dense enough for splu-or-inverse to take the inverse
+    K = stiffness(mesh, Material(5e3, 0.3, 1000.0))
+    with pytest.raises(ModelError, match="rigid motion"):
+        solve_static(K, np.ones(mesh.n_dofs), Dirichlet(mesh.n_dofs), method=method)

@@ -59,7 +59,9 @@ class _DenseInverse(Factorization):
 
     def __init__(self, A, method):
         super().__init__(A, method)
-        self._inverse = np.asfortranarray(np.linalg.inv(A.toarray() if sp.issparse(A) else np.asarray(A, dtype=float)))
+        dense = A.toarray() if sp.issparse(A) else np.asarray(A, dtype=float)
+        factor = la.cho_factor(dense, check_finite=False)  # refuses a matrix that is not positive definite
+        self._inverse = np.asfortranarray(la.cho_solve(factor, np.eye(dense.shape[0]), check_finite=False))
 
     def solve(self, b):
         b = np.asarray(b, dtype=float)
