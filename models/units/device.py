@@ -29,22 +29,19 @@ def _dot(a, b) -> float:
 
 
 def _preset(name: str, start, depth: float, slide: float):
-    x0 = np.asarray(start, dtype=float)
-    down = np.array([0.0, 0.0, -1.0])
+    x, y, z = (float(c) for c in start)  # floats: the device asks for the reference every step
 
     def ramp(s):  # 0 -> 1 smoothly for s in [0, 1]
         return 0.5 * (1 - math.cos(math.pi * min(max(s, 0.0), 1.0)))
 
     def press(t):  # smooth descent over 1 s to `depth` below the start, then hold
-        return x0 + down * (depth * ramp(t))
+        return np.array([x, y, z - depth * ramp(t)])
 
     def press_and_slide(t):  # press for 1 s, then slide `slide` along x over 2 s
-        x = press(t)
-        x[0] += slide * ramp((t - 1.0) / 2.0)
-        return x
+        return np.array([x + slide * ramp((t - 1.0) / 2.0), y, z - depth * ramp(t)])
 
     def release(t):  # press for 1 s, hold 0.5 s, come back up over 1 s
-        return press(t) - down * (depth * ramp(t - 1.5))
+        return np.array([x, y, z - depth * ramp(t) + depth * ramp(t - 1.5)])
 
     presets = {"press": press, "press-and-slide": press_and_slide, "release": release}
     if name not in presets:
@@ -121,7 +118,7 @@ class DeviceUnit:
         or () without a body."""
         if self._body is None:
             p = self.port
-            if p["version"] > 0 and p["Z"].any():
+            if p["version"] > 0 and any(p["Z"].ravel().tolist()):
                 n = p["normal"] / np.linalg.norm(p["normal"])
                 mobility = inverse(p["Z"])
                 self._body = (n.tolist(), mobility.tolist(), float(n @ mobility @ n))
