@@ -265,11 +265,19 @@ def body_run(body, seconds=3.0):
 
 
 def monolithic_section(seconds=3.0):
-    _, f_c, cost_c, _ = unit_run(1000.0, seconds, method=None)
-    same = ReferenceBody(covering(BodyConfig()).layers(), SOFT_TISSUE, DAMPED, H_FINE)
-    cost_s, f_s = body_run(same, seconds)
+    def fastest(run):  # (wall, forces) of the fastest of REPEATS runs, each on fresh bodies
+        return min((run() for _ in range(REPEATS)), key=lambda result: result[0])
+
+    def cosimulation():
+        _, forces, wall, _ = unit_run(1000.0, seconds, method=None)
+        return wall, forces
+
+    cost_c, f_c = fastest(cosimulation)
+    layers = covering(BodyConfig()).layers()
+    same = ReferenceBody(layers, SOFT_TISSUE, DAMPED, H_FINE)
+    cost_s, f_s = fastest(lambda: body_run(ReferenceBody(layers, SOFT_TISSUE, DAMPED, H_FINE), seconds))
     everywhere = FineEverywhere()
-    cost_e, f_e = body_run(everywhere, seconds)
+    cost_e, f_e = fastest(lambda: body_run(FineEverywhere(), seconds))
     pressing = f_e > 0.005
 
     def diff(f, ref):
@@ -282,7 +290,8 @@ def monolithic_section(seconds=3.0):
     lines = ["## Against monolithic bodies, stepped at the fine step (unit level, device 1 kHz)", "",
              f"Press-and-slide over {seconds:g} s; rendered force compared while pressing (> 5 mN), against the",
              "fine-everywhere body and against the monolithic body of the same mesh. Factorization: the",
-             "default (cholespy).", "",
+             "default (the dense inverse on small dense blocks, cholespy elsewhere); Newmark's Rayleigh form",
+             f"for every body. Fastest of {REPEATS} runs each.", "",
              "| body | wall per simulated s | speedup of the co-simulation | RMS / max diff. to fine everywhere | "
              "RMS / max diff. to same mesh |", "|---|---:|---:|---:|---:|"]
     for label, cost, f in rows:
