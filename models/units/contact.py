@@ -7,6 +7,7 @@ import scipy.sparse as sp
 
 from models.errors import ModelError
 from models.fe.elements import FACES
+from models.norton import FactoredInterpolation, ProviderPort
 
 
 def face_normal(mesh, e, f) -> np.ndarray:
@@ -202,8 +203,6 @@ class ToolPort:
     def attach(self, stepper, point=None, force=None):
         """Provide at ``point`` (default: the current contact, else the first surface node) on ``stepper``;
         a new point or stepper makes a new port (version + 1) that keeps the last force."""
-        from models.norton import ProviderPort
-
         if point is None:
             point = self.contact or self.touch.point_for(self.touch.mesh.nodes[self.touch.surface[0]])
         if self.port is not None and self.port.stepper is stepper and point.key == self.contact.key:
@@ -225,8 +224,6 @@ class ToolPort:
         FactoredInterpolation without weights), R = M~^-1 P^T on the free DOFs, G = P R. Solved once
         per face and stepper: a sliding tool's point moves every step, its face seldom; the point's L
         is S^T P for its weights S."""
-        from models.norton import FactoredInterpolation
-
         if self._responses[0] is not stepper:
             self._responses = (stepper, {})
         cache = self._responses[1]
