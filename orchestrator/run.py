@@ -363,16 +363,17 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         if pacer is not None:
             timing["real_time"] = {"deadline_misses": pacer.misses, "worst_lag_seconds": pacer.worst_lag}
         (folder / "timing.json").write_text(json.dumps(timing, indent=1))
+        if error is None and interrupt.caught:
+            error = KeyboardInterrupt()
+        if isinstance(error, KeyboardInterrupt):
+            error = Interrupted(f"interrupted at t = {master.time_of(master.tick):g} s; results so far in {folder}")
+        if error is not None:  # before the FMUs are torn down: a unit that raised may crash that (README)
+            (folder / "error.txt").write_text(f"{error}\n")
         try:
             master.terminate()
         except SimulationError:
             pass
-    if error is None and interrupt.caught:
-        error = KeyboardInterrupt()
     if error is not None:
-        if isinstance(error, KeyboardInterrupt):
-            error = Interrupted(f"interrupted at t = {master.time_of(master.tick):g} s; results so far in {folder}")
-        (folder / "error.txt").write_text(f"{error}\n")
         raise error if isinstance(error, Interrupted) else SimulationError(f"{error} (results up to then in {folder})")
     plot_signals(folder)
     picture_of(folder, fields)
