@@ -278,12 +278,9 @@ class FmuSlave:
         if self.fmi3 or vtype == "String":
             return lambda: self.get_values(vtype, refs)
         fn, vrs, n, values = self._prepared("Get", vtype, refs)
-        component = self.fmu.component
 
         def get():
-            status = fn(component, vrs, n, values)
-            if status > 1:
-                self._call("reading outputs", _raise_status, status)
+            self._raw_call("reading outputs", fn, vrs, n, values)
             return values[:]
         return get
 
@@ -292,13 +289,10 @@ class FmuSlave:
         if self.fmi3 or vtype == "String":
             return lambda values: self.set_values(vtype, refs, values)
         fn, vrs, n, buffer = self._prepared("Set", vtype, refs)
-        component = self.fmu.component
 
         def set_(values):
             buffer[:] = values
-            status = fn(component, vrs, n, buffer)
-            if status > 1:
-                self._call(f"setting {vtype} values", _raise_status, status)
+            self._raw_call(f"setting {vtype} values", fn, vrs, n, buffer)
         return set_
 
     def set_values(self, vtype: str, refs: list, values):

@@ -67,6 +67,26 @@ def run_cli(tmp_path, text, name="system"):
     return read_signals(out)
 
 
+def osc_feeding(third_party, other, parameters=""):
+    """A description: the FMI 3 oscillator (unforced) feeding its x to ``other``'s u; records osc.x and other.y."""
+    extra = f"parameters = {{ {parameters} }}\n" if parameters else ""
+    return f"""
+stop_time = {STOP}
+output_interval = {H}
+[units.osc]
+fmu = "{third_party['osc']}"
+step = {H}
+parameters = {{ F = 0.0 }}
+[units.{other}]
+fmu = "{third_party[other]}"
+step = {H}
+{extra}[[connections]]
+signal = ["osc.x", "{other}.u"]
+[record]
+signals = ["osc.x", "{other}.y"]
+"""
+
+
 def test_fmi3_variables_read_as_fmi2_kinds(third_party):
     kinds = {v.name: (v.type, v.causality) for v in read_variables(third_party["osc"])}
     assert kinds["x"] == ("Real", "output") and kinds["F"] == ("Real", "input") and kinds["k"][1] == "parameter"
@@ -92,22 +112,7 @@ signals = ["osc.x", "osc.v"]
 
 
 def test_fmi3_and_fmi2_units_joined_by_a_signal(third_party, tmp_path):
-    _, ours = run_cli(tmp_path, f"""
-stop_time = {STOP}
-output_interval = {H}
-[units.osc]
-fmu = "{third_party['osc']}"
-step = {H}
-parameters = {{ F = 0.0 }}
-[units.integ]
-fmu = "{third_party['integ']}"
-step = {H}
-parameters = {{ y0 = 0.5 }}
-[[connections]]
-signal = ["osc.x", "integ.u"]
-[record]
-signals = ["osc.x", "integ.y"]
-""")
+    _, ours = run_cli(tmp_path, osc_feeding(third_party, "integ", "y0 = 0.5"))
     # the same pair by hand: equal rates step in the description's order, and the integrator reads the x
     # the oscillator has just reached (Gauss-Seidel)
     osc, integ = FmuSlave(third_party["osc"], "osc"), FmuSlave(third_party["integ"], "integ", {"y0": 0.5})
@@ -143,21 +148,7 @@ signals = ["lag.y"]
                               start_values={"tau": 0.2, "y0": 1.0})
     np.testing.assert_allclose(alone[:, 1], ref["y"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(alone[-1, 1], np.exp(-STOP / 0.2), rtol=1e-9)  # the exact decay
-    _, pair = run_cli(tmp_path, f"""
-stop_time = {STOP}
-output_interval = {H}
-[units.osc]
-fmu = "{third_party['osc']}"
-step = {H}
-parameters = {{ F = 0.0 }}
-[units.lag]
-fmu = "{third_party['lag']}"
-step = {H}
-[[connections]]
-signal = ["osc.x", "lag.u"]
-[record]
-signals = ["osc.x", "lag.y"]
-""", name="pair")
+    _, pair = run_cli(tmp_path, osc_feeding(third_party, "lag"), name="pair")
     x, y = pair[:, 1], pair[:, 2]
     a = np.exp(-H / 0.1)  # tau's start value
     np.testing.assert_allclose(y[1:], a * y[:-1] + (1 - a) * x[1:], rtol=0, atol=1e-12)  # Gauss-Seidel in order

@@ -89,10 +89,8 @@ def symmetric_product(A):
     (tests/benchmarks/bench_fe.py)."""
     A = sp.csr_matrix(A)
     n = A.shape[0]
-    if n <= DENSE_LIMIT and A.nnz > DENSE_FILL * n * n and A.nnz:
-        asymmetry = abs(A - A.T).max() if n else 0.0
-        if asymmetry <= 1e-13 * abs(A).max():
-            return _DenseSymmetric(A)
+    if n <= DENSE_LIMIT and A.nnz > DENSE_FILL * n * n and abs(A - A.T).max() <= 1e-13 * abs(A).max():
+        return _DenseSymmetric(A)
     return A.__matmul__
 
 
@@ -150,8 +148,9 @@ METHODS = {
 
 def _auto(A, method) -> Factorization:
     """The dense inverse where splu-or-inverse takes it (a small block whose factors are dense: its
-    symmetric product beats cholespy too, 0.03 against 0.05 ms on the child region), else cholespy,
-    else SuperLU."""
+    symmetric product beats cholespy too, 0.04 against 0.07-0.10 ms on the fine region in bench_fe.py),
+    else cholespy, else SuperLU. Deciding costs a SuperLU factorization of each matrix of at most
+    DENSE_LIMIT rows, once, at set-up."""
     try:
         import cholespy  # noqa: F401
     except ImportError:

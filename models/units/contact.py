@@ -72,10 +72,10 @@ class _FacePatch:
 
     def __init__(self, mesh, e, f):
         exps, B = mesh.element.face_polynomial(f)
-        self.local = mesh.element.face_nodes(f)
-        self.nodes = mesh.cells[e, self.local]
+        local = mesh.element.face_nodes(f)
+        self.nodes = mesh.cells[e, local]
         self.G = B @ mesh.nodes[mesh.cells[e]]  # (k, 3)
-        self.W = B[:, self.local]  # (k, n_face_nodes)
+        self.W = B[:, local]  # (k, n_face_nodes)
         self.e0, self.e1 = exps[:, 0], exps[:, 1]
         self.k = np.arange(mesh.element.order + 1)
         self.tolerance = 1e-13 * np.ptp(mesh.nodes[self.nodes], axis=0).max()
