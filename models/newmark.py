@@ -62,9 +62,10 @@ class Newmark:
         self.effective = effective
         self._factor = factorize(self.bc.reduce(effective), method)
         self._effective_fc = effective[self.bc.free][:, self.bc.fixed]
-        self._C, self._K = symmetric_product(self.C), symmetric_product(self.K)  # x -> C x, K x, every step
+        self._K = symmetric_product(self.K)  # x -> K x, every step
         self._M = None  # x -> M x, for the energy, made on first use
         self._rayleigh = self._rayleigh_form(rayleigh)
+        self._C = symmetric_product(self.C) if self._rayleigh is None else None  # x -> C x, every step, if used
         self.u = np.zeros(n)
         self.v = np.zeros(n)
         self.a = np.zeros(n)
@@ -118,8 +119,17 @@ class Newmark:
         dt, beta, gamma = self.dt, self.beta, self.gamma
         u_pred = self.u + dt * self.v + (0.5 - beta) * dt**2 * self.a
         v_pred = self.v + (1 - gamma) * dt * self.a
-        a = np.zeros(self.n_dofs)
         fixed, free = self.bc.fixed, self.bc.free
+        if self._rayleigh is not None and not fixed.size:  # every DOF free (a child region): no indexing
+            alpha, w_coefficient, r_coefficient, block = self._rayleigh
+            r = f - self._K(u_pred + w_coefficient * v_pred)
+            if block is not None:
+                dofs, R = block
+                r[dofs] -= r_coefficient * (R @ v_pred[dofs])
+            a = self._factor.solve(r)
+            a -= alpha * v_pred
+            return self._advance(u_pred, v_pred, a)
+        a = np.zeros(self.n_dofs)
         if fixed.size:
             target = self.bc.fixed_values(0.0 if u_fixed is None else u_fixed)
             a[fixed] = (target - u_pred[fixed]) / (beta * dt**2)
@@ -135,8 +145,11 @@ class Newmark:
                 r[dofs] -= r_coefficient * (R @ v_pred[dofs])
             rhs = r[free] - (self._effective_fc @ (a[fixed] + alpha * v_pred[fixed]) if fixed.size else 0.0)
             a[free] = self._factor.solve(rhs) - alpha * v_pred[free]
-        self.u = u_pred + beta * dt**2 * a
-        self.v = v_pred + gamma * dt * a
+        return self._advance(u_pred, v_pred, a)
+
+    def _advance(self, u_pred, v_pred, a):
+        self.u = u_pred + self.beta * self.dt**2 * a
+        self.v = v_pred + self.gamma * self.dt * a
         self.a = a
         self.steps += 1
         return self.u

@@ -52,14 +52,21 @@ def inverse(A) -> np.ndarray:
     A = np.asarray(A, dtype=float)
     if A.shape != (3, 3):
         return np.linalg.inv(A)
-    (a, b, c), (d, e, f), (g, h, i) = A.tolist()
+    rows = inverse3(A.tolist())
+    return np.linalg.inv(A) if rows is None else np.array(rows)  # numpy's error for a singular matrix
+
+
+def inverse3(rows) -> list | None:
+    """The inverse of a 3 x 3 matrix given as rows of Python floats, as rows, by its cofactors; None when
+    it is singular or not finite."""
+    (a, b, c), (d, e, f), (g, h, i) = rows
     co = (e * i - f * h, f * g - d * i, d * h - e * g)
     det = a * co[0] + b * co[1] + c * co[2]
     if not det or not math.isfinite(det):
-        return np.linalg.inv(A)  # its error for a singular matrix
-    return np.array([[co[0], c * h - b * i, b * f - c * e],
-                     [co[1], a * i - c * g, c * d - a * f],
-                     [co[2], b * g - a * h, a * e - b * d]]) / det
+        return None
+    return [[co[0] / det, (c * h - b * i) / det, (b * f - c * e) / det],
+            [co[1] / det, (a * i - c * g) / det, (c * d - a * f) / det],
+            [co[2] / det, (b * g - a * h) / det, (a * e - b * d) / det]]
 
 
 class FactoredInterpolation:
@@ -187,9 +194,10 @@ class ProviderPort:
         """The port quantity the equivalent force refers to: velocity (dynamic) or displacement (static)."""
         return self.values(self.stepper.v if self.mode == "dynamic" else self.stepper.u)
 
-    def free_step(self, f_ext=None) -> tuple[np.ndarray, np.ndarray]:
-        """Step over [t_n, t_n + H] with the last port force held; returns (f_eq0, f_eq1), N."""
-        f_eq0 = self.force - self.matrix @ self.port_state()
+    def free_step(self, f_ext=None, state=None) -> tuple[np.ndarray, np.ndarray]:
+        """Step over [t_n, t_n + H] with the last port force held; returns (f_eq0, f_eq1), N. ``state``: the
+        port state at t_n (``port_state()``), when the caller has it."""
+        f_eq0 = self.force - self.matrix @ (self.port_state() if state is None else state)
         f = np.zeros(self.stepper.n_dofs) if f_ext is None else np.array(f_ext, dtype=float)
         f += self._LT @ self.force
         if self.mode == "dynamic":
@@ -211,13 +219,16 @@ class ProviderPort:
         port_force = np.array(port_force, dtype=float)  # a copy: callers pass views of their input buffers
         if port_force.shape != (self.n,):
             raise ModelError(f"port force must have {self.n} components, got shape {port_force.shape}")
-        if not np.all(np.isfinite(port_force)):
+        if not math.isfinite(port_force @ port_force) and not np.all(np.isfinite(port_force)):  # the product: cheaper
             raise ModelError(f"port force is not finite after {self.stepper.steps} provider steps: "
                              f"the {self.mode} coupling diverged")
         if self.mode == "dynamic":
             s = self.stepper
-            da = np.zeros(s.n_dofs)
-            da[s.bc.free] = self._response @ (port_force - self.force)
+            if s.bc.fixed.size:
+                da = np.zeros(s.n_dofs)
+                da[s.bc.free] = self._response @ (port_force - self.force)
+            else:
+                da = self._response @ (port_force - self.force)
             s.u = s.u + s.beta * s.dt**2 * da
             s.v = s.v + s.gamma * s.dt * da
             s.a = s.a + da

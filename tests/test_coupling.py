@@ -124,3 +124,17 @@ def test_bad_driver_arguments(kwargs, message):
     args = {"h": H_FINE, "m": 2, "load": Load(load_node(body), 2, force=lambda t: 0.0)} | kwargs
     with pytest.raises(ModelError, match=message):
         TwoLevel(body, **args)
+
+
+def test_the_3x3_inverse_by_cofactors_equals_numpys_and_names_a_singular_matrix():
+    from models.norton import inverse, inverse3
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        A = rng.normal(size=(3, 3)) * 10.0 ** rng.uniform(-4, 4)
+        assert np.allclose(np.array(inverse3(A.tolist())) @ A, np.eye(3), atol=1e-9)
+        assert np.allclose(inverse(A), np.linalg.inv(A), rtol=1e-9, atol=0)
+    singular = [[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]]
+    assert inverse3(singular) is None and inverse3([[float("nan")] * 3] * 3) is None
+    with pytest.raises(np.linalg.LinAlgError):
+        inverse(np.array(singular))

@@ -104,10 +104,14 @@ def test_bad_time_step_is_rejected(dt):
         Newmark(*sdof(), dt=dt)
 
 
-def test_rayleigh_form_steps_as_the_plain_scheme_with_a_remainder_and_moving_supports():
+@pytest.mark.parametrize("supported", [True, False])
+def test_rayleigh_form_steps_as_the_plain_scheme_with_a_remainder_and_moving_supports(supported):
     # C = alpha M + beta K + R, R a dense block on a few DOFs (a port's impedance): the step with one
-    # product (K) must equal the plain step with two (C and K), prescribed support motion included
+    # product (K) must equal the plain step with two (C and K), prescribed support motion included;
+    # unsupported (every DOF free, as a child region), the step takes its path without indexing
     beam = Cantilever("Hex20", (6, 1, 1), slenderness=12)
+    if not supported:
+        beam.bc = Dirichlet(beam.K.shape[0])
     damping = RayleighDamping(alpha=3.0, beta=2e-4)
     rng = np.random.default_rng(4)
     port = (3 * beam.tip_nodes[:2, None] + np.arange(3)).ravel()
@@ -125,6 +129,8 @@ def test_rayleigh_form_steps_as_the_plain_scheme_with_a_remainder_and_moving_sup
         support = 1e-4 * np.sin(300.0 * k * dt)  # the clamp shakes along z
         u_fixed = np.zeros(beam.bc.fixed.size)
         u_fixed[2::3] = support
+        if not supported:
+            u_fixed = None
         plain.step(load, u_fixed)
         fast.step(load, u_fixed)
     scale = np.abs(plain.u).max()

@@ -44,6 +44,26 @@ def test_splu_or_inverse_takes_the_inverse_only_where_the_factors_are_dense():
         assert np.linalg.norm(A @ f.solve(b) - b) <= 1e-12 * np.linalg.norm(b)
 
 
+def test_a_matrix_already_dense_enough_takes_the_inverse_without_a_superlu_factorization(monkeypatch):
+    # SuperLU's factors hold A's pattern at least, so a block more than DENSE_FILL full needs no
+    # factorization to be judged (a child's factor is rebuilt whenever the parent's impedance changes)
+    import models.fe.solvers as solvers
+
+    mesh = box_mesh("Hex32", 2, 2, 1, size=(0.04, 0.04, 0.02))
+    material = Material(5e3, 0.45, 1000.0)
+    block = (mass(mesh, material) + 0.25e-6 * stiffness(mesh, material)).tocsr()
+    assert block.nnz > solvers.DENSE_FILL * block.shape[0] ** 2
+
+    def refuse(*args):
+        raise AssertionError("SuperLU was called")
+
+    monkeypatch.setattr(solvers, "_SuperLU", refuse)
+    f = factorize(block, "splu-or-inverse")
+    assert type(f).__name__ == "_DenseInverse"
+    b = np.arange(block.shape[0], dtype=float)
+    assert np.linalg.norm(block @ f.solve(b) - b) <= 1e-12 * np.linalg.norm(b)
+
+
 def test_symmetric_product_goes_dense_only_for_small_full_symmetric_matrices():
     import scipy.sparse as sp
 

@@ -59,23 +59,29 @@ class _DenseInverse(Factorization):
 
     def __init__(self, A, method):
         super().__init__(A, method)
-        dense = A.toarray() if sp.issparse(A) else np.asarray(A, dtype=float)
-        factor = la.cho_factor(dense, check_finite=False)  # refuses a matrix that is not positive definite
-        self._inverse = np.asfortranarray(la.cho_solve(factor, np.eye(dense.shape[0]), check_finite=False))
+        dense = np.array(A.toarray() if sp.issparse(A) else A, dtype=float, order="F")
+        factor, info = la.lapack.dpotrf(dense, lower=True, overwrite_a=True, clean=False)
+        if info == 0:  # the inverse from the factor in place (a fifth of the work of solving for the identity)
+            inverse, info = la.lapack.dpotri(factor, lower=True, overwrite_c=True)
+        if info != 0:
+            raise la.LinAlgError(f"the matrix is not positive definite (LAPACK info {info})")
+        self._inverse = inverse  # its lower triangle, which is what dsymv reads (lower=1 below)
 
     def solve(self, b):
         b = np.asarray(b, dtype=float)
         if b.ndim == 1:
-            return blas.dsymv(1.0, self._inverse, b)
-        return self._inverse @ b
+            return blas.dsymv(1.0, self._inverse, b, lower=1)
+        return blas.dsymm(1.0, self._inverse, b, side=0, lower=1)
 
 
 def _splu_or_inverse(A, method):
     """SuperLU (minimum degree), or the dense inverse when SuperLU's factors fill more than
     DENSE_FILL of a dense matrix and it is at most DENSE_LIMIT rows: numpy and scipy only, for hosts
     without cholespy (the FMUs). Measured in tests/benchmarks/bench_fe.py (results/benchmarks/fe.md)."""
-    lu = _SuperLU(A, method, "MMD_AT_PLUS_A")
     n = A.shape[0]
+    if n <= DENSE_LIMIT and sp.csr_matrix(A).nnz > DENSE_FILL * n * n:
+        return _DenseInverse(A, method)  # the factors hold A's pattern at least: the same choice, no SuperLU
+    lu = _SuperLU(A, method, "MMD_AT_PLUS_A")
     if n <= DENSE_LIMIT and lu._lu.L.nnz + lu._lu.U.nnz > DENSE_FILL * n * n:
         return _DenseInverse(A, method)
     return lu
@@ -150,7 +156,7 @@ def _auto(A, method) -> Factorization:
     """The dense inverse where splu-or-inverse takes it (a small block whose factors are dense: its
     symmetric product beats cholespy too, 0.04 against 0.07-0.10 ms on the fine region in bench_fe.py),
     else cholespy, else SuperLU. Deciding costs a SuperLU factorization of each matrix of at most
-    DENSE_LIMIT rows, once, at set-up."""
+    DENSE_LIMIT rows and at most DENSE_FILL full, once, at set-up."""
     try:
         import cholespy  # noqa: F401
     except ImportError:

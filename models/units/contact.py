@@ -68,7 +68,8 @@ class ContactPoint:
 class _FacePatch:
     """One top face as polynomials in its two tangent reference coordinates (s, t): the rest position
     x(s, t) = m(s, t) @ G and the face nodes' weights m(s, t) @ W, m the face's monomials
-    (HexElement.face_polynomial). Exact for curved faces; a point search evaluates k <= 16 monomials."""
+    (HexElement.face_polynomial). Exact for curved faces; a point search evaluates k <= 16 monomials,
+    on Python floats (numpy's per-call cost on arrays of 16 was most of a sliding tool's search)."""
 
     def __init__(self, mesh, e, f):
         exps, B = mesh.element.face_polynomial(f)
@@ -76,36 +77,50 @@ class _FacePatch:
         self.nodes = mesh.cells[e, local]
         self.G = B @ mesh.nodes[mesh.cells[e]]  # (k, 3)
         self.W = B[:, local]  # (k, n_face_nodes)
-        self.e0, self.e1 = exps[:, 0], exps[:, 1]
-        self.k = np.arange(mesh.element.order + 1)
+        self.order = mesh.element.order
+        self._exps = [(int(i), int(j)) for i, j in exps]
+        self._terms = [(i, j, gx, gy) for (i, j), (gx, gy) in zip(self._exps, self.G[:, :2].tolist())]
         self.tolerance = 1e-13 * np.ptp(mesh.nodes[self.nodes], axis=0).max()
 
-    def monomials(self, st, derivatives=False):
-        k = self.k
-        ps, pt = st[0] ** k, st[1] ** k
-        m = ps[self.e0] * pt[self.e1]
-        if not derivatives:
-            return m
-        dps, dpt = np.zeros_like(ps), np.zeros_like(pt)
-        dps[1:], dpt[1:] = k[1:] * ps[:-1], k[1:] * pt[:-1]
-        return m, dps[self.e0] * pt[self.e1], ps[self.e0] * dpt[self.e1]
+    def _powers(self, x):
+        out = [1.0]
+        for _ in range(self.order):
+            out.append(out[-1] * x)
+        return out
+
+    def monomials(self, st) -> np.ndarray:
+        ps, pt = self._powers(st[0]), self._powers(st[1])
+        return np.array([ps[i] * pt[j] for i, j in self._exps])
 
     def point_above(self, xy, start=None, iterations=8):
         """(s, t) of the face's point above ``xy`` and its monomials, or None (Newton from ``start``: the
         last point of a sliding tool)."""
-        st = np.zeros(2) if start is None else np.array(start, dtype=float)
-        G = self.G
+        x, y = float(xy[0]), float(xy[1])
+        s, t = (0.0, 0.0) if start is None else (float(start[0]), float(start[1]))
         for _ in range(iterations):
-            m, ms, mt = self.monomials(st, derivatives=True)
-            rx, ry = xy[0] - m @ G[:, 0], xy[1] - m @ G[:, 1]
+            ps, pt = self._powers(s), self._powers(t)
+            px = py = xs = xt = ys = yt = 0.0  # the point and its derivatives along s and t
+            for i, j, gx, gy in self._terms:
+                m = ps[i] * pt[j]
+                px += m * gx
+                py += m * gy
+                if i:
+                    ms = i * ps[i - 1] * pt[j]
+                    xs += ms * gx
+                    ys += ms * gy
+                if j:
+                    mt = j * ps[i] * pt[j - 1]
+                    xt += mt * gx
+                    yt += mt * gy
+            rx, ry = x - px, y - py
             if max(abs(rx), abs(ry)) <= self.tolerance:
                 break
-            a, b, c, d = ms @ G[:, 0], mt @ G[:, 0], ms @ G[:, 1], mt @ G[:, 1]  # dx/ds, dx/dt, dy/ds, dy/dt
-            det = a * d - b * c
-            st += ((d * rx - b * ry) / det, (a * ry - c * rx) / det)
-        else:
-            m = self.monomials(st)
-        return (st, m) if abs(st[0]) <= 1 + 1e-9 and abs(st[1]) <= 1 + 1e-9 else None
+            det = xs * yt - xt * ys
+            s += (yt * rx - xt * ry) / det
+            t += (xs * ry - ys * rx) / det
+        if abs(s) > 1 + 1e-9 or abs(t) > 1 + 1e-9:
+            return None
+        return (s, t), self.monomials((s, t))
 
 
 class ToolSurface:
@@ -138,6 +153,7 @@ class ToolSurface:
                 lo.append(xy.min(0) - 1e-12)
                 hi.append(xy.max(0) + 1e-12)
         self._lo, self._hi = np.array(lo).reshape(-1, 2), np.array(hi).reshape(-1, 2)
+        self._bounds = [(*a, *b) for a, b in zip(self._lo.tolist(), self._hi.tolist())]  # for the last face
 
     def nearest_node(self, position) -> int:
         """The touchable surface node nearest the tool tip in x, y."""
@@ -157,7 +173,8 @@ class ToolSurface:
         best = None
         if self._last is not None:
             k, st = self._last
-            if np.all(xy >= self._lo[k]) and np.all(xy <= self._hi[k]):
+            x0, y0, x1, y1 = self._bounds[k]
+            if x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1:
                 best = self._on_face(k, xy, start=st)  # the top of a block: one face above a point
         if best is None:
             candidates = np.flatnonzero(np.all((xy >= self._lo) & (xy <= self._hi), axis=1))
@@ -173,7 +190,7 @@ class ToolSurface:
         e, f, normal, patch = self.top_faces[k]
         weights = m @ patch.W
         nearest = int(patch.nodes[np.argmax(weights)])
-        return ContactPoint(("face", e, f, round(float(st[0]), 12), round(float(st[1]), 12)), m @ patch.G, normal,
+        return ContactPoint(("face", e, f, round(st[0], 12), round(st[1], 12)), m @ patch.G, normal,
                             nearest, ("face", e, f), patch.nodes, weights, mesh.n_dofs)
 
 
@@ -243,7 +260,7 @@ class ToolPort:
             u0, v0 = self.port.values(stepper.u), self.port.values(stepper.v)
             self._before = (stepper, stepper.u.copy(), stepper.v.copy(), stepper.a.copy(), stepper.steps,
                             self.port.force.copy())
-            f_eq0, f_eq1 = self.port.free_step(load())
+            f_eq0, f_eq1 = self.port.free_step(load(), state=v0)
             self.pending = dict(t=t, f_eq0=f_eq0, f_eq1=f_eq1, u=u0, v=v0)
         p = self.pending
         return dict(Z=self.port.matrix, f_eq0=p["f_eq0"], f_eq1=p["f_eq1"], x=self.contact.rest + p["u"],

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from models.errors import ModelError
-from models.norton import inverse
+from models.norton import inverse, inverse3
 
 SURFACE_Z = 0.04  # m, top of the paper's block
 GAP_GAIN = 0.2
@@ -118,10 +118,15 @@ class DeviceUnit:
         or () without a body."""
         if self._body is None:
             p = self.port
-            if p["version"] > 0 and any(p["Z"].ravel().tolist()):
-                n = p["normal"] / np.linalg.norm(p["normal"])
-                mobility = inverse(p["Z"])
-                self._body = (n.tolist(), mobility.tolist(), float(n @ mobility @ n))
+            Z = p["Z"].tolist()
+            if p["version"] > 0 and any(map(any, Z)):
+                n = p["normal"].tolist()
+                norm = math.sqrt(_dot(n, n))
+                n = [ni / norm for ni in n]
+                mobility = inverse3(Z)
+                if mobility is None:
+                    mobility = inverse(p["Z"]).tolist()  # numpy's error for a singular Z
+                self._body = (n, mobility, _dot(n, [_dot(row, n) for row in mobility]))
             else:
                 self._body = ()
         return self._body
