@@ -40,6 +40,9 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self._tool = None
         v = PortVariables(self)
         body_parameters(v, self, 1e-3, "which child region this mesh refines")
+        self.precision = "double"
+        v.text("precision", self, "precision", description="double | single: the precision of the step's dense "
+               "products (single: about 1e-7 of each, faster)")
         v.matrix("region.Z", self, "rZ", w, w, INPUT)
         v.vector("region.f_eq0", self, "r_f_eq0", w, INPUT)
         v.vector("region.f_eq1", self, "r_f_eq1", w, INPUT)

@@ -31,7 +31,7 @@ class Cutting(Fmi2Slave):
 
     def make_unit(self, layers, material, damping):
         return CuttingUnit(layers, material, damping, self.step_size, self.region_index, self.width,
-                           method=FMU_FACTORIZATION, cut_force=self.cut_force)
+                           method=FMU_FACTORIZATION, cut_force=self.cut_force, precision=self.precision)
 
     def publish_more(self):
         self.removed[:] = self.unit.removed

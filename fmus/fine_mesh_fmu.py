@@ -21,4 +21,4 @@ class FineMesh(Fmi2Slave):
 
     def make_unit(self, layers, material, damping):
         return FineUnit(layers, material, damping, self.step_size, self.region_index, self.width,
-                        method=FMU_FACTORIZATION)
+                        method=FMU_FACTORIZATION, precision=self.precision)

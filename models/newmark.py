@@ -42,10 +42,12 @@ class Newmark:
         method: factorization name (see models.fe.solvers).
         rayleigh: (alpha_r, beta_r) when C = alpha_r M + beta_r K + R with R on few entries (a port's
             impedance): each step then takes the product with K only (see above).
+        precision: "double" or "single" for the products each step repeats where they are dense
+            (models.fe.solvers.PRECISIONS).
     """
 
     def __init__(self, M, C, K, dt: float, bc: Dirichlet | None = None, method: str | None = None,
-                 rayleigh=None):
+                 rayleigh=None, precision: str = "double"):
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ModelError(f"time step must be a positive number of seconds, got {dt!r}")
         self.M = sp.csr_matrix(M)
@@ -60,12 +62,13 @@ class Newmark:
         self.bc = bc or Dirichlet(n)
         effective = (self.M + self.gamma * self.dt * self.C + self.beta * self.dt**2 * self.K).tocsr()
         self.effective = effective
-        self._factor = factorize(self.bc.reduce(effective), method)
+        self.precision = precision
+        self._factor = factorize(self.bc.reduce(effective), method, precision)
         self._effective_fc = effective[self.bc.free][:, self.bc.fixed]
-        self._K = symmetric_product(self.K)  # x -> K x, every step
+        self._K = symmetric_product(self.K, precision)  # x -> K x, every step
         self._M = None  # x -> M x, for the energy, made on first use
         self._rayleigh = self._rayleigh_form(rayleigh)
-        self._C = symmetric_product(self.C) if self._rayleigh is None else None  # x -> C x, every step, if used
+        self._C = symmetric_product(self.C, precision) if self._rayleigh is None else None  # x -> C x, if used
         self.u = np.zeros(n)
         self.v = np.zeros(n)
         self.a = np.zeros(n)
@@ -158,7 +161,8 @@ class Newmark:
         """(kinetic, strain) energy in J."""
         if self._M is None:
             self._M = symmetric_product(self.M)
-        return 0.5 * self.v @ self._M(self.v), 0.5 * self.u @ self._K(self.u)
+            self._K_energy = self._K if self.precision == "double" else symmetric_product(self.K)
+        return 0.5 * self.v @ self._M(self.v), 0.5 * self.u @ self._K_energy(self.u)
 
     def _vector(self, x, what) -> np.ndarray:
         if x is None:

@@ -244,12 +244,13 @@ class ConsumerPort:
         port_dofs: (n,) consumer DOFs of the port, in the provider's port order.
         matrix: the provider's Z (dynamic) or S (static), (n, n).
         mode: as the provider's.
-        bc, method, rayleigh: passed to Newmark (C = alpha M + beta K before the port's matrix joins it).
+        bc, method, rayleigh, precision: passed to Newmark (C = alpha M + beta K before the port's matrix
+            joins it).
         drift_gain: g of the drift correction (dynamic mode only); 0 switches it off.
     """
 
     def __init__(self, M, C, K, h, port_dofs, matrix, mode="dynamic", bc=None, method=None, drift_gain=None,
-                 rayleigh=None):
+                 rayleigh=None, precision="double"):
         self.mode = mode
         self.drift_gain = (DRIFT_GAIN if drift_gain is None else float(drift_gain)) if mode == "dynamic" else 0.0
         self.matrix = np.asarray(matrix, dtype=float)
@@ -265,7 +266,7 @@ class ConsumerPort:
             C = C + added
         else:
             K = K + added
-        self.stepper = Newmark(M, C, K, h, bc=bc, method=method, rayleigh=rayleigh)
+        self.stepper = Newmark(M, C, K, h, bc=bc, method=method, rayleigh=rayleigh, precision=precision)
         self.port = _check_port(self.stepper, port)
         self.f_eq0 = self.f_eq1 = np.zeros(port.size)
 

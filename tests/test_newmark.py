@@ -139,3 +139,31 @@ def test_rayleigh_form_steps_as_the_plain_scheme_with_a_remainder_and_moving_sup
     assert np.abs(fast.v - plain.v).max() <= 1e-10 * np.abs(plain.v).max()
     # a remainder as large as C itself: the plain scheme is kept
     assert Newmark(beam.M, C, beam.K, dt=dt, bc=beam.bc, rayleigh=(0.0, 0.0))._rayleigh is None
+
+
+def test_single_precision_products_keep_the_undamped_energy_and_follow_double():
+    # float32 products are exact Newmark on matrices perturbed by ~1e-7 (both still symmetric) plus rounding
+    # noise: the undamped energy must not drift, and the motion must follow double's closely
+    from models.fe import Material, box_mesh, mass, stiffness
+
+    mesh = box_mesh("Hex32", 2, 2, 1, size=(0.04, 0.04, 0.02))
+    material = Material(5e3, 0.45, 1000.0)
+    K, M = stiffness(mesh, material), mass(mesh, material)
+    bc = Dirichlet.faces(mesh, mesh.face_set(lambda x: np.isclose(x[:, 2], 0.0)))
+    u0 = np.zeros(mesh.n_dofs)
+    u0[2::3] = 1e-3 * mesh.nodes[:, 2] / 0.02  # squeezed along z, zero on the clamped bottom
+    runs = {}
+    for precision in ("double", "single"):
+        s = Newmark(M, None, K, dt=1e-3, bc=bc, method="splu-or-inverse", precision=precision)
+        s.initialize(u0=u0)
+        energies, states = [], []
+        for _ in range(2000):
+            s.step()
+            energies.append(sum(s.energy()))
+            states.append(s.u.copy())
+        runs[precision] = (np.array(energies), np.array(states))
+    e_single, u_single = runs["single"]
+    e_double, u_double = runs["double"]
+    assert np.ptp(e_double) <= 1e-10 * e_double[0]
+    assert 0 < np.ptp(e_single) <= 1e-4 * e_single[0]  # rounded, and bounded (20,000 steps: 7e-5)
+    assert np.abs(u_single - u_double).max() <= 1e-3 * np.abs(u_double).max()  # undamped: measured 1.5e-4

@@ -79,3 +79,29 @@ def test_symmetric_product_goes_dense_only_for_small_full_symmetric_matrices():
         product = symmetric_product(A)
         assert (type(product).__name__ == "_DenseSymmetric") == dense
         assert np.abs(product(x) - A @ x).max() <= 1e-12 * np.abs(A @ x).max()
+
+
+def test_single_precision_keeps_float32_copies_and_rounds_each_product_by_about_1e_7():
+    import scipy.sparse as sp
+
+    from models.errors import ModelError
+    from models.fe.solvers import symmetric_product
+
+    mesh = box_mesh("Hex32", 2, 2, 1, size=(0.04, 0.04, 0.02))
+    material = Material(5e3, 0.45, 1000.0)
+    K = stiffness(mesh, material).tocsr()
+    A = (mass(mesh, material) + 0.25e-6 * K).tocsr()
+    rng = np.random.default_rng(5)
+    b, B = rng.normal(size=A.shape[0]), rng.normal(size=(A.shape[0], 4))
+    f = factorize(A, "splu-or-inverse", "single")
+    assert f._single.dtype == np.float32
+    exact = np.linalg.solve(A.toarray(), b)
+    x = f.solve(b)
+    assert x.dtype == float and 1e-10 < np.abs(x - exact).max() / np.abs(exact).max() < 1e-5  # single, not double
+    assert np.linalg.norm(A @ f.solve(B) - B) <= 1e-12 * np.linalg.norm(B)  # several at once: double
+    product = symmetric_product(K, "single")
+    y = product(b)
+    assert y.dtype == float and 1e-10 < np.abs(y - K @ b).max() / np.abs(K @ b).max() < 1e-5
+    assert type(factorize(sp.identity(50, format="csr") * 2.0, "splu-mmd", "single")).__name__ == "_SuperLU"
+    with pytest.raises(ModelError, match="unknown precision"):
+        factorize(A, "splu-or-inverse", "half")

@@ -16,10 +16,10 @@ H_FINE, M = 1e-3, 10
 WIDTH = 135
 
 
-def run_chain(n_intervals, device=None, tool_force=None, position=None):
+def run_chain(n_intervals, device=None, tool_force=None, position=None, precision="double"):
     """coarse -> fine -> device, fast-first, the way the master will; returns the units and a log."""
     coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, M * H_FINE, WIDTH)
-    fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH)
+    fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH, precision=precision)
     coarse.start()
     log = []
     for n in range(n_intervals):
@@ -43,6 +43,22 @@ def test_coarse_and_fine_units_reproduce_the_two_level_driver():
         scale = max(scale, abs(reference.consumer.stepper.u[dof]))
     assert scale > 1e-4
     assert worst < 1e-9 * scale
+
+
+def test_single_precision_products_render_the_force_of_double_to_a_few_parts_per_million():
+    logs = {}
+    for precision in ("double", "single"):
+        device = DeviceUnit(H_FINE, preset="press-and-slide", slide=0.01)
+        _, fine, log = run_chain(130, device=device, precision=precision)
+        stepper = fine.consumer.stepper
+        if precision == "single":  # the child's two dense matrices are float32
+            assert stepper._K._a.dtype == np.float32 and stepper._factor._single.dtype == np.float32
+        logs[precision] = np.array([f for _, _, f in log])
+    peak = np.abs(logs["double"]).max()
+    assert peak > 0.02  # N: pressing and sliding
+    assert np.abs(logs["single"] - logs["double"]).max() < 2e-5 * peak
+    with pytest.raises(ModelError, match="unknown precision 'half'"):
+        FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH, precision="half")
 
 
 @pytest.mark.parametrize("substeps", [1, 4])

@@ -66,10 +66,19 @@ class _DenseInverse(Factorization):
         if info != 0:
             raise la.LinAlgError(f"the matrix is not positive definite (LAPACK info {info})")
         self._inverse = inverse  # its lower triangle, which is what dsymv reads (lower=1 below)
+        self._single = None
+
+    def single(self):
+        """Solve one right-hand side at a time in single precision (a copy of the inverse in float32, half
+        the bytes to read per solve; see PRECISIONS); several at once stay in double."""
+        self._single = self._inverse.astype(np.float32, order="F")
+        return self
 
     def solve(self, b):
         b = np.asarray(b, dtype=float)
         if b.ndim == 1:
+            if self._single is not None:
+                return blas.ssymv(1.0, self._single, b.astype(np.float32), lower=1).astype(float)
             return blas.dsymv(1.0, self._inverse, b, lower=1)
         return blas.dsymm(1.0, self._inverse, b, side=0, lower=1)
 
@@ -87,25 +96,43 @@ def _splu_or_inverse(A, method):
     return lu
 
 
-def symmetric_product(A):
+def symmetric_product(A, precision: str = "double"):
     """x -> A x for a sparse A, by BLAS's dense symmetric product where A is symmetric, at most
     DENSE_LIMIT rows and holds more than DENSE_FILL of a dense matrix's entries, else by the sparse
     product. The stiffness of a small block of cubic bricks is about a third full (the child region's:
     103,000 entries in 585 x 585); reading half of it dense is faster than the sparse product's indirection
-    (tests/benchmarks/bench_fe.py)."""
+    (tests/benchmarks/bench_fe.py). ``precision``: see PRECISIONS (the dense product only)."""
+    check_precision(precision)
     A = sp.csr_matrix(A)
     n = A.shape[0]
     if n <= DENSE_LIMIT and A.nnz > DENSE_FILL * n * n and abs(A - A.T).max() <= 1e-13 * abs(A).max():
-        return _DenseSymmetric(A)
+        return _DenseSymmetric(A, np.float32 if precision == "single" else float)
     return A.__matmul__
 
 
 class _DenseSymmetric:
-    def __init__(self, A):
-        self._a = np.asfortranarray(A.toarray())
+    def __init__(self, A, dtype=float):
+        self._a = np.asfortranarray(A.toarray(), dtype=dtype)
+        self._product = blas.ssymv if dtype == np.float32 else blas.dsymv
 
     def __call__(self, x):
-        return blas.dsymv(1.0, self._a, x)
+        return self._product(1.0, self._a, x.astype(self._a.dtype, copy=False)).astype(float, copy=False)
+
+
+# Precision of the products a step repeats, where they are dense (the child region's stiffness product
+# and its dense-inverse solve). "single" stores those two matrices in float32: half the bytes, so both
+# fit in a core's cache together (the child's two take 2.7 MB in double, more than this machine's 2 MB
+# L2), at a rounding of about 1e-7 of each product. It equals exact Newmark on mass and stiffness matrices
+# perturbed by that much (both stay symmetric) plus rounding noise each step, so it keeps the scheme's
+# stability; measured on the paper's palpation: rendered force within 4e-6 of double (relative to its
+# peak), 0.2 ms per fine step instead of 0.26 (tests/benchmarks/bench_realtime.py).
+PRECISIONS = ("double", "single")
+
+
+def check_precision(precision: str) -> str:
+    if precision not in PRECISIONS:
+        raise ModelError(f"unknown precision {precision!r}; known: {', '.join(PRECISIONS)}")
+    return precision
 
 
 DENSE_FILL, DENSE_LIMIT = 0.2, 2000
@@ -168,15 +195,18 @@ def _auto(A, method) -> Factorization:
     return _Cholespy(A, "cholespy")
 
 
-def factorize(A, method: str | None = None) -> Factorization:
-    """Factor the symmetric positive definite matrix ``A`` with ``method`` (default DEFAULT_METHOD)."""
+def factorize(A, method: str | None = None, precision: str = "double") -> Factorization:
+    """Factor the symmetric positive definite matrix ``A`` with ``method`` (default DEFAULT_METHOD);
+    ``precision`` "single" makes a dense inverse solve single vectors in float32 (see PRECISIONS)."""
+    check_precision(precision)
     method = method or DEFAULT_METHOD
     if method not in METHODS and method != "auto":
         raise ModelError(f"unknown factorization {method!r}; known: auto, {', '.join(METHODS)}")
     if A.shape[0] != A.shape[1]:
         raise ModelError(f"cannot factor a non-square matrix of shape {A.shape}")
     try:
-        return _auto(A, method) if method == "auto" else METHODS[method](A, method)
+        factor = _auto(A, method) if method == "auto" else METHODS[method](A, method)
+        return factor.single() if precision == "single" and isinstance(factor, _DenseInverse) else factor
     except ImportError as exc:
         raise ModelError(f"factorization {method!r} needs a package that is not installed: {exc}") from None
     except (RuntimeError, ValueError, la.LinAlgError) as exc:  # cholespy says "not positive definite"

@@ -5,6 +5,7 @@ from scipy.spatial import cKDTree
 
 from models.coupled import CoupledBody
 from models.errors import ModelError
+from models.fe.solvers import check_precision
 from models.norton import ConsumerPort
 from models.units.contact import ContactPoint, ToolPort, region_surface
 from models.units.handover import ChildStart
@@ -23,7 +24,9 @@ class FineUnit:
     feedthrough. ``step(t, tool_position, tool_force)`` then completes the step with the tool's port force.
     """
 
-    def __init__(self, layers, material, damping, h: float, region: int, width: int, method=None):
+    def __init__(self, layers, material, damping, h: float, region: int, width: int, method=None,
+                 precision="double"):
+        self.precision = check_precision(precision)  # of the child's dense products (models.fe.solvers)
         self.body = CoupledBody(layers, region, material, damping)
         self.n = self.body.port_consumer.size
         if self.n > width:
@@ -76,7 +79,7 @@ class FineUnit:
         csys = self._csys = self.consumer_system()
         old = self.consumer.stepper if self.consumer is not None else None
         self.consumer = ConsumerPort(csys.M, csys.C, csys.K, self.h, self.body.port_consumer, r["Z"],
-                                     bc=csys.bc, method=self.method, rayleigh=csys.rayleigh)
+                                     bc=csys.bc, method=self.method, rayleigh=csys.rayleigh, precision=self.precision)
         if old is not None:
             s = self.consumer.stepper
             s.u, s.v, s.a, s.steps = old.u.copy(), old.v.copy(), old.a.copy(), old.steps

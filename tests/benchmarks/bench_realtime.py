@@ -68,23 +68,27 @@ def ensure_fmus():
         build_all(load_config(None), build)
 
 
-def palpation_text(device_hz: float) -> str:
+def palpation_text(device_hz: float, precision: str = "double") -> str:
     text = PALPATION.read_text().replace('"../../fmus/build/', f'"{ROOT / "fmus" / "build"}/')
+    text = re.sub(r"parameters = \{ region_index = (\d) \}", rf'parameters = {{ region_index = \1, precision = "{precision}" }}',
+                  text)
     return text.replace("step = 0.00025\n", f"step = {1.0 / device_hz:g}\n")
 
 
 REPEATS = 2  # timed runs of each configuration; the fastest is kept
 
 
-def fmi_run(device_hz: float, folder: Path) -> dict:
-    """timing.json of the fastest of REPEATS runs of the palpation system."""
+def fmi_run(device_hz: float, folder: Path, precision: str = "double") -> dict:
+    """timing.json of the fastest of REPEATS runs of the palpation system (the fine meshes' products in
+    ``precision``)."""
     from orchestrator.run import run_system
 
-    path = folder / f"palpation_{device_hz:g}.toml"
-    path.write_text(palpation_text(device_hz))
+    path = folder / f"palpation_{device_hz:g}_{precision}.toml"
+    path.write_text(palpation_text(device_hz, precision))
+    assert f'precision = "{precision}"' in path.read_text()
     runs = []
     for k in range(REPEATS):
-        out = run_system(path, out=folder / f"run_{device_hz:g}_{k}", progress=False)
+        out = run_system(path, out=folder / f"run_{device_hz:g}_{precision}_{k}", progress=False)
         runs.append(json.loads((out / "timing.json").read_text()))
     return min(runs, key=lambda t: t["wall_seconds"])
 
@@ -132,14 +136,14 @@ def _where(frames) -> str:
 
 
 def unit_run(device_hz: float, seconds: float = 3.0, method=FMU_METHOD, config=BodyConfig(), device=None,
-             untimed=0, **operator):
+             untimed=0, precision="double", **operator):
     """A scenario with the units called directly (default the palpation: press-and-slide 3 cm):
     (wall seconds per unit, rendered force z per fine step, total wall seconds, the units). The first
     ``untimed`` coarse intervals (building and factoring the child) are left out of the per-unit times."""
     layers = config.layers()
     width = config.port_width(layers)
     coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, H_COARSE, width, method=method).prepare()  # as the FMUs do
-    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, width, method=method).prepare()
+    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, width, method=method, precision=precision).prepare()
              for r in range(len(layers.regions))]
     sub = int(round(device_hz * H_FINE))
     device = device or DeviceUnit(H_FINE / sub, **({"preset": "press-and-slide", "slide": 0.03} | operator))
@@ -182,8 +186,10 @@ def realtime_section(rates, folder):
              "`models/systems/palpation.toml`: 40 Hex20 parent bricks (coarse, 100 Hz), two overlapping regions",
              "of 32 Hex32 (fine, 1 kHz, one active at a time), press-and-slide over 3 s with one region switch;",
              "signals recorded at 200 Hz, the coarse field at 20 Hz. Each unit on one core in one process.", "",
-             "| device | wall (s) | real-time factor | achieved rate coarse / fine / device (Hz) |",
-             "|---:|---:|---:|---|"]
+             "Last column: the same run with the fine meshes' dense products in single precision (their",
+             "parameter `precision = \"single\"`; models/fe/solvers.py, PRECISIONS).", "",
+             "| device | wall (s) | real-time factor | achieved rate coarse / fine / device (Hz) | "
+             "real-time factor, single precision |", "|---:|---:|---:|---|---:|"]
     breakdown = ["", "Where the time goes (s of wall time; 'own compute' = the same units called directly, no FMI;",
                  "'FMI + pythonfmu' = the unit's steps and value exchange through FMI minus its own compute;",
                  "'master' = the rest: ticks, moving values, recorders):", "",
@@ -193,13 +199,15 @@ def realtime_section(rates, folder):
     results = {}
     for hz in rates:
         timing = fmi_run(hz, folder)
+        single = fmi_run(hz, folder, "single")
         own = min((unit_run(hz)[0] for _ in range(REPEATS)), key=lambda spent: sum(spent.values()))
         units = timing["units"]
         wall = timing["wall_seconds"]
         rate = {u: units[u]["steps"] / wall for u in units}
         fine_steps = sum(units[u]["steps"] for u in units if u.startswith("fine"))
         lines.append(f"| {hz / 1e3:g} kHz | {wall:.2f} | {timing['real_time_factor']:.2f} | "
-                     f"{rate['coarse']:.0f} / {fine_steps / wall:.0f} / {rate['device']:.0f} |")
+                     f"{rate['coarse']:.0f} / {fine_steps / wall:.0f} / {rate['device']:.0f} | "
+                     f"{single['real_time_factor']:.2f} |")
         groups = {"coarse": ["coarse"], "fine": [u for u in units if u.startswith("fine")], "device": ["device"]}
         fmi_total = 0.0
         for name, members in groups.items():
@@ -268,11 +276,12 @@ def monolithic_section(seconds=3.0):
     def fastest(run):  # (wall, forces) of the fastest of REPEATS runs, each on fresh bodies
         return min((run() for _ in range(REPEATS)), key=lambda result: result[0])
 
-    def cosimulation():
-        _, forces, wall, _ = unit_run(1000.0, seconds, method=None)
+    def cosimulation(precision="double"):
+        _, forces, wall, _ = unit_run(1000.0, seconds, method=None, precision=precision)
         return wall, forces
 
     cost_c, f_c = fastest(cosimulation)
+    cost_1, f_1 = fastest(lambda: cosimulation("single"))
     layers = covering(BodyConfig()).layers()
     same = ReferenceBody(layers, SOFT_TISSUE, DAMPED, H_FINE)
     cost_s, f_s = fastest(lambda: body_run(ReferenceBody(layers, SOFT_TISSUE, DAMPED, H_FINE), seconds))
@@ -285,6 +294,7 @@ def monolithic_section(seconds=3.0):
             np.abs(f[pressing] - ref[pressing]).max() / np.abs(ref[pressing]).max()
 
     rows = [("co-simulation (coarse 100 Hz + fine 1 kHz, Norton port)", cost_c, f_c),
+            ("the same, the fine mesh's dense products in single precision", cost_1, f_1),
             (f"monolithic, same mesh (both regions refined, {same.stepper.bc.free.size} DOFs)", cost_s, f_s),
             (f"fine everywhere (10 x 8 x 4 Hex32, {everywhere.dofs} DOFs)", cost_e, f_e)]
     lines = ["## Against monolithic bodies, stepped at the fine step (unit level, device 1 kHz)", "",
