@@ -127,8 +127,11 @@ class Master:
         self._gates = {}  # (unit, value reference) -> a gate's value read since the unit last changed
         period = math.lcm(*self.ticks.values()) if self.ticks else 1  # the pattern of ticks repeats with it
         self._period = period if period <= 100_000 else None
-        # observers with an ``every`` (ticks) are called only then
-        self._observers = [(max(1, int(getattr(o, "every", 1) or 1)), o) for o in self.observers]
+        # observers with an ``every`` (ticks) are called only then; an ``idle`` one (nothing to record) never
+        self._observers = [(max(1, int(getattr(o, "every", 1) or 1)), o) for o in self.observers
+                           if not getattr(o, "idle", False)]
+        self._cycles = {}  # active set -> the plan of each phase of the tick cycle, filled as met
+        self.stop_requested = False
 
     def time_of(self, tick: int) -> float:
         return self._start + tick * self._base
@@ -137,6 +140,17 @@ class Master:
         """What tick T does with the current active set, computed once per phase of the tick cycle:
         (per ending unit in step order: (name, batches pulled into it, its slave, its step in ticks,
         its step in s), batches moved after the tick, whether a unit that decides activation stepped)."""
+        if self._period:  # a list per active set, indexed by phase: the hot path
+            cycle = self._cycles.get(self.active)
+            if cycle is None:
+                cycle = self._cycles[self.active] = [None] * self._period
+            plan = cycle[T % self._period]
+            if plan is None:
+                plan = cycle[T % self._period] = self._new_plan(T)
+            return plan
+        return self._new_plan(T)
+
+    def _new_plan(self, T: int) -> tuple:
         ending = None
         if self._period:
             key = (T % self._period, self.active)
@@ -243,20 +257,24 @@ class Master:
         for b in self.batches:
             if b.source in self.active and b.target in self.active:
                 self._move(b, force=True)
-        for o in self.observers:
+        for _, o in self._observers:
             o.on_tick(self, 0)
 
     def step_tick(self):
         """Advance one base tick."""
         T = self.tick + 1
         self.tick = T
-        self._gates.clear()
-        steps, after, decides, ending = self._plan(T)
+        if self._gates:
+            self._gates.clear()
+        cycle = self._cycles.get(self.active)  # _plan's hot path, inline (a call per tick costs)
+        plan = cycle[T % self._period] if cycle is not None else None
+        steps, after, decides, ending = plan if plan is not None else self._plan(T)
         for u, pulls, slave, ticks, h in steps:
             for b in pulls:
                 self._move(b)
             slave.do_step(self._start + (T - ticks) * self._base, h)
-            self._gates_stale(u)
+            if self._gates:
+                self._gates_stale(u)
             self.steps[u] += 1
         if decides:
             before = self.active
@@ -274,14 +292,21 @@ class Master:
             if not T % every:
                 o.on_tick(self, T)
 
+    def request_stop(self):
+        """Stop ``run`` before its next tick (safe from a signal handler)."""
+        self.stop_requested = True
+
     def run(self, stop_time: float | None = None, should_stop=None):
-        """Run to ``stop_time`` (default the description's), or until ``should_stop()`` turns true."""
+        """Run to ``stop_time`` (default the description's), or until ``should_stop()`` turns true or
+        ``request_stop()`` is called."""
         stop = self.system.description.stop_time if stop_time is None else stop_time
         end = self.system.tick_of(stop - self.system.description.start_time)
         if self.tick == 0:
             self.initialize()
-        while self.tick < end and not (should_stop and should_stop()):
-            self.step_tick()
+        step = self.step_tick
+        while self.tick < end and not self.stop_requested and not (should_stop and should_stop()):
+            step()
+        self.stop_requested = False  # a request stops one run
 
     def terminate(self):
         problems = []

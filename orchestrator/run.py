@@ -93,8 +93,13 @@ class SignalRecorder:
         self.writer.writerow(["time"] + [f"{u}.{v.name}" for u, v in self.columns])
         self.rows = 0
 
+    @property
+    def idle(self) -> bool:
+        """Nothing to record (the header alone): the master need not call it."""
+        return not self.columns
+
     def on_tick(self, master, tick):
-        if tick % self.every or not self.columns:  # nothing recorded: the header alone
+        if tick % self.every or not self.columns:
             return
         row = [master.time_of(tick)] + [""] * len(self.columns)
         for (unit, vtype), (refs, cols) in self.groups.items():
@@ -132,6 +137,10 @@ class FieldRecorder:
         self.times = []
         self.raw = {k: open(folder / f"{k}.raw", "wb") for k in self.fields}
         self.last = {k: None for k in self.fields}  # the last finite frame
+
+    @property
+    def idle(self) -> bool:
+        return not self.fields
 
     def on_tick(self, master, tick):
         if tick % self.every:
@@ -294,17 +303,16 @@ class _Interrupt:
     raising wherever Python happens to be (inside an FMU's step, an interrupt would surface as that
     unit's failure); a second one interrupts at once."""
 
-    def __init__(self):
+    def __init__(self, notify):
         self.caught = False
         self._previous = None
-
-    def requested(self) -> bool:
-        return self.caught
+        self._notify = notify  # called on the first one (the master's request_stop)
 
     def _handle(self, signum, frame):
         if self.caught:
             raise KeyboardInterrupt
         self.caught = True
+        self._notify()
 
     def __enter__(self):
         import signal
@@ -344,10 +352,10 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     master = Master(system, timed, observers)
     wall0 = time.perf_counter()
     error = None
-    interrupt = _Interrupt()
+    interrupt = _Interrupt(master.request_stop)
     try:
         with interrupt:
-            master.run(stop, should_stop=interrupt.requested)
+            master.run(stop)
     except (SimulationError, KeyboardInterrupt) as exc:
         error = exc
     finally:

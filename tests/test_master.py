@@ -295,3 +295,31 @@ def test_values_pulled_within_a_tick_move_again_after_it_only_when_they_feed_thr
     assert len(sets_into_b) == 1 + 5 * (2 if feeds_through else 1)  # initialization, then per tick
     steps = [e for e in log if e[0] == "step" and e[1] == "b"]
     assert [s[4]["u"] for s in steps] == [0.001, 0.002, 0.003, 0.004, 0.005]  # a's output of the same tick
+
+
+def test_a_stop_request_ends_the_run_before_the_next_tick_and_idle_observers_are_not_called(tmp_path):
+    master, log = chain(tmp_path, [0.002, 0.001])
+
+    class Stopper:
+        every = 1
+
+        def __init__(self):
+            self.ticks = []
+
+        def on_tick(self, m, tick):
+            self.ticks.append(tick)
+            if tick == 5:
+                m.request_stop()  # as the Ctrl-C handler does
+
+    class Idle:
+        idle = True
+
+        def on_tick(self, m, tick):
+            raise AssertionError("an idle observer was called")
+
+    stopper = Stopper()
+    master = Master(master.system, master.slaves, observers=[stopper, Idle()])
+    master.run(0.02)
+    assert master.tick == 5 and stopper.ticks == [0, 1, 2, 3, 4, 5]
+    master.run(0.02)  # a request stops one run: the next goes on to the end
+    assert master.tick == 20 and [u for u, _ in steps_of(log)].count("mid") == 20
