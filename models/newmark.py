@@ -75,7 +75,7 @@ class Newmark:
         self.steps = 0
 
     def _rayleigh_form(self, rayleigh):
-        """(alpha', coefficient of v* in w, 1 - alpha' gamma dt, R as (DOFs, dense block) or None), or
+        """(alpha', coefficient of v* in w, (1 - alpha' gamma dt) R as (DOFs, dense block) or None), or
         None when C is not Rayleigh plus a remainder on few entries."""
         if rayleigh is None:
             return None
@@ -92,8 +92,8 @@ class Newmark:
         block = None
         if R.nnz:
             dofs = np.unique(np.concatenate([R.indices, np.repeat(np.arange(R.shape[0]), np.diff(R.indptr))]))
-            block = (dofs, R[dofs][:, dofs].toarray())
-        return alpha, w_coefficient, 1.0 - alpha * gdt, block
+            block = (dofs, (1.0 - alpha * gdt) * R[dofs][:, dofs].toarray())
+        return alpha, w_coefficient, block
 
     @property
     def n_dofs(self) -> int:
@@ -124,11 +124,11 @@ class Newmark:
         v_pred = self.v + (1 - gamma) * dt * self.a
         fixed, free = self.bc.fixed, self.bc.free
         if self._rayleigh is not None and not fixed.size:  # every DOF free (a child region): no indexing
-            alpha, w_coefficient, r_coefficient, block = self._rayleigh
+            alpha, w_coefficient, block = self._rayleigh
             r = f - self._K(u_pred + w_coefficient * v_pred)
             if block is not None:
                 dofs, R = block
-                r[dofs] -= r_coefficient * (R @ v_pred[dofs])
+                r[dofs] -= R @ v_pred[dofs]
             a = self._factor.solve(r)
             a -= alpha * v_pred
             return self._advance(u_pred, v_pred, a)
@@ -141,11 +141,11 @@ class Newmark:
             rhs = r[free] - (self._effective_fc @ a[fixed] if fixed.size else 0.0)
             a[free] = self._factor.solve(rhs)
         else:
-            alpha, w_coefficient, r_coefficient, block = self._rayleigh
+            alpha, w_coefficient, block = self._rayleigh
             r = f - self._K(u_pred + w_coefficient * v_pred)
             if block is not None:
                 dofs, R = block
-                r[dofs] -= r_coefficient * (R @ v_pred[dofs])
+                r[dofs] -= R @ v_pred[dofs]
             rhs = r[free] - (self._effective_fc @ (a[fixed] + alpha * v_pred[fixed]) if fixed.size else 0.0)
             a[free] = self._factor.solve(rhs) - alpha * v_pred[free]
         return self._advance(u_pred, v_pred, a)

@@ -113,6 +113,10 @@ class _Transposed:
         out[self.f.columns] = y @ self.f.dense
         return out
 
+    def add_to(self, out, y):
+        """out += L^T y, in place (on L's columns only)."""
+        out[self.f.columns] += y @ self.f.dense
+
 
 def _check_port(stepper: Newmark, port_dofs) -> np.ndarray:
     port = np.asarray(port_dofs, dtype=np.int64)
@@ -199,7 +203,10 @@ class ProviderPort:
         port state at t_n (``port_state()``), when the caller has it."""
         f_eq0 = self.force - self.matrix @ (self.port_state() if state is None else state)
         f = np.zeros(self.stepper.n_dofs) if f_ext is None else np.array(f_ext, dtype=float)
-        f += self._LT @ self.force
+        if isinstance(self._LT, _Transposed):
+            self._LT.add_to(f, self.force)
+        else:
+            f += self._LT @ self.force
         if self.mode == "dynamic":
             self.stepper.step(f)
         else:
@@ -285,8 +292,13 @@ class ConsumerPort:
 
     def load(self, theta: float, f_ext=None) -> np.ndarray:
         """The consumer's load vector for a step ending at fraction ``theta``: f_ext - L^T f_eq(theta)."""
-        f = np.zeros(self.stepper.n_dofs) if f_ext is None else np.array(f_ext, dtype=float)
-        f[self.port] -= (1.0 - theta) * self.f_eq0 + theta * self.f_eq1
+        f_eq = (1.0 - theta) * self.f_eq0 + theta * self.f_eq1
+        if f_ext is None:  # the port's DOFs are distinct: a scatter, no read
+            f = np.zeros(self.stepper.n_dofs)
+            f[self.port] = -f_eq
+            return f
+        f = np.array(f_ext, dtype=float)
+        f[self.port] -= f_eq
         return f
 
     def step(self, theta: float, f_ext=None, u_fixed=None) -> np.ndarray:

@@ -123,7 +123,7 @@ def test_rayleigh_form_steps_as_the_plain_scheme_with_a_remainder_and_moving_sup
     dt = 2e-4
     plain = Newmark(beam.M, C, beam.K, dt=dt, bc=beam.bc, method="splu-mmd")
     fast = Newmark(beam.M, C, beam.K, dt=dt, bc=beam.bc, method="splu-mmd", rayleigh=(damping.alpha, damping.beta))
-    assert fast._rayleigh is not None and fast._rayleigh[3] is not None
+    assert fast._rayleigh is not None and fast._rayleigh[2] is not None
     load = beam.tip_load([0.0, 0.0, -0.5])
     for k in range(400):
         support = 1e-4 * np.sin(300.0 * k * dt)  # the clamp shakes along z

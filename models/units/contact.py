@@ -93,8 +93,8 @@ class _FacePatch:
         return np.array([ps[i] * pt[j] for i, j in self._exps])
 
     def point_above(self, xy, start=None, iterations=8):
-        """(s, t) of the face's point above ``xy`` and its monomials, or None (Newton from ``start``: the
-        last point of a sliding tool)."""
+        """((s, t), monomials, rest position (3,)) of the face's point above ``xy``, or None (Newton from
+        ``start``: the last point of a sliding tool)."""
         x, y = float(xy[0]), float(xy[1])
         s, t = (0.0, 0.0) if start is None else (float(start[0]), float(start[1]))
         for _ in range(iterations):
@@ -120,7 +120,8 @@ class _FacePatch:
             t += (xs * ry - ys * rx) / det
         if abs(s) > 1 + 1e-9 or abs(t) > 1 + 1e-9:
             return None
-        return (s, t), self.monomials((s, t))
+        m = self.monomials((s, t))
+        return (s, t), m, m @ self.G
 
 
 class ToolSurface:
@@ -162,9 +163,9 @@ class ToolSurface:
         return int(self.surface[np.argmin(d)])
 
     def _on_face(self, k, xy, start=None):
-        """(z, k, (s, t), monomials) of the point of top face k above ``xy``, or None."""
+        """(z, k, (s, t), monomials, rest position) of the point of top face k above ``xy``, or None."""
         hit = self.top_faces[k][3].point_above(xy, start)
-        return None if hit is None else (hit[1] @ self.top_faces[k][3].G[:, 2], k, *hit)
+        return None if hit is None else (hit[2][2], k, *hit)
 
     def point_for(self, position) -> ContactPoint:
         """The free-surface point under the tool tip (highest face above its x, y), else the nearest node."""
@@ -185,12 +186,12 @@ class ToolSurface:
             k = int(np.searchsorted(self.surface, node))
             return ContactPoint(("node", node), mesh.nodes[node].copy(), self.normals[k], node, ("node", node),
                                 np.array([node]), np.ones(1), mesh.n_dofs)
-        _, k, st, m = best
+        _, k, st, m, rest = best
         self._last = (k, st)
         e, f, normal, patch = self.top_faces[k]
         weights = m @ patch.W
-        nearest = int(patch.nodes[np.argmax(weights)])
-        return ContactPoint(("face", e, f, round(st[0], 12), round(st[1], 12)), m @ patch.G, normal,
+        nearest = int(patch.nodes[weights.argmax()])
+        return ContactPoint(("face", e, f, round(st[0], 12), round(st[1], 12)), rest, normal,
                             nearest, ("face", e, f), patch.nodes, weights, mesh.n_dofs)
 
 

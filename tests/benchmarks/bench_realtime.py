@@ -302,13 +302,15 @@ def monolithic_section(seconds=3.0):
              "fine-everywhere body and against the monolithic body of the same mesh. Factorization: the",
              "default (the dense inverse on small dense blocks, cholespy elsewhere); Newmark's Rayleigh form",
              f"for every body. Fastest of {REPEATS} runs each.", "",
-             "| body | wall per simulated s | speedup of the co-simulation | RMS / max diff. to fine everywhere | "
-             "RMS / max diff. to same mesh |", "|---|---:|---:|---:|---:|"]
+             "| body | wall per simulated s | speedup of the co-simulation: double / single | RMS / max diff. to "
+             "fine everywhere | RMS / max diff. to same mesh |", "|---|---:|---:|---:|---:|"]
     for label, cost, f in rows:
         e_rms, e_max = diff(f, f_e)
         s_rms, s_max = diff(f, f_s)
-        lines.append(f"| {label} | {cost / seconds:.2f} s | {cost / cost_c:.1f}x | {e_rms:.1%} / {e_max:.1%} | "
-                     f"{s_rms:.1%} / {s_max:.1%} |")
+        lines.append(f"| {label} | {cost / seconds:.2f} s | {cost / cost_c:.1f}x / {cost / cost_1:.1f}x | "
+                     f"{e_rms:.1%} / {e_max:.1%} | {s_rms:.1%} / {s_max:.1%} |")
+    lines += ["", f"Single against double precision, rendered force: max difference "
+              f"{np.abs(f_1 - f_c).max() / np.abs(f_c).max():.1e} of its peak."]
     return lines
 
 
