@@ -111,22 +111,29 @@ class PortVariables:
                               getter=lambda: getattr(owner, attr), setter=lambda v: setattr(owner, attr, v)))
 
     def _plan(self, vrs) -> list:
-        """Segments (block, start, stop) of consecutive entries of one block, or (None, vr, None)."""
-        key = tuple(vrs)
-        plan = self._plans.get(key)
-        if plan is None:
-            starts = np.array([b[0] for b in self.blocks], dtype=np.int64)
-            plan = []
-            for vr in key:
-                k = int(np.searchsorted(starts, vr, side="right")) - 1
-                inside = k >= 0 and vr < self.blocks[k][0] + self.blocks[k][1]
-                if inside and plan and plan[-1][0] == k and plan[-1][2] == vr - self.blocks[k][0]:
-                    plan[-1] = (k, plan[-1][1], plan[-1][2] + 1)
-                elif inside:
-                    plan.append((k, vr - self.blocks[k][0], vr - self.blocks[k][0] + 1))
-                else:
-                    plan.append((None, vr, None))
-            self._plans[key] = plan
+        """Segments (block, start, stop) of consecutive entries of one block, or (None, vr, None). Kept
+        by (length, first, last) and checked by comparing the lists (pythonfmu passes a new list of
+        the same references every call; comparing is cheaper than hashing it as a tuple)."""
+        if not vrs:
+            return []
+        slot = (len(vrs), vrs[0], vrs[-1])
+        hit = self._plans.get(slot)
+        key = vrs if isinstance(vrs, list) else list(vrs)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        key = list(key)
+        starts = np.array([b[0] for b in self.blocks], dtype=np.int64)
+        plan = []
+        for vr in key:
+            k = int(np.searchsorted(starts, vr, side="right")) - 1
+            inside = k >= 0 and vr < self.blocks[k][0] + self.blocks[k][1]
+            if inside and plan and plan[-1][0] == k and plan[-1][2] == vr - self.blocks[k][0]:
+                plan[-1] = (k, plan[-1][1], plan[-1][2] + 1)
+            elif inside:
+                plan.append((k, vr - self.blocks[k][0], vr - self.blocks[k][0] + 1))
+            else:
+                plan.append((None, vr, None))
+        self._plans[slot] = (key, plan)
         return plan
 
     def _scalar(self, vr):

@@ -222,6 +222,9 @@ def test_vector_exchange_in_slices_equals_value_by_value(tiny):
         assert fine.get_values("Real", refs) == values
         assert fine.get_values("Real", refs[::-1]) == values[::-1]  # any order, any mix
         assert [fine.get_values("Real", [r])[0] for r in refs] == values  # one at a time, the same
+        for middle in (1, 3, 1):  # lists alike in length and ends (the facade's plans are kept by those)
+            pick = [0, middle, len(refs) - 1]
+            assert fine.get_values("Real", [refs[i] for i in pick]) == [values[i] for i in pick]
     finally:
         fine.terminate()
 
