@@ -132,6 +132,7 @@ class Master:
                            if not getattr(o, "idle", False)]
         self._cycles = {}  # active set -> the plan of each phase of the tick cycle, filled as met
         self.stop_requested = False
+        self.initialized = False
 
     def time_of(self, tick: int) -> float:
         return self._start + tick * self._base
@@ -259,6 +260,7 @@ class Master:
                 self._move(b, force=True)
         for _, o in self._observers:
             o.on_tick(self, 0)
+        self.initialized = True
 
     def step_tick(self):
         """Advance one base tick."""
@@ -301,7 +303,7 @@ class Master:
         ``request_stop()`` is called."""
         stop = self.system.description.stop_time if stop_time is None else stop_time
         end = self.system.tick_of(stop - self.system.description.start_time)
-        if self.tick == 0:
+        if not self.initialized:
             self.initialize()
         step = self.step_tick
         while self.tick < end and not self.stop_requested and not (should_stop and should_stop()):

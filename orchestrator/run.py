@@ -351,10 +351,13 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     observers = [signals, fields] + ([pacer] if pacer else []) + ([Progress(ticks_total)] if progress else [])
     master = Master(system, timed, observers)
     wall0 = time.perf_counter()
+    setup = None
     error = None
     interrupt = _Interrupt(master.request_stop)
     try:
         with interrupt:
+            master.initialize()  # the units build their matrices and factors here, before the first step
+            setup = time.perf_counter() - wall0
             master.run(stop)
     except (SimulationError, KeyboardInterrupt) as exc:
         error = exc
@@ -362,11 +365,14 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         wall = time.perf_counter() - wall0
         for o in observers:
             o.close()
+        setup = wall if setup is None else setup
+        loop = wall - setup  # the stepping loop: what has to keep up with the clock (as the pacer does)
         simulated = master.time_of(master.tick) - desc.start_time
-        timing = {"wall_seconds": wall, "simulated_seconds": simulated,
+        timing = {"wall_seconds": wall, "setup_seconds": setup, "loop_seconds": loop, "simulated_seconds": simulated,
                   "real_time_factor": simulated / wall if wall > 0 else None,
+                  "loop_real_time_factor": simulated / loop if loop > 0 else None,
                   "units": {u: {"steps": t.steps, "step_seconds": t.seconds, "exchange_seconds": t.exchange_seconds,
-                                "achieved_rate_hz": t.steps / wall if wall > 0 else None,
+                                "achieved_rate_hz": t.steps / loop if loop > 0 else None,
                                 "nominal_rate_hz": 1.0 / desc.units[u].step} for u, t in timed.items()}}
         if pacer is not None:
             timing["real_time"] = {"deadline_misses": pacer.misses, "worst_lag_seconds": pacer.worst_lag}
@@ -458,7 +464,7 @@ def plot_signals(folder: Path):
         names = list(units)
         x = np.arange(len(names))
         ax.bar(x - 0.2, [units[u]["nominal_rate_hz"] for u in names], 0.4, label="nominal")
-        ax.bar(x + 0.2, [units[u]["achieved_rate_hz"] or 0 for u in names], 0.4, label="achieved (wall clock)")
+        ax.bar(x + 0.2, [units[u]["achieved_rate_hz"] or 0 for u in names], 0.4, label="achieved (stepping loop, wall clock)")
         ax.set_xticks(x, names)
         ax.set_yscale("log")
         ax.set_ylabel("steps per second")

@@ -150,8 +150,14 @@ def test_real_time_mode_paces_to_the_wall_clock_and_reports_misses(tiny, tmp_pat
     path.write_text(system_text(tiny, 0.01, 0.2))
     folder = run_system(path, out=tmp_path / "out", progress=False, real_time=True)
     timing = json.loads((folder / "timing.json").read_text())
-    assert timing["wall_seconds"] >= 0.2  # never ahead of the clock
+    assert timing["loop_seconds"] >= 0.2  # never ahead of the clock, which starts after the set-up
     assert set(timing["real_time"]["deadline_misses"]) == {"coarse", "fine0", "device"}
+    # the set-up (the units' assembly and factoring) is timed apart from the stepping loop
+    assert timing["setup_seconds"] > 0 and timing["setup_seconds"] + timing["loop_seconds"] == pytest.approx(
+        timing["wall_seconds"])
+    assert timing["loop_real_time_factor"] == pytest.approx(0.2 / timing["loop_seconds"])
+    device = timing["units"]["device"]
+    assert device["achieved_rate_hz"] == pytest.approx(device["steps"] / timing["loop_seconds"])
 
 
 def test_every_unreadable_fmu_is_reported_at_once(tiny, tmp_path):

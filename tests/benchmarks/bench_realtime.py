@@ -90,7 +90,7 @@ def fmi_run(device_hz: float, folder: Path, precision: str = "double") -> dict:
     for k in range(REPEATS):
         out = run_system(path, out=folder / f"run_{device_hz:g}_{precision}_{k}", progress=False)
         runs.append(json.loads((out / "timing.json").read_text()))
-    return min(runs, key=lambda t: t["wall_seconds"])
+    return min(runs, key=lambda t: t["loop_seconds"])
 
 
 SAMPLED = """
@@ -186,15 +186,17 @@ def realtime_section(rates, folder):
              "`models/systems/palpation.toml`: 40 Hex20 parent bricks (coarse, 100 Hz), two overlapping regions",
              "of 32 Hex32 (fine, 1 kHz, one active at a time), press-and-slide over 3 s with one region switch;",
              "signals recorded at 200 Hz, the coarse field at 20 Hz. Each unit on one core in one process.", "",
-             "Last column: the same run with the fine meshes' dense products in single precision (their",
-             "parameter `precision = \"single\"`; models/fe/solvers.py, PRECISIONS).", "",
-             "| device | wall (s) | real-time factor | achieved rate coarse / fine / device (Hz) | "
-             "real-time factor, single precision |", "|---:|---:|---:|---|---:|"]
-    breakdown = ["", "Where the time goes (s of wall time; 'own compute' = the same units called directly, no FMI;",
+             "Set-up: opening the FMUs and initialization, where the units assemble and factor everything;",
+             "the stepping loop after it is what must keep up with the clock (the real-time pacer starts its",
+             "clock there too). Last column: the loop with the fine meshes' dense products in single precision",
+             "(their parameter `precision = \"single\"`; models/fe/solvers.py, PRECISIONS).", "",
+             "| device | set-up (s) | loop (s) | real-time factor: loop (whole run) | achieved rate coarse / fine / "
+             "device (Hz) | loop real-time factor, single precision |", "|---:|---:|---:|---:|---|---:|"]
+    breakdown = ["", "Where the loop's time goes (s of wall time; 'own compute' = the same units called directly, no FMI;",
                  "'FMI + pythonfmu' = the unit's steps and value exchange through FMI minus its own compute;",
                  "'master' = the rest: ticks, moving values, recorders):", "",
                  "| device | unit | steps | exchange | own compute | FMI + pythonfmu |", "|---:|---|---:|---:|---:|---:|"]
-    summary = ["", "| device | wall | units' own compute | FMI + pythonfmu | master and recorders | "
+    summary = ["", "| device | loop | units' own compute | FMI + pythonfmu | master and recorders | "
                "master + FMI share |", "|---:|---:|---:|---:|---:|---:|"]
     results = {}
     for hz in rates:
@@ -202,12 +204,13 @@ def realtime_section(rates, folder):
         single = fmi_run(hz, folder, "single")
         own = min((unit_run(hz)[0] for _ in range(REPEATS)), key=lambda spent: sum(spent.values()))
         units = timing["units"]
-        wall = timing["wall_seconds"]
+        wall = timing["loop_seconds"]  # the shares below are of the stepping loop
         rate = {u: units[u]["steps"] / wall for u in units}
         fine_steps = sum(units[u]["steps"] for u in units if u.startswith("fine"))
-        lines.append(f"| {hz / 1e3:g} kHz | {wall:.2f} | {timing['real_time_factor']:.2f} | "
+        lines.append(f"| {hz / 1e3:g} kHz | {timing['setup_seconds']:.2f} | {wall:.2f} | "
+                     f"{timing['loop_real_time_factor']:.2f} ({timing['real_time_factor']:.2f}) | "
                      f"{rate['coarse']:.0f} / {fine_steps / wall:.0f} / {rate['device']:.0f} | "
-                     f"{single['real_time_factor']:.2f} |")
+                     f"{single['loop_real_time_factor']:.2f} |")
         groups = {"coarse": ["coarse"], "fine": [u for u in units if u.startswith("fine")], "device": ["device"]}
         fmi_total = 0.0
         for name, members in groups.items():
@@ -363,7 +366,7 @@ def overhead_section(folder, fmu, steps=20000, h=1e-3):
         path.write_text(text)
         out = run_system(path, out=Path(tempfile.mkdtemp(dir=folder)) / "run", progress=False)
         timing = json.loads((out / "timing.json").read_text())
-        return timing["wall_seconds"]
+        return timing["loop_seconds"]  # as the bare loop: after instantiation and initialization
 
     def libcosim(pair):
         from libcosimpy.CosimExecution import CosimExecution
@@ -383,7 +386,7 @@ def overhead_section(folder, fmu, steps=20000, h=1e-3):
 
     lines = [f"## Master overhead on a trivial FMU (pythonfmu, y = k u), {steps} steps of {h * 1e3:g} ms", "",
              "One unit alone, and two with one value moved per step (a.y -> b.u). Wall time of the stepping loop;",
-             "ours is the whole `run_system` loop (no signals recorded). Fastest of three alternated runs (libcosimpy:",
+             "ours is `run_system`'s stepping loop (no signals recorded). Fastest of three alternated runs (libcosimpy:",
              f"of {REPEATS}).", "",
              "| system | bare fmpy loop | norton-cosim master | libcosimpy | ours / bare | libcosimpy / bare |",
              "|---|---:|---:|---:|---:|---:|"]
