@@ -141,39 +141,35 @@ class Master:
         """What tick T does with the current active set, computed once per phase of the tick cycle:
         (per ending unit in step order: (name, batches pulled into it, its slave, its step in ticks,
         its step in s), batches moved after the tick, whether a unit that decides activation stepped)."""
-        if self._period:  # a list per active set, indexed by phase: the hot path
-            cycle = self._cycles.get(self.active)
-            if cycle is None:
-                cycle = self._cycles[self.active] = [None] * self._period
+        if self._period:  # a list per active set, indexed by phase (step_tick reads it inline)
+            cycle = self._cycles.setdefault(self.active, [None] * self._period)
             plan = cycle[T % self._period]
             if plan is None:
-                plan = cycle[T % self._period] = self._new_plan(T)
+                plan = cycle[T % self._period] = self._new_plan(self._ending(T))
             return plan
-        return self._new_plan(T)
-
-    def _new_plan(self, T: int) -> tuple:
-        ending = None
-        if self._period:
-            key = (T % self._period, self.active)
-        else:  # rates whose cycle is too long to keep a plan per phase: one per pattern of ending units
-            ending = tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0)
-            key = (ending, self.active)
-        plan = self._plans.get(key)
+        # rates whose cycle is too long to keep a plan per phase: one per pattern of ending units
+        ending = self._ending(T)
+        plan = self._plans.get((ending, self.active))
         if plan is None:
-            if ending is None:
-                ending = tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0)
-            stepped, steps, pulled = set(), [], set()
-            for u in ending:
-                pulls = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped]
-                steps.append((u, pulls, self.slaves[u], self.ticks[u], self._h[u]))
-                stepped.add(u)
-                pulled.update(id(b) for b in pulls)
-            # a batch pulled into a unit that stepped after its source holds still, unless an output
-            # of it depends directly on inputs (moved after the tick)
-            after = [b for b in self.batches if self._moves_after(b, stepped)
-                     and not (id(b) in pulled and not self._feeds_through(b))]
-            plan = self._plans[key] = (steps, after, bool(self._deciders.intersection(ending)), ending)
+            plan = self._plans[(ending, self.active)] = self._new_plan(ending)
         return plan
+
+    def _ending(self, T: int) -> tuple:
+        """The active units whose step ends at tick T, in step order."""
+        return tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0)
+
+    def _new_plan(self, ending: tuple) -> tuple:
+        stepped, steps, pulled = set(), [], set()
+        for u in ending:
+            pulls = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped]
+            steps.append((u, pulls, self.slaves[u], self.ticks[u], self._h[u]))
+            stepped.add(u)
+            pulled.update(id(b) for b in pulls)
+        # a batch pulled into a unit that stepped after its source holds still, unless an output
+        # of it depends directly on inputs (moved after the tick)
+        after = [b for b in self.batches if self._moves_after(b, stepped)
+                 and not (id(b) in pulled and not self._feeds_through(b))]
+        return steps, after, bool(self._deciders.intersection(ending)), ending
 
     def _feeds_through(self, b: Batch) -> bool:
         """Whether an output of ``b`` depends directly on an input of its source."""
@@ -275,8 +271,7 @@ class Master:
             for b in pulls:
                 self._move(b)
             slave.do_step(self._start + (T - ticks) * self._base, h)
-            if self._gates:
-                self._gates_stale(u)
+            self._gates_stale(u)
             self.steps[u] += 1
         if decides:
             before = self.active

@@ -323,3 +323,15 @@ def test_a_stop_request_ends_the_run_before_the_next_tick_and_idle_observers_are
     assert master.tick == 5 and stopper.ticks == [0, 1, 2, 3, 4, 5]
     master.run(0.02)  # a request stops one run: the next goes on to the end
     assert master.tick == 20 and [u for u, _ in steps_of(log)].count("mid") == 20
+
+
+def test_without_a_cycle_of_plans_the_units_step_in_the_same_order(tmp_path):
+    # rates whose common cycle is too long (lcm of the ticks over 100,000) keep a plan per pattern of
+    # ending units instead of one per phase; forced here on rates whose cycle is short
+    cycled, log_cycled = chain(tmp_path, [0.010, 0.002, 0.001])
+    patterned, log_patterned = chain(tmp_path, [0.010, 0.002, 0.001])
+    patterned._period = None
+    cycled.run(0.05)
+    patterned.run(0.05)
+    assert steps_of(log_patterned) == steps_of(log_cycled) and len(steps_of(log_cycled)) == 80
+    assert not cycled._plans and len(patterned._plans) == 3 and not patterned._cycles

@@ -113,10 +113,12 @@ def symmetric_product(A, precision: str = "double"):
 class _DenseSymmetric:
     def __init__(self, A, dtype=float):
         self._a = np.asfortranarray(A.toarray(), dtype=dtype)
-        self._product = blas.ssymv if dtype == np.float32 else blas.dsymv
+        self._single = dtype == np.float32
 
     def __call__(self, x):
-        return self._product(1.0, self._a, x.astype(self._a.dtype, copy=False)).astype(float, copy=False)
+        if self._single:
+            return blas.ssymv(1.0, self._a, x.astype(np.float32)).astype(float)
+        return blas.dsymv(1.0, self._a, x)
 
 
 # Precision of the products a step repeats, where they are dense (the child region's stiffness product
@@ -124,8 +126,8 @@ class _DenseSymmetric:
 # fit in a core's cache together (the child's two take 2.7 MB in double, more than this machine's 2 MB
 # L2), at a rounding of about 1e-7 of each product. It equals exact Newmark on mass and stiffness matrices
 # perturbed by that much (both stay symmetric) plus rounding noise each step, so it keeps the scheme's
-# stability; measured on the paper's palpation: rendered force within 4e-6 of double (relative to its
-# peak), 0.2 ms per fine step instead of 0.26 (tests/benchmarks/bench_realtime.py).
+# stability. Measured on the paper's palpation (tests/benchmarks/bench_realtime.py, unit level): rendered
+# force within 4e-6 of double's (relative to its peak), 0.29 s per simulated second instead of 0.37.
 PRECISIONS = ("double", "single")
 
 
