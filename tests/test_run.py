@@ -230,3 +230,20 @@ def test_units_run_the_models_they_carry_not_the_hosts(tiny, tmp_path):
                           cwd=str(tmp_path))
     rc, models_file = done.stdout.split()[-2:]
     assert rc == "0" and "/resources/models/" in models_file, done.stdout + done.stderr
+
+
+def test_the_fine_mesh_in_single_precision_follows_double_and_a_bad_precision_is_named(tiny, tmp_path):
+    forces = {}
+    for precision in ("double", "single"):
+        path = tmp_path / f"{precision}.toml"
+        path.write_text(system_text(tiny, 0.01, 0.8, fine_params=f', precision = "{precision}"'))
+        header, data = read_signals(run_system(path, out=tmp_path / precision, progress=False))
+        forces[precision] = data[:, [header.index(f"device.tool.f[{i}]") for i in (1, 2, 3)]]
+    peak = np.abs(forces["double"]).max()
+    assert peak > 0.01  # N: the tool presses
+    difference = np.abs(forces["single"] - forces["double"]).max()
+    assert 0 < difference < 1e-4 * peak  # rounded in float32 (so it is used), and close
+    path = tmp_path / "bad.toml"
+    path.write_text(system_text(tiny, 0.01, 0.05, fine_params=', precision = "half"'))
+    with pytest.raises(SimulationError, match="unknown precision 'half'; known: double, single"):
+        run_system(path, out=tmp_path / "bad", progress=False)
