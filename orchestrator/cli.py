@@ -1,6 +1,7 @@
 """The norton-cosim command line: parses arguments and calls library functions, nothing else."""
 
 import argparse
+import json
 import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -67,8 +68,16 @@ def cmd_run(args) -> int:
               "ready to run")
         return 0
     folder = run_system(args.file, stop_time=args.stop_time, out=args.out, real_time=args.real_time or None)
+    print(timing_summary(json.loads((folder / "timing.json").read_text())))
     print(f"results in {folder}")
     return 0
+
+
+def timing_summary(timing: dict) -> str:
+    """One line on how fast a run went (timing.json)."""
+    loop = timing.get("loop_real_time_factor")
+    return (f"simulated {timing['simulated_seconds']:g} s in {timing['wall_seconds']:.2f} s: set-up "
+            f"{timing['setup_seconds']:.2f} s, stepping loop " + ("-" if loop is None else f"{loop:.2f}x real time"))
 
 
 def cmd_sweep(args) -> int:

@@ -247,3 +247,17 @@ def test_the_fine_mesh_in_single_precision_follows_double_and_a_bad_precision_is
     path.write_text(system_text(tiny, 0.01, 0.05, fine_params=', precision = "half"'))
     with pytest.raises(SimulationError, match="unknown precision 'half'; known: double, single"):
         run_system(path, out=tmp_path / "bad", progress=False)
+
+
+def test_the_command_line_says_how_fast_the_run_went(tiny, tmp_path, capsys):
+    import json
+
+    from orchestrator.cli import main
+
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, 0.01, 0.05))
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 0
+    said = capsys.readouterr().out
+    timing = json.loads((tmp_path / "out" / "timing.json").read_text())
+    assert f"simulated 0.05 s in {timing['wall_seconds']:.2f} s: set-up {timing['setup_seconds']:.2f} s" in said
+    assert f"stepping loop {timing['loop_real_time_factor']:.2f}x real time" in said
