@@ -95,11 +95,11 @@ class SignalRecorder:
 
     @property
     def idle(self) -> bool:
-        """Nothing to record (the header alone): the master need not call it."""
+        """Nothing to record (the header alone): the master does not call it."""
         return not self.columns
 
     def on_tick(self, master, tick):
-        if tick % self.every or not self.columns:
+        if tick % self.every:
             return
         row = [master.time_of(tick)] + [""] * len(self.columns)
         for (unit, vtype), (refs, cols) in self.groups.items():
