@@ -1,21 +1,23 @@
 """End to end through FMI: real time on the paper's configuration, where the time goes, and the alternatives.
 
-Run:  .venv/bin/python tests/benchmarks/bench_realtime.py        (about 6 minutes)
+Run:  .venv/bin/python tests/benchmarks/bench_realtime.py        (about 7 minutes)
 Prints tables and writes results/benchmarks/performance.md. Not a test: timings depend on the machine,
 so compare ratios measured in one run. BLAS runs on one thread (the targets are for one core); each
 timed run is repeated and the fastest kept, as the shared machine's load varies between runs.
 
 Sections:
 - realtime: models/systems/palpation.toml (paper's body, press-and-slide across two regions, coarse
-  100 Hz, fine 1 kHz) with the device at 1, 4 and 8 kHz: real-time factor, achieved rates, and per unit
-  the time in its steps and in value exchange; the same scenario with the units called directly (no
+  100 Hz, fine 1 kHz) with the device at 1, 4 and 8 kHz: set-up and stepping loop apart, real-time
+  factors, achieved rates, the loop again with the fine meshes' products in single precision, and per
+  unit the time in its steps and in value exchange; the same scenario with the units called directly (no
   FMI) gives the units' own compute, so the rest is FMI, pythonfmu and the master; and, with py-spy
   installed (the bench extra), the 1 kHz run sampled: the share of its samples inside the units' code
   (models/), the facades (fmus/, pythonfmu's Python), FMI calls (ctypes and pythonfmu's C++) and the
   master with its recorders.
 - monolithic: the same scenario against the body at fine resolution everywhere (10 x 8 x 4 Hex32,
   one system stepped at 1 ms), and against the monolithic body with the same mesh (both regions
-  refined), unit level: cost per simulated second and the rendered-force difference.
+  refined), unit level: cost per simulated second (the co-simulation in double and in single
+  precision) and the rendered-force difference.
 - overhead: a trivial FMU (y = k u) for 20000 steps: our master, a bare fmpy loop, libcosimpy.
 - scaling: cost per fine step against the fine mesh's size (subdivision 2, 4, 6) and the parent's
   (5 x 4 x 2, 10 x 8 x 2, 15 x 12 x 3 bricks), and the device's step, unit level.
