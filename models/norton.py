@@ -110,7 +110,7 @@ class _Transposed:
 
     def __matmul__(self, y):
         out = np.zeros(self.f.shape[1])
-        out[self.f.columns] = y @ self.f.dense
+        self.add_to(out, y)
         return out
 
     def add_to(self, out, y):
@@ -164,18 +164,17 @@ class ProviderPort:
                 raise ModelError(f"port interpolation must be (n, {stepper.n_dofs}), got {self.L.shape}")
         if mode == "dynamic" and response is not None:
             self._response = np.asarray(response)  # M~^-1 L^T on the free DOFs, as the caller solved it
-            self.matrix = inverse(stepper.gamma * stepper.dt * np.asarray(gram))
+            self.matrix = self._impedance(gram)
         elif mode == "dynamic":
             L_free = self.L[:, stepper.bc.free]
             self._response = stepper._factor.solve(L_free.T.toarray())
-            self.matrix = np.linalg.inv(stepper.gamma * stepper.dt * (L_free @ self._response))
+            self.matrix = self._impedance(L_free @ self._response)
         else:
             L_free = self.L[:, stepper.bc.free]
             self._static = factorize(stepper.bc.reduce(stepper.K), stepper.method)
             flexibility = L_free @ self._static.solve(L_free.T.toarray())
-            self.matrix = (np.diag(1.0 / np.diag(flexibility)) if mode == "static-diagonal"
-                           else np.linalg.inv(flexibility))
-        self.matrix = 0.5 * (self.matrix + self.matrix.T)
+            S = np.diag(1.0 / np.diag(flexibility)) if mode == "static-diagonal" else np.linalg.inv(flexibility)
+            self.matrix = 0.5 * (S + S.T)
         self.force = np.zeros(self.n)
         self._LT = self.L.T if isinstance(self.L, FactoredInterpolation) else self.L.T.tocsr()  # once, not per step
 
@@ -183,8 +182,12 @@ class ProviderPort:
         """The same port at another point of the same stepper (a sliding tool): L, M~^-1 L^T and
         L M~^-1 L^T replaced, the force kept; what the constructor checked still holds."""
         self.L, self._LT, self._response = interpolation, interpolation.T, response
-        matrix = inverse(self.stepper.gamma * self.stepper.dt * gram)
-        self.matrix = 0.5 * (matrix + matrix.T)
+        self.matrix = self._impedance(gram)
+
+    def _impedance(self, gram) -> np.ndarray:
+        """Z = (gamma H L M~^-1 L^T)^-1 from the gram L M~^-1 L^T, made exactly symmetric."""
+        Z = inverse(self.stepper.gamma * self.stepper.dt * np.asarray(gram))
+        return 0.5 * (Z + Z.T)
 
     @property
     def n(self) -> int:
