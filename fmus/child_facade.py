@@ -7,7 +7,7 @@ import numpy as np
 from pythonfmu import Fmi2Slave
 
 from fmus.facade import (INPUT, OUTPUT, DerivedOutputs, Initialization, Integer, PortVariables, body_material,
-                         body_parameters, check_step, guarded, read_config)
+                         STEP, body_parameters, check_step, guarded, read_config)
 from models.bodyconfig import BodyConfig
 
 
@@ -28,7 +28,7 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.rZ = np.zeros((w, w))
         self.r_f_eq0, self.r_f_eq1, self.r_u, self.f_out = (np.zeros(w) for _ in range(4))
         self.r_t0, self.r_H, self.r_version, self.r_n = 0.0, 0.0, 0, 0
-        self.tool_position, self.tool_force = np.array([0.04, 0.04, 0.05]), np.zeros(3)
+        self.tool_in = np.array([0.04, 0.04, 0.05, 0.0, 0.0, 0.0])  # tool.position, tool.f (PortVariables.fields)
         self.time, self.contact_node = 0.0, 0
         self.n_handover = 3 * config["region_nodes"]
         self.n_field = 3 * config["fine_nodes"]
@@ -52,8 +52,9 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         v.scalar("region.version", self, "r_version", INPUT, kind=Integer)
         v.scalar("region.n", self, "r_n", INPUT, kind=Integer)
         v.vector("region.f", self, "f_out", w, OUTPUT, description="port force on the parent, N")
-        v.vector("tool.position", self, "tool_position", 3, INPUT, description="tool tip, m")
-        v.vector("tool.f", self, "tool_force", 3, INPUT, description="force of the tool on the body, N")
+        tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip, m"),
+                                          ("tool.f", (3,), "force of the tool on the body, N")], INPUT)
+        self.tool_position, self.tool_force = tool["tool.position"], tool["tool.f"]  # views
         feed = [f"region.{n}" for n in ("t0", "H", "version", "n")] + [f"tool.position[{i}]" for i in (1, 2, 3)]
         feed += [f"region.{n}[{i + 1}]" for n in ("f_eq0", "f_eq1", "u") for i in range(w)]
         feed += [f"region.Z[{i + 1},{j + 1}]" for i in range(w) for j in range(w)]
@@ -61,11 +62,9 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         feed += [f"handover.{n}[{i + 1}]" for n in ("u", "v") for i in range(self.n_handover)]
         self._tool_idle = {"Z": np.zeros((3, 3)), **{k: np.zeros(3) for k in TOOL_VECTORS}, "t0": 0.0, "H": 0.0,
                            "version": 0}
-        v.matrix("tool.Z", self, "tool_Z", 3, 3, OUTPUT, depends_on=feed)
-        for key in TOOL_VECTORS:
-            v.vector(f"tool.{key}", self, f"tool_{key}", 3, OUTPUT, depends_on=feed)
-        v.scalar("tool.t0", self, "tool_t0", OUTPUT, depends_on=feed)
-        v.scalar("tool.H", self, "tool_H", OUTPUT, depends_on=feed)
+        self._tool_flat = None  # (the tool outputs, tool_values of them), made on first read
+        v.fields(self, "tool_values", [("tool.Z", (3, 3), None), *((f"tool.{k}", (3,), None) for k in TOOL_VECTORS),
+                                       ("tool.t0", (), None), ("tool.H", (), None)], OUTPUT, depends_on=feed)
         v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed)
         v.vector("handover.u", self, "handover_u", self.n_handover, INPUT, description="parent state to start from, m")
         v.vector("handover.v", self, "handover_v", self.n_handover, INPUT, description="same, velocities, m/s")
@@ -109,6 +108,18 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
             self._tool = result
         return self._tool
 
+    @property
+    def tool_values(self) -> list:
+        """The tool outputs (Z row-major, the TOOL_VECTORS, t0, H) as registered: floats, once per interval."""
+        tool = self._tool_out()
+        if self._tool_flat is None or self._tool_flat[0] is not tool:
+            flat = np.ravel(tool["Z"]).tolist()
+            for k in TOOL_VECTORS:
+                flat += tool[k].tolist()
+            flat += [float(tool["t0"]), float(tool["H"])]
+            self._tool_flat = (tool, flat)
+        return self._tool_flat[1]
+
     def inputs_changed(self, vrs):
         """Inputs were set: tool outputs computed from older region data no longer hold (a master that
         reads every output after a step, as libcosim's observers do, reads them before it sets the next
@@ -130,7 +141,7 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.unit.set_region(self.rZ, self.r_f_eq0, self.r_f_eq1, self.r_u, self.r_t0, self.r_H, self.r_version)
 
     def do_step(self, current_time, step_size):
-        return guarded(self, f"step at t = {current_time:g} s", self._step, current_time, step_size)
+        return guarded(self, STEP, self._step, current_time, step_size)
 
     def _step(self, t, h):
         check_step(h, self.step_size)
@@ -182,7 +193,5 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
 
 TOOL_VECTORS = ("f_eq0", "f_eq1", "x", "normal", "u", "v")
 
-# The tool port's outputs, read through the free step of the coming interval (ChildMesh._tool_out).
-for _key in ("Z", *TOOL_VECTORS, "t0", "H"):
-    setattr(ChildMesh, f"tool_{_key}", property(lambda self, key=_key: self._tool_out()[key]))
+# The tool port's version, read through the free step of the coming interval (ChildMesh._tool_out).
 ChildMesh.tool_version = property(lambda self: int(self._tool_out()["version"]))

@@ -8,7 +8,7 @@ import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave
 
 from fmus.facade import (INPUT, OUTPUT, DerivedOutputs, Initialization, Integer, PortVariables, body_material,
-                         body_parameters, check_step, guarded, read_config, FMU_FACTORIZATION)
+                         STEP, body_parameters, check_step, guarded, read_config, FMU_FACTORIZATION)
 from models.bodyconfig import BodyConfig
 from models.units.coarse import CoarseUnit
 
@@ -77,7 +77,7 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self._publish()
 
     def do_step(self, current_time, step_size):
-        return guarded(self, f"step at t = {current_time:g} s", self._step, current_time, step_size)
+        return guarded(self, STEP, self._step, current_time, step_size)
 
     def _step(self, t, h):
         check_step(h, self.step_size)

@@ -105,6 +105,34 @@ class PortVariables:
                                     variability=_variability(causality), getter=getter, setter=setter),
                                depends_on)
 
+    def fields(self, owner, attr, specs, causality, depends_on=None) -> dict:
+        """Several variables over one flat array ``owner.attr``, as one block: a read or write of the
+        ports' values that come together is then one slice, not one per vector. ``specs``: (name,
+        shape, description) with shape () for a scalar, (n,) for ``name[1..n]``, (r, c) for
+        ``name[i,j]`` (row-major). Returns name -> the field's slice of an input array (a view), for the
+        facade to read. An output's ``owner.attr`` may also be a list of floats, or a property that
+        builds the values when read."""
+        start, offset, views = len(self.slave.vars), 0, {}
+        for name, shape, description in specs:
+            size = int(np.prod(shape, dtype=int))
+            if shape == ():
+                names = [name]
+            elif len(shape) == 1:
+                names = [f"{name}[{i + 1}]" for i in range(size)]
+            else:
+                names = [f"{name}[{i + 1},{j + 1}]" for i in range(shape[0]) for j in range(shape[1])]
+            for k, full in enumerate(names):
+                at = offset + k
+                getter = (lambda at=at: float(getattr(owner, attr)[at]))
+                setter = (lambda v, at=at: getattr(owner, attr).__setitem__(at, v)) if causality != OUTPUT else None
+                self._register(Real(full, causality=causality, description=description,
+                                    variability=_variability(causality), getter=getter, setter=setter), depends_on)
+            if causality != OUTPUT:
+                views[name] = getattr(owner, attr)[offset: offset + size].reshape(shape or (1,))
+            offset += size
+        self.blocks.append((start, offset, owner, attr, causality))
+        return views
+
     def text(self, name, owner, attr, description=None):
         """A String parameter."""
         self._register(String(name, causality=PARAMETER, variability=Fmi2Variability.fixed, description=description,
@@ -150,7 +178,8 @@ class PortVariables:
                 out.append(float(self._scalar(a).getter()))
             else:
                 _, _, owner, attr, _ = self.blocks[k]
-                out.extend(np.ravel(getattr(owner, attr))[a:b].tolist())
+                values = getattr(owner, attr)  # an array, or (an output) a list of floats
+                out.extend(values[a:b] if type(values) is list else np.ravel(values)[a:b].tolist())
         return out
 
     def set_real(self, vrs, values):
@@ -263,8 +292,14 @@ class DerivedOutputs:
         return self._outputs[name]
 
 
+STEP = "step at t = {0:g} s"  # what guarded() says of a failed do_step(t, h), formatted only then
+
+
 def guarded(slave: Fmi2Slave, what: str, fn, *args):
-    """Run ``fn``; on an exception, log its message and traceback as an FMI error and return False.
+    """Run ``fn(*args)``; on an exception, log its message and traceback as an FMI error and return False.
+
+    ``what`` names the call in the message; a template such as STEP is formatted with ``args`` only when
+    the call fails (a step is guarded thousands of times a second).
 
     pythonfmu turns an exception into status fatal and drops the log queue, so the user would see only
     "fatal". Logging and returning False instead lets the message reach the master's logger (do_step
@@ -278,11 +313,12 @@ def guarded(slave: Fmi2Slave, what: str, fn, *args):
     try:
         return fn(*args)
     except Exception as exc:
+        what = what.format(*args) if "{" in what else what
         message = f"{slave.instance_name}: {what} failed: {type(exc).__name__}: {exc}"
         slave.log(f"{message}\n{traceback.format_exc()}", Fmi2Status.error)
         slave._failure = message
         return False
 
 
-__all__ = ["Boolean", "CONFIG_NAME", "DerivedOutputs", "INPUT", "Initialization", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real",
+__all__ = ["Boolean", "CONFIG_NAME", "DerivedOutputs", "INPUT", "Initialization", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real", "STEP",
            "body_material", "body_parameters", "check_step", "guarded", "read_config", "FMU_FACTORIZATION", "np"]

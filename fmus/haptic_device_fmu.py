@@ -7,7 +7,7 @@ fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
 import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave
 
-from fmus.facade import INPUT, OUTPUT, PARAMETER, Boolean, Initialization, Integer, PortVariables, guarded
+from fmus.facade import INPUT, OUTPUT, PARAMETER, STEP, Boolean, Initialization, Integer, PortVariables, guarded
 from models.units.device import DeviceUnit, trajectory_from_csv
 
 PRESETS = ("press", "press-and-slide", "release")
@@ -29,12 +29,10 @@ class HapticDevice(Initialization, Fmi2Slave):
         self.preset, self.trajectory_csv = defaults.preset, ""
         self.start = np.array(defaults.start, dtype=float)
         self.depth, self.slide = defaults.depth, defaults.slide
-        self.Z = np.zeros((3, 3))
-        self.f_eq0, self.f_eq1 = np.zeros(3), np.zeros(3)
-        self.x_in, self.normal, self.v_in = np.full(3, 0.0), np.array([0.0, 0.0, 1.0]), np.zeros(3)
-        self.t0, self.H, self.port_version = 0.0, 0.0, 0
-        self.force, self.position, self.velocity = np.zeros(3), self.start.copy(), np.zeros(3)
-        self.rendered = np.zeros(3)
+        self.tool_in = np.zeros(26)  # the tool port's inputs, one array (PortVariables.fields)
+        self.tool_in[20:23] = (0.0, 0.0, 1.0)  # the normal
+        self.port_version = 0
+        self.outputs = [0.0] * 3 + self.start.tolist() + [0.0] * 6  # force on the body, position, velocity, rendered
         self.contact, self.saturated = False, False
         self.unit = None
         self._inputs_new = True  # the tool inputs changed since the unit last took them
@@ -51,19 +49,14 @@ class HapticDevice(Initialization, Fmi2Slave):
         v.scalar("operator.depth", self, "depth", PARAMETER, description="press depth below the start, m")
         v.scalar("operator.slide", self, "slide", PARAMETER, description="slide length along x, m")
         v.scalar("f_max", self, "f_max", PARAMETER, description="actuator saturation, N")
-        v.matrix("tool.Z", self, "Z", 3, 3, INPUT)
-        v.vector("tool.f_eq0", self, "f_eq0", 3, INPUT)
-        v.vector("tool.f_eq1", self, "f_eq1", 3, INPUT)
-        v.scalar("tool.t0", self, "t0", INPUT)
-        v.scalar("tool.H", self, "H", INPUT)
+        self.tool = v.fields(self, "tool_in", [
+            ("tool.Z", (3, 3), None), ("tool.f_eq0", (3,), None), ("tool.f_eq1", (3,), None), ("tool.t0", (), None),
+            ("tool.H", (), None), ("tool.x", (3,), "contact point on the body, m"), ("tool.normal", (3,), None),
+            ("tool.v", (3,), "body velocity at the contact point, m/s")], INPUT)
         v.scalar("tool.version", self, "port_version", INPUT, kind=Integer)
-        v.vector("tool.x", self, "x_in", 3, INPUT, description="contact point on the body, m")
-        v.vector("tool.normal", self, "normal", 3, INPUT)
-        v.vector("tool.v", self, "v_in", 3, INPUT, description="body velocity at the contact point, m/s")
-        v.vector("tool.f", self, "force", 3, OUTPUT, description="force on the body at the interval end, N")
-        v.vector("tool.position", self, "position", 3, OUTPUT)
-        v.vector("tool.velocity", self, "velocity", 3, OUTPUT)
-        v.vector("rendered_force", self, "rendered", 3, OUTPUT, description="force on the operator, N")
+        v.fields(self, "outputs", [("tool.f", (3,), "force on the body at the interval end, N"),
+                                   ("tool.position", (3,), None), ("tool.velocity", (3,), None),
+                                   ("rendered_force", (3,), "force on the operator, N")], OUTPUT)
         v.scalar("contact", self, "contact", OUTPUT, kind=Boolean)
         v.scalar("saturated", self, "saturated", OUTPUT, kind=Boolean)
         self.ports = v
@@ -76,7 +69,7 @@ class HapticDevice(Initialization, Fmi2Slave):
         self._publish()
 
     def do_step(self, current_time, step_size):
-        return guarded(self, f"step at t = {current_time:g} s", self._step, current_time, step_size)
+        return guarded(self, STEP, self._step, current_time, step_size)
 
     def inputs_changed(self, vrs):
         self._inputs_new = True
@@ -84,8 +77,10 @@ class HapticDevice(Initialization, Fmi2Slave):
     def _step(self, t, h):
         u = self.unit
         if self._inputs_new:  # the device steps 1 to 8 times on one set of the body's port data
-            u.set_tool(Z=self.Z.copy(), f_eq0=self.f_eq0.copy(), f_eq1=self.f_eq1.copy(), x=self.x_in.copy(),
-                       normal=self.normal.copy(), v=self.v_in.copy(), t0=self.t0, H=self.H, version=self.port_version)
+            p = self.tool
+            u.set_tool(Z=p["tool.Z"].copy(), f_eq0=p["tool.f_eq0"].copy(), f_eq1=p["tool.f_eq1"].copy(),
+                       x=p["tool.x"].copy(), normal=p["tool.normal"].copy(), v=p["tool.v"].copy(),
+                       t0=float(p["tool.t0"][0]), H=float(p["tool.H"][0]), version=self.port_version)
             self._inputs_new = False
         u.step(t, h)
         self._publish()
@@ -93,18 +88,14 @@ class HapticDevice(Initialization, Fmi2Slave):
 
     def _publish(self):
         u = self.unit
-        self.force[:], self.position[:], self.velocity[:] = u.force, u.x, u.v
-        self.rendered[:] = u.rendered_force
-        self.contact, self.saturated = bool(u.contact), bool(u.saturated)
+        self.outputs = u.outputs()  # a new list of floats
+        self.contact, self.saturated = u.contact, u.saturated
 
     def _get_fmu_state(self):
-        return {"unit": self.unit.state(), "outputs": [np.copy(a) for a in (self.force, self.position,
-                                                                          self.velocity, self.rendered)],
-                "flags": (self.contact, self.saturated)}
+        return {"unit": self.unit.state(), "outputs": list(self.outputs), "flags": (self.contact, self.saturated)}
 
     def _set_fmu_state(self, state):
         self.unit.restore(state["unit"])
         self._inputs_new = True  # the inputs set since stay in force, as before the state was saved
-        for a, b in zip((self.force, self.position, self.velocity, self.rendered), state["outputs"]):
-            a[:] = b
+        self.outputs = list(state["outputs"])
         self.contact, self.saturated = state["flags"]

@@ -28,6 +28,17 @@ def _dot(a, b) -> float:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
+def _floats(x) -> list:
+    """A 3-vector as a list of Python floats."""
+    return np.asarray(x, dtype=float).reshape(3).tolist()
+
+
+def _vector_property(name: str, doc: str):
+    """A (3,) array view of the list the step keeps in ``_<name>`` (a new array per read)."""
+    return property(lambda self: np.array(getattr(self, "_" + name)),
+                    lambda self, value: setattr(self, "_" + name, _floats(value)), doc=doc)
+
+
 def _preset(name: str, start, depth: float, slide: float):
     x, y, z = (float(c) for c in start)  # floats: the device asks for the reference every step
 
@@ -35,13 +46,13 @@ def _preset(name: str, start, depth: float, slide: float):
         return 0.5 * (1 - math.cos(math.pi * min(max(s, 0.0), 1.0)))
 
     def press(t):  # smooth descent over 1 s to `depth` below the start, then hold
-        return np.array([x, y, z - depth * ramp(t)])
+        return [x, y, z - depth * ramp(t)]
 
     def press_and_slide(t):  # press for 1 s, then slide `slide` along x over 2 s
-        return np.array([x + slide * ramp((t - 1.0) / 2.0), y, z - depth * ramp(t)])
+        return [x + slide * ramp((t - 1.0) / 2.0), y, z - depth * ramp(t)]
 
     def release(t):  # press for 1 s, hold 0.5 s, come back up over 1 s
-        return np.array([x, y, z - depth * ramp(t) + depth * ramp(t - 1.5)])
+        return [x, y, z - depth * ramp(t) + depth * ramp(t - 1.5)]
 
     presets = {"press": press, "press-and-slide": press_and_slide, "release": release}
     if name not in presets:
@@ -72,7 +83,12 @@ def _header_rows(path) -> int:
 
 @dataclass
 class DeviceUnit:
-    """Haptic device with scripted operator. Units: kg, N s/m, N/m, N, m, s."""
+    """Haptic device with scripted operator. Units: kg, N s/m, N/m, N, m, s.
+
+    ``trajectory(t)`` gives the operator's reference position (3 floats). The state (x, v, a, the
+    body's contact point x_body, v_body, and the force on the body) reads as (3,) arrays; the step keeps
+    it as lists of Python floats.
+    """
 
     h: float
     mass: np.ndarray = field(default_factory=lambda: np.full(3, 0.05))
@@ -93,12 +109,9 @@ class DeviceUnit:
             raise ModelError("device mass and step must be positive, damping non-negative, f_max positive")
         if self.trajectory is None:
             self.trajectory = _preset(self.preset, self.start, self.depth, self.slide)
-        self.x = np.asarray(self.trajectory(0.0), dtype=float).copy()
-        self.v = np.zeros(3)
-        self.a = np.zeros(3)
-        self.x_body = np.full(3, np.nan)
-        self.v_body = np.zeros(3)
-        self.force = np.zeros(3)  # lambda: force on the body
+        self._x = _floats(self.trajectory(0.0))
+        self._v, self._a, self._v_body, self._force = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
+        self._x_body = [math.nan] * 3
         self.contact = False
         self._touching = False
         self.saturated = False
@@ -106,12 +119,37 @@ class DeviceUnit:
                          normal=np.array([0.0, 0.0, 1.0]), v=np.zeros(3), t0=0.0, H=0.0, version=0)
         self._based_t0 = None
         self._body = None
+        self._port_lists = None
+        self._per_step = None
         self.time = 0.0
+
+    x = _vector_property("x", "device position, m")
+    v = _vector_property("v", "device velocity, m/s")
+    a = _vector_property("a", "device acceleration, m/s^2")
+    x_body = _vector_property("x_body", "the body's contact point as the device tracks it, m (NaN: none yet)")
+    v_body = _vector_property("v_body", "the body's velocity there, m/s")
+    force = _vector_property("force", "lambda: the force of the tool on the body, N")
 
     def set_tool(self, **port):
         self.port.update({k: np.asarray(v, dtype=float) if k not in ("t0", "H", "version") else v
                           for k, v in port.items()})
-        self._body = None  # what the step derives from the port, redone on first use
+        self._body = self._port_lists = None  # what the step derives from the port, redone on first use
+
+    def _port(self) -> tuple:
+        """(f_eq0, f_eq1, x, v) of the port as lists of floats, once per port data."""
+        if self._port_lists is None:
+            p = self.port
+            self._port_lists = (p["f_eq0"].tolist(), p["f_eq1"].tolist(), p["x"].tolist(), p["v"].tolist())
+        return self._port_lists
+
+    def _step_terms(self, h, body) -> tuple:
+        """(effective masses, slope of the normal velocity per unit lambda_n) for step h and the body model."""
+        cached = self._per_step
+        if cached is None or cached[0] != h or cached[1] is not body:
+            m_eff = [m + h * d for m, d in zip(self.mass.tolist(), self.damping.tolist())]
+            slope = h * sum(ni * ni / m for ni, m in zip(body[0], m_eff)) + body[2] if body else None
+            cached = self._per_step = (h, body, m_eff, slope)
+        return cached[2], cached[3]
 
     def _body_model(self):
         """(unit normal, mobility Z^-1, n . Z^-1 n) of the body at the contact point, as Python floats,
@@ -138,46 +176,52 @@ class DeviceUnit:
         arithmetic, and the device steps up to eight times per fine step."""
         p, h = self.port, self.h if h is None else h
         t_end = t + h
-        if p["t0"] != self._based_t0 and all(map(math.isfinite, p["x"].tolist())):
-            self.x_body, self.v_body = np.array(p["x"], dtype=float), np.array(p["v"], dtype=float)
+        f_eq0, f_eq1, port_x, port_v = self._port()
+        if p["t0"] != self._based_t0 and all(map(math.isfinite, port_x)):
+            self._x_body, self._v_body = list(port_x), list(port_v)
             self._based_t0 = p["t0"]
         theta = 1.0 if p["H"] <= 0 else min(max((t_end - p["t0"]) / p["H"], 0.0), 1.0)
-        f_eq = [(1 - theta) * a + theta * b for a, b in zip(p["f_eq0"].tolist(), p["f_eq1"].tolist())]
-        x, v, damping = self.x.tolist(), self.v.tolist(), self.damping.tolist()
-        m_eff = [m + h * d for m, d in zip(self.mass.tolist(), damping)]
+        f_eq = [(1 - theta) * a + theta * b for a, b in zip(f_eq0, f_eq1)]
+        x, v, damping = self._x, self._v, self.damping.tolist()
+        body = self._body_model()
+        m_eff, slope = self._step_terms(h, body)
         # backward Euler: v_new = v + h a_new, x_new = x + h v_new; the operator's PD force is taken
         # at the predicted position x + h v (its stiffness enters explicitly)
-        target = np.asarray(self.trajectory(t_end), dtype=float).tolist()
-        a_free = [(self.kp * (r - xi) - self.kd * vi - d * vi) / m
-                  for r, xi, vi, d, m in zip(target, x, v, damping, m_eff)]
-        body = self._body_model()
+        target = self.trajectory(t_end)
+        if type(target) is not list:
+            target = _floats(target)
+        kp, kd = self.kp, self.kd
+        a_free = [(kp * (r - xi) - kd * vi - d * vi) / m for r, xi, vi, d, m in zip(target, x, v, damping, m_eff)]
         lam = [0.0, 0.0, 0.0]
         self._touching, self.contact, self.saturated = self.contact, False, False
-        x_body = self.x_body.tolist()
+        x_body = self._x_body
         if body and all(map(math.isfinite, x_body)):
-            n, mobility, n_mobility_n = body
+            n, mobility, _ = body
             v_free = [vi + h * ai for vi, ai in zip(v, a_free)]
             v_body_free = [-_dot(row, f_eq) for row in mobility]
             gap = _dot([xi - b for xi, b in zip(x, x_body)], n)
             approach = _dot(n, [a - b for a, b in zip(v_free, v_body_free)])  # normal velocity at the end, free
-            slope = h * sum(ni * ni / m for ni, m in zip(n, m_eff)) + n_mobility_n  # its growth per unit lambda_n
-            lam_n = (-GAP_GAIN * gap / h - approach) / slope
+            lam_n = (-GAP_GAIN * gap / h - approach) / slope  # slope: its growth per unit lambda_n
             touching = gap + h * approach < 0 or self._touching
             if touching and lam_n > 0:  # it would penetrate (or stays pressed): push back
                 self.contact = True
                 if lam_n > self.f_max:
                     lam_n, self.saturated = self.f_max, True
                 lam = [-lam_n * ni for ni in n]
-            v_body_new = [_dot(row, [a - b for a, b in zip(lam, f_eq)]) for row in mobility]
+            pull = [a - b for a, b in zip(lam, f_eq)]
+            v_body_new = [_dot(row, pull) for row in mobility]
             # trapezoidal, as the body's own Newmark step moves the contact node
-            self.x_body = np.array([xb + 0.5 * h * (vb + vn)
-                                    for xb, vb, vn in zip(x_body, self.v_body.tolist(), v_body_new)])
-            self.v_body = np.array(v_body_new)
+            self._x_body = [xb + 0.5 * h * (vb + vn) for xb, vb, vn in zip(x_body, self._v_body, v_body_new)]
+            self._v_body = v_body_new
         a = [af - li / m for af, li, m in zip(a_free, lam, m_eff)]  # the device feels -lambda
         v = [vi + h * ai for vi, ai in zip(v, a)]
-        self.x = np.array([xi + h * vi for xi, vi in zip(x, v)])
-        self.v, self.a, self.force = np.array(v), np.array(a), np.array(lam)
+        self._x = [xi + h * vi for xi, vi in zip(x, v)]
+        self._v, self._a, self._force = v, a, lam
         self.time = t_end
+
+    def outputs(self) -> list:
+        """force on the body, position, velocity, rendered force (4 x 3 floats), as the FMU publishes them."""
+        return self._force + self._x + self._v + [-f for f in self._force]
 
     @property
     def rendered_force(self) -> np.ndarray:
@@ -186,7 +230,7 @@ class DeviceUnit:
 
     def state(self) -> dict:
         keys = ("x", "v", "a", "x_body", "v_body", "force")
-        out = {k: np.copy(getattr(self, k)) for k in keys}
+        out = {k: getattr(self, k) for k in keys}  # new arrays
         out.update(contact=self.contact, saturated=self.saturated, time=self.time, based=self._based_t0,
                    port={k: np.copy(v) for k, v in self.port.items()})
         return out
@@ -197,4 +241,4 @@ class DeviceUnit:
         self.contact, self.saturated, self.time = state["contact"], state["saturated"], state["time"]
         self._based_t0 = state["based"]
         self.port = {k: np.copy(v) for k, v in state["port"].items()}
-        self._body = None
+        self._body = self._port_lists = None
