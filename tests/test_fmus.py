@@ -171,8 +171,9 @@ def test_step_other_than_the_parameter_is_refused_with_a_reason(tiny):
     slave = FmuSlave(tiny["CoarseMesh"], "coarse")
     try:
         slave.setup()
-        with pytest.raises(SimulationError, match="communication step 0.02 s differs from the parameter step"):
-            slave.do_step(0.0, 0.02)
+        with pytest.raises(SimulationError, match="failed: coarse: step at t = 0.01 s failed: ValueError: "
+                                                  "communication step 0.02 s differs from the parameter step"):
+            slave.do_step(0.01, 0.02)
     finally:
         slave.terminate()
 
@@ -227,6 +228,59 @@ def test_vector_exchange_in_slices_equals_value_by_value(tiny):
             assert fine.get_values("Real", [refs[i] for i in pick]) == [values[i] for i in pick]
     finally:
         fine.terminate()
+
+
+def test_port_blocks_read_and_write_like_single_values(tiny):
+    # The tool port's values live in one array per side (PortVariables.fields): the device's inputs
+    # (matrix, vectors and scalars), its outputs (a list), the child's outputs (a list built on first read).
+    device, fine = FmuSlave(tiny["HapticDevice"], "device"), FmuSlave(tiny["FineMesh"], "fine")
+    try:
+        device.setup()
+        fine.setup()
+        inputs = [n for n in device.variables if n.startswith("tool.") and device.variables[n].causality == "input"
+                  and device.variables[n].type == "Real"]
+        assert len(inputs) == 26 and "tool.t0" in inputs and "tool.Z[3,3]" in inputs
+        starts = {n: float(device.variables[n].start) for n in inputs}  # the model description's, one by one
+        assert starts["tool.normal[3]"] == 1.0 and sum(starts.values()) == 1.0
+        refs = [device.vr(n) for n in inputs]
+        values = [0.25 * k for k in range(len(refs))]
+        device.set_values("Real", refs[::-1], values[::-1])
+        assert device.get_values("Real", refs) == values
+        assert [device.get_values("Real", [r])[0] for r in refs[::3]] == values[::3]
+        device.set_values("Real", refs, [0.0] * len(refs))
+        device.do_step(0.0, 2.5e-4)
+        for slave, prefix in ((device, ("tool.f[", "tool.position[", "tool.velocity[", "rendered_force[")),
+                              (fine, ("tool.Z[", "tool.f_eq0[", "tool.f_eq1[", "tool.x[", "tool.normal[", "tool.t0",
+                                      "tool.H"))):
+            names = [n for n in slave.variables if n.startswith(prefix)]
+            refs = [slave.vr(n) for n in names]
+            together = slave.get_values("Real", refs)
+            assert [slave.get_values("Real", [r])[0] for r in refs] == together
+            assert slave.get_values("Real", refs[::-2]) == together[::-2]
+        assert device.get(["tool.position[3]"])["tool.position[3]"] > 0.04  # the start, above the body
+        assert fine.get(["tool.normal[3]"])["tool.normal[3]"] == pytest.approx(1.0)  # the top face
+    finally:
+        device.terminate()
+        fine.terminate()
+
+
+def test_each_port_variable_alone_agrees_with_its_block():
+    # pythonfmu's own paths (its default state saving) use each variable's getter and setter; ours read
+    # and write blocks. Both must see the same values. The device facade needs no resources.
+    from pythonfmu import Real
+
+    from fmus.haptic_device_fmu import HapticDevice
+
+    device = HapticDevice(instance_name="device")
+    reals = {vr: v for vr, v in device.vars.items() if isinstance(v, Real)}
+    written = {}
+    for k, (vr, var) in enumerate(reals.items()):
+        if var.causality.name == "input":
+            var.setter(0.5 + k)
+            written[vr] = 0.5 + k
+    assert len(written) == 26  # the tool port's inputs: matrix, vectors, scalars in one block
+    assert device.get_real(list(written)) == list(written.values())  # set one by one, read as blocks
+    assert [v.getter() for v in reals.values()] == device.get_real(list(reals))  # read one by one, and as blocks
 
 
 def test_setting_an_output_is_refused(tiny, tmp_path):
