@@ -63,8 +63,11 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self._tool_idle = {"Z": np.zeros((3, 3)), **{k: np.zeros(3) for k in TOOL_VECTORS}, "t0": 0.0, "H": 0.0,
                            "version": 0}
         self._tool_flat = None  # (the tool outputs, tool_values of them), made on first read
-        v.fields(self, "tool_values", [("tool.Z", (3, 3), None), *((f"tool.{k}", (3,), None) for k in TOOL_VECTORS),
-                                       ("tool.t0", (), None), ("tool.H", (), None)], OUTPUT, depends_on=feed)
+        # in the order of the device's inputs (Z, f_eq0, f_eq1, t0, H, x, normal, v), then u: what moves
+        # every step (all but Z, which moves with the version) is one slice
+        v.fields(self, "tool_values", [("tool.Z", (3, 3), None), ("tool.f_eq0", (3,), None), ("tool.f_eq1", (3,), None),
+                                       ("tool.t0", (), None), ("tool.H", (), None),
+                                       *((f"tool.{k}", (3,), None) for k in TOOL_VECTORS[2:])], OUTPUT, depends_on=feed)
         v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed)
         v.vector("handover.u", self, "handover_u", self.n_handover, INPUT, description="parent state to start from, m")
         v.vector("handover.v", self, "handover_v", self.n_handover, INPUT, description="same, velocities, m/s")
@@ -110,13 +113,14 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
 
     @property
     def tool_values(self) -> list:
-        """The tool outputs (Z row-major, the TOOL_VECTORS, t0, H) as registered: floats, once per interval."""
+        """The tool outputs as registered (Z row-major, f_eq0, f_eq1, t0, H, x, normal, v, u): floats, once per
+        interval."""
         tool = self._tool_out()
         if self._tool_flat is None or self._tool_flat[0] is not tool:
-            flat = np.ravel(tool["Z"]).tolist()
-            for k in TOOL_VECTORS:
-                flat += tool[k].tolist()
+            flat = np.ravel(tool["Z"]).tolist() + tool["f_eq0"].tolist() + tool["f_eq1"].tolist()
             flat += [float(tool["t0"]), float(tool["H"])]
+            for k in TOOL_VECTORS[2:]:
+                flat += tool[k].tolist()
             self._tool_flat = (tool, flat)
         return self._tool_flat[1]
 
@@ -191,7 +195,7 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.forget_outputs()
 
 
-TOOL_VECTORS = ("f_eq0", "f_eq1", "x", "normal", "u", "v")
+TOOL_VECTORS = ("f_eq0", "f_eq1", "x", "normal", "v", "u")
 
 # The tool port's version, read through the free step of the coming interval (ChildMesh._tool_out).
 ChildMesh.tool_version = property(lambda self: int(self._tool_out()["version"]))

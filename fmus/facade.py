@@ -172,14 +172,15 @@ class PortVariables:
 
     def get_real(self, vrs):
         self._prepare()
-        out = []
+        out, block, values = [], None, None
         for k, a, b in self._plan(vrs):
             if k is None:
                 out.append(float(self._scalar(a).getter()))
-            else:
+                continue
+            if k != block:  # read once per call: an output's values may be a property that builds them
                 _, _, owner, attr, _ = self.blocks[k]
-                values = getattr(owner, attr)  # an array, or (an output) a list of floats
-                out.extend(values[a:b] if type(values) is list else np.ravel(values)[a:b].tolist())
+                block, values = k, getattr(owner, attr)  # an array, or (an output) a list of floats
+            out.extend(values[a:b] if type(values) is list else np.ravel(values)[a:b].tolist())
         return out
 
     def set_real(self, vrs, values):

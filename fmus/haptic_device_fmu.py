@@ -32,7 +32,7 @@ class HapticDevice(Initialization, Fmi2Slave):
         self.tool_in = np.zeros(26)  # the tool port's inputs, one array (PortVariables.fields)
         self.tool_in[20:23] = (0.0, 0.0, 1.0)  # the normal
         self.port_version = 0
-        self.outputs = [0.0] * 3 + self.start.tolist() + [0.0] * 6  # force on the body, position, velocity, rendered
+        self.outputs = self.start.tolist() + [0.0] * 9  # position, force on the body, velocity, rendered force
         self.contact, self.saturated = False, False
         self.unit = None
         self._inputs_new = True  # the tool inputs changed since the unit last took them
@@ -54,9 +54,10 @@ class HapticDevice(Initialization, Fmi2Slave):
             ("tool.H", (), None), ("tool.x", (3,), "contact point on the body, m"), ("tool.normal", (3,), None),
             ("tool.v", (3,), "body velocity at the contact point, m/s")], INPUT)
         v.scalar("tool.version", self, "port_version", INPUT, kind=Integer)
-        v.fields(self, "outputs", [("tool.f", (3,), "force on the body at the interval end, N"),
-                                   ("tool.position", (3,), None), ("tool.velocity", (3,), None),
-                                   ("rendered_force", (3,), "force on the operator, N")], OUTPUT)
+        v.fields(self, "outputs", [("tool.position", (3,), None),  # in the order the body's units take them
+                                   ("tool.f", (3,), "force on the body at the interval end, N"),
+                                   ("tool.velocity", (3,), None), ("rendered_force", (3,), "force on the operator, N")],
+                 OUTPUT)
         v.scalar("contact", self, "contact", OUTPUT, kind=Boolean)
         v.scalar("saturated", self, "saturated", OUTPUT, kind=Boolean)
         self.ports = v

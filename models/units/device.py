@@ -143,7 +143,8 @@ class DeviceUnit:
         return self._port_lists
 
     def _step_terms(self, h, body) -> tuple:
-        """(effective masses, slope of the normal velocity per unit lambda_n) for step h and the body model."""
+        """(effective masses, slope of the normal velocity per unit lambda_n) for step h and the body model,
+        kept while both stay (mass and damping are fixed when the unit is made)."""
         cached = self._per_step
         if cached is None or cached[0] != h or cached[1] is not body:
             m_eff = [m + h * d for m, d in zip(self.mass.tolist(), self.damping.tolist())]
@@ -220,8 +221,8 @@ class DeviceUnit:
         self.time = t_end
 
     def outputs(self) -> list:
-        """force on the body, position, velocity, rendered force (4 x 3 floats), as the FMU publishes them."""
-        return self._force + self._x + self._v + [-f for f in self._force]
+        """position, force on the body, velocity, rendered force (4 x 3 floats), as the FMU publishes them."""
+        return self._x + self._force + self._v + [-f for f in self._force]
 
     @property
     def rendered_force(self) -> np.ndarray:

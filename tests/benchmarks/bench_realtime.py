@@ -137,6 +137,130 @@ def _where(frames) -> str:
     return "master and recorders"
 
 
+FACADE_CALLS = ("do_step", "get_real", "set_real", "get_integer", "set_integer", "get_boolean", "set_boolean")
+
+
+class Layers:
+    """Wall time of one run of the palpation system through FMI by layer, measured inside the process:
+    per unit, the model code (models/: the unit's own methods, outermost call only), the FMU facade's
+    Python around it (fmus/), the FMI calls themselves (ctypes and pythonfmu's C++: orchestrator.fmi's
+    call minus the facade's), each split by the kind of call (a step, or a get/set: outputs computed when
+    read, like the tool port's free step, are model code within a get). The master and its recorders
+    are the loop minus all the FMI calls. Each wrapper costs about a microsecond per call, counted in the
+    layer above it, so the outer layers come out somewhat high."""
+
+    def __init__(self):
+        self.time = Counter()  # (unit, layer, kind) -> s
+
+    def _timed(self, fn, key, clock=time.perf_counter):
+        def timed(*args):
+            t0 = clock()
+            try:
+                return fn(*args)
+            finally:
+                self.time[key] += clock() - t0
+        return timed
+
+    def install(self):
+        """Wrap orchestrator.fmi's calls now and, once the master has initialized (the units built),
+        each facade and unit found in the process. Returns the undo."""
+        import gc
+
+        from orchestrator import fmi, master
+
+        raw, step, initialize = fmi.FmuSlave._raw_call, fmi.FmuSlave.do_step, master.Master.initialize
+        layers = self
+
+        def raw_call(slave, what, fn, *args):
+            t0 = time.perf_counter()
+            try:
+                return raw(slave, what, fn, *args)
+            finally:
+                layers.time[(slave.name, "call", "exchange")] += time.perf_counter() - t0
+
+        def do_step(slave, t, h):
+            t0 = time.perf_counter()
+            try:
+                return step(slave, t, h)
+            finally:
+                layers.time[(slave.name, "call", "step")] += time.perf_counter() - t0
+
+        def initialized(m):
+            initialize(m)
+            names = set(m.slaves)
+            from pythonfmu import Fmi2Slave
+
+            for o in gc.get_objects():
+                if isinstance(o, Fmi2Slave) and o.instance_name in names and getattr(o, "unit", None) is not None:
+                    layers._wrap(o)
+
+        fmi.FmuSlave._raw_call, fmi.FmuSlave.do_step, master.Master.initialize = raw_call, do_step, initialized
+
+        def undo():
+            fmi.FmuSlave._raw_call, fmi.FmuSlave.do_step, master.Master.initialize = raw, step, initialize
+        return undo
+
+    def _wrap(self, facade):
+        name, context, depth = facade.instance_name, ["step"], [0]
+        for call in FACADE_CALLS:
+            fn, kind = getattr(facade, call), "step" if call == "do_step" else "exchange"
+
+            def entered(*args, fn=fn, kind=kind, key=(name, "facade", kind)):
+                context[0] = kind
+                return self._timed(fn, key)(*args)
+            setattr(facade, call, entered)
+        unit = facade.unit
+        for attr in dir(type(unit)):
+            fn = getattr(unit, attr, None)
+            if attr.startswith("_") or not callable(fn) or isinstance(getattr(type(unit), attr, None), property):
+                continue
+
+            def model(*args, fn=fn, **kwargs):
+                if depth[0]:
+                    return fn(*args, **kwargs)
+                depth[0] += 1
+                t0 = time.perf_counter()
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    depth[0] -= 1
+                    self.time[(name, "model", context[0])] += time.perf_counter() - t0
+            setattr(unit, attr, model)
+
+    def rows(self, loop: float, groups: dict) -> tuple[list, dict]:
+        """Table rows per unit group and the totals by layer: model, facade, FMI calls, master."""
+        t, totals, rows = self.time, Counter(), []
+        for group, members in groups.items():
+            cell = Counter()
+            for u in members:
+                for kind in ("step", "exchange"):
+                    model = t[(u, "model", kind)]
+                    facade = t[(u, "facade", kind)] - model
+                    cell["model", kind] += model
+                    cell["facade", kind] += facade
+                    cell["call", kind] += t[(u, "call", kind)] - t[(u, "facade", kind)]
+            rows.append((group, cell))
+            totals.update({layer: cell[layer, "step"] + cell[layer, "exchange"] for layer in ("model", "facade", "call")})
+            totals["facade exchange"] += cell["facade", "exchange"]
+        totals["master"] = loop - sum(t[k] for k in t if k[1] == "call")
+        return rows, totals
+
+
+def layered_run(device_hz: float, folder: Path) -> tuple[Layers, dict]:
+    """One instrumented run of the palpation system (Layers) and its timing.json."""
+    from orchestrator.run import run_system
+
+    path = folder / f"layers_{device_hz:g}.toml"
+    path.write_text(palpation_text(device_hz))
+    layers = Layers()
+    undo = layers.install()
+    try:
+        out = run_system(path, out=folder / f"layers_run_{device_hz:g}", progress=False)
+    finally:
+        undo()
+    return layers, json.loads((out / "timing.json").read_text())
+
+
 def unit_run(device_hz: float, seconds: float = 3.0, method=FMU_METHOD, config=BodyConfig(), device=None,
              untimed=0, precision="double", **operator):
     """A scenario with the units called directly (default the palpation: press-and-slide 3 cm):
@@ -194,17 +318,22 @@ def realtime_section(rates, folder):
              "(their parameter `precision = \"single\"`; models/fe/solvers.py, PRECISIONS).", "",
              "| device | set-up (s) | loop (s) | real-time factor: loop (whole run) | achieved rate coarse / fine / "
              "device (Hz) | loop real-time factor, single precision |", "|---:|---:|---:|---:|---|---:|"]
-    breakdown = ["", "Where the loop's time goes (s of wall time; 'own compute' = the same units called directly, no FMI;",
-                 "'FMI + pythonfmu' = the unit's steps and value exchange through FMI minus its own compute;",
-                 "'master' = the rest: ticks, moving values, recorders):", "",
-                 "| device | unit | steps | exchange | own compute | FMI + pythonfmu |", "|---:|---|---:|---:|---:|---:|"]
-    summary = ["", "| device | loop | units' own compute | FMI + pythonfmu | master and recorders | "
-               "master + FMI share |", "|---:|---:|---:|---:|---:|---:|"]
+    breakdown = ["", "Where the loop's time goes, measured inside the process by layer (one more run of each, "
+                 "instrumented: bench_realtime.Layers). Model code: the units' own methods (models/); FMU facade: "
+                 "the FMU's Python around them (fmus/); FMI calls: ctypes and pythonfmu's C++ (a call through "
+                 "orchestrator.fmi less the facade's part); each split into steps / gets and sets (a get that "
+                 "runs the tool port's free step counts that step as model code). Seconds of wall time:", "",
+                 "| device | unit | model code: steps / gets+sets | FMU facade: steps / gets+sets | "
+                 "FMI calls: steps / gets+sets |", "|---:|---|---:|---:|---:|"]
+    summary = ["", "The same runs by layer; 'exchange' = what moving values between the units costs outside model code "
+               "(the FMI calls, the facades' gets and sets, the master and its recorders):", "",
+               "| device | loop (instrumented / not) | model code | FMU facades | FMI calls | master and recorders | "
+               "exchange share | share of all but model code |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
     results = {}
     for hz in rates:
         timing = fmi_run(hz, folder)
         single = fmi_run(hz, folder, "single")
-        own = min((unit_run(hz)[0] for _ in range(REPEATS)), key=lambda spent: sum(spent.values()))
+        layers, layered = layered_run(hz, folder)
         units = timing["units"]
         wall = timing["loop_seconds"]  # the shares below are of the stepping loop
         rate = {u: units[u]["steps"] / wall for u in units}
@@ -214,19 +343,16 @@ def realtime_section(rates, folder):
                      f"{rate['coarse']:.0f} / {fine_steps / wall:.0f} / {rate['device']:.0f} | "
                      f"{single['loop_real_time_factor']:.2f} |")
         groups = {"coarse": ["coarse"], "fine": [u for u in units if u.startswith("fine")], "device": ["device"]}
-        fmi_total = 0.0
-        for name, members in groups.items():
-            steps = sum(units[u]["step_seconds"] for u in members)
-            exchange = sum(units[u]["exchange_seconds"] for u in members)
-            fmi = steps + exchange - own[name]
-            fmi_total += fmi
-            breakdown.append(f"| {hz / 1e3:g} kHz | {name} | {steps:.2f} | {exchange:.2f} | {own[name]:.2f} | "
-                             f"{fmi:.2f} |")
-        own_total = sum(own.values())
-        rest = wall - own_total - fmi_total
-        summary.append(f"| {hz / 1e3:g} kHz | {wall:.2f} | {own_total:.2f} | {fmi_total:.2f} | {rest:.2f} | "
-                       f"{(fmi_total + rest) / wall:.0%} |")
-        results[hz] = dict(timing=timing, own=own)
+        loop = layered["loop_seconds"]
+        rows, totals = layers.rows(loop, groups)
+        for name, cell in rows:
+            breakdown.append(f"| {hz / 1e3:g} kHz | {name} | " + " | ".join(
+                f"{cell[layer, 'step']:.3f} / {cell[layer, 'exchange']:.3f}" for layer in ("model", "facade", "call")) + " |")
+        exchange = totals["call"] + totals["facade exchange"] + totals["master"]
+        summary.append(f"| {hz / 1e3:g} kHz | {loop:.2f} / {wall:.2f} | {totals['model']:.2f} | {totals['facade']:.2f} | "
+                       f"{totals['call']:.2f} | {totals['master']:.2f} | {exchange / loop:.0%} | "
+                       f"{1 - totals['model'] / loop:.0%} |")
+        results[hz] = dict(timing=timing, layers=totals)
     sampled = sampled_shares(rates[0], folder)
     if sampled:
         keys = ("units", "facades", "FMI calls", "master and recorders")
