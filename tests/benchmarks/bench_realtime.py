@@ -1,6 +1,6 @@
 """End to end through FMI: real time on the paper's configuration, where the time goes, and the alternatives.
 
-Run:  .venv/bin/python tests/benchmarks/bench_realtime.py        (about 7 minutes)
+Run:  .venv/bin/python tests/benchmarks/bench_realtime.py        (about 8 minutes)
 Prints tables and writes results/benchmarks/performance.md. Not a test: timings depend on the machine,
 so compare ratios measured in one run. BLAS runs on one thread (the targets are for one core); each
 timed run is repeated and the fastest kept, as the shared machine's load varies between runs.
@@ -8,12 +8,11 @@ timed run is repeated and the fastest kept, as the shared machine's load varies 
 Sections:
 - realtime: models/systems/palpation.toml (paper's body, press-and-slide across two regions, coarse
   100 Hz, fine 1 kHz) with the device at 1, 4 and 8 kHz: set-up and stepping loop apart, real-time
-  factors, achieved rates, the loop again with the fine meshes' products in single precision, and per
-  unit the time in its steps and in value exchange; the same scenario with the units called directly (no
-  FMI) gives the units' own compute, so the rest is FMI, pythonfmu and the master; and, with py-spy
-  installed (the bench extra), the 1 kHz run sampled: the share of its samples inside the units' code
-  (models/), the facades (fmus/, pythonfmu's Python), FMI calls (ctypes and pythonfmu's C++) and the
-  master with its recorders.
+  factors, achieved rates, the loop again with the fine meshes' products in single precision; one more
+  run of each instrumented by layer (Layers: model code, FMU facades, FMI calls, master and recorders,
+  per unit and per kind of call); and, with py-spy installed (the bench extra), the 1 kHz run sampled:
+  the share of its samples inside the units' code (models/), the facades (fmus/, pythonfmu's Python),
+  FMI calls (ctypes and pythonfmu's C++) and the master with its recorders.
 - monolithic: the same scenario against the body at fine resolution everywhere (10 x 8 x 4 Hex32,
   one system stepped at 1 ms), and against the monolithic body with the same mesh (both regions
   refined), unit level: cost per simulated second (the co-simulation in double and in single
@@ -21,6 +20,8 @@ Sections:
 - overhead: a trivial FMU (y = k u) for 20000 steps: our master, a bare fmpy loop, libcosimpy.
 - scaling: cost per fine step against the fine mesh's size (subdivision 2, 4, 6) and the parent's
   (5 x 4 x 2, 10 x 8 x 2, 15 x 12 x 3 bricks), and the device's step, unit level.
+- cache: the device step warm, and after the fine step's dense products (which pass through the L2
+  cache every step), unit level.
 """
 
 import argparse
@@ -562,9 +563,50 @@ def scaling_section():
     return lines
 
 
+def cache_costs(precision: str, steps=3000) -> tuple:
+    """(storage MB, us per device step: alone, with new port data each step, the same after the fine
+    step's two dense products (their own time taken off), us of the products alone), unit level."""
+    _, _, _, (coarse, fines, device) = unit_run(1000.0, 1.5, precision=precision)  # pressed, sliding
+    fine = fines[coarse.active]
+    stepper, port = fine.consumer.stepper, fine.tool_outputs(device.x, fine.time)
+    tool = {key: port[key] for key in TOOL_KEYS}
+    x = np.random.default_rng(0).standard_normal(stepper.n_dofs)
+    t, h = device.time, 1e-6  # tiny steps: the device stays where it is
+    products = lambda: stepper._factor.solve(stepper._K(x))  # noqa: E731 (the fine step's two dense products)
+
+    def per_step(work):
+        best = None
+        for _ in range(REPEATS + 1):
+            t0 = time.perf_counter()
+            for k in range(steps):
+                work(t + k * h)
+            best = min(best or 1e9, (time.perf_counter() - t0) / steps)
+        return 1e6 * best
+
+    warm = per_step(lambda tk: device.step(tk, h))
+    with_port = per_step(lambda tk: (device.set_tool(**tool), device.step(tk, h)))
+    both = per_step(lambda tk: (products(), device.set_tool(**tool), device.step(tk, h)))
+    alone = per_step(lambda tk: products())
+    size = (8 if precision == "double" else 4) * 2 * stepper.n_dofs ** 2 / 2**20
+    return size, warm, with_port, both - alone, alone
+
+
+def cache_section():
+    lines = ["## The cache (unit level)", "",
+             "The fine step's two dense products (stiffness and inverse of the 585-DOF child; full storage, the",
+             "lower half read) pass through the core's 2 MB L2 cache every step, and the device's step after",
+             f"them runs cold. Microseconds per device step, fastest of {REPEATS + 1} rounds of 3000:", "",
+             "| fine products | storage (MB) | device step alone | with new port data each step | the same after the "
+             "fine step's products (their time taken off) | the products alone |", "|---|---:|---:|---:|---:|---:|"]
+    for precision in ("double", "single"):
+        size, warm, with_port, cold, alone = cache_costs(precision)
+        lines.append(f"| {precision} | {size:.1f} | {warm:.1f} | {with_port:.1f} | {cold:.1f} | {alone:.1f} |")
+    return lines
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sections", default="realtime,monolithic,overhead,scaling")
+    parser.add_argument("--sections", default="realtime,monolithic,overhead,scaling,cache")
     parser.add_argument("--rates", default="1000,4000,8000", help="device rates of the real-time runs, Hz")
     parser.add_argument("--out", type=Path, default=Path("results/benchmarks/performance.md"))
     args = parser.parse_args()
@@ -591,6 +633,8 @@ def main():
             emit(overhead_section(folder, trivial))
         if "scaling" in sections:
             emit(scaling_section())
+        if "cache" in sections:
+            emit(cache_section())
     finally:
         shutil.rmtree(folder, ignore_errors=True)
 
