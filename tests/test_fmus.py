@@ -283,6 +283,32 @@ def test_each_port_variable_alone_agrees_with_its_block():
     assert [v.getter() for v in reals.values()] == device.get_real(list(reals))  # read one by one, and as blocks
 
 
+def test_any_list_of_references_reads_and_writes_like_one_at_a_time():
+    # The facade plans a list of references as slices of its blocks (whole-array steps); lists that mix
+    # runs, reversed runs, repeats and scalars outside any block must read and write as each variable's
+    # own getter and setter do.
+    from pythonfmu import Real
+
+    from fmus.haptic_device_fmu import HapticDevice
+
+    device = HapticDevice(instance_name="device")
+    reals = [vr for vr, v in device.vars.items() if isinstance(v, Real)]
+    inputs = [vr for vr in reals if device.vars[vr].causality.name == "input"]
+    rng = np.random.default_rng(3)
+    for trial in range(40):
+        start = int(rng.integers(len(reals)))
+        refs = reals[start: start + int(rng.integers(1, 12))]  # a run, then jumps, repeats and reversals
+        refs += list(rng.choice(reals, size=int(rng.integers(0, 6))))
+        refs += refs[::-1][: int(rng.integers(0, 4))]
+        assert device.get_real(refs) == [float(device.vars[vr].getter()) for vr in refs], refs
+        chosen = list(rng.permutation(inputs)[: int(rng.integers(1, len(inputs)))])
+        chosen += sorted(chosen)[:3]  # a repeated reference takes the later value, as one at a time
+        values = [float(trial + 0.01 * k) for k in range(len(chosen))]
+        device.set_real(chosen, values)
+        expected = dict(zip(chosen, values))
+        assert [device.vars[vr].getter() for vr in expected] == list(expected.values())
+
+
 def test_setting_an_output_is_refused(tiny, tmp_path):
     # In a process of its own: the refusal is a Python exception inside pythonfmu, whose handling of it
     # left the heap corrupt (a later garbage collection in the same process crashed).
