@@ -83,16 +83,30 @@ REPEATS = 2  # timed runs of each configuration; the fastest is kept
 
 def fmi_run(device_hz: float, folder: Path, precision: str = "double") -> dict:
     """timing.json of the fastest of REPEATS runs of the palpation system (the fine meshes' products in
-    ``precision``)."""
+    ``precision``), with its longest ticks: "longest", [(seconds, simulated time at the tick's end)],
+    the longest first (a wrapper times each of the master's ticks: about 0.2 us each)."""
+    from orchestrator import master
     from orchestrator.run import run_system
 
     path = folder / f"palpation_{device_hz:g}_{precision}.toml"
     path.write_text(palpation_text(device_hz, precision))
     assert f'precision = "{precision}"' in path.read_text()
-    runs = []
+    runs, step = [], master.Master.step_tick
     for k in range(REPEATS):
-        out = run_system(path, out=folder / f"run_{device_hz:g}_{precision}_{k}", progress=False)
-        runs.append(json.loads((out / "timing.json").read_text()))
+        ticks = []
+
+        def timed(m, clock=time.perf_counter):
+            t0 = clock()
+            step(m)
+            ticks.append((clock() - t0, m.time_of(m.tick)))
+        master.Master.step_tick = timed
+        try:
+            out = run_system(path, out=folder / f"run_{device_hz:g}_{precision}_{k}", progress=False)
+        finally:
+            master.Master.step_tick = step
+        timing = json.loads((out / "timing.json").read_text())
+        timing["longest"] = sorted(ticks, reverse=True)[:3]
+        runs.append(timing)
     return min(runs, key=lambda t: t["loop_seconds"])
 
 
@@ -152,6 +166,7 @@ class Layers:
 
     def __init__(self):
         self.time = Counter()  # (unit, layer, kind) -> s
+        self.calls = Counter()  # (unit, kind) -> FMI calls made
 
     def _timed(self, fn, key, clock=time.perf_counter):
         def timed(*args):
@@ -178,6 +193,7 @@ class Layers:
                 return raw(slave, what, fn, *args)
             finally:
                 layers.time[(slave.name, "call", "exchange")] += time.perf_counter() - t0
+                layers.calls[(slave.name, "exchange")] += 1
 
         def do_step(slave, t, h):
             t0 = time.perf_counter()
@@ -185,6 +201,7 @@ class Layers:
                 return step(slave, t, h)
             finally:
                 layers.time[(slave.name, "call", "step")] += time.perf_counter() - t0
+                layers.calls[(slave.name, "step")] += 1
 
         def initialized(m):
             initialize(m)
@@ -235,6 +252,7 @@ class Layers:
             cell = Counter()
             for u in members:
                 for kind in ("step", "exchange"):
+                    cell["calls", kind] += self.calls[(u, kind)]
                     model = t[(u, "model", kind)]
                     facade = t[(u, "facade", kind)] - model
                     cell["model", kind] += model
@@ -315,10 +333,13 @@ def realtime_section(rates, folder):
              "signals recorded at 200 Hz, the coarse field at 20 Hz. Each unit on one core in one process.", "",
              "Set-up: opening the FMUs and initialization, where the units assemble and factor everything;",
              "the stepping loop after it is what must keep up with the clock (the real-time pacer starts its",
-             "clock there too). Last column: the loop with the fine meshes' dense products in single precision",
-             "(their parameter `precision = \"single\"`; models/fe/solvers.py, PRECISIONS).", "",
+             "clock there too). Single precision: the loop with the fine meshes' dense products in float32",
+             "(their parameter `precision = \"single\"`; models/fe/solvers.py, PRECISIONS). Longest ticks: the",
+             "master's three longest ticks (one tick = one device step) and when they ended (the region",
+             "switch happens at 2.14 s).", "",
              "| device | set-up (s) | loop (s) | real-time factor: loop (whole run) | achieved rate coarse / fine / "
-             "device (Hz) | loop real-time factor, single precision |", "|---:|---:|---:|---:|---|---:|"]
+             "device (Hz) | loop real-time factor, single precision | longest ticks: ms (at s) |",
+             "|---:|---:|---:|---:|---|---:|---|"]
     breakdown = ["", "Where the loop's time goes, measured inside the process by layer (one more run of each, "
                  "instrumented: bench_realtime.Layers). Model code: the units' own methods (models/); FMU facade: "
                  "the FMU's Python around them (fmus/); FMI calls: ctypes and pythonfmu's C++ (a call through "
@@ -326,6 +347,10 @@ def realtime_section(rates, folder):
                  "runs the tool port's free step counts that step as model code). Seconds of wall time:", "",
                  "| device | unit | model code: steps / gets+sets | FMU facade: steps / gets+sets | "
                  "FMI calls: steps / gets+sets |", "|---:|---|---:|---:|---:|"]
+    calls = ["", "FMI calls per fine tick (one tick of the fine mesh, 1 ms) in the same runs, and what each "
+             "costs outside model code (FMI call and facade; a step's or get's model code left out):", "",
+             "| device | unit | gets+sets per fine tick | us each | steps per fine tick | us each |",
+             "|---:|---|---:|---:|---:|---:|"]
     summary = ["", "The same runs by layer; 'exchange' = what moving values between the units costs outside model code "
                "(the FMI calls, the facades' gets and sets, the master and its recorders):", "",
                "| device | loop (instrumented / not) | model code | FMU facades | FMI calls | master and recorders | "
@@ -342,11 +367,17 @@ def realtime_section(rates, folder):
         lines.append(f"| {hz / 1e3:g} kHz | {timing['setup_seconds']:.2f} | {wall:.2f} | "
                      f"{timing['loop_real_time_factor']:.2f} ({timing['real_time_factor']:.2f}) | "
                      f"{rate['coarse']:.0f} / {fine_steps / wall:.0f} / {rate['device']:.0f} | "
-                     f"{single['loop_real_time_factor']:.2f} |")
+                     f"{single['loop_real_time_factor']:.2f} | "
+                     + ", ".join(f"{1e3 * dt:.1f} ({at:.3f})" for dt, at in timing["longest"]) + " |")
         groups = {"coarse": ["coarse"], "fine": [u for u in units if u.startswith("fine")], "device": ["device"]}
         loop = layered["loop_seconds"]
         rows, totals = layers.rows(loop, groups)
+        ticks = sum(layered["units"][u]["steps"] for u in groups["fine"])
         for name, cell in rows:
+            each = {kind: 1e6 * (cell["facade", kind] + cell["call", kind]) / max(cell["calls", kind], 1)
+                    for kind in ("exchange", "step")}
+            calls.append(f"| {hz / 1e3:g} kHz | {name} | {cell['calls', 'exchange'] / ticks:.2f} | {each['exchange']:.1f} | "
+                         f"{cell['calls', 'step'] / ticks:.2f} | {each['step']:.1f} |")
             breakdown.append(f"| {hz / 1e3:g} kHz | {name} | " + " | ".join(
                 f"{cell[layer, 'step']:.3f} / {cell[layer, 'exchange']:.3f}" for layer in ("model", "facade", "call")) + " |")
         exchange = totals["call"] + totals["facade exchange"] + totals["master"]
@@ -361,7 +392,7 @@ def realtime_section(rates, folder):
                     "whose stack is in", "", "| " + " | ".join(keys) + " | everything but the units |",
                     "|" + "---:|" * (len(keys) + 1),
                     "| " + " | ".join(f"{sampled.get(k, 0.0):.0%}" for k in keys) + f" | {1 - sampled.get('units', 0.0):.0%} |"]
-    return lines + breakdown + summary, results
+    return lines + breakdown + calls + summary, results
 
 
 # --- monolithic: fine everywhere and the same mesh as one system --------------------------------------
