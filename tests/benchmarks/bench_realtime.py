@@ -1,6 +1,6 @@
 """End to end through FMI: real time on the paper's configuration, where the time goes, and the alternatives.
 
-Run:  .venv/bin/python tests/benchmarks/bench_realtime.py        (about 8 minutes)
+Run:  .venv/bin/python tests/benchmarks/bench_realtime.py        (about 9 minutes)
 Prints tables and writes results/benchmarks/performance.md. Not a test: timings depend on the machine,
 so compare ratios measured in one run. BLAS runs on one thread (the targets are for one core); each
 timed run is repeated and the fastest kept, as the shared machine's load varies between runs.
@@ -8,9 +8,11 @@ timed run is repeated and the fastest kept, as the shared machine's load varies 
 Sections:
 - realtime: models/systems/palpation.toml (paper's body, press-and-slide across two regions, coarse
   100 Hz, fine 1 kHz) with the device at 1, 4 and 8 kHz: set-up and stepping loop apart, real-time
-  factors, achieved rates, the loop again with the fine meshes' products in single precision; one more
-  run of each instrumented by layer (Layers: model code, FMU facades, FMI calls, master and recorders,
-  per unit and per kind of call); and, with py-spy installed (the bench extra), the 1 kHz run sampled:
+  factors, achieved rates, the master's longest ticks (the region switch), the loop again with the fine
+  meshes' products in single precision; one more run of each instrumented by layer (Layers: model code,
+  FMU facades, FMI calls, master and recorders, per unit and per kind of call; FMI calls per fine tick
+  and their cost), the tool port's calls repeated alone (warm); and, with py-spy installed (the bench
+  extra), the 1 kHz run sampled:
   the share of its samples inside the units' code (models/), the facades (fmus/, pythonfmu's Python),
   FMI calls (ctypes and pythonfmu's C++) and the master with its recorders.
 - monolithic: the same scenario against the body at fine resolution everywhere (10 x 8 x 4 Hex32,
@@ -392,7 +394,10 @@ def realtime_section(rates, folder):
                     "whose stack is in", "", "| " + " | ".join(keys) + " | everything but the units |",
                     "|" + "---:|" * (len(keys) + 1),
                     "| " + " | ".join(f"{sampled.get(k, 0.0):.0%}" for k in keys) + f" | {1 - sampled.get('units', 0.0):.0%} |"]
-    return lines + breakdown + calls + summary, results
+    warm = ["", "The tool port's calls of a fine tick repeated alone (warm; the master's prepared getters and "
+            "setters, after 5 ticks), us per call:", "", "| call | values | us |", "|---|---:|---:|"]
+    warm += [f"| {what} | {n} | {us:.1f} |" for what, n, us in repeated_calls(folder)]
+    return lines + breakdown + calls + warm + summary, results
 
 
 # --- monolithic: fine everywhere and the same mesh as one system --------------------------------------
@@ -633,6 +638,52 @@ def cache_section():
         size, warm, with_port, cold, alone = cache_costs(precision)
         lines.append(f"| {precision} | {size:.1f} | {warm:.1f} | {with_port:.1f} | {cold:.1f} | {alone:.1f} |")
     return lines
+
+
+def repeated_calls(folder: Path, calls=5000) -> list:
+    """The FMI gets and sets of the tool port (the values a fine tick moves between the fine mesh and
+    the device), each repeated alone, warm: [(what, values, us per call)], fastest of REPEATS + 1
+    rounds. Through the master's own prepared getters and setters, after a few ticks of the palpation."""
+    from orchestrator.master import Master
+    from orchestrator.run import open_system
+
+    path = folder / "calls.toml"
+    path.write_text(palpation_text(1000.0))
+    _, system, slaves = open_system(path)
+    out = []
+    try:
+        m = Master(system, slaves)
+        m.initialize()
+        for _ in range(5):
+            m.step_tick()
+        for b in m.batches:
+            if {b.source, b.target} != {"fine0", "device"}:
+                continue
+            if b.self_gated:  # the port's version alone: read once per tick, moved when it changed
+                moves = [("the version", 1, b.get_gate, b.set_all)]
+            else:  # all the batch's values when the version changed, else the ungated ones
+                moves = [(f"{len(b.out_refs)} {b.vtype} values", len(b.out_refs), b.get_all, b.set_all)]
+                if b.gate is not None and b.get_ungated is not None:
+                    moves.append((f"{len(b.ungated[0])} of them (the version unchanged)", len(b.ungated[0]),
+                                  b.get_ungated, b.set_ungated))
+            for what, n, get, set_ in moves:
+                values = get()
+                for kind, call in (("get", get), ("set", set_ and (lambda set_=set_, v=values: set_(v)))):
+                    if call is None:
+                        continue
+                    best = min(_per_call(call, calls) for _ in range(REPEATS + 1))
+                    out.append((f"{kind} {b.source if kind == 'get' else b.target}: {what}", n, 1e6 * best))
+    finally:
+        for s in slaves.values():
+            s.terminate()
+    return out
+
+
+def _per_call(call, n) -> float:
+    t0 = time.perf_counter()
+    for _ in range(n):
+        call()
+    return (time.perf_counter() - t0) / n
 
 
 def main():
