@@ -87,12 +87,7 @@ class PortVariables:
 
     def vector(self, name, owner, attr, size, causality, depends_on=None, description=None):
         """``owner.attr`` is a numpy vector of ``size``; its entries become ``name[1..size]``."""
-        self.blocks.append((len(self.slave.vars), size, owner, attr, causality))
-        for i in range(size):
-            getter = (lambda i=i: float(getattr(owner, attr)[i]))
-            setter = (lambda v, i=i: getattr(owner, attr).__setitem__(i, v)) if causality != OUTPUT else None
-            self._register(Real(f"{name}[{i + 1}]", causality=causality, description=description,
-                                variability=_variability(causality), getter=getter, setter=setter), depends_on)
+        self.fields(owner, attr, [(name, (size,), description)], causality, depends_on)
 
     def matrix(self, name, owner, attr, rows, cols, causality, depends_on=None, description=None):
         self.blocks.append((len(self.slave.vars), rows * cols, owner, attr, causality))  # row-major, as registered
