@@ -67,6 +67,7 @@ class Newmark:
         self._effective_fc = effective[self.bc.free][:, self.bc.fixed]
         self._K = symmetric_product(self.K, precision)  # x -> K x, every step
         self._M = None  # x -> M x, for the energy, made on first use
+        self._mass_factor = None  # M's factor on the free DOFs, for initialize, made on first use
         self._rayleigh = self._rayleigh_form(rayleigh)
         self._C = symmetric_product(self.C, precision) if self._rayleigh is None else None  # x -> C x, if used
         self.u = np.zeros(n)
@@ -109,8 +110,10 @@ class Newmark:
         self.v = self._vector(v0, "initial velocity")
         r = self._vector(f0, "initial load") - self.C @ self.v - self.K @ self.u
         free = self.bc.free
+        if self._mass_factor is None:  # kept: a parent initializes its port's stepper at every region switch
+            self._mass_factor = factorize(self.bc.reduce(self.M), self.method)
         self.a = np.zeros(self.n_dofs)
-        self.a[free] = factorize(self.bc.reduce(self.M), self.method).solve(r[free])
+        self.a[free] = self._mass_factor.solve(r[free])
         self.steps = 0
 
     def step(self, f=None, u_fixed=None) -> np.ndarray:

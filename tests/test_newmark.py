@@ -92,6 +92,24 @@ def test_prescribed_support_motion_drives_the_free_mass():
     assert np.abs(u[:, 1] - exact).max() < 1e-3 * A
 
 
+def test_each_initialization_takes_the_consistent_acceleration_of_its_own_state():
+    # M a = f - C v - K u on the free DOFs, however often a stepper is started again (a parent restarts
+    # its port's stepper at every region switch; the mass factor is kept between starts).
+    beam = Cantilever("Hex20", (4, 1, 1))
+    M, K = beam.M, beam.K
+    stepper = Newmark(M, 0.01 * K, K, dt=1e-3, bc=beam.bc)
+    rng = np.random.default_rng(7)
+    free = beam.bc.free
+    for _ in range(3):
+        u, v, f = (rng.standard_normal(M.shape[0]) for _ in range(3))
+        u[beam.bc.fixed] = v[beam.bc.fixed] = 0.0
+        stepper.initialize(u, v, f)
+        rhs = f - 0.01 * K @ v - K @ u
+        residual = (M @ stepper.a - rhs)[free]
+        assert np.abs(residual).max() <= 1e-12 * np.abs(rhs).max()
+        assert np.all(stepper.a[beam.bc.fixed] == 0.0)
+
+
 def test_nan_load_is_rejected_with_the_dof_named():
     stepper = Newmark(*sdof(), dt=1e-3)
     with pytest.raises(LoadError, match="NaN or Inf.*DOF 0"):

@@ -9,7 +9,7 @@ from models.errors import ModelError
 from models.units.coarse import CoarseUnit
 from models.units.device import DeviceUnit, trajectory_from_csv
 from models.units.fine import FineUnit
-from tests.chains import coarse_interval
+from tests.chains import coarse_interval, hand_region_data
 from tests.layered import CENTRE_TOP, DAMPED, coupled_body, layers
 
 H_FINE, M = 1e-3, 10
@@ -26,6 +26,74 @@ def run_chain(n_intervals, device=None, tool_force=None, position=None, precisio
         coarse_interval(coarse, fine, n, H_FINE, device=device, tool_force=tool_force, position=position)
         log.append((coarse.t0, fine.consumer.stepper.u.copy(), None if device is None else device.force.copy()))
     return coarse, fine, log
+
+
+def test_a_child_keeps_its_factor_when_the_parent_hands_it_the_same_port_again():
+    # A region that becomes active again gets its parent's port as before, with a new version: the child
+    # keeps its consumer (factor and state) instead of factoring the same matrix anew; it computes what
+    # a rebuilt one would. A changed impedance still rebuilds it.
+    body = coupled_body()
+    where = body.region.mesh.nodes[body.surface_node_nearest(CENTRE_TOP)]
+    pulse = half_sine_pulse(0.05, 0.05)
+    press = lambda t: np.array([0.0, 0.0, pulse(t)])  # noqa: E731
+    chains = []
+    for rebuild in (False, True):
+        coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, M * H_FINE, WIDTH)
+        fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH)
+        if rebuild:
+            fine._reusable = lambda csys: False  # the behaviour before: every new version factors again
+        coarse.start()
+        chains.append((coarse, fine))
+    built, forces = [], [[], []]
+    for n in range(12):
+        for (coarse, fine), out in zip(chains, forces):
+            if n in (4, 8):  # the same port handed over again, as on a return to the region
+                coarse.version += 1
+                hand_region_data(coarse, fine)
+                fine.take_over(*coarse.hand_over(), press(n * M * H_FINE), where)
+            coarse_interval(coarse, fine, n, H_FINE, tool_force=press, position=where)
+            out.append(fine.region_force().copy())
+        built.append(tuple(id(fine.consumer) for _, fine in chains))
+    kept, rebuilt = zip(*built)
+    assert len(set(kept)) == 1 and len(set(rebuilt)) == 3
+    scale = np.abs(forces[1]).max()
+    assert scale > 1e-4 and np.abs(np.array(forces[0]) - np.array(forces[1])).max() <= 1e-12 * scale
+    coarse, fine = chains[0]
+    coarse.port.matrix = coarse.port.matrix * 1.01  # another impedance: a new factor
+    coarse.version += 1
+    coarse_interval(coarse, fine, 12, H_FINE, tool_force=press, position=where)
+    assert id(fine.consumer) != kept[0] and np.array_equal(fine.consumer.matrix[:4, :4], coarse.Z[:4, :4])
+
+
+def test_a_parent_switching_back_and_forth_relaxes_as_it_did_the_first_time():
+    # What a switch solves for the released nodes is kept per pair of regions; a parent that keeps it
+    # ends every switch, there and back again, in the state of one that solves afresh each time.
+    class Forgetful(dict):
+        def __contains__(self, key):
+            return False
+
+    body = coupled_body()
+    where = body.region.mesh.nodes[body.surface_node_nearest(CENTRE_TOP)]
+    units = []
+    for _ in range(2):  # pressed for a while, so that the parent's field is not zero
+        coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, M * H_FINE, WIDTH)
+        fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH)
+        coarse.start()
+        for n in range(5):
+            coarse_interval(coarse, fine, n, H_FINE, tool_force=lambda t: np.array([0.0, 0.0, 0.05]), position=where)
+        units.append(coarse)
+    units[1]._relaxations = Forgetful()
+    rng = np.random.default_rng(5)
+    for region in (1, 0, 1, 0):
+        n = 3 * units[0].region_node_count(units[0].active)
+        release = (1e-4 * rng.standard_normal(n), 1e-3 * rng.standard_normal(n))
+        for unit in units:
+            unit.switch(region, release)
+        kept, fresh = units
+        assert kept.active == region and np.abs(kept.full_u).max() > 0
+        assert np.array_equal(kept.full_u, fresh.full_u) and np.array_equal(kept.full_v, fresh.full_v)
+        assert np.array_equal(kept.port.force, fresh.port.force)
+    assert len(units[0]._relaxations) == 2
 
 
 def test_coarse_and_fine_units_reproduce_the_two_level_driver():

@@ -34,6 +34,7 @@ class CoarseUnit:
         self.layers, self.material, self.damping, self.H, self.width = layers, material, damping, H, width
         self.method, self.hysteresis = method, hysteresis
         self._ports: dict[int, tuple] = {}
+        self._relaxations = {}  # (new region's body, old region's inner nodes) -> what _relax solves with
         n_dofs = layers.parent.n_dofs
         self.full_u, self.full_v = np.zeros(n_dofs), np.zeros(n_dofs)
         xy = [layers.parent.nodes[r.parent_nodes][:, :2] for r in layers.regions]
@@ -124,16 +125,22 @@ class CoarseUnit:
         undamped period-2H mode then rings in the port force (measured on the paper's slide: the port
         force's x-resultant still swung by 3.4 mN 0.1-0.25 s after the switch without this, 1.4 mN with it)."""
         r = body.region
-        released = np.setdiff1d(np.intersect1d(inner_old, r.outside_nodes), r.shared_nodes)
-        if not released.size:
+        key = (id(body), inner_old.tobytes())  # the same pair of regions: the same released nodes
+        if key not in self._relaxations:  # factored once per pair: a switch runs inside the haptic loop
+            released = np.setdiff1d(np.intersect1d(inner_old, r.outside_nodes), r.shared_nodes)
+            if not released.size:
+                self._relaxations[key] = None
+            else:
+                K = body.provider.K
+                pos = node_dofs(np.searchsorted(r.outside_nodes, released))
+                fixed = body.provider.bc.fixed
+                pos = np.setdiff1d(pos, fixed)
+                rest = np.setdiff1d(np.arange(K.shape[0]), np.union1d(pos, fixed))
+                self._relaxations[key] = (pos, rest, factorize(K[pos][:, pos].tocsc(), self.method), K[pos][:, rest])
+        if self._relaxations[key] is None:
             return
-        K = body.provider.K
-        pos = node_dofs(np.searchsorted(r.outside_nodes, released))
-        fixed = body.provider.bc.fixed
-        pos = np.setdiff1d(pos, fixed)
-        rest = np.setdiff1d(np.arange(K.shape[0]), np.union1d(pos, fixed))
-        factor = factorize(K[pos][:, pos].tocsc(), self.method)
-        K_coupling, outside = K[pos][:, rest], node_dofs(r.outside_nodes)
+        pos, rest, factor, K_coupling = self._relaxations[key]
+        outside = node_dofs(r.outside_nodes)
         for full in (self.full_u, self.full_v):
             x = full[outside]
             x[pos] = factor.solve(-(K_coupling @ x[rest]))

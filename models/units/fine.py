@@ -76,7 +76,12 @@ class FineUnit:
         r = self.region_in
         if self.consumer is not None and r["version"] == self._built_version:
             return
-        csys = self._csys = self.consumer_system()
+        csys = self.consumer_system()
+        if self._reusable(csys):  # the parent's port again, as it was (a return to this region)
+            self._built_version, self._started_t0 = r["version"], None
+            self.consumer.f_eq0 = self.consumer.f_eq1 = np.zeros(self.n)  # as a new one: no interval yet
+            return
+        self._csys = csys
         old = self.consumer.stepper if self.consumer is not None else None
         self.consumer = ConsumerPort(csys.M, csys.C, csys.K, self.h, self.body.port_consumer, r["Z"],
                                      bc=csys.bc, method=self.method, rayleigh=csys.rayleigh, precision=self.precision)
@@ -87,6 +92,14 @@ class FineUnit:
         self._built_version = r["version"]
         self._started_t0 = None
         self.tool.attach(self.consumer.stepper)
+
+    def _reusable(self, csys) -> bool:
+        """Whether the consumer can stay as it is for a new version of the region port: the same child
+        system and the same parent impedance. A parent hands its region the same port each time the
+        region becomes active again, and factoring the child anew with it took 20-30 ms of the tick
+        that switched back (a haptic loop runs 1 ms ticks)."""
+        return (self.consumer is not None and csys is self._csys
+                and np.array_equal(self.region_in["Z"], self.consumer.matrix))
 
     def consumer_system(self):
         """The child's matrices (a cutting unit returns them without the cut elements)."""
