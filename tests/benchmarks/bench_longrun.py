@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from tests.benchmarks.bench_fe import machine  # noqa: E402
-from tests.benchmarks.bench_realtime import PALPATION, ensure_fmus  # noqa: E402
+from tests.benchmarks.bench_realtime import PALPATION, ensure_fmus, timed_ticks  # noqa: E402
 
 CYCLE = 5.0
 
@@ -89,7 +89,8 @@ def main():
     sampler = threading.Thread(target=sample, daemon=True)
     start_rss = rss_mb()
     sampler.start()
-    out = run_system(path, out=folder / "run", progress=True)
+    with timed_ticks() as ticks:
+        out = run_system(path, out=folder / "run", progress=True)
     done.set()
     sampler.join()
     end_rss = rss_mb()
@@ -99,7 +100,12 @@ def main():
     header, data = rows[0], np.array(rows[1:], dtype=float)
     t, energy = data[:, 0], data[:, header.index("coarse.energy")]
     force = data[:, header.index("device.rendered_force[3]")]
-    switches = int(np.count_nonzero(np.diff(data[:, header.index("coarse.active_region")])))
+    active = data[:, header.index("coarse.active_region")]
+    switches = int(np.count_nonzero(np.diff(active)))
+    # the longest tick around each switch (the signals are sampled: within two samples of the change)
+    at = t[1:][np.diff(active) != 0]
+    around = [max(dt for dt, when in ticks if abs(when - a) <= 2 * (t[1] - t[0])) for a in at]
+    others = max(dt for dt, when in ticks if np.min(np.abs(at - when), initial=np.inf) > 2 * (t[1] - t[0]))
     per_cycle = [(energy[(t >= k * CYCLE) & (t < (k + 1) * CYCLE)].max(),
                   force[(t >= k * CYCLE) & (t < (k + 1) * CYCLE)].max()) for k in range(args.cycles)]
     import json
@@ -120,7 +126,10 @@ def main():
              f"| peak coarse energy, first / last cycle | {per_cycle[0][0]:.3e} / {per_cycle[-1][0]:.3e} J |",
              f"| peak rendered force, first / last cycle | {per_cycle[0][1] * 1e3:.2f} / {per_cycle[-1][1] * 1e3:.2f} mN |",
              f"| largest peak coarse energy of any cycle / first cycle's | "
-             f"{max(e for e, _ in per_cycle) / per_cycle[0][0]:.3f} |"]
+             f"{max(e for e, _ in per_cycle) / per_cycle[0][0]:.3f} |",
+             f"| longest tick at the first switch (the new child factors its matrix) / at any later switch | "
+             f"{max(around[:1], default=0) * 1e3:.1f} / {max(around[1:], default=0) * 1e3:.1f} ms |",
+             f"| longest tick away from the switches | {others * 1e3:.1f} ms |"]
     report = "\n".join(lines) + "\n"
     print(report)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -36,6 +36,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
+from contextlib import contextmanager
 from pathlib import Path
 
 for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # one core: BLAS too
@@ -83,29 +84,38 @@ def palpation_text(device_hz: float, precision: str = "double") -> str:
 REPEATS = 2  # timed runs of each configuration; the fastest is kept
 
 
+@contextmanager
+def timed_ticks():
+    """Within it, each tick of any Master is timed: yields the list it fills with (seconds, simulated
+    time at the tick's end). The wrapper costs about 0.2 us a tick."""
+    from orchestrator import master
+
+    step, ticks = master.Master.step_tick, []
+
+    def timed(m, clock=time.perf_counter):
+        t0 = clock()
+        step(m)
+        ticks.append((clock() - t0, m.time_of(m.tick)))
+    master.Master.step_tick = timed
+    try:
+        yield ticks
+    finally:
+        master.Master.step_tick = step
+
+
 def fmi_run(device_hz: float, folder: Path, precision: str = "double") -> dict:
     """timing.json of the fastest of REPEATS runs of the palpation system (the fine meshes' products in
     ``precision``), with its longest ticks: "longest", [(seconds, simulated time at the tick's end)],
-    the longest first (a wrapper times each of the master's ticks: about 0.2 us each)."""
-    from orchestrator import master
+    the longest first (timed_ticks)."""
     from orchestrator.run import run_system
 
     path = folder / f"palpation_{device_hz:g}_{precision}.toml"
     path.write_text(palpation_text(device_hz, precision))
     assert f'precision = "{precision}"' in path.read_text()
-    runs, step = [], master.Master.step_tick
+    runs = []
     for k in range(REPEATS):
-        ticks = []
-
-        def timed(m, clock=time.perf_counter):
-            t0 = clock()
-            step(m)
-            ticks.append((clock() - t0, m.time_of(m.tick)))
-        master.Master.step_tick = timed
-        try:
+        with timed_ticks() as ticks:
             out = run_system(path, out=folder / f"run_{device_hz:g}_{precision}_{k}", progress=False)
-        finally:
-            master.Master.step_tick = step
         timing = json.loads((out / "timing.json").read_text())
         timing["longest"] = sorted(ticks, reverse=True)[:3]
         runs.append(timing)
