@@ -10,13 +10,17 @@ steps, two region switches per cycle. The resident set size of the process is sa
 
 import argparse
 import csv
+import os
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
-import numpy as np
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # one core, as bench_realtime
+    os.environ.setdefault(_name, "1")
+
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
@@ -25,6 +29,7 @@ from tests.benchmarks.bench_fe import machine  # noqa: E402
 from tests.benchmarks.bench_realtime import PALPATION, ensure_fmus, timed_ticks  # noqa: E402
 
 CYCLE = 5.0
+LONG_TICK = 3e-3  # s: ticks kept for the table (a fine tick at 4 kHz takes about 0.6 ms, a coarse one 1.5)
 
 
 def rss_mb() -> float:
@@ -89,7 +94,7 @@ def main():
     sampler = threading.Thread(target=sample, daemon=True)
     start_rss = rss_mb()
     sampler.start()
-    with timed_ticks() as ticks:
+    with timed_ticks(longer_than=LONG_TICK) as ticks:
         out = run_system(path, out=folder / "run", progress=True)
     done.set()
     sampler.join()
@@ -104,8 +109,9 @@ def main():
     switches = int(np.count_nonzero(np.diff(active)))
     # the longest tick around each switch (the signals are sampled: within two samples of the change)
     at = t[1:][np.diff(active) != 0]
-    around = [max(dt for dt, when in ticks if abs(when - a) <= 2 * (t[1] - t[0])) for a in at]
-    others = max(dt for dt, when in ticks if np.min(np.abs(at - when), initial=np.inf) > 2 * (t[1] - t[0]))
+    window = 2 * (t[1] - t[0])
+    around = [max((dt for dt, when in ticks if abs(when - a) <= window), default=0.0) for a in at]
+    others = [dt for dt, when in ticks if np.min(np.abs(at - when), initial=np.inf) > window]
     per_cycle = [(energy[(t >= k * CYCLE) & (t < (k + 1) * CYCLE)].max(),
                   force[(t >= k * CYCLE) & (t < (k + 1) * CYCLE)].max()) for k in range(args.cycles)]
     import json
@@ -127,9 +133,12 @@ def main():
              f"| peak rendered force, first / last cycle | {per_cycle[0][1] * 1e3:.2f} / {per_cycle[-1][1] * 1e3:.2f} mN |",
              f"| largest peak coarse energy of any cycle / first cycle's | "
              f"{max(e for e, _ in per_cycle) / per_cycle[0][0]:.3f} |",
-             f"| longest tick at the first switch (the new child factors its matrix) / at any later switch | "
+             f"| longest tick at the first switch (the new child factors its matrix) / at any later switch "
+             f"(under {LONG_TICK * 1e3:g} ms: 0) | "
              f"{max(around[:1], default=0) * 1e3:.1f} / {max(around[1:], default=0) * 1e3:.1f} ms |",
-             f"| longest tick away from the switches | {others * 1e3:.1f} ms |"]
+             f"| longest tick away from the switches | "
+             + (f"{max(others) * 1e3:.1f} ms ({len(others)} over {LONG_TICK * 1e3:g} ms) |" if others
+                else f"under {LONG_TICK * 1e3:g} ms |")]
     report = "\n".join(lines) + "\n"
     print(report)
     args.out.parent.mkdir(parents=True, exist_ok=True)

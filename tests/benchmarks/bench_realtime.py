@@ -85,9 +85,11 @@ REPEATS = 2  # timed runs of each configuration; the fastest is kept
 
 
 @contextmanager
-def timed_ticks():
+def timed_ticks(longer_than: float = 0.0):
     """Within it, each tick of any Master is timed: yields the list it fills with (seconds, simulated
-    time at the tick's end). The wrapper costs about 0.2 us a tick."""
+    time at the tick's end) of the ticks longer than ``longer_than`` s (a long run keeps only the few
+    long ones: a list of every tick grew by 120 MB over 10^6 ticks, and the garbage collector's passes
+    over it showed as 20 ms ticks). The wrapper costs about 0.2 us a tick."""
     from orchestrator import master
 
     step, ticks = master.Master.step_tick, []
@@ -95,7 +97,9 @@ def timed_ticks():
     def timed(m, clock=time.perf_counter):
         t0 = clock()
         step(m)
-        ticks.append((clock() - t0, m.time_of(m.tick)))
+        dt = clock() - t0
+        if dt > longer_than:
+            ticks.append((dt, m.time_of(m.tick)))
     master.Master.step_tick = timed
     try:
         yield ticks
