@@ -89,10 +89,15 @@ def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces
     refs = {v.name: v.value_reference for v in read_variables(tiny["FineMesh"])}
     names = [h[len("fine0."):] for h in header if h.startswith("fine0.region.f[")]
     # in a process of its own: libcosim loads and unloads the pythonfmu FMUs itself, and what they left
-    # in this interpreter crashed a later garbage collection
-    done = subprocess.run([sys.executable, "-c", LIBCOSIM_RUN, str(structure.parent), "fine0",
-                           json.dumps([refs[n] for n in names]), str(STEPS)], capture_output=True, text=True,
-                          timeout=300)
+    # in this interpreter crashed a later garbage collection. Such a process has also aborted once while
+    # exiting ("corrupted double-linked list", in CI, after printing its results; 0 of 21 runs here):
+    # as in tests/test_faults.py, a run killed by a signal is tried again, at most three times in all.
+    for _ in range(3):
+        done = subprocess.run([sys.executable, "-c", LIBCOSIM_RUN, str(structure.parent), "fine0",
+                               json.dumps([refs[n] for n in names]), str(STEPS)], capture_output=True, text=True,
+                              timeout=300)
+        if done.returncode >= 0:
+            break
     assert done.returncode == 0, done.stderr[-2000:]
     theirs = np.array(json.loads(done.stdout.splitlines()[-1]))
     mine = jacobi[1:, [header.index(f"fine0.{n}") for n in names]]
