@@ -74,14 +74,8 @@ def test_a_parent_switching_back_and_forth_relaxes_as_it_did_the_first_time():
 
     body = coupled_body()
     where = body.region.mesh.nodes[body.surface_node_nearest(CENTRE_TOP)]
-    units = []
-    for _ in range(2):  # pressed for a while, so that the parent's field is not zero
-        coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, M * H_FINE, WIDTH)
-        fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH)
-        coarse.start()
-        for n in range(5):
-            coarse_interval(coarse, fine, n, H_FINE, tool_force=lambda t: np.array([0.0, 0.0, 0.05]), position=where)
-        units.append(coarse)
+    # pressed for a while, so that the parent's field is not zero
+    units = [run_chain(5, tool_force=lambda t: np.array([0.0, 0.0, 0.05]), position=where)[0] for _ in range(2)]
     units[1]._relaxations = Forgetful()
     rng = np.random.default_rng(5)
     for region in (1, 0, 1, 0):
