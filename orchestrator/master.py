@@ -271,7 +271,8 @@ class Master:
             for b in pulls:
                 self._move(b)
             slave.do_step(self._start + (T - ticks) * self._base, h)
-            self._gates_stale(u)
+            if self._gates:  # (the check inline: a call per step costs, as on a trivial unit)
+                self._gates_stale(u)
             self.steps[u] += 1
         if decides:
             before = self.active

@@ -28,11 +28,12 @@ class TimedSlave:
     def __init__(self, slave):
         self.slave, self.seconds, self.steps = slave, 0.0, 0
         self.exchange_seconds = 0.0
+        self._step = slave.do_step  # bound once: the wrapper runs every step
 
-    def do_step(self, t, h):
-        t0 = time.perf_counter()
-        self.slave.do_step(t, h)
-        self.seconds += time.perf_counter() - t0
+    def do_step(self, t, h, clock=time.perf_counter):
+        t0 = clock()
+        self._step(t, h)
+        self.seconds += clock() - t0
         self.steps += 1
 
     def get_values(self, vtype, refs):

@@ -505,6 +505,9 @@ def build_trivial(folder) -> Path:
     return Path(FmuBuilder.build_FMU(ROOT / "tests" / "fmu_sources" / "gain2.py", dest=folder))
 
 
+OVERHEAD_REPEATS = 7  # loops of 30-200 ms: one slow run in three was common on this shared host
+
+
 def overhead_section(folder, fmu, steps=20000, h=1e-3):
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
@@ -565,12 +568,12 @@ def overhead_section(folder, fmu, steps=20000, h=1e-3):
 
     lines = [f"## Master overhead on a trivial FMU (pythonfmu, y = k u), {steps} steps of {h * 1e3:g} ms", "",
              "One unit alone, and two with one value moved per step (a.y -> b.u). Wall time of the stepping loop;",
-             "ours is `run_system`'s stepping loop (no signals recorded). Fastest of three alternated runs (libcosimpy:",
+             f"ours is `run_system`'s stepping loop (no signals recorded). Fastest of {OVERHEAD_REPEATS} alternated runs (libcosimpy:",
              f"of {REPEATS}).", "",
              "| system | bare fmpy loop | norton-cosim master | libcosimpy | ours / bare | libcosimpy / bare |",
              "|---|---:|---:|---:|---:|---:|"]
     for pair in (0, 1):
-        b, o = (min(x) for x in zip(*((bare(pair), ours(pair)) for _ in range(3))))  # alternated, fastest kept
+        b, o = (min(x) for x in zip(*((bare(pair), ours(pair)) for _ in range(OVERHEAD_REPEATS))))  # alternated, fastest kept
         try:
             lc = min(libcosim(pair) for _ in range(REPEATS))
         except Exception as exc:  # report, do not hide: the table says why
