@@ -21,6 +21,7 @@ provider then corrects with the consumer's force of one step before (see README,
 """
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -119,6 +120,7 @@ class Master:
                             if system.description.units[u].active_when is not None]
         self._deciders = {c.unit for c in self._conditions}
         self.steps = {u: 0 for u in slaves}
+        self.step_seconds = {u: 0.0 for u in slaves}  # wall time inside each unit's steps (timing.json)
         # hot-path constants: float times (a unit's step exact), and per pattern of ticks the batches to move
         self._start, self._base = float(system.description.start_time), float(system.base_tick)
         self._h = {u: float(self.ticks[u] * system.base_tick) for u in slaves}
@@ -258,7 +260,7 @@ class Master:
             o.on_tick(self, 0)
         self.initialized = True
 
-    def step_tick(self):
+    def step_tick(self, clock=time.perf_counter):
         """Advance one base tick."""
         T = self.tick + 1
         self.tick = T
@@ -270,7 +272,9 @@ class Master:
         for u, pulls, slave, ticks, h in steps:
             for b in pulls:
                 self._move(b)
+            t0 = clock()  # timed here, not by a wrapper around each slave: a call per step costs
             slave.do_step(self._start + (T - ticks) * self._base, h)
+            self.step_seconds[u] += clock() - t0
             if self._gates:  # (the check inline: a call per step costs, as on a trivial unit)
                 self._gates_stale(u)
             self.steps[u] += 1

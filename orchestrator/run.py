@@ -22,19 +22,13 @@ from orchestrator.system import _expand, resolve
 
 
 class TimedSlave:
-    """Wraps a slave and adds up the wall time of its steps and of the values read from and written to
-    it (an output computed when first read, like a port's free step, counts as exchange)."""
+    """Wraps a slave and adds up the wall time of the values read from and written to it (an output
+    computed when first read, like a port's free step, counts as exchange). Its steps go straight to the
+    slave: the master times them (Master.step_seconds)."""
 
     def __init__(self, slave):
-        self.slave, self.seconds, self.steps = slave, 0.0, 0
-        self.exchange_seconds = 0.0
-        self._step = slave.do_step  # bound once: the wrapper runs every step
-
-    def do_step(self, t, h, clock=time.perf_counter):
-        t0 = clock()
-        self._step(t, h)
-        self.seconds += clock() - t0
-        self.steps += 1
+        self.slave, self.exchange_seconds = slave, 0.0
+        self.do_step = slave.do_step
 
     def get_values(self, vtype, refs):
         t0 = time.perf_counter()
@@ -372,8 +366,9 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         timing = {"wall_seconds": wall, "setup_seconds": setup, "loop_seconds": loop, "simulated_seconds": simulated,
                   "real_time_factor": simulated / wall if wall > 0 else None,
                   "loop_real_time_factor": simulated / loop if loop > 0 else None,
-                  "units": {u: {"steps": t.steps, "step_seconds": t.seconds, "exchange_seconds": t.exchange_seconds,
-                                "achieved_rate_hz": t.steps / loop if loop > 0 else None,
+                  "units": {u: {"steps": master.steps[u], "step_seconds": master.step_seconds[u],
+                                "exchange_seconds": t.exchange_seconds,
+                                "achieved_rate_hz": master.steps[u] / loop if loop > 0 else None,
                                 "nominal_rate_hz": 1.0 / desc.units[u].step} for u, t in timed.items()}}
         if pacer is not None:
             timing["real_time"] = {"deadline_misses": pacer.misses, "worst_lag_seconds": pacer.worst_lag}

@@ -325,6 +325,29 @@ def test_a_stop_request_ends_the_run_before_the_next_tick_and_idle_observers_are
     assert master.tick == 20 and [u for u, _ in steps_of(log)].count("mid") == 20
 
 
+def test_the_master_times_each_units_steps_and_nothing_around_them(tmp_path):
+    import time
+
+    master, _ = chain(tmp_path, [0.002, 0.001])
+
+    def slow_step(slave, t, h):
+        time.sleep(0.003)
+        counting(slave, t, h)
+
+    class Sleeper:  # time between the steps, which no unit's steps may count
+        every = 1
+
+        def on_tick(self, m, tick):
+            time.sleep(0.001)
+
+    master.slaves["slow"]._step = slow_step
+    master = Master(master.system, master.slaves, observers=[Sleeper()])
+    master.run(0.02)
+    assert master.steps == {"slow": 10, "mid": 20}  # chain names two units slow and mid
+    assert master.step_seconds["slow"] >= 10 * 0.003  # each of its steps slept 3 ms
+    assert master.step_seconds["mid"] < 20 * 0.001  # the observer's 1 ms per tick is not a step's
+
+
 def test_without_a_cycle_of_plans_the_units_step_in_the_same_order(tmp_path):
     # rates whose common cycle is too long (lcm of the ticks over 100,000) keep a plan per pattern of
     # ending units instead of one per phase; forced here on rates whose cycle is short
