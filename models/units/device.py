@@ -112,6 +112,7 @@ class DeviceUnit:
         self._x = _floats(self.trajectory(0.0))
         self._v, self._a, self._v_body, self._force = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
         self._x_body = [math.nan] * 3
+        self._damping = self.damping.tolist()  # fixed when the unit is made, as the mass (_step_terms)
         self.contact = False
         self._touching = False
         self.saturated = False
@@ -173,8 +174,9 @@ class DeviceUnit:
     def step(self, t: float, h: float | None = None):
         """Advance [t, t + h] (h defaults to the unit's step).
 
-        The 3-vectors are Python floats here: at this size numpy's cost per call is many times the
-        arithmetic, and the device steps up to eight times per fine step."""
+        The 3-vectors are Python floats here, written out per axis: at this size numpy's cost per call
+        is many times the arithmetic, and so is a list comprehension's (a function call each in Python
+        3.11), while the device steps up to eight times per fine step."""
         p, h = self.port, self.h if h is None else h
         t_end = t + h
         f_eq0, f_eq1, port_x, port_v = self._port()
@@ -182,42 +184,52 @@ class DeviceUnit:
             self._x_body, self._v_body = list(port_x), list(port_v)
             self._based_t0 = p["t0"]
         theta = 1.0 if p["H"] <= 0 else min(max((t_end - p["t0"]) / p["H"], 0.0), 1.0)
-        f_eq = [(1 - theta) * a + theta * b for a, b in zip(f_eq0, f_eq1)]
-        x, v, damping = self._x, self._v, self.damping.tolist()
+        s = 1 - theta
+        e0, e1, e2 = (s * f_eq0[0] + theta * f_eq1[0], s * f_eq0[1] + theta * f_eq1[1],
+                      s * f_eq0[2] + theta * f_eq1[2])  # f_eq(theta)
+        x0, x1, x2 = self._x
+        v0, v1, v2 = self._v
+        d0, d1, d2 = self._damping
         body = self._body_model()
-        m_eff, slope = self._step_terms(h, body)
+        (m0, m1, m2), slope = self._step_terms(h, body)
         # backward Euler: v_new = v + h a_new, x_new = x + h v_new; the operator's PD force is taken
         # at the predicted position x + h v (its stiffness enters explicitly)
         target = self.trajectory(t_end)
-        if type(target) is not list:
-            target = _floats(target)
+        r0, r1, r2 = target if type(target) is list else _floats(target)
         kp, kd = self.kp, self.kd
-        a_free = [(kp * (r - xi) - kd * vi - d * vi) / m for r, xi, vi, d, m in zip(target, x, v, damping, m_eff)]
-        lam = [0.0, 0.0, 0.0]
+        a0 = (kp * (r0 - x0) - kd * v0 - d0 * v0) / m0  # free acceleration
+        a1 = (kp * (r1 - x1) - kd * v1 - d1 * v1) / m1
+        a2 = (kp * (r2 - x2) - kd * v2 - d2 * v2) / m2
+        l0 = l1 = l2 = 0.0  # lambda, the force on the body
         self._touching, self.contact, self.saturated = self.contact, False, False
-        x_body = self._x_body
-        if body and all(map(math.isfinite, x_body)):
-            n, mobility, _ = body
-            v_free = [vi + h * ai for vi, ai in zip(v, a_free)]
-            v_body_free = [-_dot(row, f_eq) for row in mobility]
-            gap = _dot([xi - b for xi, b in zip(x, x_body)], n)
-            approach = _dot(n, [a - b for a, b in zip(v_free, v_body_free)])  # normal velocity at the end, free
+        b0, b1, b2 = self._x_body
+        if body and math.isfinite(b0) and math.isfinite(b1) and math.isfinite(b2):
+            (n0, n1, n2), ((z00, z01, z02), (z10, z11, z12), (z20, z21, z22)), _ = body  # normal, mobility
+            w0, w1, w2 = v0 + h * a0, v1 + h * a1, v2 + h * a2  # the tool's velocity at the end, free
+            c0 = -(z00 * e0 + z01 * e1 + z02 * e2)  # the body's, free
+            c1 = -(z10 * e0 + z11 * e1 + z12 * e2)
+            c2 = -(z20 * e0 + z21 * e1 + z22 * e2)
+            gap = (x0 - b0) * n0 + (x1 - b1) * n1 + (x2 - b2) * n2
+            approach = n0 * (w0 - c0) + n1 * (w1 - c1) + n2 * (w2 - c2)  # normal velocity at the end, free
             lam_n = (-GAP_GAIN * gap / h - approach) / slope  # slope: its growth per unit lambda_n
             touching = gap + h * approach < 0 or self._touching
             if touching and lam_n > 0:  # it would penetrate (or stays pressed): push back
                 self.contact = True
                 if lam_n > self.f_max:
                     lam_n, self.saturated = self.f_max, True
-                lam = [-lam_n * ni for ni in n]
-            pull = [a - b for a, b in zip(lam, f_eq)]
-            v_body_new = [_dot(row, pull) for row in mobility]
+                l0, l1, l2 = -lam_n * n0, -lam_n * n1, -lam_n * n2
+            q0, q1, q2 = l0 - e0, l1 - e1, l2 - e2
+            u0 = z00 * q0 + z01 * q1 + z02 * q2  # the body's new velocity there
+            u1 = z10 * q0 + z11 * q1 + z12 * q2
+            u2 = z20 * q0 + z21 * q1 + z22 * q2
+            g0, g1, g2 = self._v_body
             # trapezoidal, as the body's own Newmark step moves the contact node
-            self._x_body = [xb + 0.5 * h * (vb + vn) for xb, vb, vn in zip(x_body, self._v_body, v_body_new)]
-            self._v_body = v_body_new
-        a = [af - li / m for af, li, m in zip(a_free, lam, m_eff)]  # the device feels -lambda
-        v = [vi + h * ai for vi, ai in zip(v, a)]
-        self._x = [xi + h * vi for xi, vi in zip(x, v)]
-        self._v, self._a, self._force = v, a, lam
+            self._x_body = [b0 + 0.5 * h * (g0 + u0), b1 + 0.5 * h * (g1 + u1), b2 + 0.5 * h * (g2 + u2)]
+            self._v_body = [u0, u1, u2]
+        a0, a1, a2 = a0 - l0 / m0, a1 - l1 / m1, a2 - l2 / m2  # the device feels -lambda
+        v0, v1, v2 = v0 + h * a0, v1 + h * a1, v2 + h * a2
+        self._x = [x0 + h * v0, x1 + h * v1, x2 + h * v2]
+        self._v, self._a, self._force = [v0, v1, v2], [a0, a1, a2], [l0, l1, l2]
         self.time = t_end
 
     def outputs(self) -> list:
