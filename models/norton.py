@@ -185,8 +185,17 @@ class ProviderPort:
         self.matrix = self._impedance(gram)
 
     def _impedance(self, gram) -> np.ndarray:
-        """Z = (gamma H L M~^-1 L^T)^-1 from the gram L M~^-1 L^T, made exactly symmetric."""
-        Z = inverse(self.stepper.gamma * self.stepper.dt * np.asarray(gram))
+        """Z = (gamma H L M~^-1 L^T)^-1 from the gram L M~^-1 L^T, made exactly symmetric. A 3 x 3 (a
+        sliding tool's, every step) on Python floats, as numpy would compute it entry by entry."""
+        c, gram = self.stepper.gamma * self.stepper.dt, np.asarray(gram)
+        if gram.shape == (3, 3):
+            (a, b, d), (e, f, g), (h, i, j) = gram.tolist()
+            rows = inverse3([[c * a, c * b, c * d], [c * e, c * f, c * g], [c * h, c * i, c * j]])
+            if rows is not None:  # else numpy's error for a singular matrix, below
+                (z00, z01, z02), (z10, z11, z12), (z20, z21, z22) = rows
+                s01, s02, s12 = 0.5 * (z01 + z10), 0.5 * (z02 + z20), 0.5 * (z12 + z21)
+                return np.array([[z00, s01, s02], [s01, z11, s12], [s02, s12, z22]])  # 0.5 (z + z) = z
+        Z = inverse(c * gram)
         return 0.5 * (Z + Z.T)
 
     @property

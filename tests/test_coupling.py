@@ -138,3 +138,22 @@ def test_the_3x3_inverse_by_cofactors_equals_numpys_and_names_a_singular_matrix(
     assert inverse3(singular) is None and inverse3([[float("nan")] * 3] * 3) is None
     with pytest.raises(np.linalg.LinAlgError):
         inverse(np.array(singular))
+
+
+def test_a_tool_ports_impedance_on_floats_is_numpys_entry_by_entry():
+    from types import SimpleNamespace
+
+    from models.norton import ProviderPort, inverse
+
+    port = SimpleNamespace(stepper=SimpleNamespace(gamma=0.5, dt=1e-3))  # what _impedance reads
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        B = rng.normal(size=(3, 3)) * 10.0 ** rng.uniform(-6, 0)
+        gram = B @ B.T + 1e-3 * np.eye(3)  # as a gram L M~^-1 L^T: symmetric positive definite
+        Z = inverse(0.5 * 1e-3 * gram)
+        assert np.array_equal(ProviderPort._impedance(port, gram), 0.5 * (Z + Z.T))
+    for size in (2, 4):  # other sizes by numpy, as before
+        gram = np.eye(size) * 2.0
+        assert np.array_equal(ProviderPort._impedance(port, gram), np.eye(size) * 1e3)
+    with pytest.raises(np.linalg.LinAlgError):
+        ProviderPort._impedance(port, np.zeros((3, 3)))  # singular: numpy's error, as before

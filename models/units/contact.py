@@ -94,16 +94,27 @@ class _FacePatch:
 
     def point_above(self, xy, start=None, iterations=8):
         """((s, t), monomials, rest position (3,)) of the face's point above ``xy``, or None (Newton from
-        ``start``: the last point of a sliding tool)."""
+        ``start``: the last point of a sliding tool). Each pass finds the point and its monomials first
+        and the derivatives only when it has not converged: a sliding tool's point converges in one
+        Newton step, and the pass that confirms it needs no derivatives."""
         x, y = float(xy[0]), float(xy[1])
         s, t = (0.0, 0.0) if start is None else (float(start[0]), float(start[1]))
+        terms, monomials = self._terms, None
         for _ in range(iterations):
             ps, pt = self._powers(s), self._powers(t)
-            px = py = xs = xt = ys = yt = 0.0  # the point and its derivatives along s and t
-            for i, j, gx, gy in self._terms:
+            px = py = 0.0  # the point
+            monomials = []
+            for i, j, gx, gy in terms:
                 m = ps[i] * pt[j]
+                monomials.append(m)
                 px += m * gx
                 py += m * gy
+            rx, ry = x - px, y - py
+            if max(abs(rx), abs(ry)) <= self.tolerance:
+                break
+            monomials = None  # (s, t) moves on
+            xs = xt = ys = yt = 0.0  # the point's derivatives along s and t
+            for i, j, gx, gy in terms:
                 if i:
                     ms = i * ps[i - 1] * pt[j]
                     xs += ms * gx
@@ -112,15 +123,12 @@ class _FacePatch:
                     mt = j * ps[i] * pt[j - 1]
                     xt += mt * gx
                     yt += mt * gy
-            rx, ry = x - px, y - py
-            if max(abs(rx), abs(ry)) <= self.tolerance:
-                break
             det = xs * yt - xt * ys
             s += (yt * rx - xt * ry) / det
             t += (xs * ry - ys * rx) / det
         if abs(s) > 1 + 1e-9 or abs(t) > 1 + 1e-9:
             return None
-        m = self.monomials((s, t))
+        m = self.monomials((s, t)) if monomials is None else np.array(monomials)
         return (s, t), m, m @ self.G
 
 
