@@ -26,7 +26,7 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.config = BodyConfig.from_dict(config)
         w = self.width = config["width"]
         self.rZ = np.zeros((w, w))
-        self.r_f_eq0, self.r_f_eq1, self.r_u, self.f_out = (np.zeros(w) for _ in range(4))
+        self.r_f_eq0, self.r_f_eq1, self.r_u = (np.zeros(w) for _ in range(3))
         self.r_t0, self.r_H, self.r_version, self.r_n = 0.0, 0.0, 0, 0
         self.tool_in = np.array([0.04, 0.04, 0.05, 0.0, 0.0, 0.0])  # tool.position, tool.f (PortVariables.fields)
         self.time, self.contact_node = 0.0, 0
@@ -154,7 +154,6 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.unit.step(t, self.tool_position, self.tool_force)
         self._tool = None
         self.time = t + h
-        self.f_out[:] = self.unit.region_force()
         self.contact_node = int(self.unit.contact_node or 0)
         self.release_region = self.region_index
         self.forget_outputs()
@@ -178,6 +177,11 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
             u[: ru.size], v[: rv.size] = ru, rv
         return {"release_u": u, "release_v": v}
 
+    def _region_force(self):
+        return {"f_out": np.zeros(self.width) if self.unit is None else self.unit.region_force()}
+
+    # region.f: read by the parent once per coarse interval, so computed then, not at every fine step
+    f_out = property(lambda self: self.derived("f_out", self._region_force))
     release_u = property(lambda self: self.derived("release_u", self._release))
     release_v = property(lambda self: self.derived("release_v", self._release))
     field = property(lambda self: self.derived("field", self._field))
@@ -185,12 +189,12 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
 
     def _get_fmu_state(self):
         return {"unit": self.unit.state(), "time": self.time, "tool": self._tool, "taken": self._taken_version,
-                "arrays": [a.copy() for a in (self.f_out, self.tool_force, self.tool_position)]}
+                "arrays": [a.copy() for a in (self.tool_force, self.tool_position)]}
 
     def _set_fmu_state(self, state):
         self.unit.restore(state["unit"])
         self.time, self._tool, self._taken_version = state["time"], state["tool"], state["taken"]
-        for a, b in zip((self.f_out, self.tool_force, self.tool_position), state["arrays"]):
+        for a, b in zip((self.tool_force, self.tool_position), state["arrays"]):
             a[:] = b
         self.forget_outputs()
 

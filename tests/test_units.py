@@ -287,10 +287,32 @@ def test_a_child_reports_its_state_at_its_time_while_the_next_free_step_is_pendi
     for k in range(5):  # a press, so the state moves
         fine.tool_outputs(tip, k * H_FINE)
         fine.step(k * H_FINE, tip, np.array([0.0, 0.0, -0.02]))
-    now = fine.release(), fine.fine_displacement(), fine.energy()
+    now = fine.release(), fine.fine_displacement(), fine.energy(), fine.region_force()
     fine.tool_outputs(tip, 5 * H_FINE)  # the free step of [5h, 6h] is taken, not yet completed
     assert np.abs(fine.consumer.stepper.u - fine.tool.committed()[0]).max() > 0
-    pending = fine.release(), fine.fine_displacement(), fine.energy()
+    pending = fine.release(), fine.fine_displacement(), fine.energy(), fine.region_force()
     for a, b in zip(now[0] + now[1:2], pending[0] + pending[1:2]):
         np.testing.assert_array_equal(a, b)
     assert now[2] == pending[2] > 0
+    np.testing.assert_array_equal(now[3], pending[3])
+
+
+def test_the_port_force_at_an_intervals_end_holds_until_the_next_step_completes():
+    coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, 10 * H_FINE, WIDTH)
+    coarse.start()
+    fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH)
+    from tests.chains import hand_region_data
+
+    hand_region_data(coarse, fine)
+    tip, force = np.array([0.04, 0.04, 0.0395]), np.array([0.0, 0.0, -0.02])
+    for k in range(10):  # one coarse interval
+        fine.tool_outputs(tip, k * H_FINE)
+        fine.step(k * H_FINE, tip, force)
+    at_end = fine.region_force()
+    coarse.step(at_end, tip, fine.release(), force)
+    hand_region_data(coarse, fine)  # the next interval's data...
+    np.testing.assert_array_equal(fine.region_force(), at_end)
+    fine.tool_outputs(tip, 10 * H_FINE)  # ...and the free step that starts it
+    np.testing.assert_array_equal(fine.region_force(), at_end)
+    fine.step(10 * H_FINE, tip, force)
+    assert np.abs(fine.region_force() - at_end).max() > 0

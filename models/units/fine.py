@@ -50,6 +50,7 @@ class FineUnit:
         self._start = None  # ChildStart of the current child system, for take_over
         self._started_here = False  # the pending free step started a coarse interval
         self._interval_before = None  # the consumer's f_eq and interval start before that
+        self._force_terms = None  # (theta, f_eq0, f_eq1, Z) of the last step's end, for region_force
         self.time = 0.0
 
     def prepare(self):
@@ -78,7 +79,7 @@ class FineUnit:
             return
         csys = self.consumer_system()
         if self._reusable(csys):  # the parent's port again, as it was (a return to this region)
-            self._built_version, self._started_t0 = r["version"], None
+            self._built_version, self._started_t0, self._force_terms = r["version"], None, None
             self.consumer.f_eq0 = self.consumer.f_eq1 = np.zeros(self.n)  # as a new one: no interval yet
             return
         self._csys = csys
@@ -90,7 +91,7 @@ class FineUnit:
             s.u, s.v, s.a, s.steps = old.u.copy(), old.v.copy(), old.a.copy(), old.steps
             s.u[s.bc.fixed] = s.v[s.bc.fixed] = s.a[s.bc.fixed] = 0.0
         self._built_version = r["version"]
-        self._started_t0 = None
+        self._started_t0, self._force_terms = None, None
         self.tool.attach(self.consumer.stepper)
 
     def _reusable(self, csys) -> bool:
@@ -144,7 +145,7 @@ class FineUnit:
             self.tool.attach(self.consumer.stepper, point, tool_force)
             f0 = f0 + load
         self.consumer.stepper.initialize(u, v, f0)
-        self.tool.pending = None
+        self.tool.pending, self._force_terms = None, None
 
     # --- tool side -----------------------------------------------------------------------------
     @property
@@ -187,12 +188,22 @@ class FineUnit:
         self.tool_outputs(tool_position, t)
         self.tool.complete(tool_force)
         self.time = t + self.h
+        c = self.consumer
+        self._force_terms = (self._theta(self.time), c.f_eq0, c.f_eq1, c.matrix)
 
     def region_force(self) -> np.ndarray:
-        """lambda on the region port at the current time (padded to the port width), N."""
+        """lambda on the region port at the current time (padded to the port width), N: the state at the
+        unit's time with the interval's terms at the end of its last step, also after new region data
+        arrived or while the next free step is pending (which may have started a new interval)."""
         out = np.zeros(self.width)
-        if self.consumer is not None:
+        if self.consumer is None:
+            return out
+        if self._force_terms is None:  # no step since the state was set (a new child, a take-over)
             out[: self.n] = self.consumer.port_force(self._theta(self.time))
+            return out
+        theta, f_eq0, f_eq1, Z = self._force_terms
+        x = self._now()[1 if self.consumer.mode == "dynamic" else 0]
+        out[: self.n] = (1.0 - theta) * f_eq0 + theta * f_eq1 + Z @ x[self.consumer.port]  # as port_force
         return out
 
     def energy(self) -> float:
@@ -206,7 +217,8 @@ class FineUnit:
                     stepper=None if s is None else (s.u.copy(), s.v.copy(), s.a.copy(), s.steps),
                     f_eq=None if s is None else (self.consumer.f_eq0.copy(), self.consumer.f_eq1.copy()),
                     started=self._started_t0, started_here=self._started_here,
-                    interval_before=self._interval_before)
+                    interval_before=self._interval_before,
+                    force_terms=None if self._force_terms is None else tuple(np.copy(x) for x in self._force_terms))
 
     def restore(self, state: dict):
         self.region_in = {k: np.copy(v) for k, v in state["region_in"].items()}
@@ -220,4 +232,4 @@ class FineUnit:
         self._started_t0 = state["started"]
         self._started_here, self._interval_before = state["started_here"], state["interval_before"]
         self.tool.restore(state["tool"], s)
-        self.time = state["time"]
+        self.time, self._force_terms = state["time"], state["force_terms"]
