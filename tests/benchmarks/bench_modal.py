@@ -33,20 +33,14 @@ sys.path.insert(0, str(ROOT))
 
 from models.fe.solvers import factorize, symmetric_product  # noqa: E402
 from tests.benchmarks.bench_fe import machine  # noqa: E402
-from tests.benchmarks.bench_realtime import unit_run  # noqa: E402
+from tests.benchmarks.bench_realtime import _per_call, unit_run  # noqa: E402
 
 REPEATS = 3
 
 
 def fastest(fn, calls=1) -> float:
     """Seconds per call of ``fn``, the fastest of REPEATS rounds of ``calls``."""
-    best = float("inf")
-    for _ in range(REPEATS):
-        t0 = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / calls)
-    return best
+    return min(_per_call(fn, calls) for _ in range(REPEATS))
 
 
 class ModalStep:
