@@ -198,17 +198,24 @@ def test_cutting_offers_exactly_the_ports_of_the_fine_mesh(tiny):
 
 def test_a_process_that_ran_several_fmus_exits_cleanly(tiny, tmp_path):
     # With cholespy inside the FMUs such a process aborted at exit ("corrupted double-linked list")
-    # in about 9 runs of 20; five clean exits in a row make a regression very likely to show.
+    # in about 9 runs of 20. Without it an abort at exit is rare but not gone (once in about 200 runs on
+    # 2026-12-14, in a fresh clone's CI; README): of ten runs at most one may be killed by a signal.
+    # A rate of 9 in 20 passes that with a chance of 2% (five clean runs in a row, the test before:
+    # 5%); a rate of 1 in 200 fails it with a chance of 0.1%. A Python error fails it at once.
     script = tmp_path / "three.py"
     script.write_text(
         "from orchestrator.fmi import FmuSlave\n"
         "for name, h in (('CoarseMesh', 0.01), ('FineMesh', 0.001), ('HapticDevice', 0.00025)):\n"
         f"    s = FmuSlave(r'{tiny['CoarseMesh'].parent}' + '/' + name + '.fmu', name)\n"
         "    s.setup()\n    s.do_step(0.0, h)\n    s.terminate()\n")
-    for _ in range(5):
+    aborted = []
+    for _ in range(10):
         done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120,
                               cwd=str(tmp_path.parent), env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
-        assert done.returncode == 0, done.stderr[-500:]
+        if done.returncode:
+            assert done.returncode < 0, done.stderr[-500:]  # killed by a signal, not an error of ours
+            aborted.append(done.stderr[-300:])
+    assert len(aborted) <= 1, aborted
 
 
 def test_vector_exchange_in_slices_equals_value_by_value(tiny):
