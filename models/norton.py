@@ -317,9 +317,11 @@ class ConsumerPort:
         """One consumer step ending at fraction ``theta`` of the coarse interval."""
         return self.stepper.step(self.load(theta, f_ext), u_fixed)
 
-    def port_state(self) -> np.ndarray:
-        x = self.stepper.v if self.mode == "dynamic" else self.stepper.u
-        return x[self.port]
+    def port_state(self, u=None, v=None) -> np.ndarray:
+        """The port's velocity (dynamic) or displacement (static) of the stepper, or of the state ``u``, ``v``."""
+        if self.mode == "dynamic":
+            return (self.stepper.v if v is None else v)[self.port]
+        return (self.stepper.u if u is None else u)[self.port]
 
     def energy(self, u=None, v=None) -> tuple[float, float]:
         """(kinetic, strain) energy of the consumer's own body, without the port's spring, J (of the state
@@ -328,6 +330,9 @@ class ConsumerPort:
         u, v = s.u if u is None else u, s.v if v is None else v
         return 0.5 * v @ (s.M @ v), 0.5 * u @ (self.own_K @ u)
 
-    def port_force(self, theta: float = 1.0) -> np.ndarray:
-        """lambda = f_eq(theta) + matrix @ (port velocity or displacement), N; theta = 1 at the interval's end."""
-        return (1.0 - theta) * self.f_eq0 + theta * self.f_eq1 + self.matrix @ self.port_state()
+    def port_force(self, theta: float = 1.0, state=None, f_eq=None) -> np.ndarray:
+        """lambda = f_eq(theta) + matrix @ (port velocity or displacement), N; theta = 1 at the interval's end.
+        ``state``: that port velocity or displacement (default the stepper's, ``port_state()``); ``f_eq``:
+        (f_eq0, f_eq1) of the interval (default the current one's)."""
+        f_eq0, f_eq1 = (self.f_eq0, self.f_eq1) if f_eq is None else f_eq
+        return (1.0 - theta) * f_eq0 + theta * f_eq1 + self.matrix @ (self.port_state() if state is None else state)

@@ -50,7 +50,7 @@ class FineUnit:
         self._start = None  # ChildStart of the current child system, for take_over
         self._started_here = False  # the pending free step started a coarse interval
         self._interval_before = None  # the consumer's f_eq and interval start before that
-        self._force_terms = None  # (theta, f_eq0, f_eq1, Z) of the last step's end, for region_force
+        self._force_terms = None  # (theta, (f_eq0, f_eq1)) of the last step's end, for region_force
         self.time = 0.0
 
     def prepare(self):
@@ -188,8 +188,7 @@ class FineUnit:
         self.tool_outputs(tool_position, t)
         self.tool.complete(tool_force)
         self.time = t + self.h
-        c = self.consumer
-        self._force_terms = (self._theta(self.time), c.f_eq0, c.f_eq1, c.matrix)
+        self._force_terms = (self._theta(self.time), (self.consumer.f_eq0, self.consumer.f_eq1))
 
     def region_force(self) -> np.ndarray:
         """lambda on the region port at the current time (padded to the port width), N: the state at the
@@ -201,9 +200,8 @@ class FineUnit:
         if self._force_terms is None:  # no step since the state was set (a new child, a take-over)
             out[: self.n] = self.consumer.port_force(self._theta(self.time))
             return out
-        theta, f_eq0, f_eq1, Z = self._force_terms
-        x = self._now()[1 if self.consumer.mode == "dynamic" else 0]
-        out[: self.n] = (1.0 - theta) * f_eq0 + theta * f_eq1 + Z @ x[self.consumer.port]  # as port_force
+        theta, f_eq = self._force_terms  # (a new consumer, with another matrix, forgets them)
+        out[: self.n] = self.consumer.port_force(theta, self.consumer.port_state(*self._now()), f_eq)
         return out
 
     def energy(self) -> float:
@@ -218,7 +216,8 @@ class FineUnit:
                     f_eq=None if s is None else (self.consumer.f_eq0.copy(), self.consumer.f_eq1.copy()),
                     started=self._started_t0, started_here=self._started_here,
                     interval_before=self._interval_before,
-                    force_terms=None if self._force_terms is None else tuple(np.copy(x) for x in self._force_terms))
+                    force_terms=None if self._force_terms is None else
+                    (self._force_terms[0], tuple(np.copy(x) for x in self._force_terms[1])))
 
     def restore(self, state: dict):
         self.region_in = {k: np.copy(v) for k, v in state["region_in"].items()}
