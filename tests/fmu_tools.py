@@ -1,12 +1,13 @@
 """fmpy's simulate_fmu for tests, with the FMU's library unloaded afterwards.
 
-simulate_fmu frees the instance but leaves the shared library loaded until the process exits, and a
-pythonfmu library torn down after Python has finalized can corrupt the heap at exit (why
-orchestrator.fmi.FmuSlave unloads its FMUs while Python is alive).
+simulate_fmu leaves an instance it was given to its caller; this one frees it and unloads its library
+once, while Python is alive, having first loaded the copy that keeps a pythonfmu library from being the
+one left at exit (orchestrator.fmi.hold_pythonfmu_library, free_and_unload: README, "Benchmarks").
 """
 
-import gc
 import shutil
+
+from orchestrator.fmi import free_and_unload, hold_pythonfmu_library, library_path
 
 
 def simulate_and_unload(fmu_path, **kwargs):
@@ -15,11 +16,10 @@ def simulate_and_unload(fmu_path, **kwargs):
 
     unzipdir = extract(str(fmu_path))
     md = read_model_description(unzipdir)
+    hold_pythonfmu_library(library_path(unzipdir, md))
     fmu = instantiate_fmu(unzipdir, md, fmi_type="CoSimulation")
     try:
         return simulate_fmu(unzipdir, fmu_instance=fmu, model_description=md, **kwargs)
     finally:
-        fmu.freeInstance()
-        gc.collect()
-        fmu.freeLibrary()
+        free_and_unload(fmu)
         shutil.rmtree(unzipdir, ignore_errors=True)

@@ -74,18 +74,12 @@ def readable_fields(folder):
 def test_unit_raising_mid_run_keeps_signals_and_fields(tiny, faulty, tmp_path):
     path = tmp_path / "system.toml"
     path.write_text(with_faulty(tiny, faulty, fail_at=0.055))
-    # In a process of its own: when Python code raises inside a pythonfmu FMU, pythonfmu's handling of
-    # the exception left the heap corrupt, and a later garbage collection in the same process crashed.
-    # That corruption still crashes the process in its teardown in some runs (README, "Benchmarks"): a
-    # run killed by a signal is tried again, at most three times in all; the first that ends is judged.
-    for attempt in range(3):
-        out = tmp_path / f"out{attempt}"
-        done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(path), "--out", str(out)],
-                              capture_output=True, text=True, timeout=300, cwd=ROOT,
-                              env=dict(os.environ, PYTHONPATH=str(ROOT)))
-        if done.returncode >= 0:
-            break
-        assert "unit faulty: step at t = 0.05 s failed" in (out / "error.txt").read_text()  # written before it
+    # In a process of its own, as the CLI runs. pythonfmu answers the unit's exception with fmi2Fatal,
+    # after which the unit is left alone (orchestrator.fmi.FATAL): freeing it crashed such a process in
+    # its teardown in about 2 runs of 10, and this test then tried a crashed run again.
+    out = tmp_path / "out"
+    done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(path), "--out", str(out)],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
     # the FMU says what it says (pythonfmu: "Fatal py exception encountered"); we add unit and time
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert re.search(r"error: unit faulty: step at t = 0.05 s failed: \S", done.stderr), done.stderr[-1000:]

@@ -196,26 +196,44 @@ def test_cutting_offers_exactly_the_ports_of_the_fine_mesh(tiny):
     assert port_variables(tiny["Cutting"]) == port_variables(tiny["FineMesh"])
 
 
-def test_a_process_that_ran_several_fmus_exits_cleanly(tiny, tmp_path):
-    # With cholespy inside the FMUs such a process aborted at exit ("corrupted double-linked list")
-    # in about 9 runs of 20. Without it an abort at exit is rare but not gone (once in about 200 runs on
-    # 2026-12-14, in a fresh clone's CI; README): of ten runs at most one may be killed by a signal.
-    # A rate of 9 in 20 passes that with a chance of 2% (five clean runs in a row, the test before:
-    # 5%); a rate of 1 in 200 fails it with a chance of 0.1%. A Python error fails it at once.
-    script = tmp_path / "three.py"
-    script.write_text(
-        "from orchestrator.fmi import FmuSlave\n"
-        "for name, h in (('CoarseMesh', 0.01), ('FineMesh', 0.001), ('HapticDevice', 0.00025)):\n"
-        f"    s = FmuSlave(r'{tiny['CoarseMesh'].parent}' + '/' + name + '.fmu', name)\n"
-        "    s.setup()\n    s.do_step(0.0, h)\n    s.terminate()\n")
-    aborted = []
-    for _ in range(10):
-        done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120,
-                              cwd=str(tmp_path.parent), env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
-        if done.returncode:
-            assert done.returncode < 0, done.stderr[-500:]  # killed by a signal, not an error of ours
-            aborted.append(done.stderr[-300:])
-    assert len(aborted) <= 1, aborted
+def test_terminate_frees_the_instance_and_unloads_its_library_once(tiny, monkeypatch):
+    # fmpy's freeInstance unloads the library itself: a second dlclose of the handle read glibc's freed
+    # record of it (valgrind), and processes that had run the FMUs aborted at exit
+    import fmpy.fmi1
+
+    closed, dlclose = [], fmpy.fmi1.freeLibrary
+    monkeypatch.setattr(fmpy.fmi1, "freeLibrary", lambda handle: closed.append(handle) or dlclose(handle))
+    slave = FmuSlave(tiny["HapticDevice"], "device")
+    handle = slave.fmu.dll._handle
+    slave.setup()
+    slave.do_step(0.0, STEPS["HapticDevice"])
+    slave.terminate()
+    assert closed == [handle]
+
+
+THREE = """
+import sys
+from orchestrator.fmi import FmuSlave
+for name, h in (('CoarseMesh', 0.01), ('FineMesh', 0.001), ('HapticDevice', 0.00025)):
+    s = FmuSlave(sys.argv[1] + '/' + name + '.fmu', name)
+    s.setup()
+    s.do_step(0.0, h)
+    s.terminate()
+    with open('/proc/self/maps') as maps:
+        print(name, 'mapped' if str(s._dir) in maps.read() else 'unloaded')
+"""
+
+
+def test_a_process_that_ran_several_fmus_unloads_them_and_exits_cleanly(tiny):
+    # pythonfmu's library, when still loaded at exit, writes to memory freed by its own static
+    # destructor (valgrind); glibc keeps the first such library loaded (it defines "unique" symbols).
+    # FmuSlave loads a copy that holds no instance first, so every FMU's own library unloads on
+    # terminate. Without it: the first FMU's library stays mapped, and about 1 run in 6 aborted.
+    for _ in range(3):
+        done = subprocess.run([sys.executable, "-c", THREE, str(tiny["CoarseMesh"].parent)], capture_output=True,
+                              text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+        assert done.returncode == 0, done.stderr[-500:]
+        assert done.stdout.split() == ["CoarseMesh", "unloaded", "FineMesh", "unloaded", "HapticDevice", "unloaded"]
 
 
 def test_vector_exchange_in_slices_equals_value_by_value(tiny):
@@ -316,16 +334,22 @@ def test_any_list_of_references_reads_and_writes_like_one_at_a_time():
         assert [device.vars[vr].getter() for vr in expected] == list(expected.values())
 
 
-def test_setting_an_output_is_refused(tiny, tmp_path):
-    # In a process of its own: the refusal is a Python exception inside pythonfmu, whose handling of it
-    # left the heap corrupt (a later garbage collection in the same process crashed).
-    script = (f"from orchestrator.fmi import FmuSlave\nfrom orchestrator.errors import SimulationError\n"
+def test_setting_an_output_is_refused_and_the_unit_left_alone_afterwards(tiny, tmp_path):
+    # The refusal is a Python exception inside pythonfmu: it returns fmi2Fatal after releasing the
+    # unit's Python objects, and its fmi2FreeInstance would release them again (4 of 6 such processes
+    # crashed on the next FMU's teardown). After fmi2Fatal FMI allows no call, not even that one: the
+    # instance is left as it is, and the process carries on. In a process of its own all the same.
+    script = (f"import gc\nfrom orchestrator.fmi import FmuSlave\nfrom orchestrator.errors import SimulationError\n"
               f"fine = FmuSlave(r'{tiny['FineMesh']}', 'fine')\nfine.setup()\n"
               "try:\n    fine.set_values('Real', [fine.vr('region.f[1]')], [1.0])\n"
-              "except SimulationError as exc:\n    print('refused:', exc)\n")
+              "except SimulationError as exc:\n    print('refused:', exc, '| fatal:', fine.fatal)\n"
+              f"fine.terminate()\ngc.collect()\ndevice = FmuSlave(r'{tiny['HapticDevice']}', 'device')\n"
+              "device.setup()\ndevice.do_step(0.0, 0.00025)\ndevice.terminate()\ngc.collect()\nprint('carried on')\n")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
                           env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
     assert "refused: unit fine: setting Real values failed" in done.stdout, done.stdout + done.stderr
+    assert "| fatal: True" in done.stdout and done.stdout.endswith("carried on\n"), done.stdout + done.stderr[-500:]
+    assert done.returncode == 0, done.stderr[-500:]
 
 
 def test_tool_outputs_follow_new_region_data_but_not_a_later_tool_position(tiny):

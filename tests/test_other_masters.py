@@ -90,8 +90,9 @@ def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces
     names = [h[len("fine0."):] for h in header if h.startswith("fine0.region.f[")]
     # in a process of its own: libcosim loads and unloads the pythonfmu FMUs itself, and what they left
     # in this interpreter crashed a later garbage collection. Such a process has also aborted once while
-    # exiting ("corrupted double-linked list", in CI, after printing its results; 0 of 21 runs here):
-    # as in tests/test_faults.py, a run killed by a signal is tried again, at most three times in all.
+    # exiting ("corrupted double-linked list", in CI, after printing its results; 0 of 21 runs here, and
+    # 0 of 40 after FmuSlave's exit faults were found, which libcosim's loading may share: README,
+    # "Benchmarks"): a run killed by a signal is tried again, at most three times in all.
     for _ in range(3):
         done = subprocess.run([sys.executable, "-c", LIBCOSIM_RUN, str(structure.parent), "fine0",
                                json.dumps([refs[n] for n in names]), str(STEPS)], capture_output=True, text=True,
