@@ -150,7 +150,7 @@ class FmuSlave:
 
             self.fmu = FMU2Slave(**args)
             self._call("instantiation", self.fmu.instantiate, False, self._fmi2_callbacks(), True)
-            self._do_step = self.fmu._functions["fmi2DoStep"]
+            self.do_step = self._fmi2_do_step(self.fmu._functions["fmi2DoStep"], self.fmu.component)
         self._buffers = {}
 
     def _keep_message(self, message):
@@ -310,12 +310,16 @@ class FmuSlave:
             self._call(f"setting {native} values", getattr(self.fmu, "set" + native), [refs[i] for i in where],
                        [values[i] for i in where])
 
-    def do_step(self, t, h):
-        if not self.fmi3:  # straight to the library: fmpy's wrapper checks and logs on every call
-            status = self._do_step(self.fmu.component, t, h, 1)
+    def _fmi2_do_step(self, fn, component):
+        """FMI 2's do_step: straight to the library (fmpy's wrapper checks and logs on every call), with
+        the function and the instance bound (on a trivial unit the attribute reads were about 5% of a step)."""
+        def do_step(t, h):
+            status = fn(component, t, h, 1)
             if status > 1:
                 self._call(f"step at t = {t:g} s", _raise_status, status)
-            return
+        return do_step
+
+    def do_step(self, t, h):  # FMI 3 (an FMI 2 instance has _fmi2_do_step's, set in __init__)
         result = self._call(f"step at t = {t:g} s", self.fmu.doStep, t, h)
         if result[1]:
             from orchestrator.errors import SimulationError

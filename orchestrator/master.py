@@ -119,8 +119,7 @@ class Master:
         self._conditions = [system.description.units[u].active_when for u in slaves
                             if system.description.units[u].active_when is not None]
         self._deciders = {c.unit for c in self._conditions}
-        self.steps = {u: 0 for u in slaves}
-        self.step_seconds = {u: 0.0 for u in slaves}  # wall time inside each unit's steps (timing.json)
+        self._tally = {u: [0, 0.0] for u in slaves}  # per unit: steps, wall time inside them (timing.json)
         # hot-path constants: float times (a unit's step exact), and per pattern of ticks the batches to move
         self._start, self._base = float(system.description.start_time), float(system.base_tick)
         self._h = {u: float(self.ticks[u] * system.base_tick) for u in slaves}
@@ -135,6 +134,16 @@ class Master:
         self._cycles = {}  # active set -> the plan of each phase of the tick cycle, filled as met
         self.stop_requested = False
         self.initialized = False
+
+    @property
+    def steps(self) -> dict:
+        """Unit name -> steps taken."""
+        return {u: n for u, (n, _) in self._tally.items()}
+
+    @property
+    def step_seconds(self) -> dict:
+        """Unit name -> wall time inside its steps, timed by the master around each FMI call alone."""
+        return {u: seconds for u, (_, seconds) in self._tally.items()}
 
     def time_of(self, tick: int) -> float:
         return self._start + tick * self._base
@@ -164,7 +173,7 @@ class Master:
         stepped, steps, pulled = set(), [], set()
         for u in ending:
             pulls = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped]
-            steps.append((u, pulls, self.slaves[u], self.ticks[u], self._h[u]))
+            steps.append((u, pulls, self.slaves[u], self.ticks[u], self._h[u], self._tally[u]))
             stepped.add(u)
             pulled.update(id(b) for b in pulls)
         # a batch pulled into a unit that stepped after its source holds still, unless an output
@@ -262,37 +271,7 @@ class Master:
 
     def step_tick(self, clock=time.perf_counter):
         """Advance one base tick."""
-        T = self.tick + 1
-        self.tick = T
-        if self._gates:
-            self._gates.clear()
-        cycle = self._cycles.get(self.active)  # _plan's hot path, inline (a call per tick costs)
-        plan = cycle[T % self._period] if cycle is not None else None
-        steps, after, decides, ending = plan if plan is not None else self._plan(T)
-        for u, pulls, slave, ticks, h in steps:
-            for b in pulls:
-                self._move(b)
-            t0 = clock()  # timed here, not by a wrapper around each slave: a call per step costs
-            slave.do_step(self._start + (T - ticks) * self._base, h)
-            self.step_seconds[u] += clock() - t0
-            if self._gates:  # (the check inline: a call per step costs, as on a trivial unit)
-                self._gates_stale(u)
-            self.steps[u] += 1
-        if decides:
-            before = self.active
-            newly = self._evaluate_activation()
-        if not decides or self.active == before:
-            for b in after:
-                self._move(b)
-        else:  # a switch (rare): judged afresh against the new active set
-            for b in self.batches:
-                if b.target in newly:
-                    self._move(b, force=True)
-                elif self._moves_after(b, ending):
-                    self._move(b)
-        for every, o in self._observers:
-            if not T % every:
-                o.on_tick(self, T)
+        self._advance(self.tick + 1, clock)
 
     def request_stop(self):
         """Stop ``run`` before its next tick (safe from a signal handler)."""
@@ -305,10 +284,55 @@ class Master:
         end = self.system.tick_of(stop - self.system.description.start_time)
         if not self.initialized:
             self.initialize()
-        step = self.step_tick
-        while self.tick < end and not self.stop_requested and not (should_stop and should_stop()):
-            step()
+        self._advance(end, should_stop=should_stop, stoppable=True)
         self.stop_requested = False  # a request stops one run
+
+    def _advance(self, end: int, clock=time.perf_counter, should_stop=None, stoppable=False):
+        """Tick after tick up to tick ``end`` (``stoppable``: before each, unless a stop was requested or
+        ``should_stop()`` is true). One loop, with what every tick reads held in locals: on a trivial
+        unit the master's own share of a tick was about 0.5 us with a call and attribute reads per tick."""
+        cycles, period, start, base = self._cycles, self._period, self._start, self._base
+        gates, observers, move = self._gates, self._observers, self._move
+        T, cycle = self.tick, None  # the active set's plans by phase: it changes only where a unit decides
+        while T < end:
+            if stoppable and (self.stop_requested or (should_stop is not None and should_stop())):
+                break
+            T += 1
+            self.tick = T
+            if gates:
+                gates.clear()
+            if cycle is None:
+                cycle = cycles.get(self.active)
+            plan = cycle[T % period] if cycle is not None else None
+            unit_steps, after, decides, ending = plan if plan is not None else self._plan(T)
+            for u, pulls, slave, ticks, h, tally in unit_steps:
+                for b in pulls:
+                    move(b)
+                t0 = clock()  # timed here, not by a wrapper around each slave: a call per step costs
+                slave.do_step(start + (T - ticks) * base, h)
+                tally[1] += clock() - t0
+                tally[0] += 1
+                if gates:  # (the check inline: a call per step costs, as on a trivial unit)
+                    self._gates_stale(u)
+            if not decides:
+                for b in after:
+                    move(b)
+            else:
+                before = self.active
+                newly = self._evaluate_activation()
+                if self.active == before:
+                    for b in after:
+                        move(b)
+                else:  # a switch (rare): judged afresh against the new active set
+                    cycle = None
+                    for b in self.batches:
+                        if b.target in newly:
+                            move(b, force=True)
+                        elif self._moves_after(b, ending):
+                            move(b)
+            for every, o in observers:
+                if not T % every:
+                    o.on_tick(self, T)
 
     def terminate(self):
         problems = []

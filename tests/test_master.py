@@ -321,6 +321,8 @@ def test_a_stop_request_ends_the_run_before_the_next_tick_and_idle_observers_are
     master = Master(master.system, master.slaves, observers=[stopper, Idle()])
     master.run(0.02)
     assert master.tick == 5 and stopper.ticks == [0, 1, 2, 3, 4, 5]
+    master.run(0.012, should_stop=lambda: master.tick >= 9)  # checked before each tick, as the request
+    assert master.tick == 9 and stopper.ticks[-1] == 9
     master.run(0.02)  # a request stops one run: the next goes on to the end
     assert master.tick == 20 and [u for u, _ in steps_of(log)].count("mid") == 20
 

@@ -6,7 +6,7 @@ The host's speed drifts by 2x over a day, so a number measured in another sessio
 this checks REV out into a temporary worktree, builds its FMUs there, and runs REV's and this tree's
 palpation.toml alternately (each with its own code and FMUs, in its own process), keeping the fastest
 stepping loop (timing.json's loop_seconds) of each, and the longest tick of the master over all runs
-(a wrapper times each tick, about 0.2 us, alike in both). Prints a table; writes nothing in the tree.
+(an observer times each tick, about 0.2 us, alike in both). Prints a table; writes nothing in the tree.
 """
 
 import argparse
@@ -21,19 +21,24 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# Runs in the tree under test (its orchestrator on PYTHONPATH): the run, and each tick of its master timed.
+# Runs in the tree under test (its orchestrator on PYTHONPATH): the run, and each tick of its master timed
+# by an observer given to it last (from its call at one tick's end to its call at the next one's).
 DRIVER = """
 import json, sys, time
 from orchestrator import master
 from orchestrator.run import run_system
-step, ticks = master.Master.step_tick, []
-def timed(m, clock=time.perf_counter):
-    t0 = clock()
-    step(m)
-    ticks.append(clock() - t0)
-master.Master.step_tick = timed
+init, last, longest = master.Master.__init__, [None], [0.0]
+class Timer:
+    def on_tick(self, m, T, clock=time.perf_counter):
+        now = clock()
+        if last[0] is not None:
+            longest[0] = max(longest[0], now - last[0])
+        last[0] = now
+def with_timer(m, system, slaves, observers=()):
+    init(m, system, slaves, [*observers, Timer()])
+master.Master.__init__ = with_timer
 out = run_system(sys.argv[1], out=sys.argv[2], progress=False)
-print(json.dumps({"loop": json.loads((out / "timing.json").read_text())["loop_seconds"], "longest": max(ticks)}))
+print(json.dumps({"loop": json.loads((out / "timing.json").read_text())["loop_seconds"], "longest": longest[0]}))
 """
 
 

@@ -84,27 +84,40 @@ def palpation_text(device_hz: float, precision: str = "double") -> str:
 REPEATS = 2  # timed runs of each configuration; the fastest is kept
 
 
+class TickTimer:
+    """An observer that times each tick of the master it is given to: the time from its call at the end
+    of one tick to its call at the end of the next (the master calls it last). Keeps (seconds,
+    simulated time at the tick's end) of the ticks longer than ``longer_than`` s in ``ticks``."""
+
+    def __init__(self, longer_than: float = 0.0, clock=time.perf_counter):
+        self.longer_than, self.clock, self.ticks, self.last = longer_than, clock, [], None
+
+    def on_tick(self, master, T):
+        now = self.clock()
+        if self.last is not None and now - self.last > self.longer_than:
+            self.ticks.append((now - self.last, master.time_of(T)))
+        self.last = now
+
+
 @contextmanager
 def timed_ticks(longer_than: float = 0.0):
-    """Within it, each tick of any Master is timed: yields the list it fills with (seconds, simulated
-    time at the tick's end) of the ticks longer than ``longer_than`` s (a long run keeps only the few
-    long ones: a list of every tick grew by 120 MB over 10^6 ticks, and the garbage collector's passes
-    over it showed as 20 ms ticks). The wrapper costs about 0.2 us a tick."""
+    """Within it, each tick of any Master is timed (TickTimer, given to it last): yields the list it
+    fills with (seconds, simulated time at the tick's end) of the ticks longer than ``longer_than`` s
+    (a long run keeps only the few long ones: a list of every tick grew by 120 MB over 10^6 ticks, and
+    the garbage collector's passes over it showed as 20 ms ticks). The timer costs about 0.2 us a tick."""
     from orchestrator import master
 
-    step, ticks = master.Master.step_tick, []
+    init, ticks = master.Master.__init__, []
 
-    def timed(m, clock=time.perf_counter):
-        t0 = clock()
-        step(m)
-        dt = clock() - t0
-        if dt > longer_than:
-            ticks.append((dt, m.time_of(m.tick)))
-    master.Master.step_tick = timed
+    def with_timer(m, system, slaves, observers=()):
+        timer = TickTimer(longer_than)
+        timer.ticks = ticks
+        init(m, system, slaves, [*observers, timer])
+    master.Master.__init__ = with_timer
     try:
         yield ticks
     finally:
-        master.Master.step_tick = step
+        master.Master.__init__ = init
 
 
 def fmi_run(device_hz: float, folder: Path, precision: str = "double") -> dict:
@@ -151,7 +164,7 @@ def sampled_shares(device_hz: float, folder: Path):
     for line in raw.read_text().splitlines():
         stack, count = line.rsplit(" ", 1)
         frames = stack.split(";")
-        if not any("Master.step_tick" in f for f in frames):
+        if not any("Master._advance" in f for f in frames):
             continue  # set-up, termination, plots
         total += int(count)
         shares[_where(frames)] += int(count)
@@ -200,7 +213,7 @@ class Layers:
 
         from orchestrator import fmi, master
 
-        raw, step, initialize = fmi.FmuSlave._raw_call, fmi.FmuSlave.do_step, master.Master.initialize
+        raw, make_step, initialize = fmi.FmuSlave._raw_call, fmi.FmuSlave._fmi2_do_step, master.Master.initialize
         layers = self
 
         def raw_call(slave, what, fn, *args):
@@ -211,13 +224,17 @@ class Layers:
                 layers.time[(slave.name, "call", "exchange")] += time.perf_counter() - t0
                 layers.calls[(slave.name, "exchange")] += 1
 
-        def do_step(slave, t, h):
-            t0 = time.perf_counter()
-            try:
-                return step(slave, t, h)
-            finally:
-                layers.time[(slave.name, "call", "step")] += time.perf_counter() - t0
-                layers.calls[(slave.name, "step")] += 1
+        def fmi2_do_step(slave, fn, component):  # an FmuSlave made from now on steps through it
+            step = make_step(slave, fn, component)
+
+            def do_step(t, h):
+                t0 = time.perf_counter()
+                try:
+                    return step(t, h)
+                finally:
+                    layers.time[(slave.name, "call", "step")] += time.perf_counter() - t0
+                    layers.calls[(slave.name, "step")] += 1
+            return do_step
 
         def initialized(m):
             initialize(m)
@@ -228,10 +245,10 @@ class Layers:
                 if isinstance(o, Fmi2Slave) and o.instance_name in names and getattr(o, "unit", None) is not None:
                     layers._wrap(o)
 
-        fmi.FmuSlave._raw_call, fmi.FmuSlave.do_step, master.Master.initialize = raw_call, do_step, initialized
+        fmi.FmuSlave._raw_call, fmi.FmuSlave._fmi2_do_step, master.Master.initialize = raw_call, fmi2_do_step, initialized
 
         def undo():
-            fmi.FmuSlave._raw_call, fmi.FmuSlave.do_step, master.Master.initialize = raw, step, initialize
+            fmi.FmuSlave._raw_call, fmi.FmuSlave._fmi2_do_step, master.Master.initialize = raw, make_step, initialize
         return undo
 
     def _wrap(self, facade):
