@@ -409,16 +409,16 @@ def hold_pythonfmu_library(library) -> None:
     shared_ptr to its interpreter guard is destroyed before the library's destructor function assigns
     it null, which writes to the freed guard (valgrind: "Invalid read" in finalizePythonInterpreter
     from _dl_fini, on a block freed in __run_exit_handlers): a process that had run the three FMUs
-    aborted at exit ("free(): corrupted unsorted chunks") in 1 run of 6, 0 of 150 with this. A copy that never
-    made an instance has a null pointer there, which is harmless; the FMUs' own libraries, no longer
-    first, are unloaded by dlclose in the right order while Python is alive. Any other FMU: nothing."""
+    aborted at exit ("free(): corrupted unsorted chunks") in 1 run of 6, in none of 150 with this. A
+    copy that never made an instance has a null pointer there, which is harmless; the FMUs' own
+    libraries, no longer first, are unloaded by dlclose in the right order while Python is alive.
+    Any other FMU: nothing."""
     import hashlib
     import tempfile
+    import zipfile
     from ctypes import CDLL
 
     from fmpy import sharedLibraryExtension
-
-    import zipfile
 
     try:
         if zipfile.is_zipfile(library):

@@ -21,25 +21,21 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# Runs in the tree under test (its orchestrator on PYTHONPATH): the run, and each tick of its master timed
-# by an observer given to it last (from its call at one tick's end to its call at the next one's).
+# Runs in the tree under test (its orchestrator on PYTHONPATH): the run, each tick of its master timed
+# by this tree's tick_timer, loaded by its path (argv[3]).
 DRIVER = """
-import json, sys, time
+import importlib.util, json, sys
 from orchestrator import master
 from orchestrator.run import run_system
-init, last, longest = master.Master.__init__, [None], [0.0]
-class Timer:
-    def on_tick(self, m, T, clock=time.perf_counter):
-        now = clock()
-        if last[0] is not None:
-            longest[0] = max(longest[0], now - last[0])
-        last[0] = now
-def with_timer(m, system, slaves, observers=()):
-    init(m, system, slaves, [*observers, Timer()])
-master.Master.__init__ = with_timer
-out = run_system(sys.argv[1], out=sys.argv[2], progress=False)
-print(json.dumps({"loop": json.loads((out / "timing.json").read_text())["loop_seconds"], "longest": longest[0]}))
+spec = importlib.util.spec_from_file_location("tick_timer", sys.argv[3])
+tick_timer = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(tick_timer)
+with tick_timer.timed_masters(master.Master) as ticks:
+    out = run_system(sys.argv[1], out=sys.argv[2], progress=False)
+print(json.dumps({"loop": json.loads((out / "timing.json").read_text())["loop_seconds"],
+                  "longest": max(dt for dt, _ in ticks)}))
 """
+TICK_TIMER = Path(__file__).resolve().parent / "tick_timer.py"
 
 
 def run_loop(tree: Path, device_hz: float, out: Path) -> dict:
@@ -53,7 +49,7 @@ def run_loop(tree: Path, device_hz: float, out: Path) -> dict:
     system = out.with_suffix(".toml")
     system.write_text(text)
     env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    done = subprocess.run([sys.executable, "-c", DRIVER, str(system), str(out)], cwd=tree, env=env,
+    done = subprocess.run([sys.executable, "-c", DRIVER, str(system), str(out), str(TICK_TIMER)], cwd=tree, env=env,
                           capture_output=True, text=True)
     if done.returncode != 0:
         raise SystemExit(f"{tree}: the run failed:\n{done.stderr[-2000:]}")

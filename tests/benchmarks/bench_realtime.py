@@ -84,40 +84,17 @@ def palpation_text(device_hz: float, precision: str = "double") -> str:
 REPEATS = 2  # timed runs of each configuration; the fastest is kept
 
 
-class TickTimer:
-    """An observer that times each tick of the master it is given to: the time from its call at the end
-    of one tick to its call at the end of the next (the master calls it last). Keeps (seconds,
-    simulated time at the tick's end) of the ticks longer than ``longer_than`` s in ``ticks``."""
-
-    def __init__(self, longer_than: float = 0.0, clock=time.perf_counter):
-        self.longer_than, self.clock, self.ticks, self.last = longer_than, clock, [], None
-
-    def on_tick(self, master, T):
-        now = self.clock()
-        if self.last is not None and now - self.last > self.longer_than:
-            self.ticks.append((now - self.last, master.time_of(T)))
-        self.last = now
-
-
 @contextmanager
 def timed_ticks(longer_than: float = 0.0):
-    """Within it, each tick of any Master is timed (TickTimer, given to it last): yields the list it
-    fills with (seconds, simulated time at the tick's end) of the ticks longer than ``longer_than`` s
-    (a long run keeps only the few long ones: a list of every tick grew by 120 MB over 10^6 ticks, and
-    the garbage collector's passes over it showed as 20 ms ticks). The timer costs about 0.2 us a tick."""
+    """Within it, each tick of any Master is timed (tick_timer.TickTimer, given to it last): yields the
+    list it fills with (seconds, simulated time at the tick's end) of the ticks longer than
+    ``longer_than`` s (a long run keeps only the few long ones: a list of every tick grew by 120 MB over
+    10^6 ticks, and the garbage collector's passes over it showed as 20 ms ticks)."""
     from orchestrator import master
+    from tests.benchmarks.tick_timer import timed_masters
 
-    init, ticks = master.Master.__init__, []
-
-    def with_timer(m, system, slaves, observers=()):
-        timer = TickTimer(longer_than)
-        timer.ticks = ticks
-        init(m, system, slaves, [*observers, timer])
-    master.Master.__init__ = with_timer
-    try:
+    with timed_masters(master.Master, longer_than) as ticks:
         yield ticks
-    finally:
-        master.Master.__init__ = init
 
 
 def fmi_run(device_hz: float, folder: Path, precision: str = "double") -> dict:
