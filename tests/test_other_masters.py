@@ -62,7 +62,9 @@ import json, sys
 from libcosimpy.CosimExecution import CosimExecution
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver
-structure, slave, refs, steps = sys.argv[1], sys.argv[2], json.loads(sys.argv[3]), int(sys.argv[4])
+from orchestrator.fmi import hold_pythonfmu_library
+structure, slave, refs, steps, fmu = sys.argv[1], sys.argv[2], json.loads(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+hold_pythonfmu_library(fmu)  # before libcosim loads our FMUs (README, "Benchmarks")
 log_output_level(CosimLogLevel.ERROR)
 execution = CosimExecution.from_osp_config_file(structure)
 observer = CosimObserver.create_last_value()
@@ -73,7 +75,10 @@ for _ in range(steps):
     if not execution.step():
         sys.exit("libcosim: a step failed")
     rows.append(observer.last_real_values(index, refs))
-print(json.dumps(rows))
+del execution, observer
+with open("/proc/self/maps") as maps:  # the FMUs' libraries that libcosim left loaded
+    left = sorted({line.split()[5] for line in maps if "libcosim_" in line and ".so" in line})
+print(json.dumps({"rows": rows, "left": left}))
 """
 
 
@@ -89,18 +94,17 @@ def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces
     refs = {v.name: v.value_reference for v in read_variables(tiny["FineMesh"])}
     names = [h[len("fine0."):] for h in header if h.startswith("fine0.region.f[")]
     # in a process of its own: libcosim loads and unloads the pythonfmu FMUs itself, and what they left
-    # in this interpreter crashed a later garbage collection. Such a process has also aborted once while
-    # exiting ("corrupted double-linked list", in CI, after printing its results; 0 of 21 runs here, and
-    # 0 of 40 after FmuSlave's exit faults were found, which libcosim's loading may share: README,
-    # "Benchmarks"): a run killed by a signal is tried again, at most three times in all.
-    for _ in range(3):
-        done = subprocess.run([sys.executable, "-c", LIBCOSIM_RUN, str(structure.parent), "fine0",
-                               json.dumps([refs[n] for n in names]), str(STEPS)], capture_output=True, text=True,
-                              timeout=300)
-        if done.returncode >= 0:
-            break
+    # in this interpreter crashed a later garbage collection. Without the held copy of pythonfmu's
+    # library the first FMU library libcosim loaded stayed loaded after the execution was freed, to be
+    # torn down at exit, where pythonfmu writes to freed memory (valgrind; this test's process aborted
+    # at exit once in CI before the cause was known, and the test then tried such a run again)
+    done = subprocess.run([sys.executable, "-c", LIBCOSIM_RUN, str(structure.parent), "fine0",
+                           json.dumps([refs[n] for n in names]), str(STEPS), str(tiny["FineMesh"])],
+                          capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
-    theirs = np.array(json.loads(done.stdout.splitlines()[-1]))
+    result = json.loads(done.stdout.splitlines()[-1])
+    assert result["left"] == [], result["left"]
+    theirs = np.array(result["rows"])
     mine = jacobi[1:, [header.index(f"fine0.{n}") for n in names]]
     scale = np.abs(mine).max()
     assert scale > 1e-4  # N: the press reached the parent
