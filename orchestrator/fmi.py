@@ -352,7 +352,8 @@ def free_and_unload(fmu):
     _dl_close). With that and the fault hold_pythonfmu_library avoids, a process that had run the
     three paper-size FMUs aborted at exit in 9 runs of 9 ("corrupted double-linked list").
     Between the two, collect: an exception a pythonfmu unit raised leaves cycles (traceback, frames)
-    that reach into its library, and collecting them after the unload crashed the process. The
+    that reach into its library, and collecting them after the unload crashed the process (seen
+    before the double unload was found, so perhaps its doing; kept, it costs one collection). The
     exception pythonfmu printed (PyErr_Print) also stays in sys.last_* until the next one."""
     import gc
     import sys
