@@ -38,6 +38,8 @@ class System:
     bc: Dirichlet
     groups: dict = field(default_factory=dict)
     rayleigh: tuple | None = None  # (alpha, beta) when C = alpha M + beta K
+    # what its steppers build alike whatever their damping (models.newmark.Newmark's ``parts``)
+    stepper_parts: dict = field(default_factory=dict, repr=False, compare=False)
 
     def stepper(self, dt, method=None) -> Newmark:
         return Newmark(self.M, self.C, self.K, dt, bc=self.bc, method=method, rayleigh=self.rayleigh)

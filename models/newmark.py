@@ -44,10 +44,15 @@ class Newmark:
             impedance): each step then takes the product with K only (see above).
         precision: "double" or "single" for the products each step repeats where they are dense
             (models.fe.solvers.PRECISIONS).
+        parts: a dict shared by the steppers of one system (the same M, K and bc), which keeps what
+            they build alike whatever their damping: K's product and M's factor (``k_product``,
+            ``mass_factor``). A child region gets a stepper for each parent impedance it is handed;
+            with its system's parts built beforehand, a switch into the region builds only the factor
+            with that impedance and the damping's remainder.
     """
 
     def __init__(self, M, C, K, dt: float, bc: Dirichlet | None = None, method: str | None = None,
-                 rayleigh=None, precision: str = "double"):
+                 rayleigh=None, precision: str = "double", parts: dict | None = None):
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ModelError(f"time step must be a positive number of seconds, got {dt!r}")
         self.M = sp.csr_matrix(M)
@@ -65,7 +70,8 @@ class Newmark:
         self.precision = precision
         self._factor = factorize(self.bc.reduce(effective), method, precision)
         self._effective_fc = effective[self.bc.free][:, self.bc.fixed]
-        self._K = symmetric_product(self.K, precision)  # x -> K x, every step
+        self._parts = {} if parts is None else parts
+        self._K = k_product(self._parts, self.K, precision)  # x -> K x, every step
         self._M = None  # x -> M x, for the energy, made on first use
         self._mass_factor = None  # M's factor on the free DOFs, for initialize, made on first use
         self._rayleigh = self._rayleigh_form(rayleigh)
@@ -111,7 +117,7 @@ class Newmark:
         r = self._vector(f0, "initial load") - self.C @ self.v - self.K @ self.u
         free = self.bc.free
         if self._mass_factor is None:  # kept: a parent initializes its port's stepper at every region switch
-            self._mass_factor = factorize(self.bc.reduce(self.M), self.method)
+            self._mass_factor = mass_factor(self._parts, self.M, self.bc, self.method)
         self.a = np.zeros(self.n_dofs)
         self.a[free] = self._mass_factor.solve(r[free])
         self.steps = 0
@@ -176,3 +182,19 @@ class Newmark:
         if not math.isfinite(x @ x) and not np.all(np.isfinite(x)):  # the product: a check per step at 1/5 the cost
             raise LoadError(f"{what} contains NaN or Inf (first at DOF {np.flatnonzero(~np.isfinite(x))[0]})")
         return x
+
+
+def k_product(parts: dict, K, precision="double"):
+    """x -> K x in ``precision``, kept in ``parts`` (Newmark's argument: one dict per system)."""
+    key = ("K product", precision)
+    if key not in parts:
+        parts[key] = symmetric_product(K, precision)
+    return parts[key]
+
+
+def mass_factor(parts: dict, M, bc: Dirichlet, method=None):
+    """M's factor on the free DOFs of ``bc``, kept in ``parts`` (one dict per system)."""
+    key = ("mass factor", method)
+    if key not in parts:
+        parts[key] = factorize(bc.reduce(M), method)
+    return parts[key]

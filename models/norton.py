@@ -265,11 +265,12 @@ class ConsumerPort:
         mode: as the provider's.
         bc, method, rayleigh, precision: passed to Newmark (C = alpha M + beta K before the port's matrix
             joins it).
+        parts: Newmark's, for the consumer's system (dynamic mode: the matrix joins C, not K or M).
         drift_gain: g of the drift correction (dynamic mode only); 0 switches it off.
     """
 
     def __init__(self, M, C, K, h, port_dofs, matrix, mode="dynamic", bc=None, method=None, drift_gain=None,
-                 rayleigh=None, precision="double"):
+                 rayleigh=None, precision="double", parts=None):
         self.mode = mode
         self.drift_gain = (DRIFT_GAIN if drift_gain is None else float(drift_gain)) if mode == "dynamic" else 0.0
         self.matrix = np.asarray(matrix, dtype=float)
@@ -285,7 +286,8 @@ class ConsumerPort:
             C = C + added
         else:
             K = K + added
-        self.stepper = Newmark(M, C, K, h, bc=bc, method=method, rayleigh=rayleigh, precision=precision)
+        self.stepper = Newmark(M, C, K, h, bc=bc, method=method, rayleigh=rayleigh, precision=precision,
+                               parts=parts if mode == "dynamic" else None)
         self.port = _check_port(self.stepper, port)
         self.f_eq0 = self.f_eq1 = np.zeros(port.size)
 

@@ -65,6 +65,42 @@ def test_a_child_keeps_its_factor_when_the_parent_hands_it_the_same_port_again()
     assert id(fine.consumer) != kept[0] and np.array_equal(fine.consumer.matrix[:4, :4], coarse.Z[:4, :4])
 
 
+def test_a_childs_steppers_share_the_stiffness_product_and_mass_factor_built_before_the_run():
+    # prepare() builds them; the consumer for each impedance the parent hands the child reuses them, so
+    # a switch into the region builds only the factor with that impedance. Stepping is the same as with
+    # a consumer that built its own (the reference chain clears the parts before the new impedance).
+    body = coupled_body()
+    where = body.region.mesh.nodes[body.surface_node_nearest(CENTRE_TOP)]
+    pulse = half_sine_pulse(0.05, 0.05)
+    press = lambda t: np.array([0.0, 0.0, pulse(t)])  # noqa: E731
+    runs = []
+    for shared in (True, False):
+        coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, M * H_FINE, WIDTH)
+        fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH).prepare()
+        parts = fine.consumer_system().stepper_parts
+        assert sorted(key for key, _ in parts) == ["K product", "mass factor"]
+        built, steppers, forces = dict(parts), [], []
+        coarse.start()
+        for n in range(8):
+            if n == 4:  # another impedance from the parent: a new consumer, started from the parent's state
+                coarse.port.matrix = coarse.port.matrix * 1.01
+                coarse.version += 1
+                if not shared:
+                    parts.clear()
+                hand_region_data(coarse, fine)
+                fine.take_over(*coarse.hand_over(), press(n * M * H_FINE), where)
+            coarse_interval(coarse, fine, n, H_FINE, tool_force=press, position=where)
+            forces.append(fine.region_force().copy())
+            steppers.append(fine.consumer.stepper)
+        runs.append((built, steppers, np.array(forces)))
+    (built, steppers, forces), (own_built, own_steppers, own_forces) = runs
+    assert steppers[0] is not steppers[-1] and own_steppers[0] is not own_steppers[-1]
+    assert all(s._K is built[("K product", "double")] for s in (steppers[0], steppers[-1]))
+    assert steppers[-1]._mass_factor is built[("mass factor", None)]  # the take-over initialized it
+    assert own_steppers[-1]._K is not own_built[("K product", "double")]  # (the check can tell)
+    assert np.abs(forces).max() > 1e-4 and np.array_equal(forces, own_forces)
+
+
 def test_a_parent_switching_back_and_forth_relaxes_as_it_did_the_first_time():
     # What a switch solves for the released nodes is kept per pair of regions; a parent that keeps it
     # ends every switch, there and back again, in the state of one that solves afresh each time.

@@ -6,6 +6,7 @@ from scipy.spatial import cKDTree
 from models.coupled import CoupledBody
 from models.errors import ModelError
 from models.fe.solvers import check_precision
+from models.newmark import k_product, mass_factor
 from models.norton import ConsumerPort
 from models.units.contact import ContactPoint, ToolPort, region_surface
 from models.units.handover import ChildStart
@@ -55,11 +56,13 @@ class FineUnit:
 
     def prepare(self):
         """Assemble and factor what the child needs before its first step (its matrices, its start from
-        a hand-over), so that a switch to it in the middle of a run does not: only the factor with
-        the parent's impedance waits for the region data."""
-        self._csys = self.consumer_system()
-        if self._start is None or self._start.system is not self._csys:
-            self._start = ChildStart(self.body, self._csys, self.tool.touch, self.method).prepare()
+        a hand-over, its steppers' stiffness product and mass factor), so that a switch to it in the
+        middle of a run does not: only the factor with the parent's impedance waits for the region data."""
+        self._csys = csys = self.consumer_system()
+        if self._start is None or self._start.system is not csys:
+            self._start = ChildStart(self.body, csys, self.tool.touch, self.method).prepare()
+        k_product(csys.stepper_parts, csys.K, self.precision)  # what the child's steppers share
+        mass_factor(csys.stepper_parts, csys.M, csys.bc, self.method)
         return self
 
     def _set_surface(self, faces):
@@ -85,7 +88,8 @@ class FineUnit:
         self._csys = csys
         old = self.consumer.stepper if self.consumer is not None else None
         self.consumer = ConsumerPort(csys.M, csys.C, csys.K, self.h, self.body.port_consumer, r["Z"],
-                                     bc=csys.bc, method=self.method, rayleigh=csys.rayleigh, precision=self.precision)
+                                     bc=csys.bc, method=self.method, rayleigh=csys.rayleigh, precision=self.precision,
+                                     parts=csys.stepper_parts)
         if old is not None:
             s = self.consumer.stepper
             s.u, s.v, s.a, s.steps = old.u.copy(), old.v.copy(), old.a.copy(), old.steps
