@@ -110,14 +110,20 @@ class Newmark:
     def time(self) -> float:
         return self.steps * self.dt
 
+    def prepare(self) -> "Newmark":
+        """Factor M now, for ``initialize`` (kept: a parent initializes its port's stepper at every region
+        switch, and its first switch into a region then factors nothing)."""
+        if self._mass_factor is None:
+            self._mass_factor = mass_factor(self._parts, self.M, self.bc, self.method)
+        return self
+
     def initialize(self, u0=None, v0=None, f0=None):
         """Set u, v and the consistent acceleration M a = f0 - C v - K u (free DOFs)."""
         self.u = self._vector(u0, "initial displacement")
         self.v = self._vector(v0, "initial velocity")
         r = self._vector(f0, "initial load") - self.C @ self.v - self.K @ self.u
         free = self.bc.free
-        if self._mass_factor is None:  # kept: a parent initializes its port's stepper at every region switch
-            self._mass_factor = mass_factor(self._parts, self.M, self.bc, self.method)
+        self.prepare()
         self.a = np.zeros(self.n_dofs)
         self.a[free] = self._mass_factor.solve(r[free])
         self.steps = 0

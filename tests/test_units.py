@@ -101,6 +101,30 @@ def test_a_childs_steppers_share_the_stiffness_product_and_mass_factor_built_bef
     assert np.abs(forces).max() > 1e-4 and np.array_equal(forces, own_forces)
 
 
+def test_after_prepare_a_first_switch_factors_only_the_childs_matrix_with_the_parents_impedance(monkeypatch):
+    # Both units build before the run what a switch would otherwise factor mid-run: the parent's port
+    # steppers their mass factors, the child its steppers' mass factor (and stiffness product).
+    import models.newmark
+
+    factored, factorize = [], models.newmark.factorize
+    monkeypatch.setattr(models.newmark, "factorize", lambda A, *a, **k: factored.append(A.shape) or factorize(A, *a, **k))
+    coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, M * H_FINE, WIDTH).prepare()
+    fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 1, WIDTH).prepare()
+    body = coupled_body()
+    where = body.region.mesh.nodes[body.surface_node_nearest(CENTRE_TOP)]
+    coarse.start()
+    factored.clear()
+    lo, hi = coarse.boxes[1]
+    over = np.array([*(lo + hi) / 2, where[2]])  # the tool over the middle of region 1
+    release = np.zeros(3 * coarse.region_node_count(0))
+    coarse.step(np.zeros(WIDTH), over, (release, release), np.zeros(3))
+    assert coarse.active == 1 and factored == []  # its port stepper initialized without factoring
+    hand_region_data(coarse, fine)
+    fine.take_over(*coarse.hand_over(), np.zeros(3), over)
+    n = fine.consumer.stepper.n_dofs
+    assert factored == [(n, n)]  # the child: its effective matrix with the parent's impedance, alone
+
+
 def test_a_parent_switching_back_and_forth_relaxes_as_it_did_the_first_time():
     # What a switch solves for the released nodes is kept per pair of regions; a parent that keeps it
     # ends every switch, there and back again, in the state of one that solves afresh each time.

@@ -46,9 +46,12 @@ class CoarseUnit:
         self._activate(region, lam=None)
 
     def prepare(self):
-        """Build every region's port and child start now (else at its first switch, mid-run)."""
+        """Build every region's port, its stepper's mass factor and child start now (else at its first
+        switch, mid-run)."""
         for region in range(len(self.layers.regions)):
-            self._port_for(region)[2].prepare()
+            _, port, start = self._port_for(region)
+            port.stepper.prepare()
+            start.prepare()
         return self
 
     # --- the active region ---------------------------------------------------------------------
