@@ -28,14 +28,18 @@ def run_chain(n_intervals, device=None, tool_force=None, position=None, precisio
     return coarse, fine, log
 
 
+def centre_press():
+    """The child region's surface node nearest the top centre, and a half-sine press there (N, along z)."""
+    body = coupled_body()
+    pulse = half_sine_pulse(0.05, 0.05)
+    return body.region.mesh.nodes[body.surface_node_nearest(CENTRE_TOP)], lambda t: np.array([0.0, 0.0, pulse(t)])
+
+
 def test_a_child_keeps_its_factor_when_the_parent_hands_it_the_same_port_again():
     # A region that becomes active again gets its parent's port as before, with a new version: the child
     # keeps its consumer (factor and state) instead of factoring the same matrix anew; it computes what
     # a rebuilt one would. A changed impedance still rebuilds it.
-    body = coupled_body()
-    where = body.region.mesh.nodes[body.surface_node_nearest(CENTRE_TOP)]
-    pulse = half_sine_pulse(0.05, 0.05)
-    press = lambda t: np.array([0.0, 0.0, pulse(t)])  # noqa: E731
+    where, press = centre_press()
     chains = []
     for rebuild in (False, True):
         coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, M * H_FINE, WIDTH)
@@ -69,10 +73,7 @@ def test_a_childs_steppers_share_the_stiffness_product_and_mass_factor_built_bef
     # prepare() builds them; the consumer for each impedance the parent hands the child reuses them, so
     # a switch into the region builds only the factor with that impedance. Stepping is the same as with
     # a consumer that built its own (the reference chain clears the parts before the new impedance).
-    body = coupled_body()
-    where = body.region.mesh.nodes[body.surface_node_nearest(CENTRE_TOP)]
-    pulse = half_sine_pulse(0.05, 0.05)
-    press = lambda t: np.array([0.0, 0.0, pulse(t)])  # noqa: E731
+    where, press = centre_press()
     runs = []
     for shared in (True, False):
         coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, M * H_FINE, WIDTH)
@@ -110,8 +111,7 @@ def test_after_prepare_a_first_switch_factors_only_the_childs_matrix_with_the_pa
     monkeypatch.setattr(models.newmark, "factorize", lambda A, *a, **k: factored.append(A.shape) or factorize(A, *a, **k))
     coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, M * H_FINE, WIDTH).prepare()
     fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 1, WIDTH).prepare()
-    body = coupled_body()
-    where = body.region.mesh.nodes[body.surface_node_nearest(CENTRE_TOP)]
+    where, _ = centre_press()
     coarse.start()
     factored.clear()
     lo, hi = coarse.boxes[1]
