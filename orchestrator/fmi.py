@@ -135,7 +135,8 @@ class FmuSlave:
         self.failed = False  # a call has failed: the instance may only be freed
         self.fatal = False  # a call returned fmi2Fatal / fmi3Fatal: the instance may not even be freed
         self._dir = extract(str(self.path))
-        hold_pythonfmu_library(library_path(self._dir, self.md))
+        self._gil_kept = None  # the library as a ctypes.PyDLL (_function), made on first use
+        self._python_unit = hold_pythonfmu_library(library_path(self._dir, self.md))
         args = dict(guid=self.md.guid, unzipDirectory=self._dir, modelIdentifier=self.md.coSimulation.modelIdentifier,
                     instanceName=name)
         if self.fmi3:
@@ -150,7 +151,7 @@ class FmuSlave:
 
             self.fmu = FMU2Slave(**args)
             self._call("instantiation", self.fmu.instantiate, False, self._fmi2_callbacks(), True)
-            self.do_step = self._fmi2_do_step(self.fmu._functions["fmi2DoStep"], self.fmu.component)
+            self.do_step = self._fmi2_do_step(self._function("fmi2DoStep"), self.fmu.component)
         self._buffers = {}
 
     def _keep_message(self, message):
@@ -249,9 +250,28 @@ class FmuSlave:
             from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
 
             ctype = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}[vtype]
-            fn = self.fmu._functions[f"fmi2{op}{vtype}"]
+            fn = self._function(f"fmi2{op}{vtype}")
             hit = self._buffers[key] = (fn, (fmi2ValueReference * len(refs))(*refs), len(refs), (ctype * len(refs))())
         return hit
+
+    def _function(self, name: str):
+        """The library's FMI 2 function ``name``, for the calls the master repeats (gets, sets, steps).
+
+        A unit built by pythonfmu runs Python in every call and takes the GIL for all of it, so its
+        calls go through a PyDLL view of the same loaded library: ctypes then keeps the GIL instead of
+        releasing it for pythonfmu to take back (on a trivial unit 0.1-0.2 us of a 1.2 us step; the
+        master's loop about 1.25x -> 1.1x of a bare fmpy loop). Any other FMU's calls release the GIL,
+        as fmpy's do, so other Python threads run while it computes."""
+        fn = self.fmu._functions[name]
+        if not self._python_unit:
+            return fn
+        if self._gil_kept is None:
+            from ctypes import PyDLL
+
+            self._gil_kept = PyDLL(None, handle=self.fmu.dll._handle)  # no dlopen: the handle fmpy loaded
+        kept = self._gil_kept[fn.__name__]
+        kept.argtypes, kept.restype = fn.argtypes, fn.restype
+        return kept
 
     def _raw_call(self, what, fn, *args):
         status = fn(self.fmu.component, *args)
@@ -399,7 +419,7 @@ def library_path(unzipdir, md) -> Path:
     return Path(unzipdir, "binaries", folder, md.coSimulation.modelIdentifier + sharedLibraryExtension)
 
 
-def hold_pythonfmu_library(library) -> None:
+def hold_pythonfmu_library(library) -> bool:
     """Before an FMU built by pythonfmu loads its ``library``: load once per process a private copy of
     that library that never holds an instance, so that copy, and not the FMU's, is the one left at exit.
     ``library``: the library file, or an FMU archive (its co-simulation library for this platform), as
@@ -413,7 +433,7 @@ def hold_pythonfmu_library(library) -> None:
     aborted at exit ("free(): corrupted unsorted chunks") in 1 run of 6, in none of 150 with this. A
     copy that never made an instance has a null pointer there, which is harmless; the FMUs' own
     libraries, no longer first, are unloaded by dlclose in the right order while Python is alive.
-    Any other FMU: nothing."""
+    Any other FMU: nothing. Returns whether the library is pythonfmu's."""
     import hashlib
     import tempfile
     import zipfile
@@ -428,9 +448,9 @@ def hold_pythonfmu_library(library) -> None:
         else:
             data = Path(library).read_bytes()
     except (OSError, KeyError):
-        return  # no library for this platform: whoever loads the FMU reports it
+        return False  # no library for this platform: whoever loads the FMU reports it
     if b"finalizePythonInterpreter" not in data:
-        return
+        return False
     digest = hashlib.sha256(data).hexdigest()
     if digest not in _HELD:
         copy = Path(tempfile.mkdtemp(prefix="norton-cosim-held-")) / f"held{sharedLibraryExtension}"
@@ -438,6 +458,7 @@ def hold_pythonfmu_library(library) -> None:
         _HELD[digest] = CDLL(str(copy))
         copy.unlink()  # the mapping stays; no file is left behind
         copy.parent.rmdir()
+    return True
 
 
 FATAL = 4  # fmi2Fatal and fmi3Fatal. pythonfmu returns it when a unit's Python code raised, after

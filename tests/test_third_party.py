@@ -152,3 +152,25 @@ signals = ["lag.y"]
     x, y = pair[:, 1], pair[:, 2]
     a = np.exp(-H / 0.1)  # tau's start value
     np.testing.assert_allclose(y[1:], a * y[:-1] + (1 - a) * x[1:], rtol=0, atol=1e-12)  # Gauss-Seidel in order
+
+
+def test_a_python_units_calls_keep_the_gil_and_a_c_units_release_it(third_party):
+    # pythonfmu takes the GIL for all of every call: ctypes releasing it first only costs a hand-over
+    # (orchestrator.fmi.FmuSlave._function). A C unit computes without Python: other threads may run.
+    import ctypes
+
+    kept = {}
+    for name in ("integ", "lag"):
+        slave = FmuSlave(third_party[name], name)
+        try:
+            slave.setup()
+            kept[name] = {f: bool(slave._function(f)._flags_ & ctypes._FUNCFLAG_PYTHONAPI)
+                          for f in ("fmi2DoStep", "fmi2GetReal", "fmi2SetReal", "fmi2GetInteger")}
+            get = slave.getter("Real", [slave.variables["y"].valueReference])
+            before = get()
+            slave.setter("Real", [slave.variables["u"].valueReference])([1.0])
+            slave.do_step(0.0, H)
+            assert get()[0] > before[0]  # set, stepped and read through those functions
+        finally:
+            slave.terminate()
+    assert all(kept["integ"].values()) and not any(kept["lag"].values())
