@@ -119,6 +119,12 @@ class Master:
         self._conditions = [system.description.units[u].active_when for u in slaves
                             if system.description.units[u].active_when is not None]
         self._deciders = {c.unit for c in self._conditions}
+        self._condition_refs = {}  # deciding unit -> the value references its conditions read
+        for c in self._conditions:
+            refs = self._condition_refs.setdefault(c.unit, [])
+            ref = system.variables[c.unit][c.variable].value_reference
+            if ref not in refs:
+                refs.append(ref)
         self._tally = {u: [0, 0.0] for u in slaves}  # per unit: steps, wall time inside them (timing.json)
         # hot-path constants: float times (a unit's step exact), and per pattern of ticks the batches to move
         self._start, self._base = float(system.description.start_time), float(system.base_tick)
@@ -243,14 +249,16 @@ class Master:
         return kt > ks and kt % ks == 0
 
     def _evaluate_activation(self):
+        """The active set from the deciding units' Integers, each unit's read in one call (two regions'
+        conditions on one variable of the coarse mesh: one FMI call per coarse step, not two)."""
+        read = {}
+        for unit, refs in self._condition_refs.items():
+            read.update(((unit, r), int(x)) for r, x in zip(refs, self.slaves[unit].get_values("Integer", refs)))
         active = set()
         for u in self.slaves:
             cond = self.system.description.units[u].active_when
-            if cond is None:
-                active.add(u)
-                continue
-            ref = self.system.variables[cond.unit][cond.variable].value_reference
-            if int(self.slaves[cond.unit].get_values("Integer", [ref])[0]) == cond.value:
+            if cond is None or read[(cond.unit, self.system.variables[cond.unit][cond.variable].value_reference)] \
+                    == cond.value:
                 active.add(u)
         newly = active - self.active
         self.active = frozenset(active)

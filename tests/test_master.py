@@ -136,10 +136,15 @@ def test_conditional_activation_steps_only_the_active_unit(tmp_path):
                                   "fine1": {"step": 0.001, "active_when": "coarse.active == 1"}},
                        [{"signal": ["coarse.y", "fine0.y"]}, {"signal": ["coarse.y", "fine1.y"]}], stop_time=0.01)
     system = resolve(desc, {u.name: u.variables for u in (coarse, *fines)})
+    reads, get = [], coarse.get_values
+    coarse.get_values = lambda vtype, refs: reads.append((vtype, list(refs))) or get(vtype, refs)
     Master(system, {u.name: u for u in (coarse, *fines)}).run()
     order = steps_of(log)
     assert [t for u, t in order if u == "fine0"] == [0.0, 0.001, 0.002, 0.003, 0.004]
     assert [t for u, t in order if u == "fine1"] == [0.005, 0.006, 0.007, 0.008, 0.009]
+    # both conditions read coarse.active: one read at the start and after each coarse step, not two
+    active = [coarse.variables[0].value_reference]
+    assert [r for r in reads if r[0] == "Integer"] == [("Integer", active)] * 3
 
 
 def test_nan_output_stops_the_run_naming_unit_time_and_variable(tmp_path):
