@@ -448,43 +448,57 @@ def body_run(body, seconds=3.0):
     return time.perf_counter() - t0, np.array(forces)
 
 
-def monolithic_section(seconds=3.0):
-    def fastest(run):  # (wall, forces) of the fastest of REPEATS runs, each on fresh bodies
-        return min((run() for _ in range(REPEATS)), key=lambda result: result[0])
-
+def monolithic_section(seconds=3.0, rounds=3):
+    """Each round runs every body once, one after the other, and each speed-up is the median of the
+    rounds' ratios: the large bodies' steps read tens of MB from memory, whose speed on this shared
+    host varied 1.9x between runs (6.3-11.8 s per simulated s), while the co-simulation's fit in
+    the cache varied 5%; a ratio of runs minutes apart measured the host as much as the method."""
     def cosimulation(precision="double"):
         _, forces, wall, _ = unit_run(1000.0, seconds, method=None, precision=precision)
         return wall, forces
 
-    cost_c, f_c = fastest(cosimulation)
-    cost_1, f_1 = fastest(lambda: cosimulation("single"))
     layers = covering(BodyConfig()).layers()
     same = ReferenceBody(layers, SOFT_TISSUE, DAMPED, H_FINE)
-    cost_s, f_s = fastest(lambda: body_run(ReferenceBody(layers, SOFT_TISSUE, DAMPED, H_FINE), seconds))
     everywhere = FineEverywhere()
-    cost_e, f_e = fastest(lambda: body_run(FineEverywhere(), seconds))
+    bodies = {"double": cosimulation, "single": lambda: cosimulation("single"),
+              "same": lambda: body_run(ReferenceBody(layers, SOFT_TISSUE, DAMPED, H_FINE), seconds),
+              "everywhere": lambda: body_run(FineEverywhere(), seconds)}
+    runs = {name: [] for name in bodies}  # name -> [(wall, forces)] per round, each on fresh bodies
+    for _ in range(rounds):
+        for name, run in bodies.items():
+            runs[name].append(run())
+    walls = {name: np.array([wall for wall, _ in r]) for name, r in runs.items()}
+    forces = {name: r[0][1] for name, r in runs.items()}
+    f_e = forces["everywhere"]
     pressing = f_e > 0.005
 
     def diff(f, ref):
         return np.sqrt(np.mean((f[pressing] - ref[pressing]) ** 2)) / np.sqrt(np.mean(ref[pressing] ** 2)), \
             np.abs(f[pressing] - ref[pressing]).max() / np.abs(ref[pressing]).max()
 
-    rows = [("co-simulation (coarse 100 Hz + fine 1 kHz, Norton port)", cost_c, f_c),
-            ("the same, the fine mesh's dense products in single precision", cost_1, f_1),
-            (f"monolithic, same mesh (both regions refined, {same.stepper.bc.free.size} DOFs)", cost_s, f_s),
-            (f"fine everywhere (10 x 8 x 4 Hex32, {everywhere.dofs} DOFs)", cost_e, f_e)]
+    def speedup(name, of):
+        ratios = walls[name] / walls[of]
+        return f"{np.median(ratios):.1f}x ({ratios.min():.1f}-{ratios.max():.1f})"
+
+    rows = [("double", "co-simulation (coarse 100 Hz + fine 1 kHz, Norton port)"),
+            ("single", "the same, the fine mesh's dense products in single precision"),
+            ("same", f"monolithic, same mesh (both regions refined, {same.stepper.bc.free.size} DOFs)"),
+            ("everywhere", f"fine everywhere (10 x 8 x 4 Hex32, {everywhere.dofs} DOFs)")]
     lines = ["## Against monolithic bodies, stepped at the fine step (unit level, device 1 kHz)", "",
              f"Press-and-slide over {seconds:g} s; rendered force compared while pressing (> 5 mN), against the",
              "fine-everywhere body and against the monolithic body of the same mesh. Factorization: the",
              "default (the dense inverse on small dense blocks, cholespy elsewhere); Newmark's Rayleigh form",
-             f"for every body. Fastest of {REPEATS} runs each.", "",
-             "| body | wall per simulated s | speedup of the co-simulation: double / single | RMS / max diff. to "
-             "fine everywhere | RMS / max diff. to same mesh |", "|---|---:|---:|---:|---:|"]
-    for label, cost, f in rows:
-        e_rms, e_max = diff(f, f_e)
-        s_rms, s_max = diff(f, f_s)
-        lines.append(f"| {label} | {cost / seconds:.2f} s | {cost / cost_c:.1f}x / {cost / cost_1:.1f}x | "
-                     f"{e_rms:.1%} / {e_max:.1%} | {s_rms:.1%} / {s_max:.1%} |")
+             f"for every body. {rounds} rounds, each running the four bodies one after the other: wall time and",
+             "speed-up are the medians of the rounds (the speed-up's range in brackets).", "",
+             "| body | wall per simulated s: median (range) | speedup of the co-simulation: double | single | "
+             "RMS / max diff. to fine everywhere | RMS / max diff. to same mesh |", "|---|---:|---:|---:|---:|---:|"]
+    for name, label in rows:
+        e_rms, e_max = diff(forces[name], f_e)
+        s_rms, s_max = diff(forces[name], forces["same"])
+        w = walls[name] / seconds
+        lines.append(f"| {label} | {np.median(w):.2f} s ({w.min():.2f}-{w.max():.2f}) | {speedup(name, 'double')} | "
+                     f"{speedup(name, 'single')} | {e_rms:.1%} / {e_max:.1%} | {s_rms:.1%} / {s_max:.1%} |")
+    f_c, f_1 = forces["double"], forces["single"]
     lines += ["", f"Single against double precision, rendered force: max difference "
               f"{np.abs(f_1 - f_c).max() / np.abs(f_c).max():.1e} of its peak."]
     return lines
