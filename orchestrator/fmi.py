@@ -259,9 +259,9 @@ class FmuSlave:
 
         A unit built by pythonfmu runs Python in every call and takes the GIL for all of it, so its
         calls go through a PyDLL view of the same loaded library: ctypes then keeps the GIL instead of
-        releasing it for pythonfmu to take back (on a trivial unit 0.1-0.2 us of a 1.2 us step; the
-        master's loop about 1.25x -> 1.1x of a bare fmpy loop). Any other FMU's calls release the GIL,
-        as fmpy's do, so other Python threads run while it computes."""
+        releasing it for pythonfmu to take back (on a trivial unit 0.1-0.2 us of a 1.2 us step:
+        bench_realtime's overhead section went from 1.16x to 1.09x of a bare fmpy loop). Any other FMU's
+        calls release the GIL, as fmpy's do, so other Python threads run while it computes."""
         fn = self.fmu._functions[name]
         if not self._python_unit:
             return fn

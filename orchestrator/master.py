@@ -116,15 +116,16 @@ class Master:
         self.into = {u: [b for b in self.batches if b.target == u] for u in slaves}
         self.tick = 0
         self.active = frozenset(slaves)
-        self._conditions = [system.description.units[u].active_when for u in slaves
-                            if system.description.units[u].active_when is not None]
-        self._deciders = {c.unit for c in self._conditions}
-        self._condition_refs = {}  # deciding unit -> the value references its conditions read
-        for c in self._conditions:
-            refs = self._condition_refs.setdefault(c.unit, [])
-            ref = system.variables[c.unit][c.variable].value_reference
+        # per conditioned unit: ((deciding unit, value reference), the value that activates it); and per
+        # deciding unit the references its conditions read, in one call
+        self._activation = [(u, (c.unit, system.variables[c.unit][c.variable].value_reference), c.value)
+                            for u, c in ((u, system.description.units[u].active_when) for u in slaves) if c is not None]
+        self._condition_refs = {}
+        for _, (unit, ref), _ in self._activation:
+            refs = self._condition_refs.setdefault(unit, [])
             if ref not in refs:
                 refs.append(ref)
+        self._deciders = set(self._condition_refs)
         self._tally = {u: [0, 0.0] for u in slaves}  # per unit: steps, wall time inside them (timing.json)
         # hot-path constants: float times (a unit's step exact), and per pattern of ticks the batches to move
         self._start, self._base = float(system.description.start_time), float(system.base_tick)
@@ -254,12 +255,8 @@ class Master:
         read = {}
         for unit, refs in self._condition_refs.items():
             read.update(((unit, r), int(x)) for r, x in zip(refs, self.slaves[unit].get_values("Integer", refs)))
-        active = set()
-        for u in self.slaves:
-            cond = self.system.description.units[u].active_when
-            if cond is None or read[(cond.unit, self.system.variables[cond.unit][cond.variable].value_reference)] \
-                    == cond.value:
-                active.add(u)
+        active = set(self.slaves).difference(u for u, _, _ in self._activation)
+        active.update(u for u, key, value in self._activation if read[key] == value)
         newly = active - self.active
         self.active = frozenset(active)
         return newly
