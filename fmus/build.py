@@ -2,7 +2,9 @@
 
 pythonfmu 0.7 writes no InitialUnknowns and no output dependencies, so its FMUs fail
 fmpy.validation.validate_fmu; ``finish_model_description`` adds both (dependencies from each
-facade's declared direct feedthrough) and declares canGetAndSetFMUstate.
+facade's declared direct feedthrough), declares canGetAndSetFMUstate, and adds what pythonfmu cannot
+say: each parameter's declared range (min, max) and the declared type FilePath of String parameters
+that name a file, which a master resolves relative to its system description.
 """
 
 import json
@@ -105,12 +107,14 @@ def build_fmu(name: str, config: dict, out_dir: Path = DEFAULT_OUT) -> Path:
         path = FmuBuilder.build_FMU(ROOT / "fmus" / FACADES[name], dest=out_dir, project_files=files,
                                     canGetAndSetFMUstate=True, needsExecutionTool=True,
                                     canHandleVariableCommunicationStepSize=False)
-    finish_model_description(Path(path), feedthrough_of(name, config))
+    ports = declarations_of(name, config)
+    finish_model_description(Path(path), ports.feedthrough, ports.ranges, ports.paths)
     return Path(path)
 
 
-def feedthrough_of(name: str, config: dict) -> dict:
-    """Output name -> input names it depends on directly, from a facade instance."""
+def declarations_of(name: str, config: dict):
+    """A facade instance's PortVariables: per output the inputs it depends on directly (feedthrough),
+    the parameters' declared ranges and which String parameters are file paths."""
     import importlib.util
     import sys
 
@@ -125,11 +129,14 @@ def feedthrough_of(name: str, config: dict) -> dict:
             slave = getattr(module, name)(instance_name="build", resources=tmp)
     finally:
         sys.path.remove(str(ROOT))
-    return slave.ports.feedthrough
+    return slave.ports
 
 
-def finish_model_description(fmu: Path, feedthrough: dict):
-    """Rewrite modelDescription.xml inside ``fmu`` with a complete ModelStructure."""
+def finish_model_description(fmu: Path, feedthrough: dict, ranges=None, paths=()):
+    """Rewrite modelDescription.xml inside ``fmu`` with a complete ModelStructure, the parameters'
+    ``ranges`` (name -> (min, max), either None) and the declared type FilePath on ``paths``."""
+    from fmus.facade import FILE_PATH
+
     with zipfile.ZipFile(fmu) as z:
         entries = {n: z.read(n) for n in z.namelist()}
     root = ET.fromstring(entries["modelDescription.xml"])
@@ -140,14 +147,34 @@ def finish_model_description(fmu: Path, feedthrough: dict):
         root.remove(structure)
     structure = ET.SubElement(root, "ModelStructure")
     outputs = [v for v in variables if v.get("causality") == "output"]
+    calculated = [v for v in variables if v.get("causality") == "calculatedParameter"]
     if outputs:
         node = ET.SubElement(structure, "Outputs")
-        initial = ET.SubElement(structure, "InitialUnknowns")
         for v in outputs:
             deps = " ".join(str(index[d]) for d in feedthrough.get(v.get("name"), []))
-            attrib = {"index": str(index[v.get("name")]), "dependencies": deps}
-            ET.SubElement(node, "Unknown", attrib)
-            ET.SubElement(initial, "Unknown", attrib)
+            ET.SubElement(node, "Unknown", {"index": str(index[v.get("name")]), "dependencies": deps})
+    if outputs or calculated:
+        initial = ET.SubElement(structure, "InitialUnknowns")
+        for v in sorted(outputs + calculated, key=lambda v: index[v.get("name")]):
+            attrib = {"index": str(index[v.get("name")])}
+            if v.get("causality") == "output":
+                attrib["dependencies"] = " ".join(str(index[d]) for d in feedthrough.get(v.get("name"), []))
+            ET.SubElement(initial, "Unknown", attrib)  # a calculated parameter: on every parameter (no list)
+    by_name = {v.get("name"): v for v in variables}
+    for name, (low, high) in (ranges or {}).items():
+        element = by_name[name][0]  # <Real> or <Integer>
+        for key, value in (("min", low), ("max", high)):
+            if value is not None:
+                element.set(key, repr(float(value)) if element.tag == "Real" else str(int(value)))
+    if paths:
+        types = ET.Element("TypeDefinitions")
+        simple = ET.SubElement(types, "SimpleType", {"name": FILE_PATH, "description": "a file; a system "
+                                                     "description gives it relative to itself"})
+        ET.SubElement(simple, "String")
+        after = [k for k, child in enumerate(root) if child.tag in ("CoSimulation", "ModelExchange", "UnitDefinitions")]
+        root.insert(max(after) + 1 if after else 0, types)
+        for name in paths:
+            by_name[name][0].set("declaredType", FILE_PATH)
     root.find("CoSimulation").set("canGetAndSetFMUstate", "true")
     ET.indent(root)
     entries["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)

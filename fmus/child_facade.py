@@ -7,7 +7,7 @@ import numpy as np
 from pythonfmu import Fmi2Slave
 
 from fmus.facade import (INPUT, OUTPUT, DerivedOutputs, Initialization, Integer, PortVariables, body_material,
-                         STEP, body_parameters, check_step, guarded, read_config)
+                         STEP, body_parameters, body_problems, check_step, guarded, read_config)
 from models.bodyconfig import BodyConfig
 
 
@@ -39,7 +39,8 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.unit = None
         self._tool = None
         v = PortVariables(self)
-        body_parameters(v, self, 1e-3, "which child region this mesh refines")
+        self.regions = len(self.config.region_origins)
+        body_parameters(v, self, 1e-3, "which child region this mesh refines", self.regions)
         self.precision = "double"
         v.text("precision", self, "precision", description="double | single: the precision of the step's dense "
                "products (single: about 1e-7 of each, faster)")
@@ -82,11 +83,19 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
                  description="displacement of every fine node (node-major x, y, z), m; read at a visual rate")
         v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
         self.more_variables(v)
+        v.problems_output(self.check_parameters)
         self.ports = v
         self._interval_inputs = v.references([n for n in feed if not n.startswith("tool.")])
 
     def more_variables(self, ports: PortVariables):
         """Extra parameters and outputs of a subclass."""
+
+    def check_parameters(self) -> list[str]:
+        """What is wrong with the parameters as set (a subclass adds its own), found without building."""
+        problems = body_problems(self, self.regions)
+        if self.precision not in ("double", "single"):
+            problems.append(f"precision must be 'double' or 'single', got {self.precision!r}")
+        return problems
 
     def make_unit(self, layers, material, damping):
         raise NotImplementedError

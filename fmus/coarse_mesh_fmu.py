@@ -8,7 +8,7 @@ import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave
 
 from fmus.facade import (INPUT, OUTPUT, DerivedOutputs, Initialization, Integer, PortVariables, body_material,
-                         STEP, body_parameters, check_step, guarded, read_config, FMU_FACTORIZATION)
+                         STEP, body_parameters, body_problems, check_step, guarded, read_config, FMU_FACTORIZATION)
 from models.bodyconfig import BodyConfig
 from models.units.coarse import CoarseUnit
 
@@ -37,7 +37,8 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.n_field = 3 * config["parent_nodes"]
         self.unit = None
         v = PortVariables(self)
-        body_parameters(v, self, 0.01, "active child region")
+        self.regions = len(self.config.region_origins)
+        body_parameters(v, self, 0.01, "active child region", self.regions)
         v.matrix("region.Z", self, "Z", w, w, OUTPUT, description="equivalent impedance, N s/m")
         v.vector("region.f_eq0", self, "f_eq0", w, OUTPUT, description="equivalent force at t0, N")
         v.vector("region.f_eq1", self, "f_eq1", w, OUTPUT, description="equivalent force at t0 + H, N")
@@ -67,6 +68,7 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
                  description="region the release values belong to (-1: none)")
         v.vector("field.u", self, "field", self.n_field, OUTPUT,
                  description="displacement of every parent node (node-major x, y, z), m; read at a visual rate")
+        v.problems_output(lambda: body_problems(self, self.regions))
         self.ports = v
 
     def _build(self):

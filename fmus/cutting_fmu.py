@@ -24,10 +24,16 @@ class Cutting(Fmi2Slave):
         self.cut_force, self.cut_count = 0.02, 0
         self.n_fine = self.config.fine_element_count()
         self.removed = np.zeros(self.n_fine)
-        ports.scalar("cut_force", self, "cut_force", PARAMETER, description="blade force that cuts, N")
+        ports.scalar("cut_force", self, "cut_force", PARAMETER, description="blade force that cuts, N", low=0.0)
         ports.scalar("cut.count", self, "cut_count", OUTPUT, kind=Integer, description="fine elements removed")
         ports.vector("cut.removed", self, "removed", self.n_fine, OUTPUT,
                      description="1 for each fine element the blade removed (fine mesh order)")
+
+    def check_parameters(self) -> list[str]:
+        problems = super().check_parameters()
+        if not self.cut_force > 0:
+            problems.append(f"cut_force must be positive, got {self.cut_force} N")
+        return problems
 
     def make_unit(self, layers, material, damping):
         return CuttingUnit(layers, material, damping, self.step_size, self.region_index, self.width,

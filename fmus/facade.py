@@ -13,6 +13,7 @@ from pythonfmu.enums import Fmi2Status
 
 CONFIG_NAME = "build_config.json"
 INPUT, OUTPUT, PARAMETER = Fmi2Causality.input, Fmi2Causality.output, Fmi2Causality.parameter
+FILE_PATH = "FilePath"  # declared type of a String parameter that names a file (build.finish_model_description)
 
 
 def read_config(resources) -> dict:
@@ -41,6 +42,8 @@ class PortVariables:
         self.feedthrough: dict[str, list[str]] = {}
         self.blocks = []  # (first value reference, size, owner, attribute, causality) of each vector or matrix
         self.parameters = []
+        self.ranges: dict[str, tuple] = {}  # parameter name -> (min, max), either None: the model description's
+        self.paths: list[str] = []  # String parameters that name files
         self._plans = {}
         slave.get_real, slave.set_real = self.get_real, self.set_real
         for kind in ("integer", "boolean"):  # pythonfmu's own, with the same hooks as Real values
@@ -128,10 +131,27 @@ class PortVariables:
         self.blocks.append((start, offset, owner, attr, causality))
         return views
 
-    def text(self, name, owner, attr, description=None):
-        """A String parameter."""
+    def text(self, name, owner, attr, description=None, path=False):
+        """A String parameter; ``path``: it names a file (declared type FilePath, which a system description
+        gives relative to itself)."""
         self._register(String(name, causality=PARAMETER, variability=Fmi2Variability.fixed, description=description,
                               getter=lambda: getattr(owner, attr), setter=lambda v: setattr(owner, attr, v)))
+        if path:
+            self.paths.append(name)
+
+    def problems_output(self, check):
+        """The String calculated parameter ``parameter_problems``: what ``check()`` (-> list of str) finds
+        wrong with the parameters as set, one per line, empty when none. A master reads it in
+        initialization mode, before anything is built, to refuse a bad run before t = 0."""
+        def text():
+            try:
+                return "\n".join(check())
+            except Exception as exc:  # a check that fails is a problem too, not a crash
+                return f"checking the parameters failed: {type(exc).__name__}: {exc}"
+        self.slave.register_variable(String("parameter_problems", causality=Fmi2Causality.calculatedParameter,
+                                            variability=Fmi2Variability.fixed, getter=text,
+                                            description="what is wrong with the parameters, one per line "
+                                            "(empty: nothing)"), nested=False)
 
     def _plan(self, vrs) -> list:
         """Segments (block, start, stop) of consecutive entries of one block, or (None, vr, None). Kept
@@ -196,7 +216,11 @@ class PortVariables:
                 pos += b - a
         self._changed(vrs)
 
-    def scalar(self, name, owner, attr, causality, kind=Real, depends_on=None, description=None):
+    def scalar(self, name, owner, attr, causality, kind=Real, depends_on=None, description=None, low=None,
+               high=None):
+        """One variable; ``low``/``high``: a parameter's declared range (FMI min and max, inclusive)."""
+        if low is not None or high is not None:
+            self.ranges[name] = (low, high)
         getter = lambda: getattr(owner, attr)  # noqa: E731
         setter = (lambda v: setattr(owner, attr, v)) if causality != OUTPUT else None
         var = kind(name, causality=causality, description=description, variability=_variability(causality, kind),
@@ -210,18 +234,43 @@ def _variability(causality, kind=Real):
     return Fmi2Variability.continuous if kind is Real else Fmi2Variability.discrete
 
 
-BODY_PARAMETERS = (("E", "Young's modulus, Pa"), ("nu", "Poisson's ratio"), ("rho", "density, kg/m^3"),
-                   ("alpha", "Rayleigh mass coefficient, 1/s"), ("beta", "Rayleigh stiffness coefficient, s"))
+# name, description, declared range (FMI's min and max are inclusive: E = 0 passes them, and the
+# unit's own check refuses it)
+BODY_PARAMETERS = (("E", "Young's modulus, Pa", 0.0, None), ("nu", "Poisson's ratio", -1.0, 0.5),
+                   ("rho", "density, kg/m^3", 0.0, None), ("alpha", "Rayleigh mass coefficient, 1/s", 0.0, None),
+                   ("beta", "Rayleigh stiffness coefficient, s", 0.0, None))
 
 
-def body_parameters(ports: PortVariables, slave, step: float, region_doc: str):
-    """Register the parameters every mesh unit has: step, region_index, material and damping."""
+def body_parameters(ports: PortVariables, slave, step: float, region_doc: str, regions: int):
+    """Register the parameters every mesh unit has: step, region_index (0 to ``regions`` - 1), material
+    and damping, and the check of them (``parameter_problems``)."""
     slave.step_size, slave.region_index = step, 0
     slave.E, slave.nu, slave.rho, slave.alpha, slave.beta = 5.0e3, 0.45, 1000.0, 2.0, 1e-3
-    ports.scalar("step", slave, "step_size", PARAMETER, description="communication step, s")
-    ports.scalar("region_index", slave, "region_index", PARAMETER, kind=Integer, description=region_doc)
-    for name, doc in BODY_PARAMETERS:
-        ports.scalar(name, slave, name, PARAMETER, description=doc)
+    ports.scalar("step", slave, "step_size", PARAMETER, description="communication step, s", low=0.0)
+    ports.scalar("region_index", slave, "region_index", PARAMETER, kind=Integer, description=region_doc, low=0,
+                 high=regions - 1)
+    for name, doc, low, high in BODY_PARAMETERS:
+        ports.scalar(name, slave, name, PARAMETER, description=doc, low=low, high=high)
+
+
+def body_problems(slave, regions: int) -> list[str]:
+    """What is wrong with a mesh unit's step, region_index, material or damping, found without building it."""
+    from models.errors import ModelError
+
+    problems = []
+    if not slave.step_size > 0:
+        problems.append(f"step must be positive, got {slave.step_size} s")
+    if not 0 <= slave.region_index < regions:
+        problems.append(f"region_index {slave.region_index} does not exist: this body has {regions} regions "
+                        f"(0 to {regions - 1})")
+    from models.fe import Material, RayleighDamping
+
+    for make in (lambda: Material(slave.E, slave.nu, slave.rho), lambda: RayleighDamping(slave.alpha, slave.beta)):
+        try:
+            make()
+        except ModelError as exc:
+            problems.append(str(exc))
+    return problems
 
 
 def body_material(slave):
@@ -324,4 +373,4 @@ def guarded(slave: Fmi2Slave, what: str, fn, *args):
 
 
 __all__ = ["Boolean", "CONFIG_NAME", "DerivedOutputs", "INPUT", "Initialization", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real", "STEP",
-           "body_material", "body_parameters", "check_step", "guarded", "read_config", "FMU_FACTORIZATION", "np"]
+           "body_material", "body_parameters", "body_problems", "FILE_PATH", "check_step", "guarded", "read_config", "FMU_FACTORIZATION", "np"]

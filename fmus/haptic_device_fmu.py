@@ -38,17 +38,18 @@ class HapticDevice(Initialization, Fmi2Slave):
         self._inputs_new = True  # the tool inputs changed since the unit last took them
 
         v = PortVariables(self)
-        v.scalar("step", self, "step_size", PARAMETER, description="communication step, s")
+        v.scalar("step", self, "step_size", PARAMETER, description="communication step, s", low=0.0)
         v.vector("mass", self, "mass", 3, PARAMETER, description="kg per axis")
         v.vector("damping", self, "damping", 3, PARAMETER, description="N s/m per axis")
         v.scalar("operator.kp", self, "kp", PARAMETER, description="operator PD stiffness, N/m")
         v.scalar("operator.kd", self, "kd", PARAMETER, description="operator PD damping, N s/m")
         v.text("operator.preset", self, "preset", description="press | press-and-slide | release")
-        v.text("operator.csv", self, "trajectory_csv", description="CSV of time,x,y,z; overrides the preset")
+        v.text("operator.csv", self, "trajectory_csv", description="CSV of time, x, y, z (s, m); overrides the preset",
+               path=True)
         v.vector("operator.start", self, "start", 3, PARAMETER, description="start of the reference, m")
         v.scalar("operator.depth", self, "depth", PARAMETER, description="press depth below the start, m")
         v.scalar("operator.slide", self, "slide", PARAMETER, description="slide length along x, m")
-        v.scalar("f_max", self, "f_max", PARAMETER, description="actuator saturation, N")
+        v.scalar("f_max", self, "f_max", PARAMETER, description="actuator saturation, N", low=0.0)
         self.tool = v.fields(self, "tool_in", [
             ("tool.Z", (3, 3), None), ("tool.f_eq0", (3,), None), ("tool.f_eq1", (3,), None), ("tool.t0", (), None),
             ("tool.H", (), None), ("tool.x", (3,), "contact point on the body, m"), ("tool.normal", (3,), None),
@@ -60,14 +61,28 @@ class HapticDevice(Initialization, Fmi2Slave):
                  OUTPUT)
         v.scalar("contact", self, "contact", OUTPUT, kind=Boolean)
         v.scalar("saturated", self, "saturated", OUTPUT, kind=Boolean)
+        v.problems_output(self.check_parameters)
         self.ports = v
 
+    def check_parameters(self) -> list[str]:
+        """What is wrong with the parameters as set: the device unit is cheap to make, so it is made."""
+        from models.errors import ModelError
+
+        try:
+            self._make_unit()
+        except ModelError as exc:
+            return [str(exc)]
+        return []
+
     def _build(self):
-        trajectory = trajectory_from_csv(self.trajectory_csv) if self.trajectory_csv else None
-        self.unit = DeviceUnit(self.step_size, mass=self.mass, damping=self.damping, kp=self.kp, kd=self.kd,
-                               f_max=self.f_max, preset=self.preset, start=tuple(self.start), depth=self.depth,
-                               slide=self.slide, trajectory=trajectory)
+        self.unit = self._make_unit()
         self._publish()
+
+    def _make_unit(self) -> DeviceUnit:
+        trajectory = trajectory_from_csv(self.trajectory_csv) if self.trajectory_csv else None
+        return DeviceUnit(self.step_size, mass=self.mass, damping=self.damping, kp=self.kp, kd=self.kd,
+                          f_max=self.f_max, preset=self.preset, start=tuple(self.start), depth=self.depth,
+                          slide=self.slide, trajectory=trajectory)
 
     def do_step(self, current_time, step_size):
         return guarded(self, STEP, self._step, current_time, step_size)

@@ -58,11 +58,11 @@ def cmd_check(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from orchestrator.run import check_system, run_system, stale_warnings
+    from orchestrator.run import check_units, consistency_warnings, run_system, stale_warnings
 
     if args.check_only:
-        desc, system = check_system(args.file)
-        for line in stale_warnings(desc):
+        desc, system = check_units(args.file)
+        for line in stale_warnings(desc) + consistency_warnings(desc, system):
             print(f"warning: {line}", file=sys.stderr)
         print(f"{args.file}: {len(desc.units)} units, {len(system.links)} links, base tick {float(system.base_tick):g} s: "
               "ready to run")

@@ -5,6 +5,10 @@
     output_interval = 0.01             # s, signals are recorded at this rate
     real_time = false
 
+    [body]                             # given to every unit that has a parameter of that name
+    E = 5e3
+    nu = 0.45
+
     [units.coarse]
     fmu = "../../fmus/build/CoarseMesh.fmu"   # relative to this file
     step = 0.01
@@ -41,7 +45,7 @@ _UNIT_KEYS = {"fmu", "step", "parameters", "active_when"}
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 _RECORD_KEYS = {"signals", "fields"}
 _TOP_KEYS = {"name", "stop_time", "start_time", "output_interval", "real_time", "base_tick", "units", "connections",
-             "record", "visual_interval", "algorithm"}
+             "record", "visual_interval", "algorithm", "body"}
 ALGORITHMS = ("fast-first", "jacobi")
 
 
@@ -87,6 +91,7 @@ class SystemDescription:
     record_signals: list = field(default_factory=list)
     record_fields: list = field(default_factory=list)
     algorithm: str = "fast-first"  # or "jacobi": every unit steps on the values of the last tick (as libcosim)
+    body: dict = field(default_factory=dict)  # parameters for every unit that has them (a unit's own win)
 
 
 def _number(problems, where, value, positive=True, allow_zero=False):
@@ -226,7 +231,14 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
     algorithm = data.get("algorithm", "fast-first")
     if algorithm not in ALGORITHMS:
         problems.append(f"{where}: algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
+    body = data.get("body", {})
+    if not isinstance(body, dict):
+        problems.append(f"{where}: [body] must be a table of parameters (E = 5e3, ...)")
+        body = {}
+    for key, value in body.items():
+        if isinstance(value, dict):
+            problems.append(f"{where}: [body]: {key} must be a value, got a table")
     if problems:
         raise ScenarioError(problems)
     return SystemDescription(name, path, units, connections, stop, start, interval,
-                             visual, real_time, tick, signals, fields, algorithm)
+                             visual, real_time, tick, signals, fields, algorithm, dict(body))

@@ -19,6 +19,17 @@ class Variable:
     causality: str
     variability: str
     value_reference: int
+    low: float | None = None  # declared min and max (FMI: inclusive), when the model description gives them
+    high: float | None = None
+    declared_type: str | None = None  # e.g. FilePath: a String that names a file
+    start: str | None = None  # the start value as the model description writes it
+
+
+def _bound(text):
+    try:
+        return None if text is None else float(text)
+    except ValueError:
+        return None
 
 
 def model_description(fmu):
@@ -83,7 +94,8 @@ def _fmi3_platform() -> str:
 def read_variables(fmu) -> list[Variable]:
     """The variables of ``fmu`` (path to a .fmu or an extracted folder)."""
     md = model_description(fmu)
-    return [Variable(v.name, kind(v.type), v.causality, v.variability, v.valueReference) for v in md.modelVariables]
+    return [Variable(v.name, kind(v.type), v.causality, v.variability, v.valueReference, _bound(v.min), _bound(v.max),
+                     getattr(v.declaredType, "name", None), v.start) for v in md.modelVariables]
 
 
 def validate(fmu) -> list[str]:
@@ -153,6 +165,7 @@ class FmuSlave:
             self._call("instantiation", self.fmu.instantiate, False, self._fmi2_callbacks(), True)
             self.do_step = self._fmi2_do_step(self._function("fmi2DoStep"), self.fmu.component)
         self._buffers = {}
+        self._mode = "instantiated"  # then "initializing" (configure), "stepping" (setup)
 
     def _keep_message(self, message):
         self.messages.append(message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message))
@@ -206,16 +219,35 @@ class FmuSlave:
             self.vr(name)  # raises, naming the variable
         return v
 
-    def setup(self, start_time=0.0):
-        """Set up the experiment, apply the parameters and initialize."""
+    def configure(self, start_time=0.0):
+        """Set up the experiment, enter initialization mode and apply the parameters: nothing is built
+        yet, so ``parameter_problems`` can be read cheaply. Done once; ``setup`` calls it if needed."""
+        if self._mode != "instantiated":
+            return
         if self.fmi3:
             self._call("initialization", self.fmu.enterInitializationMode, None, start_time)
         else:
             self._call("setup", self.fmu.setupExperiment, None, start_time)
             self._call("initialization", self.fmu.enterInitializationMode)
+        self._mode = "initializing"
         for name, value in self.parameters.items():
             self.set({name: value})
+
+    def parameter_problems(self) -> list[str]:
+        """What the unit finds wrong with its parameters, once configured: the lines of its String
+        calculated parameter ``parameter_problems`` (our units declare one; any other FMU: none)."""
+        v = self.variables.get("parameter_problems")
+        if v is None or v.type != "String" or v.causality != "calculatedParameter":
+            return []
+        text = self.get_values("String", [v.valueReference])[0]
+        text = text.decode("utf-8", "replace") if isinstance(text, bytes) else str(text)
+        return [line for line in text.splitlines() if line.strip()]
+
+    def setup(self, start_time=0.0):
+        """Set up the experiment, apply the parameters and initialize."""
+        self.configure(start_time)
         self._call("initialization", self.fmu.exitInitializationMode)
+        self._mode = "stepping"
 
     def set(self, values: dict):
         by_type = {}
@@ -356,7 +388,9 @@ class FmuSlave:
         import shutil
 
         try:
-            if not self.failed:  # after fmi2Error only fmi2FreeInstance is allowed (FMI 2.0.4, 2.1.3)
+            # after fmi2Error only fmi2FreeInstance is allowed (FMI 2.0.4, 2.1.3), and so it is in
+            # initialization mode (a check that stops there)
+            if not self.failed and self._mode == "stepping":
                 self.fmu.terminate()
             if not self.fatal:  # after fmi2Fatal nothing is (ibid.): the instance and its library stay
                 free_and_unload(self.fmu)

@@ -18,7 +18,7 @@ from orchestrator.description import load_description
 from orchestrator.errors import CosimError, Interrupted, ScenarioError, SimulationError
 from orchestrator.fmi import FmuSlave, binary_problem, read_dependencies, read_variables, stale_sources
 from orchestrator.master import Master, prepared
-from orchestrator.system import _expand, resolve
+from orchestrator.system import FILE_PATH, _expand, file_value, resolve
 
 
 class TimedSlave:
@@ -254,26 +254,75 @@ def stale_warnings(desc) -> list[str]:
 
 
 def start_values(desc, system, unit) -> dict:
-    """What a unit is given before t = 0: its parameters and fixed inputs, and its own ``step`` parameter
-    (when it has one) following the description."""
-    values = dict(desc.units[unit].parameters)
+    """What a unit is given before t = 0: its parameters and fixed inputs ([body]'s included), a file
+    path made absolute from the description's folder, and its own ``step`` parameter (when it has one)
+    following the description."""
+    values = dict(system.parameters.get(unit, desc.units[unit].parameters))
+    for name, value in values.items():
+        if getattr(system.variables[unit].get(name), "declared_type", None) == FILE_PATH:
+            values[name] = file_value(desc.path, value)
     if "step" in system.variables[unit] and "step" not in values:
         values["step"] = desc.units[unit].step
     return values
 
 
 def open_system(path):
-    """Description, resolved system and slaves (not yet set up). Raises ScenarioError before t = 0."""
+    """Description, resolved system and slaves, configured (parameters set, nothing built yet) and
+    checked: every unit's ``parameter_problems`` and every value an FMU refuses are reported together,
+    as a ScenarioError before t = 0."""
     desc, system = check_system(path)
     slaves = {}
     try:
         for u in desc.units.values():
             slaves[u.name] = FmuSlave(u.fmu, u.name, start_values(desc, system, u.name))
+        problems = []
+        for name, slave in slaves.items():
+            try:
+                slave.configure(desc.start_time)
+                problems += [f"{desc.path}: unit {name}: {p}" for p in slave.parameter_problems()]
+            except SimulationError as exc:  # a value the FMU refused
+                problems.append(f"{desc.path}: {exc}")
+        if problems:
+            raise ScenarioError(problems)
     except CosimError:
         for s in slaves.values():
             s.terminate()
         raise
     return desc, system, slaves
+
+
+def check_units(path):
+    """``run --check-only``: the description checked against its FMUs, and each unit instantiated with
+    its parameters and asked what is wrong with them (nothing is built or run). Returns (description,
+    resolved system); raises ScenarioError listing every problem."""
+    desc, system, slaves = open_system(path)
+    for s in slaves.values():
+        s.terminate()
+    return desc, system
+
+
+BODY_KEYS = ("E", "nu", "rho", "alpha", "beta")  # the body's material and damping
+
+
+def consistency_warnings(desc, system) -> list[str]:
+    """One line per body parameter (material, damping, and whatever [body] names) that the units which
+    have it are given different values of: the coarse and fine meshes would model different bodies."""
+    out = []
+    for key in dict.fromkeys(BODY_KEYS + tuple(desc.body)):
+        values = {}
+        for unit, variables in system.variables.items():
+            v = variables.get(key)
+            if v is None or v.causality != "parameter":
+                continue
+            given = system.parameters.get(unit, {}).get(key, v.start)
+            try:
+                values[unit] = float(given)
+            except (TypeError, ValueError):
+                continue
+        if len(set(values.values())) > 1:
+            listed = ", ".join(f"{u} {x:g}" for u, x in values.items())
+            out.append(f"the units model different bodies: {key} is {listed}; give it once under [body]")
+    return out
 
 
 def write_resolved(desc, system, folder: Path):
@@ -330,7 +379,7 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     if out and Path(out).exists() and (not Path(out).is_dir() or any(Path(out).iterdir())):
         raise ScenarioError(f"{out}: exists and is not empty; a run never overwrites another (choose another --out)")
     desc, system, slaves = open_system(path)
-    for line in stale_warnings(desc):
+    for line in stale_warnings(desc) + consistency_warnings(desc, system):
         print(f"warning: {line}", file=sys.stderr)
     folder = Path(out) if out else new_run_folder(Path(results), desc.name)
     folder.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import math
 from fractions import Fraction
 from graphlib import CycleError, TopologicalSorter
+from pathlib import Path
 
 from orchestrator.description import SystemDescription
 from orchestrator.errors import ScenarioError
@@ -35,6 +36,7 @@ class ResolvedSystem:
     base_tick: Fraction
     dependencies: dict = field(default_factory=dict)
     port_pairs: list = field(default_factory=list)  # (provider, consumer) of each port connection
+    parameters: dict = field(default_factory=dict)  # unit -> what it is given: its own parameters and [body]'s
 
     def step_order(self) -> list[str]:
         """Units fastest first; at equal rates a port's consumer before its provider (the provider's
@@ -69,6 +71,30 @@ def _fits(vtype: str, value) -> bool:
     return isinstance(value, str)
 
 
+FILE_PATH = "FilePath"  # the declared type of a String parameter that names a file
+
+
+def file_value(description_path, value: str) -> str:
+    """A FilePath parameter's value as the unit gets it: relative to the description's folder."""
+    return str((Path(description_path).parent / value).resolve()) if value else value
+
+
+def value_problems(v, value, description_path) -> list[str]:
+    """What the model description says is wrong with ``value`` for variable ``v``: outside its declared
+    range, or a FilePath naming no file."""
+    out = []
+    if v.type in ("Real", "Integer"):
+        if v.low is not None and value < v.low:
+            out.append(f"{v.name} = {value} is below its declared minimum {v.low:g}")
+        if v.high is not None and value > v.high:
+            out.append(f"{v.name} = {value} is above its declared maximum {v.high:g}")
+    if v.declared_type == FILE_PATH and value:
+        path = file_value(description_path, value)
+        if not Path(path).is_file():
+            out.append(f"{v.name}: no such file {path} (a path is relative to the description's folder)")
+    return out
+
+
 def _exclusive(desc: SystemDescription, a: str, b: str) -> bool:
     ca, cb = desc.units[a].active_when, desc.units[b].active_when
     return bool(ca and cb and (ca.unit, ca.variable) == (cb.unit, cb.variable) and ca.value != cb.value)
@@ -96,14 +122,27 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             return None
         return v
 
-    # parameters, activation conditions, records
+    # parameters (a unit's own, and [body]'s where the unit has a parameter of that name), activation
+    # conditions, records
+    parameters = {}
     for u in desc.units.values():
-        for p, value in u.parameters.items():  # parameters, or inputs held at a fixed value
+        given = dict(u.parameters)
+        for p, value in desc.body.items():
+            if getattr(by_unit[u.name].get(p), "causality", None) == "parameter":
+                given.setdefault(p, value)
+        parameters[u.name] = given
+    for p in desc.body:
+        if not any(getattr(vs.get(p), "causality", None) == "parameter" for vs in by_unit.values()):
+            problems.append(f"{where}: [body]: no unit has a parameter {p!r}")
+    for u in desc.units.values():
+        for p, value in parameters[u.name].items():  # parameters, or inputs held at a fixed value
             v = var(u.name, p, what="parameter")
             if v is not None and v.causality not in ("parameter", "input"):
                 problems.append(f"{where}: unit {u.name}: {p} is {v.causality}, expected parameter or input")
             elif v is not None and not _fits(v.type, value):
                 problems.append(f"{where}: unit {u.name}: parameter {p} is {v.type}, got {value!r}")
+            elif v is not None:
+                problems += [f"{where}: unit {u.name}: {why}" for why in value_problems(v, value, desc.path)]
         if u.active_when:
             var(u.active_when.unit, u.active_when.variable, "output", "output for active_when")
     for unit, name in desc.record_signals + desc.record_fields:
@@ -183,7 +222,7 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             if v.causality != "input":
                 continue
             src = sources.get((unit, name), [])
-            if not src and name not in desc.units[unit].parameters:  # a fixed value counts as a source
+            if not src and name not in parameters[unit]:  # a fixed value counts as a source
                 problems.append(f"{where}: unit {unit}: input {name} is not connected "
                                 "(connect it, or give it a value under parameters)")
             elif len(src) > 1 and not all(_exclusive(desc, x, y) for i, x in enumerate(src) for y in src[i + 1:]):
@@ -207,7 +246,7 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
         ordered = _order(links, dependencies, problems, where)
     if problems:
         raise ScenarioError(problems)
-    return ResolvedSystem(desc, by_unit, ordered, ticks, tick, dependencies, port_pairs)
+    return ResolvedSystem(desc, by_unit, ordered, ticks, tick, dependencies, port_pairs, parameters)
 
 
 def _order(links, dependencies, problems, where):

@@ -106,12 +106,34 @@ CASES = {
                                            ["unit device", "unsafe path", "../"]),
 }
 
-RUNTIME_CASES = {  # pass every check, fail when the FMU initializes
+COARSE_PARAMETERS = '[units.coarse]\nparameters = { E = -5e3 }\nfmu = "'
+# what a unit would refuse when it initializes: found by the check, before anything is built
+UNIT_CASES = {
     "Poisson's ratio 0.5": (edit("region_index = 0", "region_index = 0, nu = 0.5"),
-                            ["unit fine0", "Poisson's ratio nu must lie in"]),
-    "negative Young's modulus": (edit('[units.coarse]\nfmu = "', '[units.coarse]\nparameters = { E = -5e3 }\nfmu = "'),
-                                 ["unit coarse", "Young's modulus E must be positive"]),
+                            ["unit fine0", "Poisson's ratio nu must lie in (-1, 0.5), got 0.5"]),
+    "negative Young's modulus": (edit('[units.coarse]\nfmu = "', COARSE_PARAMETERS),
+                                 ["unit coarse", "E = -5000.0 is below its declared minimum 0"]),
+    "zero Young's modulus": (edit('[units.coarse]\nfmu = "', COARSE_PARAMETERS.replace("-5e3", "0.0")),
+                             ["unit coarse", "Young's modulus E must be positive, got 0.0 Pa"]),
+    "negative damping": (edit("region_index = 0", "region_index = 0, beta = -1e-3"),
+                         ["unit fine0", "beta = -0.001 is below its declared minimum 0"]),
+    "region that does not exist": (edit("region_index = 0", "region_index = 3"),
+                                   ["unit fine0", "region_index = 3 is above its declared maximum 1"]),
+    "unknown operator preset": (edit('"operator.depth"', '"operator.preset" = "poke", "operator.depth"'),
+                                ["unit device", "unknown operator preset 'poke'", "press-and-slide"]),
+    "unknown precision": (edit("region_index = 0", 'region_index = 0, precision = "half"'),
+                          ["unit fine0", "precision must be 'double' or 'single', got 'half'"]),
+    "missing trajectory file": (edit('"operator.depth"', '"operator.csv" = "nope.csv", "operator.depth"'),
+                                ["unit device", "operator.csv: no such file", "nope.csv",
+                                 "relative to the description's folder"]),
+    "unreadable trajectory file": (edit('"operator.depth"', '"operator.csv" = "bad.csv", "operator.depth"'),
+                                   ["unit device", "bad.csv: a trajectory needs >= 2 rows of time,x,y,z"]),
+    "body parameter no unit has": (append("[body]\nstiffness = 3"), ["[body]: no unit has a parameter 'stiffness'"]),
+    "body parameter out of range": (append("[body]\nnu = 0.7"),
+                                    ["unit coarse: nu = 0.7 is above its declared maximum 0.5",
+                                     "unit fine0: nu = 0.7 is above"]),
 }
+CASES.update(UNIT_CASES)
 
 
 @pytest.fixture(scope="module")
@@ -141,6 +163,7 @@ def fmus(tiny, tmp_path_factory):
 def run_broken(tmp_path, capsys, fmus, change, check_only=True):
     path = tmp_path / "broken.toml"
     path.write_text(change(system_text(fmus, 0.01, 0.05), fmus))
+    (tmp_path / "bad.csv").write_text("time,x,y,z\n0,0.01,0.02,0.03\n")  # one row: too short
     rc = main(["run", str(path), "--out", str(tmp_path / "out")] + (["--check-only"] if check_only else []))
     err = capsys.readouterr().err
     return rc, err, path
@@ -156,19 +179,50 @@ def test_broken_description_gives_one_clear_message(case, fmus, tmp_path, capsys
         assert text in err, f"{text!r} not in {err!r}"
 
 
-@pytest.mark.parametrize("case", list(RUNTIME_CASES))
-def test_parameter_out_of_range_stops_at_initialization(case, fmus, tmp_path, capsys):
-    change, expected = RUNTIME_CASES[case]
+@pytest.mark.parametrize("case", list(UNIT_CASES))
+def test_a_run_refuses_what_a_unit_would_before_setting_up(case, fmus, tmp_path, capsys):
+    change, expected = UNIT_CASES[case]
     rc, err, path = run_broken(tmp_path, capsys, fmus, change, check_only=False)
     assert rc == 2 and "Traceback" not in err
     for text in expected:
         assert text in err, f"{text!r} not in {err!r}"
+    assert not (tmp_path / "out").exists()  # refused before the run folder was made
 
 
 def test_the_valid_description_passes_the_check(fmus, tmp_path, capsys):
     rc, err, _ = run_broken(tmp_path, capsys, fmus, lambda text, fmus: text)
     assert rc == 0 and err == ""
     assert not (tmp_path / "out").exists()  # a check writes nothing
+
+
+def test_a_trajectory_file_is_found_relative_to_the_description(fmus, tmp_path, capsys, monkeypatch):
+    (tmp_path / "path.csv").write_text("time,x,y,z\n0,0.01,0.01,0.025\n1,0.01,0.01,0.02\n")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # not where the description is
+    rc, err, _ = run_broken(tmp_path, capsys, fmus, edit('"operator.depth"', '"operator.csv" = "path.csv", "operator.depth"'))
+    assert rc == 0 and err == ""
+
+
+def test_units_given_different_materials_are_warned_of(fmus, tmp_path, capsys):
+    change = edit('[units.coarse]\nfmu = "', COARSE_PARAMETERS.replace("-5e3", "8e3"))
+    rc, err, _ = run_broken(tmp_path, capsys, fmus, change)
+    assert rc == 0
+    assert "warning: the units model different bodies: E is coarse 8000, fine0 5000" in err
+
+
+def test_body_parameters_reach_every_unit_that_has_them(fmus, tmp_path, capsys):
+    from orchestrator.run import check_system, start_values
+
+    path = tmp_path / "body.toml"
+    path.write_text(system_text(fmus, 0.01, 0.05, ", E = 9e3") + "[body]\nE = 8e3\nnu = 0.4\n")
+    desc, system = check_system(path)
+    assert start_values(desc, system, "coarse")["E"] == 8e3 and start_values(desc, system, "coarse")["nu"] == 0.4
+    assert start_values(desc, system, "fine0")["E"] == 9e3  # a unit's own value wins
+    assert start_values(desc, system, "fine0")["nu"] == 0.4
+    assert "E" not in start_values(desc, system, "device")  # the device has no such parameter
+    rc, err, _ = run_broken(tmp_path, capsys, fmus, append("[body]\nE = 8e3"))
+    assert rc == 0 and err == ""  # one body: no warning
 
 
 # --- property-based: random mutations of the valid description never crash ----------------------
