@@ -87,13 +87,28 @@ def check_port(variables: list[Variable], prefix: str, role: str) -> list[str]:
             problems += _check_scalar(entries, name, vtype, causality)
             continue
         expected = _indices(shape, n)
-        for idx in sorted(set(expected) - set(entries)):
-            problems.append(f"{name}[{','.join(map(str, idx))}]: missing (the port has n = {n})")
-        for idx in sorted(set(entries) - set(expected)):
-            problems.append(f"{entries[idx].name}: outside the port's size (n = {n})")
+        found = [(f"{name}[{','.join(map(str, idx))}]", f"missing (the port has n = {n})")
+                 for idx in sorted(set(expected) - set(entries))]
+        found += [(entries[idx].name, f"outside the port's size (n = {n})") for idx in sorted(set(entries) - set(expected))]
         for idx, v in sorted(entries.items()):
-            problems += _check_kind(v, vtype, causality)
+            found += [(v.name, why) for why in _kind_problems(v, vtype, causality)]
+        problems += _summary(name, found, len(expected))
     return problems
+
+
+def _summary(name: str, found: list, total: int) -> list[str]:
+    """One line per kind of problem of a port quantity's entries (a wrong role would otherwise give one
+    line per scalar: 18,634 for a 135-DOF port): ``found`` is (entry name, problem) pairs."""
+    kinds = {}
+    for entry, why in found:
+        kinds.setdefault(why, []).append(entry)
+    out = []
+    for why, entries in kinds.items():
+        if len(entries) == 1:
+            out.append(f"{entries[0]}: {why}")
+        else:
+            out.append(f"{name}: {len(entries)} of {total} entries {why} ({entries[0]} to {entries[-1]})")
+    return out
 
 
 def _shape_text(shape, n):
@@ -118,14 +133,18 @@ def _check_scalar(entries, name, vtype, causality):
 
 
 def _check_kind(v: Variable, vtype, causality):
+    return [f"{v.name}: {why}" for why in _kind_problems(v, vtype, causality)]
+
+
+def _kind_problems(v: Variable, vtype, causality) -> list[str]:
     problems = []
     if v.type != vtype:
-        problems.append(f"{v.name}: type {v.type}, expected {vtype}")
+        problems.append(f"type {v.type}, expected {vtype}")
     if v.causality != causality:
-        problems.append(f"{v.name}: causality {v.causality}, expected {causality}")
+        problems.append(f"causality {v.causality}, expected {causality}")
     allowed = ("continuous", "discrete") if vtype == "Real" else ("discrete",)
     if v.variability not in allowed:
-        problems.append(f"{v.name}: variability {v.variability}, expected {' or '.join(allowed)}")
+        problems.append(f"variability {v.variability}, expected {' or '.join(allowed)}")
     return problems
 
 

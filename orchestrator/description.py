@@ -104,6 +104,19 @@ def _number(problems, where, value, positive=True, allow_zero=False):
     return float(value)
 
 
+BUILT_FMUS = ("CoarseMesh.fmu", "FineMesh.fmu", "HapticDevice.fmu", "Cutting.fmu")  # what `norton-cosim build` writes
+
+
+def missing_fmu(path: Path) -> str:
+    """Why an FMU path names no file, and what to do: build it only when the path is right."""
+    if path.parent.is_dir() and path.name in BUILT_FMUS:
+        return f"FMU file {path} is not built yet (`make fmus` or `norton-cosim build --out {path.parent}` writes it)"
+    if not path.parent.is_dir():
+        return (f"FMU file {path} does not exist, nor does its folder {path.parent} (a path is relative to the "
+                "description's folder)")
+    return f"FMU file {path} does not exist (a path is relative to the description's folder)"
+
+
 def _split(problems, where, text, units):
     if not isinstance(text, str) or "." not in text:
         problems.append(f"{where}: expected 'unit.variable', got {text!r}")
@@ -138,7 +151,7 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
     if not isinstance(units_data, dict) or not units_data:
         problems.append(f"{where}: no [units.NAME] tables")
         units_data = {}
-    units = {}
+    units, missing = {}, {}  # missing: FMU path -> the units that name it (one message each)
     for name, spec in units_data.items():
         w = f"{where}: unit {name}"
         if not isinstance(spec, dict):
@@ -153,7 +166,7 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
         else:
             fmu_path = (path.parent / fmu).resolve()
             if not fmu_path.is_file():
-                problems.append(f"{w}: FMU file {fmu_path} is missing (run `norton-cosim build`?)")
+                missing.setdefault(fmu_path, []).append(name)
         step = _number(problems, f"{w}: step", spec.get("step", None)) if "step" in spec else None
         if "step" not in spec:
             problems.append(f"{w}: 'step' (communication step, s) is missing")
@@ -169,6 +182,8 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
             else:
                 condition = Condition(m["unit"], m["var"], int(m["value"]))
         units[name] = UnitSpec(name, fmu_path, step, dict(parameters), condition)
+    for fmu_path, names in missing.items():
+        problems.append(f"{where}: unit{'s' if len(names) > 1 else ''} {', '.join(names)}: {missing_fmu(fmu_path)}")
     for u in units.values():
         if u.active_when and u.active_when.unit not in units:
             problems.append(f"{where}: unit {u.name}: active_when names unknown unit {u.active_when.unit!r}")

@@ -95,6 +95,15 @@ def value_problems(v, value, description_path) -> list[str]:
     return out
 
 
+def _did_you_mean(variables: dict, name: str, causality: str) -> str:
+    """' (did you mean ...?)' with the closest names of that causality, or nothing."""
+    import difflib
+
+    bases = {(_INDEX.match(n)["base"] if _INDEX.match(n) else n) for n, v in variables.items() if v.causality == causality}
+    close = difflib.get_close_matches(name, sorted(bases), n=2)
+    return f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
+
+
 def _exclusive(desc: SystemDescription, a: str, b: str) -> bool:
     ca, cb = desc.units[a].active_when, desc.units[b].active_when
     return bool(ca and cb and (ca.unit, ca.variable) == (cb.unit, cb.variable) and ca.value != cb.value)
@@ -149,15 +158,15 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
         if not _expand(by_unit[unit], name):
             problems.append(f"{where}: unit {unit}: nothing named {name!r} to record")
 
+    failed = set()  # units a connection into failed: their unconnected inputs follow from that problem
     for c in desc.connections:
         (a, pa), (b, pb) = c.source, c.target
         if c.kind == "signal":
             outs, ins = _expand(by_unit[a], pa), _expand(by_unit[b], pb)
-            if not outs:
-                problems.append(f"{where}: unit {a}: no output {pa!r}")
-                continue
-            if not ins:
-                problems.append(f"{where}: unit {b}: no input {pb!r}")
+            if not outs or not ins:
+                unit, name, what = (a, pa, "output") if not outs else (b, pb, "input")
+                problems.append(f"{where}: unit {unit}: no {what} {name!r}{_did_you_mean(by_unit[unit], name, what)}")
+                failed.add(b)
                 continue
             wrong = [(u, n, c) for u, names, c in ((a, outs, "output"), (b, ins, "input")) for n in names[:1]
                      if by_unit[u][n].causality != c]
@@ -218,16 +227,23 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
     for link in links:
         sources.setdefault((link.target, link.input.name), []).append(link.source)
     for unit, names in by_unit.items():
+        unconnected = {}  # base name -> its entries not connected
         for name, v in names.items():
             if v.causality != "input":
                 continue
             src = sources.get((unit, name), [])
             if not src and name not in parameters[unit]:  # a fixed value counts as a source
-                problems.append(f"{where}: unit {unit}: input {name} is not connected "
-                                "(connect it, or give it a value under parameters)")
+                m = _INDEX.match(name)
+                unconnected.setdefault(m["base"] if m else name, []).append(name)
             elif len(src) > 1 and not all(_exclusive(desc, x, y) for i, x in enumerate(src) for y in src[i + 1:]):
                 problems.append(f"{where}: unit {unit}: input {name} has two sources ({', '.join(src)}) "
                                 "that can be active together")
+        if unit in failed:
+            continue
+        for base, entries in unconnected.items():
+            what = entries[0] if len(entries) == 1 else f"{base} ({len(entries)} entries)"
+            problems.append(f"{where}: unit {unit}: input {what} is not connected "
+                            "(connect it, or give it a value under parameters)")
 
     # steps on a common integer tick
     steps = {u.name: Fraction(u.step).limit_denominator(10**9) for u in desc.units.values() if u.step}

@@ -76,7 +76,7 @@ CASES = {
     "ports of different names": (append('[[connections]]\nports = ["fine0.tool", "coarse.release"]'),
                                  ["fine0.tool is a Norton port (it has f_eq0) but coarse.release is not"]),
     "input left unconnected": (edit(TOOL_SIGNAL, 'signal = ["device.tool.position", "fine0.tool.position"]'),
-                               ["unit coarse: input tool_position[1] is not connected"]),
+                               ["unit coarse: input tool_position (3 entries) is not connected"]),
     "two sources for one input": (append('[[connections]]\nsignal = ["coarse.energy", "device.tool.Z[1,1]"]'),
                                   ["unit device: input tool.Z[1,1] has two sources"]),
     "unknown parameter": (edit("region_index = 0", "region_index = 0, stiffness = 3"),
@@ -95,7 +95,8 @@ CASES = {
                                   ["record.signals must be a list"]),
     "name that is a path": (top('name = "../../elsewhere"'), ["name", "letters, digits"]),
     "missing FMU file": (edit('[units.device]\nfmu = "', '[units.device]\nfmu = "/nonexistent/'),
-                         ["unit device: FMU file /nonexistent/", "is missing"]),
+                         ["unit device: FMU file /nonexistent/", "does not exist, nor does its folder /nonexistent",
+                          "relative to the description's folder"]),
     "file that is not a zip": (fmu_swap("HapticDevice", "junk"), ["unit device", "not a readable FMU"]),
     "zip that is not an FMU": (fmu_swap("HapticDevice", "plain_zip"), ["unit device", "not a readable FMU"]),
     "FMU for another platform": (fmu_swap("HapticDevice", "win64_only"),
@@ -134,6 +135,19 @@ UNIT_CASES = {
                                      "unit fine0: nu = 0.7 is above"]),
 }
 CASES.update(UNIT_CASES)
+# one root cause, one line
+ONE_LINE_CASES = {
+    "typo in a connection": (edit('"coarse.tool_position"]', '"coarse.tool_positon"]'),
+                             ["unit coarse: no input 'tool_positon' (did you mean 'tool_position'?)"]),
+    "one missing FMU named by two units": (
+        lambda text, fmus: text.replace(str(fmus["CoarseMesh"]), "/nonexistent/x.fmu").replace(str(fmus["FineMesh"]),
+                                                                                                "/nonexistent/x.fmu"),
+        ["units coarse, fine0: FMU file /nonexistent/x.fmu does not exist"]),
+    "an FMU file that is not there": (lambda text, fmus: text.replace(str(fmus["FineMesh"]), str(fmus["FineMesh"].parent / "Cutting2.fmu")
+                                                             ).replace("Cutting2.fmu", "Cutting.fmu.missing"),
+                             ["unit fine0: FMU file", "does not exist (a path is relative"]),
+}
+CASES.update(ONE_LINE_CASES)
 
 
 @pytest.fixture(scope="module")
@@ -177,6 +191,20 @@ def test_broken_description_gives_one_clear_message(case, fmus, tmp_path, capsys
     assert err.startswith("error: ") and str(path) in err
     for text in expected:
         assert text in err, f"{text!r} not in {err!r}"
+
+
+@pytest.mark.parametrize("case", list(ONE_LINE_CASES))
+def test_one_root_cause_gives_one_line(case, fmus, tmp_path, capsys):
+    rc, err, _ = run_broken(tmp_path, capsys, fmus, ONE_LINE_CASES[case][0])
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+
+
+def test_an_fmu_not_built_yet_is_named_with_how_to_build_it(fmus, tmp_path, capsys):
+    from orchestrator.description import missing_fmu
+
+    (tmp_path / "build").mkdir()
+    assert "is not built yet (`make fmus` or `norton-cosim build --out" in missing_fmu(tmp_path / "build" / "FineMesh.fmu")
+    assert "not built" not in missing_fmu(tmp_path / "build" / "Other.fmu")  # not ours: the path is wrong
 
 
 @pytest.mark.parametrize("case", list(UNIT_CASES))

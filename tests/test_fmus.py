@@ -105,7 +105,12 @@ def test_wrong_type_wrong_role_and_no_port_at_all(tiny, tmp_path):
     bad = broken_copy(tiny["CoarseMesh"], tmp_path / "bad.fmu", real_version)
     assert "region.version: type Real, expected Integer" in check_fmu(bad, PORTS["CoarseMesh"], validate_model=False)
     wrong_role = check_fmu(tiny["CoarseMesh"], {"region": "consumer"}, validate_model=False)
-    assert "region.Z[1,1]: causality output, expected input" in wrong_role
+    n = port_size(tiny["CoarseMesh"])
+    # one line per port quantity and kind of problem, with counts, not one per scalar
+    assert f"region.Z: {n * n} of {n * n} entries causality output, expected input (region.Z[1,1] to region.Z[{n},{n}])" \
+        in wrong_role
+    assert f"region.f: {n} of {n} entries causality input, expected output (region.f[1] to region.f[{n}])" in wrong_role
+    assert len(wrong_role) == 8  # n, Z, f_eq0, f_eq1, t0, H, version, f
     problems = check_fmu(tiny["HapticDevice"], {"region": "provider"}, validate_model=False)
     assert problems == ["port region: no region.f_eq0[i] variables, so no port of that name"]
 
