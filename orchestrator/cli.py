@@ -74,10 +74,21 @@ def cmd_run(args) -> int:
 
 
 def timing_summary(timing: dict) -> str:
-    """One line on how fast a run went (timing.json)."""
+    """How fast a run went (timing.json): one line, and for a real-time run a second with the deadlines
+    each unit missed and the worst lag behind the wall clock."""
     loop = timing.get("loop_real_time_factor")
-    return (f"simulated {timing['simulated_seconds']:g} s in {timing['wall_seconds']:.2f} s: set-up "
+    text = (f"simulated {timing['simulated_seconds']:g} s in {timing['wall_seconds']:.2f} s: set-up "
             f"{timing['setup_seconds']:.2f} s, stepping loop " + ("-" if loop is None else f"{loop:.2f}x real time"))
+    paced = timing.get("real_time")
+    if paced:
+        misses = paced["deadline_misses"]
+        per_unit = ", ".join(f"{u} {n:,} of {timing['units'][u]['steps']:,}" for u, n in misses.items())
+        lag = paced["worst_lag_seconds"] * 1e3
+        if any(misses.values()):
+            text += f"\nreal time NOT kept: deadlines missed by {per_unit} steps; worst lag {lag:.1f} ms"
+        else:
+            text += f"\nreal time kept: no deadline missed; worst lag {lag:.2f} ms"
+    return text
 
 
 def cmd_sweep(args) -> int:

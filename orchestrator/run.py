@@ -13,12 +13,13 @@ from datetime import datetime
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from orchestrator.description import load_description
 from orchestrator.errors import CosimError, Interrupted, ScenarioError, SimulationError
 from orchestrator.fmi import FmuSlave, binary_problem, read_dependencies, read_variables, stale_sources
 from orchestrator.master import Master, prepared
-from orchestrator.system import FILE_PATH, _expand, file_value, resolve
+from orchestrator.system import FILE_PATH, _expand, file_value, resolve, stop_problems
 
 
 class TimedSlave:
@@ -325,21 +326,43 @@ def consistency_warnings(desc, system) -> list[str]:
     return out
 
 
-def write_resolved(desc, system, folder: Path):
-    """run.toml: the description as resolved (absolute FMU paths, the base tick, each unit's ticks)."""
-    import tomli_w
-
+def resolved_description(desc, system, stop: float, real_time: bool) -> dict:
+    """The description exactly as it runs: command-line overrides applied, FMU and file paths absolute,
+    every connection and record. ``norton-cosim run`` of it runs the same system again."""
     units = {}
     for u in desc.units.values():
-        units[u.name] = {"fmu": str(u.fmu), "step": u.step, "ticks": system.ticks[u.name]}
-        if u.parameters:
-            units[u.name]["parameters"] = dict(u.parameters)
+        entry = {"fmu": str(u.fmu), "step": u.step}
+        own = {k: v for k, v in start_values(desc, system, u.name).items() if k in u.parameters}
+        if own:
+            entry["parameters"] = own
         if u.active_when:
-            units[u.name]["active_when"] = f"{u.active_when.unit}.{u.active_when.variable} == {u.active_when.value}"
-    data = {"name": desc.name, "stop_time": desc.stop_time, "start_time": desc.start_time,
-            "base_tick": float(system.base_tick), "real_time": desc.real_time, "algorithm": desc.algorithm,
-            "units": units}
-    (folder / "run.toml").write_text(f"# {len(system.links)} links between the units\n" + tomli_w.dumps(data))
+            entry["active_when"] = f"{u.active_when.unit}.{u.active_when.variable} == {u.active_when.value}"
+        units[u.name] = entry
+    data = {"name": desc.name, "stop_time": stop, "start_time": desc.start_time, "base_tick": float(system.base_tick),
+            "real_time": bool(real_time), "algorithm": desc.algorithm}
+    for key in ("output_interval", "visual_interval"):
+        if getattr(desc, key) is not None:
+            data[key] = getattr(desc, key)
+    if desc.body:
+        data["body"] = dict(desc.body)
+    data["units"] = units
+    data["connections"] = [{c.kind: [".".join(c.source), ".".join(c.target)]} for c in desc.connections]
+    record = {k: [".".join(e) for e in v] for k, v in (("signals", desc.record_signals), ("fields", desc.record_fields))
+              if v}
+    if record:
+        data["record"] = record
+    return data
+
+
+def write_resolved(desc, system, folder: Path, stop: float, real_time: bool):
+    """run.toml: what ran (resolved_description), with the base tick's counts per unit as a comment."""
+    import tomli_w
+
+    ticks = ", ".join(f"{u} {k}" for u, k in system.ticks.items())
+    (folder / "run.toml").write_text(
+        f"# What ran, as a description: `norton-cosim run {folder / 'run.toml'}` runs it again.\n"
+        f"# {len(system.links)} links between the units; base ticks per step: {ticks}\n"
+        + tomli_w.dumps(resolved_description(desc, system, stop, real_time)))
 
 
 class _Interrupt:
@@ -378,20 +401,26 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     """Run the description at ``path``; returns the run folder. Raises ScenarioError or SimulationError."""
     if out and Path(out).exists() and (not Path(out).is_dir() or any(Path(out).iterdir())):
         raise ScenarioError(f"{out}: exists and is not empty; a run never overwrites another (choose another --out)")
+    if stop_time is not None:  # checked before anything is opened, as the description's own stop time is
+        desc, system = check_system(path)
+        wrong = stop_problems(desc, system.ticks, system.base_tick, stop_time)
+        if wrong:
+            raise ScenarioError([f"--stop-time: {p}" for p in wrong])
     desc, system, slaves = open_system(path)
     for line in stale_warnings(desc) + consistency_warnings(desc, system):
         print(f"warning: {line}", file=sys.stderr)
     folder = Path(out) if out else new_run_folder(Path(results), desc.name)
     folder.mkdir(parents=True, exist_ok=True)
-    write_resolved(desc, system, folder)
-    timed = {u: TimedSlave(s) for u, s in slaves.items()}
     stop = desc.stop_time if stop_time is None else stop_time
+    paced = desc.real_time if real_time is None else real_time
+    write_resolved(desc, system, folder, stop, paced)
+    timed = {u: TimedSlave(s) for u, s in slaves.items()}
     ticks_total = system.tick_of(stop - desc.start_time)
     out_every = system.tick_of(desc.output_interval) if desc.output_interval else 1
     vis_every = system.tick_of(desc.visual_interval) if desc.visual_interval else max(out_every, 1)
     signals = SignalRecorder(system, folder / "signals.csv", out_every)
     fields = FieldRecorder(system, folder / "fields", vis_every, slaves)
-    pacer = RealTimePacer(system) if (desc.real_time if real_time is None else real_time) else None
+    pacer = RealTimePacer(system) if paced else None
     observers = [signals, fields] + ([pacer] if pacer else []) + ([Progress(ticks_total)] if progress else [])
     master = Master(system, timed, observers)
     wall0 = time.perf_counter()
@@ -399,7 +428,9 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     error = None
     interrupt = _Interrupt(master.request_stop)
     try:
-        with interrupt:
+        # one BLAS thread: the units' products are small, and on a busy 2-core machine the default
+        # threads made the stepping loop 4.5x slower (16.7 s against 3.7 s for the same 0.5 s run)
+        with interrupt, threadpool_limits(limits=1):
             master.initialize()  # the units build their matrices and factors here, before the first step
             setup = time.perf_counter() - wall0
             master.run(stop)

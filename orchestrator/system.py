@@ -95,6 +95,24 @@ def value_problems(v, value, description_path) -> list[str]:
     return out
 
 
+def stop_problems(desc: SystemDescription, ticks: dict, base_tick: Fraction, stop) -> list[str]:
+    """Why a run cannot stop at ``stop`` (s): not after the start, or before the slowest unit's first step."""
+    if stop is None:
+        return []
+    if isinstance(stop, bool) or not isinstance(stop, (int, float)) or not math.isfinite(stop):
+        return [f"stop time must be a finite number of seconds, got {stop!r}"]
+    if stop <= desc.start_time:
+        return [f"stop time {stop:g} s is not after the start time {desc.start_time:g} s"]
+    if not ticks:
+        return []
+    slowest = max(ticks, key=ticks.get)
+    step = float(ticks[slowest] * base_tick)
+    if stop - desc.start_time < step * (1 - 1e-9):
+        return [f"stop time {stop:g} s comes before unit {slowest}'s first step ends ({step:g} s after the start): "
+                "it would never step"]
+    return []
+
+
 def _did_you_mean(variables: dict, name: str, causality: str) -> str:
     """' (did you mean ...?)' with the closest names of that causality, or nothing."""
     import difflib
@@ -257,6 +275,7 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                             f"{float(tick)} s")
         ticks[u] = max(1, int(round(ratio)))
 
+    problems += [f"{where}: {p}" for p in stop_problems(desc, ticks, tick, desc.stop_time)]
     ordered = []
     if not problems:
         ordered = _order(links, dependencies, problems, where)

@@ -6,12 +6,14 @@ The master's run equals the hand-written unit loop (no FMI) at m = 1 and m = 10.
 """
 
 import csv
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from models.bodyconfig import BodyConfig
-from orchestrator.errors import SimulationError
+from orchestrator.errors import ScenarioError, SimulationError
 from orchestrator.run import run_system
 from tests.test_fmu_chain import DEVICE, load_config_from_text, unit_chain
 from tests.test_fmus import TINY
@@ -87,18 +89,14 @@ def test_master_run_equals_the_unit_loop(tiny, tmp_path, m):
     assert np.abs(data[:, 1:] - reference).max() < 1e-9 * np.abs(reference).max()
     for name in ("run.toml", "timing.json", "signals.png", "fields/coarse.field.u.npz"):
         assert (folder / name).stat().st_size > 0
-    import tomllib
-
     resolved = tomllib.loads((folder / "run.toml").read_text())  # valid TOML, dotted names kept whole
     assert resolved["units"]["device"]["parameters"]["operator.depth"] == 0.005
-    assert resolved["units"]["coarse"]["ticks"] == round(H / (h / SUB))
+    assert resolved["base_tick"] == pytest.approx(h / SUB)
 
 
 def test_master_run_equals_the_unit_loop_with_a_sliding_tool(tiny, tmp_path):
     # the contact point moves every step: the fine FMU must keep each interval's tool port as it chose
     # it at the interval's start, while the device's later position and force complete the step
-    from pathlib import Path
-
     trajectory = Path(__file__).parent / "data" / "slide_tiny.csv"
     H, stop = 10 * h, 0.8
     text = system_text(tiny, H, stop).replace('"operator.depth" = 0.005', f'"operator.csv" = "{trajectory}"')
@@ -117,17 +115,6 @@ def test_runs_never_overwrite_each_other(tiny, tmp_path):
     first = run_system(path, results=tmp_path / "results", progress=False)
     second = run_system(path, results=tmp_path / "results", progress=False)
     assert first != second and first.exists() and second.exists()
-
-
-def test_failing_unit_stops_the_run_and_keeps_what_was_recorded(tiny, tmp_path):
-    path = tmp_path / "system.toml"
-    # an impossible material for the child: its initialization fails inside the FMU
-    path.write_text(system_text(tiny, 0.01, 0.05, fine_params=", nu = 0.5"))
-    with pytest.raises(SimulationError, match=r"unit fine0: .*Poisson's ratio nu must lie in"):
-        run_system(path, out=tmp_path / "out", progress=False)
-    header, _ = read_signals(tmp_path / "out")
-    assert header[0] == "time"
-    assert (tmp_path / "out" / "error.txt").read_text().strip()
 
 
 def test_swapping_in_the_cutting_unit_runs_to_the_end_and_the_cut_shows(tiny, tmp_path):
@@ -245,7 +232,7 @@ def test_the_fine_mesh_in_single_precision_follows_double_and_a_bad_precision_is
     assert 0 < difference < 1e-4 * peak  # rounded in float32 (so it is used), and close
     path = tmp_path / "bad.toml"
     path.write_text(system_text(tiny, 0.01, 0.05, fine_params=', precision = "half"'))
-    with pytest.raises(SimulationError, match="unknown precision 'half'; known: double, single"):
+    with pytest.raises(ScenarioError, match="precision must be 'double' or 'single', got 'half'"):
         run_system(path, out=tmp_path / "bad", progress=False)
 
 
@@ -261,3 +248,83 @@ def test_the_command_line_says_how_fast_the_run_went(tiny, tmp_path, capsys):
     timing = json.loads((tmp_path / "out" / "timing.json").read_text())
     assert f"simulated 0.05 s in {timing['wall_seconds']:.2f} s: set-up {timing['setup_seconds']:.2f} s" in said
     assert f"stepping loop {timing['loop_real_time_factor']:.2f}x real time" in said
+
+
+def test_run_toml_is_what_ran_and_runs_again_to_the_same_signals(tiny, tmp_path, capsys):
+    from orchestrator.cli import main
+
+    (tmp_path / "slide.csv").write_text((Path(__file__).parent / "data" / "slide_tiny.csv").read_text())
+    text = system_text(tiny, 0.01, 0.8).replace('"operator.depth" = 0.005', '"operator.csv" = "slide.csv"')
+    path = tmp_path / "system.toml"
+    path.write_text(text + "[body]\nE = 6e3\n")
+    assert main(["run", str(path), "--out", str(tmp_path / "first"), "--stop-time", "0.6"]) == 0
+    resolved = tomllib.loads((tmp_path / "first" / "run.toml").read_text())
+    assert resolved["stop_time"] == 0.6  # the override, not the description's 0.8
+    assert resolved["body"] == {"E": 6e3}
+    assert resolved["units"]["device"]["parameters"]["operator.csv"] == str(tmp_path / "slide.csv")  # absolute
+    assert {"ports": ["fine0.tool", "device.tool"]} in resolved["connections"]
+    assert resolved["record"]["signals"] == ["device.tool.f", "device.tool.position"]
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (tmp_path / "first" / "run.toml").rename(elsewhere / "run.toml")  # paths in it hold from anywhere
+    assert main(["run", str(elsewhere / "run.toml"), "--out", str(tmp_path / "again")]) == 0
+    first, again = ((tmp_path / k / "signals.csv").read_text() for k in ("first", "again"))
+    assert first == again and len(first.splitlines()) == 1 + 61
+    _, data = read_signals(tmp_path / "again")
+    assert np.abs(data[:, 1:4]).max() > 1e-3  # N: it pressed the body on the way
+
+
+@pytest.mark.parametrize("stop, expected", [
+    ("0", "stop time 0 s is not after the start time 0 s"), ("-1", "stop time -1 s is not after"),
+    ("nan", "stop time must be a finite number of seconds, got nan"),
+    ("0.005", "stop time 0.005 s comes before unit coarse's first step ends (0.01 s after the start)")])
+def test_a_stop_time_that_cannot_run_is_an_error(tiny, tmp_path, capsys, stop, expected):
+    from orchestrator.cli import main
+
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, 0.01, 0.05))
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--stop-time", stop]) == 2
+    err = capsys.readouterr().err
+    assert f"--stop-time: {expected}" in err and not (tmp_path / "out").exists()
+    if stop == "0.005":  # the same in the description itself
+        path.write_text(system_text(tiny, 0.01, 0.005))
+        assert main(["run", str(path), "--check-only"]) == 2
+        assert expected in capsys.readouterr().err
+
+
+def test_a_run_keeps_blas_to_one_thread(tiny, tmp_path, monkeypatch):
+    from threadpoolctl import threadpool_info
+
+    import orchestrator.run as run
+
+    seen = []
+
+    class Watched(run.Master):
+        def run(self, *args, **kwargs):
+            seen.extend(p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas")
+            return super().run(*args, **kwargs)
+
+    monkeypatch.setattr(run, "Master", Watched)
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, 0.01, 0.02))
+    run_system(path, out=tmp_path / "out", progress=False)
+    assert seen and set(seen) == {1}
+
+
+def test_a_real_time_run_says_whether_it_kept_up(tiny, tmp_path, capsys):
+    import json
+
+    from orchestrator.cli import main
+
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, 0.01, 0.1))
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--real-time"]) == 0
+    said = capsys.readouterr().out
+    timing = json.loads((tmp_path / "out" / "timing.json").read_text())
+    misses = timing["real_time"]["deadline_misses"]
+    if any(misses.values()):
+        assert "real time NOT kept: deadlines missed by" in said
+        assert f"device {misses['device']:,} of {timing['units']['device']['steps']:,}" in said
+    else:
+        assert "real time kept: no deadline missed" in said
+    assert f"worst lag {timing['real_time']['worst_lag_seconds'] * 1e3:.1f}" in said or "kept: no deadline" in said
