@@ -52,38 +52,50 @@ def build_all(config: dict, out_dir: Path = DEFAULT_OUT, names=None, progress=pr
     return paths
 
 
-def write_field_meshes(config: dict, into: Path):
-    """The meshes the field outputs live on, for the recorder's VTU series: fields/coarse.field.u.vtu
-    (parent, with cell data region_mask: bit k set on region k's elements) and
-    fields/child.field.u.<region>.vtu (each child region's fine mesh)."""
+# which mesh each FMU's field.u lives on: the parent's, or each child region's fine mesh
+FIELD_MESHES = {"CoarseMesh": "parent", "FineMesh": "regions", "Cutting": "regions"}
+
+
+def write_field_meshes(config: dict, into: Path, name: str):
+    """The meshes FMU ``name``'s field output lives on, for the recorder's VTU series and pictures:
+    fields/field.u.vtu (the parent, with cell data region_mask: bit k set on region k's elements) for
+    the coarse mesh, fields/field.u.<k>.vtu (region k's fine mesh) for a child mesh. None for an FMU
+    without a field."""
     import numpy as np
 
     from models.bodyconfig import BodyConfig
     from models.fe import write_mesh
 
+    kind = FIELD_MESHES.get(name)
+    if kind is None:
+        return None
     layers = BodyConfig.from_dict(config).layers()
     folder = into / "fields"
     folder.mkdir()
-    mask = np.zeros(layers.parent.n_elements, dtype=np.int64)  # bit k: the element belongs to region k
-    for k, region in enumerate(layers.regions):
-        mask[region.elements] |= 1 << k
-    write_mesh(layers.parent, folder / "coarse.field.u.vtu", cell_data={"region_mask": mask})
-    for k, region in enumerate(layers.regions):
-        write_mesh(region.mesh, folder / f"child.field.u.{k}.vtu")
+    if kind == "parent":
+        mask = np.zeros(layers.parent.n_elements, dtype=np.int64)  # bit k: the element belongs to region k
+        for k, region in enumerate(layers.regions):
+            mask[region.elements] |= 1 << k
+        write_mesh(layers.parent, folder / "field.u.vtu", cell_data={"region_mask": mask})
+    else:
+        for k, region in enumerate(layers.regions):
+            write_mesh(region.mesh, folder / f"field.u.{k}.vtu")
     return folder
 
 
-def stage(config: dict, into: Path) -> list[Path]:
-    """Copy the packages an FMU carries (models/, fmus/facade.py), the build configuration and the field meshes."""
+def stage(config: dict, into: Path, name: str) -> list[Path]:
+    """Copy the packages FMU ``name`` carries (models/, fmus/facade.py), the build configuration and
+    its field meshes."""
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "build")
     shutil.copytree(ROOT / "models", into / "models", ignore=ignore)
     (into / "fmus").mkdir()
-    for name in SHARED:
-        shutil.copy2(ROOT / "fmus" / name, into / "fmus" / name)
+    for shared in SHARED:
+        shutil.copy2(ROOT / "fmus" / shared, into / "fmus" / shared)
     (into / "build_config.json").write_text(json.dumps(config, indent=1))
     (into / "build_info.json").write_text(json.dumps(build_info(), indent=1))
-    return [into / "models", into / "fmus", into / "build_config.json", into / "build_info.json",
-            write_field_meshes(config, into)]
+    meshes = write_field_meshes(config, into, name)
+    return [into / "models", into / "fmus", into / "build_config.json", into / "build_info.json"] + (
+        [meshes] if meshes else [])
 
 
 def build_info() -> dict:
@@ -103,7 +115,7 @@ def build_fmu(name: str, config: dict, out_dir: Path = DEFAULT_OUT) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="norton_stage_") as tmp:
-        files = stage(config, Path(tmp))
+        files = stage(config, Path(tmp), name)
         path = FmuBuilder.build_FMU(ROOT / "fmus" / FACADES[name], dest=out_dir, project_files=files,
                                     canGetAndSetFMUstate=True, needsExecutionTool=True,
                                     canHandleVariableCommunicationStepSize=False)

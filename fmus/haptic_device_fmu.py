@@ -55,9 +55,10 @@ class HapticDevice(Initialization, Fmi2Slave):
             ("tool.H", (), None), ("tool.x", (3,), "contact point on the body, m"), ("tool.normal", (3,), None),
             ("tool.v", (3,), "body velocity at the contact point, m/s")], INPUT)
         v.scalar("tool.version", self, "port_version", INPUT, kind=Integer)
-        v.fields(self, "outputs", [("tool.position", (3,), None),  # in the order the body's units take them
+        v.fields(self, "outputs", [("tool.position", (3,), "tool tip, m"),  # in the order the body's units take them
                                    ("tool.f", (3,), "force on the body at the interval end, N"),
-                                   ("tool.velocity", (3,), None), ("rendered_force", (3,), "force on the operator, N")],
+                                   ("tool.velocity", (3,), "tool tip velocity, m/s"),
+                                   ("rendered_force", (3,), "force on the operator, N")],
                  OUTPUT)
         v.scalar("contact", self, "contact", OUTPUT, kind=Boolean)
         v.scalar("saturated", self, "saturated", OUTPUT, kind=Boolean)

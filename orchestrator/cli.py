@@ -120,10 +120,10 @@ def cmd_import(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from orchestrator.run import plot_signals
+    from orchestrator.run import replot
 
-    out = plot_signals(args.result)
-    print(f"wrote {out}" if out else f"{args.result}: no signals to plot")
+    for out in replot(args.result):
+        print(f"wrote {out}")
     return 0
 
 
@@ -160,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("archive", type=Path)
     i.add_argument("--out", type=Path, required=True, help="folder for the FMUs and <system>.toml")
     i.set_defaults(func=cmd_import)
-    p = sub.add_parser("plot", help="figures from a run's results folder")
+    p = sub.add_parser("plot", help="draw a run's figures again from its results folder, or a sweep's summary")
     p.add_argument("result", type=Path)
     p.set_defaults(func=cmd_plot)
     b = sub.add_parser("build", help="build the FMUs (CoarseMesh, FineMesh, HapticDevice)")

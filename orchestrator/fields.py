@@ -1,8 +1,9 @@
 """Field snapshots as VTU time series (ParaView opens the .pvd), and a picture of the deformed body.
 
 An FMU whose output vector ``field.u`` holds node displacements ships the mesh they live on in its
-resources: fields/coarse.field.u.vtu, or fields/child.field.u.<region_index>.vtu for a child mesh
-whose geometry depends on its region. The orchestrator reads that file; it knows no physics.
+resources: fields/field.u.vtu, or fields/field.u.<region_index>.vtu when the mesh depends on the
+unit's region_index parameter (a child region's fine mesh). The orchestrator reads that file; it knows
+no physics.
 """
 
 from pathlib import Path
@@ -18,7 +19,7 @@ def field_mesh(resources: Path, field: str, parameters: dict):
     if not folder.is_dir():
         return None
     region = parameters.get("region_index", 0)
-    for name in (f"coarse.{field}.vtu", f"child.{field}.{region}.vtu"):
+    for name in (f"{field}.{region}.vtu", f"{field}.vtu"):
         if (folder / name).is_file():
             return meshio.read(folder / name)
     return None
@@ -45,7 +46,8 @@ class VtuSeries:
         u = np.asarray(values, dtype=float)[: 3 * n].reshape(n, 3)
         name = f"frame_{index:06d}.vtu"
         meshio.write(self.folder / self.key / name, meshio.Mesh(self.mesh.points, self.mesh.cells,
-                                                                 point_data={"displacement": u}),
+                                                                 point_data={"displacement": u},
+                                                                 cell_data=self.mesh.cell_data),
                      compression=None)  # written during the run: zlib cost more than the few kB it saves
         self.entries.append(f'    <DataSet timestep="{t:.9g}" file="{self.key}/{name}"/>')
         if len(self.entries) % self.every == 1:
@@ -61,55 +63,97 @@ class VtuSeries:
 HEX_FACES = ((0, 4, 7, 3), (1, 2, 6, 5), (0, 1, 5, 4), (3, 7, 6, 2), (0, 3, 2, 1), (4, 5, 6, 7))
 
 
-def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exaggeration=5.0, highlight=None,
-                     highlight_label="active region"):
-    """A 3-D picture of the mesh's boundary displaced by ``displacement`` (n, 3), coloured by |u|; the
-    boundary faces of the cells where ``highlight`` (bool per cell) is set are outlined in red, and the
-    tool tip is drawn on top."""
+def _boundary(mesh):
+    """(quads of corner node indices on the mesh's boundary, the cell each belongs to)."""
+    cells = np.concatenate([c.data[:, :8] for c in mesh.cells if c.type.startswith("hexahedron")])
+    quads = cells[:, np.array(HEX_FACES)].reshape(-1, 4)
+    _, inverse, counts = np.unique(np.sort(quads, axis=1), axis=0, return_inverse=True, return_counts=True)
+    on_boundary = counts[inverse.ravel()] == 1
+    return quads[on_boundary], np.repeat(np.arange(len(cells)), len(HEX_FACES))[on_boundary]
+
+
+def colour_scale_mm(magnitude_mm: float, size_m: float) -> float:
+    """Top of the |u| colour scale, mm: the largest displacement, but never below a thousandth of the
+    body's size, so that a body barely touched stays one colour instead of showing a dent."""
+    return max(magnitude_mm, 1e-3 * size_m * 1e3)
+
+
+def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exaggeration=1.0, highlight=None,
+                     highlight_label="active region", hidden=None, overlay=None, overlay_label="fine mesh"):
+    """A 3-D picture of the mesh's boundary displaced by ``displacement`` (n, 3) m, coloured by |u|;
+    the boundary faces of the cells where ``highlight`` (bool per cell) is set are outlined in red,
+    cells where ``hidden`` is set are left out, ``overlay`` = (mesh, displacement) is drawn over them
+    (the active child's fine mesh in the coarse mesh's hole), and the tool tip is drawn on top.
+    ``exaggeration`` scales the displacement (1: true scale, said in the title)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-    cells = np.concatenate([c.data[:, :8] for c in mesh.cells if c.type.startswith("hexahedron")])
-    quads = cells[:, np.array(HEX_FACES)].reshape(-1, 4)
-    keys = np.sort(quads, axis=1)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    on_boundary = counts[inverse.ravel()] == 1
-    boundary = quads[on_boundary]
-    cell_of_face = np.repeat(np.arange(len(cells)), len(HEX_FACES))[on_boundary]
-    u = np.asarray(displacement, dtype=float).reshape(-1, 3)[: len(mesh.points)]
-    xyz = (mesh.points + exaggeration * u)[boundary] * 100
-    magnitude = np.linalg.norm(u, axis=1) * 1e3
-    colour = magnitude[boundary].mean(axis=1)
+    def surface(mesh, displacement, keep=None):
+        faces, cell_of_face = _boundary(mesh)
+        if keep is not None:
+            faces, cell_of_face = faces[keep[cell_of_face]], cell_of_face[keep[cell_of_face]]
+        u = np.asarray(displacement, dtype=float).reshape(-1, 3)[: len(mesh.points)]
+        magnitude = np.linalg.norm(u, axis=1) * 1e3  # mm
+        return (mesh.points + exaggeration * u)[faces] * 100, magnitude[faces].mean(axis=1), cell_of_face
+
+    keep = None if hidden is None else ~np.asarray(hidden, bool)
+    parts = [surface(mesh, displacement, keep)]
+    if overlay is not None:
+        parts.append(surface(*overlay))
+    lo, hi = mesh.points.min(0) * 100, mesh.points.max(0) * 100
+    largest = max(float(c.max()) if c.size else 0.0 for _, c, _ in parts)
+    top = colour_scale_mm(largest, float((hi - lo).max()) / 100)
     fig = plt.figure(figsize=(7, 5))
     ax = fig.add_subplot(projection="3d")
     ax.computed_zorder = False  # overlays (region outline, tool) stay on top of the body
     cmap = plt.get_cmap("viridis")
-    ax.add_collection3d(Poly3DCollection(xyz, facecolors=cmap(colour / max(colour.max(), 1e-30)), edgecolor="k",
-                                         linewidths=0.2, zorder=1))
+    for k, (xyz, colour, _) in enumerate(parts):
+        ax.add_collection3d(Poly3DCollection(xyz, facecolors=cmap(colour / top), edgecolor="k",
+                                             linewidths=0.2 if k == 0 else 0.1, zorder=1 + k))
     legend = []
-    marked = np.zeros(len(boundary), bool) if highlight is None else np.asarray(highlight, bool)[cell_of_face]
-    if marked.any():
-        from matplotlib.lines import Line2D
-        from mpl_toolkits.mplot3d.art3d import Line3DCollection
+    from matplotlib.lines import Line2D
 
+    xyz, _, cell_of_face = parts[0]
+    marked = np.zeros(len(xyz), bool) if highlight is None else np.asarray(highlight, bool)[cell_of_face]
+    if marked.any():
         edges = np.concatenate([xyz[marked][:, [k, (k + 1) % 4]] for k in range(4)])
-        ax.add_collection3d(Line3DCollection(edges, colors="red", linewidths=2.0, zorder=2))
+        ax.add_collection3d(Line3DCollection(edges, colors="red", linewidths=2.0, zorder=3))
         legend.append(Line2D([], [], color="red", lw=2.0, label=highlight_label))
+    if overlay is not None:
+        legend.append(Line2D([], [], color="k", lw=0.5, label=overlay_label))
     if tool is not None and np.all(np.isfinite(tool)):
         legend.append(ax.scatter(*(np.asarray(tool) * 100), color="red", edgecolor="k", s=60, depthshade=False,
-                                 zorder=3, label="tool tip"))
+                                 zorder=4, label="tool tip"))
     if legend:
-        ax.legend(handles=legend, loc="upper left")
-    lo, hi = mesh.points.min(0) * 100, mesh.points.max(0) * 100
+        ax.legend(handles=legend, loc="upper left", fontsize=8)
+    scale = "true scale" if exaggeration == 1 else f"displacement x{exaggeration:g}"
     ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2] + 0.5), xlabel="x (cm)", ylabel="y (cm)",
-           zlabel="z (cm)", title=f"{title} (displacement x{exaggeration:g}, |u| up to {magnitude.max():.2f} mm)")
+           zlabel="z (cm)", title=f"{title}\n({scale}, |u| up to {largest:.3g} mm)")
     ax.set_box_aspect(np.maximum(hi - lo, 1e-9))
-    fig.colorbar(plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, magnitude.max())), ax=ax, shrink=0.6,
+    fig.colorbar(plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, top)), ax=ax, shrink=0.6,
                  pad=0.1, label="|u| (mm)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def last_frames(fields_folder: Path) -> dict:
+    """A run's fields/<key>.pvd series read back: key -> (mesh of the last frame, its displacement (n, 3),
+    its time). What ``norton-cosim plot`` redraws deformed.png from."""
+    import re
+
+    import meshio
+
+    out = {}
+    for pvd in sorted(Path(fields_folder).glob("*.pvd")):
+        entries = re.findall(r'timestep="([^"]+)" file="([^"]+)"', pvd.read_text())
+        if not entries:
+            continue
+        t, file = entries[-1]
+        mesh = meshio.read(Path(fields_folder) / file)
+        out[pvd.stem] = (mesh, np.asarray(mesh.point_data["displacement"]), float(t))
+    return out

@@ -23,6 +23,7 @@ class Variable:
     high: float | None = None
     declared_type: str | None = None  # e.g. FilePath: a String that names a file
     start: str | None = None  # the start value as the model description writes it
+    unit: str | None = None  # its unit: the model description's, or the end of its description ("..., N")
 
 
 def _bound(text):
@@ -95,7 +96,19 @@ def read_variables(fmu) -> list[Variable]:
     """The variables of ``fmu`` (path to a .fmu or an extracted folder)."""
     md = model_description(fmu)
     return [Variable(v.name, kind(v.type), v.causality, v.variability, v.valueReference, _bound(v.min), _bound(v.max),
-                     getattr(v.declaredType, "name", None), v.start) for v in md.modelVariables]
+                     getattr(v.declaredType, "name", None), v.start, unit_of(v)) for v in md.modelVariables]
+
+
+def unit_of(v) -> str | None:
+    """A model variable's unit: its declared unit, else what its description ends with after a comma
+    when that reads as a unit ("force on the operator, N" -> "N")."""
+    import re
+
+    declared = v.unit or getattr(v.declaredType, "unit", None)
+    if declared:
+        return declared
+    m = re.search(r",\s*([A-Za-z0-9/^*]+(?: [A-Za-z0-9/^*]+)?)\s*$", v.description or "")
+    return m[1] if m and len(m[1]) <= 8 else None
 
 
 def validate(fmu) -> list[str]:

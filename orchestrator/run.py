@@ -84,6 +84,12 @@ class SignalRecorder:
             refs, cols = self.groups.setdefault((unit, v.type), ([], []))
             refs.append(v.value_reference)
             cols.append(col + 1)
+        units = {}
+        for unit, name in system.description.record_signals:
+            found = [system.variables[unit][n].unit for n in _expand(system.variables[unit], name)]
+            if found and found[0]:
+                units[f"{unit}.{name}"] = found[0]
+        Path(path).with_suffix(".units.json").write_text(json.dumps(units, indent=1))
         self.file = open(path, "w", newline="")
         self.writer = csv.writer(self.file)
         self.writer.writerow(["time"] + [f"{u}.{v.name}" for u, v in self.columns])
@@ -123,16 +129,24 @@ class FieldRecorder:
         self.fields = {f"{u}.{n}": (u, [system.variables[u][x].value_reference for x in _expand(system.variables[u], n)])
                        for u, n in system.description.record_fields}
         folder.mkdir(parents=True, exist_ok=True)
-        self.meshes, self.series = {}, {}
+        self.meshes, self.series, self.regions = {}, {}, {}
         for u, n in system.description.record_fields:
+            key = f"{u}.{n}"
             resources = getattr((slaves or {}).get(u), "resources", None)
-            mesh = None if resources is None else field_mesh(resources, n, system.description.units[u].parameters)
-            self.meshes[f"{u}.{n}"] = mesh
+            given = system.parameters.get(u, system.description.units[u].parameters)
+            mesh = None if resources is None else field_mesh(resources, n, given)
+            if mesh is not None and 3 * len(mesh.points) > len(self.fields[key][1]):
+                print(f"warning: {key} has {len(self.fields[key][1])} values, too few for the {len(mesh.points)} "
+                      "nodes of its unit's mesh: recorded as numbers only (no VTU, no picture)", file=sys.stderr)
+                mesh = None
+            self.meshes[key] = mesh
+            self.regions[key] = given.get("region_index")
             if mesh is not None:
-                self.series[f"{u}.{n}"] = VtuSeries(folder, f"{u}.{n}", mesh)
+                self.series[key] = VtuSeries(folder, key, mesh)
         self.times = []
         self.raw = {k: open(folder / f"{k}.raw", "wb") for k in self.fields}
         self.last = {k: None for k in self.fields}  # the last finite frame
+        self.last_time = {k: None for k in self.fields}  # and when it was taken
 
     @property
     def idle(self) -> bool:
@@ -150,7 +164,7 @@ class FieldRecorder:
             if key in self.series:
                 self.series[key].add(t, values)
             if np.all(np.isfinite(values)):
-                self.last[key] = values
+                self.last[key], self.last_time[key] = values, t
 
     def close(self):
         for key, f in self.raw.items():
@@ -470,28 +484,78 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     return folder
 
 
+def replot(folder) -> list[Path]:
+    """``norton-cosim plot``: every figure of a run drawn again from its files (signals.png, rates.png,
+    deformed.png), or a sweep's summary.png. Raises ScenarioError when ``folder`` is neither."""
+    import tomllib
+
+    from orchestrator.fields import last_frames
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ScenarioError(f"{folder}: no such results folder")
+    if (folder / "summary.csv").is_file():
+        from orchestrator.sweep import replot_summary
+
+        out = replot_summary(folder)
+        if out is None:
+            raise ScenarioError(f"{folder}: the sweep has no run that finished, so nothing to plot")
+        return [out]
+    if not (folder / "signals.csv").is_file():
+        raise ScenarioError(f"{folder}: neither a run's results (no signals.csv) nor a sweep's (no summary.csv)")
+    written = plot_signals(folder)
+    if not written:
+        raise ScenarioError(f"{folder}: signals.csv has no rows to plot")
+    units = {}
+    if (folder / "run.toml").is_file():
+        units = tomllib.loads((folder / "run.toml").read_text()).get("units", {})
+    layers = {key: (mesh, u, t, units.get(key.split(".")[0], {}).get("parameters", {}).get("region_index"))
+              for key, (mesh, u, t) in last_frames(folder / "fields").items()}
+    picture = draw_body(folder, layers)
+    return written + ([picture] if picture else [])
+
+
 def picture_of(folder: Path, fields: "FieldRecorder"):
-    """deformed.png: the first recorded field with a mesh, at its last frame, with the tool tip."""
+    """deformed.png: the body at the last frame (FieldRecorder's, or ``layers`` from a run's VTU files)."""
+    layers = {k: (mesh, fields.last[k], fields.last_time[k], fields.regions[k]) for k, mesh in fields.meshes.items()
+              if mesh is not None and fields.last[k] is not None}
+    return draw_body(folder, layers)
+
+
+def draw_body(folder: Path, layers: dict):
+    """deformed.png from ``layers``: field key -> (mesh, displacement, time of the frame, region_index).
+
+    The parent is the field whose mesh marks its regions (cell data region_mask); a child field whose
+    last frame is the newest (its unit was active at the end) is drawn in the place of its region, the
+    parent's cells there left out. The region is outlined when the coarse unit's active_region is
+    recorded, and the tool tip drawn when device.tool.position is."""
     from orchestrator.fields import deformed_picture
 
-    for key, mesh in fields.meshes.items():
-        if mesh is None or fields.last[key] is None:
-            continue
-        header, data = read_signals(Path(folder) / "signals.csv")
-        last = dict(zip(header, data[-1])) if data.size else {}
-        tool = [last.get(f"device.tool.position[{i}]") for i in (1, 2, 3)]
-        tool = None if None in tool else np.array(tool)
-        # the active region, when the field's mesh marks regions (bit k of region_mask) and the unit's
-        # active_region is recorded
-        unit = key.split(".")[0]
-        highlight, label = None, ""
-        masks = mesh.cell_data.get("region_mask")
-        if masks is not None and f"{unit}.active_region" in last:
-            active = int(last[f"{unit}.active_region"])
-            highlight, label = (np.concatenate(masks) >> active) & 1, f"active region {active}"
-        return deformed_picture(mesh, fields.last[key], Path(folder) / "deformed.png", tool, title=key, highlight=highlight,
-                                highlight_label=label)
-    return None
+    if not layers:
+        return None
+    parents = [k for k, (mesh, *_) in layers.items() if "region_mask" in mesh.cell_data]
+    parent = parents[0] if parents else next(iter(layers))
+    newest = max(t for _, _, t, _ in layers.values())
+    children = [k for k, (_, _, t, region) in layers.items() if k != parent and t == newest and region is not None]
+    header, data = read_signals(Path(folder) / "signals.csv") if (Path(folder) / "signals.csv").is_file() else ([], [])
+    last = dict(zip(header, data[-1])) if len(data) and data.size else {}
+    tool = [last.get(f"device.tool.position[{i}]") for i in (1, 2, 3)]
+    tool = None if None in tool else np.array(tool)
+    mesh, u, _, _ = layers[parent]
+    unit = parent.split(".")[0]
+    masks = mesh.cell_data.get("region_mask")
+    highlight, label, hidden, overlay, title = None, "", None, None, parent
+    if masks is not None and f"{unit}.active_region" in last:
+        active = int(last[f"{unit}.active_region"])
+        highlight, label = (np.concatenate(masks) >> active) & 1, f"active region {active}"
+    if masks is not None and children:
+        child = children[0]
+        child_mesh, child_u, _, region = layers[child]
+        hidden = (np.concatenate(masks) >> int(region)) & 1
+        overlay, title = (child_mesh, child_u), f"{parent} with {child} (region {region}) in its place"
+    return deformed_picture(mesh, u, Path(folder) / "deformed.png", tool, title=title, highlight=highlight,
+                            highlight_label=label, hidden=hidden, overlay=overlay,
+                            overlay_label=f"{children[0]}: fine mesh" if overlay else "")
 
 
 def read_signals(path) -> tuple[list, np.ndarray]:
@@ -502,8 +566,13 @@ def read_signals(path) -> tuple[list, np.ndarray]:
     return header, np.genfromtxt(rows, delimiter=",", ndmin=2) if rows else np.empty((0, 0))
 
 
-def plot_signals(folder: Path):
-    """signals.png: one panel per recorded signal (a vector's entries together); rates.png from timing.json."""
+COMPONENTS = ("x", "y", "z")
+
+
+def plot_signals(folder: Path) -> list[Path]:
+    """signals.png: one panel per recorded signal, with its unit (signals.units.json) and a 3-vector's
+    entries named x, y, z; a vector of more than 8 entries is drawn as an image over time, not as lines
+    (its legend would overflow). rates.png from timing.json. Returns the files written."""
     import re
 
     import matplotlib
@@ -514,18 +583,30 @@ def plot_signals(folder: Path):
     folder = Path(folder)
     path = folder / "signals.csv"
     if not path.is_file():
-        return None
+        return []
     header, data = read_signals(path)
     if data.size == 0 or len(header) < 2:
-        return None
+        return []
+    units_file = folder / "signals.units.json"
+    units = json.loads(units_file.read_text()) if units_file.is_file() else {}
     groups = {}
     for k, h in enumerate(header[1:], start=1):
         groups.setdefault(re.sub(r"\[[\d,]+\]$", "", h), []).append((k, h))
     fig, axes = plt.subplots(len(groups), 1, figsize=(9, 1.9 * len(groups) + 0.6), sharex=True, squeeze=False)
+    t = data[:, 0]
     for ax, (name, cols) in zip(axes[:, 0], groups.items()):
-        for k, h in cols:
-            ax.plot(data[:, 0], data[:, k], lw=0.9, label=h[len(name):] or name)
-        ax.set_ylabel(name, fontsize=8)
+        unit = units.get(name)
+        label = f"{name} ({unit})" if unit else name
+        if len(cols) > 8:
+            image = ax.imshow(data[:, [k for k, _ in cols]].T, aspect="auto", origin="lower", interpolation="nearest",
+                              extent=(t[0], t[-1], 0.5, len(cols) + 0.5))
+            fig.colorbar(image, ax=ax, pad=0.01, label=unit or "")
+            ax.set_ylabel(f"{name}\nentry", fontsize=8)
+            continue
+        names = COMPONENTS if len(cols) == 3 else [h[len(name):] for _, h in cols]
+        for (k, h), entry in zip(cols, names):
+            ax.plot(t, data[:, k], lw=0.9, label=entry or name)
+        ax.set_ylabel(label, fontsize=8)
         if len(cols) > 1:
             ax.legend(fontsize=7, loc="upper right", ncol=len(cols))
     axes[-1, 0].set_xlabel("time (s)")
@@ -533,6 +614,7 @@ def plot_signals(folder: Path):
     out = folder / "signals.png"
     fig.savefig(out, dpi=110)
     plt.close(fig)
+    written = [out]
     timing = folder / "timing.json"
     if timing.is_file():
         units = json.loads(timing.read_text())["units"]
@@ -548,4 +630,5 @@ def plot_signals(folder: Path):
         fig.tight_layout()
         fig.savefig(folder / "rates.png", dpi=110)
         plt.close(fig)
-    return out
+        written.append(folder / "rates.png")
+    return written

@@ -11,6 +11,7 @@ that fails is a row with its message; the others go on.
 
 import csv
 import itertools
+import json
 import math
 import time
 import tomllib
@@ -82,12 +83,15 @@ def variant_text(path: Path, point: dict) -> str:
 
     desc = load_description(path)  # checks the base description, reports its problems
     data = tomllib.loads(Path(path).read_text())
-    unknown = sorted({n.split(".", 1)[0] for n in point} - set(desc.units))
+    unknown = sorted({n.split(".", 1)[0] for n in point} - set(desc.units) - {"body"})
     if unknown:
         raise ScenarioError(f"{path}: the grid names unknown units: {', '.join(unknown)}")
     for name, value in point.items():
         unit, parameter = name.split(".", 1)
-        data["units"][unit].setdefault("parameters", {})[parameter] = value
+        if unit == "body":  # the [body] table: every unit that has the parameter
+            data.setdefault("body", {})[parameter] = value
+        else:
+            data["units"][unit].setdefault("parameters", {})[parameter] = value
     for unit in desc.units.values():
         data["units"][unit.name]["fmu"] = str(unit.fmu)
     import tomli_w
@@ -153,6 +157,8 @@ def sweep(path, grid, results=Path("results"), out=None, workers=None, scheduler
         with ProcessPoolExecutor(max_workers=workers) as pool:
             rows = list(pool.map(run_one, texts, run_dirs))
     table = write_summary(folder, points, run_dirs, rows)
+    (folder / "sweep.json").write_text(json.dumps({"grid": [[list(a.names), list(a.values)] for a in axes],
+                                                   "metric": metric}, indent=1))
     plot_summary(folder, axes, points, rows, metric)
     failed = sum(r["status"] != "ok" for r in rows)
     progress(f"done: {len(rows) - failed} ok, {failed} failed; summary in {table}")
@@ -170,6 +176,24 @@ def write_summary(folder: Path, points, run_dirs, rows) -> Path:
             w.writerow([Path(run).name] + [point[p] for p in parameters] + [row["status"], f"{row['wall_seconds']:.3f}"]
                        + [row.get(m, "") for m in metrics])
     return path
+
+
+def replot_summary(folder: Path):
+    """summary.png drawn again from a sweep folder's summary.csv (and sweep.json, which keeps the grid's
+    axes: names that shared one --grid; without it each parameter column is an axis of its own)."""
+    with open(Path(folder) / "summary.csv", newline="") as f:
+        table = list(csv.DictReader(f))
+    if not table:
+        return None
+    columns = list(table[0])
+    parameters = columns[1: columns.index("status")]
+    settings = json.loads((Path(folder) / "sweep.json").read_text()) if (Path(folder) / "sweep.json").is_file() else {}
+    axes = [Axis(tuple(n), tuple(v)) for n, v in settings.get("grid", [])] or [
+        Axis((p,), tuple(dict.fromkeys(_value(r[p]) for r in table))) for p in parameters]
+    points = [{p: _value(r[p]) for p in parameters} for r in table]
+    rows = [{k: (float(v) if k not in ("run", "status") and v != "" else v) for k, v in r.items()
+             if k not in parameters and v != ""} for r in table]
+    return plot_summary(Path(folder), axes, points, rows, settings.get("metric"))
 
 
 def most_varied(rows) -> str | None:

@@ -178,8 +178,8 @@ def test_deformed_picture_outlines_the_active_region(tiny, tmp_path):
     from orchestrator.fields import deformed_picture
 
     with zipfile.ZipFile(tiny["CoarseMesh"]) as z:
-        z.extract("resources/fields/coarse.field.u.vtu", tmp_path)
-    mesh = meshio.read(tmp_path / "resources/fields/coarse.field.u.vtu")
+        z.extract("resources/fields/field.u.vtu", tmp_path)
+    mesh = meshio.read(tmp_path / "resources/fields/field.u.vtu")
     masks = np.concatenate(mesh.cell_data["region_mask"])
     assert set(np.unique(masks)) == {0, 1, 2}  # the tiny body: one parent brick per region, two regions
     u = np.zeros((len(mesh.points), 3))
@@ -328,3 +328,88 @@ def test_a_real_time_run_says_whether_it_kept_up(tiny, tmp_path, capsys):
     else:
         assert "real time kept: no deadline missed" in said
     assert f"worst lag {timing['real_time']['worst_lag_seconds'] * 1e3:.1f}" in said or "kept: no deadline" in said
+
+
+def test_each_field_goes_on_its_own_mesh_and_the_picture_shows_the_child_in_its_region(tiny, tmp_path, monkeypatch):
+    import zipfile
+
+    import meshio
+
+    import orchestrator.fields as fields
+
+    text = system_text(tiny, 0.01, 0.8).replace('fields = ["coarse.field.u"]',
+                                                 'fields = ["coarse.field.u", "fine0.field.u"]')
+    text = text.replace('signals = ["device.tool.f", "device.tool.position"]',
+                        'signals = ["device.tool.f", "device.tool.position", "coarse.active_region"]')
+    path = tmp_path / "system.toml"
+    path.write_text(text)
+    drawn = {}
+    original = fields.deformed_picture
+
+    def spy(mesh, displacement, out, *args, **kwargs):
+        drawn.update(mesh=mesh, kwargs=kwargs)
+        return original(mesh, displacement, out, *args, **kwargs)
+
+    monkeypatch.setattr(fields, "deformed_picture", spy)
+    folder = run_system(path, out=tmp_path / "out", progress=False)
+    with zipfile.ZipFile(tiny["FineMesh"]) as z:
+        z.extract("resources/fields/field.u.0.vtu", tmp_path)
+    fine = meshio.read(tmp_path / "resources/fields/field.u.0.vtu")
+    recorded = np.load(folder / "fields" / "fine0.field.u.npz")["values"]
+    frames = sorted((folder / "fields" / "fine0.field.u").glob("frame_*.vtu"))
+    last = meshio.read(frames[-1])
+    assert len(last.points) == len(fine.points)  # the fine mesh, not the coarse one
+    n = len(fine.points)
+    assert np.array_equal(last.point_data["displacement"], recorded[-1, : 3 * n].reshape(n, 3))
+    assert np.abs(recorded[-1]).max() > 1e-5  # m: pressed
+    coarse_frames = sorted((folder / "fields" / "coarse.field.u").glob("frame_*.vtu"))
+    assert len(meshio.read(coarse_frames[-1]).points) < n  # the tiny body: coarser parent
+    # deformed.png: the parent without region 0's cells, the child's fine mesh drawn there
+    overlay_mesh, overlay_u = drawn["kwargs"]["overlay"]
+    assert len(overlay_mesh.points) == n and np.array_equal(overlay_u, recorded[-1])
+    masks = np.concatenate(drawn["mesh"].cell_data["region_mask"])
+    assert np.array_equal(drawn["kwargs"]["hidden"], masks & 1)
+    assert (folder / "deformed.png").stat().st_size > 0
+
+
+def test_the_colour_scale_does_not_turn_a_touch_into_a_dent():
+    from orchestrator.fields import colour_scale_mm
+
+    assert colour_scale_mm(0.01, 0.10) == pytest.approx(0.1)  # 0.01 mm on a 10 cm body: a tenth of the scale
+    assert colour_scale_mm(2.0, 0.10) == 2.0
+
+
+def test_plot_draws_every_figure_of_a_run_again_and_refuses_what_is_not_a_run(tiny, tmp_path, capsys):
+    from orchestrator.cli import main
+
+    text = system_text(tiny, 0.01, 0.5).replace('fields = ["coarse.field.u"]', 'fields = ["coarse.field.u", "fine0.field.u"]')
+    path = tmp_path / "system.toml"
+    path.write_text(text)
+    folder = run_system(path, out=tmp_path / "out", progress=False)
+    figures = ("signals.png", "rates.png", "deformed.png")
+    for name in figures:
+        (folder / name).unlink()
+    capsys.readouterr()
+    assert main(["plot", str(folder)]) == 0
+    said = capsys.readouterr().out
+    for name in figures:
+        assert f"wrote {folder / name}" in said and (folder / name).stat().st_size > 0
+    assert main(["plot", str(tmp_path / "nowhere")]) == 2
+    assert f"{tmp_path / 'nowhere'}: no such results folder" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["plot", str(tmp_path / "empty")]) == 2
+    assert "neither a run's results" in capsys.readouterr().err
+
+
+def test_signal_figures_name_units_and_components(tiny, tmp_path):
+    import json
+
+    folder = run_system(_written(tmp_path, system_text(tiny, 0.01, 0.05)), out=tmp_path / "out", progress=False)
+    units = json.loads((folder / "signals.units.json").read_text())
+    assert units == {"device.tool.f": "N", "device.tool.position": "m"}
+
+
+def _written(tmp_path, text):
+    path = tmp_path / "system.toml"
+    path.write_text(text)
+    return path

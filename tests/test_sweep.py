@@ -67,3 +67,17 @@ def test_sweep_on_a_dask_cluster_gives_the_local_results(tiny, tmp_path):
     # the same runs, wherever they ran: to rounding, as Dask's workers run BLAS on one thread (the fine
     # mesh's dense inverse then sums in another order)
     np.testing.assert_allclose([float(r[FORCE]) for r in a], [float(r[FORCE]) for r in b], rtol=1e-12, atol=0)
+
+
+def test_a_body_grid_reaches_every_unit_and_plot_redraws_the_summary(tiny, tmp_path, capsys):
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, 0.01, 0.8))
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(path), "--grid", "body.E=3e3,8e3", "--workers", "2", "--out", str(out)]) == 0
+    rows = read_summary(out)
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    assert float(rows[1][FORCE]) > float(rows[0][FORCE]) > 0  # the whole body stiffer, not one unit
+    (out / "summary.png").unlink()
+    capsys.readouterr()
+    assert main(["plot", str(out)]) == 0
+    assert f"wrote {out / 'summary.png'}" in capsys.readouterr().out and (out / "summary.png").stat().st_size > 0
