@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo fe-demo test bench fmus venv clean
+.PHONY: demo fe-demo test bench fmus venv clean figures
 
 venv: $(STAMP)
 
@@ -30,6 +30,9 @@ test: $(STAMP)
 
 fmus: $(STAMP)
 	$(VENV)/bin/norton-cosim build
+
+figures: $(STAMP)
+	$(PY) docs/draw_method.py
 
 fe-demo: $(STAMP)
 	$(PY) -m models.demo --out results/fe-demo

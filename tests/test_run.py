@@ -413,3 +413,17 @@ def _written(tmp_path, text):
     path = tmp_path / "system.toml"
     path.write_text(text)
     return path
+
+
+def test_a_field_too_short_for_its_mesh_is_not_drawn_on_it(tiny, tmp_path, monkeypatch, capsys):
+    import meshio
+
+    import orchestrator.fields as fields
+
+    points = np.zeros((10_000, 3))  # far more nodes than the coarse field has values
+
+    monkeypatch.setattr(fields, "field_mesh", lambda *args: meshio.Mesh(points, [("vertex", np.arange(10_000)[:, None])]))
+    folder = run_system(_written(tmp_path, system_text(tiny, 0.01, 0.05)), out=tmp_path / "out", progress=False)
+    assert "warning: coarse.field.u has" in capsys.readouterr().err
+    assert not (folder / "fields" / "coarse.field.u.pvd").exists() and not (folder / "deformed.png").exists()
+    assert (folder / "fields" / "coarse.field.u.npz").is_file()  # the numbers are kept
