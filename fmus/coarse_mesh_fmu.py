@@ -10,7 +10,14 @@ from pythonfmu import DefaultExperiment, Fmi2Slave
 from fmus.facade import (INPUT, OUTPUT, DerivedOutputs, Initialization, Integer, PortVariables, body_material,
                          STEP, body_parameters, body_problems, check_step, guarded, read_config, FMU_FACTORIZATION)
 from models.bodyconfig import BodyConfig
-from models.units.coarse import CoarseUnit
+from models.units.coarse import WHOLE, CoarseUnit
+
+TOOL_OUTPUTS = (("tool.Z", (3, 3), "impedance at the contact point, N s/m"),
+                ("tool.f_eq0", (3,), "equivalent force at t0, N"), ("tool.f_eq1", (3,), "equivalent force at t0 + H, N"),
+                ("tool.t0", (), "interval start, s"), ("tool.H", (), "interval length, s"),
+                ("tool.x", (3,), "contact point on the body, m"), ("tool.normal", (3,), "outward unit normal"),
+                ("tool.v", (3,), "body velocity at the contact point, m/s"),
+                ("tool.u", (3,), "body displacement at the contact point, m"))
 
 
 class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
@@ -29,8 +36,9 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.f_eq0, self.f_eq1, self.u0, self.v0, self.f_in = (np.zeros(w) for _ in range(5))
         self.t0, self.H, self.port_version, self.n = 0.0, 0.0, 0, 0
         self.n_handover = 3 * config["region_nodes"]
-        self.tool_position = np.full(3, -1.0)  # over no region: keep the active one
-        self.tool_force = np.zeros(3)
+        # the tool port's inputs, one array: tool.position (picks the active region; the whole body's
+        # contact point while no child is active) and tool.f (the new child's start at a switch)
+        self.tool_in = np.array([-1.0, -1.0, -1.0, 0.0, 0.0, 0.0])
         self.release_u, self.release_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
         self.release_region = -1
         self.active_region, self.handover_version = 0, 0
@@ -38,7 +46,7 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.unit = None
         v = PortVariables(self)
         self.regions = len(self.config.region_origins)
-        body_parameters(v, self, 0.01, "active child region", self.regions)
+        body_parameters(v, self, 0.01, "child region active at the start (-1: none)", self.regions, lowest=WHOLE)
         v.matrix("region.Z", self, "Z", w, w, OUTPUT, description="equivalent impedance, N s/m")
         v.vector("region.f_eq0", self, "f_eq0", w, OUTPUT, description="equivalent force at t0, N")
         v.vector("region.f_eq1", self, "f_eq1", w, OUTPUT, description="equivalent force at t0 + H, N")
@@ -52,9 +60,6 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
         v.vector("port_force_total", self, "port_total", 3, OUTPUT,
                  description="resultant of the port forces the child exerts on the parent, N")
-        v.vector("tool_position", self, "tool_position", 3, INPUT, description="tool tip: picks the active region, m")
-        v.vector("tool_force", self, "tool_force", 3, INPUT,
-                 description="force of the tool on the body: the new child's start at a switch, N")
         v.scalar("active_region", self, "active_region", OUTPUT, kind=Integer)
         v.vector("handover.u", self, "handover_u", self.n_handover, OUTPUT,
                  description="active region's parent-node displacements for its child's start, m")
@@ -68,8 +73,22 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
                  description="region the release values belong to (-1: none)")
         v.vector("field.u", self, "field", self.n_field, OUTPUT,
                  description="displacement of every parent node (node-major x, y, z), m; read at a visual rate")
-        v.problems_output(lambda: body_problems(self, self.regions))
+        # the tool port: its outputs serve while the tool is over no child region (active_region = -1),
+        # when the whole parent renders the contact at its own step; its inputs, always
+        tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip: picks the active region, m"),
+                                          ("tool.f", (3,), "force of the tool on the body, N")], INPUT)
+        self.tool_position, self.tool_force = tool["tool.position"], tool["tool.f"]  # views
+        feed = ["tool.position[1]", "tool.position[2]", "tool.position[3]"]
+        v.fields(self, "tool_values", TOOL_OUTPUTS, OUTPUT, depends_on=feed)
+        v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed)
+        v.problems_output(lambda: body_problems(self, self.regions, lowest=WHOLE))
         self.ports = v
+        self._position_refs = v.references(feed)
+        self._positioned = False  # no tool position given yet: keep the active region
+
+    def inputs_changed(self, vrs):
+        if not self._positioned and not self._position_refs.isdisjoint(vrs):
+            self._positioned = True
 
     def _build(self):
         material, damping = body_material(self)
@@ -85,10 +104,10 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         check_step(h, self.step_size)
         u = self.unit
         release = None
-        if self.release_region == u.active:
+        if self.release_region == u.active != WHOLE:
             k = 3 * u.region_node_count(u.active)
             release = (self.release_u[:k], self.release_v[:k])
-        position = self.tool_position if np.all(np.isfinite(self.tool_position)) else None
+        position = self.tool_position if self._positioned and np.all(np.isfinite(self.tool_position)) else None
         switches = u.switches
         u.step(self.f_in, position, release, self.tool_force.copy())
         if u.switches != switches:
@@ -108,22 +127,41 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.active_region = u.active
         self.forget_outputs()
 
+    def _tool(self) -> dict:
+        """The tool port's outputs: Z row-major, f_eq0, f_eq1, t0, H, x, normal, v, u as registered, and
+        the version; zeros and version 0 while a child is active (it offers the port then)."""
+        u = self.unit
+        tool = None if u is None or self._initializing else guarded(self, "tool outputs", u.tool_outputs,
+                                                                   self.tool_position.copy())
+        if not tool:  # None (a child renders), or False (failed: logged, the next step reports it)
+            return {"tool_values": [0.0] * 29, "tool_version": 0}
+        flat = np.ravel(tool["Z"]).tolist() + tool["f_eq0"].tolist() + tool["f_eq1"].tolist()
+        flat += [float(tool["t0"]), float(tool["H"])]
+        for k in ("x", "normal", "v", "u"):
+            flat += np.asarray(tool[k], dtype=float).tolist()
+        return {"tool_values": flat, "tool_version": int(tool["version"])}
+
     def _energy(self):
         return {"energy": 0.0 if self.unit is None else self.unit.energy()}
 
     def _port_total(self):
-        return {"port_total": np.zeros(3) if self.unit is None else self.unit.port.force.reshape(-1, 3).sum(axis=0)}
+        u = self.unit
+        if u is None or u.active == WHOLE:
+            return {"port_total": np.zeros(3)}
+        return {"port_total": u.port.force.reshape(-1, 3).sum(axis=0)}
 
     def _field(self):
         u = self.unit
         if u is None:
             return {"field": np.zeros(self.n_field)}
+        if u.active == WHOLE:
+            return {"field": u.field()}
         k = 3 * u.region_node_count(u.active)
         return {"field": u.field(self.release_u[:k] if self.release_region == u.active else None)}
 
     def _handover(self):
         out = {"handover_u": np.zeros(self.n_handover), "handover_v": np.zeros(self.n_handover)}
-        if self.unit is not None:
+        if self.unit is not None and self.unit.active != WHOLE:
             hu, hv = self.unit.hand_over()
             out["handover_u"][: hu.size], out["handover_v"][: hv.size] = hu, hv
         return out
@@ -133,12 +171,15 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
     handover_u = property(lambda self: self.derived("handover_u", self._handover))
     handover_v = property(lambda self: self.derived("handover_v", self._handover))
     field = property(lambda self: self.derived("field", self._field))
+    tool_values = property(lambda self: self.derived("tool_values", self._tool))
+    tool_version = property(lambda self: self.derived("tool_version", self._tool))
 
     def _get_fmu_state(self):
-        return {"unit": self.unit.state(), "f_in": self.f_in.copy(), "handover_version": self.handover_version}
+        return {"unit": self.unit.state(), "f_in": self.f_in.copy(), "handover_version": self.handover_version,
+                "positioned": self._positioned}
 
     def _set_fmu_state(self, state):
         self.unit.restore(state["unit"])
         self.f_in[:] = state["f_in"]
-        self.handover_version = state["handover_version"]
+        self.handover_version, self._positioned = state["handover_version"], state["positioned"]
         self._publish()

@@ -241,28 +241,28 @@ BODY_PARAMETERS = (("E", "Young's modulus, Pa", 0.0, None), ("nu", "Poisson's ra
                    ("beta", "Rayleigh stiffness coefficient, s", 0.0, None))
 
 
-def body_parameters(ports: PortVariables, slave, step: float, region_doc: str, regions: int):
-    """Register the parameters every mesh unit has: step, region_index (0 to ``regions`` - 1), material
-    and damping, and the check of them (``parameter_problems``)."""
+def body_parameters(ports: PortVariables, slave, step: float, region_doc: str, regions: int, lowest: int = 0):
+    """Register the parameters every mesh unit has: step, region_index (``lowest`` to ``regions`` - 1),
+    material and damping."""
     slave.step_size, slave.region_index = step, 0
     slave.E, slave.nu, slave.rho, slave.alpha, slave.beta = 5.0e3, 0.45, 1000.0, 2.0, 1e-3
     ports.scalar("step", slave, "step_size", PARAMETER, description="communication step, s", low=0.0)
-    ports.scalar("region_index", slave, "region_index", PARAMETER, kind=Integer, description=region_doc, low=0,
+    ports.scalar("region_index", slave, "region_index", PARAMETER, kind=Integer, description=region_doc, low=lowest,
                  high=regions - 1)
     for name, doc, low, high in BODY_PARAMETERS:
         ports.scalar(name, slave, name, PARAMETER, description=doc, low=low, high=high)
 
 
-def body_problems(slave, regions: int) -> list[str]:
+def body_problems(slave, regions: int, lowest: int = 0) -> list[str]:
     """What is wrong with a mesh unit's step, region_index, material or damping, found without building it."""
     from models.errors import ModelError
 
     problems = []
     if not slave.step_size > 0:
         problems.append(f"step must be positive, got {slave.step_size} s")
-    if not 0 <= slave.region_index < regions:
+    if not lowest <= slave.region_index < regions:
         problems.append(f"region_index {slave.region_index} does not exist: this body has {regions} regions "
-                        f"(0 to {regions - 1})")
+                        f"({lowest} to {regions - 1})")
     from models.fe import Material, RayleighDamping
 
     for make in (lambda: Material(slave.E, slave.nu, slave.rho), lambda: RayleighDamping(slave.alpha, slave.beta)):

@@ -23,7 +23,7 @@
     [[connections]]
     ports = ["coarse.region", "fine0.region"]      # every output under one prefix to the same input under the other
     [[connections]]
-    signal = ["device.tool.position", "coarse.tool_position"]   # from, to; a vector name covers all its entries
+    signal = ["coarse.active_region", "fine0.active_region"]   # from, to; a vector name covers all its entries
 
     [record]
     signals = ["device.rendered_force", "device.tool.position"]
@@ -69,11 +69,14 @@ class UnitSpec:
 
 @dataclass(frozen=True)
 class ConnectionSpec:
-    """kind "ports" joins two prefixes both ways; kind "signal" moves one variable (or vector) one way."""
+    """kind "ports" joins two prefixes both ways; kind "signal" moves one variable (or vector) one way.
+    With ``condition`` its values move only while that Integer output has that value (a provider that
+    serves only sometimes: the coarse mesh's tool port while the tool is over no child region)."""
 
     kind: str
     source: tuple  # (unit, name)
     target: tuple
+    condition: Condition | None = None
 
 
 @dataclass(frozen=True)
@@ -198,16 +201,27 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
         if not isinstance(c, dict) or len([k for k in ("ports", "signal") if k in c]) != 1:
             problems.append(f"{w}: must have exactly one of 'ports' or 'signal'")
             continue
+        for key in sorted(set(c) - {"ports", "signal", "active_when"}):
+            problems.append(f"{w}: unknown key {key!r}")
         kind = "ports" if "ports" in c else "signal"
         ends = c[kind]
         if not isinstance(ends, list) or len(ends) != 2:
             problems.append(f"{w}: {kind} must list two ends, got {ends!r}")
             continue
+        condition = None
+        if "active_when" in c:
+            m = _CONDITION.match(str(c["active_when"]))
+            if not m:
+                problems.append(f"{w}: active_when must read 'unit.variable == integer', got {c['active_when']!r}")
+            elif m["unit"] not in units:
+                problems.append(f"{w}: active_when names unknown unit {m['unit']!r}")
+            else:
+                condition = Condition(m["unit"], m["var"], int(m["value"]))
         a, b = (_split(problems, w, e, units) for e in ends)
         if a and b:
             if a[0] == b[0]:
                 problems.append(f"{w}: joins unit {a[0]} to itself")
-            connections.append(ConnectionSpec(kind, a, b))
+            connections.append(ConnectionSpec(kind, a, b, condition))
 
     stop = _number(problems, f"{where}: stop_time", data.get("stop_time")) if "stop_time" in data else None
     if "stop_time" not in data:

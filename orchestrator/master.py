@@ -57,6 +57,7 @@ class Batch:
     moved_at: object = None  # the gate's value when the batch last moved
     ungated: tuple = None  # (out_refs, in_refs, names) of the links that move every time
     self_gated: bool = False  # the batch is the version link alone: the gate's value is its value
+    token: str | None = None  # its connection's condition, as it stands in the active set when it holds
 
     def freeze(self):
         keep = [i for i, g in enumerate(self.gated) if not g]
@@ -75,6 +76,11 @@ def prepared(slave, kind: str, vtype: str, refs: list):
     return lambda values: slave.set_values(vtype, refs, values)
 
 
+def condition_token(condition) -> str | None:
+    """How a connection's condition stands in the master's active set (beside the units) while it holds."""
+    return None if condition is None else f"?{condition.unit}.{condition.variable}=={condition.value}"
+
+
 def batches_of(system: ResolvedSystem) -> list[Batch]:
     """The links grouped into batches, in the links' (dependency) order. A link joins the last batch
     of its source, target and type unless an input of its source was set since (its value may follow
@@ -83,15 +89,17 @@ def batches_of(system: ResolvedSystem) -> list[Batch]:
     for link in system.links:
         gate = link.gate.value_reference if link.gate is not None else None
         key = (link.source, link.target, link.output.type)
+        token = condition_token(link.condition)
         b = None
         for k in range(len(out) - 1, -1, -1):
             if out[k].target == link.source:
                 break
-            if (out[k].source, out[k].target, out[k].vtype) == key and (gate is None or out[k].gate in (None, gate)):
+            if ((out[k].source, out[k].target, out[k].vtype) == key and out[k].token == token
+                    and (gate is None or out[k].gate in (None, gate))):
                 b = out[k]
                 break
         if b is None:
-            b = Batch(*key, [], [], [], gate, [])
+            b = Batch(*key, [], [], [], gate, [], token=token)
             out.append(b)
         b.gate = b.gate if gate is None else gate
         b.out_refs.append(link.output.value_reference)
@@ -120,6 +128,10 @@ class Master:
         # deciding unit the references its conditions read, in one call
         self._activation = [(u, (c.unit, system.variables[c.unit][c.variable].value_reference), c.value)
                             for u, c in ((u, system.description.units[u].active_when) for u in slaves) if c is not None]
+        # a conditioned connection's token joins the active set like a unit while its condition holds
+        self._activation += list({condition_token(c): (condition_token(c), (c.unit, system.variables[c.unit][
+            c.variable].value_reference), c.value) for c in (c.condition for c in system.description.connections)
+            if c is not None}.values())
         self._condition_refs = {}
         for _, (unit, ref), _ in self._activation:
             refs = self._condition_refs.setdefault(unit, [])
@@ -180,7 +192,8 @@ class Master:
     def _new_plan(self, ending: tuple) -> tuple:
         stepped, steps, pulled = set(), [], set()
         for u in ending:
-            pulls = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped]
+            pulls = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped
+                                             and (b.token is None or b.token in self.active)]
             steps.append((u, pulls, self.slaves[u], self.ticks[u], self._h[u], self._tally[u]))
             stepped.add(u)
             pulled.update(id(b) for b in pulls)
@@ -198,7 +211,7 @@ class Master:
     def _moves_after(self, b: Batch, stepped) -> bool:
         """Whether ``b`` moves after a tick in which ``stepped`` stepped (phase 3)."""
         return (b.target in self.active and b.source in stepped and b.source in self.active
-                and (self._jacobi or not self._pulled_before_step(b)))
+                and (b.token is None or b.token in self.active) and (self._jacobi or not self._pulled_before_step(b)))
 
     # --- moving values ---------------------------------------------------------------------------
     def _prepare_moves(self, b: Batch):
@@ -255,7 +268,7 @@ class Master:
         read = {}
         for unit, refs in self._condition_refs.items():
             read.update(((unit, r), int(x)) for r, x in zip(refs, self.slaves[unit].get_values("Integer", refs)))
-        active = set(self.slaves).difference(u for u, _, _ in self._activation)
+        active = set(self.slaves).difference(u for u, _, _ in self._activation)  # (tokens are not slaves)
         active.update(u for u, key, value in self._activation if read[key] == value)
         newly = active - self.active
         self.active = frozenset(active)
@@ -269,7 +282,7 @@ class Master:
         self.active = frozenset()
         self._evaluate_activation()
         for b in self.batches:
-            if b.source in self.active and b.target in self.active:
+            if b.source in self.active and b.target in self.active and (b.token is None or b.token in self.active):
                 self._move(b, force=True)
         for _, o in self._observers:
             o.on_tick(self, 0)
@@ -332,8 +345,11 @@ class Master:
                 else:  # a switch (rare): judged afresh against the new active set
                     cycle = None
                     for b in self.batches:
-                        if b.target in newly:
-                            move(b, force=True)
+                        if b.token is not None and b.token not in self.active:
+                            continue
+                        if b.target in newly or b.token in newly:  # a provider that serves again: all of it
+                            if b.source in self.active:
+                                move(b, force=True)
                         elif self._moves_after(b, ending):
                             move(b)
             for every, o in observers:

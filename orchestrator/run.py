@@ -360,7 +360,9 @@ def resolved_description(desc, system, stop: float, real_time: bool) -> dict:
     if desc.body:
         data["body"] = dict(desc.body)
     data["units"] = units
-    data["connections"] = [{c.kind: [".".join(c.source), ".".join(c.target)]} for c in desc.connections]
+    data["connections"] = [{c.kind: [".".join(c.source), ".".join(c.target)]}
+                           | ({"active_when": f"{c.condition.unit}.{c.condition.variable} == {c.condition.value}"}
+                              if c.condition else {}) for c in desc.connections]
     record = {k: [".".join(e) for e in v] for k, v in (("signals", desc.record_signals), ("fields", desc.record_fields))
               if v}
     if record:

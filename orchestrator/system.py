@@ -25,6 +25,7 @@ class Link:
     target: str
     input: object  # Variable
     gate: object = None  # a port's version Variable: the value moves only when it has changed
+    condition: object = None  # the connection's Condition: the value moves only while it holds
 
 
 @dataclass
@@ -122,8 +123,11 @@ def _did_you_mean(variables: dict, name: str, causality: str) -> str:
     return f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
 
 
-def _exclusive(desc: SystemDescription, a: str, b: str) -> bool:
-    ca, cb = desc.units[a].active_when, desc.units[b].active_when
+def _exclusive(desc: SystemDescription, a: Link, b: Link) -> bool:
+    """Whether links ``a`` and ``b`` never move together: their conditions (the connection's, else its
+    source unit's activation) read one variable and want different values."""
+    ca = a.condition or desc.units[a.source].active_when
+    cb = b.condition or desc.units[b.source].active_when
     return bool(ca and cb and (ca.unit, ca.variable) == (cb.unit, cb.variable) and ca.value != cb.value)
 
 
@@ -200,7 +204,7 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                     if vo.type != vi.type:
                         problems.append(f"{where}: {a}.{o} is {vo.type} but {b}.{i} is {vi.type}")
                     else:
-                        links.append(Link(a, vo, b, vi))
+                        links.append(Link(a, vo, b, vi, condition=c.condition))
             continue
         # port connection: both ways, by name under the prefixes
         sides = {a: pa, b: pb}
@@ -222,6 +226,8 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             continue
         for src, dst in ((a, b), (b, a)):
             ps, pd = sides[src], sides[dst]
+            # a condition holds back what the provider offers; what the consumer returns always moves
+            condition = c.condition if not providers or providers[0] == src else None
             outs = {n[len(ps) + 1:]: v for n, v in by_unit[src].items() if n.startswith(ps + ".")
                     and v.causality == "output"}
             ins = {n[len(pd) + 1:]: v for n, v in by_unit[dst].items() if n.startswith(pd + ".")
@@ -237,15 +243,19 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                     # version itself needs moving only when it changes
                     is_z = _INDEX.match(rest) and _INDEX.match(rest)["base"] == "Z"
                     gate = by_unit[src].get(f"{ps}.version") if is_z or rest == "version" else None
-                    links.append(Link(src, vo, dst, vi, gate))
+                    links.append(Link(src, vo, dst, vi, gate, condition))
 
     # every input has a source (a link, or a fixed value in parameters); several only when their units
     # are never active together
+    for c in desc.connections:
+        if c.condition:
+            var(c.condition.unit, c.condition.variable, "output", "output for active_when")
     sources = {}
     for link in links:
-        sources.setdefault((link.target, link.input.name), []).append(link.source)
+        sources.setdefault((link.target, link.input.name), []).append(link)
     for unit, names in by_unit.items():
         unconnected = {}  # base name -> its entries not connected
+        clashing = {}  # (base name, its sources) -> its entries with sources that can be active together
         for name, v in names.items():
             if v.causality != "input":
                 continue
@@ -254,8 +264,11 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                 m = _INDEX.match(name)
                 unconnected.setdefault(m["base"] if m else name, []).append(name)
             elif len(src) > 1 and not all(_exclusive(desc, x, y) for i, x in enumerate(src) for y in src[i + 1:]):
-                problems.append(f"{where}: unit {unit}: input {name} has two sources ({', '.join(src)}) "
-                                "that can be active together")
+                m = _INDEX.match(name)
+                clashing.setdefault((m["base"] if m else name, ", ".join(x.source for x in src)), []).append(name)
+        for (base, units), entries in clashing.items():
+            what = entries[0] if len(entries) == 1 else f"{base} ({len(entries)} entries)"
+            problems.append(f"{where}: unit {unit}: input {what} has two sources ({units}) that can be active together")
         if unit in failed:
             continue
         for base, entries in unconnected.items():

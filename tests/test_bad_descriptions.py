@@ -19,7 +19,7 @@ from orchestrator.fmi import read_dependencies, read_variables
 from orchestrator.system import resolve
 from tests.test_run import system_text
 
-TOOL_SIGNAL = 'signal = ["device.tool.position", "coarse.tool_position"]'
+TOOL_SIGNAL = 'signal = ["coarse.active_region", "fine0.active_region"]'
 
 
 def edit(old, new):
@@ -61,13 +61,13 @@ CASES = {
     "no stop time": (edit("stop_time = 0.05\n", ""), ["stop_time is missing"]),
     "zero output interval": (edit("output_interval = 0.01", "output_interval = 0"), ["output_interval", "positive"]),
     "real_time not a boolean": (top('real_time = "yes"'), ["real_time must be true or false"]),
-    "unknown unit in a connection": (edit(TOOL_SIGNAL, 'signal = ["ghost.x", "coarse.tool_position"]'),
-                                     ["connection 6", "unknown unit 'ghost'"]),
-    "unknown variable in a connection": (edit(TOOL_SIGNAL, 'signal = ["device.tool.nope", "coarse.tool_position"]'),
+    "unknown unit in a connection": (edit(TOOL_SIGNAL, 'signal = ["ghost.x", "fine0.active_region"]'),
+                                     ["connection 4", "unknown unit 'ghost'"]),
+    "unknown variable in a connection": (edit(TOOL_SIGNAL, 'signal = ["device.tool.nope", "fine0.active_region"]'),
                                          ["unit device", "no output 'tool.nope'"]),
     "signal into an output": (append('[[connections]]\nsignal = ["device.tool.position", "coarse.active_region"]'),
                               ["unit coarse: active_region is output, not an input"]),
-    "connection to itself": (append('[[connections]]\nsignal = ["coarse.energy", "coarse.tool_position"]'),
+    "connection to itself": (append('[[connections]]\nsignal = ["coarse.energy", "coarse.tool.position"]'),
                              ["joins unit coarse to itself"]),
     "both ports and signal": (append('[[connections]]\nports = ["a.b", "c.d"]\nsignal = ["a.b", "c.d"]'),
                               ["must have exactly one of 'ports' or 'signal'"]),
@@ -75,8 +75,11 @@ CASES = {
                              ["coarse.region and fine0.tool are both providers"]),
     "ports of different names": (append('[[connections]]\nports = ["fine0.tool", "coarse.release"]'),
                                  ["fine0.tool is a Norton port (it has f_eq0) but coarse.release is not"]),
-    "input left unconnected": (edit(TOOL_SIGNAL, 'signal = ["device.tool.position", "fine0.tool.position"]'),
-                               ["unit coarse: input tool_position (3 entries) is not connected"]),
+    "input left unconnected": (edit("[[connections]]\n" + TOOL_SIGNAL, ""),
+                               ["unit fine0: input active_region is not connected"]),
+    "a vector input left unconnected": (edit('[[connections]]\nports = ["coarse.tool", "device.tool"]\nactive_when = "coarse.active_region == -1"\n', ""),
+                                        ["unit coarse: input tool.position (3 entries) is not connected",
+                                         "unit coarse: input tool.f (3 entries) is not connected"]),
     "two sources for one input": (append('[[connections]]\nsignal = ["coarse.energy", "device.tool.Z[1,1]"]'),
                                   ["unit device: input tool.Z[1,1] has two sources"]),
     "unknown parameter": (edit("region_index = 0", "region_index = 0, stiffness = 3"),
@@ -137,8 +140,8 @@ UNIT_CASES = {
 CASES.update(UNIT_CASES)
 # one root cause, one line
 ONE_LINE_CASES = {
-    "typo in a connection": (edit('"coarse.tool_position"]', '"coarse.tool_positon"]'),
-                             ["unit coarse: no input 'tool_positon' (did you mean 'tool_position'?)"]),
+    "typo in a connection": (edit('"fine0.active_region"]', '"fine0.active_regoin"]'),
+                             ["unit fine0: no input 'active_regoin' (did you mean 'active_region'?)"]),
     "one missing FMU named by two units": (
         lambda text, fmus: text.replace(str(fmus["CoarseMesh"]), "/nonexistent/x.fmu").replace(str(fmus["FineMesh"]),
                                                                                                 "/nonexistent/x.fmu"),

@@ -60,6 +60,7 @@ def fmi_chain(paths, width, intervals, child="FineMesh", child_parameters=None, 
                 move(device, fine, names("tool", "f", 3) + names("tool", "position", 3))
                 fine.do_step(t, h)
             move(fine, coarse, names("region", "f", width))
+            move(device, coarse, names("tool", "position", 3) + names("tool", "f", 3))  # picks the region
             coarse.do_step(n * H, H)
             log.append([device.get(names("tool", "f", 3)).values(), device.get(names("tool", "position", 3)).values()])
         watched = fine.get(list(watch))

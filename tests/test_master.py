@@ -147,6 +147,37 @@ def test_conditional_activation_steps_only_the_active_unit(tmp_path):
     assert [r for r in reads if r[0] == "Integer"] == [("Integer", active)] * 3
 
 
+def test_a_conditioned_connection_moves_only_while_its_condition_holds(tmp_path):
+    """coarse serves the device's input x while coarse.active == -1, fine0 while it is 0: the device
+    gets each one's value only then, the one that just became its source at once."""
+    log = []
+
+    def switcher(slave, t, h):
+        slave.values["active"] = -1 if 0.003 <= t + h < 0.006 else 0
+        slave.values["y"] = 100 + round((t + h) * 1000)
+
+    def fine_out(slave, t, h):
+        slave.values["y"] = round((t + h) * 1000)
+
+    coarse = MockSlave("coarse", outputs=["active", "y"], step=switcher, log=log, integer=["active"])
+    fine0 = MockSlave("fine0", outputs=["y"], step=fine_out, log=log)
+    device = MockSlave("device", inputs=["x"], log=log)
+    desc = description(tmp_path, {"coarse": {"step": 0.001}, "fine0": {"step": 0.001, "active_when": "coarse.active == 0"},
+                                  "device": {"step": 0.001}},
+                       [{"signal": ["fine0.y", "device.x"]},
+                        {"signal": ["coarse.y", "device.x"], "active_when": "coarse.active == -1"}], stop_time=0.009)
+    system = resolve(desc, {u.name: u.variables for u in (coarse, fine0, device)})
+    Master(system, {u.name: u for u in (coarse, fine0, device)}).run()
+    received = [e[4]["x"] for e in log if e[0] == "step" and e[1] == "device"]
+    # at one rate the device steps last, on the newest value of the source active at the tick's start:
+    # coarse.active turns -1 with coarse's step ending at 3 ms and 0 with the one ending at 6 ms
+    assert received == [1, 2, 3, 104, 105, 106, 7, 8, 9]
+    with pytest.raises(ScenarioError, match="input x has two sources"):  # no condition: not exclusive
+        resolve(description(tmp_path, {"coarse": {"step": 0.001}, "fine0": {"step": 0.001}, "device": {"step": 0.001}},
+                            [{"signal": ["fine0.y", "device.x"]}, {"signal": ["coarse.y", "device.x"]}]),
+                {u.name: u.variables for u in (coarse, fine0, device)})
+
+
 def test_nan_output_stops_the_run_naming_unit_time_and_variable(tmp_path):
     def diverge(slave, t, h):
         slave.values["y"] = float("nan") if t > 0.003 else 1.0

@@ -29,8 +29,8 @@ PRESS = (0.0, 0.0, -0.02)  # N on the body at the tool
 def one_rate_text(fmus, algorithm="fast-first"):
     tool = ", ".join(f'"tool.position[{i}]" = {x}' for i, x in zip((1, 2, 3), (0.01, 0.01, 0.02)))
     force = ", ".join(f'"tool.f[{i}]" = {f}' for i, f in zip((1, 2, 3), PRESS))
-    coarse_in = ", ".join([f'"tool_position[{i}]" = {x}' for i, x in zip((1, 2, 3), (0.01, 0.01, 0.02))]
-                          + [f'"tool_force[{i}]" = {f}' for i, f in zip((1, 2, 3), PRESS)])
+    coarse_in = ", ".join([f'"tool.position[{i}]" = {x}' for i, x in zip((1, 2, 3), (0.01, 0.01, 0.02))]
+                          + [f'"tool.f[{i}]" = {f}' for i, f in zip((1, 2, 3), PRESS)])
     return f"""
 stop_time = {STEPS * H}
 output_interval = {H}

@@ -53,9 +53,8 @@ parameters = {{ "operator.start[1]" = {start[0]}, "operator.start[2]" = {start[1
 {PARENT_CHILD}[[connections]]
 ports = ["fine0.tool", "device.tool"]
 [[connections]]
-signal = ["device.tool.position", "coarse.tool_position"]
-[[connections]]
-signal = ["device.tool.f", "coarse.tool_force"]
+ports = ["coarse.tool", "device.tool"]
+active_when = "coarse.active_region == -1"
 [record]
 signals = ["device.tool.f", "device.tool.position"]
 fields = ["coarse.field.u"]
@@ -427,3 +426,46 @@ def test_a_field_too_short_for_its_mesh_is_not_drawn_on_it(tiny, tmp_path, monke
     assert "warning: coarse.field.u has" in capsys.readouterr().err
     assert not (folder / "fields" / "coarse.field.u.pvd").exists() and not (folder / "deformed.png").exists()
     assert (folder / "fields" / "coarse.field.u.npz").is_file()  # the numbers are kept
+
+
+def test_a_press_outside_every_region_is_rendered_by_the_coarse_mesh_there(tiny, tmp_path):
+    """The tiny body's regions cover x, y in 0-2 and 2-4 cm; the tool presses at x = 3, y = 1 cm, over
+    neither: the coarse mesh renders it (active region -1), at the place the tool touches, as the
+    whole coarse body stepped at the device's step does."""
+    from models.fe import Material, RayleighDamping
+    from models.units.coarse import WHOLE, CoarseUnit
+    from models.units.device import DeviceUnit
+    from tests.chains import TOOL_KEYS
+
+    start = (0.03, 0.01, DEVICE["start"][2])
+    text = system_text(tiny, 0.01, 1.5).replace(f'"operator.start[1]" = {DEVICE["start"][0]}',
+                                                 f'"operator.start[1]" = {start[0]}')
+    text = text.replace('signals = ["device.tool.f", "device.tool.position"]',
+                        'signals = ["device.rendered_force", "coarse.active_region", "coarse.tool.x"]')
+    folder = run_system(_written(tmp_path, text), out=tmp_path / "out", progress=False)
+    header, data = read_signals(folder)
+    force = data[:, [header.index(f"device.rendered_force[{i}]") for i in (1, 2, 3)]]
+    active = data[:, header.index("coarse.active_region")]
+    assert np.all(active[1:] == WHOLE) and force[:, 2].max() > 0.01  # N: pressed, by the coarse mesh
+    touching = force[:, 2] > 1e-3
+    contact = data[:, [header.index(f"coarse.tool.x[{i}]") for i in (1, 2)]]
+    assert np.allclose(contact[touching], start[:2], atol=1e-3)  # m: under the tool
+    # the whole coarse body under the same device, stepped at the device's step
+    config = BodyConfig.from_dict(load_config_from_text(TINY))
+    body = CoarseUnit(config.layers(), Material(5e3, 0.45, 1000.0), RayleighDamping(2.0, 1e-3), h / SUB,
+                      config.to_dict()["width"], region=WHOLE).prepare()
+    body.start()
+    device = DeviceUnit(h / SUB, **{**DEVICE, "start": start})
+    reference = []
+    for k in range(int(round(1.5 / (h / SUB)))):
+        port = body.tool_outputs(device.x)
+        device.set_tool(**{key: port[key] for key in TOOL_KEYS})
+        device.step(k * h / SUB)
+        body.step(None, device.x, None, device.force)
+        if (k + 1) % 40 == 0:
+            reference.append(device.rendered_force.copy())
+    reference = np.array(reference)
+    ours = force[1:]
+    assert ours.shape == reference.shape
+    rms = np.sqrt(np.mean(np.sum((ours - reference) ** 2, axis=1)) / np.mean(np.sum(reference ** 2, axis=1)))
+    assert rms < 0.05

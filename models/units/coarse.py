@@ -8,6 +8,9 @@ from models.fe.solvers import factorize
 from models.norton import ProviderPort
 from models.units.contact import region_surface
 from models.units.handover import ChildStart
+from models.units.whole import WholeBody
+
+WHOLE = -1  # the active "region" when the tool is over none: the whole parent renders the tool itself
 
 
 def node_dofs(nodes) -> np.ndarray:
@@ -15,14 +18,16 @@ def node_dofs(nodes) -> np.ndarray:
 
 
 class CoarseUnit:
-    """The parent without the active region, offering its Norton equivalent at step H.
+    """The parent without the active region, offering its Norton equivalent at step H; over no region
+    (``active == WHOLE``) the whole parent, offering the tool port itself at step H (models.units.whole).
 
     Args:
         layers: the multi-layer body; material, damping: as for CoupledBody.
         H: communication step, s.
         width: port width (the largest region's port DOF count); outputs are zero-padded to it.
-        region: index of the region active at the start.
-        hysteresis: fraction of a region's size the tool must be inside another region before switching.
+        region: index of the region active at the start (WHOLE: none).
+        hysteresis: fraction of a region's size the tool must be inside another region before switching
+            to it (leaving every region switches to WHOLE at once).
 
     After ``start()`` the outputs hold for [t0, t0 + H]; ``step(port_force, tool_position, release)``
     takes the child's port force at t0 + H, corrects, switches region if the tool asks for it, and
@@ -43,7 +48,12 @@ class CoarseUnit:
         self.t0 = 0.0
         self.active = None
         self.switches = 0
-        self._activate(region, lam=None)
+        self.whole = None  # WholeBody, made on first need (prepare makes it)
+        self.n = 0
+        if region == WHOLE:
+            self._enter_whole(None, None)
+        else:
+            self._activate(region, lam=None)
 
     def prepare(self):
         """Build every region's port, its stepper's mass factor and child start now (else at its first
@@ -52,7 +62,19 @@ class CoarseUnit:
             _, port, start = self._port_for(region)
             port.stepper.prepare()
             start.prepare()
+        self._whole_body().prepare()
         return self
+
+    def _whole_body(self) -> WholeBody:
+        if self.whole is None:
+            self.whole = WholeBody(self.layers, self.material, self.damping, self.H, self.method)
+        return self.whole
+
+    def _enter_whole(self, tool_force, tool_position):
+        """No child region: the whole parent from ``full_u``, ``full_v`` (every parent node current)."""
+        self._whole_body().start(self.full_u, self.full_v, tool_force, tool_position)
+        self.active, self.n = WHOLE, 0
+        self.version += 1
 
     # --- the active region ---------------------------------------------------------------------
     def _port_for(self, region):
@@ -83,17 +105,24 @@ class CoarseUnit:
 
     def region_for(self, position) -> int:
         """The region the tool tip is deepest inside, in x and y (the active one unless another is deeper
-        by ``hysteresis`` times the region's size); the active one when the tool is over none.
+        by ``hysteresis`` times the region's size); WHOLE when the tool is over none (no child models
+        that place), the active one when there is no position.
 
         Adjacent regions switch just past their common border; overlapping ones in the middle of the
-        overlap, where both children resolve the tool equally far from their interfaces."""
+        overlap, where both children resolve the tool equally far from their interfaces. From WHOLE a
+        region is entered once the tool is inside it by the hysteresis."""
         if position is None or not np.all(np.isfinite(position)):
             return self.active
         xy = np.asarray(position, dtype=float)[:2]
         depth = np.array([np.min(np.minimum(xy - lo, hi - xy)) for lo, hi in self.boxes])
         best = int(np.argmax(depth))
         lo, hi = self.boxes[best]
-        if depth[best] <= 0 or depth[best] - depth[self.active] <= self.hysteresis * np.min(hi - lo):
+        margin = self.hysteresis * np.min(hi - lo)
+        if self.active == WHOLE:
+            return best if depth[best] > margin else WHOLE
+        if depth[self.active] < 0 and depth[best] <= 0:
+            return WHOLE
+        if depth[best] <= 0 or depth[best] - depth[self.active] <= margin:
             return self.active
         return best
 
@@ -105,16 +134,25 @@ class CoarseUnit:
         values. The new port starts from the force the new child will exert when it starts from the
         hand-over with the tool's force (3,) at ``tool_position`` (models.units.handover).
         """
-        s, old = self.port.stepper, self.body.region
-        outside = node_dofs(old.outside_nodes)
-        self.full_u[outside], self.full_v[outside] = s.u, s.v
-        body, _, start = self._port_for(region)
-        if release is not None:
+        if self.active == WHOLE:  # every parent node is the whole body's
+            self.full_u[:], self.full_v[:] = (x.copy() for x in self.whole.now())
+            inner = None
+        else:
+            s, old = self.port.stepper, self.body.region
+            outside = node_dofs(old.outside_nodes)
+            self.full_u[outside], self.full_v[outside] = s.u, s.v
             inner = np.setdiff1d(old.parent_nodes, old.outside_nodes)
-            pos = np.searchsorted(old.parent_nodes, inner)
-            u_rel, v_rel = (np.asarray(x, dtype=float).reshape(-1, 3) for x in release)
-            self.full_u[node_dofs(inner)] = u_rel[pos].ravel()
-            self.full_v[node_dofs(inner)] = v_rel[pos].ravel()
+            if release is not None:
+                pos = np.searchsorted(old.parent_nodes, inner)
+                u_rel, v_rel = (np.asarray(x, dtype=float).reshape(-1, 3) for x in release)
+                self.full_u[node_dofs(inner)] = u_rel[pos].ravel()
+                self.full_v[node_dofs(inner)] = v_rel[pos].ravel()
+        if region == WHOLE:
+            self._enter_whole(tool_force, tool_position)
+            self.switches += 1
+            return
+        body, _, start = self._port_for(region)
+        if inner is not None and release is not None:
             self._relax(body, inner)
         dofs = node_dofs(body.region.parent_nodes)
         u, v, _, _ = start.state(self.full_u[dofs], self.full_v[dofs], tool_force, tool_position)
@@ -155,6 +193,8 @@ class CoarseUnit:
     def field(self, release_u=None) -> np.ndarray:
         """Displacement of every parent node (n_parent_dofs,), m: the provider's, and inside the active
         region the child's released values when given (else the last parent values there)."""
+        if self.active == WHOLE:
+            return self.whole.now()[0].copy()
         u = self.full_u.copy()
         u[node_dofs(self.body.region.outside_nodes)] = self.outside_u0
         if release_u is not None:
@@ -178,6 +218,9 @@ class CoarseUnit:
         self._predict()
 
     def _predict(self):
+        if self.active == WHOLE:  # no region port: its outputs are empty (n = 0)
+            self.u0 = self.v0 = self.f_eq0 = self.f_eq1 = np.zeros(0)
+            return
         s = self.port.stepper
         self.outside_u0, self.outside_v0 = s.u.copy(), s.v.copy()  # the state at t0, before the free step
         self.u0 = s.u[self.port.port].copy()
@@ -187,8 +230,10 @@ class CoarseUnit:
     def step(self, port_force, tool_position=None, release=None, tool_force=None):
         """Take lambda at t0 + H (width,), correct, switch region if the tool at ``tool_position`` asks
         for it (the new child starts under ``tool_force``, the tool's force on the body), predict."""
-        port_force = np.asarray(port_force, dtype=float)
-        self.port.correct(port_force[: self.n])
+        if self.active == WHOLE:
+            self.whole.complete(tool_position, self.t0, np.zeros(3) if tool_force is None else tool_force)
+        else:
+            self.port.correct(np.asarray(port_force, dtype=float)[: self.n])
         self.t0 += self.H
         wanted = self.region_for(tool_position)
         if wanted != self.active:
@@ -203,23 +248,42 @@ class CoarseUnit:
             out[: self.n, : self.n] = x
         return out
 
+    def tool_outputs(self, tool_position) -> dict | None:
+        """The tool port for [t0, t0 + H] while no child is active (free step on first call), else None."""
+        if self.active != WHOLE:
+            return None
+        return self.whole.tool_outputs(tool_position, self.t0)
+
+    def discard_tool_outputs(self):
+        if self.whole is not None:
+            self.whole.tool.discard()
+
     @property
     def Z(self) -> np.ndarray:
-        return self.port.matrix
+        return np.zeros((0, 0)) if self.active == WHOLE else self.port.matrix
 
     def energy(self) -> float:
-        return sum(self.port.stepper.energy())
+        return self.whole.energy() if self.active == WHOLE else sum(self.port.stepper.energy())
 
     def state(self) -> dict:
         """Everything that evolves, for save and restore."""
+        common = {"t0": self.t0, "version": self.version, "active": self.active, "switches": self.switches,
+                  "full_u": self.full_u.copy(), "full_v": self.full_v.copy()}
+        if self.active == WHOLE:
+            return common | {"whole": self.whole.state()}
         s = self.port.stepper
         arrays = dict(u=s.u, v=s.v, a=s.a, force=self.port.force, f_eq0=self.f_eq0, f_eq1=self.f_eq1, u0=self.u0,
-                      v0=self.v0, full_u=self.full_u, full_v=self.full_v, outside_u0=self.outside_u0,
-                      outside_v0=self.outside_v0)
-        return {k: np.copy(v) for k, v in arrays.items()} | {"steps": s.steps, "t0": self.t0, "version": self.version,
-                                                             "active": self.active, "switches": self.switches}
+                      v0=self.v0, outside_u0=self.outside_u0, outside_v0=self.outside_v0)
+        return {k: np.copy(v) for k, v in arrays.items()} | {"steps": s.steps} | common
 
     def restore(self, state: dict):
+        if state["active"] == WHOLE:
+            self._whole_body().restore(state["whole"])
+            self.active, self.n = WHOLE, 0
+            self.full_u, self.full_v = np.copy(state["full_u"]), np.copy(state["full_v"])
+            self.t0, self.version, self.switches = state["t0"], state["version"], state["switches"]
+            self._predict()
+            return
         if state["active"] != self.active:
             self.body, self.port, _ = self._port_for(state["active"])
             self.active, self.n = state["active"], self.body.port_provider.size
