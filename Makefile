@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo fe-demo test bench fmus venv clean figures
+.PHONY: demo fe-demo test bench fmus venv clean figures units-doc
 
 venv: $(STAMP)
 
@@ -33,6 +33,10 @@ fmus: $(STAMP)
 
 figures: $(STAMP)
 	$(PY) docs/draw_method.py
+	$(PY) docs/draw_slide.py
+
+units-doc: $(FMUS)
+	$(VENV)/bin/norton-cosim describe $(FMUS) --out docs/units.md
 
 fe-demo: $(STAMP)
 	$(PY) -m models.demo --out results/fe-demo

@@ -6,7 +6,8 @@ Travels inside those FMUs as resources/fmus/child_facade.py.
 import numpy as np
 from pythonfmu import Fmi2Slave
 
-from fmus.facade import (INPUT, OUTPUT, DerivedOutputs, Initialization, Integer, PortVariables, body_material,
+from fmus.facade import (INPUT, OUTPUT, TOOL_OUTPUTS, DerivedOutputs, Initialization, Integer, PortVariables,
+                         body_material,
                          STEP, body_parameters, body_problems, check_step, guarded, read_config)
 from models.bodyconfig import BodyConfig
 
@@ -48,10 +49,10 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         v.vector("region.f_eq0", self, "r_f_eq0", w, INPUT)
         v.vector("region.f_eq1", self, "r_f_eq1", w, INPUT)
         v.vector("region.u", self, "r_u", w, INPUT, description="parent's port displacement at t0 (drift correction)")
-        v.scalar("region.t0", self, "r_t0", INPUT)
-        v.scalar("region.H", self, "r_H", INPUT)
-        v.scalar("region.version", self, "r_version", INPUT, kind=Integer)
-        v.scalar("region.n", self, "r_n", INPUT, kind=Integer)
+        v.scalar("region.t0", self, "r_t0", INPUT, description="start of the interval the data hold for, s")
+        v.scalar("region.H", self, "r_H", INPUT, description="length of that interval, s")
+        v.scalar("region.version", self, "r_version", INPUT, kind=Integer, description="changes whenever Z changes")
+        v.scalar("region.n", self, "r_n", INPUT, kind=Integer, description="live port DOFs (the rest is padding)")
         v.vector("region.f", self, "f_out", w, OUTPUT, description="port force on the parent, N")
         tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip, m"),
                                           ("tool.f", (3,), "force of the tool on the body, N")], INPUT)
@@ -66,10 +67,9 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self._tool_flat = None  # (the tool outputs, tool_values of them), made on first read
         # in the order of the device's inputs (Z, f_eq0, f_eq1, t0, H, x, normal, v), then u: what moves
         # every step (all but Z, which moves with the version) is one slice
-        v.fields(self, "tool_values", [("tool.Z", (3, 3), None), ("tool.f_eq0", (3,), None), ("tool.f_eq1", (3,), None),
-                                       ("tool.t0", (), None), ("tool.H", (), None),
-                                       *((f"tool.{k}", (3,), None) for k in TOOL_VECTORS[2:])], OUTPUT, depends_on=feed)
-        v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed)
+        v.fields(self, "tool_values", TOOL_OUTPUTS, OUTPUT, depends_on=feed)
+        v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed,
+                 description="changes whenever tool.Z changes")
         v.vector("handover.u", self, "handover_u", self.n_handover, INPUT, description="parent state to start from, m")
         v.vector("handover.v", self, "handover_v", self.n_handover, INPUT, description="same, velocities, m/s")
         v.scalar("handover.version", self, "handover_version", INPUT, kind=Integer)
@@ -80,7 +80,7 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         v.scalar("release.region", self, "release_region", OUTPUT, kind=Integer)
         v.scalar("contact_node", self, "contact_node", OUTPUT, kind=Integer)
         v.vector("field.u", self, "field", self.n_field, OUTPUT,
-                 description="displacement of every fine node (node-major x, y, z), m; read at a visual rate")
+                 description="displacement of every fine node (node-major x, y, z; read at a visual rate), m")
         v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
         self.more_variables(v)
         v.problems_output(self.check_parameters)

@@ -7,17 +7,12 @@ fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
 import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave
 
-from fmus.facade import (INPUT, OUTPUT, DerivedOutputs, Initialization, Integer, PortVariables, body_material,
+from fmus.facade import (INPUT, OUTPUT, TOOL_OUTPUTS, DerivedOutputs, Initialization, Integer, PortVariables,
+                         body_material,
                          STEP, body_parameters, body_problems, check_step, guarded, read_config, FMU_FACTORIZATION)
 from models.bodyconfig import BodyConfig
 from models.units.coarse import WHOLE, CoarseUnit
 
-TOOL_OUTPUTS = (("tool.Z", (3, 3), "impedance at the contact point, N s/m"),
-                ("tool.f_eq0", (3,), "equivalent force at t0, N"), ("tool.f_eq1", (3,), "equivalent force at t0 + H, N"),
-                ("tool.t0", (), "interval start, s"), ("tool.H", (), "interval length, s"),
-                ("tool.x", (3,), "contact point on the body, m"), ("tool.normal", (3,), "outward unit normal"),
-                ("tool.v", (3,), "body velocity at the contact point, m/s"),
-                ("tool.u", (3,), "body displacement at the contact point, m"))
 
 
 class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
@@ -52,15 +47,17 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         v.vector("region.f_eq1", self, "f_eq1", w, OUTPUT, description="equivalent force at t0 + H, N")
         v.vector("region.u", self, "u0", w, OUTPUT, description="port displacement at t0, m")
         v.vector("region.v", self, "v0", w, OUTPUT, description="port velocity at t0, m/s")
-        v.scalar("region.t0", self, "t0", OUTPUT)
-        v.scalar("region.H", self, "H", OUTPUT)
-        v.scalar("region.version", self, "port_version", OUTPUT, kind=Integer)
+        v.scalar("region.t0", self, "t0", OUTPUT, description="start of the interval the data hold for, s")
+        v.scalar("region.H", self, "H", OUTPUT, description="length of that interval, s")
+        v.scalar("region.version", self, "port_version", OUTPUT, kind=Integer,
+                 description="changes whenever Z changes (a region switch)")
         v.scalar("region.n", self, "n", OUTPUT, kind=Integer, description="live port DOFs (the rest is padding)")
         v.vector("region.f", self, "f_in", w, INPUT, description="port force on the parent at t0 + H, N")
         v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
         v.vector("port_force_total", self, "port_total", 3, OUTPUT,
                  description="resultant of the port forces the child exerts on the parent, N")
-        v.scalar("active_region", self, "active_region", OUTPUT, kind=Integer)
+        v.scalar("active_region", self, "active_region", OUTPUT, kind=Integer,
+                 description="the region whose child is active; -1: none, the coarse mesh renders the tool")
         v.vector("handover.u", self, "handover_u", self.n_handover, OUTPUT,
                  description="active region's parent-node displacements for its child's start, m")
         v.vector("handover.v", self, "handover_v", self.n_handover, OUTPUT, description="same, velocities, m/s")
@@ -72,7 +69,7 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         v.scalar("release.region", self, "release_region", INPUT, kind=Integer,
                  description="region the release values belong to (-1: none)")
         v.vector("field.u", self, "field", self.n_field, OUTPUT,
-                 description="displacement of every parent node (node-major x, y, z), m; read at a visual rate")
+                 description="displacement of every parent node (node-major x, y, z; read at a visual rate), m")
         # the tool port: its outputs serve while the tool is over no child region (active_region = -1),
         # when the whole parent renders the contact at its own step; its inputs, always
         tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip: picks the active region, m"),
@@ -80,7 +77,8 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.tool_position, self.tool_force = tool["tool.position"], tool["tool.f"]  # views
         feed = ["tool.position[1]", "tool.position[2]", "tool.position[3]"]
         v.fields(self, "tool_values", TOOL_OUTPUTS, OUTPUT, depends_on=feed)
-        v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed)
+        v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed,
+                 description="changes whenever tool.Z changes; 0 while a child renders")
         v.problems_output(lambda: body_problems(self, self.regions, lowest=WHOLE))
         self.ports = v
         self._position_refs = v.references(feed)

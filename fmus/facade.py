@@ -13,6 +13,16 @@ from pythonfmu.enums import Fmi2Status
 
 CONFIG_NAME = "build_config.json"
 INPUT, OUTPUT, PARAMETER = Fmi2Causality.input, Fmi2Causality.output, Fmi2Causality.parameter
+# the tool port's provider outputs, in the order a device takes them (Z row-major first; u last, which
+# the device does not take): one block of one array on each side
+TOOL_OUTPUTS = (("tool.Z", (3, 3), "impedance at the contact point, N s/m"),
+                ("tool.f_eq0", (3,), "equivalent force at t0, N"),
+                ("tool.f_eq1", (3,), "equivalent force at t0 + H, N"),
+                ("tool.t0", (), "start of the interval the data hold for, s"),
+                ("tool.H", (), "length of that interval, s"),
+                ("tool.x", (3,), "contact point on the body, m"), ("tool.normal", (3,), "outward unit normal there"),
+                ("tool.v", (3,), "body velocity at the contact point, m/s"),
+                ("tool.u", (3,), "body displacement at the contact point, m"))
 FILE_PATH = "FilePath"  # declared type of a String parameter that names a file (build.finish_model_description)
 
 
@@ -373,4 +383,4 @@ def guarded(slave: Fmi2Slave, what: str, fn, *args):
 
 
 __all__ = ["Boolean", "CONFIG_NAME", "DerivedOutputs", "INPUT", "Initialization", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real", "STEP",
-           "body_material", "body_parameters", "body_problems", "FILE_PATH", "check_step", "guarded", "read_config", "FMU_FACTORIZATION", "np"]
+           "body_material", "body_parameters", "body_problems", "FILE_PATH", "TOOL_OUTPUTS", "check_step", "guarded", "read_config", "FMU_FACTORIZATION", "np"]

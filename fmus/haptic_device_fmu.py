@@ -7,7 +7,8 @@ fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
 import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave
 
-from fmus.facade import INPUT, OUTPUT, PARAMETER, STEP, Boolean, Initialization, Integer, PortVariables, guarded
+from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, Boolean, Initialization, Integer,
+                         PortVariables, guarded)
 from models.units.device import DeviceUnit, trajectory_from_csv
 
 PRESETS = ("press", "press-and-slide", "release")
@@ -50,11 +51,9 @@ class HapticDevice(Initialization, Fmi2Slave):
         v.scalar("operator.depth", self, "depth", PARAMETER, description="press depth below the start, m")
         v.scalar("operator.slide", self, "slide", PARAMETER, description="slide length along x, m")
         v.scalar("f_max", self, "f_max", PARAMETER, description="actuator saturation, N", low=0.0)
-        self.tool = v.fields(self, "tool_in", [
-            ("tool.Z", (3, 3), None), ("tool.f_eq0", (3,), None), ("tool.f_eq1", (3,), None), ("tool.t0", (), None),
-            ("tool.H", (), None), ("tool.x", (3,), "contact point on the body, m"), ("tool.normal", (3,), None),
-            ("tool.v", (3,), "body velocity at the contact point, m/s")], INPUT)
-        v.scalar("tool.version", self, "port_version", INPUT, kind=Integer)
+        self.tool = v.fields(self, "tool_in", TOOL_OUTPUTS[:8], INPUT)  # all the body's tool outputs but u
+        v.scalar("tool.version", self, "port_version", INPUT, kind=Integer,
+                 description="changes whenever tool.Z changes")
         v.fields(self, "outputs", [("tool.position", (3,), "tool tip, m"),  # in the order the body's units take them
                                    ("tool.f", (3,), "force on the body at the interval end, N"),
                                    ("tool.velocity", (3,), "tool tip velocity, m/s"),

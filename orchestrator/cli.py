@@ -127,6 +127,18 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_describe(args) -> int:
+    from orchestrator.describe import reference
+
+    text = reference(args.fmu) + "\n"
+    if args.out:
+        args.out.write_text(text)
+        print(f"wrote {args.out}")
+    else:
+        print(text, end="")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="norton-cosim",
@@ -168,6 +180,10 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", type=Path, default=Path("fmus/build"), help="where to write the FMUs")
     b.add_argument("--no-validate", action="store_true", help="skip fmpy validation and the port check")
     b.set_defaults(func=cmd_build)
+    d = sub.add_parser("describe", help="every parameter, input and output of FMUs, as a Markdown reference")
+    d.add_argument("fmu", nargs="+", type=Path)
+    d.add_argument("--out", type=Path, help="write to this file instead of printing")
+    d.set_defaults(func=cmd_describe)
     c = sub.add_parser("check", help="check FMUs: fmpy validation plus the Norton port rules")
     c.add_argument("fmu", nargs="+", type=Path)
     c.add_argument("--port", action="append", type=_port, metavar="NAME:ROLE",

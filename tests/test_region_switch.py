@@ -124,3 +124,16 @@ def test_coarse_fmu_switches_and_publishes_a_hand_over(tiny):
         assert coarse.get(["handover.version"])["handover.version"] == 1
     finally:
         coarse.terminate()
+
+
+def test_the_force_dips_over_fine_element_edges_in_the_monolithic_body_too(runs):
+    """The dips of about a third during the slide (docs/slide.png) are the point contact on the
+    discretised surface (softer over the fine elements' edges at x = 4, 5 and 6 cm), not the coupling:
+    the monolithic body has them where the co-simulation has them."""
+    ref, log = runs["ref"], runs["log"]
+    for edge in (0.04, 0.05, 0.06):
+        near = np.abs(ref[:, 1] - edge) < 5e-4
+        between = np.abs(ref[:, 1] - (edge + 0.005)) < 1e-3 if edge < 0.06 else np.abs(ref[:, 1] - 0.0645) < 5e-4
+        assert ref[near, 2].min() < 0.75 * ref[between, 2].max()  # the reference dips by a quarter or more
+        ours = np.abs(log[:, 1] - edge) < 5e-4
+        assert abs(log[ours, 2].min() - ref[near, 2].min()) < 1e-3  # N: and the co-simulation with it

@@ -1,0 +1,33 @@
+"""The documentation that is generated stays current, and the README keeps its promises."""
+
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_units_reference_is_what_describe_writes_for_the_default_build(tmp_path):
+    """docs/units.md against `norton-cosim describe` of FMUs built now from this tree (`make units-doc`
+    rewrites it): a variable added, renamed or redescribed without it fails here."""
+    from fmus.build import build_all, load_config
+    from orchestrator.describe import reference
+
+    paths = build_all(load_config(None), tmp_path, progress=lambda *_: None)
+    assert reference(paths) + "\n" == (ROOT / "docs" / "units.md").read_text(), "run `make units-doc`"
+
+
+def test_describe_names_sizes_units_and_ranges(tiny):
+    from orchestrator.describe import describe
+
+    text = describe(tiny["FineMesh"])
+    assert "| `E` | Real | 1 | Pa | 0 ..  | 5000 | Young's modulus, Pa |" in text
+    assert "| `region_index` | Integer | 1 |  | 0 .. 1 | 0 |" in text
+    assert "| `region.Z` | Real |" in text and "N s/m" in text  # a matrix of scalars is one row
+    assert text.count("`region.Z`") == 1
+
+
+def test_the_readme_is_short_and_starts_with_the_two_commands():
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) <= 150
+    assert "```\nmake demo\nmake test\n```" in text
+    for link in ("docs/reference.md", "docs/design.md", "docs/performance.md", "LICENSE"):
+        assert (ROOT / link).is_file() and link in text
