@@ -26,8 +26,9 @@ class Cutting(Fmi2Slave):
         self.removed = np.zeros(self.n_fine)
         ports.scalar("cut_force", self, "cut_force", PARAMETER, description="blade force that cuts, N", low=0.0)
         ports.scalar("cut.count", self, "cut_count", OUTPUT, kind=Integer, description="fine elements removed")
-        ports.vector("cut.removed", self, "removed", self.n_fine, OUTPUT,
-                     description="1 for each fine element the blade removed (fine mesh order)")
+        # field.<name> with one entry per cell of the field's mesh: recorded with field.u as cell data
+        ports.vector("field.removed", self, "removed", self.n_fine, OUTPUT,
+                     description="1 for each fine element the blade removed (the field mesh's cell order)")
 
     def check_parameters(self) -> list[str]:
         problems = super().check_parameters()

@@ -36,7 +36,9 @@ class VtuSeries:
         self.entries = []
         self.count = 0
 
-    def add(self, t: float, values):
+    def add(self, t: float, values, cell_data=None):
+        """A frame: ``values`` node displacements, ``cell_data`` name -> one value per cell (a cut's
+        removed elements), beside the mesh's own cell data."""
         import meshio
 
         index, self.count = self.count, self.count + 1
@@ -45,9 +47,11 @@ class VtuSeries:
         n = len(self.mesh.points)
         u = np.asarray(values, dtype=float)[: 3 * n].reshape(n, 3)
         name = f"frame_{index:06d}.vtu"
+        cells = dict(self.mesh.cell_data)
+        for key, per_cell in (cell_data or {}).items():
+            cells[key] = [np.asarray(per_cell, dtype=float)]
         meshio.write(self.folder / self.key / name, meshio.Mesh(self.mesh.points, self.mesh.cells,
-                                                                 point_data={"displacement": u},
-                                                                 cell_data=self.mesh.cell_data),
+                                                                 point_data={"displacement": u}, cell_data=cells),
                      compression=None)  # written during the run: zlib cost more than the few kB it saves
         self.entries.append(f'    <DataSet timestep="{t:.9g}" file="{self.key}/{name}"/>')
         if len(self.entries) % self.every == 1:
@@ -101,8 +105,10 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
 
     keep = None if hidden is None else ~np.asarray(hidden, bool)
     parts = [surface(mesh, displacement, keep)]
-    if overlay is not None:
-        parts.append(surface(*overlay))
+    overlays = [] if overlay is None else overlay if isinstance(overlay, list) else [overlay]
+    for over in overlays:  # (mesh, displacement[, cells left out: removed by a cut])
+        over_hidden = over[2] if len(over) > 2 and over[2] is not None else None
+        parts.append(surface(over[0], over[1], None if over_hidden is None else ~np.asarray(over_hidden, bool)))
     lo, hi = mesh.points.min(0) * 100, mesh.points.max(0) * 100
     largest = max(float(c.max()) if c.size else 0.0 for _, c, _ in parts)
     top = colour_scale_mm(largest, float((hi - lo).max()) / 100)

@@ -129,7 +129,7 @@ class FieldRecorder:
         self.fields = {f"{u}.{n}": (u, [system.variables[u][x].value_reference for x in _expand(system.variables[u], n)])
                        for u, n in system.description.record_fields}
         folder.mkdir(parents=True, exist_ok=True)
-        self.meshes, self.series, self.regions = {}, {}, {}
+        self.meshes, self.series, self.regions, self.cell_fields = {}, {}, {}, {}
         for u, n in system.description.record_fields:
             key = f"{u}.{n}"
             resources = getattr((slaves or {}).get(u), "resources", None)
@@ -143,10 +143,19 @@ class FieldRecorder:
             self.regions[key] = given.get("region_index")
             if mesh is not None:
                 self.series[key] = VtuSeries(folder, key, mesh)
+                # the unit's other field.<name> outputs with one entry per cell: cell data of the frames
+                cells = sum(len(c.data) for c in mesh.cells)
+                prefix = n.rsplit(".", 1)[0] + "."
+                bases = {x.split("[")[0] for x in system.variables[u] if x.startswith(prefix) and x.split("[")[0] != n}
+                self.cell_fields[key] = {
+                    b[len(prefix):]: [system.variables[u][x].value_reference for x in _expand(system.variables[u], b)]
+                    for b in sorted(bases) if system.variables[u][_expand(system.variables[u], b)[0]].causality == "output"
+                    and len(_expand(system.variables[u], b)) == cells}
         self.times = []
         self.raw = {k: open(folder / f"{k}.raw", "wb") for k in self.fields}
         self.last = {k: None for k in self.fields}  # the last finite frame
         self.last_time = {k: None for k in self.fields}  # and when it was taken
+        self.last_cells = {k: {} for k in self.fields}  # and its cell data
 
     @property
     def idle(self) -> bool:
@@ -161,10 +170,14 @@ class FieldRecorder:
             values = (np.asarray(master.slaves[unit].get_values("Real", refs), dtype="<f8") if unit in master.active
                       else np.full(len(refs), np.nan))
             self.raw[key].write(values.tobytes())
+            cells = {}
+            if unit in master.active:
+                slave = master.slaves[unit]
+                cells = {name: slave.get_values("Real", refs) for name, refs in self.cell_fields.get(key, {}).items()}
             if key in self.series:
-                self.series[key].add(t, values)
+                self.series[key].add(t, values, cells)
             if np.all(np.isfinite(values)):
-                self.last[key], self.last_time[key] = values, t
+                self.last[key], self.last_time[key], self.last_cells[key] = values, t, cells
 
     def close(self):
         for key, f in self.raw.items():
@@ -511,7 +524,8 @@ def replot(folder) -> list[Path]:
     units = {}
     if (folder / "run.toml").is_file():
         units = tomllib.loads((folder / "run.toml").read_text()).get("units", {})
-    layers = {key: (mesh, u, t, units.get(key.split(".")[0], {}).get("parameters", {}).get("region_index"))
+    layers = {key: (mesh, u, t, units.get(key.split(".")[0], {}).get("parameters", {}).get("region_index"),
+                    np.concatenate(mesh.cell_data["removed"]) if "removed" in mesh.cell_data else None)
               for key, (mesh, u, t) in last_frames(folder / "fields").items()}
     picture = draw_body(folder, layers)
     return written + ([picture] if picture else [])
@@ -519,13 +533,14 @@ def replot(folder) -> list[Path]:
 
 def picture_of(folder: Path, fields: "FieldRecorder"):
     """deformed.png: the body at the last frame (FieldRecorder's, or ``layers`` from a run's VTU files)."""
-    layers = {k: (mesh, fields.last[k], fields.last_time[k], fields.regions[k]) for k, mesh in fields.meshes.items()
-              if mesh is not None and fields.last[k] is not None}
+    layers = {k: (mesh, fields.last[k], fields.last_time[k], fields.regions[k], fields.last_cells[k].get("removed"))
+              for k, mesh in fields.meshes.items() if mesh is not None and fields.last[k] is not None}
     return draw_body(folder, layers)
 
 
 def draw_body(folder: Path, layers: dict):
-    """deformed.png from ``layers``: field key -> (mesh, displacement, time of the frame, region_index).
+    """deformed.png from ``layers``: field key -> (mesh, displacement, time of the frame, region_index,
+    cells removed (one value per cell, nonzero: removed) or None).
 
     The parent is the field whose mesh marks its regions (cell data region_mask); a child field whose
     last frame is the newest (its unit was active at the end) is drawn in the place of its region, the
@@ -537,27 +552,38 @@ def draw_body(folder: Path, layers: dict):
         return None
     parents = [k for k, (mesh, *_) in layers.items() if "region_mask" in mesh.cell_data]
     parent = parents[0] if parents else next(iter(layers))
-    newest = max(t for _, _, t, _ in layers.values())
-    children = [k for k, (_, _, t, region) in layers.items() if k != parent and t == newest and region is not None]
+    newest = max(t for _, _, t, _, _ in layers.values())
+    children = [k for k, (_, _, t, region, _) in layers.items() if k != parent and t == newest and region is not None]
     header, data = read_signals(Path(folder) / "signals.csv") if (Path(folder) / "signals.csv").is_file() else ([], [])
     last = dict(zip(header, data[-1])) if len(data) and data.size else {}
     tool = [last.get(f"device.tool.position[{i}]") for i in (1, 2, 3)]
     tool = None if None in tool else np.array(tool)
-    mesh, u, _, _ = layers[parent]
+    mesh, u, _, _, removed = layers[parent]
     unit = parent.split(".")[0]
     masks = mesh.cell_data.get("region_mask")
-    highlight, label, hidden, overlay, title = None, "", None, None, parent
+    highlight, label, overlay, title = None, "", None, parent
+    hidden = None if removed is None else np.asarray(removed) != 0
     if masks is not None and f"{unit}.active_region" in last:
         active = int(last[f"{unit}.active_region"])
         highlight, label = (np.concatenate(masks) >> active) & 1, f"active region {active}"
     if masks is not None and children:
         child = children[0]
-        child_mesh, child_u, _, region = layers[child]
-        hidden = (np.concatenate(masks) >> int(region)) & 1
-        overlay, title = (child_mesh, child_u), f"{parent} with {child} (region {region}) in its place"
-    return deformed_picture(mesh, u, Path(folder) / "deformed.png", tool, title=title, highlight=highlight,
-                            highlight_label=label, hidden=hidden, overlay=overlay,
-                            overlay_label=f"{children[0]}: fine mesh" if overlay else "")
+        child_mesh, child_u, _, region, cut = layers[child]
+        hidden = ((np.concatenate(masks) >> int(region)) & 1).astype(bool) | (False if hidden is None else hidden)
+        overlay = (child_mesh, child_u, None if cut is None else np.asarray(cut) != 0)
+        title = f"{parent} with {child} (region {region}) in its place"
+        if cut is not None and np.any(cut):
+            title += f":\n{int(np.count_nonzero(cut))} elements cut away"
+    picture = deformed_picture(mesh, u, Path(folder) / "deformed.png", tool, title=title, highlight=highlight,
+                               highlight_label=label, hidden=hidden, overlay=overlay,
+                               overlay_label=f"{children[0]}: fine mesh" if overlay else "")
+    # a child that was cut and is not active at the end: a picture of its own, its last frame
+    for child, (child_mesh, child_u, t, region, cut) in layers.items():
+        if child != parent and child not in children[:1] and cut is not None and np.any(cut):
+            deformed_picture(child_mesh, child_u, Path(folder) / f"deformed.{child.split('.')[0]}.png", None,
+                             title=f"{child} at t = {t:g} s, when it was last active:\n"
+                                   f"{int(np.count_nonzero(cut))} elements cut away", hidden=np.asarray(cut) != 0)
+    return picture
 
 
 def read_signals(path) -> tuple[list, np.ndarray]:

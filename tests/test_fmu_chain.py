@@ -113,7 +113,7 @@ def load_config_from_text(text):
 def test_cutting_unit_swapped_in_runs_and_cuts(tiny):
     width = load_config_from_text(TINY)["width"]
     log, watched = fmi_chain(tiny, width, 100, child="Cutting", child_parameters={"cut_force": 0.005},
-                             watch=["cut.count", "cut.removed[1]"])
+                             watch=["cut.count", "field.removed[1]"])
     assert np.all(np.isfinite(log))
     assert watched["cut.count"] > 0
 

@@ -121,12 +121,22 @@ def test_swapping_in_the_cutting_unit_runs_to_the_end_and_the_cut_shows(tiny, tm
                                                                                  str(tiny["Cutting"]))
     text = text.replace('signals = ["device.tool.f", "device.tool.position"]',
                         'signals = ["device.tool.f", "device.tool.position", "fine0.cut.count"]')
+    text = text.replace('fields = ["coarse.field.u"]', 'fields = ["coarse.field.u", "fine0.field.u"]')
     path = tmp_path / "cutting.toml"
     path.write_text(text)
     folder = run_system(path, out=tmp_path / "out", progress=False)
     header, data = read_signals(folder)
     assert data[-1, 0] == pytest.approx(0.8)
-    assert data[-1, header.index("fine0.cut.count")] > 0
+    count = data[-1, header.index("fine0.cut.count")]
+    assert count > 0
+    # the cut shows: the fine field's frames carry the removed elements, which deformed.png leaves out
+    import meshio
+
+    from orchestrator.run import replot
+
+    last = meshio.read(sorted((folder / "fields" / "fine0.field.u").glob("frame_*.vtu"))[-1])
+    assert np.concatenate(last.cell_data["removed"]).sum() == count
+    assert folder / "deformed.png" in replot(folder)  # drawn again from the frames, cut included
 
 
 def test_real_time_mode_paces_to_the_wall_clock_and_reports_misses(tiny, tmp_path):
@@ -364,7 +374,8 @@ def test_each_field_goes_on_its_own_mesh_and_the_picture_shows_the_child_in_its_
     coarse_frames = sorted((folder / "fields" / "coarse.field.u").glob("frame_*.vtu"))
     assert len(meshio.read(coarse_frames[-1]).points) < n  # the tiny body: coarser parent
     # deformed.png: the parent without region 0's cells, the child's fine mesh drawn there
-    overlay_mesh, overlay_u = drawn["kwargs"]["overlay"]
+    (overlay_mesh, overlay_u, cut), = drawn["kwargs"]["overlay"]
+    assert cut is None  # a fine mesh has no cut
     assert len(overlay_mesh.points) == n and np.array_equal(overlay_u, recorded[-1])
     masks = np.concatenate(drawn["mesh"].cell_data["region_mask"])
     assert np.array_equal(drawn["kwargs"]["hidden"], masks & 1)
