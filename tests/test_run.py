@@ -374,7 +374,7 @@ def test_each_field_goes_on_its_own_mesh_and_the_picture_shows_the_child_in_its_
     coarse_frames = sorted((folder / "fields" / "coarse.field.u").glob("frame_*.vtu"))
     assert len(meshio.read(coarse_frames[-1]).points) < n  # the tiny body: coarser parent
     # deformed.png: the parent without region 0's cells, the child's fine mesh drawn there
-    (overlay_mesh, overlay_u, cut), = drawn["kwargs"]["overlay"]
+    overlay_mesh, overlay_u, cut = drawn["kwargs"]["overlay"]
     assert cut is None  # a fine mesh has no cut
     assert len(overlay_mesh.points) == n and np.array_equal(overlay_u, recorded[-1])
     masks = np.concatenate(drawn["mesh"].cell_data["region_mask"])
