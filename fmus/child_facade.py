@@ -6,10 +6,11 @@ Travels inside those FMUs as resources/fmus/child_facade.py.
 import numpy as np
 from pythonfmu import Fmi2Slave
 
-from fmus.facade import (INPUT, OUTPUT, TOOL_OUTPUTS, DerivedOutputs, Initialization, Integer, PortVariables,
-                         body_material,
-                         STEP, body_parameters, body_problems, check_step, guarded, read_config)
+from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, DerivedOutputs, Initialization, Integer,
+                         PortVariables, body_material, body_parameters, body_problems, check_step, guarded,
+                         read_config)
 from models.bodyconfig import BodyConfig
+from models.units.fine import CHILD_DISSIPATION
 
 
 class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
@@ -43,6 +44,10 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.regions = len(self.config.region_origins)
         body_parameters(v, self, 1e-3, "which child region this mesh refines", self.regions)
         self.precision = "double"
+        self.numerical_damping = CHILD_DISSIPATION
+        v.scalar("numerical_damping", self, "numerical_damping", PARAMETER, low=0.0, high=0.49,
+                 description="d of the child's Newmark scheme (gamma = 1/2 + d): damps what a hand-over or a "
+                 "cut excites at period 2 steps; 0 is average acceleration")
         v.text("precision", self, "precision", description="double | single: the precision of the step's dense "
                "products (single: about 1e-7 of each, faster)")
         v.matrix("region.Z", self, "rZ", w, w, INPUT)
@@ -95,6 +100,8 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         problems = body_problems(self, self.regions)
         if self.precision not in ("double", "single"):
             problems.append(f"precision must be 'double' or 'single', got {self.precision!r}")
+        if not 0 <= self.numerical_damping < 0.5:
+            problems.append(f"numerical_damping must lie in [0, 0.5), got {self.numerical_damping}")
         return problems
 
     def make_unit(self, layers, material, damping):

@@ -7,9 +7,9 @@ fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
 import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave
 
-from fmus.facade import (INPUT, OUTPUT, TOOL_OUTPUTS, DerivedOutputs, Initialization, Integer, PortVariables,
-                         body_material,
-                         STEP, body_parameters, body_problems, check_step, guarded, read_config, FMU_FACTORIZATION)
+from fmus.facade import (FMU_FACTORIZATION, INPUT, OUTPUT, STEP, TOOL_OUTPUTS, DerivedOutputs, Initialization,
+                         Integer, PortVariables, body_material, body_parameters, body_problems, check_step, guarded,
+                         read_config)
 from models.bodyconfig import BodyConfig
 from models.units.coarse import WHOLE, CoarseUnit
 

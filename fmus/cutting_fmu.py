@@ -38,7 +38,8 @@ class Cutting(Fmi2Slave):
 
     def make_unit(self, layers, material, damping):
         return CuttingUnit(layers, material, damping, self.step_size, self.region_index, self.width,
-                           method=FMU_FACTORIZATION, cut_force=self.cut_force, precision=self.precision)
+                           method=FMU_FACTORIZATION, cut_force=self.cut_force, precision=self.precision,
+                           dissipation=self.numerical_damping)
 
     def publish_more(self):
         self.removed[:] = self.unit.removed

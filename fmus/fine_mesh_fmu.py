@@ -21,4 +21,5 @@ class FineMesh(Fmi2Slave):
 
     def make_unit(self, layers, material, damping):
         return FineUnit(layers, material, damping, self.step_size, self.region_index, self.width,
-                        method=FMU_FACTORIZATION, precision=self.precision)
+                        method=FMU_FACTORIZATION, precision=self.precision,
+                        dissipation=self.numerical_damping)

@@ -32,6 +32,18 @@ from models.fe.solvers import factorize, symmetric_product
 GAMMA, BETA = 0.5, 0.25
 
 
+def scheme(dissipation: float = 0.0) -> tuple[float, float]:
+    """(gamma, beta) of Newmark's family: average acceleration for ``dissipation`` 0, else gamma =
+    1/2 + d, beta = (1 + d)^2 / 4, which damps the highest frequencies (amplification -(1 - d)/(1 + d)
+    as omega dt grows, instead of -1) at the cost of first order in time. Average acceleration maps a
+    body's heavily damped high modes to an amplification near -1: once excited (a hand-over, a cut)
+    they alternate sign every step and hardly decay."""
+    d = float(dissipation)
+    if not 0.0 <= d < 0.5:
+        raise ModelError(f"numerical dissipation must lie in [0, 0.5), got {dissipation}")
+    return (GAMMA, BETA) if d == 0 else (0.5 + d, (1.0 + d) ** 2 / 4)
+
+
 class Newmark:
     """Newmark stepper for M a + C v + K u = f.
 
@@ -49,10 +61,11 @@ class Newmark:
             ``mass_factor``). A child region gets a stepper for each parent impedance it is handed;
             with its system's parts built beforehand, a switch into the region builds only the factor
             with that impedance and the damping's remainder.
+        dissipation: d of ``scheme``; 0 (default) is average acceleration.
     """
 
     def __init__(self, M, C, K, dt: float, bc: Dirichlet | None = None, method: str | None = None,
-                 rayleigh=None, precision: str = "double", parts: dict | None = None):
+                 rayleigh=None, precision: str = "double", parts: dict | None = None, dissipation: float = 0.0):
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ModelError(f"time step must be a positive number of seconds, got {dt!r}")
         self.M = sp.csr_matrix(M)
@@ -63,7 +76,7 @@ class Newmark:
             raise ModelError(f"M, C, K must have one shape, got {self.M.shape}, {self.C.shape}, {self.K.shape}")
         self.dt = float(dt)
         self.method = method
-        self.gamma, self.beta = GAMMA, BETA  # the scheme, read by ports built on this stepper
+        self.gamma, self.beta = scheme(dissipation)  # the scheme, read by ports built on this stepper
         self.bc = bc or Dirichlet(n)
         effective = (self.M + self.gamma * self.dt * self.C + self.beta * self.dt**2 * self.K).tocsr()
         self.effective = effective

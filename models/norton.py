@@ -267,10 +267,11 @@ class ConsumerPort:
             joins it).
         parts: Newmark's, for the consumer's system (dynamic mode: the matrix joins C, not K or M).
         drift_gain: g of the drift correction (dynamic mode only); 0 switches it off.
+        dissipation: the consumer's Newmark scheme (models.newmark.scheme); 0 is average acceleration.
     """
 
     def __init__(self, M, C, K, h, port_dofs, matrix, mode="dynamic", bc=None, method=None, drift_gain=None,
-                 rayleigh=None, precision="double", parts=None):
+                 rayleigh=None, precision="double", parts=None, dissipation=0.0):
         self.mode = mode
         self.drift_gain = (DRIFT_GAIN if drift_gain is None else float(drift_gain)) if mode == "dynamic" else 0.0
         self.matrix = np.asarray(matrix, dtype=float)
@@ -287,7 +288,7 @@ class ConsumerPort:
         else:
             K = K + added
         self.stepper = Newmark(M, C, K, h, bc=bc, method=method, rayleigh=rayleigh, precision=precision,
-                               parts=parts if mode == "dynamic" else None)
+                               parts=parts if mode == "dynamic" else None, dissipation=dissipation)
         self.port = _check_port(self.stepper, port)
         self.f_eq0 = self.f_eq1 = np.zeros(port.size)
 

@@ -22,3 +22,13 @@ def tiny(tmp_path_factory):
     config_file.write_text(TINY)
     paths = build_all(load_config(config_file), folder / "build", progress=lambda *_: None)
     return {p.stem: p for p in paths}
+
+
+@pytest.fixture(scope="session")
+def paper(tmp_path_factory):
+    """The four FMUs of the default body (the paper's), built once per test session, not validated."""
+    from fmus.build import build_all, load_config
+
+    folder = tmp_path_factory.mktemp("paper_fmus")
+    paths = build_all(load_config(None), folder, progress=lambda *_: None)
+    return {p.stem: p for p in paths}

@@ -5,13 +5,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_units_reference_is_what_describe_writes_for_the_default_build(tmp_path):
+def test_units_reference_is_what_describe_writes_for_the_default_build(paper):
     """docs/units.md against `norton-cosim describe` of FMUs built now from this tree (`make units-doc`
     rewrites it): a variable added, renamed or redescribed without it fails here."""
-    from fmus.build import build_all, load_config
     from orchestrator.describe import reference
 
-    paths = build_all(load_config(None), tmp_path, progress=lambda *_: None)
+    paths = [paper[k] for k in ("CoarseMesh", "FineMesh", "HapticDevice", "Cutting")]
     assert reference(paths) + "\n" == (ROOT / "docs" / "units.md").read_text(), "run `make units-doc`"
 
 

@@ -62,12 +62,12 @@ def test_the_coarse_rate_renders_the_press_as_the_whole_body_at_the_device_rate(
     assert np.abs(coarse[hold] - fine[hold]).max() < 0.02 * peak
 
 
-def out_and_back():
+def out_and_back(**fine):
     """Press in region 0 (x 3.5 cm), slide to x = 0.5 cm (over no region), hold, and back. Rows of
     (tool x, rendered force z, active region), one per device step in WHOLE, per fine step in a region."""
     layers = BodyConfig().layers()
     coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, 0.01, 135, region=0).prepare()
-    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, 1e-3, r, 135).prepare() for r in range(2)]
+    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, 1e-3, r, 135, **fine).prepare() for r in range(2)]
 
     def ramp(s):
         return 0.5 * (1 - np.cos(np.pi * min(max(s, 0.0), 1.0)))
@@ -127,10 +127,20 @@ def test_sliding_over_the_coarse_mesh_renders_a_smooth_force(round_trip):
     assert np.abs(np.diff(force[out])).max() < 0.005
 
 
-@pytest.mark.xfail(strict=True, reason="not yet: coming back into a region from the coarse mesh starts a "
-                   "period-2 oscillation of the child (27-51 mN to the end); average-acceleration Newmark maps "
-                   "the child's overdamped high modes to an amplification of -1, so they ring undamped; a "
-                   "dissipative Newmark (gamma = 0.55) settles it at 39 mN (measured), not yet adopted")
 def test_the_force_settles_after_coming_back_into_a_region(round_trip):
-    force = round_trip[:, 1]
-    assert np.ptp(force[-300:]) < 0.002
+    """Coming back from the coarse mesh, the child starts from the hand-over under the coarse mesh's
+    (stiffer) force. With average-acceleration Newmark that start rang at period 2h to the end of the
+    run (27-51 mN, 24 mN from one fine step to the next): the scheme maps the child's heavily damped
+    high modes to an amplification near -1. The child's slightly dissipative scheme
+    (models.units.fine.CHILD_DISSIPATION) lets it die out: from 50 fine steps after the switch on, no
+    step changes the force by more than the slide itself does before leaving (1.3 mN)."""
+    regions, force = round_trip[:, 2], round_trip[:, 1]
+    back = np.flatnonzero(np.diff(regions))[1]
+    assert np.abs(np.diff(force[back + 50:])).max() < 0.002
+
+
+def test_without_dissipation_the_child_rings_after_coming_back():
+    """The same round trip with the child on average acceleration: the ring the dissipation removes."""
+    log = out_and_back(dissipation=0.0)
+    back = np.flatnonzero(np.diff(log[:, 2]))[1]
+    assert np.abs(np.diff(log[back + 50:, 1])).max() > 0.01  # N from one fine step to the next

@@ -12,6 +12,13 @@ from models.units.contact import ContactPoint, ToolPort, region_surface
 from models.units.handover import ChildStart
 
 
+# The child's Newmark scheme (models.newmark.scheme): a little numerical dissipation, so that what a
+# hand-over or a cut excites in its heavily damped high modes dies out instead of ringing at period 2h
+# (with average acceleration, 27-51 mN to the end of a run, tests/test_outside_regions.py); 0.02 settles
+# it and changes the rendered force of the palpation slide by less than the tests' bounds.
+CHILD_DISSIPATION = 0.02
+
+
 class FineUnit:
     """The child region's fine mesh between the parent (slower) and the tool (faster).
 
@@ -26,8 +33,9 @@ class FineUnit:
     """
 
     def __init__(self, layers, material, damping, h: float, region: int, width: int, method=None,
-                 precision="double"):
+                 precision="double", dissipation: float = CHILD_DISSIPATION):
         self.precision = check_precision(precision)  # of the child's dense products (models.fe.solvers)
+        self.dissipation = float(dissipation)  # the child's Newmark scheme (models.newmark.scheme)
         self.body = CoupledBody(layers, region, material, damping)
         self.n = self.body.port_consumer.size
         if self.n > width:
@@ -89,7 +97,7 @@ class FineUnit:
         old = self.consumer.stepper if self.consumer is not None else None
         self.consumer = ConsumerPort(csys.M, csys.C, csys.K, self.h, self.body.port_consumer, r["Z"],
                                      bc=csys.bc, method=self.method, rayleigh=csys.rayleigh, precision=self.precision,
-                                     parts=csys.stepper_parts)
+                                     parts=csys.stepper_parts, dissipation=self.dissipation)
         if old is not None:
             s = self.consumer.stepper
             s.u, s.v, s.a, s.steps = old.u.copy(), old.v.copy(), old.a.copy(), old.steps
