@@ -3,9 +3,10 @@
     tool over region k: device --tool-- fine k --region-- coarse (the parent without region k)
     tool over none:     device --tool-- coarse (the whole parent, active region -1, at its own step)
 
-The reference is the same whole parent stepped at the device's own step, so what is measured is what
-stepping the contact at the coarse rate costs; the point is that the force comes from the place the
-tool touches (before, the nearest child's surface 2.4 cm away rendered it).
+The references: the monolithic body (both regions refined, one system) pressed at the same place, and
+the same whole parent stepped at the device's own step (what stepping the contact at the coarse rate
+costs). The point is that the force comes from the place the tool touches (before, the nearest
+child's surface 2.4 cm away rendered it).
 """
 
 import numpy as np
@@ -101,6 +102,31 @@ def out_and_back(**fine):
 @pytest.fixture(scope="module")
 def round_trip():
     return out_and_back()
+
+
+def test_the_press_outside_is_the_monolithic_bodys_pressed_at_the_same_place(presses):
+    """The monolithic reference (both regions refined, one system, stepped at the device's step),
+    pressed at x = y = 1 cm on its parent surface: the coarse unit's rendering within 3% RMS, and
+    within 2% of the peak while held (measured: 1.5% and 1.6%)."""
+    from models.units.reference import ReferenceBody, covering
+
+    body = ReferenceBody(covering(BodyConfig()).layers(), SOFT_TISSUE, DAMPED, H_DEVICE, surface="outside")
+    device = DeviceUnit(H_DEVICE, preset="press", start=OUTSIDE)
+    reference = []
+    for k in range(len(presses[0.01])):
+        t = k * H_DEVICE
+        port = body.tool_outputs(device.x, t)
+        device.set_tool(**{key: port[key] for key in TOOL_KEYS})
+        device.step(t)
+        body.step(t, device.x, device.force)
+        reference.append(device.rendered_force.copy())
+    reference, ours = np.array(reference), presses[0.01][:, :3]
+    peak = np.abs(reference).max()
+    assert peak > 0.03  # N: pressed
+    rms = np.sqrt(np.mean(np.sum((ours - reference) ** 2, axis=1)) / np.mean(np.sum(reference ** 2, axis=1)))
+    assert rms < 0.03
+    hold = slice(int(1.2 / H_DEVICE), None)
+    assert np.abs(ours[hold] - reference[hold]).max() < 0.02 * peak
 
 
 def test_leaving_the_regions_hands_the_body_to_the_coarse_mesh_and_back(round_trip):

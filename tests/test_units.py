@@ -16,10 +16,10 @@ H_FINE, M = 1e-3, 10
 WIDTH = 135
 
 
-def run_chain(n_intervals, device=None, tool_force=None, position=None, precision="double"):
+def run_chain(n_intervals, device=None, tool_force=None, position=None, precision="double", **fine_options):
     """coarse -> fine -> device, fast-first, the way the master will; returns the units and a log."""
     coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, M * H_FINE, WIDTH)
-    fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH, precision=precision)
+    fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH, precision=precision, **fine_options)
     coarse.start()
     log = []
     for n in range(n_intervals):
@@ -155,8 +155,10 @@ def test_coarse_and_fine_units_reproduce_the_two_level_driver():
     node = body.surface_node_nearest(CENTRE_TOP)
     pulse = half_sine_pulse(0.05, 0.05)
     reference = TwoLevel(body, H_FINE, M, Load(node, 2, force=pulse))
+    # the driver's consumer steps with average acceleration: the unit too here (it ships with a little
+    # numerical dissipation, models.units.fine.CHILD_DISSIPATION)
     _, fine, log = run_chain(60, tool_force=lambda t: np.array([0.0, 0.0, pulse(t)]),
-                             position=body.region.mesh.nodes[node])
+                             position=body.region.mesh.nodes[node], dissipation=0.0)
     dof = body.consumer_dof(node, 2)
     worst, scale = 0.0, 0.0
     for _, u, _ in log:

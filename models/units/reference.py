@@ -7,10 +7,11 @@ fine mesh unit, so the device runs against either; tests compare the co-simulate
 """
 
 import numpy as np
+import scipy.sparse as sp
 
 from models.bodyconfig import BodyConfig
-from models.coupled import CoupledBody
-from models.units.contact import ToolPort, region_surface
+from models.coupled import CoupledBody, _node_dofs
+from models.units.contact import ToolPort, ToolSurface, region_surface
 
 
 def covering(config: BodyConfig) -> BodyConfig:
@@ -22,14 +23,32 @@ def covering(config: BodyConfig) -> BodyConfig:
 
 
 class ReferenceBody:
-    """The body of ``layers`` (one region: the refined part) under a tool, one Newmark step of ``h`` per call."""
+    """The body of ``layers`` (one region: the refined part) under a tool, one Newmark step of ``h`` per call.
 
-    def __init__(self, layers, material, damping, h: float, method=None):
+    ``surface``: where the tool touches, "region" (the refined part's surface) or "outside" (the
+    parent's surface outside it, for a tool pressing where the co-simulation has no child)."""
+
+    def __init__(self, layers, material, damping, h: float, method=None, surface: str = "region"):
         self.body = CoupledBody(layers, 0, material, damping)
         self.h = h
         self.stepper = self.body.monolithic.stepper(h, method)
-        self.tool = ToolPort(self.body.monolithic_prolongation, region_surface(self.body.region))
+        if surface == "region":
+            self.tool = ToolPort(self.body.monolithic_prolongation, region_surface(self.body.region))
+        else:
+            self.tool = ToolPort(*self._outside_surface(layers))
         self._no_load = np.zeros(self.stepper.n_dofs)
+
+    def _outside_surface(self, layers):
+        """(parent DOFs from the system's DOFs, the parent's touchable surface outside the region): the
+        system's first DOFs are the parent's outside nodes (CoupledBody.monolithic)."""
+        r, parent = self.body.region, layers.parent
+        rows = _node_dofs(r.outside_nodes)
+        P = sp.csr_matrix((np.ones(rows.size), (rows, np.arange(rows.size))), shape=(parent.n_dofs, self.stepper.n_dofs))
+        outside_elements = np.setdiff1d(np.arange(parent.n_elements), r.elements)
+        fixed = layers.parent_fixed_nodes()
+        touch = ToolSurface(parent, parent.boundary_faces(outside_elements), np.setdiff1d(r.outside_nodes, fixed),
+                            np.union1d(r.shared_nodes, fixed))
+        return P, touch
 
     def tool_outputs(self, tool_position, t: float) -> dict:
         return self.tool.outputs(self.stepper, tool_position, t, self.h, lambda: self._no_load)
