@@ -144,9 +144,10 @@ def test_leaving_the_regions_hands_the_body_to_the_coarse_mesh_and_back(round_tr
     assert force[out].mean() > 0.03  # N: it kept pressing
 
 
-@pytest.mark.xfail(strict=True, reason="not yet: sliding over the coarse mesh at its 10 ms step renders jumps "
-                   "of up to 35 mN (2 mN at a 2 ms step): the contact at the coarse rate is good for a press, "
-                   "not yet for a slide")
+@pytest.mark.xfail(strict=True, reason="not yet: sliding over the coarse mesh at its 10 ms step, the force "
+                   "spikes at each interval's start (to about 71 mN, relaxing to 46 mN within the interval; jumps "
+                   "of up to 35 mN, 2 mN at a 2 ms step, not the period-2 ring: numerical dissipation leaves it): "
+                   "the contact at the coarse rate is good for a press, not yet for a slide")
 def test_sliding_over_the_coarse_mesh_renders_a_smooth_force(round_trip):
     regions, force = round_trip[:, 2], round_trip[:, 1]
     out = np.flatnonzero(regions == WHOLE)
