@@ -105,10 +105,9 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
 
     keep = None if hidden is None else ~np.asarray(hidden, bool)
     parts = [surface(mesh, displacement, keep)]
-    overlays = [] if overlay is None else overlay if isinstance(overlay, list) else [overlay]
-    for over in overlays:  # (mesh, displacement[, cells left out: removed by a cut])
-        over_hidden = over[2] if len(over) > 2 and over[2] is not None else None
-        parts.append(surface(over[0], over[1], None if over_hidden is None else ~np.asarray(over_hidden, bool)))
+    if overlay is not None:  # (mesh, displacement[, cells left out: removed by a cut])
+        over_hidden = overlay[2] if len(overlay) > 2 else None
+        parts.append(surface(overlay[0], overlay[1], None if over_hidden is None else ~np.asarray(over_hidden, bool)))
     lo, hi = mesh.points.min(0) * 100, mesh.points.max(0) * 100
     largest = max(float(c.max()) if c.size else 0.0 for _, c, _ in parts)
     top = colour_scale_mm(largest, float((hi - lo).max()) / 100)

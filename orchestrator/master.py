@@ -192,8 +192,7 @@ class Master:
     def _new_plan(self, ending: tuple) -> tuple:
         stepped, steps, pulled = set(), [], set()
         for u in ending:
-            pulls = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped
-                                             and (b.token is None or b.token in self.active)]
+            pulls = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped and self._serves(b)]
             steps.append((u, pulls, self.slaves[u], self.ticks[u], self._h[u], self._tally[u]))
             stepped.add(u)
             pulled.update(id(b) for b in pulls)
@@ -210,8 +209,12 @@ class Master:
 
     def _moves_after(self, b: Batch, stepped) -> bool:
         """Whether ``b`` moves after a tick in which ``stepped`` stepped (phase 3)."""
-        return (b.target in self.active and b.source in stepped and b.source in self.active
-                and (b.token is None or b.token in self.active) and (self._jacobi or not self._pulled_before_step(b)))
+        return (b.target in self.active and b.source in stepped and b.source in self.active and self._serves(b)
+                and (self._jacobi or not self._pulled_before_step(b)))
+
+    def _serves(self, b: Batch) -> bool:
+        """Whether ``b``'s connection condition, if it has one, holds (its token is in the active set)."""
+        return b.token is None or b.token in self.active
 
     # --- moving values ---------------------------------------------------------------------------
     def _prepare_moves(self, b: Batch):
@@ -282,7 +285,7 @@ class Master:
         self.active = frozenset()
         self._evaluate_activation()
         for b in self.batches:
-            if b.source in self.active and b.target in self.active and (b.token is None or b.token in self.active):
+            if b.source in self.active and b.target in self.active and self._serves(b):
                 self._move(b, force=True)
         for _, o in self._observers:
             o.on_tick(self, 0)
@@ -345,7 +348,7 @@ class Master:
                 else:  # a switch (rare): judged afresh against the new active set
                     cycle = None
                     for b in self.batches:
-                        if b.token is not None and b.token not in self.active:
+                        if not self._serves(b):
                             continue
                         if b.target in newly or b.token in newly:  # a provider that serves again: all of it
                             if b.source in self.active:

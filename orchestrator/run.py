@@ -527,19 +527,18 @@ def replot(folder) -> list[Path]:
     layers = {key: (mesh, u, t, units.get(key.split(".")[0], {}).get("parameters", {}).get("region_index"),
                     np.concatenate(mesh.cell_data["removed"]) if "removed" in mesh.cell_data else None)
               for key, (mesh, u, t) in last_frames(folder / "fields").items()}
-    picture = draw_body(folder, layers)
-    return written + ([picture] if picture else [])
+    return written + draw_body(folder, layers)
 
 
-def picture_of(folder: Path, fields: "FieldRecorder"):
-    """deformed.png: the body at the last frame (FieldRecorder's, or ``layers`` from a run's VTU files)."""
+def picture_of(folder: Path, fields: "FieldRecorder") -> list[Path]:
+    """deformed.png: the body at the last frame the FieldRecorder kept (draw_body)."""
     layers = {k: (mesh, fields.last[k], fields.last_time[k], fields.regions[k], fields.last_cells[k].get("removed"))
               for k, mesh in fields.meshes.items() if mesh is not None and fields.last[k] is not None}
     return draw_body(folder, layers)
 
 
-def draw_body(folder: Path, layers: dict):
-    """deformed.png from ``layers``: field key -> (mesh, displacement, time of the frame, region_index,
+def draw_body(folder: Path, layers: dict) -> list[Path]:
+    """deformed.png (and deformed.<unit>.png of a cut child no longer active) from ``layers``: field key -> (mesh, displacement, time of the frame, region_index,
     cells removed (one value per cell, nonzero: removed) or None).
 
     The parent is the field whose mesh marks its regions (cell data region_mask); a child field whose
@@ -549,7 +548,7 @@ def draw_body(folder: Path, layers: dict):
     from orchestrator.fields import deformed_picture
 
     if not layers:
-        return None
+        return []
     parents = [k for k, (mesh, *_) in layers.items() if "region_mask" in mesh.cell_data]
     parent = parents[0] if parents else next(iter(layers))
     newest = max(t for _, _, t, _, _ in layers.values())
@@ -574,16 +573,17 @@ def draw_body(folder: Path, layers: dict):
         title = f"{parent} with {child} (region {region}) in its place"
         if cut is not None and np.any(cut):
             title += f":\n{int(np.count_nonzero(cut))} elements cut away"
-    picture = deformed_picture(mesh, u, Path(folder) / "deformed.png", tool, title=title, highlight=highlight,
-                               highlight_label=label, hidden=hidden, overlay=overlay,
-                               overlay_label=f"{children[0]}: fine mesh" if overlay else "")
+    pictures = [deformed_picture(mesh, u, Path(folder) / "deformed.png", tool, title=title, highlight=highlight,
+                                 highlight_label=label, hidden=hidden, overlay=overlay,
+                                 overlay_label=f"{children[0]}: fine mesh" if overlay else "")]
     # a child that was cut and is not active at the end: a picture of its own, its last frame
     for child, (child_mesh, child_u, t, region, cut) in layers.items():
         if child != parent and child not in children[:1] and cut is not None and np.any(cut):
-            deformed_picture(child_mesh, child_u, Path(folder) / f"deformed.{child.split('.')[0]}.png", None,
-                             title=f"{child} at t = {t:g} s, when it was last active:\n"
-                                   f"{int(np.count_nonzero(cut))} elements cut away", hidden=np.asarray(cut) != 0)
-    return picture
+            pictures.append(deformed_picture(
+                child_mesh, child_u, Path(folder) / f"deformed.{child.split('.')[0]}.png", None,
+                title=f"{child} at t = {t:g} s, when it was last active:\n{int(np.count_nonzero(cut))} elements cut away",
+                hidden=np.asarray(cut) != 0))
+    return pictures
 
 
 def read_signals(path) -> tuple[list, np.ndarray]:

@@ -254,10 +254,6 @@ class CoarseUnit:
             return None
         return self.whole.tool_outputs(tool_position, self.t0)
 
-    def discard_tool_outputs(self):
-        if self.whole is not None:
-            self.whole.tool.discard()
-
     @property
     def Z(self) -> np.ndarray:
         return np.zeros((0, 0)) if self.active == WHOLE else self.port.matrix
