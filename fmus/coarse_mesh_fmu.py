@@ -6,6 +6,7 @@ fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
 
 import numpy as np  # noqa: E402
 from pythonfmu import DefaultExperiment, Fmi2Slave
+from pythonfmu.enums import Fmi2Status
 
 from fmus.facade import (FMU_FACTORIZATION, INPUT, OUTPUT, STEP, TOOL_OUTPUTS, DerivedOutputs, Initialization,
                          Integer, PortVariables, body_material, body_parameters, body_problems, check_step, guarded,
@@ -83,6 +84,7 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.ports = v
         self._position_refs = v.references(feed)
         self._positioned = False  # no tool position given yet: keep the active region
+        self._slide_start, self._slide_warned = None, False  # the tool at the interval's start; said once
 
     def inputs_changed(self, vrs):
         if not self._positioned and not self._position_refs.isdisjoint(vrs):
@@ -106,12 +108,31 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
             k = 3 * u.region_node_count(u.active)
             release = (self.release_u[:k], self.release_v[:k])
         position = self.tool_position if self._positioned and np.all(np.isfinite(self.tool_position)) else None
+        self._warn_of_a_slide(position)
         switches = u.switches
         u.step(self.f_in, position, release, self.tool_force.copy())
         if u.switches != switches:
             self.handover_version += 1
         self._publish()
         return True
+
+    # the tool's travel in one interval over which the whole body's rendering of a slide is rough
+    # (tests/test_outside_regions.py: jumps of 35 mN at 10 ms while the tool slides 0.07 mm an interval)
+    SLIDE_WARNING = 2e-5  # m
+
+    def _warn_of_a_slide(self, position):
+        """Say once that the coarse mesh renders a sliding contact (it does so at its own step, roughly)."""
+        u = self.unit
+        if u.active != WHOLE or position is None or self._slide_warned or not np.any(self.tool_force):
+            self._slide_start = None if position is None else position.copy()
+            return
+        if self._slide_start is not None and np.linalg.norm((position - self._slide_start)[:2]) > self.SLIDE_WARNING:
+            self.log(f"at t = {u.t0 + u.H:g} s the tool slides where no child region is: the coarse mesh renders "
+                     f"it at its own step ({u.H:g} s), and the force then jumps by up to tens of mN at each step "
+                     "(a press there is rendered well; docs/design.md, 'Where no child region is')",
+                     Fmi2Status.warning)
+            self._slide_warned = True
+        self._slide_start = position.copy()
 
     def _publish(self):
         """Outputs of the new interval: the port's every step, Z when the port changed; the rest

@@ -156,6 +156,7 @@ class FmuSlave:
         self.fmi3 = self.md.fmiVersion.startswith("3")
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.messages: list[str] = []
+        self.warnings: list[str] = []  # what the FMU logged with status warning, each once
         self.parameters = dict(parameters or {})
         self.failed = False  # a call has failed: the instance may only be freed
         self.fatal = False  # a call returned fmi2Fatal / fmi3Fatal: the instance may not even be freed
@@ -180,15 +181,18 @@ class FmuSlave:
         self._buffers = {}
         self._mode = "instantiated"  # then "initializing" (configure), "stepping" (setup)
 
-    def _keep_message(self, message):
-        self.messages.append(message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message))
+    def _keep_message(self, message, status=0):
+        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        self.messages.append(text)
+        if status == WARNING and text not in self.warnings:  # said once each: the run prints them at the end
+            self.warnings.append(text)
 
     def _fmi2_callbacks(self):
         from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
 
         def log(component, instance, status, category, message):
-            self._keep_message(message)
+            self._keep_message(message, status)
 
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = fmi2CallbackLoggerTYPE(log)
@@ -199,7 +203,7 @@ class FmuSlave:
 
     def _fmi3_logger(self):
         def log(environment, status, category, message):
-            self._keep_message(message)
+            self._keep_message(message, status)
 
         return log
 
@@ -508,6 +512,7 @@ def hold_pythonfmu_library(library) -> bool:
     return True
 
 
+WARNING = 1  # fmi2Warning and fmi3Warning
 FATAL = 4  # fmi2Fatal and fmi3Fatal. pythonfmu returns it when a unit's Python code raised, after
 # releasing the unit's Python objects; its fmi2FreeInstance releases them again (a heap corruption)
 

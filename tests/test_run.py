@@ -480,3 +480,20 @@ def test_a_press_outside_every_region_is_rendered_by_the_coarse_mesh_there(tiny,
     assert ours.shape == reference.shape
     rms = np.sqrt(np.mean(np.sum((ours - reference) ** 2, axis=1)) / np.mean(np.sum(reference ** 2, axis=1)))
     assert rms < 0.05
+
+
+def test_a_slide_the_coarse_mesh_renders_is_warned_of_and_a_press_is_not(tiny, tmp_path, capsys):
+    """Outside every region the coarse mesh renders a press well and a slide roughly (its own step):
+    the run says so once when the tool slides there, not when it presses."""
+    start = (0.025, 0.01, DEVICE["start"][2])  # over neither region of the tiny body
+    text = system_text(tiny, 0.01, 2.0).replace(f'"operator.start[1]" = {DEVICE["start"][0]}',
+                                                 f'"operator.start[1]" = {start[0]}')
+    (tmp_path / "press").mkdir()
+    run_system(_written(tmp_path / "press", text), out=tmp_path / "press" / "out", progress=False)
+    assert "slides where no child region is" not in capsys.readouterr().err
+    sliding = text.replace('"operator.depth" = 0.005', '"operator.depth" = 0.005, "operator.preset" = "press-and-slide", '
+                                                       '"operator.slide" = 0.01')
+    (tmp_path / "slide").mkdir()
+    run_system(_written(tmp_path / "slide", sliding), out=tmp_path / "slide" / "out", progress=False)
+    err = capsys.readouterr().err
+    assert err.count("the tool slides where no child region is: the coarse mesh renders it at its own step") == 1
