@@ -84,7 +84,7 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.ports = v
         self._position_refs = v.references(feed)
         self._positioned = False  # no tool position given yet: keep the active region
-        self._slide_start, self._slide_warned = None, False  # the tool at the interval's start; said once
+        self._contact_warned = False  # said once
 
     def inputs_changed(self, vrs):
         if not self._positioned and not self._position_refs.isdisjoint(vrs):
@@ -108,7 +108,7 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
             k = 3 * u.region_node_count(u.active)
             release = (self.release_u[:k], self.release_v[:k])
         position = self.tool_position if self._positioned and np.all(np.isfinite(self.tool_position)) else None
-        self._warn_of_a_slide(position)
+        self._warn_of_coarse_contact()
         switches = u.switches
         u.step(self.f_in, position, release, self.tool_force.copy())
         if u.switches != switches:
@@ -116,23 +116,17 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self._publish()
         return True
 
-    # the tool's travel in one interval over which the whole body's rendering of a slide is rough
-    # (tests/test_outside_regions.py: jumps of 35 mN at 10 ms while the tool slides 0.07 mm an interval)
-    SLIDE_WARNING = 2e-5  # m
-
-    def _warn_of_a_slide(self, position):
-        """Say once that the coarse mesh renders a sliding contact (it does so at its own step, roughly)."""
+    def _warn_of_coarse_contact(self):
+        """Say once that the coarse mesh renders a contact: where no child region is, the force comes
+        from the coarse mesh at its own resolution, which differs from a child's (stiffer under a point
+        load: 57 against 43 mN for the same press on the paper's body)."""
         u = self.unit
-        if u.active != WHOLE or position is None or self._slide_warned or not np.any(self.tool_force):
-            self._slide_start = None if position is None else position.copy()
-            return
-        if self._slide_start is not None and np.linalg.norm((position - self._slide_start)[:2]) > self.SLIDE_WARNING:
-            self.log(f"at t = {u.t0 + u.H:g} s the tool slides where no child region is: the coarse mesh renders "
-                     f"it at its own step ({u.H:g} s), and the force then jumps by up to tens of mN at each step "
-                     "(a press there is rendered well; docs/design.md, 'Where no child region is')",
+        if u.active == WHOLE and not self._contact_warned and np.any(self.tool_force):
+            self.log(f"at t = {u.t0 + u.H:g} s the tool touches where no child region is: the coarse mesh renders "
+                     "the contact there, at its own step and resolution (coarser than a child's: the force differs "
+                     "from a child's by tens of percent; docs/design.md, 'Where no child region is')",
                      Fmi2Status.warning)
-            self._slide_warned = True
-        self._slide_start = position.copy()
+            self._contact_warned = True
 
     def _publish(self):
         """Outputs of the new interval: the port's every step, Z when the port changed; the rest

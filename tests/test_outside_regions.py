@@ -24,11 +24,11 @@ H_DEVICE = 2.5e-4
 OUTSIDE = (0.01, 0.01, 0.043)  # x = y = 1 cm: over neither region (x 2-6 and 4-8 cm, y 2-6 cm)
 
 
-def press_whole(H, start=OUTSIDE, seconds=2.0, region=WHOLE, preset="press"):
+def press_whole(H, start=OUTSIDE, seconds=2.0, region=WHOLE, preset="press", **device):
     """The coarse unit alone under the device; rows of (rendered force (3,), contact point (3,))."""
     coarse = CoarseUnit(BodyConfig().layers(), SOFT_TISSUE, DAMPED, H, 135, region=region).prepare()
     coarse.start()
-    device = DeviceUnit(H_DEVICE, preset=preset, start=start)
+    device = DeviceUnit(H_DEVICE, preset=preset, start=start, **device)
     m, t, log = int(round(H / H_DEVICE)), 0.0, []
     for _ in range(int(round(seconds / H))):
         port = coarse.tool_outputs(device.x)
@@ -144,14 +144,34 @@ def test_leaving_the_regions_hands_the_body_to_the_coarse_mesh_and_back(round_tr
     assert force[out].mean() > 0.03  # N: it kept pressing
 
 
-@pytest.mark.xfail(strict=True, reason="not yet: sliding over the coarse mesh at its 10 ms step, the force "
-                   "spikes at each interval's start (to about 71 mN, relaxing to 46 mN within the interval; jumps "
-                   "of up to 35 mN, 2 mN at a 2 ms step, not the period-2 ring: numerical dissipation leaves it): "
-                   "the contact at the coarse rate is good for a press, not yet for a slide")
+def test_a_slide_over_the_coarse_mesh_at_its_step_is_the_whole_body_at_the_device_step():
+    """A 1.2 cm slide at y = 1 cm, over no region: the coarse unit's 10 ms step renders the force of
+    the whole parent stepped at the device's 0.25 ms (measured: 44-61 mN both, within 0.5 mN)."""
+    slide = dict(preset="press-and-slide", start=(0.004, 0.01, 0.043), slide=0.012, seconds=3.0)
+    coarse, fine = (press_whole(H, **slide)[1][:, 2] for H in (0.01, H_DEVICE))
+    sliding = slice(int(1.2 / H_DEVICE), None)
+    assert np.ptp(fine[sliding]) > 0.01  # N: the force changes along the slide
+    assert np.abs(coarse[sliding] - fine[sliding]).max() < 0.02 * fine.max()
+
+
 def test_sliding_over_the_coarse_mesh_renders_a_smooth_force(round_trip):
+    """At the coarse unit's 10 ms step a sliding tool's contact point moves each interval; the device
+    makes up the small difference between where it tracked the point and where the next interval
+    puts it over that interval (models.units.device.CATCH_UP_DISTANCE) instead of at once."""
     regions, force = round_trip[:, 2], round_trip[:, 1]
     out = np.flatnonzero(regions == WHOLE)
-    assert np.abs(np.diff(force[out])).max() < 0.005
+    assert np.abs(np.diff(force[out])).max() < 0.005  # N, between device steps of 0.25 ms
+
+
+def test_without_catching_up_the_slide_over_the_coarse_mesh_spikes(monkeypatch):
+    """The same slide with the device taking each interval's point at once: a spike at each interval's
+    start (measured: to 71 mN on a 46 mN slide, jumps of up to 100 mN on this path)."""
+    import models.units.device as device
+
+    monkeypatch.setattr(device, "CATCH_UP_DISTANCE", 0.0)
+    log = out_and_back()
+    out = np.flatnonzero(log[:, 2] == WHOLE)
+    assert np.abs(np.diff(log[out, 1])).max() > 0.02
 
 
 def test_the_force_settles_after_coming_back_into_a_region(round_trip):

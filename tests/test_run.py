@@ -482,18 +482,17 @@ def test_a_press_outside_every_region_is_rendered_by_the_coarse_mesh_there(tiny,
     assert rms < 0.05
 
 
-def test_a_slide_the_coarse_mesh_renders_is_warned_of_and_a_press_is_not(tiny, tmp_path, capsys):
-    """Outside every region the coarse mesh renders a press well and a slide roughly (its own step):
-    the run says so once when the tool slides there, not when it presses."""
+def test_a_contact_the_coarse_mesh_renders_is_warned_of_once(tiny, tmp_path, capsys):
+    """Outside every region the coarse mesh renders the contact, at its own resolution: the run says so
+    once; pressing in a region, it says nothing."""
+    (tmp_path / "inside").mkdir()
+    run_system(_written(tmp_path / "inside", system_text(tiny, 0.01, 1.0)), out=tmp_path / "inside" / "out",
+               progress=False)
+    assert "where no child region is" not in capsys.readouterr().err
     start = (0.025, 0.01, DEVICE["start"][2])  # over neither region of the tiny body
-    text = system_text(tiny, 0.01, 2.0).replace(f'"operator.start[1]" = {DEVICE["start"][0]}',
+    text = system_text(tiny, 0.01, 1.5).replace(f'"operator.start[1]" = {DEVICE["start"][0]}',
                                                  f'"operator.start[1]" = {start[0]}')
-    (tmp_path / "press").mkdir()
-    run_system(_written(tmp_path / "press", text), out=tmp_path / "press" / "out", progress=False)
-    assert "slides where no child region is" not in capsys.readouterr().err
-    sliding = text.replace('"operator.depth" = 0.005', '"operator.depth" = 0.005, "operator.preset" = "press-and-slide", '
-                                                       '"operator.slide" = 0.01')
-    (tmp_path / "slide").mkdir()
-    run_system(_written(tmp_path / "slide", sliding), out=tmp_path / "slide" / "out", progress=False)
+    (tmp_path / "outside").mkdir()
+    run_system(_written(tmp_path / "outside", text), out=tmp_path / "outside" / "out", progress=False)
     err = capsys.readouterr().err
-    assert err.count("the tool slides where no child region is: the coarse mesh renders it at its own step") == 1
+    assert err.count("the tool touches where no child region is: the coarse mesh renders the contact there") == 1

@@ -22,6 +22,7 @@ from models.norton import inverse, inverse3
 
 SURFACE_Z = 0.04  # m, top of the paper's block
 GAP_GAIN = 0.2
+CATCH_UP_DISTANCE = 2e-4  # m: a new contact point this close to the tracked one along the normal is caught up with
 
 
 def _dot(a, b) -> float:
@@ -119,6 +120,7 @@ class DeviceUnit:
         self.port = dict(Z=np.zeros((3, 3)), f_eq0=np.zeros(3), f_eq1=np.zeros(3), x=np.full(3, np.nan),
                          normal=np.array([0.0, 0.0, 1.0]), v=np.zeros(3), t0=0.0, H=0.0, version=0)
         self._based_t0 = None
+        self._catch_up = None  # (per-step offset, steps left) bringing the tracked point to the new one
         self._body = None
         self._port_lists = None
         self._per_step = None
@@ -142,6 +144,24 @@ class DeviceUnit:
             p = self.port
             self._port_lists = (p["f_eq0"].tolist(), p["f_eq1"].tolist(), p["x"].tolist(), p["v"].tolist())
         return self._port_lists
+
+    def _rebase(self, port_x, port_v, H, h):
+        """Take the body's contact point of a new interval. Pressing on, a difference from where the
+        device tracked it (along the normal less than CATCH_UP_DISTANCE; along the surface, any: the
+        point follows the tool) is made up over the interval, a step at a time, instead of at once: a
+        sliding tool's point moves each interval, and a jump of the point (a hundredth of a mm) shocked
+        the contact into a force spike that the next interval's point then repeated (on the coarse mesh
+        at 10 ms: spikes to 71 mN on a 46 mN slide)."""
+        b = self._x_body
+        offset = [px - bx for px, bx in zip(port_x, b)]
+        steps = int(round(H / h)) if H > 0 else 0
+        normal = self.port["normal"].tolist()
+        if (self._touching and steps > 1 and all(map(math.isfinite, b))
+                and abs(_dot(offset, normal)) < CATCH_UP_DISTANCE * math.sqrt(_dot(normal, normal))):
+            self._catch_up = ([o / steps for o in offset], steps)
+            self._v_body = list(port_v)
+        else:
+            self._x_body, self._v_body, self._catch_up = list(port_x), list(port_v), None
 
     def _step_terms(self, h, body) -> tuple:
         """(effective masses, slope of the normal velocity per unit lambda_n) for step h and the body model,
@@ -181,8 +201,13 @@ class DeviceUnit:
         t_end = t + h
         f_eq0, f_eq1, port_x, port_v = self._port()
         if p["t0"] != self._based_t0 and all(map(math.isfinite, port_x)):
-            self._x_body, self._v_body = list(port_x), list(port_v)
+            self._rebase(port_x, port_v, p["H"], h)
             self._based_t0 = p["t0"]
+        if self._catch_up:
+            (k0, k1, k2), n = self._catch_up
+            b0, b1, b2 = self._x_body
+            self._x_body = [b0 + k0, b1 + k1, b2 + k2]
+            self._catch_up = None if n <= 1 else ((k0, k1, k2), n - 1)
         theta = 1.0 if p["H"] <= 0 else min(max((t_end - p["t0"]) / p["H"], 0.0), 1.0)
         s = 1 - theta
         e0, e1, e2 = (s * f_eq0[0] + theta * f_eq1[0], s * f_eq0[1] + theta * f_eq1[1],
@@ -245,6 +270,7 @@ class DeviceUnit:
         keys = ("x", "v", "a", "x_body", "v_body", "force")
         out = {k: getattr(self, k) for k in keys}  # new arrays
         out.update(contact=self.contact, saturated=self.saturated, time=self.time, based=self._based_t0,
+                   catch_up=self._catch_up,
                    port={k: np.copy(v) for k, v in self.port.items()})
         return out
 
@@ -252,6 +278,6 @@ class DeviceUnit:
         for k in ("x", "v", "a", "x_body", "v_body", "force"):
             setattr(self, k, np.copy(state[k]))
         self.contact, self.saturated, self.time = state["contact"], state["saturated"], state["time"]
-        self._based_t0 = state["based"]
+        self._based_t0, self._catch_up = state["based"], state["catch_up"]
         self.port = {k: np.copy(v) for k, v in state["port"].items()}
         self._body = self._port_lists = None
