@@ -19,3 +19,12 @@ class SimulationError(CosimError):
 
 class Interrupted(SimulationError):
     """The user stopped the run (SIGINT); what was recorded is on disk."""
+
+
+class Finished(CosimError):
+    """A unit asked to end the simulation (FMI 3 terminateSimulation, FMI 2 fmi2Discard with the
+    fmi2Terminated status): the run ends normally there."""
+
+    def __init__(self, unit: str, time: float):
+        self.unit, self.time = unit, time
+        super().__init__(f"unit {unit} asked to end the simulation at t = {time:g} s")

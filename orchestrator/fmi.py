@@ -329,12 +329,14 @@ class FmuSlave:
 
     def get_values(self, vtype: str, refs: list) -> list:
         if not self.fmi3:
-            if vtype == "String":
-                return self._call("reading outputs", self.fmu.getString, refs)
+            if vtype == "String":  # fmpy gives bytes: a CSV wants the text
+                return [_text(x) for x in self._call("reading outputs", self.fmu.getString, refs)]
             fn, vrs, n, values = self._prepared("Get", vtype, refs)
             self._raw_call("reading outputs", fn, vrs, n, values)
             return values[:]
         groups = self._natives(refs)
+        if vtype == "String":
+            return [_text(x) for x in self._call("reading outputs", self.fmu.getString, refs)]
         if len(groups) == 1:
             native, = groups
             return self._call("reading outputs", getattr(self.fmu, "get" + native), refs)
@@ -385,15 +387,32 @@ class FmuSlave:
         def do_step(t, h):
             status = fn(component, t, h, 1)
             if status > 1:
+                if status == DISCARD and self._terminated():  # the FMU asks to end the simulation
+                    from orchestrator.errors import Finished
+
+                    raise Finished(self.name, t + h)
                 self._call(f"step at t = {t:g} s", _raise_status, status)
         return do_step
 
+    def _terminated(self) -> bool:
+        """FMI 2: after fmi2Discard, whether fmi2GetBooleanStatus(fmi2Terminated) says the FMU wants to stop."""
+        from ctypes import byref
+
+        from fmpy.fmi2 import fmi2Boolean, fmi2Terminated
+
+        value = fmi2Boolean()
+        try:
+            status = self.fmu._functions["fmi2GetBooleanStatus"](self.fmu.component, fmi2Terminated, byref(value))
+        except Exception:  # not implemented: a plain discard
+            return False
+        return status == 0 and bool(value.value)
+
     def do_step(self, t, h):  # FMI 3 (an FMI 2 instance has _fmi2_do_step's, set in __init__)
         result = self._call(f"step at t = {t:g} s", self.fmu.doStep, t, h)
-        if result[1]:
-            from orchestrator.errors import SimulationError
+        if result[1]:  # terminateSimulation: the run ends here, normally
+            from orchestrator.errors import Finished
 
-            raise SimulationError(f"unit {self.name}: asked to terminate the simulation at t = {t + h:g} s")
+            raise Finished(self.name, t + h)
 
     def save(self):
         return self._call("saving state", self.fmu.getFMUState)
@@ -513,8 +532,13 @@ def hold_pythonfmu_library(library) -> bool:
 
 
 WARNING = 1  # fmi2Warning and fmi3Warning
+DISCARD = 2  # fmi2Discard
 FATAL = 4  # fmi2Fatal and fmi3Fatal. pythonfmu returns it when a unit's Python code raised, after
 # releasing the unit's Python objects; its fmi2FreeInstance releases them again (a heap corruption)
+
+
+def _text(value) -> str:
+    return value.decode("utf-8", "replace") if isinstance(value, bytes) else str(value)
 
 
 def _raise_status(status):

@@ -16,7 +16,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from orchestrator.description import load_description
-from orchestrator.errors import CosimError, Interrupted, ScenarioError, SimulationError
+from orchestrator.errors import CosimError, Finished, Interrupted, ScenarioError, SimulationError
 from orchestrator.fmi import FmuSlave, binary_problem, read_dependencies, read_variables, stale_sources
 from orchestrator.master import Master, prepared
 from orchestrator.system import FILE_PATH, _expand, file_value, resolve, stop_problems
@@ -93,7 +93,7 @@ class SignalRecorder:
         self.file = open(path, "w", newline="")
         self.writer = csv.writer(self.file)
         self.writer.writerow(["time"] + [f"{u}.{v.name}" for u, v in self.columns])
-        self.rows = 0
+        self.rows, self.written = 0, None  # rows written, and the tick of the last
 
     @property
     def idle(self) -> bool:
@@ -103,6 +103,16 @@ class SignalRecorder:
     def on_tick(self, master, tick):
         if tick % self.every:
             return
+        self._write(master, tick)
+
+    def last_row(self, master):
+        """The row of the master's current tick, unless it was written: a run a unit ended between
+        output points keeps where it ended."""
+        if self.written != master.tick:
+            self._write(master, master.tick)
+
+    def _write(self, master, tick):
+        self.written = tick
         row = [master.time_of(tick)] + [""] * len(self.columns)
         for (unit, vtype), (refs, cols) in self.groups.items():
             if unit in master.active:
@@ -454,7 +464,7 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     master = Master(system, timed, observers)
     wall0 = time.perf_counter()
     setup = None
-    error = None
+    error = finished = None
     interrupt = _Interrupt(master.request_stop)
     try:
         # one BLAS thread: the units' products are small, and on a busy 2-core machine the default
@@ -463,10 +473,14 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
             master.initialize()  # the units build their matrices and factors here, before the first step
             setup = time.perf_counter() - wall0
             master.run(stop)
+    except Finished as exc:  # a unit asked to end the simulation: a normal end, where it asked
+        finished = exc
     except (SimulationError, KeyboardInterrupt) as exc:
         error = exc
     finally:
         wall = time.perf_counter() - wall0
+        if finished is not None:
+            signals.last_row(master)
         for o in observers:
             o.close()
         setup = wall if setup is None else setup
@@ -481,6 +495,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
                                 "nominal_rate_hz": 1.0 / desc.units[u].step} for u, t in timed.items()}}
         if pacer is not None:
             timing["real_time"] = {"deadline_misses": pacer.misses, "worst_lag_seconds": pacer.worst_lag}
+        if finished is not None:
+            timing["ended_by"] = {"unit": finished.unit, "time": finished.time}
         (folder / "timing.json").write_text(json.dumps(timing, indent=1))
         if error is None and interrupt.caught:
             error = KeyboardInterrupt()
@@ -497,6 +513,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
             pass
     if error is not None:
         raise error if isinstance(error, Interrupted) else SimulationError(f"{error} (results up to then in {folder})")
+    if finished is not None:
+        print(f"{finished}: the run ended there", file=sys.stderr)
     plot_signals(folder)
     picture_of(folder, fields)
     return folder

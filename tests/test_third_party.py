@@ -49,6 +49,7 @@ def third_party(tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("third_party")
     return {"osc": Path(Builder3.build_FMU(SOURCES / "oscillator3.py", dest=folder)),
+            "stopper": Path(Builder3.build_FMU(SOURCES / "stopper3.py", dest=folder)),
             "integ": Path(Builder2.build_FMU(SOURCES / "integrator2.py", dest=folder)),
             "lag": build_c_fmu(folder)}
 
@@ -174,3 +175,46 @@ def test_a_python_units_calls_keep_the_gil_and_a_c_units_release_it(third_party)
         finally:
             slave.terminate()
     assert all(kept["integ"].values()) and not any(kept["lag"].values())
+
+
+def test_a_unit_that_asks_to_end_the_simulation_ends_the_run_normally(third_party, tmp_path, capsys):
+    """FMI 3 terminateSimulation from doStep: exit 0, the last row recorded (at the time it asked, off
+    the output grid), a message naming the unit and the time; its String output written as text."""
+    import json
+
+    text = osc_feeding(third_party, "integ").replace(f"stop_time = {STOP}", "stop_time = 1.0").replace(
+        "output_interval = {H}".format(H=H), "output_interval = 0.1") + f"""
+[units.stop]
+fmu = "{third_party['stopper']}"
+step = 0.05
+parameters = {{ stop_at = 0.55 }}
+"""
+    text = text.replace('signals = ["osc.x", "integ.y"]', 'signals = ["osc.x", "stop.y", "stop.phase"]')
+    path = tmp_path / "stopping.toml"
+    path.write_text(text)
+    out = tmp_path / "stopping-run"
+    assert main(["run", str(path), "--out", str(out)]) == 0
+    assert "unit stop asked to end the simulation at t = 0.55 s: the run ended there" in capsys.readouterr().err
+    with open(out / "signals.csv") as f:
+        rows = list(csv.reader(f))
+    header, last = rows[0], rows[-1]
+    assert float(last[0]) == pytest.approx(0.55) and float(rows[-2][0]) == pytest.approx(0.5)
+    assert last[header.index("stop.phase")] == "done" and rows[-2][header.index("stop.phase")] == "running"
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["ended_by"] == {"unit": "stop", "time": pytest.approx(0.55)}
+    assert timing["simulated_seconds"] == pytest.approx(0.55)
+
+
+def test_an_fmi2_unit_that_asks_to_end_the_simulation_ends_the_run_normally(third_party, tmp_path, capsys):
+    """FMI 2: fmi2Discard from fmi2DoStep with fmi2GetBooleanStatus(fmi2Terminated) true (the C unit's
+    stop_at): exit 0, the last row recorded, a message naming the unit and the time."""
+    text = osc_feeding(third_party, "lag", parameters="stop_at = 0.37").replace("output_interval = {H}".format(H=H),
+                                                                             "output_interval = 0.1")
+    path = tmp_path / "stopping.toml"
+    path.write_text(text)
+    out = tmp_path / "stopping-run"
+    assert main(["run", str(path), "--out", str(out)]) == 0
+    assert "unit lag asked to end the simulation at t = 0.37 s: the run ended there" in capsys.readouterr().err
+    header, data = read_signals(out)
+    assert data[-1, 0] == pytest.approx(0.37) and data[-2, 0] == pytest.approx(0.3)
+    assert np.isfinite(data[-1]).all()

@@ -10,6 +10,8 @@
       <Real/></ScalarVariable>
     <ScalarVariable name="y0" valueReference="3" causality="parameter" variability="fixed" initial="exact">
       <Real start="0"/></ScalarVariable>
+    <ScalarVariable name="stop_at" valueReference="4" causality="parameter" variability="fixed" initial="exact">
+      <Real start="0"/></ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs><Unknown index="3" dependencies=""/></Outputs>
