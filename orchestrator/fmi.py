@@ -86,6 +86,18 @@ def binary_problem(fmu) -> str | None:
     return f"{fmu}: no binary for {folder.split('/')[1]} (has: {', '.join(has) or 'none'})"
 
 
+def unsupported(fmu) -> str | None:
+    """What of ``fmu`` this master cannot run (FMI 3 clocks, scheduled execution), or None."""
+    md = model_description(fmu)
+    clocks = [v.name for v in md.modelVariables if v.type == "Clock"]
+    if clocks:
+        return (f"{Path(fmu).name} has clocks ({', '.join(clocks[:3])}{', ...' if len(clocks) > 3 else ''}): "
+                "FMI 3 clocked co-simulation is not supported by this master")
+    if md.coSimulation is None and md.scheduledExecution is not None:
+        return f"{Path(fmu).name} offers only scheduled execution, which this master does not support"
+    return None
+
+
 def _fmi3_platform() -> str:
     from fmpy import platform_tuple
 

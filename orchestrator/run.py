@@ -17,7 +17,7 @@ from threadpoolctl import threadpool_limits
 
 from orchestrator.description import load_description
 from orchestrator.errors import CosimError, Finished, Interrupted, ScenarioError, SimulationError
-from orchestrator.fmi import FmuSlave, binary_problem, read_dependencies, read_variables, stale_sources
+from orchestrator.fmi import FmuSlave, binary_problem, read_dependencies, read_variables, stale_sources, unsupported
 from orchestrator.master import Master, prepared
 from orchestrator.system import FILE_PATH, _expand, file_value, resolve, stop_problems
 
@@ -268,7 +268,7 @@ def check_system(path):
         try:
             variables[u.name] = read_variables(u.fmu)
             dependencies[u.name] = read_dependencies(u.fmu)
-            why = binary_problem(u.fmu)
+            why = unsupported(u.fmu) or binary_problem(u.fmu)
             if why:
                 problems.append(f"{desc.path}: unit {u.name}: {why}")
         except ScenarioError as exc:  # report every unreadable FMU, not just the first

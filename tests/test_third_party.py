@@ -218,3 +218,29 @@ def test_an_fmi2_unit_that_asks_to_end_the_simulation_ends_the_run_normally(thir
     header, data = read_signals(out)
     assert data[-1, 0] == pytest.approx(0.37) and data[-2, 0] == pytest.approx(0.3)
     assert np.isfinite(data[-1]).all()
+
+
+CLOCKED = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="3.0" modelName="Clocked" instantiationToken="{00000000-0000-0000-0000-000000000001}">
+  <CoSimulation modelIdentifier="Clocked"/>
+  <ModelVariables>
+    <Clock name="tick" valueReference="1" causality="input" variability="discrete" intervalVariability="constant"
+           intervalDecimal="0.1"/>
+    <Float64 name="y" valueReference="2" causality="output" variability="discrete" clocks="1"/>
+  </ModelVariables>
+  <ModelStructure><Output valueReference="2"/></ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def test_an_fmu_with_clocks_is_refused_with_a_clear_message(tmp_path, capsys):
+    import zipfile
+
+    fmu = tmp_path / "Clocked.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        z.writestr("modelDescription.xml", CLOCKED)
+    path = tmp_path / "clocked.toml"
+    path.write_text(f'stop_time = 1.0\n[units.c]\nfmu = "{fmu}"\nstep = 0.1\nparameters = {{ tick = 1.0 }}\n')
+    assert main(["run", str(path), "--check-only"]) == 2
+    err = capsys.readouterr().err
+    assert "unit c: Clocked.fmu has clocks (tick): FMI 3 clocked co-simulation is not supported by this master" in err
