@@ -169,6 +169,7 @@ class FmuSlave:
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.messages: list[str] = []
         self.warnings: list[str] = []  # what the FMU logged with status warning, each once
+        self.errors_logged = 0  # messages logged with status error or worse
         self.parameters = dict(parameters or {})
         self.failed = False  # a call has failed: the instance may only be freed
         self.fatal = False  # a call returned fmi2Fatal / fmi3Fatal: the instance may not even be freed
@@ -194,10 +195,12 @@ class FmuSlave:
         self._mode = "instantiated"  # then "initializing" (configure), "stepping" (setup)
 
     def _keep_message(self, message, status=0):
-        text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+        text = _text(message)
         self.messages.append(text)
         if status == WARNING and text not in self.warnings:  # said once each: the run prints them at the end
             self.warnings.append(text)
+        if status >= ERROR:
+            self.errors_logged += 1
 
     def _fmi2_callbacks(self):
         from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
@@ -268,8 +271,7 @@ class FmuSlave:
         v = self.variables.get("parameter_problems")
         if v is None or v.type != "String" or v.causality != "calculatedParameter":
             return []
-        text = self.get_values("String", [v.valueReference])[0]
-        text = text.decode("utf-8", "replace") if isinstance(text, bytes) else str(text)
+        text = self.get_values("String", [v.valueReference])[0]  # text (get_values decodes)
         return [line for line in text.splitlines() if line.strip()]
 
     def setup(self, start_time=0.0):
@@ -397,9 +399,12 @@ class FmuSlave:
         """FMI 2's do_step: straight to the library (fmpy's wrapper checks and logs on every call), with
         the function and the instance bound (on a trivial unit the attribute reads were about 5% of a step)."""
         def do_step(t, h):
+            errors = self.errors_logged
             status = fn(component, t, h, 1)
             if status > 1:
-                if status == DISCARD and self._terminated():  # the FMU asks to end the simulation
+                # the FMU asks to end the simulation, unless it said an error in that step: pythonfmu
+                # answers fmi2Terminated after any failed step (our units log why and return a discard)
+                if status == DISCARD and self.errors_logged == errors and self._terminated():
                     from orchestrator.errors import Finished
 
                     raise Finished(self.name, t + h)
@@ -545,6 +550,7 @@ def hold_pythonfmu_library(library) -> bool:
 
 WARNING = 1  # fmi2Warning and fmi3Warning
 DISCARD = 2  # fmi2Discard
+ERROR = 3  # fmi2Error and fmi3Error
 FATAL = 4  # fmi2Fatal and fmi3Fatal. pythonfmu returns it when a unit's Python code raised, after
 # releasing the unit's Python objects; its fmi2FreeInstance releases them again (a heap corruption)
 
