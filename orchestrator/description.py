@@ -167,9 +167,13 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
             problems.append(f"{w}: 'fmu' must name an FMU file")
             fmu_path = None
         else:
-            fmu_path = (path.parent / fmu).resolve()
-            if not fmu_path.is_file():
-                missing.setdefault(fmu_path, []).append(name)
+            try:
+                fmu_path = (path.parent / fmu).resolve()
+                if not fmu_path.is_file():
+                    missing.setdefault(fmu_path, []).append(name)
+            except (ValueError, OSError) as exc:  # a NUL byte, a name too long, ...
+                problems.append(f"{w}: 'fmu' = {fmu!r} is not a usable path ({exc})")
+                fmu_path = None
         step = _number(problems, f"{w}: step", spec.get("step", None)) if "step" in spec else None
         if "step" not in spec:
             problems.append(f"{w}: 'step' (communication step, s) is missing")

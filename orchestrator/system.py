@@ -90,9 +90,12 @@ def value_problems(v, value, description_path) -> list[str]:
         if v.high is not None and value > v.high:
             out.append(f"{v.name} = {value} is above its declared maximum {v.high:g}")
     if v.declared_type == FILE_PATH and value:
-        path = file_value(description_path, value)
-        if not Path(path).is_file():
-            out.append(f"{v.name}: no such file {path} (a path is relative to the description's folder)")
+        try:
+            path = file_value(description_path, value)
+            if not Path(path).is_file():
+                out.append(f"{v.name}: no such file {path} (a path is relative to the description's folder)")
+        except (ValueError, OSError) as exc:  # a NUL byte, a name too long, ...
+            out.append(f"{v.name} = {value!r} is not a usable path ({exc})")
     return out
 
 
