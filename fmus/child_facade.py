@@ -8,7 +8,7 @@ from pythonfmu import Fmi2Slave
 
 from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, DerivedOutputs, Initialization, Integer,
                          PortVariables, body_material, body_parameters, body_problems, check_step, guarded,
-                         read_config)
+                         read_config, tool_values_of)
 from models.bodyconfig import BodyConfig
 from models.units.fine import CHILD_DISSIPATION
 
@@ -133,11 +133,7 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         interval."""
         tool = self._tool_out()
         if self._tool_flat is None or self._tool_flat[0] is not tool:
-            flat = np.ravel(tool["Z"]).tolist() + tool["f_eq0"].tolist() + tool["f_eq1"].tolist()
-            flat += [float(tool["t0"]), float(tool["H"])]
-            for k in TOOL_VECTORS[2:]:
-                flat += tool[k].tolist()
-            self._tool_flat = (tool, flat)
+            self._tool_flat = (tool, tool_values_of(tool))
         return self._tool_flat[1]
 
     def inputs_changed(self, vrs):

@@ -9,8 +9,8 @@ from pythonfmu import DefaultExperiment, Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
 from fmus.facade import (FMU_FACTORIZATION, INPUT, OUTPUT, STEP, TOOL_OUTPUTS, DerivedOutputs, Initialization,
-                         Integer, PortVariables, body_material, body_parameters, body_problems, check_step, guarded,
-                         read_config)
+                         Integer, PortVariables, TOOL_SIZE, body_material, body_parameters, body_problems,
+                         check_step, guarded, read_config, tool_values_of)
 from models.bodyconfig import BodyConfig
 from models.units.coarse import WHOLE, CoarseUnit
 
@@ -147,12 +147,8 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         tool = None if u is None or self._initializing else guarded(self, "tool outputs", u.tool_outputs,
                                                                    self.tool_position.copy())
         if not tool:  # None (a child renders), or False (failed: logged, the next step reports it)
-            return {"tool_values": [0.0] * 29, "tool_version": 0}
-        flat = np.ravel(tool["Z"]).tolist() + tool["f_eq0"].tolist() + tool["f_eq1"].tolist()
-        flat += [float(tool["t0"]), float(tool["H"])]
-        for k in ("x", "normal", "v", "u"):
-            flat += np.asarray(tool[k], dtype=float).tolist()
-        return {"tool_values": flat, "tool_version": int(tool["version"])}
+            return {"tool_values": [0.0] * TOOL_SIZE, "tool_version": 0}
+        return {"tool_values": tool_values_of(tool), "tool_version": int(tool["version"])}
 
     def _energy(self):
         return {"energy": 0.0 if self.unit is None else self.unit.energy()}

@@ -23,6 +23,19 @@ TOOL_OUTPUTS = (("tool.Z", (3, 3), "impedance at the contact point, N s/m"),
                 ("tool.x", (3,), "contact point on the body, m"), ("tool.normal", (3,), "outward unit normal there"),
                 ("tool.v", (3,), "body velocity at the contact point, m/s"),
                 ("tool.u", (3,), "body displacement at the contact point, m"))
+TOOL_SIZE = sum(int(np.prod(shape)) for _, shape, _ in TOOL_OUTPUTS)  # values in TOOL_OUTPUTS
+
+
+def tool_values_of(tool: dict) -> list:
+    """A provider's tool outputs (a ToolPort's dict: Z, f_eq0, f_eq1, t0, H, x, normal, v, u) as the
+    floats TOOL_OUTPUTS registers, in its order; written out, as it runs once per interval."""
+    flat = np.ravel(tool["Z"]).tolist() + np.ravel(tool["f_eq0"]).tolist() + np.ravel(tool["f_eq1"]).tolist()
+    flat += [float(tool["t0"]), float(tool["H"])]
+    for key in ("x", "normal", "v", "u"):
+        flat += np.ravel(tool[key]).tolist()
+    return flat
+
+
 FILE_PATH = "FilePath"  # declared type of a String parameter that names a file (build.finish_model_description)
 
 
@@ -266,6 +279,7 @@ def body_parameters(ports: PortVariables, slave, step: float, region_doc: str, r
 def body_problems(slave, regions: int, lowest: int = 0) -> list[str]:
     """What is wrong with a mesh unit's step, region_index, material or damping, found without building it."""
     from models.errors import ModelError
+    from models.fe import Material, RayleighDamping
 
     problems = []
     if not slave.step_size > 0:
@@ -273,8 +287,6 @@ def body_problems(slave, regions: int, lowest: int = 0) -> list[str]:
     if not lowest <= slave.region_index < regions:
         problems.append(f"region_index {slave.region_index} does not exist: this body has {regions} regions "
                         f"({lowest} to {regions - 1})")
-    from models.fe import Material, RayleighDamping
-
     for make in (lambda: Material(slave.E, slave.nu, slave.rho), lambda: RayleighDamping(slave.alpha, slave.beta)):
         try:
             make()
@@ -383,4 +395,4 @@ def guarded(slave: Fmi2Slave, what: str, fn, *args):
 
 
 __all__ = ["Boolean", "CONFIG_NAME", "DerivedOutputs", "INPUT", "Initialization", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real", "STEP",
-           "body_material", "body_parameters", "body_problems", "FILE_PATH", "TOOL_OUTPUTS", "check_step", "guarded", "read_config", "FMU_FACTORIZATION", "np"]
+           "body_material", "body_parameters", "body_problems", "FILE_PATH", "TOOL_OUTPUTS", "TOOL_SIZE", "tool_values_of", "check_step", "guarded", "read_config", "FMU_FACTORIZATION", "np"]

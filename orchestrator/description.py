@@ -57,6 +57,10 @@ class Condition:
     variable: str
     value: int
 
+    def __str__(self) -> str:
+        """As a description writes it."""
+        return f"{self.unit}.{self.variable} == {self.value}"
+
 
 @dataclass(frozen=True)
 class UnitSpec:
@@ -120,6 +124,15 @@ def missing_fmu(path: Path) -> str:
     return f"FMU file {path} does not exist (a path is relative to the description's folder)"
 
 
+def _condition(problems, where, text) -> "Condition | None":
+    """``unit.variable == integer`` parsed, or None with the problem noted."""
+    m = _CONDITION.match(str(text))
+    if not m:
+        problems.append(f"{where}: active_when must read 'unit.variable == integer', got {text!r}")
+        return None
+    return Condition(m["unit"], m["var"], int(m["value"]))
+
+
 def _split(problems, where, text, units):
     if not isinstance(text, str) or "." not in text:
         problems.append(f"{where}: expected 'unit.variable', got {text!r}")
@@ -181,13 +194,7 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
         if not isinstance(parameters, dict):
             problems.append(f"{w}: 'parameters' must be a table")
             parameters = {}
-        condition = None
-        if "active_when" in spec:
-            m = _CONDITION.match(str(spec["active_when"]))
-            if not m:
-                problems.append(f"{w}: active_when must read 'unit.variable == integer', got {spec['active_when']!r}")
-            else:
-                condition = Condition(m["unit"], m["var"], int(m["value"]))
+        condition = _condition(problems, w, spec["active_when"]) if "active_when" in spec else None
         units[name] = UnitSpec(name, fmu_path, step, dict(parameters), condition)
     for fmu_path, names in missing.items():
         problems.append(f"{where}: unit{'s' if len(names) > 1 else ''} {', '.join(names)}: {missing_fmu(fmu_path)}")
@@ -212,15 +219,10 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
         if not isinstance(ends, list) or len(ends) != 2:
             problems.append(f"{w}: {kind} must list two ends, got {ends!r}")
             continue
-        condition = None
-        if "active_when" in c:
-            m = _CONDITION.match(str(c["active_when"]))
-            if not m:
-                problems.append(f"{w}: active_when must read 'unit.variable == integer', got {c['active_when']!r}")
-            elif m["unit"] not in units:
-                problems.append(f"{w}: active_when names unknown unit {m['unit']!r}")
-            else:
-                condition = Condition(m["unit"], m["var"], int(m["value"]))
+        condition = _condition(problems, w, c["active_when"]) if "active_when" in c else None
+        if condition and condition.unit not in units:
+            problems.append(f"{w}: active_when names unknown unit {condition.unit!r}")
+            condition = None
         a, b = (_split(problems, w, e, units) for e in ends)
         if a and b:
             if a[0] == b[0]:

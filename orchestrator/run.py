@@ -154,13 +154,13 @@ class FieldRecorder:
             if mesh is not None:
                 self.series[key] = VtuSeries(folder, key, mesh)
                 # the unit's other field.<name> outputs with one entry per cell: cell data of the frames
-                cells = sum(len(c.data) for c in mesh.cells)
+                cells, variables = sum(len(c.data) for c in mesh.cells), system.variables[u]
                 prefix = n.rsplit(".", 1)[0] + "."
-                bases = {x.split("[")[0] for x in system.variables[u] if x.startswith(prefix) and x.split("[")[0] != n}
-                self.cell_fields[key] = {
-                    b[len(prefix):]: [system.variables[u][x].value_reference for x in _expand(system.variables[u], b)]
-                    for b in sorted(bases) if system.variables[u][_expand(system.variables[u], b)[0]].causality == "output"
-                    and len(_expand(system.variables[u], b)) == cells}
+                bases = {x.split("[")[0] for x in variables if x.startswith(prefix) and x.split("[")[0] != n}
+                entries = {b: _expand(variables, b) for b in sorted(bases)}
+                self.cell_fields[key] = {b[len(prefix):]: [variables[x].value_reference for x in names]
+                                         for b, names in entries.items()
+                                         if len(names) == cells and variables[names[0]].causality == "output"}
         self.times = []
         self.raw = {k: open(folder / f"{k}.raw", "wb") for k in self.fields}
         self.last = {k: None for k in self.fields}  # the last finite frame
@@ -304,11 +304,15 @@ def start_values(desc, system, unit) -> dict:
     return values
 
 
-def open_system(path):
+def open_system(path, stop_time=None):
     """Description, resolved system and slaves, configured (parameters set, nothing built yet) and
-    checked: every unit's ``parameter_problems`` and every value an FMU refuses are reported together,
-    as a ScenarioError before t = 0."""
+    checked: a ``stop_time`` that overrides the description's (before any unit is opened), every
+    unit's ``parameter_problems`` and every value an FMU refuses are reported as a ScenarioError
+    before t = 0."""
     desc, system = check_system(path)
+    wrong = stop_problems(desc, system.ticks, system.base_tick, stop_time)
+    if wrong:
+        raise ScenarioError([f"--stop-time: {p}" for p in wrong])
     slaves = {}
     try:
         for u in desc.units.values():
@@ -373,7 +377,7 @@ def resolved_description(desc, system, stop: float, real_time: bool) -> dict:
         if own:
             entry["parameters"] = own
         if u.active_when:
-            entry["active_when"] = f"{u.active_when.unit}.{u.active_when.variable} == {u.active_when.value}"
+            entry["active_when"] = str(u.active_when)
         units[u.name] = entry
     data = {"name": desc.name, "stop_time": stop, "start_time": desc.start_time, "base_tick": float(system.base_tick),
             "real_time": bool(real_time), "algorithm": desc.algorithm}
@@ -384,8 +388,7 @@ def resolved_description(desc, system, stop: float, real_time: bool) -> dict:
         data["body"] = dict(desc.body)
     data["units"] = units
     data["connections"] = [{c.kind: [".".join(c.source), ".".join(c.target)]}
-                           | ({"active_when": f"{c.condition.unit}.{c.condition.variable} == {c.condition.value}"}
-                              if c.condition else {}) for c in desc.connections]
+                           | ({"active_when": str(c.condition)} if c.condition else {}) for c in desc.connections]
     record = {k: [".".join(e) for e in v] for k, v in (("signals", desc.record_signals), ("fields", desc.record_fields))
               if v}
     if record:
@@ -440,12 +443,7 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     """Run the description at ``path``; returns the run folder. Raises ScenarioError or SimulationError."""
     if out and Path(out).exists() and (not Path(out).is_dir() or any(Path(out).iterdir())):
         raise ScenarioError(f"{out}: exists and is not empty; a run never overwrites another (choose another --out)")
-    if stop_time is not None:  # checked before anything is opened, as the description's own stop time is
-        desc, system = check_system(path)
-        wrong = stop_problems(desc, system.ticks, system.base_tick, stop_time)
-        if wrong:
-            raise ScenarioError([f"--stop-time: {p}" for p in wrong])
-    desc, system, slaves = open_system(path)
+    desc, system, slaves = open_system(path, stop_time)
     for line in stale_warnings(desc) + consistency_warnings(desc, system):
         print(f"warning: {line}", file=sys.stderr)
     folder = Path(out) if out else new_run_folder(Path(results), desc.name)

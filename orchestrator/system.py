@@ -117,11 +117,22 @@ def stop_problems(desc: SystemDescription, ticks: dict, base_tick: Fraction, sto
     return []
 
 
+def base_name(name: str) -> str:
+    """``x`` of ``x[2]`` or ``x[1,3]``; a scalar's own name."""
+    m = _INDEX.match(name)
+    return m["base"] if m else name
+
+
+def _entries(base: str, entries: list) -> str:
+    """How a problem names the entries of one vector it concerns: the entry itself, or all of them at once."""
+    return entries[0] if len(entries) == 1 else f"{base} ({len(entries)} entries)"
+
+
 def _did_you_mean(variables: dict, name: str, causality: str) -> str:
     """' (did you mean ...?)' with the closest names of that causality, or nothing."""
     import difflib
 
-    bases = {(_INDEX.match(n)["base"] if _INDEX.match(n) else n) for n, v in variables.items() if v.causality == causality}
+    bases = {base_name(n) for n, v in variables.items() if v.causality == causality}
     close = difflib.get_close_matches(name, sorted(bases), n=2)
     return f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
 
@@ -264,19 +275,16 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                 continue
             src = sources.get((unit, name), [])
             if not src and name not in parameters[unit]:  # a fixed value counts as a source
-                m = _INDEX.match(name)
-                unconnected.setdefault(m["base"] if m else name, []).append(name)
+                unconnected.setdefault(base_name(name), []).append(name)
             elif len(src) > 1 and not all(_exclusive(desc, x, y) for i, x in enumerate(src) for y in src[i + 1:]):
-                m = _INDEX.match(name)
-                clashing.setdefault((m["base"] if m else name, ", ".join(x.source for x in src)), []).append(name)
+                clashing.setdefault((base_name(name), ", ".join(x.source for x in src)), []).append(name)
         for (base, units), entries in clashing.items():
-            what = entries[0] if len(entries) == 1 else f"{base} ({len(entries)} entries)"
-            problems.append(f"{where}: unit {unit}: input {what} has two sources ({units}) that can be active together")
+            problems.append(f"{where}: unit {unit}: input {_entries(base, entries)} has two sources ({units}) "
+                            "that can be active together")
         if unit in failed:
             continue
         for base, entries in unconnected.items():
-            what = entries[0] if len(entries) == 1 else f"{base} ({len(entries)} entries)"
-            problems.append(f"{where}: unit {unit}: input {what} is not connected "
+            problems.append(f"{where}: unit {unit}: input {_entries(base, entries)} is not connected "
                             "(connect it, or give it a value under parameters)")
 
     # steps on a common integer tick
