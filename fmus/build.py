@@ -1,10 +1,12 @@
-"""Build the FMUs: stage the sources, run pythonfmu, and complete the model description.
+"""Build the FMUs: stage the sources, write each FMU's script, run pythonfmu3 (FMI 3, the default) or
+pythonfmu (FMI 2), and complete the model description.
 
-pythonfmu 0.7 writes no InitialUnknowns and no output dependencies, so its FMUs fail
-fmpy.validation.validate_fmu; ``finish_model_description`` adds both (dependencies from each
-facade's declared direct feedthrough), declares canGetAndSetFMUstate, and adds what pythonfmu cannot
-say: each parameter's declared range (min, max) and the declared type FilePath of String parameters
-that name a file, which a master resolves relative to its system description.
+One facade per unit (fmus/*_fmu.py) declares every port quantity once; the script this module writes
+joins it with fmus/fmi3.py's base (arrays: one variable per quantity) or fmus/fmi2.py's (one scalar per
+entry). Neither builder writes the output dependencies, the parameters' declared ranges or the
+declared type FilePath of String parameters that name a file (which a master resolves relative to its
+system description); pythonfmu 0.7 also writes no InitialUnknowns. ``finish_model_description`` adds
+them all, from the facade's declarations, so both builds pass fmpy.validation.validate_fmu.
 """
 
 import json
@@ -21,8 +23,13 @@ FACADES = {
     "HapticDevice": "haptic_device_fmu.py",
     "Cutting": "cutting_fmu.py",
 }
-SHARED = ("__init__.py", "facade.py", "child_facade.py")  # the fmus/ modules every FMU carries
-DEFAULT_OUT = ROOT / "fmus" / "build"
+SHARED = ("__init__.py", "facade.py", "child_facade.py")  # the fmus/ modules every FMU carries (and its base)
+FMI_VERSIONS = (3, 2)  # the default first
+DEFAULT_OUT = ROOT / "fmus" / "build"  # FMI 3; the FMI 2 build's default is its fmi2/ folder
+
+
+def default_out(fmi: int = 3) -> Path:
+    return DEFAULT_OUT if fmi == 3 else DEFAULT_OUT / "fmi2"
 
 
 def load_config(path=None) -> dict:
@@ -43,12 +50,13 @@ def load_config(path=None) -> dict:
     return BodyConfig.from_dict(data.get("body", data)).to_dict()
 
 
-def build_all(config: dict, out_dir: Path = DEFAULT_OUT, names=None, progress=print) -> list[Path]:
-    """Build every facade (or ``names``) for ``config``; returns the FMU paths."""
+def build_all(config: dict, out_dir=None, names=None, progress=print, fmi: int = 3) -> list[Path]:
+    """Build every facade (or ``names``) for ``config`` as FMI ``fmi`` (3 or 2) FMUs into ``out_dir``
+    (default: ``default_out(fmi)``); returns the FMU paths."""
     paths = []
     for name in names or FACADES:
-        progress(f"building {name} ...")
-        paths.append(build_fmu(name, config, out_dir))
+        progress(f"building {name} (FMI {fmi}) ...")
+        paths.append(build_fmu(name, config, out_dir or default_out(fmi), fmi))
     return paths
 
 
@@ -83,13 +91,13 @@ def write_field_meshes(config: dict, into: Path, name: str):
     return folder
 
 
-def stage(config: dict, into: Path, name: str) -> list[Path]:
-    """Copy the packages FMU ``name`` carries (models/, fmus/facade.py), the build configuration and
-    its field meshes."""
+def stage(config: dict, into: Path, name: str, fmi: int = 3) -> list[Path]:
+    """Copy the packages FMU ``name`` carries (models/, the facade and its FMI ``fmi`` base), the build
+    configuration and its field meshes."""
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "build")
     shutil.copytree(ROOT / "models", into / "models", ignore=ignore)
     (into / "fmus").mkdir()
-    for shared in SHARED:
+    for shared in SHARED + (FACADES[name], f"fmi{fmi}.py"):
         shutil.copy2(ROOT / "fmus" / shared, into / "fmus" / shared)
     (into / "build_config.json").write_text(json.dumps(config, indent=1))
     (into / "build_info.json").write_text(json.dumps(build_info(), indent=1))
@@ -108,86 +116,104 @@ def build_info() -> dict:
                                                  for p in files}}
 
 
-def build_fmu(name: str, config: dict, out_dir: Path = DEFAULT_OUT) -> Path:
-    """Build one FMU (``name`` in FACADES) into ``out_dir``; returns its path."""
-    from pythonfmu.builder import FmuBuilder
+SCRIPT = '''"""{name} as an FMI {fmi} co-simulation FMU. Written by fmus/build.py: the facade is
+fmus/{facade}, the base fmus/fmi{fmi}.py."""
 
+import fmus
+
+fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
+
+from fmus.{module} import {name} as Facade  # noqa: E402
+from fmus.fmi{fmi} import Fmi{fmi}Slave  # noqa: E402
+
+
+class {name}(Facade, Fmi{fmi}Slave):
+    """{name}, FMI {fmi}."""
+
+    def __init__(self, **kwargs):  # a function defined here: see fmus/build.py, SCRIPT
+        super().__init__(**kwargs)
+'''
+# pythonfmu 0.7's loader gives up one reference to the script module's namespace that it does not own.
+# A function defined in the script holds one (its globals): without one, the namespace was freed
+# after the first instance and the second found nothing in it ("[ctor] findClass"). The old scripts had
+# methods, so they never showed it.
+
+
+def script_name(name: str, fmi: int) -> str:
+    """The file (and Python module) name of FMU ``name``'s script: one per FMI version, so an FMI 2 and
+    an FMI 3 FMU of the same unit can run in one process (each loader imports its module by name)."""
+    return f"{Path(FACADES[name]).stem}{fmi}.py"
+
+
+def write_script(name: str, fmi: int, into: Path) -> Path:
+    facade = FACADES[name]
+    path = Path(into) / script_name(name, fmi)
+    path.write_text(SCRIPT.format(name=name, fmi=fmi, facade=facade, module=Path(facade).stem))
+    return path
+
+
+def build_fmu(name: str, config: dict, out_dir: Path = DEFAULT_OUT, fmi: int = 3) -> Path:
+    """Build one FMU (``name`` in FACADES) as FMI ``fmi`` (3 or 2) into ``out_dir``; returns its path."""
+    if fmi not in FMI_VERSIONS:
+        raise ValueError(f"FMI version must be 3 or 2, got {fmi!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="norton_stage_") as tmp:
-        files = stage(config, Path(tmp), name)
-        path = FmuBuilder.build_FMU(ROOT / "fmus" / FACADES[name], dest=out_dir, project_files=files,
-                                    canGetAndSetFMUstate=True, needsExecutionTool=True,
-                                    canHandleVariableCommunicationStepSize=False)
-    ports = declarations_of(name, config)
-    finish_model_description(Path(path), ports.feedthrough, ports.ranges, ports.paths)
+    with tempfile.TemporaryDirectory(prefix="norton_stage_") as tmp, \
+            tempfile.TemporaryDirectory(prefix="norton_script_") as script_dir:
+        files = stage(config, Path(tmp), name, fmi)
+        script = write_script(name, fmi, Path(script_dir))
+        if fmi == 3:
+            from pythonfmu3.builder import FmuBuilder
+
+            path = FmuBuilder.build_FMU(script, dest=out_dir, project_files=files, canGetAndSetFMUState=True,
+                                        needsExecutionTool=True, canHandleVariableCommunicationStepSize=False)
+        else:
+            from pythonfmu.builder import FmuBuilder
+
+            path = FmuBuilder.build_FMU(script, dest=out_dir, project_files=files, canGetAndSetFMUstate=True,
+                                        needsExecutionTool=True, canHandleVariableCommunicationStepSize=False)
+    ports = declarations_of(name, config, fmi)
+    if fmi == 3:
+        finish_fmi3_description(Path(path), ports.feedthrough, ports.ranges, ports.paths, ports.array_starts)
+    else:
+        finish_model_description(Path(path), ports.feedthrough, ports.ranges, ports.paths)
     return Path(path)
 
 
-def declarations_of(name: str, config: dict):
+def facade_class(name: str, fmi: int = 3):
+    """The class FMU ``name``'s script defines for FMI ``fmi``, made here from this tree's fmus/ (for
+    the build and for tests that drive a facade without an FMU)."""
+    import importlib
+
+    facade = getattr(importlib.import_module(f"fmus.{Path(FACADES[name]).stem}"), name)
+    base = getattr(importlib.import_module(f"fmus.fmi{fmi}"), f"Fmi{fmi}Slave")
+    return type(name, (facade, base), {"__doc__": f"{name}, FMI {fmi}.", "__module__": __name__})
+
+
+def declarations_of(name: str, config: dict, fmi: int = 3):
     """A facade instance's PortVariables: per output the inputs it depends on directly (feedthrough),
     the parameters' declared ranges and which String parameters are file paths."""
-    import importlib.util
-    import sys
-
-    module_path = ROOT / "fmus" / FACADES[name]
-    spec = importlib.util.spec_from_file_location(f"_norton_build_{name}", module_path)
-    module = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, str(ROOT))
-    try:
-        spec.loader.exec_module(module)
-        with tempfile.TemporaryDirectory() as tmp:
-            (Path(tmp) / "build_config.json").write_text(json.dumps(config))
-            slave = getattr(module, name)(instance_name="build", resources=tmp)
-    finally:
-        sys.path.remove(str(ROOT))
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "build_config.json").write_text(json.dumps(config))
+        slave = facade_class(name, fmi)(instance_name="build", resources=tmp)
     return slave.ports
 
 
-def finish_model_description(fmu: Path, feedthrough: dict, ranges=None, paths=()):
-    """Rewrite modelDescription.xml inside ``fmu`` with a complete ModelStructure, the parameters'
-    ``ranges`` (name -> (min, max), either None) and the declared type FilePath on ``paths``."""
-    from fmus.facade import FILE_PATH
+def _members(names, quantity: str) -> list[str]:
+    """The variables among ``names`` that hold quantity ``quantity``: itself, or its FMI 2 entries."""
+    return [n for n in names if n == quantity or (n.startswith(quantity + "[") and n.endswith("]"))]
 
+
+def _quantity(name: str) -> str:
+    return name.split("[", 1)[0] if name.endswith("]") else name
+
+
+def _rewrite(fmu: Path, edit):
+    """Replace modelDescription.xml inside ``fmu`` by ``edit(root)``'s changes to it."""
     with zipfile.ZipFile(fmu) as z:
         entries = {n: z.read(n) for n in z.namelist()}
     root = ET.fromstring(entries["modelDescription.xml"])
-    variables = root.find("ModelVariables").findall("ScalarVariable")
-    index = {v.get("name"): i + 1 for i, v in enumerate(variables)}
-    structure = root.find("ModelStructure")
-    if structure is not None:
-        root.remove(structure)
-    structure = ET.SubElement(root, "ModelStructure")
-    outputs = [v for v in variables if v.get("causality") == "output"]
-    calculated = [v for v in variables if v.get("causality") == "calculatedParameter"]
-    if outputs:
-        node = ET.SubElement(structure, "Outputs")
-        for v in outputs:
-            deps = " ".join(str(index[d]) for d in feedthrough.get(v.get("name"), []))
-            ET.SubElement(node, "Unknown", {"index": str(index[v.get("name")]), "dependencies": deps})
-    if outputs or calculated:
-        initial = ET.SubElement(structure, "InitialUnknowns")
-        for v in sorted(outputs + calculated, key=lambda v: index[v.get("name")]):
-            attrib = {"index": str(index[v.get("name")])}
-            if v.get("causality") == "output":
-                attrib["dependencies"] = " ".join(str(index[d]) for d in feedthrough.get(v.get("name"), []))
-            ET.SubElement(initial, "Unknown", attrib)  # a calculated parameter: on every parameter (no list)
-    by_name = {v.get("name"): v for v in variables}
-    for name, (low, high) in (ranges or {}).items():
-        element = by_name[name][0]  # <Real> or <Integer>
-        for key, value in (("min", low), ("max", high)):
-            if value is not None:
-                element.set(key, repr(float(value)) if element.tag == "Real" else str(int(value)))
-    if paths:
-        types = ET.Element("TypeDefinitions")
-        simple = ET.SubElement(types, "SimpleType", {"name": FILE_PATH, "description": "a file; a system "
-                                                     "description gives it relative to itself"})
-        ET.SubElement(simple, "String")
-        after = [k for k, child in enumerate(root) if child.tag in ("CoSimulation", "ModelExchange", "UnitDefinitions")]
-        root.insert(max(after) + 1 if after else 0, types)
-        for name in paths:
-            by_name[name][0].set("declaredType", FILE_PATH)
-    root.find("CoSimulation").set("canGetAndSetFMUstate", "true")
+    edit(root)
     ET.indent(root)
     entries["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
     tmp = fmu.with_suffix(".tmp")
@@ -195,3 +221,100 @@ def finish_model_description(fmu: Path, feedthrough: dict, ranges=None, paths=()
         for n, data in entries.items():
             z.writestr(n, data)
     tmp.replace(fmu)
+
+
+def finish_model_description(fmu: Path, feedthrough: dict, ranges=None, paths=()):
+    """FMI 2: rewrite modelDescription.xml inside ``fmu`` with a complete ModelStructure (``feedthrough``:
+    output quantity -> input quantities), the parameters' ``ranges`` (name -> (min, max), either None)
+    and the declared type FilePath on ``paths``."""
+    from fmus.facade import FILE_PATH
+
+    def edit(root):
+        variables = root.find("ModelVariables").findall("ScalarVariable")
+        index = {v.get("name"): i + 1 for i, v in enumerate(variables)}
+        structure = root.find("ModelStructure")
+        if structure is not None:
+            root.remove(structure)
+        structure = ET.SubElement(root, "ModelStructure")
+        outputs = [v for v in variables if v.get("causality") == "output"]
+        calculated = [v for v in variables if v.get("causality") == "calculatedParameter"]
+
+        def deps(v):
+            inputs = feedthrough.get(_quantity(v.get("name")), [])
+            return " ".join(str(i) for i in sorted(index[n] for q in inputs for n in _members(index, q)))
+
+        if outputs:
+            node = ET.SubElement(structure, "Outputs")
+            for v in outputs:
+                ET.SubElement(node, "Unknown", {"index": str(index[v.get("name")]), "dependencies": deps(v)})
+        if outputs or calculated:
+            initial = ET.SubElement(structure, "InitialUnknowns")
+            for v in sorted(outputs + calculated, key=lambda v: index[v.get("name")]):
+                attrib = {"index": str(index[v.get("name")])}
+                if v.get("causality") == "output":
+                    attrib["dependencies"] = deps(v)
+                ET.SubElement(initial, "Unknown", attrib)  # a calculated parameter: on every parameter (no list)
+        by_name = {v.get("name"): v for v in variables}
+        for name, (low, high) in (ranges or {}).items():
+            element = by_name[name][0]  # <Real> or <Integer>
+            for key, value in (("min", low), ("max", high)):
+                if value is not None:
+                    element.set(key, repr(float(value)) if element.tag == "Real" else str(int(value)))
+        if paths:
+            types = ET.Element("TypeDefinitions")
+            simple = ET.SubElement(types, "SimpleType", {"name": FILE_PATH, "description": FILE_PATH_DOC})
+            ET.SubElement(simple, "String")
+            after = [k for k, child in enumerate(root) if child.tag in ("CoSimulation", "ModelExchange",
+                                                                         "UnitDefinitions")]
+            root.insert(max(after) + 1 if after else 0, types)
+            for name in paths:
+                by_name[name][0].set("declaredType", FILE_PATH)
+        root.find("CoSimulation").set("canGetAndSetFMUstate", "true")
+
+    _rewrite(fmu, edit)
+
+
+FILE_PATH_DOC = "a file; a system description gives it relative to itself"
+CO_SIMULATION_FLAGS = {"needsExecutionTool": "true", "canGetAndSetFMUState": "true",
+                       "canHandleVariableCommunicationStepSize": "false", "canSerializeFMUState": "false"}
+
+
+def finish_fmi3_description(fmu: Path, feedthrough: dict, ranges=None, paths=(), starts=None):
+    """FMI 3: rewrite modelDescription.xml inside ``fmu`` with the outputs' dependencies (value
+    references of the inputs each depends on directly), the parameters' ``ranges``, the declared type
+    FilePath on ``paths``, whole start values of arrays (``starts``: name -> values; pythonfmu3 0.3
+    writes one character of a start longer than 1,000) and the co-simulation flags as this project
+    sets them (pythonfmu3 0.3 writes every one of them with the value of its last common option)."""
+    from fmus.facade import FILE_PATH
+
+    def edit(root):
+        variables = list(root.find("ModelVariables"))
+        vr = {v.get("name"): v.get("valueReference") for v in variables}
+        by_name = {v.get("name"): v for v in variables}
+        structure = root.find("ModelStructure")
+        for unknown in structure:
+            name = next(n for n, r in vr.items() if r == unknown.get("valueReference"))
+            if unknown.tag in ("Output", "InitialUnknown") and by_name[name].get("causality") == "output":
+                unknown.set("dependencies", " ".join(sorted((vr[q] for q in feedthrough.get(name, [])), key=int)))
+        for name, values in (starts or {}).items():
+            by_name[name].set("start", " ".join(repr(float(x)) for x in values))
+        for name, (low, high) in (ranges or {}).items():
+            for key, value in (("min", low), ("max", high)):
+                if value is not None:
+                    kind = by_name[name].tag
+                    by_name[name].set(key, repr(float(value)) if kind.startswith("Float") else str(int(value)))
+        if paths:
+            types = root.find("TypeDefinitions")
+            if types is None:
+                types = ET.Element("TypeDefinitions")
+                after = [k for k, child in enumerate(root) if child.tag in ("CoSimulation", "ModelExchange",
+                                                                             "ScheduledExecution", "UnitDefinitions")]
+                root.insert(max(after) + 1 if after else 0, types)
+            ET.SubElement(types, "StringType", {"name": FILE_PATH, "description": FILE_PATH_DOC})
+            for name in paths:
+                by_name[name].set("declaredType", FILE_PATH)
+        cs = root.find("CoSimulation")
+        for key, value in CO_SIMULATION_FLAGS.items():
+            cs.set(key, value)
+
+    _rewrite(fmu, edit)

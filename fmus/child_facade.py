@@ -1,26 +1,24 @@
 """The facade shared by the child-mesh FMUs (FineMesh, Cutting): consumer of `region`, provider of `tool`.
 
-Travels inside those FMUs as resources/fmus/child_facade.py.
+Travels inside those FMUs as resources/fmus/child_facade.py; joined with fmus/fmi2.py's or fmus/fmi3.py's
+base by the build.
 """
 
 import numpy as np
-from pythonfmu import Fmi2Slave
 
 from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, DerivedOutputs, Initialization, Integer,
-                         PortVariables, body_material, body_parameters, body_problems, check_step, guarded,
-                         read_config, tool_values_of)
+                         body_material, body_parameters, body_problems, check_step, guarded, read_config,
+                         tool_values_of)
 from models.bodyconfig import BodyConfig
 from models.units.fine import CHILD_DISSIPATION
 
 
-class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
+class ChildMesh(DerivedOutputs, Initialization):
     """A child region's fine mesh (parameter region_index): what FineMesh and Cutting share.
 
     Subclasses name the unit (``make_unit``) and may add variables (``more_variables``) and outputs
     refreshed after each step (``publish_more``).
     """
-
-    author = "norton-cosim"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -40,7 +38,7 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.release_region = -1
         self.unit = None
         self._tool = None
-        v = PortVariables(self)
+        v = self.Ports(self)
         self.regions = len(self.config.region_origins)
         body_parameters(v, self, 1e-3, "which child region this mesh refines", self.regions)
         self.precision = "double"
@@ -62,11 +60,8 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip, m"),
                                           ("tool.f", (3,), "force of the tool on the body, N")], INPUT)
         self.tool_position, self.tool_force = tool["tool.position"], tool["tool.f"]  # views
-        feed = [f"region.{n}" for n in ("t0", "H", "version", "n")] + [f"tool.position[{i}]" for i in (1, 2, 3)]
-        feed += [f"region.{n}[{i + 1}]" for n in ("f_eq0", "f_eq1", "u") for i in range(w)]
-        feed += [f"region.Z[{i + 1},{j + 1}]" for i in range(w) for j in range(w)]
-        feed += ["handover.version", "active_region"]
-        feed += [f"handover.{n}[{i + 1}]" for n in ("u", "v") for i in range(self.n_handover)]
+        feed = [f"region.{n}" for n in ("t0", "H", "version", "n", "f_eq0", "f_eq1", "u", "Z")] + ["tool.position"]
+        feed += ["handover.version", "active_region", "handover.u", "handover.v"]
         self._tool_idle = {"Z": np.zeros((3, 3)), **{k: np.zeros(3) for k in TOOL_VECTORS}, "t0": 0.0, "H": 0.0,
                            "version": 0}
         self._tool_flat = None  # (the tool outputs, tool_values of them), made on first read
@@ -92,7 +87,7 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.ports = v
         self._interval_inputs = v.references([n for n in feed if not n.startswith("tool.")])
 
-    def more_variables(self, ports: PortVariables):
+    def more_variables(self, ports):
         """Extra parameters and outputs of a subclass."""
 
     def check_parameters(self) -> list[str]:
@@ -157,7 +152,7 @@ class ChildMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.unit.set_region(self.rZ, self.r_f_eq0, self.r_f_eq1, self.r_u, self.r_t0, self.r_H, self.r_version)
 
     def do_step(self, current_time, step_size):
-        return guarded(self, STEP, self._step, current_time, step_size)
+        return self.step_result(guarded(self, STEP, self._step, current_time, step_size), current_time + step_size)
 
     def _step(self, t, h):
         check_step(h, self.step_size)

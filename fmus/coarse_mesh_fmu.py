@@ -1,27 +1,22 @@
-"""CoarseMesh FMU: provider of the `region` port (thin facade over models.units.coarse)."""
+"""CoarseMesh: provider of the `region` port (thin facade over models.units.coarse).
 
-import fmus
+FMI-version free: fmus/build.py joins it with fmus/fmi3.py's base (the default) or fmus/fmi2.py's.
+"""
 
-fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
+import numpy as np
 
-import numpy as np  # noqa: E402
-from pythonfmu import DefaultExperiment, Fmi2Slave
-from pythonfmu.enums import Fmi2Status
-
-from fmus.facade import (FMU_FACTORIZATION, INPUT, OUTPUT, STEP, TOOL_OUTPUTS, DerivedOutputs, Initialization,
-                         Integer, PortVariables, TOOL_SIZE, body_material, body_parameters, body_problems,
-                         check_step, guarded, read_config, tool_values_of)
+from fmus.facade import (FMU_FACTORIZATION, INPUT, OUTPUT, STEP, TOOL_OUTPUTS, TOOL_SIZE, DerivedOutputs,
+                         Initialization, Integer, body_material, body_parameters, body_problems, check_step, guarded,
+                         read_config, tool_values_of)
 from models.bodyconfig import BodyConfig
 from models.units.coarse import WHOLE, CoarseUnit
 
 
-
-class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
+class CoarseMesh(DerivedOutputs, Initialization):
     """The parent mesh without the active region, offering its Norton equivalent each step."""
 
-    author = "norton-cosim"
     description = "Coarse parent mesh: provider of the region port"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.01)
+    experiment = (0.0, 1.0, 0.01)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -40,7 +35,7 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self.active_region, self.handover_version = 0, 0
         self.n_field = 3 * config["parent_nodes"]
         self.unit = None
-        v = PortVariables(self)
+        v = self.Ports(self)
         self.regions = len(self.config.region_origins)
         body_parameters(v, self, 0.01, "child region active at the start (-1: none)", self.regions, lowest=WHOLE)
         v.matrix("region.Z", self, "Z", w, w, OUTPUT, description="equivalent impedance, N s/m")
@@ -76,7 +71,7 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip: picks the active region, m"),
                                           ("tool.f", (3,), "force of the tool on the body, N")], INPUT)
         self.tool_position, self.tool_force = tool["tool.position"], tool["tool.f"]  # views
-        feed = ["tool.position[1]", "tool.position[2]", "tool.position[3]"]
+        feed = ["tool.position"]
         v.fields(self, "tool_values", TOOL_OUTPUTS, OUTPUT, depends_on=feed)
         v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed,
                  description="changes whenever tool.Z changes; 0 while a child renders")
@@ -98,7 +93,7 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         self._publish()
 
     def do_step(self, current_time, step_size):
-        return guarded(self, STEP, self._step, current_time, step_size)
+        return self.step_result(guarded(self, STEP, self._step, current_time, step_size), current_time + step_size)
 
     def _step(self, t, h):
         check_step(h, self.step_size)
@@ -122,10 +117,10 @@ class CoarseMesh(DerivedOutputs, Initialization, Fmi2Slave):
         load: 57 against 43 mN for the same press on the paper's body)."""
         u = self.unit
         if u.active == WHOLE and not self._contact_warned and np.any(self.tool_force):
-            self.log(f"at t = {u.t0 + u.H:g} s the tool touches where no child region is: the coarse mesh renders "
-                     "the contact there, at its own step and resolution (coarser than a child's: the force differs "
-                     "from a child's by tens of percent; docs/design.md, 'Where no child region is')",
-                     Fmi2Status.warning)
+            self.log_warning(f"at t = {u.t0 + u.H:g} s the tool touches where no child region is: the coarse mesh "
+                             "renders the contact there, at its own step and resolution (coarser than a child's: the "
+                             "force differs from a child's by tens of percent; docs/design.md, 'Where no child region "
+                             "is')")
             self._contact_warned = True
 
     def _publish(self):

@@ -1,24 +1,20 @@
-"""Cutting FMU: drop-in for FineMesh whose blade removes the elements it presses through."""
+"""Cutting: drop-in for FineMesh whose blade removes the elements it presses through.
 
-import fmus
+FMI-version free: fmus/build.py joins it with fmus/fmi3.py's base (the default) or fmus/fmi2.py's.
+"""
 
-fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
+import numpy as np
 
-import numpy as np  # noqa: E402
-from pythonfmu import DefaultExperiment  # noqa: E402
-
-# pythonfmu's loader finds the model class by the text "class NAME(Fmi2Slave):", so the shared base
-# goes by that name here.
-from fmus.child_facade import ChildMesh as Fmi2Slave  # noqa: E402
-from fmus.facade import FMU_FACTORIZATION, OUTPUT, PARAMETER, Integer  # noqa: E402
-from models.units.cutting import CuttingUnit  # noqa: E402
+from fmus.child_facade import ChildMesh
+from fmus.facade import FMU_FACTORIZATION, OUTPUT, PARAMETER, Integer
+from models.units.cutting import CuttingUnit
 
 
-class Cutting(Fmi2Slave):
+class Cutting(ChildMesh):
     """A child region that can be cut: same ports as FineMesh."""
 
     description = "Cutting unit: a fine child mesh with a blade; same ports as FineMesh"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+    experiment = (0.0, 1.0, 1e-3)
 
     def more_variables(self, ports):
         self.cut_force, self.cut_count = 0.02, 0

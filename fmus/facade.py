@@ -1,4 +1,5 @@
-"""What every facade shares: the build configuration, array-backed port variables, guarded calls.
+"""What every facade shares, whichever FMI version it is built for: the build configuration, the
+declaration of port quantities (PortVariables; registered by fmus/fmi2.py or fmus/fmi3.py), guarded calls.
 
 Travels inside each FMU (as resources/fmus/facade.py) next to the `models` package.
 """
@@ -8,11 +9,12 @@ import traceback
 from pathlib import Path
 
 import numpy as np
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
-from pythonfmu.enums import Fmi2Status
 
 CONFIG_NAME = "build_config.json"
-INPUT, OUTPUT, PARAMETER = Fmi2Causality.input, Fmi2Causality.output, Fmi2Causality.parameter
+# causalities and kinds as the facades name them; each build maps them to its FMI version's
+INPUT, OUTPUT, PARAMETER, CALCULATED = "input", "output", "parameter", "calculatedParameter"
+Real, Integer, Boolean = "Real", "Integer", "Boolean"
+
 # the tool port's provider outputs, in the order a device takes them (Z row-major first; u last, which
 # the device does not take): one block of one array on each side
 TOOL_OUTPUTS = (("tool.Z", (3, 3), "impedance at the contact point, N s/m"),
@@ -48,117 +50,132 @@ def read_config(resources) -> dict:
 
 
 class PortVariables:
-    """Registers FMI scalars that read and write numpy arrays held by the facade.
+    """Declares a facade's variables once, for either FMI build (fmus/fmi2.py, fmus/fmi3.py).
 
-    Names are structured: ``name[i]`` for vectors and ``name[i,j]`` for matrices, indices from 1.
-    ``feedthrough`` records, per output name, the input names it depends on directly (for the model
-    description's dependencies).
+    A facade names each port quantity with its shape: ``fields(owner, attr, [(name, shape, doc)])`` puts
+    several over one flat array ``owner.attr``; ``vector``, ``matrix`` and ``scalar`` declare one each.
+    The FMI 3 build registers one variable per quantity (an array with its dimensions); the FMI 2 build
+    registers its entries as scalars ``name[i]`` and ``name[i,j]`` (indices from 1, row-major).
+    ``depends_on`` and ``references`` take quantity names in both.
 
-    It also takes over the slave's ``get_real``/``set_real``: pythonfmu calls a getter or setter per
-    value, which for a port's vectors (135 to 18,225 values) cost more than the step. Runs of value
-    references inside one registered vector or matrix are copied as slices instead; anything else goes
-    through its own getter or setter, as pythonfmu would.
+    Kept for the build: ``feedthrough`` (output quantity -> the input quantities it depends on
+    directly), ``ranges`` (parameter -> declared (min, max), either None), ``paths`` (String parameters
+    that name a file), ``shapes`` (quantity -> shape, () for a scalar).
     """
 
-    def __init__(self, slave: Fmi2Slave):
+    def __init__(self, slave):
         self.slave = slave
         self.feedthrough: dict[str, list[str]] = {}
-        self.blocks = []  # (first value reference, size, owner, attribute, causality) of each vector or matrix
-        self.parameters = []
-        self.ranges: dict[str, tuple] = {}  # parameter name -> (min, max), either None: the model description's
-        self.paths: list[str] = []  # String parameters that name files
-        self._plans = {}
-        slave.get_real, slave.set_real = self.get_real, self.set_real
-        for kind in ("integer", "boolean"):  # pythonfmu's own, with the same hooks as Real values
-            setattr(slave, f"get_{kind}", self._hooked_get(getattr(type(slave), f"get_{kind}")))
-            setattr(slave, f"set_{kind}", self._hooked_set(getattr(type(slave), f"set_{kind}")))
+        self.ranges: dict[str, tuple] = {}
+        self.paths: list[str] = []
+        self.shapes: dict[str, tuple] = {}
+        self._refs: dict[str, list[int]] = {}  # quantity -> its value references
+        self._parameters = []  # (owner, attr, offset, size) of every parameter; size None: a scalar
+
+    # --- what a build provides: its variable classes and enums, and how it lays out ``fields`` ------
+    KINDS: dict = {}  # "Real", "Integer", "Boolean" -> the build's variable class
+    STRING = None  # its String class
+    CAUSALITY = None  # its causality enum
+    VARIABILITY = None  # its variability enum
+
+    def _fields(self, owner, attr, specs, causality) -> dict:
+        """Register ``specs`` over the flat array ``owner.attr``; returns name -> value references."""
+        raise NotImplementedError
+
+    def _variability(self, causality, kind="Real"):
+        if causality in (PARAMETER, CALCULATED):
+            return self.VARIABILITY.fixed
+        return self.VARIABILITY.continuous if kind == "Real" else self.VARIABILITY.discrete
+
+    def _register(self, var) -> int:
+        self.slave.register_variable(var, nested=False)
+        return var.value_reference
+
+    def _scalar(self, name, getter, setter, causality, kind, description) -> int:
+        """Register one Real, Integer or Boolean; returns its value reference."""
+        return self._register(self.KINDS[kind](name, causality=getattr(self.CAUSALITY, causality),
+                                               description=description, getter=getter, setter=setter,
+                                               variability=self._variability(causality, kind)))
+
+    def _string(self, name, getter, setter, causality, description) -> int:
+        return self._register(self.STRING(name, causality=getattr(self.CAUSALITY, causality), getter=getter,
+                                          variability=self.VARIABILITY.fixed, description=description, setter=setter))
 
     def _hooked_get(self, get):
+        """The slave's ``get`` (an unbound getter of its FMI base), with ``prepare_outputs`` run first."""
         def hooked(vrs):
             self._prepare()
             return get(self.slave, vrs)
         return hooked
 
     def _hooked_set(self, set_):
+        """The slave's ``set_``, with ``inputs_changed`` told after."""
         def hooked(vrs, values):
             set_(self.slave, vrs, values)
             self._changed(vrs)
         return hooked
-
-    def _changed(self, vrs):
-        hook = getattr(self.slave, "inputs_changed", None)
-        if hook is not None:
-            hook(vrs)
-
-    def references(self, names) -> set:
-        """Value references of the registered variables ``names``."""
-        by_name = {v.name: r for r, v in self.slave.vars.items()}
-        return {by_name[n] for n in names}
 
     def _prepare(self):
         hook = getattr(self.slave, "prepare_outputs", None)
         if hook is not None:
             hook()
 
-    def parameter_values(self) -> tuple:
-        """The current value of every parameter: a unit built from other values is stale."""
-        return tuple(v.getter() for v in self.parameters)
+    def _changed(self, vrs):
+        hook = getattr(self.slave, "inputs_changed", None)
+        if hook is not None:
+            hook(vrs)
 
-    def _register(self, var, depends_on=None):
-        self.slave.register_variable(var, nested=False)
-        if var.causality == PARAMETER:
-            self.parameters.append(var)
-        if var.causality == OUTPUT:
-            self.feedthrough[var.name] = list(depends_on or [])
+    # --- what facades call -------------------------------------------------------------------------
+    def _declared(self, name, shape, causality, depends_on, refs):
+        self.shapes[name], self._refs[name] = tuple(shape), list(refs)
+        if causality == OUTPUT:
+            self.feedthrough[name] = list(depends_on or [])
+
+    def fields(self, owner, attr, specs, causality, depends_on=None) -> dict:
+        """Several quantities over one flat array ``owner.attr``: values that move together are one
+        slice. ``specs``: (name, shape, description), shape () for a scalar. Returns name -> the
+        quantity's part of an input's array (a view, shaped), for the facade to read. An output's
+        ``owner.attr`` may also be a list of floats, or a property that builds the values when read."""
+        refs = self._fields(owner, attr, specs, causality)
+        views, offset = {}, 0
+        for name, shape, _ in specs:
+            size = int(np.prod(shape, dtype=int))
+            self._declared(name, shape, causality, depends_on, refs[name])
+            if causality != OUTPUT:
+                views[name] = getattr(owner, attr)[offset: offset + size].reshape(shape or (1,))
+            if causality == PARAMETER:
+                self._parameters.append((owner, attr, offset, size))
+            offset += size
+        return views
 
     def vector(self, name, owner, attr, size, causality, depends_on=None, description=None):
-        """``owner.attr`` is a numpy vector of ``size``; its entries become ``name[1..size]``."""
+        """``owner.attr`` is a numpy vector of ``size`` (an output's may be a property giving one)."""
         self.fields(owner, attr, [(name, (size,), description)], causality, depends_on)
 
     def matrix(self, name, owner, attr, rows, cols, causality, depends_on=None, description=None):
-        self.blocks.append((len(self.slave.vars), rows * cols, owner, attr, causality))  # row-major, as registered
-        for i in range(rows):
-            for j in range(cols):
-                getter = (lambda i=i, j=j: float(getattr(owner, attr)[i, j]))
-                setter = ((lambda v, i=i, j=j: getattr(owner, attr).__setitem__((i, j), v))
-                          if causality != OUTPUT else None)
-                self._register(Real(f"{name}[{i + 1},{j + 1}]", causality=causality, description=description,
-                                    variability=_variability(causality), getter=getter, setter=setter),
-                               depends_on)
+        """``owner.attr`` is a numpy array of ``rows`` x ``cols`` (row-major)."""
+        self.fields(owner, attr, [(name, (rows, cols), description)], causality, depends_on)
 
-    def fields(self, owner, attr, specs, causality, depends_on=None) -> dict:
-        """Several variables over one flat array ``owner.attr``, as one block: a read or write of the
-        ports' values that come together is then one slice, not one per vector. ``specs``: (name,
-        shape, description) with shape () for a scalar, (n,) for ``name[1..n]``, (r, c) for
-        ``name[i,j]`` (row-major). Returns name -> the field's slice of an input array (a view), for the
-        facade to read. An output's ``owner.attr`` may also be a list of floats, or a property that
-        builds the values when read."""
-        start, offset, views = len(self.slave.vars), 0, {}
-        for name, shape, description in specs:
-            size = int(np.prod(shape, dtype=int))
-            if shape == ():
-                names = [name]
-            elif len(shape) == 1:
-                names = [f"{name}[{i + 1}]" for i in range(size)]
-            else:
-                names = [f"{name}[{i + 1},{j + 1}]" for i in range(shape[0]) for j in range(shape[1])]
-            for k, full in enumerate(names):
-                at = offset + k
-                getter = (lambda at=at: float(getattr(owner, attr)[at]))
-                setter = (lambda v, at=at: getattr(owner, attr).__setitem__(at, v)) if causality != OUTPUT else None
-                self._register(Real(full, causality=causality, description=description,
-                                    variability=_variability(causality), getter=getter, setter=setter), depends_on)
-            if causality != OUTPUT:
-                views[name] = getattr(owner, attr)[offset: offset + size].reshape(shape or (1,))
-            offset += size
-        self.blocks.append((start, offset, owner, attr, causality))
-        return views
+    def scalar(self, name, owner, attr, causality, kind=Real, depends_on=None, description=None, low=None,
+               high=None):
+        """One variable ``owner.attr``; ``low``/``high``: a parameter's declared range (FMI min and max,
+        inclusive)."""
+        if low is not None or high is not None:
+            self.ranges[name] = (low, high)
+        getter = lambda: getattr(owner, attr)  # noqa: E731
+        setter = (lambda v: setattr(owner, attr, v)) if causality != OUTPUT else None
+        ref = self._scalar(name, getter, setter, causality, kind, description)
+        self._declared(name, (), causality, depends_on, [ref])
+        if causality == PARAMETER:
+            self._parameters.append((owner, attr, 0, None))
 
     def text(self, name, owner, attr, description=None, path=False):
-        """A String parameter; ``path``: it names a file (declared type FilePath, which a system description
-        gives relative to itself)."""
-        self._register(String(name, causality=PARAMETER, variability=Fmi2Variability.fixed, description=description,
-                              getter=lambda: getattr(owner, attr), setter=lambda v: setattr(owner, attr, v)))
+        """A String parameter; ``path``: it names a file (declared type FilePath, which a system
+        description gives relative to itself)."""
+        ref = self._string(name, lambda: getattr(owner, attr), lambda v: setattr(owner, attr, v), PARAMETER,
+                           description)
+        self._declared(name, (), PARAMETER, None, [ref])
+        self._parameters.append((owner, attr, 0, None))
         if path:
             self.paths.append(name)
 
@@ -171,90 +188,29 @@ class PortVariables:
                 return "\n".join(check())
             except Exception as exc:  # a check that fails is a problem too, not a crash
                 return f"checking the parameters failed: {type(exc).__name__}: {exc}"
-        self.slave.register_variable(String("parameter_problems", causality=Fmi2Causality.calculatedParameter,
-                                            variability=Fmi2Variability.fixed, getter=text,
-                                            description="what is wrong with the parameters, one per line "
-                                            "(empty: nothing)"), nested=False)
+        ref = self._string("parameter_problems", text, None, CALCULATED,
+                           "what is wrong with the parameters, one per line (empty: nothing)")
+        self._declared("parameter_problems", (), CALCULATED, None, [ref])
 
-    def _plan(self, vrs) -> list:
-        """Segments (block, start, stop) of consecutive entries of one block, or (None, vr, None). Kept
-        by (length, first, last) and checked by comparing the lists (pythonfmu passes a new list of
-        the same references every call; comparing is cheaper than hashing it as a tuple)."""
-        if not vrs:
-            return []
-        slot = (len(vrs), vrs[0], vrs[-1])
-        hit = self._plans.get(slot)
-        key = vrs if isinstance(vrs, list) else list(vrs)
-        if hit is not None and hit[0] == key:
-            return hit[1]
-        key = list(key)
-        plan = self._segments(np.asarray(key, dtype=np.int64))
-        self._plans[slot] = (key, plan)
-        return plan
+    def references(self, names) -> set:
+        """Value references of the quantities ``names`` (every entry of each)."""
+        return {r for n in names for r in self._refs[n]}
 
-    def _segments(self, refs) -> list:
-        """The plan of ``refs`` in whole-array steps: a port's impedance is 18,225 references, whose
-        first exchange (at a region switch, inside the haptic loop) took 20 ms one reference at a time."""
-        starts = np.array([b[0] for b in self.blocks] or [0], dtype=np.int64)
-        sizes = np.array([b[1] for b in self.blocks] or [0], dtype=np.int64)
-        k = np.searchsorted(starts, refs, side="right") - 1
-        offset = refs - starts[k]
-        inside = (k >= 0) & (offset < sizes[k])
-        joins = inside[1:] & inside[:-1] & (k[1:] == k[:-1]) & (offset[1:] == offset[:-1] + 1)
-        first = np.flatnonzero(np.concatenate(([True], ~joins)))  # where each segment begins
-        ends = np.append(first[1:], refs.size)
-        return [(int(k[i]), int(offset[i]), int(offset[i]) + int(e - i)) if inside[i] else (None, int(refs[i]), None)
-                for i, e in zip(first, ends)]
-
-    def _scalar(self, vr):
-        var = self.slave.vars[vr]
-        if not isinstance(var, Real):
-            raise TypeError(f"Variable with valueReference={vr} is not of type Real!")
-        return var
-
-    def get_real(self, vrs):
-        self._prepare()
-        out, block, values = [], None, None
-        for k, a, b in self._plan(vrs):
-            if k is None:
-                out.append(float(self._scalar(a).getter()))
-                continue
-            if k != block:  # read once per call: an output's values may be a property that builds them
-                _, _, owner, attr, _ = self.blocks[k]
-                block, values = k, getattr(owner, attr)  # an array, or (an output) a list of floats
-            out.extend(values[a:b] if type(values) is list else np.ravel(values)[a:b].tolist())
-        return out
-
-    def set_real(self, vrs, values):
-        pos, array = 0, np.asarray(values, dtype=float)  # one conversion, then slices of it
-        for k, a, b in self._plan(vrs):
-            if k is None:
-                self._scalar(a).setter(values[pos])
-                pos += 1
-            else:
-                start, _, owner, attr, causality = self.blocks[k]
-                if causality == OUTPUT:
-                    raise TypeError(f"Variable with valueReference={start + a} is an output: it cannot be set")
-                getattr(owner, attr).reshape(-1)[a:b] = array[pos: pos + b - a]
-                pos += b - a
-        self._changed(vrs)
-
-    def scalar(self, name, owner, attr, causality, kind=Real, depends_on=None, description=None, low=None,
-               high=None):
-        """One variable; ``low``/``high``: a parameter's declared range (FMI min and max, inclusive)."""
-        if low is not None or high is not None:
-            self.ranges[name] = (low, high)
-        getter = lambda: getattr(owner, attr)  # noqa: E731
-        setter = (lambda v: setattr(owner, attr, v)) if causality != OUTPUT else None
-        var = kind(name, causality=causality, description=description, variability=_variability(causality, kind),
-                   getter=getter, setter=setter)
-        self._register(var, depends_on)
+    def parameter_values(self) -> tuple:
+        """The current value of every parameter (copies): a unit built from other values is stale."""
+        out = []
+        for owner, attr, offset, size in self._parameters:
+            value = getattr(owner, attr)
+            out.append(value if size is None else np.ravel(value)[offset: offset + size].tolist())
+        return tuple(out)
 
 
-def _variability(causality, kind=Real):
-    if causality == PARAMETER:
-        return Fmi2Variability.fixed
-    return Fmi2Variability.continuous if kind is Real else Fmi2Variability.discrete
+def shaped_names(name: str, shape: tuple) -> list[str]:
+    """The FMI 2 names of a quantity's entries: ``name`` for a scalar, ``name[i]``, ``name[i,j]`` (from 1,
+    row-major)."""
+    if shape == ():
+        return [name]
+    return [name + "[" + ",".join(str(i + 1) for i in index) + "]" for index in np.ndindex(*shape)]
 
 
 # name, description, declared range (FMI's min and max are inclusive: E = 0 passes them, and the
@@ -366,10 +322,32 @@ class DerivedOutputs:
         return self._outputs[name]
 
 
+class FacadeBase:
+    """What the FMI 3 and FMI 2 bases (fmus/fmi3.py, fmus/fmi2.py) do alike for a facade: its name,
+    description and default experiment (``experiment``: start, stop, step, s) in the model
+    description, and its log levels. ``STATUS``: the build's status enum; ``Experiment``: its class."""
+
+    experiment = (0.0, 1.0, 1e-3)
+    STATUS = None
+    Experiment = None
+
+    def describe_model(self):
+        cls = type(self)
+        self.author, self.description = "norton-cosim", getattr(cls, "description", None)
+        start, stop, step = cls.experiment
+        self.default_experiment = self.Experiment(start_time=start, stop_time=stop, step_size=step)
+
+    def log_error(self, message: str):
+        self.log(message, self.STATUS.error)
+
+    def log_warning(self, message: str):
+        self.log(message, self.STATUS.warning)
+
+
 STEP = "step at t = {0:g} s"  # what guarded() says of a failed do_step(t, h), formatted only then
 
 
-def guarded(slave: Fmi2Slave, what: str, fn, *args):
+def guarded(slave, what: str, fn, *args):
     """Run ``fn(*args)``; on an exception, log its message and traceback as an FMI error and return False.
 
     ``what`` names the call in the message; a template such as STEP is formatted with ``args`` only when
@@ -382,17 +360,20 @@ def guarded(slave: Fmi2Slave, what: str, fn, *args):
     """
     failed = getattr(slave, "_failure", None)
     if failed:
-        slave.log(failed, Fmi2Status.error)
+        slave.log_error(failed)
         return False
     try:
         return fn(*args)
     except Exception as exc:
         what = what.format(*args) if "{" in what else what
         message = f"{slave.instance_name}: {what} failed: {type(exc).__name__}: {exc}"
-        slave.log(f"{message}\n{traceback.format_exc()}", Fmi2Status.error)
+        slave.log_error(f"{message}\n{traceback.format_exc()}")
         slave._failure = message
         return False
 
 
-__all__ = ["Boolean", "CONFIG_NAME", "DerivedOutputs", "INPUT", "Initialization", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real", "STEP",
-           "body_material", "body_parameters", "body_problems", "FILE_PATH", "TOOL_OUTPUTS", "TOOL_SIZE", "tool_values_of", "check_step", "guarded", "read_config", "FMU_FACTORIZATION", "np"]
+# the names facades import from here (fmus/*_fmu.py, child_facade.py)
+__all__ = ["Boolean", "CALCULATED", "CONFIG_NAME", "DerivedOutputs", "FacadeBase", "FILE_PATH", "FMU_FACTORIZATION",
+           "INPUT", "Initialization", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real", "STEP", "TOOL_OUTPUTS",
+           "TOOL_SIZE", "body_material", "body_parameters", "body_problems", "check_step", "guarded", "read_config",
+           "shaped_names", "tool_values_of"]

@@ -1,25 +1,21 @@
-"""HapticDevice FMU: consumer of the `tool` port (thin facade over models.units.device)."""
+"""HapticDevice: consumer of the `tool` port (thin facade over models.units.device).
 
-import fmus
+FMI-version free: fmus/build.py joins it with fmus/fmi3.py's base (the default) or fmus/fmi2.py's.
+"""
 
-fmus.use_packages_beside(__file__)  # before anything else from models/ or fmus/
+import numpy as np
 
-import numpy as np  # noqa: E402
-from pythonfmu import DefaultExperiment, Fmi2Slave
-
-from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, Boolean, Initialization, Integer,
-                         PortVariables, guarded)
+from fmus.facade import INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, Boolean, Initialization, Integer, guarded
 from models.units.device import DeviceUnit, trajectory_from_csv
 
 PRESETS = ("press", "press-and-slide", "release")
 
 
-class HapticDevice(Initialization, Fmi2Slave):
+class HapticDevice(Initialization):
     """Point-mass device with a scripted operator and unilateral contact against the body's Norton model."""
 
-    author = "norton-cosim"
     description = "Haptic device: consumer of the tool port, scripted operator, unilateral contact"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=2.5e-4)
+    experiment = (0.0, 1.0, 2.5e-4)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -38,7 +34,7 @@ class HapticDevice(Initialization, Fmi2Slave):
         self.unit = None
         self._inputs_new = True  # the tool inputs changed since the unit last took them
 
-        v = PortVariables(self)
+        v = self.Ports(self)
         v.scalar("step", self, "step_size", PARAMETER, description="communication step, s", low=0.0)
         v.vector("mass", self, "mass", 3, PARAMETER, description="kg per axis")
         v.vector("damping", self, "damping", 3, PARAMETER, description="N s/m per axis")
@@ -85,7 +81,7 @@ class HapticDevice(Initialization, Fmi2Slave):
                           slide=self.slide, trajectory=trajectory)
 
     def do_step(self, current_time, step_size):
-        return guarded(self, STEP, self._step, current_time, step_size)
+        return self.step_result(guarded(self, STEP, self._step, current_time, step_size), current_time + step_size)
 
     def inputs_changed(self, vrs):
         self._inputs_new = True

@@ -26,7 +26,7 @@ def cmd_build(args) -> int:
     from orchestrator.conformance import check_fmu
 
     config = load_config(args.config)
-    paths = build_all(config, args.out)
+    paths = build_all(config, args.out, fmi=args.fmi)
     failed = False
     for path in paths:
         if args.no_validate:
@@ -175,9 +175,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="draw a run's figures again from its results folder, or a sweep's summary")
     p.add_argument("result", type=Path)
     p.set_defaults(func=cmd_plot)
-    b = sub.add_parser("build", help="build the FMUs (CoarseMesh, FineMesh, HapticDevice)")
+    b = sub.add_parser("build", help="build the FMUs (CoarseMesh, FineMesh, HapticDevice, Cutting)")
     b.add_argument("--config", type=Path, help="build configuration (TOML); default: the paper's body")
-    b.add_argument("--out", type=Path, default=Path("fmus/build"), help="where to write the FMUs")
+    b.add_argument("--fmi", type=int, choices=(3, 2), default=3,
+                   help="FMI version: 3 (default; one array variable per port quantity) or 2 (scalars, for "
+                   "FMI 2-only tools such as libcosim)")
+    b.add_argument("--out", type=Path, help="where to write the FMUs (default: fmus/build, and fmus/build/fmi2 "
+                   "for --fmi 2)")
     b.add_argument("--no-validate", action="store_true", help="skip fmpy validation and the port check")
     b.set_defaults(func=cmd_build)
     d = sub.add_parser("describe", help="every parameter, input and output of FMUs, as a Markdown reference")

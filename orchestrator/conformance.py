@@ -1,10 +1,11 @@
 """Port conformance: does an FMU offer a Norton port with every variable the protocol needs?
 
-DESIGN.md section 4 fixes the variables of a port P with n DOFs (indices from 1):
-provider outputs P.Z[i,j] (n x n), P.f_eq0[i], P.f_eq1[i], P.t0, P.H and the Integer P.version; the
-provider's input is P.f[i]. The consumer has the same names with the causalities swapped. The `tool`
-port adds P.x[3], P.normal[3] (provider outputs) and P.position[3] (consumer output, provider input).
-Each rule returns a list of problems; an empty list is a pass.
+DESIGN.md section 4 fixes the variables of a port P with n DOFs: provider outputs P.Z (n x n),
+P.f_eq0 and P.f_eq1 (n), P.t0, P.H and the Integer P.version; the provider's input is P.f (n). The
+consumer has the same names with the causalities swapped. The `tool` port adds P.x and P.normal (3,
+provider outputs) and P.position (3, consumer output, provider input). In an FMI 3 FMU each is one
+variable, an array of that shape; in an FMI 2 FMU its entries are scalars P.Z[i,j], P.f_eq0[i], ...
+(indices from 1). Each rule returns a list of problems; an empty list is a pass.
 """
 
 import re
@@ -38,7 +39,10 @@ def _flip(causality: str, role: str) -> str:
 
 
 def _group(variables, prefix):
-    """base name -> {index tuple or (): Variable} for the variables under ``prefix.``."""
+    """base name -> {index tuple or (): Variable} for the variables under ``prefix.``: an FMI 2 entry
+    under its index, an FMI 3 array under every index it holds (from 1), a scalar under ()."""
+    import itertools
+
     groups = defaultdict(dict)
     for v in variables:
         if not v.name.startswith(prefix + "."):
@@ -47,17 +51,21 @@ def _group(variables, prefix):
         m = _INDEXED.match(rest)
         if m:
             groups[m["base"]][tuple(int(i) for i in m["idx"].split(","))] = v
+        elif getattr(v, "shape", ()):
+            for idx in itertools.product(*(range(1, d + 1) for d in v.shape)):
+                groups[rest][idx] = v
         else:
             groups[rest][()] = v
     return groups
 
 
 def detect_ports(variables) -> dict:
-    """Ports an FMU appears to offer: prefix -> role, from where its P.f_eq0[...] variables point."""
+    """Ports an FMU appears to offer: prefix -> role, from where its P.f_eq0 variables point (an FMI 3
+    array, or FMI 2 entries P.f_eq0[i])."""
     ports = {}
     for v in variables:
-        m = re.match(r"^(?P<prefix>[\w.]+)\.f_eq0\[\d+\]$", v.name)
-        if m:
+        m = re.match(r"^(?P<prefix>[\w.]+)\.f_eq0(\[\d+\])?$", v.name)
+        if m and (m[2] or getattr(v, "shape", ())):
             ports[m["prefix"]] = "provider" if v.causality == "output" else "consumer"
     return ports
 
@@ -73,7 +81,7 @@ def check_port(variables: list[Variable], prefix: str, role: str) -> list[str]:
         spec.update(TOOL_VARIABLES)
     n = _port_size(groups)
     if n is None:
-        return [f"port {prefix}: no {prefix}.f_eq0[i] variables, so no port of that name"]
+        return [f"port {prefix}: no {prefix}.f_eq0 array or {prefix}.f_eq0[i] variables, so no port of that name"]
     if "n" in groups:  # a wide port: n is the live count, vectors carry padding
         problems += _check_scalar(groups["n"], f"{prefix}.n", "Integer", _flip("output", role))
     for base, (shape, vtype, provider_causality) in spec.items():
@@ -87,6 +95,14 @@ def check_port(variables: list[Variable], prefix: str, role: str) -> list[str]:
             problems += _check_scalar(entries, name, vtype, causality)
             continue
         expected = _indices(shape, n)
+        arrays = {v.name: v for v in entries.values() if getattr(v, "shape", ())}
+        if arrays:  # FMI 3: one variable of a shape
+            want = (n, n) if shape == "nxn" else ((n,) if shape == "n" else (shape,))
+            for v in arrays.values():
+                if v.shape != want:
+                    problems.append(f"{v.name}: shape {list(v.shape)}, expected {list(want)}")
+                problems += _check_kind(v, vtype, causality)
+            continue
         found = [(f"{name}[{','.join(map(str, idx))}]", f"missing (the port has n = {n})")
                  for idx in sorted(set(expected) - set(entries))]
         found += [(entries[idx].name, f"outside the port's size (n = {n})") for idx in sorted(set(entries) - set(expected))]
@@ -160,7 +176,7 @@ def check_fmu(path, ports: dict | None = None, validate_model=True) -> list[str]
         return problems + exc.problems
     ports = ports if ports is not None else detect_ports(variables)
     if not ports:
-        problems.append(f"{path}: offers no Norton port (no P.f_eq0[i] variables)")
+        problems.append(f"{path}: offers no Norton port (no P.f_eq0 array or P.f_eq0[i] variables)")
     for prefix, role in ports.items():
         problems += check_port(variables, prefix, role)
     return problems

@@ -6,7 +6,8 @@
 
 What travels: units (FMU, step), parameters and fixed inputs as start values, and every connection as
 one variable-to-variable link (a port expands to its variables). What does not: activation conditions
-(neither format has them; exporting a description that has some is refused) and the fast-first order
+(neither format has them; exporting a description that has some is refused), FMI 3 arrays (both formats
+as written here connect scalars: export the FMI 2 build of our units) and the fast-first order
 (another master steps every unit on the values of its last communication point: see README, "Other
 masters"). Written by hand: both are small XML formats and no maintained Python writer fits.
 """
@@ -25,22 +26,36 @@ STEPS_NS = "urn:norton-cosim:steps"  # our annotation: SSP has no per-component 
 _TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": "String"}
 
 
-def _resolved(path):
+def _resolved(path, what: str):
     from orchestrator.run import check_system
 
     desc, system = check_system(path)
     conditional = [u.name for u in desc.units.values() if u.active_when]
+    conditional += [f"{c.source[0]}-{c.target[0]}" for c in desc.connections if c.condition]
     if conditional:
-        raise ScenarioError(f"{desc.path}: units {', '.join(conditional)} have active_when; OSP and SSP have no "
+        raise ScenarioError(f"{desc.path}: {', '.join(conditional)} have active_when; OSP and SSP have no "
                             "conditional activation, so the system cannot be exported as it is")
+    arrays = [link for link in system.links if getattr(link.output, "shape", ())]
+    if arrays:
+        link = arrays[0]
+        raise ScenarioError(f"{desc.path}: {link.source}.{link.output.name} is an FMI 3 array ({len(arrays)} array "
+                            f"links): {what} connects scalar variables only (SSP 2's array connectors are not written yet); "
+                            "build the units with `norton-cosim build --fmi 2` to export this system")
     return desc, system
 
 
 def _start_values(desc, system, unit):
     from orchestrator.run import start_values
 
+    from orchestrator.system import _expand, _flat
+
+    variables = system.variables[unit]
     for name, value in start_values(desc, system, unit).items():
-        yield name, system.variables[unit][name].type, value
+        if name not in variables and isinstance(value, list):  # an FMI 2 vector given by its base name
+            for entry, x in zip(_expand(variables, name), _flat(value)):
+                yield entry, variables[entry].type, x
+        else:
+            yield name, variables[name].type, value
 
 
 def _value_text(vtype, value):
@@ -51,7 +66,7 @@ def _value_text(vtype, value):
 
 def write_osp(path, folder) -> Path:
     """OspSystemStructure.xml for the description at ``path`` (FMU sources absolute)."""
-    desc, system = _resolved(path)
+    desc, system = _resolved(path, "an OSP system structure (libcosim)")
     root = ET.Element("OspSystemStructure", {"xmlns": OSP_NS, "version": "0.1"})
     ET.SubElement(root, "StartTime").text = repr(desc.start_time)
     ET.SubElement(root, "BaseStepSize").text = repr(float(system.base_tick))
@@ -77,7 +92,7 @@ def write_osp(path, folder) -> Path:
 
 def write_ssp(path, out) -> Path:
     """An SSP archive: SystemStructure.ssd and the FMUs under resources/."""
-    desc, system = _resolved(path)
+    desc, system = _resolved(path, "an SSP 1.0 archive")
     ET.register_namespace("ssd", SSD_NS)
     ET.register_namespace("ssc", SSC_NS)
     ET.register_namespace("ssv", SSV_NS)

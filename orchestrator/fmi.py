@@ -24,6 +24,16 @@ class Variable:
     declared_type: str | None = None  # e.g. FilePath: a String that names a file
     start: str | None = None  # the start value as the model description writes it
     unit: str | None = None  # its unit: the model description's, or the end of its description ("..., N")
+    shape: tuple = ()  # an FMI 3 array's dimensions (row-major); () for a scalar
+    native: str | None = None  # the model description's own type name (FMI 3: Float32, UInt8, Binary, ...)
+
+    @property
+    def size(self) -> int:
+        """How many values it holds: 1 for a scalar."""
+        n = 1
+        for d in self.shape:
+            n *= d
+        return n
 
 
 def _bound(text):
@@ -107,8 +117,26 @@ def _fmi3_platform() -> str:
 def read_variables(fmu) -> list[Variable]:
     """The variables of ``fmu`` (path to a .fmu or an extracted folder)."""
     md = model_description(fmu)
+    by_vr = {v.valueReference: v for v in md.modelVariables}
     return [Variable(v.name, kind(v.type), v.causality, v.variability, v.valueReference, _bound(v.min), _bound(v.max),
-                     getattr(v.declaredType, "name", None), v.start, unit_of(v)) for v in md.modelVariables]
+                     getattr(v.declaredType, "name", None), v.start, unit_of(v), shape_of(v, by_vr), v.type)
+            for v in md.modelVariables]
+
+
+def shape_of(v, by_vr: dict) -> tuple:
+    """An FMI 3 variable's dimensions: each a fixed start, or a structural parameter's start value."""
+    shape = []
+    for d in getattr(v, "dimensions", None) or []:
+        if d.start is not None:
+            shape.append(int(d.start))
+            continue
+        ref = by_vr.get(d.valueReference) if d.variable is None else d.variable
+        try:
+            shape.append(int(ref.start))
+        except (AttributeError, TypeError, ValueError):
+            raise ScenarioError(f"{v.name}: a dimension of this array names no structural parameter with a start "
+                                "value") from None
+    return tuple(shape)
 
 
 def unit_of(v) -> str | None:
@@ -137,7 +165,9 @@ def validate(fmu) -> list[str]:
 
 
 KINDS = {"Float64": "Real", "Float32": "Real", "Boolean": "Boolean", "String": "String", "Enumeration": "Integer",
-         **{f"{u}Int{b}": "Integer" for u in ("", "U") for b in (8, 16, 32, 64)}}
+         "Binary": "Binary", **{f"{u}Int{b}": "Integer" for u in ("", "U") for b in (8, 16, 32, 64)}}
+# FMI 3 passes an Enumeration as an Int64 (fmi3GetInt64 / fmi3SetInt64; fmpy has no get/setEnumeration)
+CALLS = {"Enumeration": "Int64"}
 
 
 def kind(native: str) -> str:
@@ -184,13 +214,18 @@ class FmuSlave:
             self.fmu = FMU3Slave(**args)
             self._keep = self._fmi3_logger()
             self._call("instantiation", self.fmu.instantiate, False, True, False, False, self._keep)
+            self.do_step = self._fmi3_do_step(self._function("fmi3DoStep"), self.fmu.component)
             self._native = {v.valueReference: v.type for v in self.md.modelVariables}  # FMI 3 type names
+            by_vr = {v.valueReference: v for v in self.md.modelVariables}
+            self._sizes = {v.valueReference: _size(shape_of(v, by_vr)) for v in self.md.modelVariables
+                           if getattr(v, "dimensions", None)}
         else:
             from fmpy.fmi2 import FMU2Slave
 
             self.fmu = FMU2Slave(**args)
             self._call("instantiation", self.fmu.instantiate, False, self._fmi2_callbacks(), True)
             self.do_step = self._fmi2_do_step(self._function("fmi2DoStep"), self.fmu.component)
+            self._sizes = {}
         self._buffers = {}
         self._mode = "instantiated"  # then "initializing" (configure), "stepping" (setup)
 
@@ -281,21 +316,47 @@ class FmuSlave:
         self._mode = "stepping"
 
     def set(self, values: dict):
+        """Set variables by name. An array takes a list (nested lists for a matrix, row-major); an FMI 2
+        vector given by its base name (``mass`` for mass[1..3]) takes a list too."""
         by_type = {}
         for name, value in values.items():
-            v = self._variable(name)
-            refs, vals = by_type.setdefault(kind(v.type), ([], []))
-            refs.append(v.valueReference)
-            vals.append(str(value) if kind(v.type) == "String" else value)  # fmpy encodes strings
+            for v, x in self._assignments(name, value):
+                refs, vals = by_type.setdefault(kind(v.type), ([], []))
+                refs.append(v.valueReference)
+                vals.extend(x)
         for vtype, (refs, vals) in by_type.items():
             self.set_values(vtype, refs, vals)
 
+    def _assignments(self, name, value) -> list:
+        """(model variable, its values as a flat list) for ``value`` given to ``name``."""
+        v = self.variables.get(name)
+        if v is None and isinstance(value, (list, tuple)):
+            entries = sorted((n for n in self.variables if n.startswith(name + "[") and n.endswith("]")),
+                             key=lambda n: tuple(int(i) for i in n[len(name) + 1:-1].split(",")))
+            flat = flatten(value)
+            if entries and len(entries) == len(flat):
+                return [(self.variables[n], [x]) for n, x in zip(entries, flat)]
+        v = self._variable(name)
+        flat = flatten(value) if isinstance(value, (list, tuple)) else [value]
+        if kind(v.type) == "String":
+            flat = [str(x) for x in flat]  # fmpy encodes strings
+        elif kind(v.type) == "Binary":
+            flat = [binary_value(x) for x in flat]
+        return [(v, flat)]
+
     def get(self, names) -> dict:
+        """Values by name: a scalar's value, an array's values as a flat list (row-major)."""
         out = {}
         for name in names:
             v = self._variable(name)
-            out[name] = self.get_values(kind(v.type), [v.valueReference])[0]
+            got = self.get_values(kind(v.type), [v.valueReference])
+            out[name] = got if getattr(v, "dimensions", None) else got[0]
         return out
+
+    def count(self, refs) -> int:
+        """How many values ``refs`` hold (an FMI 3 array holds several)."""
+        sizes = self._sizes
+        return sum(sizes.get(r, 1) for r in refs) if sizes else len(refs)
 
     def _natives(self, refs):
         """Groups of (native type, positions) when FMI 3 refs of one kind have several native types."""
@@ -316,6 +377,26 @@ class FmuSlave:
             fn = self._function(f"fmi2{op}{vtype}")
             hit = self._buffers[key] = (fn, (fmi2ValueReference * len(refs))(*refs), len(refs), (ctype * len(refs))())
         return hit
+
+    def _prepared3(self, op: str, refs) -> tuple | None:
+        """(function, value references, count of refs, values buffer, count of values) for an FMI 3 get
+        or set of numeric or Boolean ``refs`` of one native type, built once per distinct list; None for
+        any other (String, Binary, mixed types: those go through fmpy's own calls)."""
+        key = (op, tuple(refs))
+        if key not in self._buffers:
+            natives = {self._native[r] for r in refs}
+            native = natives.pop() if len(natives) == 1 else None
+            native = CALLS.get(native, native)
+            if native is None or native in ("String", "Binary"):
+                self._buffers[key] = None
+            else:
+                from fmpy import fmi3
+
+                n = self.count(refs)
+                fn = self._function(f"fmi3{op}{native}")
+                self._buffers[key] = (fn, (fmi3.fmi3ValueReference * len(refs))(*refs), len(refs),
+                                      (getattr(fmi3, f"fmi3{native}") * n)(), n)
+        return self._buffers[key]
 
     def _function(self, name: str):
         """The library's FMI 2 function ``name``, for the calls the master repeats (gets, sets, steps).
@@ -338,32 +419,48 @@ class FmuSlave:
 
     def _raw_call(self, what, fn, *args):
         status = fn(self.fmu.component, *args)
-        if status > 1:  # fmi2Warning: anything worse fails
+        if status > 1:  # fmi2Warning / fmi3Warning: anything worse fails
             self._call(what, _raise_status, status)
 
     def get_values(self, vtype: str, refs: list) -> list:
+        """The values of ``refs``, flat: an FMI 3 array gives all its values, row-major, in its place."""
         if not self.fmi3:
             if vtype == "String":  # fmpy gives bytes: a CSV wants the text
                 return [_text(x) for x in self._call("reading outputs", self.fmu.getString, refs)]
             fn, vrs, n, values = self._prepared("Get", vtype, refs)
             self._raw_call("reading outputs", fn, vrs, n, values)
             return values[:]
-        groups = self._natives(refs)
-        if vtype == "String":
-            return [_text(x) for x in self._call("reading outputs", self.fmu.getString, refs)]
-        if len(groups) == 1:
-            native, = groups
-            return self._call("reading outputs", getattr(self.fmu, "get" + native), refs)
-        out = [None] * len(refs)
-        for native, where in groups.items():
-            got = self._call("reading outputs", getattr(self.fmu, "get" + native), [refs[i] for i in where])
-            for i, x in zip(where, got):
-                out[i] = x
-        return out
+        fast = self._prepared3("Get", refs)
+        if fast is not None:
+            fn, vrs, nr, values, n = fast
+            self._raw_call("reading outputs", fn, vrs, nr, values, n)
+            return values[:]
+        parts = [None] * len(refs)  # per reference, its values
+        for native, where in self._natives(refs).items():
+            picked = [refs[i] for i in where]
+            got = self._call("reading outputs", getattr(self.fmu, "get" + CALLS.get(native, native)), picked,
+                             self.count(picked))
+            if native == "String":
+                got = [_text(x) for x in got]
+            pos = 0
+            for i, r in zip(where, picked):
+                size = self._sizes.get(r, 1)
+                parts[i], pos = got[pos: pos + size], pos + size
+        return [x for part in parts for x in part]
 
     def getter(self, vtype: str, refs: list):
         """``get()`` -> the values of ``refs``, prepared once: the master moves the same lists every tick."""
-        if self.fmi3 or vtype == "String":
+        if self.fmi3:
+            fast = self._prepared3("Get", refs)
+            if fast is None:
+                return lambda: self.get_values(vtype, refs)
+            fn, vrs, nr, values, n = fast
+
+            def get3():
+                self._raw_call("reading outputs", fn, vrs, nr, values, n)
+                return values[:]
+            return get3
+        if vtype == "String":
             return lambda: self.get_values(vtype, refs)
         fn, vrs, n, values = self._prepared("Get", vtype, refs)
 
@@ -374,7 +471,18 @@ class FmuSlave:
 
     def setter(self, vtype: str, refs: list):
         """``set(values)`` for ``refs``, prepared once."""
-        if self.fmi3 or vtype == "String":
+        if self.fmi3:
+            fast = self._prepared3("Set", refs)
+            if fast is None:
+                return lambda values: self.set_values(vtype, refs, values)
+            fn, vrs, nr, buffer, n = fast
+            what = f"setting {vtype} values"
+
+            def set3(values):
+                buffer[:] = values
+                self._raw_call(what, fn, vrs, nr, buffer, n)
+            return set3
+        if vtype == "String":
             return lambda values: self.set_values(vtype, refs, values)
         fn, vrs, n, buffer = self._prepared("Set", vtype, refs)
 
@@ -384,6 +492,7 @@ class FmuSlave:
         return set_
 
     def set_values(self, vtype: str, refs: list, values):
+        """Set ``refs`` from ``values``, flat: an FMI 3 array takes all its values, row-major, in its place."""
         values = list(values)
         if not self.fmi3:
             if vtype == "String":
@@ -391,9 +500,18 @@ class FmuSlave:
             fn, vrs, n, buffer = self._prepared("Set", vtype, refs)
             buffer[:] = values
             return self._raw_call(f"setting {vtype} values", fn, vrs, n, buffer)
+        if len(values) != self.count(refs):
+            from orchestrator.errors import SimulationError
+
+            raise SimulationError(f"unit {self.name}: {len(values)} values for {self.count(refs)} entries")
+        starts, pos = [], 0
+        for r in refs:
+            starts.append(pos)
+            pos += self._sizes.get(r, 1)
         for native, where in self._natives(refs).items():
-            self._call(f"setting {native} values", getattr(self.fmu, "set" + native), [refs[i] for i in where],
-                       [values[i] for i in where])
+            picked = [v for i in where for v in values[starts[i]: starts[i] + self._sizes.get(refs[i], 1)]]
+            self._call(f"setting {native} values", getattr(self.fmu, "set" + CALLS.get(native, native)),
+                       [refs[i] for i in where], picked)
 
     def _fmi2_do_step(self, fn, component):
         """FMI 2's do_step: straight to the library (fmpy's wrapper checks and logs on every call), with
@@ -424,12 +542,24 @@ class FmuSlave:
             return False
         return status == 0 and bool(value.value)
 
-    def do_step(self, t, h):  # FMI 3 (an FMI 2 instance has _fmi2_do_step's, set in __init__)
-        result = self._call(f"step at t = {t:g} s", self.fmu.doStep, t, h)
-        if result[1]:  # terminateSimulation: the run ends here, normally
-            from orchestrator.errors import Finished
+    def _fmi3_do_step(self, fn, component):
+        """FMI 3's do_step: straight to the library, as FMI 2's, with its output flags made once."""
+        from ctypes import byref
 
-            raise Finished(self.name, t + h)
+        from fmpy.fmi3 import fmi3Boolean, fmi3Float64
+
+        event, terminate, early, last = fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()
+        flags = (byref(event), byref(terminate), byref(early), byref(last))
+
+        def do_step(t, h):
+            status = fn(component, t, h, True, *flags)
+            if status > 1:
+                self._call(f"step at t = {t:g} s", _raise_status, status)
+            if terminate.value:  # terminateSimulation: the run ends here, normally
+                from orchestrator.errors import Finished
+
+                raise Finished(self.name, t + h)
+        return do_step
 
     def save(self):
         return self._call("saving state", self.fmu.getFMUState)
@@ -553,6 +683,30 @@ DISCARD = 2  # fmi2Discard
 ERROR = 3  # fmi2Error and fmi3Error
 FATAL = 4  # fmi2Fatal and fmi3Fatal. pythonfmu returns it when a unit's Python code raised, after
 # releasing the unit's Python objects; its fmi2FreeInstance releases them again (a heap corruption)
+
+
+def _size(shape) -> int:
+    n = 1
+    for d in shape:
+        n *= d
+    return n
+
+
+def flatten(value) -> list:
+    """A TOML value for an array (nested lists for a matrix) as its values, row-major."""
+    if isinstance(value, (list, tuple)):
+        return [x for item in value for x in flatten(item)]
+    return [value]
+
+
+def binary_value(value) -> bytes:
+    """A Binary's value from a description: bytes, or its hex text ("0a1b2c")."""
+    if isinstance(value, (bytes, bytearray)):
+        return bytes(value)
+    try:
+        return bytes.fromhex(str(value))
+    except ValueError:
+        raise ScenarioError(f"a Binary value is written as hex digits, got {value!r}") from None
 
 
 def _text(value) -> str:

@@ -28,7 +28,7 @@ from typing import Protocol
 import numpy as np
 
 from orchestrator.errors import SimulationError
-from orchestrator.system import ResolvedSystem
+from orchestrator.system import ResolvedSystem, elements
 
 
 class Slave(Protocol):
@@ -248,7 +248,9 @@ class Master:
         if b.vtype == "Real" and not math.isfinite(sum(values)):
             bad = np.flatnonzero(~np.isfinite(np.asarray(values, dtype=float)))
             if bad.size:
-                raise SimulationError(f"unit {b.source}: output {names[bad[0]]} is {values[bad[0]]} "
+                variables = self.system.variables[b.source]
+                entries = [e for n in names for e in elements(variables[n])] if variables else list(names)
+                raise SimulationError(f"unit {b.source}: output {entries[bad[0]]} is {values[bad[0]]} "
                                       f"at t = {self.time_of(self.tick):g} s")
         set_(values)
         self._gates_stale(b.target)

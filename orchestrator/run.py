@@ -19,7 +19,7 @@ from orchestrator.description import load_description
 from orchestrator.errors import CosimError, Finished, Interrupted, ScenarioError, SimulationError
 from orchestrator.fmi import FmuSlave, binary_problem, read_dependencies, read_variables, stale_sources, unsupported
 from orchestrator.master import Master, prepared
-from orchestrator.system import FILE_PATH, _expand, file_value, resolve, stop_problems
+from orchestrator.system import FILE_PATH, _expand, elements, file_value, resolve, stop_problems
 
 
 class TimedSlave:
@@ -74,16 +74,16 @@ class SignalRecorder:
 
     def __init__(self, system, path: Path, every: int):
         self.every = max(1, every)
-        self.columns = []
+        self.columns = []  # (unit, column name): one per entry, an FMI 3 array's too
+        self.groups = {}  # (unit, type) -> (value references, the columns of their values)
         for unit, name in system.description.record_signals:
             for n in _expand(system.variables[unit], name):
                 v = system.variables[unit][n]
-                self.columns.append((unit, v))
-        self.groups = {}  # (unit, type) -> (value references, their columns)
-        for col, (unit, v) in enumerate(self.columns):
-            refs, cols = self.groups.setdefault((unit, v.type), ([], []))
-            refs.append(v.value_reference)
-            cols.append(col + 1)
+                refs, cols = self.groups.setdefault((unit, v.type), ([], []))
+                refs.append(v.value_reference)
+                for entry in elements(v):
+                    self.columns.append((unit, entry))
+                    cols.append(len(self.columns))
         units = {}
         for unit, name in system.description.record_signals:
             found = [system.variables[unit][n].unit for n in _expand(system.variables[unit], name)]
@@ -92,7 +92,7 @@ class SignalRecorder:
         Path(path).with_suffix(".units.json").write_text(json.dumps(units, indent=1))
         self.file = open(path, "w", newline="")
         self.writer = csv.writer(self.file)
-        self.writer.writerow(["time"] + [f"{u}.{v.name}" for u, v in self.columns])
+        self.writer.writerow(["time"] + [f"{u}.{name}" for u, name in self.columns])
         self.rows, self.written = 0, None  # rows written, and the tick of the last
 
     @property
@@ -117,7 +117,7 @@ class SignalRecorder:
         for (unit, vtype), (refs, cols) in self.groups.items():
             if unit in master.active:
                 for col, value in zip(cols, master.slaves[unit].get_values(vtype, refs)):
-                    row[col] = value
+                    row[col] = value.hex() if isinstance(value, bytes) else value  # a Binary as hex digits
         self.writer.writerow(row)
         self.rows += 1
         if self.rows % 50 == 0:
@@ -138,6 +138,8 @@ class FieldRecorder:
         self.every, self.folder = max(1, every), folder
         self.fields = {f"{u}.{n}": (u, [system.variables[u][x].value_reference for x in _expand(system.variables[u], n)])
                        for u, n in system.description.record_fields}
+        self.sizes = {f"{u}.{n}": sum(system.variables[u][x].size for x in _expand(system.variables[u], n))
+                      for u, n in system.description.record_fields}  # values per frame
         folder.mkdir(parents=True, exist_ok=True)
         self.meshes, self.series, self.regions, self.cell_fields = {}, {}, {}, {}
         for u, n in system.description.record_fields:
@@ -145,8 +147,8 @@ class FieldRecorder:
             resources = getattr((slaves or {}).get(u), "resources", None)
             given = system.parameters.get(u, system.description.units[u].parameters)
             mesh = None if resources is None else field_mesh(resources, n, given)
-            if mesh is not None and 3 * len(mesh.points) > len(self.fields[key][1]):
-                print(f"warning: {key} has {len(self.fields[key][1])} values, too few for the {len(mesh.points)} "
+            if mesh is not None and 3 * len(mesh.points) > self.sizes[key]:
+                print(f"warning: {key} has {self.sizes[key]} values, too few for the {len(mesh.points)} "
                       "nodes of its unit's mesh: recorded as numbers only (no VTU, no picture)", file=sys.stderr)
                 mesh = None
             self.meshes[key] = mesh
@@ -160,7 +162,8 @@ class FieldRecorder:
                 entries = {b: _expand(variables, b) for b in sorted(bases)}
                 self.cell_fields[key] = {b[len(prefix):]: [variables[x].value_reference for x in names]
                                          for b, names in entries.items()
-                                         if len(names) == cells and variables[names[0]].causality == "output"}
+                                         if sum(variables[x].size for x in names) == cells
+                                         and variables[names[0]].causality == "output"}
         self.times = []
         self.raw = {k: open(folder / f"{k}.raw", "wb") for k in self.fields}
         self.last = {k: None for k in self.fields}  # the last finite frame
@@ -178,7 +181,7 @@ class FieldRecorder:
         self.times.append(t)
         for key, (unit, refs) in self.fields.items():
             values = (np.asarray(master.slaves[unit].get_values("Real", refs), dtype="<f8") if unit in master.active
-                      else np.full(len(refs), np.nan))
+                      else np.full(self.sizes[key], np.nan))
             self.raw[key].write(values.tobytes())
             cells = {}
             if unit in master.active:
@@ -193,7 +196,7 @@ class FieldRecorder:
         for key, f in self.raw.items():
             f.close()
             raw = self.folder / f"{key}.raw"
-            n = len(self.fields[key][1])
+            n = self.sizes[key]
             values = np.fromfile(raw, dtype="<f8")
             rows = min(values.size // n, len(self.times))  # a run stopped mid-tick may leave a frame short
             np.savez_compressed(self.folder / f"{key}.npz", time=np.array(self.times[:rows]),
@@ -606,11 +609,19 @@ def draw_body(folder: Path, layers: dict) -> list[Path]:
 
 
 def read_signals(path) -> tuple[list, np.ndarray]:
-    """(header, numbers below it as (rows, columns)) of a signals.csv; no rows gives an empty array."""
-    with open(path) as f:
-        header = next(csv.reader(f), [])
-        rows = [line for line in f if line.strip()]
-    return header, np.genfromtxt(rows, delimiter=",", ndmin=2) if rows else np.empty((0, 0))
+    """(header, numbers below it as (rows, columns)) of a signals.csv; no rows gives an empty array. A
+    Boolean reads as 0 or 1; text (a String's, a Binary's hex digits) and empty cells as NaN."""
+    def number(cell):
+        try:
+            return float(cell)
+        except ValueError:
+            return {"True": 1.0, "False": 0.0}.get(cell, np.nan)
+
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, [])
+        rows = [[number(c) for c in row] for row in reader if row]
+    return header, np.array(rows, dtype=float).reshape(len(rows), -1) if rows else np.empty((0, 0))
 
 
 COMPONENTS = ("x", "y", "z")
@@ -638,7 +649,10 @@ def plot_signals(folder: Path) -> list[Path]:
     units = json.loads(units_file.read_text()) if units_file.is_file() else {}
     groups = {}
     for k, h in enumerate(header[1:], start=1):
-        groups.setdefault(re.sub(r"\[[\d,]+\]$", "", h), []).append((k, h))
+        if np.isfinite(data[:, k]).any():  # a text column (String, Binary) has nothing to draw
+            groups.setdefault(re.sub(r"\[[\d,]+\]$", "", h), []).append((k, h))
+    if not groups:
+        return []
     fig, axes = plt.subplots(len(groups), 1, figsize=(9, 1.9 * len(groups) + 0.6), sharex=True, squeeze=False)
     t = data[:, 0]
     for ax, (name, cols) in zip(axes[:, 0], groups.items()):
@@ -657,7 +671,9 @@ def plot_signals(folder: Path) -> list[Path]:
         if len(cols) > 1:
             ax.legend(fontsize=7, loc="upper right", ncol=len(cols))
     axes[-1, 0].set_xlabel("time (s)")
-    fig.tight_layout()
+    # fixed margins, in inches, instead of tight_layout (which took about 0.4 s of a 2.5 s demo run)
+    height = fig.get_figheight()
+    fig.subplots_adjust(left=0.1, right=0.985, top=1 - 0.2 / height, bottom=0.5 / height, hspace=0.3 / 1.9)
     out = folder / "signals.png"
     fig.savefig(out, dpi=110)
     plt.close(fig)
@@ -674,7 +690,7 @@ def plot_signals(folder: Path) -> list[Path]:
         ax.set_yscale("log")
         ax.set_ylabel("steps per second")
         ax.legend(fontsize=8)
-        fig.tight_layout()
+        fig.subplots_adjust(left=0.13, right=0.98, top=0.95, bottom=0.1)
         fig.savefig(folder / "rates.png", dpi=110)
         plt.close(fig)
         written.append(folder / "rates.png")

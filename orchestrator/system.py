@@ -61,12 +61,88 @@ def _expand(names: dict, name: str) -> list[str]:
     return sorted(entries, key=lambda n: tuple(int(i) for i in _INDEX.match(n)["idx"].split(",")))
 
 
-def _fits(vtype: str, value) -> bool:
-    """Whether a TOML value can be given to a variable of FMI type ``vtype``."""
+def _size(v) -> int:
+    return getattr(v, "size", 1)
+
+
+def _shape(v) -> tuple:
+    return tuple(getattr(v, "shape", ()) or ())
+
+
+def _shape_text(v) -> str:
+    shape = _shape(v)
+    return f"an array of shape {list(shape)}" if shape else "a scalar"
+
+
+def elements(v) -> list[str]:
+    """The names of a variable's entries: its own for a scalar, ``x[i]``/``x[i,j]`` (from 1, row-major)
+    for an FMI 3 array, as the FMI 2 build names its scalars."""
+    import itertools
+
+    shape = _shape(v)
+    if not shape:
+        return [v.name]
+    return [f"{v.name}[{','.join(str(i + 1) for i in index)}]"
+            for index in itertools.product(*(range(d) for d in shape))]
+
+
+def _flat(value) -> list:
+    if isinstance(value, list):
+        return [x for item in value for x in _flat(item)]
+    return [value]
+
+
+def _nested_shape(value) -> tuple:
+    """The shape of a TOML array of arrays (as numpy would see it), () for a scalar."""
+    if not isinstance(value, list):
+        return ()
+    inner = {_nested_shape(x) for x in value}
+    return (len(value),) + (inner.pop() if len(inner) == 1 else ("ragged",))
+
+
+def parameter_problem(v, value, entries=None) -> str | None:
+    """Why ``value`` cannot be given to ``v`` (an array takes a TOML array of its shape; ``entries``: the
+    FMI 2 scalars a TOML array given to their base name fills), or None."""
+    if entries is not None:
+        if not isinstance(value, list) or len(_flat(value)) != len(entries):
+            return f"has {len(entries)} entries, got {value!r}"
+        bad = [x for x in _flat(value) if not _fits(v.type, x, _native(v))]
+        return f"entries are {v.type}, got {bad[0]!r}" if bad else None
+    shape = _shape(v)
+    if shape:
+        given = _nested_shape(value)
+        if given not in (shape, (_size(v),)):
+            return (f"is an array of shape {list(shape)}: give a TOML array of {_size(v)} values"
+                    f"{' (or nested lists, row-major)' if len(shape) > 1 else ''}, got {value!r}")
+        bad = [x for x in _flat(value) if not _fits(v.type, x, _native(v))]
+        return f"entries are {v.type}, got {bad[0]!r}" if bad else None
+    return None if _fits(v.type, value, _native(v)) else f"is {_native(v) or v.type}, got {value!r}"
+
+
+def _native(v) -> str | None:
+    return getattr(v, "native", None)
+
+
+# the values an FMI integer type holds (FMI 2's Integer is 32 bits; an FMI 3 Enumeration passes as Int64)
+_RANGES = {"Integer": (-2**31, 2**31), "Enumeration": (-2**63, 2**63),
+           **{f"Int{b}": (-2**(b - 1), 2**(b - 1)) for b in (8, 16, 32, 64)},
+           **{f"UInt{b}": (0, 2**b) for b in (8, 16, 32, 64)}}
+
+
+def _fits(vtype: str, value, native: str | None = None) -> bool:
+    """Whether a TOML value can be given to a variable of FMI type ``vtype`` (``native``: its FMI 3 type,
+    whose range an integer must lie in)."""
+    if vtype == "Binary":  # hex digits
+        try:
+            bytes.fromhex(value)
+            return True
+        except (TypeError, ValueError):
+            return False
     if vtype == "Real":
         return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
     if vtype == "Integer":
-        return isinstance(value, int) and not isinstance(value, bool) and -2**31 <= value < 2**31
+        low, high = _RANGES.get(native or "Integer", _RANGES["Integer"])
+        return isinstance(value, int) and not isinstance(value, bool) and low <= value < high
     if vtype == "Boolean":
         return isinstance(value, bool)
     return isinstance(value, str)
@@ -85,10 +161,11 @@ def value_problems(v, value, description_path) -> list[str]:
     range, or a FilePath naming no file."""
     out = []
     if v.type in ("Real", "Integer"):
-        if v.low is not None and value < v.low:
-            out.append(f"{v.name} = {value} is below its declared minimum {v.low:g}")
-        if v.high is not None and value > v.high:
-            out.append(f"{v.name} = {value} is above its declared maximum {v.high:g}")
+        for x in _flat(value):
+            if v.low is not None and x < v.low:
+                out.append(f"{v.name} = {x} is below its declared minimum {v.low:g}")
+            if v.high is not None and x > v.high:
+                out.append(f"{v.name} = {x} is above its declared maximum {v.high:g}")
     if v.declared_type == FILE_PATH and value:
         try:
             path = file_value(description_path, value)
@@ -181,11 +258,16 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             problems.append(f"{where}: [body]: no unit has a parameter {p!r}")
     for u in desc.units.values():
         for p, value in parameters[u.name].items():  # parameters, or inputs held at a fixed value
-            v = var(u.name, p, what="parameter")
-            if v is not None and v.causality not in ("parameter", "input"):
+            entries = None if p in by_unit[u.name] else _expand(by_unit[u.name], p)  # FMI 2 vector by base name
+            v = by_unit[u.name][entries[0]] if entries else var(u.name, p, what="parameter")
+            if v is not None and v.causality == "structuralParameter":
+                problems.append(f"{where}: unit {u.name}: {p} is a structural parameter (it sizes arrays): this master "
+                                f"runs the FMU with its model description's value {v.start}; changing it is not "
+                                "supported")
+            elif v is not None and v.causality not in ("parameter", "input"):
                 problems.append(f"{where}: unit {u.name}: {p} is {v.causality}, expected parameter or input")
-            elif v is not None and not _fits(v.type, value):
-                problems.append(f"{where}: unit {u.name}: parameter {p} is {v.type}, got {value!r}")
+            elif v is not None and parameter_problem(v, value, entries or None):
+                problems.append(f"{where}: unit {u.name}: parameter {p} {parameter_problem(v, value, entries or None)}")
             elif v is not None:
                 problems += [f"{where}: unit {u.name}: {why}" for why in value_problems(v, value, desc.path)]
         if u.active_when:
@@ -209,6 +291,16 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             if wrong:
                 problems += [f"{where}: unit {u}: {n} is {by_unit[u][n].causality}, not an {c}" for u, n, c in wrong]
                 continue
+            arrays = [(u, n) for u, names in ((a, outs), (b, ins)) for n in names[:1] if _shape(by_unit[u][n])]
+            if arrays and (len(outs) != 1 or len(ins) != 1):
+                (u, n), = arrays[:1]
+                problems.append(f"{where}: {u}.{n} is an array and the other side is not: an FMI 3 array moves "
+                                "whole, to an array of the same shape (build both units for the same FMI version)")
+                continue
+            if arrays and _shape(by_unit[a][outs[0]]) != _shape(by_unit[b][ins[0]]):
+                problems.append(f"{where}: {a}.{pa} is {_shape_text(by_unit[a][outs[0]])} but {b}.{pb} is "
+                                f"{_shape_text(by_unit[b][ins[0]])}: an array moves whole, to one of its shape")
+                continue
             if len(outs) != len(ins):
                 problems.append(f"{where}: {a}.{pa} has {len(outs)} entries but {b}.{pb} has {len(ins)}")
                 continue
@@ -222,14 +314,14 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             continue
         # port connection: both ways, by name under the prefixes
         sides = {a: pa, b: pb}
-        providers = [u for u, p in sides.items()
-                     if getattr(by_unit[u].get(f"{p}.f_eq0[1]"), "causality", None) == "output"]
+        f_eq0 = {u: _expand(by_unit[u], f"{p}.f_eq0") for u, p in sides.items()}
+        providers = [u for u, p in sides.items() if f_eq0[u] and by_unit[u][f_eq0[u][0]].causality == "output"]
         if len(providers) == 2:
             problems.append(f"{where}: {a}.{pa} and {b}.{pb} are both providers (both output {pa}.f_eq0)")
             continue
         if len(providers) == 1:
             port_pairs.append((providers[0], b if providers[0] == a else a))
-        sizes = {u: len(_expand(by_unit[u], f"{p}.f_eq0")) for u, p in sides.items()}
+        sizes = {u: sum(_size(by_unit[u][n]) for n in f_eq0[u]) for u, p in sides.items()}
         if 0 in sizes.values() and len(set(sizes.values())) > 1:
             norton, plain = (a, b) if sizes[a] else (b, a)
             problems.append(f"{where}: {norton}.{sides[norton]} is a Norton port (it has f_eq0) but "
@@ -237,6 +329,14 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             continue
         if len(set(sizes.values())) > 1:
             problems.append(f"{where}: port sizes differ: {a}.{pa} has n = {sizes[a]}, {b}.{pb} has n = {sizes[b]}")
+            continue
+        arrays = {u: any(_shape(v) for n, v in by_unit[u].items() if n.startswith(p + ".")) for u, p in sides.items()}
+        entries = {u: any(_INDEX.match(n) for n in by_unit[u] if n.startswith(p + ".")) for u, p in sides.items()}
+        if arrays[a] != arrays[b] and (entries[a] or entries[b]):
+            fmi3, fmi2 = (a, b) if arrays[a] else (b, a)
+            problems.append(f"{where}: {fmi3}.{sides[fmi3]} has array variables (FMI 3) but {fmi2}.{sides[fmi2]} has "
+                            "scalar entries (FMI 2): a port joins units built for the same FMI version")
+            failed.update((a, b))
             continue
         for src, dst in ((a, b), (b, a)):
             ps, pd = sides[src], sides[dst]
@@ -252,10 +352,13 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                     problems.append(f"{where}: unit {dst}: input {pd}.{rest} has no matching output {ps}.{rest} in {src}")
                 elif vo.type != vi.type:
                     problems.append(f"{where}: {src}.{ps}.{rest} is {vo.type} but {dst}.{pd}.{rest} is {vi.type}")
+                elif _shape(vo) != _shape(vi):
+                    problems.append(f"{where}: {src}.{ps}.{rest} is {_shape_text(vo)} but {dst}.{pd}.{rest} is "
+                                    f"{_shape_text(vi)}")
                 else:
                     # a port's impedance changes only with its version (DESIGN.md section 4), and the
                     # version itself needs moving only when it changes
-                    is_z = _INDEX.match(rest) and _INDEX.match(rest)["base"] == "Z"
+                    is_z = base_name(rest) == "Z"
                     gate = by_unit[src].get(f"{ps}.version") if is_z or rest == "version" else None
                     links.append(Link(src, vo, dst, vi, gate, condition))
 
@@ -274,7 +377,8 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             if v.causality != "input":
                 continue
             src = sources.get((unit, name), [])
-            if not src and name not in parameters[unit]:  # a fixed value counts as a source
+            if not src and name not in parameters[unit] and base_name(name) not in parameters[unit]:
+                # (a fixed value counts as a source; an FMI 2 vector may be given by its base name)
                 unconnected.setdefault(base_name(name), []).append(name)
             elif len(src) > 1 and not all(_exclusive(desc, x, y) for i, x in enumerate(src) for y in src[i + 1:]):
                 clashing.setdefault((base_name(name), ", ".join(x.source for x in src)), []).append(name)

@@ -78,10 +78,14 @@ CASES = {
     "input left unconnected": (edit("[[connections]]\n" + TOOL_SIGNAL, ""),
                                ["unit fine0: input active_region is not connected"]),
     "a vector input left unconnected": (edit('[[connections]]\nports = ["coarse.tool", "device.tool"]\nactive_when = "coarse.active_region == -1"\n', ""),
-                                        ["unit coarse: input tool.position (3 entries) is not connected",
-                                         "unit coarse: input tool.f (3 entries) is not connected"]),
-    "two sources for one input": (append('[[connections]]\nsignal = ["coarse.energy", "device.tool.Z[1,1]"]'),
-                                  ["unit device: input tool.Z[1,1] has two sources"]),
+                                        ["unit coarse: input tool.position is not connected",
+                                         "unit coarse: input tool.f is not connected"]),
+    "two sources for one input": (append('[[connections]]\nsignal = ["coarse.energy", "device.tool.t0"]'),
+                                  ["unit device: input tool.t0 has two sources"]),
+    "one entry of an FMI 3 array": (append('[[connections]]\nsignal = ["coarse.energy", "device.tool.Z[1,1]"]'),
+                                    ["unit device: no input 'tool.Z[1,1]' (did you mean 'tool.Z'?)"]),
+    "an array to a scalar": (append('[[connections]]\nsignal = ["coarse.port_force_total", "device.tool.t0"]'),
+                             ["coarse.port_force_total is an array of shape [3] but device.tool.t0 is a scalar"]),
     "unknown parameter": (edit("region_index = 0", "region_index = 0, stiffness = 3"),
                           ["unit fine0: no parameter 'stiffness'"]),
     "parameter that is an output": (edit("region_index = 0", "region_index = 0, energy = 3"),
@@ -103,7 +107,7 @@ CASES = {
     "file that is not a zip": (fmu_swap("HapticDevice", "junk"), ["unit device", "not a readable FMU"]),
     "zip that is not an FMU": (fmu_swap("HapticDevice", "plain_zip"), ["unit device", "not a readable FMU"]),
     "FMU for another platform": (fmu_swap("HapticDevice", "win64_only"),
-                                 ["unit device", "no binary for linux64", "win64"]),
+                                 ["unit device", "no binary for x86_64-linux", "x86_64-windows"]),
     "model description that does not parse": (fmu_swap("HapticDevice", "broken_xml"),
                                               ["unit device", "not a readable FMU"]),
     "FMU with a path outside its folder": (fmu_swap("HapticDevice", "zip_slip"),
@@ -175,7 +179,7 @@ def fmus(tiny, tmp_path_factory):
                     dst.writestr(new_name, data)
         out[name] = path
 
-    rewrite("win64_only", lambda n, d: [] if n.startswith("binaries/linux64/") else [(n, d)])
+    rewrite("win64_only", lambda n, d: [] if n.startswith(("binaries/linux64/", "binaries/x86_64-linux/")) else [(n, d)])
     rewrite("broken_xml", lambda n, d: [(n, d[: len(d) // 2] if n == "modelDescription.xml" else d)])
     rewrite("zip_slip", lambda n, d: [(n, d)] + ([("../outside.txt", b"escaped")] if n == "modelDescription.xml" else []))
     return out

@@ -18,10 +18,18 @@ def test_describe_names_sizes_units_and_ranges(tiny):
     from orchestrator.describe import describe
 
     text = describe(tiny["FineMesh"])
+    assert "| `E` | Float64 | 1 | Pa | 0 ..  | 5000 | Young's modulus, Pa |" in text
+    assert "| `region_index` | Int64 | 1 |  | 0 .. 1 | 0 |" in text
+    assert "| `region.Z` | Float64 | " in text and "N s/m" in text and text.count("`region.Z`") == 1
+    assert "| `tool.normal` | Float64 | 3 |" in text  # an FMI 3 array, with its size
+
+
+def test_describe_reads_an_fmi2_build_the_same_way(tiny2):
+    from orchestrator.describe import describe
+
+    text = describe(tiny2["FineMesh"])  # FMI 2: a vector or matrix of scalars is one row
     assert "| `E` | Real | 1 | Pa | 0 ..  | 5000 | Young's modulus, Pa |" in text
-    assert "| `region_index` | Integer | 1 |  | 0 .. 1 | 0 |" in text
-    assert "| `region.Z` | Real |" in text and "N s/m" in text  # a matrix of scalars is one row
-    assert text.count("`region.Z`") == 1
+    assert "| `tool.normal` | Real | 3 |" in text and text.count("`region.Z`") == 1
 
 
 def test_the_readme_is_short_and_starts_with_the_two_commands():

@@ -24,10 +24,16 @@ TOOL_IN = ("f_eq0", "f_eq1", "x", "normal", "v")
 DEVICE = dict(preset="press", start=(0.01, 0.01, 0.023), depth=0.005)
 
 
-def names(prefix, key, n, matrix=False):
-    if matrix:
-        return [f"{prefix}.{key}[{i + 1},{j + 1}]" for i in range(n) for j in range(n)]
-    return [f"{prefix}.{key}[{i + 1}]" for i in range(n)]
+def names(slave, prefix, key):
+    """The variables of quantity ``prefix.key`` in ``slave``: one FMI 3 array, or FMI 2's entries in order."""
+    from orchestrator.system import _expand
+
+    return _expand(slave.variables, f"{prefix}.{key}")
+
+
+def flat(values: dict) -> list:
+    """A get's values in order, an array's entries in its place."""
+    return [x for v in values.values() for x in (v if isinstance(v, list) else [v])]
 
 
 def move(src, dst, keys):
@@ -37,14 +43,13 @@ def move(src, dst, keys):
 def fmi_chain(paths, width, intervals, child="FineMesh", child_parameters=None, watch=()):
     coarse = FmuSlave(paths["CoarseMesh"], "coarse", {"step": H})
     fine = FmuSlave(paths[child], "fine", {"step": h} | (child_parameters or {}))
-    device = FmuSlave(paths["HapticDevice"], "device", {"step": h / SUB, "operator.start[1]": DEVICE["start"][0],
-                                                        "operator.start[2]": DEVICE["start"][1],
-                                                        "operator.start[3]": DEVICE["start"][2],
+    device = FmuSlave(paths["HapticDevice"], "device", {"step": h / SUB, "operator.start": list(DEVICE["start"]),
                                                         "operator.depth": DEVICE["depth"]})
-    region_keys = [n for k in REGION for n in names("region", k, width, k == "Z")]
+    region_keys = [n for k in REGION for n in names(coarse, "region", k)]
     region_keys += ["region.t0", "region.H", "region.version", "region.n"]
-    tool_keys = names("tool", "Z", 3, True) + [n for k in TOOL_IN for n in names("tool", k, 3)]
+    tool_keys = [n for k in ("Z",) + TOOL_IN for n in names(fine, "tool", k)]
     tool_keys += ["tool.t0", "tool.H", "tool.version"]
+    position, force = names(device, "tool", "position"), names(device, "tool", "f")
     log = []
     try:
         for s in (coarse, fine, device):
@@ -53,21 +58,21 @@ def fmi_chain(paths, width, intervals, child="FineMesh", child_parameters=None, 
             move(coarse, fine, region_keys)
             for k in range(int(round(H / h))):
                 t = n * H + k * h
-                move(device, fine, names("tool", "position", 3))
+                move(device, fine, position)
                 move(fine, device, tool_keys)
                 for j in range(SUB):
                     device.do_step(t + j * h / SUB, h / SUB)
-                move(device, fine, names("tool", "f", 3) + names("tool", "position", 3))
+                move(device, fine, force + position)
                 fine.do_step(t, h)
-            move(fine, coarse, names("region", "f", width))
-            move(device, coarse, names("tool", "position", 3) + names("tool", "f", 3))  # picks the region
+            move(fine, coarse, names(fine, "region", "f"))
+            move(device, coarse, position + force)  # picks the region
             coarse.do_step(n * H, H)
-            log.append([device.get(names("tool", "f", 3)).values(), device.get(names("tool", "position", 3)).values()])
+            log.append([flat(device.get(force)), flat(device.get(position))])
         watched = fine.get(list(watch))
     finally:
         for s in (coarse, fine, device):
             s.terminate()
-    result = np.array([[list(a), list(b)] for a, b in log])
+    result = np.array(log)
     return (result, watched) if watch else result
 
 
@@ -91,10 +96,12 @@ def unit_chain(config: BodyConfig, width, intervals, coarse_step=H, with_start=F
     return np.array(log)
 
 
-def test_fmus_in_a_multirate_loop_equal_the_units(tiny):
+@pytest.mark.parametrize("build", ["tiny", "tiny2"])
+def test_fmus_in_a_multirate_loop_equal_the_units(build, request):
+    # both builds, FMI 3 (arrays) and FMI 2 (scalars), are the same units
     config_dict = load_config_from_text(TINY)
     width = config_dict["width"]
-    through_fmi = fmi_chain(tiny, width, 80)
+    through_fmi = fmi_chain(request.getfixturevalue(build), width, 80)
     plain = unit_chain(BodyConfig.from_dict(config_dict), width, 80)
     assert np.abs(plain[:, 0]).max() > 1e-3  # N: the tool pressed the body
     assert np.abs(through_fmi - plain).max() < 1e-9 * np.abs(plain).max()
@@ -113,7 +120,7 @@ def load_config_from_text(text):
 def test_cutting_unit_swapped_in_runs_and_cuts(tiny):
     width = load_config_from_text(TINY)["width"]
     log, watched = fmi_chain(tiny, width, 100, child="Cutting", child_parameters={"cut_force": 0.005},
-                             watch=["cut.count", "field.removed[1]"])
+                             watch=["cut.count", "field.removed"])
     assert np.all(np.isfinite(log))
     assert watched["cut.count"] > 0
 
@@ -121,11 +128,11 @@ def test_cutting_unit_swapped_in_runs_and_cuts(tiny):
 def test_fine_mesh_field_output_is_the_units_displacement(tiny):
     config = load_config_from_text(TINY)
     n = 3 * config["fine_nodes"]
-    field_names = [f"field.u[{i + 1}]" for i in range(n)]
-    _, watched = fmi_chain(tiny, config["width"], 80, watch=field_names)
+    _, watched = fmi_chain(tiny, config["width"], 80, watch=["field.u"])
     unit_chain(BodyConfig.from_dict(config), config["width"], 80)
     expected = unit_chain.last_fine.fine_displacement()
-    through_fmi = np.array([watched[k] for k in field_names])[: expected.size]
+    assert len(watched["field.u"]) == n
+    through_fmi = np.array(watched["field.u"])[: expected.size]
     assert np.abs(expected).max() > 1e-4
     assert np.abs(through_fmi - expected).max() < 1e-9 * np.abs(expected).max()
 
@@ -134,9 +141,11 @@ def test_coarse_reports_the_resultant_port_force(tiny):
     coarse = FmuSlave(tiny["CoarseMesh"], "coarse")
     try:
         coarse.setup()
-        coarse.set({"region.f[1]": 0.5, "region.f[4]": 0.25, "region.f[3]": -1.0})  # x, x, z of two port nodes
+        f = [0.0] * len(coarse.get(["region.f"])["region.f"])
+        f[0], f[3], f[2] = 0.5, 0.25, -1.0  # x, x, z of two port nodes
+        coarse.set({"region.f": f})
         coarse.do_step(0.0, 0.01)
-        total = coarse.get([f"port_force_total[{i}]" for i in (1, 2, 3)])
+        total = coarse.get(["port_force_total"])["port_force_total"]
     finally:
         coarse.terminate()
-    assert list(total.values()) == pytest.approx([0.75, 0.0, -1.0])
+    assert total == pytest.approx([0.75, 0.0, -1.0])

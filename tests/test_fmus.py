@@ -56,7 +56,9 @@ def broken_copy(src, dst, edit):
         entries = {n: z.read(n) for n in z.namelist()}
     root = ET.fromstring(entries["modelDescription.xml"])
     edit(root)
-    for unknowns in root.find("ModelStructure"):  # indices shift when a variable goes: drop the lists
+    if root.get("fmiVersion", "").startswith("3"):  # FMI 3: entries name value references; drop them all
+        root.find("ModelStructure").clear()
+    for unknowns in root.find("ModelStructure"):  # FMI 2: indices shift when a variable goes: drop the lists
         unknowns.clear()
     entries["modelDescription.xml"] = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
     with zipfile.ZipFile(dst, "w") as z:
@@ -70,49 +72,74 @@ def variable(root, name):
 
 
 def port_size(path):
+    """n of the region port of an FMI 2 build (its region.f_eq0[i] scalars)."""
     with zipfile.ZipFile(path) as z:
         root = ET.fromstring(z.read("modelDescription.xml"))
     return sum(1 for v in root.find("ModelVariables") if v.get("name").startswith("region.f_eq0["))
 
 
-def test_missing_port_force_is_named(tiny, tmp_path):
-    n = port_size(tiny["CoarseMesh"])
-    bad = broken_copy(tiny["CoarseMesh"], tmp_path / "bad.fmu",
+def test_missing_port_force_is_named(tiny2, tmp_path):
+    n = port_size(tiny2["CoarseMesh"])
+    bad = broken_copy(tiny2["CoarseMesh"], tmp_path / "bad.fmu",
                       lambda root: root.find("ModelVariables").remove(variable(root, "region.f[3]")))
     problems = check_fmu(bad, PORTS["CoarseMesh"], validate_model=False)
     assert any(p.startswith("region.f[3]: missing") and f"n = {n}" in p for p in problems), problems
 
 
-def test_wrong_causality_is_named(tiny, tmp_path):
-    bad = broken_copy(tiny["HapticDevice"], tmp_path / "bad.fmu",
+def test_wrong_causality_is_named(tiny2, tmp_path):
+    bad = broken_copy(tiny2["HapticDevice"], tmp_path / "bad.fmu",
                       lambda root: variable(root, "tool.f[1]").set("causality", "input"))
     problems = check_fmu(bad, PORTS["HapticDevice"], validate_model=False)
     assert "tool.f[1]: causality input, expected output" in problems
 
 
-def test_size_mismatch_is_named(tiny, tmp_path):
-    n = port_size(tiny["FineMesh"])
-    bad = broken_copy(tiny["FineMesh"], tmp_path / "bad.fmu",
+def test_size_mismatch_is_named(tiny2, tmp_path):
+    n = port_size(tiny2["FineMesh"])
+    bad = broken_copy(tiny2["FineMesh"], tmp_path / "bad.fmu",
                       lambda root: root.find("ModelVariables").remove(variable(root, f"region.Z[{n},{n}]")))
     problems = check_fmu(bad, PORTS["FineMesh"], validate_model=False)
     assert f"region.Z[{n},{n}]: missing (the port has n = {n})" in problems
 
 
-def test_wrong_type_wrong_role_and_no_port_at_all(tiny, tmp_path):
+def test_wrong_type_wrong_role_and_no_port_at_all(tiny2, tmp_path):
     def real_version(root):
         variable(root, "region.version").find("Integer").tag = "Real"
 
-    bad = broken_copy(tiny["CoarseMesh"], tmp_path / "bad.fmu", real_version)
+    bad = broken_copy(tiny2["CoarseMesh"], tmp_path / "bad.fmu", real_version)
     assert "region.version: type Real, expected Integer" in check_fmu(bad, PORTS["CoarseMesh"], validate_model=False)
-    wrong_role = check_fmu(tiny["CoarseMesh"], {"region": "consumer"}, validate_model=False)
-    n = port_size(tiny["CoarseMesh"])
+    wrong_role = check_fmu(tiny2["CoarseMesh"], {"region": "consumer"}, validate_model=False)
+    n = port_size(tiny2["CoarseMesh"])
     # one line per port quantity and kind of problem, with counts, not one per scalar
     assert f"region.Z: {n * n} of {n * n} entries causality output, expected input (region.Z[1,1] to region.Z[{n},{n}])" \
         in wrong_role
     assert f"region.f: {n} of {n} entries causality input, expected output (region.f[1] to region.f[{n}])" in wrong_role
     assert len(wrong_role) == 8  # n, Z, f_eq0, f_eq1, t0, H, version, f
-    problems = check_fmu(tiny["HapticDevice"], {"region": "provider"}, validate_model=False)
-    assert problems == ["port region: no region.f_eq0[i] variables, so no port of that name"]
+    problems = check_fmu(tiny2["HapticDevice"], {"region": "provider"}, validate_model=False)
+    assert problems == ["port region: no region.f_eq0 array or region.f_eq0[i] variables, so no port of that name"]
+
+
+def test_fmi3_port_problems_are_named_per_array(tiny, tmp_path):
+    # FMI 3: each port quantity is one array; a missing one, a wrong shape, a wrong causality, a wrong
+    # role are one line each
+    def dims(root, name):
+        return [int(d.get("start")) for d in variable(root, name).findall("Dimension")]
+
+    with zipfile.ZipFile(tiny["CoarseMesh"]) as z:
+        n = dims(ET.fromstring(z.read("modelDescription.xml")), "region.f_eq0")[0]
+    missing = broken_copy(tiny["CoarseMesh"], tmp_path / "missing.fmu",
+                          lambda root: root.find("ModelVariables").remove(variable(root, "region.f")))
+    assert f"region.f: missing (input Real [{n}])" in check_fmu(missing, PORTS["CoarseMesh"], validate_model=False)
+
+    def flat_z(root):
+        z = variable(root, "region.Z")
+        z.remove(z.findall("Dimension")[1])
+    flat = broken_copy(tiny["CoarseMesh"], tmp_path / "flat.fmu", flat_z)
+    assert f"region.Z: shape [{n}], expected [{n}, {n}]" in check_fmu(flat, PORTS["CoarseMesh"], validate_model=False)
+    wrong = broken_copy(tiny["HapticDevice"], tmp_path / "wrong.fmu",
+                        lambda root: variable(root, "tool.f").set("causality", "input"))
+    assert "tool.f: causality input, expected output" in check_fmu(wrong, PORTS["HapticDevice"], validate_model=False)
+    wrong_role = check_fmu(tiny["CoarseMesh"], {"region": "consumer"}, validate_model=False)
+    assert "region.Z: causality output, expected input" in wrong_role and len(wrong_role) == 8
 
 
 def test_not_an_fmu(tmp_path):
@@ -135,20 +162,31 @@ def drive(slave, name, t, steps):
     out = []
     for k in range(steps):
         if name in ("FineMesh", "Cutting"):
-            slave.set({"tool.f[3]": -0.01 * np.sin(40 * (t + h))})
+            set_entry(slave, "tool.f", 3, -0.01 * np.sin(40 * (t + h)))
         if name == "CoarseMesh":
-            slave.set({"region.f[3]": 0.01 * np.sin(40 * (t + h))})
+            set_entry(slave, "region.f", 3, 0.01 * np.sin(40 * (t + h)))
         slave.do_step(t, h)
         t += h
-        names = [n for n in slave.variables if slave.variables[n].causality == "output"
-                 and slave.variables[n].type == "Real"]
-        out.append([slave.get([n])[n] for n in names])
+        names = [n for n, v in slave.variables.items() if v.causality == "output" and v.type in ("Real", "Float64")]
+        out.append([x for n in names for x in np.ravel(slave.get([n])[n])])
     return t, np.array(out)
 
 
+def set_entry(slave, name, k, value):
+    """Set entry k (from 1) of vector ``name``: one entry of an FMI 3 array (the others kept), or the
+    FMI 2 scalar name[k]."""
+    if name in slave.variables:
+        values = slave.get([name])[name]
+        values[k - 1] = value
+        slave.set({name: values})
+    else:
+        slave.set({f"{name}[{k}]": value})
+
+
+@pytest.mark.parametrize("build", ["tiny", "tiny2"])
 @pytest.mark.parametrize("name", list(PORTS))
-def test_save_run_restore_run_gives_identical_outputs(tiny, name):
-    slave = FmuSlave(tiny[name], name.lower())
+def test_save_run_restore_run_gives_identical_outputs(build, name, request):
+    slave = FmuSlave(request.getfixturevalue(build)[name], name.lower())
     try:
         slave.setup()
         t, _ = drive(slave, name, 0.0, 3)
@@ -183,9 +221,11 @@ def test_step_other_than_the_parameter_is_refused_with_a_reason(tiny):
         slave.terminate()
 
 
-def test_paper_size_fmus_validate(tmp_path):
-    # 135 port DOFs: 18,225 impedance entries per FMU; fmpy's validation takes about half a minute each.
-    paths = build_all(load_config(None), tmp_path, progress=lambda *_: None)
+@pytest.mark.parametrize("fmi", [3, 2])
+def test_paper_size_fmus_validate(tmp_path, fmi):
+    # 135 port DOFs: 18,225 impedance entries per FMU: one array variable in FMI 3 (validated in well
+    # under a second), 18,225 scalars in FMI 2 (fmpy's validation takes about half a minute each)
+    paths = build_all(load_config(None), tmp_path, progress=lambda *_: None, fmi=fmi)
     for path in paths:
         assert validate_fmu(str(path)) == [], path.name
         assert check_fmu(path, PORTS[path.stem], validate_model=False) == []
@@ -241,8 +281,9 @@ def test_a_process_that_ran_several_fmus_unloads_them_and_exits_cleanly(tiny):
         assert done.stdout.split() == ["CoarseMesh", "unloaded", "FineMesh", "unloaded", "HapticDevice", "unloaded"]
 
 
-def test_vector_exchange_in_slices_equals_value_by_value(tiny):
-    fine = FmuSlave(tiny["FineMesh"], "fine")
+def test_vector_exchange_in_slices_equals_value_by_value(tiny2):
+    # the FMI 2 build reads and writes runs of a port's scalars as slices (fmus/fmi2.py)
+    fine = FmuSlave(tiny2["FineMesh"], "fine")
     try:
         fine.setup()
         names = [n for n in fine.variables if n.startswith("region.f_eq0[")][:5] + ["region.t0", "tool.position[2]"]
@@ -260,10 +301,10 @@ def test_vector_exchange_in_slices_equals_value_by_value(tiny):
         fine.terminate()
 
 
-def test_port_blocks_read_and_write_like_single_values(tiny):
+def test_port_blocks_read_and_write_like_single_values(tiny2):
     # The tool port's values live in one array per side (PortVariables.fields): the device's inputs
     # (matrix, vectors and scalars), its outputs (a list), the child's outputs (a list built on first read).
-    device, fine = FmuSlave(tiny["HapticDevice"], "device"), FmuSlave(tiny["FineMesh"], "fine")
+    device, fine = FmuSlave(tiny2["HapticDevice"], "device"), FmuSlave(tiny2["FineMesh"], "fine")
     try:
         device.setup()
         fine.setup()
@@ -299,9 +340,9 @@ def test_each_port_variable_alone_agrees_with_its_block():
     # and write blocks. Both must see the same values. The device facade needs no resources.
     from pythonfmu import Real
 
-    from fmus.haptic_device_fmu import HapticDevice
+    from fmus.build import facade_class
 
-    device = HapticDevice(instance_name="device")
+    device = facade_class("HapticDevice", 2)(instance_name="device")
     reals = {vr: v for vr, v in device.vars.items() if isinstance(v, Real)}
     written = {}
     for k, (vr, var) in enumerate(reals.items()):
@@ -319,9 +360,9 @@ def test_any_list_of_references_reads_and_writes_like_one_at_a_time():
     # own getter and setter do.
     from pythonfmu import Real
 
-    from fmus.haptic_device_fmu import HapticDevice
+    from fmus.build import facade_class
 
-    device = HapticDevice(instance_name="device")
+    device = facade_class("HapticDevice", 2)(instance_name="device")
     reals = [vr for vr, v in device.vars.items() if isinstance(v, Real)]
     inputs = [vr for vr in reals if device.vars[vr].causality.name == "input"]
     rng = np.random.default_rng(3)
@@ -339,33 +380,41 @@ def test_any_list_of_references_reads_and_writes_like_one_at_a_time():
         assert [device.vars[vr].getter() for vr in expected] == list(expected.values())
 
 
-def test_setting_an_output_is_refused_and_the_unit_left_alone_afterwards(tiny, tmp_path):
+@pytest.mark.parametrize("build, output, kind", [("tiny", "region.f", "Float64"), ("tiny2", "region.f[1]", "Real")])
+def test_setting_an_output_is_refused_and_the_unit_left_alone_afterwards(build, output, kind, request):
     # The refusal is a Python exception inside pythonfmu: it returns fmi2Fatal after releasing the
     # unit's Python objects, and its fmi2FreeInstance would release them again (4 of 6 such processes
     # crashed on the next FMU's teardown). After fmi2Fatal FMI allows no call, not even that one: the
     # instance is left as it is, and the process carries on. In a process of its own all the same.
+    fmus = request.getfixturevalue(build)
     script = (f"import gc\nfrom orchestrator.fmi import FmuSlave\nfrom orchestrator.errors import SimulationError\n"
-              f"fine = FmuSlave(r'{tiny['FineMesh']}', 'fine')\nfine.setup()\n"
-              "try:\n    fine.set_values('Real', [fine.vr('region.f[1]')], [1.0])\n"
+              f"fine = FmuSlave(r'{fmus['FineMesh']}', 'fine')\nfine.setup()\nref = [fine.vr('{output}')]\n"
+              "try:\n    fine.set_values('Real', ref, [1.0] * fine.count(ref))\n"
               "except SimulationError as exc:\n    print('refused:', exc, '| fatal:', fine.fatal)\n"
-              f"fine.terminate()\ngc.collect()\ndevice = FmuSlave(r'{tiny['HapticDevice']}', 'device')\n"
+              f"fine.terminate()\ngc.collect()\ndevice = FmuSlave(r'{fmus['HapticDevice']}', 'device')\n"
               "device.setup()\ndevice.do_step(0.0, 0.00025)\ndevice.terminate()\ngc.collect()\nprint('carried on')\n")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
                           env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
-    assert "refused: unit fine: setting Real values failed" in done.stdout, done.stdout + done.stderr
+    assert f"refused: unit fine: setting {kind} values failed" in done.stdout, done.stdout + done.stderr
     assert "| fatal: True" in done.stdout and done.stdout.endswith("carried on\n"), done.stdout + done.stderr[-500:]
     assert done.returncode == 0, done.stderr[-500:]
 
 
-def test_tool_outputs_follow_new_region_data_but_not_a_later_tool_position(tiny):
-    fine = FmuSlave(tiny["FineMesh"], "fine")
+@pytest.mark.parametrize("build", ["tiny", "tiny2"])
+def test_tool_outputs_follow_new_region_data_but_not_a_later_tool_position(build, request):
+    fine = FmuSlave(request.getfixturevalue(build)["FineMesh"], "fine")
     try:
         fine.setup()
-        fine.set({"region.t0": 0.0, "region.H": 0.01, "region.version": 1, "region.Z[1,1]": 5.0})
-        first = fine.get(["tool.f_eq1[3]", "tool.version"])
-        fine.set({"tool.position[1]": 0.013})  # the interval's contact point was chosen already
-        assert fine.get(["tool.f_eq1[3]", "tool.version"]) == first
-        fine.set({"region.f_eq1[3]": 0.5})  # region data of the interval changed: outputs follow it
-        assert fine.get(["tool.f_eq1[3]"]) != {"tool.f_eq1[3]": first["tool.f_eq1[3]"]}
+        fine.set({"region.t0": 0.0, "region.H": 0.01, "region.version": 1})
+        set_entry(fine, "region.Z", 1, 5.0) if "region.Z" in fine.variables else fine.set({"region.Z[1,1]": 5.0})
+
+        def f_eq1_z():
+            return np.ravel(fine.get(["tool.f_eq1"])["tool.f_eq1"])[2] if "tool.f_eq1" in fine.variables else \
+                fine.get(["tool.f_eq1[3]"])["tool.f_eq1[3]"]
+        first = (f_eq1_z(), fine.get(["tool.version"]))
+        set_entry(fine, "tool.position", 1, 0.013)  # the interval's contact point was chosen already
+        assert (f_eq1_z(), fine.get(["tool.version"])) == first
+        set_entry(fine, "region.f_eq1", 3, 0.5)  # region data of the interval changed: outputs follow it
+        assert f_eq1_z() != first[0]
     finally:
         fine.terminate()

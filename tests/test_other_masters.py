@@ -27,10 +27,8 @@ PRESS = (0.0, 0.0, -0.02)  # N on the body at the tool
 
 
 def one_rate_text(fmus, algorithm="fast-first"):
-    tool = ", ".join(f'"tool.position[{i}]" = {x}' for i, x in zip((1, 2, 3), (0.01, 0.01, 0.02)))
-    force = ", ".join(f'"tool.f[{i}]" = {f}' for i, f in zip((1, 2, 3), PRESS))
-    coarse_in = ", ".join([f'"tool.position[{i}]" = {x}' for i, x in zip((1, 2, 3), (0.01, 0.01, 0.02))]
-                          + [f'"tool.f[{i}]" = {f}' for i, f in zip((1, 2, 3), PRESS)])
+    tool = f'"tool.position" = [0.01, 0.01, 0.02], "tool.f" = [{", ".join(map(str, PRESS))}]'
+    coarse_in = tool
     return f"""
 stop_time = {STEPS * H}
 output_interval = {H}
@@ -42,7 +40,7 @@ parameters = {{ {coarse_in} }}
 [units.fine0]
 fmu = "{fmus['FineMesh']}"
 step = {H}
-parameters = {{ region_index = 0, {tool}, {force} }}
+parameters = {{ region_index = 0, {tool} }}
 {PARENT_CHILD}[record]
 signals = ["fine0.region.f", "coarse.port_force_total"]
 """
@@ -82,16 +80,16 @@ print(json.dumps({"rows": rows, "left": left}))
 """
 
 
-def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces(tiny, tmp_path):
+def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces(tiny2, tmp_path):
     import json
     import subprocess
     import sys
 
     from orchestrator.fmi import read_variables
 
-    path, header, jacobi = ours(tmp_path, tiny, "jacobi")
+    path, header, jacobi = ours(tmp_path, tiny2, "jacobi")
     structure = write_osp(path, tmp_path / "osp")
-    refs = {v.name: v.value_reference for v in read_variables(tiny["FineMesh"])}
+    refs = {v.name: v.value_reference for v in read_variables(tiny2["FineMesh"])}
     names = [h[len("fine0."):] for h in header if h.startswith("fine0.region.f[")]
     # in a process of its own: libcosim loads and unloads the pythonfmu FMUs itself, and what they left
     # in this interpreter crashed a later garbage collection. Without the held copy of pythonfmu's
@@ -99,7 +97,7 @@ def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces
     # torn down at exit, where pythonfmu writes to freed memory (valgrind; this test's process aborted
     # at exit once in CI before the cause was known, and the test then tried such a run again)
     done = subprocess.run([sys.executable, "-c", LIBCOSIM_RUN, str(structure.parent), "fine0",
-                           json.dumps([refs[n] for n in names]), str(STEPS), str(tiny["FineMesh"])],
+                           json.dumps([refs[n] for n in names]), str(STEPS), str(tiny2["FineMesh"])],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads(done.stdout.splitlines()[-1])
@@ -110,18 +108,18 @@ def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces
     assert scale > 1e-4  # N: the press reached the parent
     assert np.abs(theirs - mine).max() <= 1e-9 * scale
     # our own order is another scheme: at one rate the provider corrects with the consumer's new force
-    _, _, fast_first = ours(tmp_path, tiny, "fast-first")
+    _, _, fast_first = ours(tmp_path, tiny2, "fast-first")
     lag = np.abs(fast_first[1:, [header.index(f"fine0.{n}") for n in names]] - mine).max()
     assert lag > 1e-3 * scale
 
 
-def test_osp_structure_lists_every_link_and_start_value(tiny, tmp_path):
+def test_osp_structure_lists_every_link_and_start_value(tiny2, tmp_path):
     from xml.etree import ElementTree as ET
 
     from orchestrator.run import check_system
 
     path = tmp_path / "system.toml"
-    path.write_text(one_rate_text(tiny, "jacobi"))
+    path.write_text(one_rate_text(tiny2, "jacobi"))
     root = ET.parse(write_osp(path, tmp_path / "osp")).getroot()
     ns = {"o": "http://opensimulationplatform.com/MSMI/OSPSystemStructure"}
     _, system = check_system(path)
@@ -131,8 +129,8 @@ def test_osp_structure_lists_every_link_and_start_value(tiny, tmp_path):
     assert values["region_index"] == "0" and float(values["tool.f[3]"]) == PRESS[2] and float(values["step"]) == H
 
 
-def test_ssp_round_trip_runs_to_the_same_results(tiny, tmp_path):
-    path, header, before = ours(tmp_path, tiny, "fast-first")
+def test_ssp_round_trip_runs_to_the_same_results(tiny2, tmp_path):
+    path, header, before = ours(tmp_path, tiny2, "fast-first")
     archive = write_ssp(path, tmp_path / "system.ssp")
     with zipfile.ZipFile(archive) as z:
         assert "SystemStructure.ssd" in z.namelist()
@@ -158,7 +156,8 @@ def test_exporting_conditional_units_or_importing_junk_is_refused(tiny, tmp_path
     path = tmp_path / "system.toml"
     path.write_text(system_text(tiny, 0.01, 0.05))  # fine0 has active_when
     assert main(["export", str(path), "--osp", str(tmp_path / "osp")]) == 2
-    assert "fine0 have active_when; OSP and SSP have no conditional activation" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "fine0" in err and "have active_when; OSP and SSP have no conditional activation" in err
     junk = tmp_path / "junk.ssp"
     junk.write_text("no zip")
     with pytest.raises(ScenarioError, match="not an SSP archive"):
@@ -169,3 +168,15 @@ def test_exporting_conditional_units_or_importing_junk_is_refused(tiny, tmp_path
         z.writestr("SystemStructure.ssd", "<x/>")
     with pytest.raises(ScenarioError, match="unsafe path"):
         read_ssp(slip, tmp_path / "y")
+
+
+def test_exporting_fmi3_array_ports_is_refused_with_what_to_do(tiny, tmp_path, capsys):
+    # both formats as written connect scalars: an FMI 3 build's array ports are refused, and the message
+    # says to export the FMI 2 build
+    path = tmp_path / "system.toml"
+    path.write_text(one_rate_text(tiny, "jacobi"))
+    for option, out in (("--osp", tmp_path / "osp"), ("--ssp", tmp_path / "s.ssp")):
+        assert main(["export", str(path), option, str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "is an FMI 3 array" in err and "norton-cosim build --fmi 2" in err, err
+        assert not out.exists()

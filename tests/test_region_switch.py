@@ -117,7 +117,7 @@ def test_coarse_fmu_switches_and_publishes_a_hand_over(tiny):
     try:
         coarse.setup()
         assert coarse.get(["active_region", "handover.version"]) == {"active_region": 0, "handover.version": 0}
-        coarse.set({"tool.position[1]": 0.03, "tool.position[2]": 0.03, "tool.position[3]": 0.03})  # over region 1
+        coarse.set({"tool.position": [0.03, 0.03, 0.03]})  # over region 1
         coarse.do_step(0.0, 0.01)
         assert coarse.get(["active_region", "handover.version"]) == {"active_region": 1, "handover.version": 1}
         coarse.do_step(0.01, 0.01)  # staying there: no further switch

@@ -49,7 +49,7 @@ active_when = "coarse.active_region == 0"
 [units.device]
 fmu = "{paths['HapticDevice']}"
 step = {h / SUB}
-parameters = {{ "operator.start[1]" = {start[0]}, "operator.start[2]" = {start[1]}, "operator.start[3]" = {start[2]}, "operator.depth" = {DEVICE['depth']} }}
+parameters = {{ "operator.start" = [{start[0]}, {start[1]}, {start[2]}], "operator.depth" = {DEVICE['depth']} }}
 {PARENT_CHILD}[[connections]]
 ports = ["fine0.tool", "device.tool"]
 [[connections]]
@@ -449,8 +449,8 @@ def test_a_press_outside_every_region_is_rendered_by_the_coarse_mesh_there(tiny,
     from tests.chains import TOOL_KEYS
 
     start = (0.03, 0.01, DEVICE["start"][2])
-    text = system_text(tiny, 0.01, 1.5).replace(f'"operator.start[1]" = {DEVICE["start"][0]}',
-                                                 f'"operator.start[1]" = {start[0]}')
+    text = system_text(tiny, 0.01, 1.5).replace(f'"operator.start" = [{DEVICE["start"][0]},',
+                                                 f'"operator.start" = [{start[0]},')
     text = text.replace('signals = ["device.tool.f", "device.tool.position"]',
                         'signals = ["device.rendered_force", "coarse.active_region", "coarse.tool.x"]')
     folder = run_system(_written(tmp_path, text), out=tmp_path / "out", progress=False)
@@ -490,8 +490,8 @@ def test_a_contact_the_coarse_mesh_renders_is_warned_of_once(tiny, tmp_path, cap
                progress=False)
     assert "where no child region is" not in capsys.readouterr().err
     start = (0.025, 0.01, DEVICE["start"][2])  # over neither region of the tiny body
-    text = system_text(tiny, 0.01, 1.5).replace(f'"operator.start[1]" = {DEVICE["start"][0]}',
-                                                 f'"operator.start[1]" = {start[0]}')
+    text = system_text(tiny, 0.01, 1.5).replace(f'"operator.start" = [{DEVICE["start"][0]},',
+                                                 f'"operator.start" = [{start[0]},')
     (tmp_path / "outside").mkdir()
     run_system(_written(tmp_path / "outside", text), out=tmp_path / "outside" / "out", progress=False)
     err = capsys.readouterr().err

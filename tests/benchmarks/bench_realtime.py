@@ -158,7 +158,8 @@ def _where(frames) -> str:
     return "master and recorders"
 
 
-FACADE_CALLS = ("do_step", "get_real", "set_real", "get_integer", "set_integer", "get_boolean", "set_boolean")
+FACADE_CALLS = ("do_step", "get_real", "set_real", "get_integer", "set_integer", "get_boolean", "set_boolean",  # FMI 2
+                "get_float64", "set_float64", "get_int64", "set_int64")  # FMI 3 (Boolean: the same names)
 
 
 class Layers:
@@ -190,7 +191,8 @@ class Layers:
 
         from orchestrator import fmi, master
 
-        raw, make_step, initialize = fmi.FmuSlave._raw_call, fmi.FmuSlave._fmi2_do_step, master.Master.initialize
+        raw, initialize = fmi.FmuSlave._raw_call, master.Master.initialize
+        makers = {name: getattr(fmi.FmuSlave, name) for name in ("_fmi2_do_step", "_fmi3_do_step")}
         layers = self
 
         def raw_call(slave, what, fn, *args):
@@ -201,7 +203,10 @@ class Layers:
                 layers.time[(slave.name, "call", "exchange")] += time.perf_counter() - t0
                 layers.calls[(slave.name, "exchange")] += 1
 
-        def fmi2_do_step(slave, fn, component):  # an FmuSlave made from now on steps through it
+        def timed_steps(make_step):
+            return lambda slave, fn, component: fmi_do_step(make_step, slave, fn, component)
+
+        def fmi_do_step(make_step, slave, fn, component):  # an FmuSlave made from now on steps through it
             step = make_step(slave, fn, component)
 
             def do_step(t, h):
@@ -217,20 +222,26 @@ class Layers:
             initialize(m)
             names = set(m.slaves)
             from pythonfmu import Fmi2Slave
+            from pythonfmu3 import Fmi3Slave
 
             for o in gc.get_objects():
-                if isinstance(o, Fmi2Slave) and o.instance_name in names and getattr(o, "unit", None) is not None:
+                if isinstance(o, (Fmi2Slave, Fmi3Slave)) and o.instance_name in names and getattr(o, "unit", None) \
+                        is not None:
                     layers._wrap(o)
 
-        fmi.FmuSlave._raw_call, fmi.FmuSlave._fmi2_do_step, master.Master.initialize = raw_call, fmi2_do_step, initialized
+        fmi.FmuSlave._raw_call, master.Master.initialize = raw_call, initialized
+        for name, make in makers.items():
+            setattr(fmi.FmuSlave, name, timed_steps(make))
 
         def undo():
-            fmi.FmuSlave._raw_call, fmi.FmuSlave._fmi2_do_step, master.Master.initialize = raw, make_step, initialize
+            fmi.FmuSlave._raw_call, master.Master.initialize = raw, initialize
+            for name, make in makers.items():
+                setattr(fmi.FmuSlave, name, make)
         return undo
 
     def _wrap(self, facade):
         name, context, depth = facade.instance_name, ["step"], [0]
-        for call in FACADE_CALLS:
+        for call in (c for c in FACADE_CALLS if hasattr(facade, c)):
             fn, kind = getattr(facade, call), "step" if call == "do_step" else "exchange"
 
             def entered(*args, fn=fn, kind=kind, key=(name, "facade", kind)):
