@@ -17,7 +17,7 @@ from models.errors import LoadError, ModelError
 from models.fe import Dirichlet, Material, RayleighDamping, mass, stiffness
 from models.multilayer import ChildRegion, MultiLayerMesh
 from models.newmark import Newmark
-from models.norton import DRIFT_GAIN, ConsumerPort, ProviderPort
+from models.norton import DRIFT_GAIN, ConsumerPort, Pipeline, ProviderPort
 
 
 def _node_dofs(nodes) -> np.ndarray:
@@ -280,10 +280,14 @@ class TwoLevel:
         load: applied to the child.
         mode: "dynamic" (default), "static-diagonal" (the paper's) or "static-schur".
         drift_gain: interface drift correction of the consumer (see ConsumerPort); 0 switches it off.
+        pipelined: the consumer forms each interval's equivalent itself from what the provider
+            published during the interval before (models.norton.Pipeline), as it will when the two run
+            concurrently; the provider still steps and corrects, and ``pipeline_mismatch`` is the largest
+            difference between what the consumer formed and what the provider's own steps give.
     """
 
     def __init__(self, body: CoupledBody, h: float, m: int, load: Load, mode="dynamic", method=None,
-                 drift_gain: float = DRIFT_GAIN):
+                 drift_gain: float = DRIFT_GAIN, pipelined: bool = False):
         if int(m) != m or m < 1:
             raise ModelError(f"the rate ratio m must be a positive integer, got {m!r}")
         self.body, self.h, self.m, self.load = body, h, int(m), load
@@ -295,6 +299,9 @@ class TwoLevel:
                                      mode, bc=bc, method=method, drift_gain=drift_gain, rayleigh=csys.rayleigh)
         self._fixed_pos = np.searchsorted(bc.fixed, self.dof)
         self.intervals = 0
+        self.pipeline = Pipeline(*self.provider.pipeline_matrices()) if pipelined else None
+        self.pipeline_mismatch = 0.0
+        self._next = None  # pipelined: (f_eq0, f_eq1, provider port displacement) the consumer formed
 
     @property
     def time(self) -> float:
@@ -302,8 +309,18 @@ class TwoLevel:
 
     def interval(self):
         """One coarse interval: provider free step, m consumer steps, port force back, correction."""
-        u_port = self.provider.stepper.u[self.provider.port]  # before the free step: u(t_n)
-        f_eq0, f_eq1 = self.provider.free_step()
+        P = self.provider
+        if self._next is None:  # sequential, or the first pipelined interval
+            u_port = P.stepper.u[P.port]  # before the free step: u(t_n)
+            f_eq0, f_eq1 = P.free_step()
+        else:  # the consumer formed this interval's data; the provider's own free step must agree with it
+            u_start = P.stepper.u[P.port].copy()
+            steps = P.free_step()
+            f_eq0, f_eq1, u_port = self._next
+            self.pipeline_mismatch = max(self.pipeline_mismatch, *(
+                float(np.abs(a - b).max()) for a, b in zip(self._next, (*steps, u_start))))
+        if self.pipeline is not None:  # what the provider publishes while the consumer steps
+            held, u_free, f_eq1_spec = P.force.copy(), P.stepper.u[P.port].copy(), P.speculate()
         self.consumer.start_interval(f_eq0, f_eq1, self.m * self.h, u_port)
         t0 = self.time
         s = self.consumer.stepper
@@ -318,7 +335,10 @@ class TwoLevel:
                 f[self.dof] = self.load.force(t)
             self._f = f
             self.consumer.step(k / self.m, f, u_fixed)
-        self.provider.correct(self.consumer.port_force())
+        port_force = self.consumer.port_force()
+        P.correct(port_force)
+        if self.pipeline is not None:
+            self._next = self.pipeline.next_interval(f_eq1, f_eq1_spec, u_free, held, port_force)
         self.intervals += 1
 
     def load_force(self) -> float:

@@ -214,17 +214,74 @@ class ProviderPort:
         """Step over [t_n, t_n + H] with the last port force held; returns (f_eq0, f_eq1), N. ``state``: the
         port state at t_n (``port_state()``), when the caller has it."""
         f_eq0 = self.force - self.matrix @ (self.port_state() if state is None else state)
-        f = np.zeros(self.stepper.n_dofs) if f_ext is None else np.array(f_ext, dtype=float)
-        if isinstance(self._LT, _Transposed):
-            self._LT.add_to(f, self.force)
-        else:
-            f += self._LT @ self.force
+        f = self._port_load(self.force, f_ext)
         if self.mode == "dynamic":
             self.stepper.step(f)
         else:
             self._static_step(f)
             f_eq0 = self.force - self.matrix @ self.port_state()
         return f_eq0, self.force - self.matrix @ self.port_state()
+
+    def _port_load(self, force, f_ext=None) -> np.ndarray:
+        """The stepper's load vector: ``f_ext`` plus L^T ``force``."""
+        f = np.zeros(self.stepper.n_dofs) if f_ext is None else np.array(f_ext, dtype=float)
+        if isinstance(self._LT, _Transposed):
+            self._LT.add_to(f, force)
+        else:
+            f += self._LT @ force
+        return f
+
+    # --- pipelining (docs/design.md, "Pipelining a Norton port") --------------------------------------
+    def pipeline_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """(B1, D), n x n each, for a consumer that forms the next interval's equivalent itself.
+
+        With Delta the consumer's port force at t_(k+1) minus the one the provider holds, the next
+        interval's f_eq1 is ``speculate()``'s f_eq1 + B1 Delta, and the provider's port displacement at
+        t_(k+1) its free one + D Delta. B1 = I - Z G, where column i of G is the port velocity of a free
+        step taken from the correction state of a unit increment of port force i (Delta a = M~^-1 L^T
+        e_i, Delta v = gamma H Delta a, Delta u = beta H^2 Delta a), that increment held as the load;
+        D = beta H^2 L M~^-1 L^T. n solves, constant while Z and H are; the stepper's state is kept."""
+        if self.mode != "dynamic":
+            raise ModelError(f"pipelining needs the dynamic coupling, not {self.mode}")
+        s, n = self.stepper, self.n
+        saved = (s.u, s.v, s.a, s.steps)
+        free = s.bc.free
+        G = np.empty((n, n))
+        try:
+            for i in range(n):
+                e = np.zeros(n)
+                e[i] = 1.0
+                da = np.zeros(s.n_dofs)
+                da[free] = self._response[:, i]
+                s.u, s.v, s.a = s.beta * s.dt**2 * da, s.gamma * s.dt * da, da
+                s.step(self._port_load(e))
+                G[:, i] = self.values(s.v)
+        finally:
+            s.u, s.v, s.a, s.steps = saved
+        gram = self.values_of_response()
+        return np.eye(n) - self.matrix @ G, s.beta * s.dt**2 * gram
+
+    def values_of_response(self) -> np.ndarray:
+        """L M~^-1 L^T, (n, n)."""
+        s = self.stepper
+        if s.bc.fixed.size:
+            full = np.zeros((s.n_dofs, self.n))
+            full[s.bc.free] = self._response
+            return self.L @ full
+        return self.L @ self._response
+
+    def speculate(self, f_ext=None) -> np.ndarray:
+        """The next interval's f_eq1 as if the port force did not change: a free step from the current
+        state (the free state of the interval just offered, not yet corrected) with the held force,
+        whose port velocity v gives force - Z v. The stepper's state is kept. ``f_ext``: the next
+        interval's load on the provider."""
+        s = self.stepper
+        saved = (s.u, s.v, s.a, s.steps)
+        try:
+            s.step(self._port_load(self.force, f_ext))
+            return self.force - self.matrix @ self.values(s.v)
+        finally:
+            s.u, s.v, s.a, s.steps = saved
 
     def _static_step(self, f):
         s = self.stepper
@@ -252,6 +309,27 @@ class ProviderPort:
             s.v = s.v + s.gamma * s.dt * da
             s.a = s.a + da
         self.force = port_force
+
+
+class Pipeline:
+    """What a consumer needs to form the provider's next equivalent itself, so that it does not wait at a
+    coarse point (docs/design.md, "Pipelining a Norton port"): B1 and D of ``ProviderPort.
+    pipeline_matrices`` (kept while Z and H are), and per interval what the provider published during
+    the one before: its f_eq1 (the next one's f_eq0), the speculative f_eq1, its free port displacement
+    at the interval's end and the port force it holds."""
+
+    def __init__(self, B1, D):
+        self.B1, self.D = np.asarray(B1, dtype=float), np.asarray(D, dtype=float)
+
+    def next_interval(self, f_eq1, f_eq1_spec, u_free, held, port_force) -> tuple:
+        """(f_eq0, f_eq1, provider port displacement at its start) of the next interval, from this one's
+        ``f_eq1``, the provider's speculative ``f_eq1_spec``, its free port displacement ``u_free`` at
+        this interval's end, the force it ``held`` over this interval and the consumer's new
+        ``port_force``: f_eq0 does not depend on the new force, f_eq1 and the displacement are affine in
+        it (Delta = port_force - held)."""
+        delta = np.asarray(port_force, dtype=float) - np.asarray(held, dtype=float)
+        return (np.array(f_eq1, dtype=float), np.asarray(f_eq1_spec, dtype=float) + self.B1 @ delta,
+                np.asarray(u_free, dtype=float) + self.D @ delta)
 
 
 class ConsumerPort:

@@ -67,7 +67,8 @@ def cmd_run(args) -> int:
         print(f"{args.file}: {len(desc.units)} units, {len(system.links)} links, base tick {float(system.base_tick):g} s: "
               "ready to run")
         return 0
-    folder = run_system(args.file, stop_time=args.stop_time, out=args.out, real_time=args.real_time or None)
+    folder = run_system(args.file, stop_time=args.stop_time, out=args.out, real_time=args.real_time or None,
+                        execution="concurrent" if args.concurrent else None)
     print(timing_summary(json.loads((folder / "timing.json").read_text())))
     print(f"results in {folder}")
     return 0
@@ -151,6 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stop-time", type=float, help="override the description's stop time, s")
     r.add_argument("--out", type=Path, help="results folder (default: results/<system>-<timestamp>)")
     r.add_argument("--real-time", action="store_true", help="pace to the wall clock and count missed deadlines")
+    r.add_argument("--concurrent", action="store_true",
+                   help="each unit in a worker process of its own (execution = \"concurrent\")")
     r.add_argument("--check-only", action="store_true",
                    help="check the description against its FMUs and stop (nothing is run or written)")
     r.set_defaults(func=cmd_run)

@@ -44,8 +44,9 @@ _CONDITION = re.compile(r"^\s*(?P<unit>\w+)\.(?P<var>[\w.\[\],]+)\s*==\s*(?P<val
 _UNIT_KEYS = {"fmu", "step", "parameters", "active_when"}
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 _RECORD_KEYS = {"signals", "fields"}
+EXECUTIONS = ("sequential", "concurrent")  # one process for every unit, or a worker process each
 _TOP_KEYS = {"name", "stop_time", "start_time", "output_interval", "real_time", "base_tick", "units", "connections",
-             "record", "visual_interval", "algorithm", "body"}
+             "record", "visual_interval", "algorithm", "body", "execution"}
 ALGORITHMS = ("fast-first", "jacobi")
 
 
@@ -99,6 +100,7 @@ class SystemDescription:
     record_fields: list = field(default_factory=list)
     algorithm: str = "fast-first"  # or "jacobi": every unit steps on the values of the last tick (as libcosim)
     body: dict = field(default_factory=dict)  # parameters for every unit that has them (a unit's own win)
+    execution: str = "sequential"  # or "concurrent": each unit in a worker process of its own (orchestrator/workers.py)
 
 
 def _number(problems, where, value, positive=True, allow_zero=False):
@@ -273,7 +275,10 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
     for key, value in body.items():
         if isinstance(value, dict):
             problems.append(f"{where}: [body]: {key} must be a value, got a table")
+    execution = data.get("execution", "sequential")
+    if execution not in EXECUTIONS:
+        problems.append(f"{where}: execution must be one of {', '.join(EXECUTIONS)}, got {execution!r}")
     if problems:
         raise ScenarioError(problems)
     return SystemDescription(name, path, units, connections, stop, start, interval,
-                             visual, real_time, tick, signals, fields, algorithm, dict(body))
+                             visual, real_time, tick, signals, fields, algorithm, dict(body), execution)

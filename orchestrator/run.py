@@ -307,19 +307,23 @@ def start_values(desc, system, unit) -> dict:
     return values
 
 
-def open_system(path, stop_time=None):
+def open_system(path, stop_time=None, execution=None):
     """Description, resolved system and slaves, configured (parameters set, nothing built yet) and
     checked: a ``stop_time`` that overrides the description's (before any unit is opened), every
     unit's ``parameter_problems`` and every value an FMU refuses are reported as a ScenarioError
-    before t = 0."""
+    before t = 0. ``execution`` overrides the description's: "concurrent" opens each unit in a worker
+    process of its own (orchestrator.workers.WorkerSlave)."""
     desc, system = check_system(path)
     wrong = stop_problems(desc, system.ticks, system.base_tick, stop_time)
     if wrong:
         raise ScenarioError([f"--stop-time: {p}" for p in wrong])
+    kind = FmuSlave
+    if (execution or desc.execution) == "concurrent":
+        from orchestrator.workers import WorkerSlave as kind
     slaves = {}
     try:
         for u in desc.units.values():
-            slaves[u.name] = FmuSlave(u.fmu, u.name, start_values(desc, system, u.name))
+            slaves[u.name] = kind(u.fmu, u.name, start_values(desc, system, u.name))
         problems = []
         for name, slave in slaves.items():
             try:
@@ -383,7 +387,7 @@ def resolved_description(desc, system, stop: float, real_time: bool) -> dict:
             entry["active_when"] = str(u.active_when)
         units[u.name] = entry
     data = {"name": desc.name, "stop_time": stop, "start_time": desc.start_time, "base_tick": float(system.base_tick),
-            "real_time": bool(real_time), "algorithm": desc.algorithm}
+            "real_time": bool(real_time), "algorithm": desc.algorithm, "execution": desc.execution}
     for key in ("output_interval", "visual_interval"):
         if getattr(desc, key) is not None:
             data[key] = getattr(desc, key)
@@ -442,11 +446,18 @@ class _Interrupt:
         return False
 
 
-def run_system(path, results=Path("results"), stop_time=None, out=None, progress=True, real_time=None) -> Path:
-    """Run the description at ``path``; returns the run folder. Raises ScenarioError or SimulationError."""
+def run_system(path, results=Path("results"), stop_time=None, out=None, progress=True, real_time=None,
+               execution=None) -> Path:
+    """Run the description at ``path``; returns the run folder. Raises ScenarioError or SimulationError.
+    ``execution``: "sequential" or "concurrent", overriding the description's."""
     if out and Path(out).exists() and (not Path(out).is_dir() or any(Path(out).iterdir())):
         raise ScenarioError(f"{out}: exists and is not empty; a run never overwrites another (choose another --out)")
-    desc, system, slaves = open_system(path, stop_time)
+    desc, system, slaves = open_system(path, stop_time, execution)
+    if execution and execution != desc.execution:  # run.toml says how it ran
+        import dataclasses
+
+        desc = dataclasses.replace(desc, execution=execution)
+    execution = desc.execution
     for line in stale_warnings(desc) + consistency_warnings(desc, system):
         print(f"warning: {line}", file=sys.stderr)
     folder = Path(out) if out else new_run_folder(Path(results), desc.name)
@@ -487,7 +498,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         setup = wall if setup is None else setup
         loop = wall - setup  # the stepping loop: what has to keep up with the clock (as the pacer does)
         simulated = master.time_of(master.tick) - desc.start_time
-        timing = {"wall_seconds": wall, "setup_seconds": setup, "loop_seconds": loop, "simulated_seconds": simulated,
+        timing = {"execution": execution, "wall_seconds": wall, "setup_seconds": setup, "loop_seconds": loop,
+                  "simulated_seconds": simulated,
                   "real_time_factor": simulated / wall if wall > 0 else None,
                   "loop_real_time_factor": simulated / loop if loop > 0 else None,
                   "units": {u: {"steps": master.steps[u], "step_seconds": master.step_seconds[u],
