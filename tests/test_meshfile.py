@@ -45,14 +45,47 @@ def test_unused_points_are_dropped(tmp_path):
     assert mesh.n_nodes == 8
 
 
-def test_file_without_hexahedra_is_rejected(tmp_path):
+def test_file_without_volume_cells_is_rejected(tmp_path):
     import meshio
 
     from models.errors import MeshError
 
-    meshio.write(tmp_path / "tet.vtu", meshio.Mesh(np.eye(4, 3), [("tetra", [[0, 1, 2, 3]])]))
-    with pytest.raises(MeshError, match="no hexahedral cells.*tetra"):
-        read_mesh(tmp_path / "tet.vtu")
+    meshio.write(tmp_path / "skin.vtu", meshio.Mesh(np.eye(4, 3), [("triangle", [[0, 1, 2], [0, 2, 3]])]))
+    with pytest.raises(MeshError, match="no volume cells \\(found triangle\\): a body needs hexahedra or tetrahedra"):
+        read_mesh(tmp_path / "skin.vtu")
+
+
+@pytest.mark.parametrize("element", ["Tet4", "Tet10"])
+def test_tetrahedra_round_trip_and_tet10_is_made_from_tet4(element, tmp_path):
+    from models.fe import box_mesh, stiffness
+
+    mesh = box_mesh(element, 2, 1, 1, size=(0.2, 0.1, 0.05))
+    write_mesh(mesh, tmp_path / "tets.vtu")
+    back = read_mesh(tmp_path / "tets.vtu")
+    assert back.element.name == element and np.array_equal(back.cells, mesh.cells)
+    K0, K1 = stiffness(mesh, MATERIAL), stiffness(back, MATERIAL)
+    assert abs(K0 - K1).max() < 1e-12 * abs(K0).max()
+    if element == "Tet4":
+        made = read_mesh(tmp_path / "tets.vtu", element="Tet10")
+        assert made.element.name == "Tet10" and abs(made.volume() - 0.2 * 0.1 * 0.05) < 1e-15
+
+
+def test_mixed_unsupported_and_inverted_cells_are_named(tmp_path):
+    import meshio
+
+    from models.errors import MeshError
+
+    points = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1], [1, 1, 0]], dtype=float)
+    meshio.write(tmp_path / "mixed.vtu", meshio.Mesh(points, [("tetra", [[0, 1, 2, 3]]),
+                                                              ("wedge", [[0, 1, 2, 3, 4, 5]])]))
+    with pytest.raises(MeshError, match="cells of tetra, wedge \\(wedge not supported\\)"):
+        read_mesh(tmp_path / "mixed.vtu")
+    meshio.write(tmp_path / "inverted.vtu", meshio.Mesh(points[:4], [("tetra", [[0, 2, 1, 3]])]))
+    with pytest.raises(MeshError, match="inverted.vtu: element 0 is inverted"):
+        read_mesh(tmp_path / "inverted.vtu")
+    meshio.write(tmp_path / "tet.vtu", meshio.Mesh(points[:4], [("tetra", [[0, 1, 2, 3]])]))
+    with pytest.raises(MeshError, match="a Hex20 mesh cannot be made from Tet4 cells"):
+        read_mesh(tmp_path / "tet.vtu", element="Hex20")
 
 
 def test_hex32_is_written_over_its_corners_with_all_point_data(tmp_path):

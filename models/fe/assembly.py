@@ -1,4 +1,5 @@
-"""Sparse assembly of stiffness K, consistent mass M and face loads for hexahedral meshes.
+"""Sparse assembly of stiffness K and consistent mass M (hexahedra and tetrahedra), and face loads
+(hexahedra).
 
 Element matrices are computed for all elements at once:
 
@@ -15,7 +16,7 @@ from models.errors import LoadError
 from models.fe.elements import FACES
 from models.fe.material import Material
 from models.fe.mesh import FaceSet, Mesh
-from models.fe.quadrature import gauss_legendre_hex, gauss_legendre_quad
+from models.fe.quadrature import gauss_legendre_quad
 
 
 def _select(mesh: Mesh, elements):
@@ -24,7 +25,7 @@ def _select(mesh: Mesh, elements):
 
 
 def _geometry(mesh: Mesh, cells, quadrature_order):
-    points, weights = gauss_legendre_hex(quadrature_order or mesh.element.quadrature_order)
+    points, weights = mesh.element.quadrature(quadrature_order)
     N = mesh.element.shape(points)
     dN = mesh.element.shape_derivatives(points)
     J = np.einsum("qaj,eai->eqij", dN, mesh.nodes[cells])
@@ -73,6 +74,8 @@ def face_traction(mesh: Mesh, faces: FaceSet, traction) -> np.ndarray:
     traction = np.asarray(traction, dtype=float)
     if traction.shape != (3,) or not np.all(np.isfinite(traction)):
         raise LoadError(f"traction must be 3 finite numbers (Pa), got {traction!r}")
+    if mesh.element.n_corners == 4:
+        return _tet_face_traction(mesh, faces, traction)
     f = np.zeros(mesh.n_dofs)
     points2, weights2 = gauss_legendre_quad(mesh.element.quadrature_order)
     for face in np.unique(faces.faces):
@@ -86,6 +89,27 @@ def face_traction(mesh: Mesh, faces: FaceSet, traction) -> np.ndarray:
         J = np.einsum("qaj,eai->eqij", mesh.element.shape_derivatives(points), mesh.nodes[cells])
         area = np.linalg.norm(np.cross(J[..., tangents[0]], J[..., tangents[1]]), axis=-1)
         nodal = np.einsum("eq,q,qa->ea", area, weights2, N)  # (e, a) integral of N_a over the face
+        np.add.at(f.reshape(-1, 3), cells.ravel(), nodal.ravel()[:, None] * traction)
+    return f
+
+
+def _tet_face_traction(mesh: Mesh, faces: FaceSet, traction) -> np.ndarray:
+    """face_traction on a tetrahedral mesh: each triangle integrated in the reference coordinates of its
+    element (the face's corners c0, c1, c2: xi = c0 + s (c1 - c0) + t (c2 - c0))."""
+    from models.fe.elements import TET_CORNERS
+    from models.fe.quadrature import collapsed_gauss_triangle
+
+    f = np.zeros(mesh.n_dofs)
+    st, weights2 = collapsed_gauss_triangle(mesh.element.quadrature_order)
+    for face in np.unique(faces.faces):
+        c = TET_CORNERS[list(mesh.element.face_corners[face])]
+        points = c[0] + st[:, :1] * (c[1] - c[0]) + st[:, 1:] * (c[2] - c[0])
+        cells = mesh.cells[faces.elements[faces.faces == face]]
+        N = mesh.element.shape(points)
+        J = np.einsum("qaj,eai->eqij", mesh.element.shape_derivatives(points), mesh.nodes[cells])
+        ds, dt = J @ (c[1] - c[0]), J @ (c[2] - c[0])  # dx/ds, dx/dt: (e, q, 3)
+        area = np.linalg.norm(np.cross(ds, dt), axis=-1)
+        nodal = np.einsum("eq,q,qa->ea", area, weights2, N)
         np.add.at(f.reshape(-1, 3), cells.ravel(), nodal.ravel()[:, None] * traction)
     return f
 

@@ -1,4 +1,5 @@
-"""Isoparametric hexahedra: Hex8, Hex20 (serendipity), Hex27 (Lagrange), Hex32 (cubic serendipity).
+"""Isoparametric hexahedra: Hex8, Hex20 (serendipity), Hex27 (Lagrange), Hex32 (cubic serendipity);
+and tetrahedra: Tet4 (linear), Tet10 (quadratic).
 
 Written by hand because no maintained Python library provides the 32-node cubic serendipity brick.
 Each element is data: reference nodes plus the monomials that span its space. The shape functions
@@ -118,6 +119,18 @@ class HexElement:
             out.append((exps, B))
         return tuple(out)
 
+    @property
+    def face_corners(self) -> tuple:
+        """Corner loops of the faces, local indices, seen from outside."""
+        return FACE_CORNERS
+
+    def quadrature(self, order=None) -> tuple[np.ndarray, np.ndarray]:
+        """(points (q, 3), weights (q,)) of the element's rule: Gauss-Legendre with ``order`` points
+        per direction (default ``quadrature_order``)."""
+        from models.fe.quadrature import gauss_legendre_hex
+
+        return gauss_legendre_hex(order or self.quadrature_order)
+
     def _powers(self, xi: np.ndarray) -> np.ndarray:
         # pw[q, d, k] = xi[q, d] ** k
         return np.asarray(xi, dtype=float)[:, :, None] ** np.arange(self.order + 1)
@@ -145,16 +158,83 @@ class HexElement:
         return np.einsum("qmd,ma->qad", dmono, self._coefficients)
 
 
+# Tetrahedra on the reference (0,0,0), (1,0,0), (0,1,0), (0,0,1); VTK node order: the corners, then for
+# Tet10 the edge midpoints of (0,1), (1,2), (2,0), (0,3), (1,3), (2,3). Their space: every monomial of
+# total degree <= order, so the same nodal-basis construction serves.
+TET_CORNERS = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
+TET_EDGES = ((0, 1), (1, 2), (2, 0), (0, 3), (1, 3), (2, 3))
+TET_FACE_CORNERS = ((0, 2, 1), (0, 1, 3), (1, 2, 3), (0, 3, 2))  # outward: z = 0, y = 0, x+y+z = 1, x = 0
+
+
+@dataclass(frozen=True, eq=False)
+class TetElement(HexElement):
+    """A tetrahedral element type on the reference tetrahedron (Tet4: order 1, Tet10: order 2).
+
+    ``quadrature_order``: Gauss points per direction of the collapsed (Duffy) rule used by default;
+    n >= 2 points integrate polynomials of total degree 2 n - 3 exactly."""
+
+    def __post_init__(self):
+        nodes = [c for c in TET_CORNERS]
+        if self.order == 2:
+            nodes += [0.5 * (TET_CORNERS[a] + TET_CORNERS[b]) for a, b in TET_EDGES]
+        elif self.order != 1:
+            raise MeshError(f"{self.name}: tetrahedra of order {self.order} are not offered (1 or 2)")
+        nodes = np.array(nodes)
+        exps = np.array([e for e in product(range(self.order + 1), repeat=3) if sum(e) <= self.order], dtype=int)
+        object.__setattr__(self, "nodes", nodes)
+        object.__setattr__(self, "exponents", exps)
+        object.__setattr__(self, "_coefficients", np.linalg.inv(self._monomials(nodes)))
+        for arr in (self.nodes, self.exponents, self._coefficients):
+            arr.setflags(write=False)
+
+    @property
+    def n_corners(self) -> int:
+        return 4
+
+    @property
+    def face_corners(self) -> tuple:
+        return TET_FACE_CORNERS
+
+    @cached_property
+    def _face_nodes(self) -> tuple:
+        """Per face, its corners and the midpoints of its edges (Tet10)."""
+        out = []
+        for corners in TET_FACE_CORNERS:
+            mids = [4 + k for k, edge in enumerate(TET_EDGES) if self.order == 2 and set(edge) <= set(corners)]
+            out.append(np.array(sorted(corners) + mids, dtype=np.int64))
+        return tuple(out)
+
+    def face_polynomial(self, face: int):
+        raise MeshError(f"{self.name}: faces of tetrahedra are not yet offered for contact (issue 23)")
+
+    def quadrature(self, order=None) -> tuple[np.ndarray, np.ndarray]:
+        from models.fe.quadrature import collapsed_gauss_tet
+
+        return collapsed_gauss_tet(order or self.quadrature_order)
+
+
 Hex8 = HexElement("Hex8", order=1, lagrange=False, quadrature_order=2)
 Hex20 = HexElement("Hex20", order=2, lagrange=False, quadrature_order=3)
 Hex27 = HexElement("Hex27", order=2, lagrange=True, quadrature_order=3)
 Hex32 = HexElement("Hex32", order=3, lagrange=False, quadrature_order=4)
 
 ELEMENTS = {e.name: e for e in (Hex8, Hex20, Hex27, Hex32)}
+Tet4 = TetElement("Tet4", order=1, lagrange=True, quadrature_order=3)  # the mass (degree 2) exactly
+Tet10 = TetElement("Tet10", order=2, lagrange=True, quadrature_order=4)  # mass (degree 4) exactly
+TET_ELEMENTS = {e.name: e for e in (Tet4, Tet10)}
+
+
+def any_element(name) -> HexElement:
+    """A hexahedron or a tetrahedron by name (a Mesh may be of either; bodies are hexahedra today)."""
+    if isinstance(name, HexElement):
+        return name
+    if isinstance(name, str) and name in TET_ELEMENTS:
+        return TET_ELEMENTS[name]
+    return element_by_name(name)
 
 
 def element_by_name(name: str) -> HexElement:
-    """The element type called ``name``; raises MeshError listing the known ones otherwise."""
+    """The hexahedron type called ``name``; raises MeshError listing the known ones otherwise."""
     if isinstance(name, HexElement):
         return name
     try:

@@ -1,9 +1,10 @@
-"""Structured box meshes, and higher-order meshes made from Hex8 geometry."""
+"""Structured box meshes (bricks, or tetrahedra: each brick cut into six), and higher-order meshes made
+from Hex8 or Tet4 geometry."""
 
 import numpy as np
 
 from models.errors import MeshError
-from models.fe.elements import Hex8, element_by_name
+from models.fe.elements import Hex8, Tet4, any_element
 from models.fe.mesh import Mesh
 
 
@@ -29,17 +30,19 @@ def box_hex8(nx: int, ny: int, nz: int, size=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 
 
 
 def elevate(nodes8: np.ndarray, cells8: np.ndarray, element) -> Mesh:
-    """A mesh of ``element`` whose geometry is the trilinear map of each Hex8 cell.
+    """A mesh of ``element`` whose geometry is the trilinear map of each Hex8 cell (or the linear map
+    of each Tet4 cell, for a tetrahedron).
 
     Nodes shared by neighbouring cells are merged: a node is identified by the corners it depends
-    on and its trilinear weights on them, so no coordinate tolerance is involved.
+    on and its weights on them, so no coordinate tolerance is involved.
     """
-    element = element_by_name(element)
+    element = any_element(element)
+    base = Tet4 if element.n_corners == 4 else Hex8
     nodes8 = np.asarray(nodes8, dtype=float)
     cells8 = np.asarray(cells8, dtype=np.int64)
-    if element is Hex8:
-        return Mesh(nodes8, cells8, Hex8)
-    weights = Hex8.shape(element.nodes)  # (nn, 8)
+    if element is base:
+        return Mesh(nodes8, cells8, base)
+    weights = base.shape(element.nodes)  # (nn, corners)
     quantised = np.rint(weights * 1e9).astype(np.int64)
     support = [np.flatnonzero(row) for row in quantised]
     index: dict[tuple, int] = {}
@@ -57,6 +60,26 @@ def elevate(nodes8: np.ndarray, cells8: np.ndarray, element) -> Mesh:
 
 
 def box_mesh(element, nx: int, ny: int, nz: int, size=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0)) -> Mesh:
-    """A structured box of nx x ny x nz elements of type ``element`` ("Hex8", "Hex20", ...)."""
-    element = element_by_name(element)
+    """A structured box of nx x ny x nz bricks of type ``element`` ("Hex8", "Hex20", ...), or for a
+    tetrahedron ("Tet4", "Tet10") of bricks each cut into six tetrahedra."""
+    element = any_element(element)
+    if element.n_corners == 4:
+        return elevate(*box_tet4(nx, ny, nz, size, origin), element)
     return elevate(*box_hex8(nx, ny, nz, size, origin), element)
+
+
+# A brick's six tetrahedra around its diagonal from corner 0 to corner 6 (Kuhn's): neighbouring bricks
+# cut their shared faces along the same diagonal, so the tetrahedra meet face to face.
+_KUHN = ((0, 1, 2, 6), (0, 2, 3, 6), (0, 3, 7, 6), (0, 7, 4, 6), (0, 4, 5, 6), (0, 5, 1, 6))
+
+
+def box_tet4(nx: int, ny: int, nz: int, size=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0)):
+    """Corner nodes and Tet4 cells (6 nx ny nz, 4) of a box: each brick of box_hex8 cut into six,
+    every tetrahedron positively oriented."""
+    nodes, hexes = box_hex8(nx, ny, nz, size, origin)
+    cells = np.concatenate([hexes[:, list(t)] for t in _KUHN])
+    x = nodes[cells]
+    volume = np.einsum("ei,ei->e", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0])
+    flip = volume < 0
+    cells[flip, 1], cells[flip, 2] = cells[flip, 2].copy(), cells[flip, 1].copy()
+    return nodes, cells

@@ -6,8 +6,7 @@ from typing import Callable
 import numpy as np
 
 from models.errors import MeshError
-from models.fe.elements import FACE_CORNERS, HexElement, element_by_name
-from models.fe.quadrature import gauss_legendre_hex
+from models.fe.elements import HexElement, any_element
 
 Predicate = Callable[[np.ndarray], np.ndarray]
 
@@ -36,7 +35,7 @@ class Mesh:
     """
 
     def __init__(self, nodes, cells, element):
-        self.element: HexElement = element_by_name(element)
+        self.element: HexElement = any_element(element)
         self.nodes = np.ascontiguousarray(nodes, dtype=float)
         self.cells = np.ascontiguousarray(cells, dtype=np.int64)
         self._validate_shapes()
@@ -77,8 +76,8 @@ class Mesh:
         """Raise MeshError naming the first element that is degenerate or inverted."""
         if not self.n_elements:
             return
-        points, _ = gauss_legendre_hex(self.element.quadrature_order)
-        detj = self.jacobian_determinants(np.vstack([points, self.element.nodes[:8]]))
+        points, _ = self.element.quadrature()
+        detj = self.jacobian_determinants(np.vstack([points, self.element.nodes[:self.element.n_corners]]))
         scale = np.ptp(self.nodes[self.cells], axis=1).max(axis=1) ** 3
         worst = detj.min(axis=1) / np.where(scale > 0, scale, 1.0)
         bad = np.flatnonzero(worst <= 1e-12)
@@ -98,11 +97,12 @@ class Mesh:
     def boundary_faces(self, elements=None) -> FaceSet:
         """Faces that belong to exactly one element (of all, or of the given element indices)."""
         elements = np.arange(self.n_elements) if elements is None else np.asarray(elements, dtype=np.int64)
-        corners = self.cells[elements][:, np.array(FACE_CORNERS)]  # (ne, 6, 4)
-        keys = np.sort(corners.reshape(-1, 4), axis=1)
+        loops = np.array(self.element.face_corners)  # (faces, corners per face)
+        corners = self.cells[elements][:, loops]
+        keys = np.sort(corners.reshape(-1, loops.shape[1]), axis=1)
         _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
         on_boundary = np.flatnonzero(counts[inverse.ravel()] == 1)
-        return FaceSet(elements=elements[on_boundary // 6], faces=on_boundary % 6)
+        return FaceSet(elements=elements[on_boundary // len(loops)], faces=on_boundary % len(loops))
 
     def face_set(self, predicate: Predicate) -> FaceSet:
         """Boundary faces all of whose nodes satisfy ``predicate(x)``."""
@@ -122,5 +122,5 @@ class Mesh:
 
     def volume(self) -> float:
         """Total volume in m^3, by the element's default quadrature."""
-        points, weights = gauss_legendre_hex(self.element.quadrature_order)
+        points, weights = self.element.quadrature()
         return float((self.jacobian_determinants(points) * weights).sum())

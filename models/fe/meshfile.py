@@ -1,16 +1,19 @@
-"""Hexahedral meshes from and to files, through meshio (VTK node order on both sides)."""
+"""Hexahedral and tetrahedral meshes from and to files, through meshio (VTK node order on both sides)."""
 
 from pathlib import Path
 
 import numpy as np
 
 from models.errors import MeshError
-from models.fe.elements import element_by_name
+from models.fe.elements import any_element
 from models.fe.generate import elevate
 from models.fe.mesh import Mesh
 
 # meshio cell type for each of our element types that a file can hold as such.
-MESHIO_TYPES = {"Hex8": "hexahedron", "Hex20": "hexahedron20", "Hex27": "hexahedron27"}
+MESHIO_TYPES = {"Hex8": "hexahedron", "Hex20": "hexahedron20", "Hex27": "hexahedron27", "Tet4": "tetra",
+                "Tet10": "tetra10"}
+VOLUME_TYPES = {"hexahedron", "hexahedron20", "hexahedron24", "hexahedron27", "tetra", "tetra10", "wedge", "wedge15",
+                "pyramid", "pyramid13"}  # meshio's volume cells; ours are the MESHIO_TYPES
 
 
 def read_mesh(path, element=None, file_format=None) -> Mesh:
@@ -31,22 +34,35 @@ def read_mesh(path, element=None, file_format=None) -> Mesh:
         data = meshio.read(path, file_format=file_format)
     except (Exception, SystemExit) as exc:  # meshio raises many types, and exits on some files
         raise MeshError(f"{path}: cannot read as a mesh ({exc or type(exc).__name__})") from None
-    by_type = {block.type: block.data for block in data.cells}
-    present = [name for name, mtype in MESHIO_TYPES.items() if mtype in by_type]
-    if not present:
-        raise MeshError(f"{path}: no hexahedral cells (found {', '.join(by_type) or 'none'})")
-    if len(present) > 1:
-        raise MeshError(f"{path}: mixed hexahedron types {present}; use one type per file")
-    own = present[0]
-    cells = by_type[MESHIO_TYPES[own]]
-    target = element_by_name(element or own)
-    if target.name == own:
-        return _compact(data.points[:, :3], cells, own)
-    return elevate(*_compact(data.points[:, :3], cells[:, :8], "Hex8", as_mesh=False), target)
+    by_type = {}
+    for block in data.cells:  # a file may hold several blocks of one type (gmsh: one per physical group)
+        by_type.setdefault(block.type, []).append(block.data)
+    by_type = {t: np.concatenate(blocks) for t, blocks in by_type.items()}
+    volume = sorted(t for t in by_type if t in VOLUME_TYPES)
+    if not volume:
+        raise MeshError(f"{path}: no volume cells (found {', '.join(by_type) or 'none'}): a body needs hexahedra "
+                        "or tetrahedra")
+    unsupported = [t for t in volume if t not in MESHIO_TYPES.values()]
+    if unsupported or len(volume) > 1:
+        raise MeshError(f"{path}: cells of {', '.join(volume)}" + (f" ({', '.join(unsupported)} not supported)"
+                        if unsupported else "") + f"; a mesh is one type of {', '.join(MESHIO_TYPES.values())}")
+    own = next(name for name, mtype in MESHIO_TYPES.items() if mtype == volume[0])
+    cells = by_type[volume[0]]
+    target = any_element(element or own)
+    base = "Tet4" if any_element(own).n_corners == 4 else "Hex8"
+    if any_element(base).n_corners != target.n_corners:
+        raise MeshError(f"{path}: a {target.name} mesh cannot be made from {own} cells")
+    try:
+        if target.name == own:
+            return _compact(data.points[:, :3], cells, own)
+        corners = cells[:, :target.n_corners]
+        return elevate(*_compact(data.points[:, :3], corners, base, as_mesh=False), target)
+    except MeshError as exc:
+        raise MeshError(f"{path}: {exc}") from None
 
 
 def _compact(points, cells, element, as_mesh=True):
-    # Drop points no hexahedron uses (files often carry lower-dimensional cells too).
+    # Drop points no volume cell uses (files often carry lower-dimensional cells too).
     used, inverse = np.unique(cells, return_inverse=True)
     nodes, cells = points[used], inverse.reshape(cells.shape)
     return Mesh(nodes, cells, element) if as_mesh else (nodes, cells)
@@ -62,7 +78,7 @@ def write_mesh(mesh: Mesh, path, point_data=None, file_format=None, cell_data=No
     import meshio
 
     mtype = MESHIO_TYPES.get(mesh.element.name)
-    cells = mesh.cells if mtype else mesh.cells[:, :8]
+    cells = mesh.cells if mtype else mesh.cells[:, :8]  # (Hex32)
     try:
         meshio.write(path, meshio.Mesh(mesh.nodes, [(mtype or "hexahedron", cells)], point_data=point_data or {},
                                        cell_data={k: [np.asarray(v)] for k, v in (cell_data or {}).items()}),

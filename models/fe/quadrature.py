@@ -1,4 +1,5 @@
-"""Gauss-Legendre quadrature on the reference hexahedron [-1, 1]^3."""
+"""Gauss-Legendre quadrature on the reference hexahedron [-1, 1]^3, and a collapsed (Duffy) rule on the
+reference tetrahedron."""
 
 from functools import lru_cache
 
@@ -39,6 +40,43 @@ def gauss_legendre_quad(points_per_direction: int) -> tuple[np.ndarray, np.ndarr
     eta, xi = np.meshgrid(x, x, indexing="ij")
     points = np.column_stack([xi.ravel(), eta.ravel()])
     weights = np.outer(w, w).ravel()
+    points.setflags(write=False)
+    weights.setflags(write=False)
+    return points, weights
+
+
+@lru_cache(maxsize=None)
+def collapsed_gauss_tet(points_per_direction: int) -> tuple[np.ndarray, np.ndarray]:
+    """A rule on the reference tetrahedron (0,0,0), (1,0,0), (0,1,0), (0,0,1): the cube [0, 1]^3 mapped by
+    x = u, y = v (1 - u), z = w (1 - u) (1 - v), whose Jacobian is (1 - u)^2 (1 - v), with n Gauss-Legendre
+    points per direction. Positive weights summing to 1/6; polynomials of total degree up to 2 n - 3 are
+    integrated exactly (the Jacobian takes three of u's degrees). Written by hand: numpy has the 1-D
+    rule, and this is three lines on top of it."""
+    n = int(points_per_direction)
+    if n < 1 or n != points_per_direction:
+        raise ModelError(f"quadrature needs a positive whole number of points, got {points_per_direction!r}")
+    x, w = np.polynomial.legendre.leggauss(n)
+    x, w = 0.5 * (x + 1.0), 0.5 * w  # on [0, 1]
+    u, v, t = (a.ravel() for a in np.meshgrid(x, x, x, indexing="ij"))
+    wu, wv, wt = (a.ravel() for a in np.meshgrid(w, w, w, indexing="ij"))
+    points = np.column_stack([u, v * (1 - u), t * (1 - u) * (1 - v)])
+    weights = wu * wv * wt * (1 - u) ** 2 * (1 - v)
+    points.setflags(write=False)
+    weights.setflags(write=False)
+    return points, weights
+
+
+@lru_cache(maxsize=None)
+def collapsed_gauss_triangle(points_per_direction: int) -> tuple[np.ndarray, np.ndarray]:
+    """A rule on the reference triangle (0,0), (1,0), (0,1): the square [0, 1]^2 mapped by s = a,
+    t = b (1 - a) (Jacobian 1 - a); weights sum to 1/2, total degree 2 n - 2 exact (for face loads on
+    tetrahedra)."""
+    x, w = np.polynomial.legendre.leggauss(int(points_per_direction))
+    x, w = 0.5 * (x + 1.0), 0.5 * w
+    a, b = (v.ravel() for v in np.meshgrid(x, x, indexing="ij"))
+    wa, wb = (v.ravel() for v in np.meshgrid(w, w, indexing="ij"))
+    points = np.column_stack([a, b * (1 - a)])
+    weights = wa * wb * (1 - a)
     points.setflags(write=False)
     weights.setflags(write=False)
     return points, weights

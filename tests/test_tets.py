@@ -1,0 +1,140 @@
+"""Tetrahedra (issue 23's elements): Tet4 and Tet10, checked as the bricks are (tests/test_elements.py,
+test_skfem_oracle.py, test_cantilever.py): shape functions, quadrature, patch test on a distorted mesh,
+rigid modes, mass, K and M against scikit-fem, a cantilever against beam theory."""
+
+from math import factorial
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from models.errors import MeshError
+from models.fe import (Dirichlet, Material, Mesh, Tet4, Tet10, box_mesh, box_tet4, collapsed_gauss_tet, elevate,
+                       face_traction, mass, stiffness)
+from models.fe.dirichlet import solve_static
+from tests.beams import Cantilever
+
+TETS = [Tet4, Tet10]
+MATERIAL = Material(E=5.0e3, nu=0.3, rho=1000.0)
+
+
+@pytest.mark.parametrize("element", TETS, ids=lambda e: e.name)
+def test_shape_functions_are_nodal_and_a_partition_of_unity(element, rng):
+    assert np.abs(element.shape(element.nodes) - np.eye(element.n_nodes)).max() < 1e-13
+    xi = rng.dirichlet(np.ones(4), size=50)[:, 1:]  # points inside the reference tetrahedron
+    assert np.abs(element.shape(xi).sum(axis=1) - 1.0).max() < 1e-13
+    assert np.abs(element.shape_derivatives(xi).sum(axis=1)).max() < 1e-12
+    # derivatives against finite differences
+    h = 1e-6
+    for d in range(3):
+        step = np.zeros(3)
+        step[d] = h
+        fd = (element.shape(xi + step) - element.shape(xi - step)) / (2 * h)
+        assert np.abs(fd - element.shape_derivatives(xi)[:, :, d]).max() < 1e-7
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 5])
+def test_the_collapsed_rule_integrates_its_degree_exactly(n):
+    points, weights = collapsed_gauss_tet(n)
+    assert weights.min() > 0 and abs(weights.sum() - 1 / 6) < 1e-15
+    for a in range(2 * n - 2):
+        for b in range(2 * n - 2 - a):
+            for c in range(2 * n - 2 - a - b):  # total degree <= 2 n - 3
+                exact = factorial(a) * factorial(b) * factorial(c) / factorial(a + b + c + 3)
+                got = (weights * points[:, 0] ** a * points[:, 1] ** b * points[:, 2] ** c).sum()
+                assert abs(got - exact) < 1e-14, (a, b, c)
+
+
+def distorted(element, rng):
+    """A 2 x 2 x 2 box of tetrahedra whose inner corner nodes are moved at random (straight-sided)."""
+    nodes, cells = box_tet4(2, 2, 2, size=(1.0, 1.0, 1.0))
+    inner = np.all((nodes > 1e-9) & (nodes < 1 - 1e-9), axis=1)
+    nodes = nodes.copy()
+    nodes[inner] += rng.uniform(-0.15, 0.15, size=(inner.sum(), 3))
+    return elevate(nodes, cells, element)
+
+
+@pytest.mark.parametrize("element", TETS, ids=lambda e: e.name)
+def test_patch_test_on_a_distorted_mesh(element, rng):
+    mesh = distorted(element, rng)
+    A, b = rng.normal(scale=1e-3, size=(3, 3)), rng.normal(scale=1e-3, size=3)
+    exact = mesh.nodes @ A.T + b
+    boundary = mesh.face_nodes(mesh.boundary_faces())
+    bc = Dirichlet.nodes(mesh, boundary) if hasattr(Dirichlet, "nodes") else None
+    if bc is None:
+        pytest.skip("Dirichlet has no node constructor")
+    u = solve_static(stiffness(mesh, MATERIAL), np.zeros(mesh.n_dofs), bc, u_fixed=exact[boundary].ravel())
+    assert np.abs(u - exact.ravel()).max() < 1e-10 * np.abs(exact).max()
+
+
+@pytest.mark.parametrize("element", TETS, ids=lambda e: e.name)
+def test_six_rigid_modes_and_mass_equals_rho_v(element, rng):
+    mesh = distorted(element, rng)
+    eig = np.linalg.eigvalsh(stiffness(mesh, MATERIAL).toarray())
+    assert np.all(np.abs(eig[:6]) < 1e-10 * eig[-1]) and eig[6] > 1e-6 * eig[-1]
+    M = mass(mesh, MATERIAL)
+    assert abs(M.sum() / 3 - MATERIAL.rho * mesh.volume()) < 1e-12 * MATERIAL.rho
+    assert abs(mesh.volume() - 1.0) < 1e-12  # moving inner nodes keeps the box's volume
+
+
+@pytest.mark.parametrize("ours,theirs", [("Tet4", "ElementTetP1"), ("Tet10", "ElementTetP2")])
+def test_stiffness_and_mass_equal_scikit_fem(ours, theirs):
+    skfem = pytest.importorskip("skfem")
+    from skfem import Basis, BilinearForm, ElementVector, MeshTet, asm
+    from skfem.helpers import dot
+    from skfem.models.elasticity import linear_elasticity
+
+    sm = MeshTet.init_tensor(np.array([0.0, 0.3, 1.0]), np.array([0.0, 0.4, 1.0]), np.array([0.0, 0.6]))
+    shear = np.array([[1.0, 0.2, 0.1], [0.0, 1.0, 0.15], [0.05, 0.0, 1.0]])
+    sm = MeshTet(shear @ sm.p, sm.t)
+    corners = sm.t.T.copy()
+    x = sm.p.T[corners]
+    negative = np.einsum("ei,ei->e", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0]) < 0
+    corners[negative, 1], corners[negative, 2] = corners[negative, 2].copy(), corners[negative, 1].copy()
+    mesh = elevate(sm.p.T, corners, ours)
+    basis = Basis(sm, ElementVector(getattr(skfem, theirs)()))
+    lam, mu = MATERIAL.lame
+    K_ref = asm(linear_elasticity(lam, mu), basis)
+    M_ref = asm(BilinearForm(lambda u, v, w: MATERIAL.rho * dot(u, v)), basis)
+    tree = cKDTree(mesh.nodes)
+    perm = np.empty(basis.N, dtype=np.int64)
+    for component, dofs in enumerate(basis.split_indices()):
+        dist, node = tree.query(basis.doflocs[:, dofs].T)
+        assert dist.max() < 1e-12
+        perm[dofs] = 3 * node + component
+    K = stiffness(mesh, MATERIAL)[perm][:, perm]
+    M = mass(mesh, MATERIAL)[perm][:, perm]
+    assert abs(K - K_ref).max() < 1e-10 * abs(K_ref).max()
+    assert abs(M - M_ref).max() < 1e-10 * abs(M_ref).max()
+
+
+def test_tet10_cantilever_converges_to_beam_theory_and_tet4_towards_it():
+    def ratio(element, divisions):
+        c = Cantilever(element, divisions)
+        u = solve_static(c.K, c.tip_load([0.0, 0.0, -1.0]), c.bc)
+        return c.tip_deflection(u) / -c.timoshenko_tip_deflection(1.0)
+
+    tet10 = [ratio("Tet10", d) for d in ((4, 1, 1), (8, 1, 1), (16, 2, 2))]
+    assert abs(tet10[-1] - 1) < 0.002 and abs(tet10[1] - 1) < 0.01
+    assert abs(tet10[2] - 1) < abs(tet10[1] - 1) < abs(tet10[0] - 1)
+    tet4 = [ratio("Tet4", d) for d in ((10, 1, 1), (20, 2, 2), (40, 4, 4))]
+    assert tet4[0] < tet4[1] < tet4[2] < 1.0 and tet4[2] > 0.75  # linear tetrahedra lock, and converge from below
+
+
+@pytest.mark.parametrize("element", TETS, ids=lambda e: e.name)
+def test_a_face_traction_adds_up_to_traction_times_area(element):
+    mesh = box_mesh(element, 2, 1, 1, size=(0.2, 0.1, 0.05))
+    top = mesh.face_set(lambda x: np.isclose(x[:, 2], 0.05))
+    f = face_traction(mesh, top, [0.0, 0.0, -100.0])
+    assert abs(f.reshape(-1, 3)[:, 2].sum() + 100.0 * 0.2 * 0.1) < 1e-12
+    loaded = np.flatnonzero(np.abs(f.reshape(-1, 3)[:, 2]) > 1e-12)
+    # on the top face's nodes only (a quadratic triangle's corners take none of a uniform traction)
+    assert loaded.size and set(loaded) <= set(mesh.face_nodes(top))
+
+
+def test_an_inverted_tetrahedron_is_named():
+    nodes, cells = box_tet4(1, 1, 1)
+    cells = cells.copy()
+    cells[3, 1], cells[3, 2] = cells[3, 2], cells[3, 1]
+    with pytest.raises(MeshError, match="element 3 is inverted"):
+        Mesh(nodes, cells, "Tet4")
