@@ -3,8 +3,9 @@
 Written by hand: no library builds a fine mesh inside a coarse one's isoparametric map with the trace
 constraint between them. For a child region (a set of parent elements):
 
-- its fine mesh subdivides each parent element n x n x n *in the parent element's own map*, so curved
-  parent elements give curved children, and merges the nodes that coincide;
+- its fine mesh subdivides each parent element n x n x n *in the parent element's own map* (a
+  tetrahedron: into eight, n = 2), so curved parent elements give curved children, and merges the
+  nodes that coincide;
 - its **shared nodes** are the parent nodes of the region that elements outside it also use;
 - the fine nodes on the interface Gamma (parent faces between the region and the rest) follow the
   parent's face interpolation of the shared nodes: u_fine = T u_shared (T is scalar, per component);
@@ -19,8 +20,8 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from models.errors import MeshError
-from models.fe import FaceSet, Mesh, element_by_name
-from models.fe.elements import FACE_CORNERS, FACES
+from models.fe import FaceSet, Mesh, any_element
+from models.fe.elements import TET_CORNERS
 
 
 @dataclass
@@ -64,9 +65,40 @@ class ChildRegion:
         return out
 
 
-def _face_keys(cells):
-    keys = np.sort(cells[:, np.array(FACE_CORNERS)], axis=2)  # (ne, 6, 4)
-    return [tuple(k) for k in keys.reshape(-1, 4)]
+def _face_keys(element, cells):
+    loops = np.array(element.face_corners)
+    keys = np.sort(cells[:, loops], axis=2)  # (ne, faces, corners per face)
+    return [tuple(k) for k in keys.reshape(-1, loops.shape[1])]
+
+
+# A tetrahedron into eight (Bey's red refinement): four at the corners, four from the octahedron left,
+# cut along the diagonal between the midpoints of edges 0-2 and 1-3. Vertices as corner pairs (a, b):
+# the midpoint of a and b, (a, a) the corner itself.
+_TET_EIGHT = (((0, 0), (0, 1), (0, 2), (0, 3)), ((0, 1), (1, 1), (1, 2), (1, 3)), ((0, 2), (1, 2), (2, 2), (2, 3)),
+              ((0, 3), (1, 3), (2, 3), (3, 3)), ((0, 1), (0, 2), (0, 3), (1, 3)), ((0, 1), (0, 2), (1, 2), (1, 3)),
+              ((0, 2), (0, 3), (1, 3), (2, 3)), ((0, 2), (1, 2), (1, 3), (2, 3)))
+
+
+def _sub_element_coordinates(parent_element, child, n: int) -> np.ndarray:
+    """Parent reference coordinates of every child node of every sub-element: (sub-elements, nc, 3)."""
+    if parent_element.n_corners == 4:
+        if child.n_corners != 4:
+            raise MeshError(f"a tetrahedral parent needs tetrahedral children, not {child.name}")
+        if n == 1:
+            return child.nodes[None]
+        if n != 2:
+            raise MeshError(f"a tetrahedron is subdivided into eight (subdivision 2), not {n}^3")
+        out = []
+        for tet in _TET_EIGHT:
+            v = np.array([0.5 * (TET_CORNERS[a] + TET_CORNERS[b]) for a, b in tet])
+            if np.linalg.det(v[1:] - v[0]) < 0:  # keep the parent's orientation
+                v[[1, 2]] = v[[2, 1]]
+            out.append(v[0] + child.nodes @ (v[1:] - v[0]))  # the child's reference nodes mapped affinely
+        return np.array(out)
+    if child.n_corners != 8:
+        raise MeshError(f"a hexahedral parent needs hexahedral children, not {child.name}")
+    offsets = np.array([(i, j, k) for k in range(n) for j in range(n) for i in range(n)], dtype=float)
+    return -1.0 + (2.0 * offsets[:, None, :] + child.nodes[None, :, :] + 1.0) / n
 
 
 def subdivide(parent: Mesh, elements, n: int, child_element):
@@ -75,14 +107,10 @@ def subdivide(parent: Mesh, elements, n: int, child_element):
     Returns (mesh, generated) where ``generated`` lists, for every node of every sub-element before
     merging, (fine node, parent element, parent reference coordinates).
     """
-    child = element_by_name(child_element)
+    child = any_element(child_element)
     if int(n) != n or n < 1:
         raise MeshError(f"subdivision must be a positive integer, got {n!r}")
-    n = int(n)
-    offsets = np.array([(i, j, k) for k in range(n) for j in range(n) for i in range(n)], dtype=float)
-    # parent reference coordinates of every child node of every sub-element: (n^3, nc, 3)
-    xi = -1.0 + (2.0 * offsets[:, None, :] + child.nodes[None, :, :] + 1.0) / n
-    xi_flat = xi.reshape(-1, 3)
+    xi_flat = _sub_element_coordinates(parent.element, child, int(n)).reshape(-1, 3)
     N = parent.element.shape(xi_flat)
     points, owners = [], []
     for p in elements:
@@ -113,7 +141,7 @@ class MultiLayerMesh:
     def __init__(self, parent: Mesh, regions, child_element="Hex32", subdivision=2,
                  fixed_faces: FaceSet | None = None):
         self.parent = parent
-        self.child_element = element_by_name(child_element)
+        self.child_element = any_element(child_element)
         self.subdivision = subdivision
         self.fixed_faces = fixed_faces if fixed_faces is not None else FaceSet(np.zeros(0, int), np.zeros(0, int))
         self.regions = [self._build(i, r) for i, r in enumerate(regions)]
@@ -137,18 +165,19 @@ class MultiLayerMesh:
         shared = np.intersect1d(parent_nodes, outside_nodes)
         mesh, (fine_of, owners, xi) = subdivide(parent, elements, self.subdivision, self.child_element)
 
-        outside_faces = set(_face_keys(parent.cells[outside]))
-        region_keys = _face_keys(parent.cells[elements])
-        interface = [(elements[i // 6], i % 6) for i, k in enumerate(region_keys) if k in outside_faces]
+        element = parent.element
+        outside_faces = set(_face_keys(element, parent.cells[outside]))
+        region_keys = _face_keys(element, parent.cells[elements])
+        nf = element.n_faces
+        interface = [(elements[i // nf], i % nf) for i, k in enumerate(region_keys) if k in outside_faces]
         fixed = {(e, f) for e, f in zip(self.fixed_faces.elements, self.fixed_faces.faces)}
-        on_fixed = [(e, f) for e in elements for f in range(6) if (e, f) in fixed]
+        on_fixed = [(e, f) for e in elements for f in range(nf) if (e, f) in fixed]
 
         shared_pos = {int(s): i for i, s in enumerate(shared)}
         rows: dict[int, np.ndarray] = {}
         for p, f in interface:
-            axis, side = FACES[f]
-            local = parent.element.face_nodes(f)
-            sel = np.flatnonzero((owners == p) & np.isclose(xi[:, axis], side))
+            local = element.face_nodes(f)
+            sel = np.flatnonzero((owners == p) & element.on_face(xi, f))
             weights = parent.element.shape(xi[sel])[:, local]
             cols = np.array([shared_pos[int(g)] for g in parent.cells[p, local]])
             for node, w in zip(fine_of[sel], weights):
@@ -162,8 +191,7 @@ class MultiLayerMesh:
 
         fixed_nodes = set()
         for p, f in on_fixed:
-            axis, side = FACES[f]
-            fixed_nodes.update(fine_of[(owners == p) & np.isclose(xi[:, axis], side)].tolist())
+            fixed_nodes.update(fine_of[(owners == p) & element.on_face(xi, f)].tolist())
         fixed_nodes = np.setdiff1d(np.array(sorted(fixed_nodes), dtype=np.int64), interface_nodes)
         interior = np.setdiff1d(np.arange(mesh.n_nodes), np.concatenate([interface_nodes, fixed_nodes]))
 

@@ -6,8 +6,6 @@ from math import factorial
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
-
 from models.errors import MeshError
 from models.fe import (Dirichlet, Material, Mesh, Tet4, Tet10, box_mesh, box_tet4, collapsed_gauss_tet, elevate,
                        face_traction, mass, stiffness)
@@ -84,6 +82,8 @@ def test_stiffness_and_mass_equal_scikit_fem(ours, theirs):
     from skfem.helpers import dot
     from skfem.models.elasticity import linear_elasticity
 
+    from tests.test_skfem_oracle import dof_permutation
+
     sm = MeshTet.init_tensor(np.array([0.0, 0.3, 1.0]), np.array([0.0, 0.4, 1.0]), np.array([0.0, 0.6]))
     shear = np.array([[1.0, 0.2, 0.1], [0.0, 1.0, 0.15], [0.05, 0.0, 1.0]])
     sm = MeshTet(shear @ sm.p, sm.t)
@@ -96,12 +96,7 @@ def test_stiffness_and_mass_equal_scikit_fem(ours, theirs):
     lam, mu = MATERIAL.lame
     K_ref = asm(linear_elasticity(lam, mu), basis)
     M_ref = asm(BilinearForm(lambda u, v, w: MATERIAL.rho * dot(u, v)), basis)
-    tree = cKDTree(mesh.nodes)
-    perm = np.empty(basis.N, dtype=np.int64)
-    for component, dofs in enumerate(basis.split_indices()):
-        dist, node = tree.query(basis.doflocs[:, dofs].T)
-        assert dist.max() < 1e-12
-        perm[dofs] = 3 * node + component
+    perm = dof_permutation(basis, mesh)
     K = stiffness(mesh, MATERIAL)[perm][:, perm]
     M = mass(mesh, MATERIAL)[perm][:, perm]
     assert abs(K - K_ref).max() < 1e-10 * abs(K_ref).max()
@@ -138,3 +133,56 @@ def test_an_inverted_tetrahedron_is_named():
     cells[3, 1], cells[3, 2] = cells[3, 2], cells[3, 1]
     with pytest.raises(MeshError, match="element 3 is inverted"):
         Mesh(nodes, cells, "Tet4")
+
+
+def tet_layers(subdivision=2, child="Tet10"):
+    """A Tet10 parent (4 x 4 x 2 bricks of six tetrahedra, bottom fixed) with one child region of the
+    tetrahedra under the middle of the top."""
+    from models.multilayer import MultiLayerMesh
+
+    parent = box_mesh("Tet10", 4, 4, 2, size=(0.1, 0.08, 0.04))
+    fixed = parent.face_set(lambda x: np.isclose(x[:, 2], 0.0))
+    c = parent.nodes[parent.cells[:, :4]].mean(axis=1)
+    region = np.flatnonzero((np.abs(c[:, 0] - 0.05) < 0.025) & (np.abs(c[:, 1] - 0.04) < 0.02) & (c[:, 2] > 0.02))
+    return MultiLayerMesh(parent, [region], child, subdivision, fixed), region
+
+
+def test_tet_children_split_each_tet_into_eight_and_carry_the_parents_field_exactly(rng):
+    layers, region = tet_layers()
+    child = layers.regions[0]
+    assert child.mesh.element.name == "Tet10" and child.mesh.n_elements == 8 * len(region)
+    parent_volume = sum(Mesh(layers.parent.nodes, layers.parent.cells[[e]], "Tet10").volume() for e in region)
+    assert abs(child.mesh.volume() - parent_volume) < 1e-15
+    C = rng.normal(size=(3, 10))
+
+    def quadratic(x):
+        X, Y, Z = x.T
+        return (C @ np.stack([np.ones_like(X), X, Y, Z, X * X, Y * Y, Z * Z, X * Y, Y * Z, Z * X])).T
+
+    u_parent = quadratic(layers.parent.nodes)  # exact in the parent's Tet10 space
+    scale = np.abs(quadratic(child.mesh.nodes)).max()
+    assert np.abs(child.interpolate_parent(layers.parent, u_parent) - quadratic(child.mesh.nodes)).max() < 1e-12 * scale
+    # the trace constraint on the triangular faces between the region and the rest
+    on_gamma = child.trace @ u_parent[child.shared_nodes]
+    assert len(child.interface_nodes) > 0
+    assert np.abs(on_gamma - quadratic(child.mesh.nodes[child.interface_nodes])).max() < 1e-12 * scale
+
+
+def test_m1_coupling_of_a_tet_parent_and_tet_children_equals_the_monolithic_body():
+    from models.coupled import CoupledBody, Load, Monolithic, TwoLevel, half_sine_pulse
+    from models.fe import RayleighDamping
+
+    layers, _ = tet_layers()
+    body = CoupledBody(layers, 0, Material(5e3, 0.45, 1000.0), RayleighDamping(2.0, 1e-3))
+    load = Load(body.surface_node_nearest((0.05, 0.04, 0.04)), 2, force=half_sine_pulse(0.05, 0.05))
+    coupled, mono = TwoLevel(body, 1e-3, 1, load).run(200), Monolithic(body, 1e-3, load).run(200)
+    scale = np.abs(mono["load_u"]).max()
+    assert scale > 1e-4  # m: the body moved
+    assert np.abs(coupled["load_u"] - mono["load_u"]).max() < 1e-9 * scale
+
+
+def test_tet_refinement_errors_are_named():
+    with pytest.raises(MeshError, match="a tetrahedron is subdivided into eight \\(subdivision 2\\), not 3"):
+        tet_layers(subdivision=3)
+    with pytest.raises(MeshError, match="a tetrahedral parent needs tetrahedral children, not Hex20"):
+        tet_layers(child="Hex20")

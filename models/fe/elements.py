@@ -124,6 +124,15 @@ class HexElement:
         """Corner loops of the faces, local indices, seen from outside."""
         return FACE_CORNERS
 
+    @property
+    def n_faces(self) -> int:
+        return len(self.face_corners)
+
+    def on_face(self, xi: np.ndarray, face: int) -> np.ndarray:
+        """Which reference points ``xi`` (n, 3) lie on face ``face``."""
+        axis, side = FACES[face]
+        return np.isclose(np.asarray(xi)[:, axis], side)
+
     def quadrature(self, order=None) -> tuple[np.ndarray, np.ndarray]:
         """(points (q, 3), weights (q,)) of the element's rule: Gauss-Legendre with ``order`` points
         per direction (default ``quadrature_order``)."""
@@ -203,6 +212,14 @@ class TetElement(HexElement):
             mids = [4 + k for k, edge in enumerate(TET_EDGES) if self.order == 2 and set(edge) <= set(corners)]
             out.append(np.array(sorted(corners) + mids, dtype=np.int64))
         return tuple(out)
+
+    def on_face(self, xi: np.ndarray, face: int) -> np.ndarray:
+        """Which reference points lie on face ``face``: the barycentric coordinate of the corner
+        opposite it is zero."""
+        xi = np.asarray(xi)
+        bary = np.column_stack([1.0 - xi.sum(axis=1), xi])  # of corners 0, 1, 2, 3
+        opposite = ({0, 1, 2, 3} - set(TET_FACE_CORNERS[face])).pop()
+        return np.isclose(bary[:, opposite], 0.0, atol=1e-12)
 
     def face_polynomial(self, face: int):
         raise MeshError(f"{self.name}: faces of tetrahedra are not yet offered for contact (issue 23)")
