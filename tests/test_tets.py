@@ -186,3 +186,43 @@ def test_tet_refinement_errors_are_named():
         tet_layers(subdivision=3)
     with pytest.raises(MeshError, match="a tetrahedral parent needs tetrahedral children, not Hex20"):
         tet_layers(child="Hex20")
+
+
+def test_a_tool_finds_its_contact_point_on_the_triangles_of_a_tet_child():
+    from models.units.contact import region_surface
+
+    layers, _ = tet_layers()
+    child = layers.regions[0]
+    surface = region_surface(child)
+    assert surface.top_faces  # the child's top: triangles, all touchable
+    for xy in ((0.05, 0.04), (0.0371, 0.0477), (0.0612, 0.0333)):
+        point = surface.point_for((*xy, 0.05))
+        assert point.support[0] == "face"
+        assert np.allclose(point.rest[:2], xy, atol=1e-12) and abs(point.rest[2] - 0.04) < 1e-12
+        assert np.allclose(point.normal, (0.0, 0.0, 1.0), atol=1e-12)
+        assert abs(point.weights.sum() - 1.0) < 1e-12 and len(point.nodes) == 6  # a quadratic triangle
+        # the point's weights interpolate the mesh: its rest position back from its nodes
+        assert np.allclose(point.weights @ child.mesh.nodes[point.nodes], point.rest, atol=1e-12)
+
+
+def test_a_press_on_a_tet_child_through_its_tool_port_pushes_back():
+    # the fine unit on a tetrahedral body: the device presses the child's top and feels a force
+    from models.fe import RayleighDamping
+    from models.units.device import DeviceUnit
+    from models.units.fine import FineUnit
+    from models.units.coarse import CoarseUnit
+    from tests.chains import coarse_interval
+
+    layers, _ = tet_layers()
+    material, damping = Material(5e3, 0.45, 1000.0), RayleighDamping(2.0, 1e-3)
+    width = 3 * len(layers.regions[0].shared_nodes)
+    coarse = CoarseUnit(layers, material, damping, 0.01, width)
+    fine = FineUnit(layers, material, damping, 1e-3, 0, width)
+    device = DeviceUnit(2.5e-4, preset="press", start=(0.05, 0.04, 0.043), depth=0.004)
+    coarse.start()
+    forces = []
+    for n in range(150):
+        coarse_interval(coarse, fine, n, 1e-3, device=device)
+        forces.append(device.rendered_force[2])
+    assert max(forces) > 5e-3 and np.all(np.isfinite(forces))  # N: pressed, and the body pushed back
+    assert forces[-1] > 0.5 * max(forces)  # and holds it

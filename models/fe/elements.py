@@ -128,6 +128,24 @@ class HexElement:
     def n_faces(self) -> int:
         return len(self.face_corners)
 
+    def face_frame(self, face: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(xi at the face's centre, dxi/ds, dxi/dt) of face ``face`` parametrised by its tangent reference
+        coordinates (s, t), the frame oriented so that dx/ds x dx/dt points out of the element."""
+        axis, side = FACES[face]
+        centre = np.zeros(3)
+        centre[axis] = side
+        a, b = [np.eye(3)[d] for d in range(3) if d != axis]
+        # (a, b) in increasing axis order: their cross product is +-e_axis; outward is side * e_axis
+        if np.cross(a, b) @ (side * np.eye(3)[axis]) < 0:
+            a, b = b, a
+        return centre, a, b
+
+    def in_face(self, s: float, t: float) -> bool:
+        """Whether face coordinates (s, t) (those of ``face_polynomial``) lie on the face."""
+        return abs(s) <= 1 + 1e-9 and abs(t) <= 1 + 1e-9
+
+    face_start = (0.0, 0.0)  # where a point search on a face starts
+
     def on_face(self, xi: np.ndarray, face: int) -> np.ndarray:
         """Which reference points ``xi`` (n, 3) lie on face ``face``."""
         axis, side = FACES[face]
@@ -221,8 +239,33 @@ class TetElement(HexElement):
         opposite = ({0, 1, 2, 3} - set(TET_FACE_CORNERS[face])).pop()
         return np.isclose(bary[:, opposite], 0.0, atol=1e-12)
 
-    def face_polynomial(self, face: int):
-        raise MeshError(f"{self.name}: faces of tetrahedra are not yet offered for contact (issue 23)")
+    def face_frame(self, face: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(xi at the face's centroid, dxi/ds, dxi/dt): xi = c0 + s (c1 - c0) + t (c2 - c0) over the face's
+        corners c0, c1, c2 (listed so that the frame points outward)."""
+        c = TET_CORNERS[list(TET_FACE_CORNERS[face])]
+        return (c[0] + c[1] + c[2]) / 3.0, c[1] - c[0], c[2] - c[0]
+
+    def in_face(self, s: float, t: float) -> bool:
+        return s >= -1e-9 and t >= -1e-9 and s + t <= 1 + 1e-9
+
+    face_start = (1.0 / 3.0, 1.0 / 3.0)
+
+    @cached_property
+    def _face_polynomials(self) -> tuple:
+        """Per face, (exponents (k, 2), B (k, n_nodes)): the shape functions on the face as polynomials of
+        total degree <= order in (s, t) of ``face_frame``, solved from k points of the face (exact)."""
+        exps = np.array([(i, j) for i in range(self.order + 1) for j in range(self.order + 1 - i)], dtype=int)
+        st = np.array([(0, 0), (1, 0), (0, 1), (0.5, 0), (0.5, 0.5), (0, 0.5)], dtype=float)[:len(exps)]
+        out = []
+        for face in range(4):
+            c = TET_CORNERS[list(TET_FACE_CORNERS[face])]
+            xi = c[0] + st[:, :1] * (c[1] - c[0]) + st[:, 1:] * (c[2] - c[0])
+            V = st[:, :1] ** exps[:, 0] * st[:, 1:] ** exps[:, 1]  # (points, k)
+            B = np.linalg.solve(V, self.shape(xi))
+            for arr in (exps, B):
+                arr.setflags(write=False)
+            out.append((exps, B))
+        return tuple(out)
 
     def quadrature(self, order=None) -> tuple[np.ndarray, np.ndarray]:
         from models.fe.quadrature import collapsed_gauss_tet

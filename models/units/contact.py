@@ -6,19 +6,15 @@ import numpy as np
 import scipy.sparse as sp
 
 from models.errors import ModelError
-from models.fe.elements import FACES
 from models.norton import FactoredInterpolation, ProviderPort
 
 
 def face_normal(mesh, e, f) -> np.ndarray:
-    """Outward normal (3,) of face ``f`` of element ``e`` at the face centre, scaled by its area element."""
-    axis, side = FACES[f]
-    xi = np.zeros((1, 3))
-    xi[0, axis] = side
-    J = np.einsum("qaj,ai->qij", mesh.element.shape_derivatives(xi), mesh.nodes[mesh.cells[e]])[0]
-    t = [d for d in range(3) if d != axis]
-    n = np.cross(J[:, t[0]], J[:, t[1]])
-    return -n if n @ (side * J[:, axis]) < 0 else n
+    """Outward normal (3,) of face ``f`` of element ``e`` at the face centre, scaled by its area element
+    (a brick's quadrilateral or a tetrahedron's triangle: the element's face frame)."""
+    centre, ds, dt = mesh.element.face_frame(f)
+    J = np.einsum("qaj,ai->qij", mesh.element.shape_derivatives(centre[None]), mesh.nodes[mesh.cells[e]])[0]
+    return np.cross(J @ ds, J @ dt)
 
 
 def surface_normals(mesh, nodes, faces=None) -> np.ndarray:
@@ -78,6 +74,7 @@ class _FacePatch:
         self.G = B @ mesh.nodes[mesh.cells[e]]  # (k, 3)
         self.W = B[:, local]  # (k, n_face_nodes)
         self.order = mesh.element.order
+        self.inside, self.start = mesh.element.in_face, mesh.element.face_start  # quadrilateral or triangle
         self._exps = [(int(i), int(j)) for i, j in exps]
         self._terms = [(i, j, gx, gy) for (i, j), (gx, gy) in zip(self._exps, self.G[:, :2].tolist())]
         self.tolerance = 1e-13 * np.ptp(mesh.nodes[self.nodes], axis=0).max()
@@ -98,7 +95,7 @@ class _FacePatch:
         and the derivatives only when it has not converged: a sliding tool's point converges in one
         Newton step, and the pass that confirms it needs no derivatives."""
         x, y = float(xy[0]), float(xy[1])
-        s, t = (0.0, 0.0) if start is None else (float(start[0]), float(start[1]))
+        s, t = self.start if start is None else (float(start[0]), float(start[1]))
         terms, monomials = self._terms, None
         for _ in range(iterations):
             ps, pt = self._powers(s), self._powers(t)
@@ -126,7 +123,7 @@ class _FacePatch:
             det = xs * yt - xt * ys
             s += (yt * rx - xt * ry) / det
             t += (xs * ry - ys * rx) / det
-        if abs(s) > 1 + 1e-9 or abs(t) > 1 + 1e-9:
+        if not self.inside(s, t):
             return None
         m = self.monomials((s, t)) if monomials is None else np.array(monomials)
         return (s, t), m, m @ self.G
