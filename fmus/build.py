@@ -33,7 +33,8 @@ def default_out(fmi: int = 3) -> Path:
 
 
 def load_config(path=None) -> dict:
-    """Build configuration from a TOML file (keys of models.bodyconfig.BodyConfig); default: the paper's body."""
+    """Build configuration from a TOML file (keys of models.bodyconfig.BodyConfig); default: the paper's body.
+    ``mesh = "file"`` (relative to the configuration) reads the body from a mesh file (meshio)."""
     import tomllib
 
     from models.bodyconfig import BodyConfig
@@ -47,7 +48,14 @@ def load_config(path=None) -> dict:
             from models.errors import ModelError
 
             raise ModelError(f"{path}: cannot read the build configuration ({exc})") from None
-    return BodyConfig.from_dict(data.get("body", data)).to_dict()
+    data = dict(data.get("body", data))
+    if data.get("mesh"):  # a mesh file, relative to the configuration: its nodes and cells go into it
+        from models.fe import read_mesh
+
+        file = (path.parent if path is not None else Path(".")) / data["mesh"]
+        mesh = read_mesh(file, element=data.get("element"))
+        data.update(mesh=str(file), element=mesh.element.name, nodes=mesh.nodes.tolist(), cells=mesh.cells.tolist())
+    return BodyConfig.from_dict(data).to_dict()
 
 
 def build_all(config: dict, out_dir=None, names=None, progress=print, fmi: int = 3) -> list[Path]:

@@ -39,7 +39,7 @@ class ChildMesh(DerivedOutputs, Initialization):
         self.unit = None
         self._tool = None
         v = self.Ports(self)
-        self.regions = len(self.config.region_origins)
+        self.regions = self.config.n_regions
         body_parameters(v, self, 1e-3, "which child region this mesh refines", self.regions)
         self.precision = "double"
         self.numerical_damping = CHILD_DISSIPATION

@@ -36,7 +36,7 @@ class CoarseMesh(DerivedOutputs, Initialization):
         self.n_field = 3 * config["parent_nodes"]
         self.unit = None
         v = self.Ports(self)
-        self.regions = len(self.config.region_origins)
+        self.regions = self.config.n_regions
         body_parameters(v, self, 0.01, "child region active at the start (-1: none)", self.regions, lowest=WHOLE)
         v.matrix("region.Z", self, "Z", w, w, OUTPUT, description="equivalent impedance, N s/m")
         v.vector("region.f_eq0", self, "f_eq0", w, OUTPUT, description="equivalent force at t0, N")

@@ -67,13 +67,19 @@ class VtuSeries:
 HEX_FACES = ((0, 4, 7, 3), (1, 2, 6, 5), (0, 1, 5, 4), (3, 7, 6, 2), (0, 3, 2, 1), (4, 5, 6, 7))
 
 
+TET_FACES = ((0, 2, 1), (0, 1, 3), (1, 2, 3), (0, 3, 2))
+
+
 def _boundary(mesh):
-    """(quads of corner node indices on the mesh's boundary, the cell each belongs to)."""
-    cells = np.concatenate([c.data[:, :8] for c in mesh.cells if c.type.startswith("hexahedron")])
-    quads = cells[:, np.array(HEX_FACES)].reshape(-1, 4)
-    _, inverse, counts = np.unique(np.sort(quads, axis=1), axis=0, return_inverse=True, return_counts=True)
+    """(faces of corner node indices on the mesh's boundary: quadrilaterals of bricks or triangles of
+    tetrahedra, the cell each belongs to)."""
+    hexes = [c.data[:, :8] for c in mesh.cells if c.type.startswith("hexahedron")]
+    cells, loops = (np.concatenate(hexes), HEX_FACES) if hexes else (
+        np.concatenate([c.data[:, :4] for c in mesh.cells if c.type.startswith("tetra")]), TET_FACES)
+    faces = cells[:, np.array(loops)].reshape(-1, len(loops[0]))
+    _, inverse, counts = np.unique(np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True)
     on_boundary = counts[inverse.ravel()] == 1
-    return quads[on_boundary], np.repeat(np.arange(len(cells)), len(HEX_FACES))[on_boundary]
+    return faces[on_boundary], np.repeat(np.arange(len(cells)), len(loops))[on_boundary]
 
 
 def colour_scale_mm(magnitude_mm: float, size_m: float) -> float:
