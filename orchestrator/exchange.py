@@ -47,12 +47,12 @@ def _resolved(path, what: str):
 def _start_values(desc, system, unit):
     from orchestrator.run import start_values
 
-    from orchestrator.system import _expand, _flat
+    from orchestrator.system import _expand, flat_values
 
     variables = system.variables[unit]
     for name, value in start_values(desc, system, unit).items():
         if name not in variables and isinstance(value, list):  # an FMI 2 vector given by its base name
-            for entry, x in zip(_expand(variables, name), _flat(value)):
+            for entry, x in zip(_expand(variables, name), flat_values(value)):
                 yield entry, variables[entry].type, x
         else:
             yield name, variables[name].type, value

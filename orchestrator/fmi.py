@@ -3,11 +3,13 @@
 This is the only module of the orchestrator that imports fmpy.
 """
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
 from orchestrator.errors import ScenarioError
+from orchestrator.system import flat_values
 
 
 @dataclass(frozen=True)
@@ -30,10 +32,7 @@ class Variable:
     @property
     def size(self) -> int:
         """How many values it holds: 1 for a scalar."""
-        n = 1
-        for d in self.shape:
-            n *= d
-        return n
+        return math.prod(self.shape)
 
 
 def _bound(text):
@@ -217,7 +216,7 @@ class FmuSlave:
             self.do_step = self._fmi3_do_step(self._function("fmi3DoStep"), self.fmu.component)
             self._native = {v.valueReference: v.type for v in self.md.modelVariables}  # FMI 3 type names
             by_vr = {v.valueReference: v for v in self.md.modelVariables}
-            self._sizes = {v.valueReference: _size(shape_of(v, by_vr)) for v in self.md.modelVariables
+            self._sizes = {v.valueReference: math.prod(shape_of(v, by_vr)) for v in self.md.modelVariables
                            if getattr(v, "dimensions", None)}
         else:
             from fmpy.fmi2 import FMU2Slave
@@ -333,11 +332,11 @@ class FmuSlave:
         if v is None and isinstance(value, (list, tuple)):
             entries = sorted((n for n in self.variables if n.startswith(name + "[") and n.endswith("]")),
                              key=lambda n: tuple(int(i) for i in n[len(name) + 1:-1].split(",")))
-            flat = flatten(value)
+            flat = flat_values(value)
             if entries and len(entries) == len(flat):
                 return [(self.variables[n], [x]) for n, x in zip(entries, flat)]
         v = self._variable(name)
-        flat = flatten(value) if isinstance(value, (list, tuple)) else [value]
+        flat = flat_values(value) if isinstance(value, (list, tuple)) else [value]
         if kind(v.type) == "String":
             flat = [str(x) for x in flat]  # fmpy encodes strings
         elif kind(v.type) == "Binary":
@@ -399,7 +398,8 @@ class FmuSlave:
         return self._buffers[key]
 
     def _function(self, name: str):
-        """The library's FMI 2 function ``name``, for the calls the master repeats (gets, sets, steps).
+        """The library's FMI function ``name`` (FMI 2 or 3), for the calls the master repeats (gets, sets,
+        steps).
 
         A unit built by pythonfmu runs Python in every call and takes the GIL for all of it, so its
         calls go through a PyDLL view of the same loaded library: ctypes then keeps the GIL instead of
@@ -683,20 +683,6 @@ DISCARD = 2  # fmi2Discard
 ERROR = 3  # fmi2Error and fmi3Error
 FATAL = 4  # fmi2Fatal and fmi3Fatal. pythonfmu returns it when a unit's Python code raised, after
 # releasing the unit's Python objects; its fmi2FreeInstance releases them again (a heap corruption)
-
-
-def _size(shape) -> int:
-    n = 1
-    for d in shape:
-        n *= d
-    return n
-
-
-def flatten(value) -> list:
-    """A TOML value for an array (nested lists for a matrix) as its values, row-major."""
-    if isinstance(value, (list, tuple)):
-        return [x for item in value for x in flatten(item)]
-    return [value]
 
 
 def binary_value(value) -> bytes:

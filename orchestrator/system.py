@@ -86,9 +86,10 @@ def elements(v) -> list[str]:
             for index in itertools.product(*(range(d) for d in shape))]
 
 
-def _flat(value) -> list:
-    if isinstance(value, list):
-        return [x for item in value for x in _flat(item)]
+def flat_values(value) -> list:
+    """A TOML value for an array (nested lists for a matrix) as its values, row-major; a scalar as [it]."""
+    if isinstance(value, (list, tuple)):
+        return [x for item in value for x in flat_values(item)]
     return [value]
 
 
@@ -104,9 +105,9 @@ def parameter_problem(v, value, entries=None) -> str | None:
     """Why ``value`` cannot be given to ``v`` (an array takes a TOML array of its shape; ``entries``: the
     FMI 2 scalars a TOML array given to their base name fills), or None."""
     if entries is not None:
-        if not isinstance(value, list) or len(_flat(value)) != len(entries):
+        if not isinstance(value, list) or len(flat_values(value)) != len(entries):
             return f"has {len(entries)} entries, got {value!r}"
-        bad = [x for x in _flat(value) if not _fits(v.type, x, _native(v))]
+        bad = [x for x in flat_values(value) if not _fits(v.type, x, _native(v))]
         return f"entries are {v.type}, got {bad[0]!r}" if bad else None
     shape = _shape(v)
     if shape:
@@ -114,7 +115,7 @@ def parameter_problem(v, value, entries=None) -> str | None:
         if given not in (shape, (_size(v),)):
             return (f"is an array of shape {list(shape)}: give a TOML array of {_size(v)} values"
                     f"{' (or nested lists, row-major)' if len(shape) > 1 else ''}, got {value!r}")
-        bad = [x for x in _flat(value) if not _fits(v.type, x, _native(v))]
+        bad = [x for x in flat_values(value) if not _fits(v.type, x, _native(v))]
         return f"entries are {v.type}, got {bad[0]!r}" if bad else None
     return None if _fits(v.type, value, _native(v)) else f"is {_native(v) or v.type}, got {value!r}"
 
@@ -161,7 +162,7 @@ def value_problems(v, value, description_path) -> list[str]:
     range, or a FilePath naming no file."""
     out = []
     if v.type in ("Real", "Integer"):
-        for x in _flat(value):
+        for x in flat_values(value):
             if v.low is not None and x < v.low:
                 out.append(f"{v.name} = {x} is below its declared minimum {v.low:g}")
             if v.high is not None and x > v.high:
@@ -266,8 +267,8 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                                 "supported")
             elif v is not None and v.causality not in ("parameter", "input"):
                 problems.append(f"{where}: unit {u.name}: {p} is {v.causality}, expected parameter or input")
-            elif v is not None and parameter_problem(v, value, entries or None):
-                problems.append(f"{where}: unit {u.name}: parameter {p} {parameter_problem(v, value, entries or None)}")
+            elif v is not None and (wrong := parameter_problem(v, value, entries or None)):
+                problems.append(f"{where}: unit {u.name}: parameter {p} {wrong}")
             elif v is not None:
                 problems += [f"{where}: unit {u.name}: {why}" for why in value_problems(v, value, desc.path)]
         if u.active_when:

@@ -11,6 +11,7 @@ from fmus.build import build_all, load_config
 from models.errors import MeshError, ModelError
 from models.fe import box_mesh, write_mesh
 from orchestrator.run import read_signals, run_system
+from tests.test_run import DEVICE, system_text
 
 CONFIG = """
 mesh = "block.vtu"
@@ -21,39 +22,16 @@ fixed_box = [[-1.0, -1.0, -1e-9], [1.0, 1.0, 1e-9]]
 region_boxes = [[[0.025, 0.02, 0.02], [0.075, 0.06, 0.05]]]
 """
 
-SYSTEM = """
-stop_time = 1.2
-output_interval = 0.01
-visual_interval = 0.1
-[units.coarse]
-fmu = "{fmus}/CoarseMesh.fmu"
-step = 0.01
-[units.fine0]
-fmu = "{fmus}/FineMesh.fmu"
-step = 0.001
-parameters = {{ region_index = 0 }}
-active_when = "coarse.active_region == 0"
-[units.device]
-fmu = "{fmus}/HapticDevice.fmu"
-step = 0.00025
-parameters = {{ "operator.preset" = "press", "operator.start" = [0.05, 0.04, 0.043], "operator.depth" = 0.004 }}
-[[connections]]
-ports = ["coarse.region", "fine0.region"]
-[[connections]]
-ports = ["fine0.tool", "device.tool"]
-[[connections]]
-ports = ["coarse.handover", "fine0.handover"]
-[[connections]]
-ports = ["fine0.release", "coarse.release"]
-[[connections]]
-signal = ["coarse.active_region", "fine0.active_region"]
-[[connections]]
-ports = ["coarse.tool", "device.tool"]
-active_when = "coarse.active_region == -1"
-[record]
-signals = ["device.rendered_force", "coarse.active_region"]
-fields = ["coarse.field.u", "fine0.field.u"]
-"""
+def _system(fmus) -> str:
+    """tests/test_run.py's parent, child and device, the device pressing the middle of the region."""
+    paths = {name: fmus / f"{name}.fmu" for name in ("CoarseMesh", "FineMesh", "HapticDevice")}
+    start, depth = DEVICE["start"], DEVICE["depth"]
+    text = system_text(paths, 0.01, 1.2).replace(
+        f'"operator.start" = [{start[0]}, {start[1]}, {start[2]}], "operator.depth" = {depth}',
+        '"operator.start" = [0.05, 0.04, 0.043], "operator.depth" = 0.004')
+    text = text.replace('signals = ["device.tool.f", "device.tool.position"]',
+                        'signals = ["device.rendered_force", "coarse.active_region"]')
+    return text.replace('fields = ["coarse.field.u"]', 'fields = ["coarse.field.u", "fine0.field.u"]')
 
 
 def _config(folder: Path, text=CONFIG) -> Path:
@@ -68,7 +46,7 @@ def test_a_tetrahedral_body_from_a_mesh_file_builds_and_is_pressed(tmp_path):
     assert config["element"] == "Tet10" and len(config["cells"]) == 6 * 32  # the file's Tet4 cells, as Tet10
     fmus = tmp_path / "fmus"
     build_all(config, fmus, names=["CoarseMesh", "FineMesh", "HapticDevice"], progress=lambda *_: None)
-    (tmp_path / "press.toml").write_text(SYSTEM.format(fmus=fmus))
+    (tmp_path / "press.toml").write_text(_system(fmus))
     out = run_system(tmp_path / "press.toml", out=tmp_path / "out", progress=False)
     header, data = read_signals(out / "signals.csv")
     force = data[:, header.index("device.rendered_force[3]")]
