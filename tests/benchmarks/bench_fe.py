@@ -23,6 +23,9 @@ CASES = [
     ("coarse 5x4x2 Hex27", "Hex27", (5, 4, 2), BODY, 1e-2),
     ("fine region 4x4x2 Hex32", "Hex32", (4, 4, 2), (0.04, 0.04, 0.02), 1e-3),
     ("fine everywhere 10x8x4 Hex32", "Hex32", (10, 8, 4), BODY, 1e-3),
+    # tetrahedra: each brick of the block cut into six (models.fe.box_tet4)
+    ("coarse 5x4x2 bricks of Tet10", "Tet10", (5, 4, 2), BODY, 1e-2),
+    ("fine region 4x4x2 bricks of Tet10", "Tet10", (4, 4, 2), (0.04, 0.04, 0.02), 1e-3),
 ]
 
 
