@@ -40,13 +40,17 @@ def test_stiffness_and_mass_equal_scikit_fem(ours, theirs):
     sm = skfem_mesh()
     corners = sm.t.T[:, np.argsort(SKFEM_TO_VTK)]
     mesh = elevate(sm.p.T, corners, ours)
-    basis = Basis(sm, ElementVector(theirs()))
-    lam, mu = MATERIAL.lame
+    assert_equal_to_skfem(mesh, Basis(sm, ElementVector(theirs())), MATERIAL)
+
+
+def assert_equal_to_skfem(mesh: Mesh, basis, material: Material):
+    """Our K and M of ``mesh`` equal scikit-fem's on ``basis`` (the same mesh) to 1e-10."""
+    lam, mu = material.lame
     K_ref = asm(linear_elasticity(lam, mu), basis)
-    M_ref = asm(BilinearForm(lambda u, v, w: MATERIAL.rho * dot(u, v)), basis)
+    M_ref = asm(BilinearForm(lambda u, v, w: material.rho * dot(u, v)), basis)
     perm = dof_permutation(basis, mesh)
-    K = stiffness(mesh, MATERIAL)[perm][:, perm]
-    M = mass(mesh, MATERIAL)[perm][:, perm]
+    K = stiffness(mesh, material)[perm][:, perm]
+    M = mass(mesh, material)[perm][:, perm]
     assert abs(K - K_ref).max() < 1e-10 * abs(K_ref).max()
     assert abs(M - M_ref).max() < 1e-10 * abs(M_ref).max()
 

@@ -78,29 +78,16 @@ def test_six_rigid_modes_and_mass_equals_rho_v(element, rng):
 @pytest.mark.parametrize("ours,theirs", [("Tet4", "ElementTetP1"), ("Tet10", "ElementTetP2")])
 def test_stiffness_and_mass_equal_scikit_fem(ours, theirs):
     skfem = pytest.importorskip("skfem")
-    from skfem import Basis, BilinearForm, ElementVector, MeshTet, asm
-    from skfem.helpers import dot
-    from skfem.models.elasticity import linear_elasticity
+    from skfem import Basis, ElementVector, MeshTet
 
-    from tests.test_skfem_oracle import dof_permutation
+    from models.fe.generate import positively_oriented
+    from tests.test_skfem_oracle import assert_equal_to_skfem
 
     sm = MeshTet.init_tensor(np.array([0.0, 0.3, 1.0]), np.array([0.0, 0.4, 1.0]), np.array([0.0, 0.6]))
     shear = np.array([[1.0, 0.2, 0.1], [0.0, 1.0, 0.15], [0.05, 0.0, 1.0]])
     sm = MeshTet(shear @ sm.p, sm.t)
-    corners = sm.t.T.copy()
-    x = sm.p.T[corners]
-    negative = np.einsum("ei,ei->e", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0]) < 0
-    corners[negative, 1], corners[negative, 2] = corners[negative, 2].copy(), corners[negative, 1].copy()
-    mesh = elevate(sm.p.T, corners, ours)
-    basis = Basis(sm, ElementVector(getattr(skfem, theirs)()))
-    lam, mu = MATERIAL.lame
-    K_ref = asm(linear_elasticity(lam, mu), basis)
-    M_ref = asm(BilinearForm(lambda u, v, w: MATERIAL.rho * dot(u, v)), basis)
-    perm = dof_permutation(basis, mesh)
-    K = stiffness(mesh, MATERIAL)[perm][:, perm]
-    M = mass(mesh, MATERIAL)[perm][:, perm]
-    assert abs(K - K_ref).max() < 1e-10 * abs(K_ref).max()
-    assert abs(M - M_ref).max() < 1e-10 * abs(M_ref).max()
+    mesh = elevate(sm.p.T, positively_oriented(sm.p.T, sm.t.T), ours)
+    assert_equal_to_skfem(mesh, Basis(sm, ElementVector(getattr(skfem, theirs)())), MATERIAL)
 
 
 def test_tet10_cantilever_converges_to_beam_theory_and_tet4_towards_it():

@@ -77,9 +77,13 @@ def box_tet4(nx: int, ny: int, nz: int, size=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 
     """Corner nodes and Tet4 cells (6 nx ny nz, 4) of a box: each brick of box_hex8 cut into six,
     every tetrahedron positively oriented."""
     nodes, hexes = box_hex8(nx, ny, nz, size, origin)
-    cells = np.concatenate([hexes[:, list(t)] for t in _KUHN])
-    x = nodes[cells]
-    volume = np.einsum("ei,ei->e", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0])
-    flip = volume < 0
+    return nodes, positively_oriented(nodes, np.concatenate([hexes[:, list(t)] for t in _KUHN]))
+
+
+def positively_oriented(nodes, cells) -> np.ndarray:
+    """Tet4 ``cells`` with corners 1 and 2 swapped wherever a tetrahedron is negatively oriented."""
+    cells = np.array(cells, dtype=np.int64)
+    x = np.asarray(nodes, dtype=float)[cells]
+    flip = np.einsum("ei,ei->e", np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]), x[:, 3] - x[:, 0]) < 0
     cells[flip, 1], cells[flip, 2] = cells[flip, 2].copy(), cells[flip, 1].copy()
-    return nodes, cells
+    return cells
