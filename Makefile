@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo fe-demo test bench fmus venv clean figures units-doc
+.PHONY: demo fe-demo test bench fmus venv clean figures units-doc organ
 
 venv: $(STAMP)
 
@@ -24,6 +24,11 @@ $(FMUS) &: $(STAMP) $(FMU_SOURCES)
 
 demo: $(FMUS)
 	$(VENV)/bin/norton-cosim run models/systems/palpation.toml
+
+# The organ-like sample: its mesh made by gmsh at build time, its FMUs, and a run pressing and sliding on it.
+organ: $(STAMP)
+	$(VENV)/bin/norton-cosim build --config models/bodies/organ.toml --out fmus/build/organ --no-validate
+	$(VENV)/bin/norton-cosim run models/systems/organ.toml
 
 test: $(STAMP)
 	$(PY) -m pytest -q
@@ -46,6 +51,7 @@ bench: $(STAMP)
 	$(PY) tests/benchmarks/bench_fe.py
 	$(PY) tests/benchmarks/bench_coupling.py
 	$(PY) tests/benchmarks/bench_realtime.py
+	$(PY) tests/benchmarks/bench_organ.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -49,13 +49,70 @@ def load_config(path=None) -> dict:
 
             raise ModelError(f"{path}: cannot read the build configuration ({exc})") from None
     data = dict(data.get("body", data))
-    if data.get("mesh"):  # a mesh file, relative to the configuration: its nodes and cells go into it
-        from models.fe import read_mesh
-
-        file = (path.parent if path is not None else Path(".")) / data["mesh"]
-        mesh = read_mesh(file, element=data.get("element"))
-        data.update(mesh=str(file), element=mesh.element.name, nodes=mesh.nodes.tolist(), cells=mesh.cells.tolist())
+    if data.get("mesh"):  # a mesh file, relative to the configuration: its nodes, cells and named sets go into it
+        data.update(_mesh_file_body(data, path.parent if path is not None else Path(".")))
     return BodyConfig.from_dict(data).to_dict()
+
+
+def _mesh_file_body(data: dict, folder: Path) -> dict:
+    """The keys a mesh file gives a configuration: nodes, cells, and its named sets resolved to indices."""
+    from models.errors import ModelError
+    from models.fe import read_mesh_sets
+
+    file = folder / data["mesh"]
+    options = data.get("mesh_options", {})
+    if not isinstance(options, dict):
+        raise ModelError(f"{file}: mesh_options is a table of the script's make() arguments, e.g. {{ size = 0.01 }}")
+    if file.suffix == ".py":  # a script that makes the mesh (models/bodies/organ.py): run at every build
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            read = read_mesh_sets(_run_mesh_script(file, options, Path(tmp)), element=data.get("element"))
+    elif options:
+        raise ModelError(f"{file}: mesh_options are for a mesh script (mesh = \"script.py\"), not a mesh file")
+    else:
+        read = read_mesh_sets(file, element=data.get("element"))
+    body = dict(mesh=str(file), element=read.mesh.element.name, nodes=read.mesh.nodes.tolist(),
+                cells=read.mesh.cells.tolist())
+    if data.get("fixed_set"):
+        name = data["fixed_set"]
+        if name not in read.nodes:
+            raise ModelError(f"{file}: fixed_set '{name}': no such set in the file (it has: {read.names()})")
+        body["fixed_nodes"] = read.nodes[name].tolist()
+    if data.get("region_sets"):
+        if isinstance(data["region_sets"], str):
+            raise ModelError(f"{file}: region_sets is a list of set names, e.g. [\"{data['region_sets']}\"]")
+        cells = []
+        for name in data["region_sets"]:
+            if name not in read.cells:
+                kind = "holds no volume cells" if name in read.nodes else "no such set in the file"
+                raise ModelError(f"{file}: region_sets '{name}': {kind} (sets with cells: "
+                                 f"{', '.join(sorted(read.cells)) or 'none'})")
+            cells.append(read.cells[name].tolist())
+        body["region_cells"] = cells
+    return body
+
+
+def _run_mesh_script(script: Path, options: dict, folder: Path) -> Path:
+    """The mesh file ``script``'s ``make(path, **options)`` writes into ``folder``."""
+    import importlib.util
+
+    from models.errors import ModelError
+
+    if not script.is_file():
+        raise ModelError(f"{script}: no such mesh script")
+    spec = importlib.util.spec_from_file_location(f"mesh_script_{script.stem}", script)
+    module = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(module)
+        make = module.make
+    except Exception as exc:
+        raise ModelError(f"{script}: cannot load the mesh script, which must define make(path, **options) "
+                         f"({type(exc).__name__}: {exc})") from None
+    try:
+        return Path(make(folder / f"{script.stem}.msh", **options))
+    except TypeError as exc:
+        raise ModelError(f"{script}: make() refused mesh_options {options} ({exc})") from None
 
 
 def build_all(config: dict, out_dir=None, names=None, progress=print, fmi: int = 3) -> list[Path]:
@@ -70,11 +127,13 @@ def build_all(config: dict, out_dir=None, names=None, progress=print, fmi: int =
 
 # which mesh each FMU's field.u lives on: the parent's, or each child region's fine mesh
 FIELD_MESHES = {"CoarseMesh": "parent", "FineMesh": "regions", "Cutting": "regions"}
+REGION_BITS = 62  # regions per int64 word of a region_mask
 
 
 def write_field_meshes(config: dict, into: Path, name: str):
     """The meshes FMU ``name``'s field output lives on, for the recorder's VTU series and pictures:
-    fields/field.u.vtu (the parent, with cell data region_mask: bit k set on region k's elements) for
+    fields/field.u.vtu (the parent, with cell data region_mask: bit k set on region k's elements,
+    orchestrator.fields.in_region) for
     the coarse mesh, fields/field.u.<k>.vtu (region k's fine mesh) for a child mesh. None for an FMU
     without a field."""
     import numpy as np
@@ -89,9 +148,12 @@ def write_field_meshes(config: dict, into: Path, name: str):
     folder = into / "fields"
     folder.mkdir()
     if kind == "parent":
-        mask = np.zeros(layers.parent.n_elements, dtype=np.int64)  # bit k: the element belongs to region k
+        # bit k % 62 of word k // 62: the element belongs to region k (one word, a plain column, up to 62)
+        words = -(-len(layers.regions) // REGION_BITS)
+        mask = np.zeros((layers.parent.n_elements, words), dtype=np.int64)
         for k, region in enumerate(layers.regions):
-            mask[region.elements] |= 1 << k
+            mask[region.elements, k // REGION_BITS] |= 1 << (k % REGION_BITS)
+        mask = mask[:, 0] if words == 1 else mask
         write_mesh(layers.parent, folder / "field.u.vtu", cell_data={"region_mask": mask})
     else:
         for k, region in enumerate(layers.regions):

@@ -13,8 +13,16 @@ from models.bodyconfig import BodyConfig
 from models.units.fine import CHILD_DISSIPATION
 
 
+FOLLOW = -1  # region_index of a child that serves whichever region the parent makes active
+
+
 class ChildMesh(DerivedOutputs, Initialization):
     """A child region's fine mesh (parameter region_index): what FineMesh and Cutting share.
+
+    ``region_index = -1`` (FOLLOW): one instance serves every region, the one the parent's
+    active_region names, switching at each hand-over (a body whose regions were picked automatically
+    has tens of them: one unit in the description instead of one per region). Every region's unit is
+    built at set-up, so a switch assembles nothing.
 
     Subclasses name the unit (``make_unit``) and may add variables (``more_variables``) and outputs
     refreshed after each step (``publish_more``).
@@ -37,10 +45,14 @@ class ChildMesh(DerivedOutputs, Initialization):
         self.active_region = 0
         self.release_region = -1
         self.unit = None
+        self.units = {}  # region -> its unit (one, or every region's when following)
+        self.serving = None  # the region self.unit refines
+        self._stepped = False
         self._tool = None
         v = self.Ports(self)
         self.regions = self.config.n_regions
-        body_parameters(v, self, 1e-3, "which child region this mesh refines", self.regions)
+        body_parameters(v, self, 1e-3, "which child region this mesh refines (-1: any, the parent's active one)",
+                        self.regions, lowest=FOLLOW)
         self.precision = "double"
         self.numerical_damping = CHILD_DISSIPATION
         v.scalar("numerical_damping", self, "numerical_damping", PARAMETER, low=0.0, high=0.49,
@@ -92,14 +104,14 @@ class ChildMesh(DerivedOutputs, Initialization):
 
     def check_parameters(self) -> list[str]:
         """What is wrong with the parameters as set (a subclass adds its own), found without building."""
-        problems = body_problems(self, self.regions)
+        problems = body_problems(self, self.regions, lowest=FOLLOW)
         if self.precision not in ("double", "single"):
             problems.append(f"precision must be 'double' or 'single', got {self.precision!r}")
         if not 0 <= self.numerical_damping < 0.5:
             problems.append(f"numerical_damping must lie in [0, 0.5), got {self.numerical_damping}")
         return problems
 
-    def make_unit(self, layers, material, damping):
+    def make_unit(self, layers, material, damping, region: int):
         raise NotImplementedError
 
     def publish_more(self):
@@ -107,13 +119,20 @@ class ChildMesh(DerivedOutputs, Initialization):
 
     def _build(self):
         material, damping = body_material(self)
-        self.unit = self.make_unit(self.config.layers(), material, damping).prepare()  # no assembly mid-run
+        layers = self.config.layers()
+        regions = range(self.regions) if self.region_index == FOLLOW else [self.region_index]
+        self.units = {r: self.make_unit(layers, material, damping, r).prepare() for r in regions}  # none mid-run
+        self.serving = 0 if self.region_index == FOLLOW else self.region_index
+        self.unit = self.units[self.serving]
 
     def _tool_out(self) -> dict:
         """Tool port data for [time, time + h]: the free step runs on first read (direct feedthrough)."""
         if self.unit is None or self._initializing:  # the free step waits for the first step's inputs
             return self._tool_idle
         if self._tool is None:
+            if self.time < self.r_t0:  # active again (or for the first time) at the parent's coarse point:
+                self.time = self.r_t0  # its outputs, read before its first step there, start at that point
+            self._follow()
             self._push_region()
             self._maybe_take_over()
             result = guarded(self, "tool outputs", self.unit.tool_outputs, self.tool_position, self.time)
@@ -140,9 +159,19 @@ class ChildMesh(DerivedOutputs, Initialization):
             self._tool = None
             self.unit.discard_tool_outputs()
 
+    def _follow(self):
+        """Following: serve the parent's active region from its hand-over on (before the first step, the
+        parent's start region as it is: both at rest)."""
+        if self.region_index == FOLLOW and self.active_region in self.units and self.active_region != self.serving:
+            if self.handover_version == self._taken_version and self._stepped:
+                return  # the hand-over for it has not come yet
+            self.serving = self.active_region
+            self.unit = self.units[self.serving]
+            self.forget_outputs()
+
     def _maybe_take_over(self):
-        """Start from the parent's hand-over when it is new and meant for this region."""
-        if self.handover_version != self._taken_version and self.active_region == self.region_index:
+        """Start from the parent's hand-over when it is new and meant for the region served."""
+        if self.handover_version != self._taken_version and self.active_region == self.serving:
             k = 3 * self.unit.parent_nodes.size
             self.unit.take_over(self.handover_u[:k], self.handover_v[:k], self.tool_force.copy(), self.tool_position.copy())
             self._taken_version = self.handover_version
@@ -162,7 +191,8 @@ class ChildMesh(DerivedOutputs, Initialization):
         self._tool = None
         self.time = t + h
         self.contact_node = int(self.unit.contact_node or 0)
-        self.release_region = self.region_index
+        self.release_region = self.serving
+        self._stepped = True
         self.forget_outputs()
         self.publish_more()
         return True
@@ -195,10 +225,12 @@ class ChildMesh(DerivedOutputs, Initialization):
     energy = property(lambda self: self.derived("energy", self._energy))
 
     def _get_fmu_state(self):
-        return {"unit": self.unit.state(), "time": self.time, "tool": self._tool, "taken": self._taken_version,
-                "arrays": [a.copy() for a in (self.tool_force, self.tool_position)]}
+        return {"unit": self.unit.state(), "serving": self.serving, "time": self.time, "tool": self._tool,
+                "taken": self._taken_version, "arrays": [a.copy() for a in (self.tool_force, self.tool_position)]}
 
     def _set_fmu_state(self, state):
+        self.serving, self._stepped = state["serving"], True
+        self.unit = self.units[self.serving]
         self.unit.restore(state["unit"])
         self.time, self._tool, self._taken_version = state["time"], state["tool"], state["taken"]
         for a, b in zip((self.tool_force, self.tool_position), state["arrays"]):

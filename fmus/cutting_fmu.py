@@ -32,8 +32,8 @@ class Cutting(ChildMesh):
             problems.append(f"cut_force must be positive, got {self.cut_force} N")
         return problems
 
-    def make_unit(self, layers, material, damping):
-        return CuttingUnit(layers, material, damping, self.step_size, self.region_index, self.width,
+    def make_unit(self, layers, material, damping, region):
+        return CuttingUnit(layers, material, damping, self.step_size, region, self.width,
                            method=FMU_FACTORIZATION, cut_force=self.cut_force, precision=self.precision,
                            dissipation=self.numerical_damping)
 

@@ -14,7 +14,7 @@ class FineMesh(ChildMesh):
     description = "Fine child mesh: consumer of the region port, provider of the tool port"
     experiment = (0.0, 1.0, 1e-3)
 
-    def make_unit(self, layers, material, damping):
-        return FineUnit(layers, material, damping, self.step_size, self.region_index, self.width,
+    def make_unit(self, layers, material, damping, region):
+        return FineUnit(layers, material, damping, self.step_size, region, self.width,
                         method=FMU_FACTORIZATION, precision=self.precision,
                         dissipation=self.numerical_damping)

@@ -1,14 +1,21 @@
 """Build configuration of the body: what fixes the mesh topology and so the FMUs' port sizes: a
-structured block, or a mesh read from a file with its fixed faces and child regions given by boxes."""
+structured block, or a mesh read from a file with its fixed faces and child regions given by boxes,
+by the file's named sets, or picked automatically over the touchable surface."""
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from models.errors import ModelError
-from models.fe import Mesh, box_mesh
+from models.fe import FaceSet, Mesh, box_mesh
 from models.multilayer import MultiLayerMesh
-from models.regions import top_patches
+from models.regions import surface_patches, top_patches
+
+MIN_DEPTH_EDGES = 1.2  # automatic regions reach at least this many typical cell edges below the surface
+
+# keys that only a body from a mesh file takes
+FILE_KEYS = ("mesh_options", "fixed_box", "fixed_set", "region_boxes", "region_sets", "regions", "region_size", "region_depth",
+             "region_overlap", "fixed_nodes", "region_cells")
 
 
 @dataclass(frozen=True)
@@ -31,14 +38,27 @@ class BodyConfig:
     patch: tuple = (2, 2)
     region_origins: tuple = ((1, 1), (2, 1))
     # a body from a mesh file (load_config reads it and keeps its nodes and cells here, so that the
-    # configuration an FMU carries is the body): the boundary faces wholly inside ``fixed_box`` are
-    # fixed, and each of ``region_boxes`` is a child region of the cells whose centroids lie in it.
-    # Boxes are ((x0, y0, z0), (x1, y1, z1)), m.
+    # configuration an FMU carries is the body). Fixed: the boundary faces wholly inside ``fixed_box``,
+    # or whose corners are all in the file's set ``fixed_set``. Child regions, one way of three: each
+    # of ``region_boxes`` the cells whose centroids lie in it; each of ``region_sets`` a named cell
+    # set of the file; or ``regions = "auto"``: overlapping patches of side ``region_size`` and depth
+    # ``region_depth`` covering the surface the tool can touch (models.regions.surface_patches).
+    # Boxes are ((x0, y0, z0), (x1, y1, z1)), m. load_config resolves the named sets into
+    # ``fixed_nodes`` and ``region_cells`` (indices into nodes and cells), which the FMUs carry.
     mesh: str = ""
+    mesh_options: dict = field(default_factory=dict)  # a mesh script's make() arguments (mesh = "script.py")
     nodes: tuple = ()
     cells: tuple = ()
     fixed_box: tuple = ()
+    fixed_set: str = ""
     region_boxes: tuple = ()
+    region_sets: tuple = ()
+    regions: str = ""
+    region_size: float = 0.0
+    region_depth: float = 0.0
+    region_overlap: float = 0.5
+    fixed_nodes: tuple = ()
+    region_cells: tuple = ()
 
     @classmethod
     def from_dict(cls, data: dict) -> "BodyConfig":
@@ -63,11 +83,17 @@ class BodyConfig:
 
     @property
     def n_regions(self) -> int:
-        return len(self.region_boxes) if self.cells else len(self.region_origins)
+        if not self.cells:
+            return len(self.region_origins)
+        return len(self.region_cells or self.region_boxes) if self.regions != "auto" else len(self.layers().regions)
 
     def layers(self) -> MultiLayerMesh:
         if self.cells:
             return self._file_layers()
+        plain = BodyConfig()
+        stray = [k for k in FILE_KEYS if getattr(self, k) != getattr(plain, k)]
+        if stray:
+            raise ModelError(f"{', '.join(stray)}: only for a body from a mesh file (give mesh = \"file\")")
         mesh = box_mesh(self.element, *self.divisions, size=self.size)
         fixed = mesh.face_set(lambda x: np.isclose(x[:, 2], 0.0))
         regions = top_patches(mesh, patch=self.patch, origin_elements=[tuple(o) for o in self.region_origins])
@@ -76,13 +102,63 @@ class BodyConfig:
     def _file_layers(self) -> MultiLayerMesh:
         mesh = Mesh(np.array(self.nodes, dtype=float), np.array(self.cells, dtype=np.int64), self.element)
         where = f"{self.mesh or 'the mesh'}"
+        fixed = self._fixed_faces(mesh, where)
+        ways = [name for name, given in (("region_boxes", self.region_boxes), ("region_sets", self.region_sets),
+                                         ('regions = "auto"', self.regions)) if given]
+        if self.regions not in ("", "auto"):
+            raise ModelError(f'{where}: regions = "{self.regions}": the one choice is "auto" (or give region_boxes '
+                             "or region_sets)")
+        if len(ways) > 1:
+            raise ModelError(f"{where}: child regions given {len(ways)} ways ({', '.join(ways)}); give one")
+        boxes = None
+        if self.region_cells:
+            regions = [np.array(r, dtype=np.int64) for r in self.region_cells]
+        elif self.regions == "auto":
+            edge = _typical_edge(mesh)
+            size = self.region_size or 6.0 * edge
+            depth = self.region_depth or size / 2
+            if depth < MIN_DEPTH_EDGES * edge:
+                raise ModelError(
+                    f"{where}: region_depth {depth} m is under {MIN_DEPTH_EDGES} cell edges ({MIN_DEPTH_EDGES * edge:.4f} m "
+                    "here): a child one cell deep under a pressing tool starts wrong at a hand-over (measured on the "
+                    "organ sample at 0.6 edges: the force fell from 79 to 42 mN at the switch and rang for 0.1 s)")
+            regions, boxes = surface_patches(mesh, fixed, size, depth, self.region_overlap)
+        elif self.region_sets:
+            raise ModelError(f"{where}: region_sets are resolved when the mesh file is read (fmus.build.load_config)")
+        else:
+            regions = self._box_regions(mesh, where)
+        if not regions:
+            raise ModelError(f"{where}: give at least one child region (region_boxes, region_sets or "
+                             'regions = "auto")')
+        return MultiLayerMesh(mesh, regions, self.child_element, self.subdivision, fixed, tool_boxes=boxes)
+
+    def _fixed_faces(self, mesh, where):
+        if self.fixed_box and (self.fixed_set or self.fixed_nodes):
+            raise ModelError(f"{where}: the fixed faces are given two ways (fixed_box and fixed_set); give one")
+        if self.fixed_nodes or self.fixed_set:
+            if not self.fixed_nodes:
+                raise ModelError(f"{where}: fixed_set is resolved when the mesh file is read (fmus.build.load_config)")
+            held = np.zeros(mesh.n_nodes, dtype=bool)
+            held[np.array(self.fixed_nodes, dtype=np.int64)] = True
+            boundary = mesh.boundary_faces()
+            loops = np.array(mesh.element.face_corners)
+            keep = held[mesh.cells[boundary.elements[:, None], loops[boundary.faces]]].all(axis=1)
+            fixed = FaceSet(boundary.elements[keep], boundary.faces[keep])
+            if not len(fixed):
+                raise ModelError(f"{where}: no boundary face has all its corners in fixed_set '{self.fixed_set}': "
+                                 "nothing holds the body")
+            return fixed
         if len(self.fixed_box) != 2:
-            raise ModelError(f"{where}: fixed_box must be two corners [[x0, y0, z0], [x1, y1, z1]] (m)")
+            raise ModelError(f"{where}: fixed_box must be two corners [[x0, y0, z0], [x1, y1, z1]] (m), or give "
+                             "fixed_set")
         lo, hi = (np.array(c, dtype=float) for c in self.fixed_box)
         fixed = mesh.face_set(lambda x: np.all((x >= lo - 1e-12) & (x <= hi + 1e-12), axis=1))
         if not len(fixed):
             raise ModelError(f"{where}: no boundary face lies wholly in fixed_box {self.fixed_box}: nothing holds "
                              "the body")
+        return fixed
+
+    def _box_regions(self, mesh, where):
         centroids = mesh.nodes[mesh.cells[:, :mesh.element.n_corners]].mean(axis=1)
         regions = []
         for k, box in enumerate(self.region_boxes):
@@ -93,9 +169,7 @@ class BodyConfig:
             if not inside.size:
                 raise ModelError(f"{where}: region_boxes[{k}] {box} holds no cell centroid")
             regions.append(inside)
-        if not regions:
-            raise ModelError(f"{where}: give at least one child region (region_boxes)")
-        return MultiLayerMesh(mesh, regions, self.child_element, self.subdivision, fixed)
+        return regions
 
     def fine_element_count(self) -> int:
         """Fine elements of the largest region."""
@@ -109,3 +183,8 @@ class BodyConfig:
         layers = layers or self.layers()
         fixed = layers.parent_fixed_nodes()
         return max(3 * int((~np.isin(r.shared_nodes, fixed)).sum()) for r in layers.regions)
+
+
+def _typical_edge(mesh) -> float:
+    """Median length of the cells' first edges (corner 0 to 1), m."""
+    return float(np.median(np.linalg.norm(mesh.nodes[mesh.cells[:, 1]] - mesh.nodes[mesh.cells[:, 0]], axis=1)))

@@ -9,6 +9,7 @@ Fine interface nodes are eliminated through u = T u_shared; fine nodes on fixed 
 
 from dataclasses import dataclass, field
 from functools import cached_property
+import weakref
 
 import numpy as np
 import scipy.sparse as sp
@@ -43,6 +44,17 @@ class System:
 
     def stepper(self, dt, method=None) -> Newmark:
         return Newmark(self.M, self.C, self.K, dt, bc=self.bc, method=method, rayleigh=self.rayleigh)
+
+
+_PARENT_MATRICES = weakref.WeakKeyDictionary()  # parent mesh -> {material: (K, M)}
+
+
+def _parent_matrices(parent, material):
+    """(K, M) of every element of ``parent``, assembled on first need and kept while the mesh lives."""
+    per_material = _PARENT_MATRICES.setdefault(parent, {})
+    if material not in per_material:
+        per_material[material] = (stiffness(parent, material), mass(parent, material))
+    return per_material[material]
 
 
 class CoupledBody:
@@ -82,10 +94,13 @@ class CoupledBody:
     def provider(self) -> System:
         """The parent without the region (K*, M*, C*) on its outside nodes; fixed faces fixed."""
         r, parent = self.region, self.layers.parent
-        outside_elements = np.setdiff1d(np.arange(parent.n_elements), r.elements)
         odofs = _node_dofs(r.outside_nodes)
-        Kp = stiffness(parent, self.material, elements=outside_elements)[odofs][:, odofs]
-        Mp = mass(parent, self.material, elements=outside_elements)[odofs][:, odofs]
+        # the whole parent's matrices (assembled once per mesh and material) less the region's elements:
+        # one small assembly per region instead of the parent's (measured on the organ sample, 66 regions
+        # of a 1,096-cell Tet10 parent: 0.33 s per region before)
+        K_all, M_all = _parent_matrices(parent, self.material)
+        Kp = (K_all - stiffness(parent, self.material, elements=r.elements))[odofs][:, odofs]
+        Mp = (M_all - mass(parent, self.material, elements=r.elements))[odofs][:, odofs]
         return System(Mp, self.damping.matrix(Mp, Kp), Kp,
                       Dirichlet(3 * self.n_outside, _node_dofs(self.fixed_outside)), rayleigh=self._rayleigh)
 

@@ -136,11 +136,14 @@ class MultiLayerMesh:
         child_element: element type of the fine meshes ("Hex32", "Hex20", ...).
         subdivision: n, each parent element of a region becomes n^3 fine elements.
         fixed_faces: the parent's faces held fixed (their fine nodes are fixed too).
+        tool_boxes: per region, the x-y rectangle (lo, hi) over which the tool belongs to it; default
+            the rectangle of its parent nodes (models.units.coarse.xy_boxes).
     """
 
     def __init__(self, parent: Mesh, regions, child_element="Hex32", subdivision=2,
-                 fixed_faces: FaceSet | None = None):
+                 fixed_faces: FaceSet | None = None, tool_boxes=None):
         self.parent = parent
+        self.tool_boxes = tool_boxes
         self.child_element = any_element(child_element)
         self.subdivision = subdivision
         self.fixed_faces = fixed_faces if fixed_faces is not None else FaceSet(np.zeros(0, int), np.zeros(0, int))

@@ -40,7 +40,7 @@ from pathlib import Path
 
 from orchestrator.errors import ScenarioError
 
-_CONDITION = re.compile(r"^\s*(?P<unit>\w+)\.(?P<var>[\w.\[\],]+)\s*==\s*(?P<value>-?\d+)\s*$")
+_CONDITION = re.compile(r"^\s*(?P<unit>\w+)\.(?P<var>[\w.\[\],]+)\s*(?P<op>==|!=)\s*(?P<value>-?\d+)\s*$")
 _UNIT_KEYS = {"fmu", "step", "parameters", "active_when"}
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 _RECORD_KEYS = {"signals", "fields"}
@@ -52,15 +52,29 @@ ALGORITHMS = ("fast-first", "jacobi")
 
 @dataclass(frozen=True)
 class Condition:
-    """``unit.variable == value`` (Integer)."""
+    """``unit.variable == value`` or, ``negated``, ``unit.variable != value`` (Integer)."""
 
     unit: str
     variable: str
     value: int
+    negated: bool = False
+
+    def holds(self, value) -> bool:
+        return (value == self.value) != self.negated
+
+    def excludes(self, other: "Condition") -> bool:
+        """Whether this and ``other`` never hold together (one variable, incompatible values)."""
+        if (self.unit, self.variable) != (other.unit, other.variable):
+            return False
+        if self.negated and other.negated:
+            return False
+        if self.negated or other.negated:
+            return self.value == other.value
+        return self.value != other.value
 
     def __str__(self) -> str:
         """As a description writes it."""
-        return f"{self.unit}.{self.variable} == {self.value}"
+        return f"{self.unit}.{self.variable} {'!=' if self.negated else '=='} {self.value}"
 
 
 @dataclass(frozen=True)
@@ -127,12 +141,12 @@ def missing_fmu(path: Path) -> str:
 
 
 def _condition(problems, where, text) -> "Condition | None":
-    """``unit.variable == integer`` parsed, or None with the problem noted."""
+    """``unit.variable == integer`` (or ``!=``) parsed, or None with the problem noted."""
     m = _CONDITION.match(str(text))
     if not m:
-        problems.append(f"{where}: active_when must read 'unit.variable == integer', got {text!r}")
+        problems.append(f"{where}: active_when must read 'unit.variable == integer' (or '!= integer'), got {text!r}")
         return None
-    return Condition(m["unit"], m["var"], int(m["value"]))
+    return Condition(m["unit"], m["var"], int(m["value"]), m["op"] == "!=")
 
 
 def _split(problems, where, text, units):

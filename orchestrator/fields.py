@@ -88,6 +88,15 @@ def colour_scale_mm(magnitude_mm: float, size_m: float) -> float:
     return max(magnitude_mm, 1e-3 * size_m * 1e3)
 
 
+def in_region(masks, k: int) -> np.ndarray:
+    """Whether each cell of a coarse field mesh is in region ``k``, from its cell data region_mask
+    (meshio's list per cell block): bit k of one int64 per cell, or bit k % 62 of word k // 62 of
+    several when there are more than 62 regions (fmus.build.write_field_meshes)."""
+    mask = np.concatenate(masks)
+    word = mask if mask.ndim == 1 else mask[:, k // 62]
+    return ((word >> (k % 62 if mask.ndim > 1 else k)) & 1).astype(bool)
+
+
 def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exaggeration=1.0, highlight=None,
                      highlight_label="active region", hidden=None, overlay=None, overlay_label="fine mesh"):
     """A 3-D picture of the mesh's boundary displaced by ``displacement`` (n, 3) m, coloured by |u|;
@@ -130,7 +139,8 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
     xyz, _, cell_of_face = parts[0]
     marked = np.zeros(len(xyz), bool) if highlight is None else np.asarray(highlight, bool)[cell_of_face]
     if marked.any():
-        edges = np.concatenate([xyz[marked][:, [k, (k + 1) % 4]] for k in range(4)])
+        n = xyz.shape[1]  # corners per face: 4 (bricks) or 3 (tetrahedra)
+        edges = np.concatenate([xyz[marked][:, [k, (k + 1) % n]] for k in range(n)])
         ax.add_collection3d(Line3DCollection(edges, colors="red", linewidths=2.0, zorder=3))
         legend.append(Line2D([], [], color="red", lw=2.0, label=highlight_label))
     if overlay is not None:

@@ -78,7 +78,7 @@ def prepared(slave, kind: str, vtype: str, refs: list):
 
 def condition_token(condition) -> str | None:
     """How a connection's condition stands in the master's active set (beside the units) while it holds."""
-    return None if condition is None else f"?{condition.unit}.{condition.variable}=={condition.value}"
+    return None if condition is None else "?" + str(condition).replace(" ", "")
 
 
 def batches_of(system: ResolvedSystem) -> list[Batch]:
@@ -124,13 +124,13 @@ class Master:
         self.into = {u: [b for b in self.batches if b.target == u] for u in slaves}
         self.tick = 0
         self.active = frozenset(slaves)
-        # per conditioned unit: ((deciding unit, value reference), the value that activates it); and per
+        # per conditioned unit: ((deciding unit, value reference), the Condition that activates it); and per
         # deciding unit the references its conditions read, in one call
-        self._activation = [(u, (c.unit, system.variables[c.unit][c.variable].value_reference), c.value)
+        self._activation = [(u, (c.unit, system.variables[c.unit][c.variable].value_reference), c)
                             for u, c in ((u, system.description.units[u].active_when) for u in slaves) if c is not None]
         # a conditioned connection's token joins the active set like a unit while its condition holds
         self._activation += list({condition_token(c): (condition_token(c), (c.unit, system.variables[c.unit][
-            c.variable].value_reference), c.value) for c in (c.condition for c in system.description.connections)
+            c.variable].value_reference), c) for c in (c.condition for c in system.description.connections)
             if c is not None}.values())
         self._condition_refs = {}
         for _, (unit, ref), _ in self._activation:
@@ -138,6 +138,7 @@ class Master:
             if ref not in refs:
                 refs.append(ref)
         self._deciders = set(self._condition_refs)
+        self._last_read = {}  # (deciding unit, value reference) -> the value read at the last evaluation
         self._tally = {u: [0, 0.0] for u in slaves}  # per unit: steps, wall time inside them (timing.json)
         # hot-path constants: float times (a unit's step exact), and per pattern of ticks the batches to move
         self._start, self._base = float(system.description.start_time), float(system.base_tick)
@@ -274,8 +275,13 @@ class Master:
         for unit, refs in self._condition_refs.items():
             read.update(((unit, r), int(x)) for r, x in zip(refs, self.slaves[unit].get_values("Integer", refs)))
         active = set(self.slaves).difference(u for u, _, _ in self._activation)  # (tokens are not slaves)
-        active.update(u for u, key, value in self._activation if read[key] == value)
+        active.update(u for u, key, condition in self._activation if condition.holds(read[key]))
         newly = active - self.active
+        # a unit active before and after whose condition's variable changed (``!= -1``: a child following
+        # the active region, which now serves another) starts afresh as a newly active one does: every
+        # input moves into it now, so it takes over exactly as a unit of that region alone would
+        last, self._last_read = self._last_read, read
+        newly |= {u for u, key, _ in self._activation if u in active and key in last and last[key] != read[key]}
         self.active = frozenset(active)
         return newly
 
@@ -344,18 +350,21 @@ class Master:
             else:
                 before = self.active
                 newly = self._evaluate_activation()
-                if self.active == before:
+                if self.active == before and not newly:
                     for b in after:
                         move(b)
                 else:  # a switch (rare): judged afresh against the new active set
                     cycle = None
-                    for b in self.batches:
-                        if not self._serves(b):
-                            continue
-                        if b.target in newly or b.token in newly:  # a provider that serves again: all of it
-                            if b.source in self.active:
-                                move(b, force=True)
-                        elif self._moves_after(b, ending):
+                    served = [b for b in self.batches if self._serves(b)]
+                    fresh = [b for b in served if b.target in newly or b.token in newly]
+                    for b in fresh:  # first everything into a unit that serves again, then what it provides:
+                        if b.source in self.active:  # its outputs are read with its new inputs, and the
+                            move(b, force=True)  # units it serves start the next tick on its data
+                    provided = [b for b in served if b.source in newly and b not in fresh and b.target in self.active]
+                    for b in provided:
+                        move(b, force=True)
+                    for b in served:
+                        if b not in fresh and b not in provided and self._moves_after(b, ending):
                             move(b)
             for every, o in observers:
                 if not T % every:

@@ -579,7 +579,7 @@ def draw_body(folder: Path, layers: dict) -> list[Path]:
     last frame is the newest (its unit was active at the end) is drawn in the place of its region, the
     parent's cells there left out. The region is outlined when the coarse unit's active_region is
     recorded, and the tool tip drawn when device.tool.position is."""
-    from orchestrator.fields import deformed_picture
+    from orchestrator.fields import deformed_picture, in_region
 
     if not layers:
         return []
@@ -598,11 +598,11 @@ def draw_body(folder: Path, layers: dict) -> list[Path]:
     hidden = None if removed is None else np.asarray(removed) != 0
     if masks is not None and f"{unit}.active_region" in last:
         active = int(last[f"{unit}.active_region"])
-        highlight, label = (np.concatenate(masks) >> active) & 1, f"active region {active}"
+        highlight, label = in_region(masks, active), f"active region {active}"
     if masks is not None and children:
         child = children[0]
         child_mesh, child_u, _, region, cut = layers[child]
-        hidden = ((np.concatenate(masks) >> int(region)) & 1).astype(bool) | (False if hidden is None else hidden)
+        hidden = in_region(masks, int(region)) | (False if hidden is None else hidden)
         overlay = (child_mesh, child_u, None if cut is None else np.asarray(cut) != 0)
         title = f"{parent} with {child} (region {region}) in its place"
         if cut is not None and np.any(cut):

@@ -217,10 +217,10 @@ def _did_you_mean(variables: dict, name: str, causality: str) -> str:
 
 def _exclusive(desc: SystemDescription, a: Link, b: Link) -> bool:
     """Whether links ``a`` and ``b`` never move together: their conditions (the connection's, else its
-    source unit's activation) read one variable and want different values."""
+    source unit's activation) read one variable and never hold together."""
     ca = a.condition or desc.units[a.source].active_when
     cb = b.condition or desc.units[b.source].active_when
-    return bool(ca and cb and (ca.unit, ca.variable) == (cb.unit, cb.variable) and ca.value != cb.value)
+    return bool(ca and cb and ca.excludes(cb))
 
 
 def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None = None) -> ResolvedSystem:
@@ -392,13 +392,24 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             problems.append(f"{where}: unit {unit}: input {_entries(base, entries)} is not connected "
                             "(connect it, or give it a value under parameters)")
 
-    # steps on a common integer tick
+    # steps on a common integer tick, resolved to 1 ns (a step or tick below that is refused, not divided by)
     steps = {u.name: Fraction(u.step).limit_denominator(10**9) for u in desc.units.values() if u.step}
+    for u, s in list(steps.items()):
+        if s <= 0:
+            problems.append(f"{where}: unit {u}: step {desc.units[u].step} s is below the master's 1 ns resolution")
+            del steps[u]
     tick = Fraction(desc.base_tick).limit_denominator(10**9) if desc.base_tick else (min(steps.values()) if steps
                                                                                        else Fraction(1))
+    if tick <= 0:
+        problems.append(f"{where}: base_tick {desc.base_tick} s is below the master's 1 ns resolution")
+        tick = Fraction(1)
     ticks = {}
     for u, s in steps.items():
         ratio = s / tick
+        if ratio > 10**12:
+            problems.append(f"{where}: unit {u}: step {float(s)} s is more than 1e12 base ticks of {float(tick)} s")
+            ticks[u] = 1
+            continue
         if abs(ratio - round(ratio)) > 1e-9 * max(1, ratio) or round(ratio) < 1:
             problems.append(f"{where}: unit {u}: step {float(s)} s is not a whole multiple of the base tick "
                             f"{float(tick)} s")

@@ -19,7 +19,7 @@ def test_describe_names_sizes_units_and_ranges(tiny):
 
     text = describe(tiny["FineMesh"])
     assert "| `E` | Float64 | 1 | Pa | 0 ..  | 5000 | Young's modulus, Pa |" in text
-    assert "| `region_index` | Int64 | 1 |  | 0 .. 1 | 0 |" in text
+    assert "| `region_index` | Int64 | 1 |  | -1 .. 1 | 0 |" in text
     assert "| `region.Z` | Float64 | " in text and "N s/m" in text and text.count("`region.Z`") == 1
     assert "| `tool.normal` | Float64 | 3 |" in text  # an FMI 3 array, with its size
 

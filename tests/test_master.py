@@ -178,6 +178,55 @@ def test_a_conditioned_connection_moves_only_while_its_condition_holds(tmp_path)
                 {u.name: u.variables for u in (coarse, fine0, device)})
 
 
+class Feedthrough(MockSlave):
+    """z = 10 y, computed when z is read (a direct feedthrough, as a child's tool port is)."""
+
+    def get_values(self, vtype, refs):
+        self.values["z"] = 10 * self.values.get("y", 0)
+        return super().get_values(vtype, refs)
+
+
+def test_a_unit_whose_condition_variable_changes_is_fed_afresh(tmp_path):
+    """A follower (active_when "coarse.active != -1") stays active when coarse.active goes from 0 to 1
+    at 4 ms; the master feeds it as a unit that just became active: its inputs first, then what it
+    provides, so the faster device's next step gets z = 10 y of the new y (40), not of the old (20).
+    A provider it shares exclusively ("== -1") serves the same input only when it does not."""
+    log = []
+
+    def switcher(slave, t, h):
+        slave.values["active"] = 0 if t + h < 0.004 else (1 if t + h < 0.008 else -1)
+        slave.values["y"] = round((t + h) * 1000)
+
+    coarse = MockSlave("coarse", outputs=["active", "y"], step=switcher, log=log, integer=["active"])
+    follower = Feedthrough("fine", inputs=["y"], outputs=["z"], log=log)
+    device = MockSlave("device", inputs=["z"], log=log)
+    units = {"coarse": {"step": 0.004}, "fine": {"step": 0.002, "active_when": "coarse.active != -1"},
+             "device": {"step": 0.001}}
+    links = [{"signal": ["fine.z", "device.z"]}, {"signal": ["coarse.y", "fine.y"]},
+             {"signal": ["coarse.y", "device.z"], "active_when": "coarse.active == -1"}]
+    system = resolve(description(tmp_path, units, links, stop_time=0.012),
+                     {u.name: u.variables for u in (coarse, follower, device)})
+    Master(system, {u.name: u for u in (coarse, follower, device)}).run()
+    assert [e[2] for e in log if e[0] == "step" and e[1] == "fine"] == [0.0, 0.002, 0.004, 0.006]  # to 8 ms
+    received = {e[2]: e[4]["z"] for e in log if e[0] == "step" and e[1] == "device"}
+    assert received[0.004] == 40 and received[0.005] == 40  # the new y's, from the switch on
+    assert received[0.008] == 8  # coarse serves z while coarse.active == -1
+    with pytest.raises(ScenarioError, match="input z has two sources"):  # "!= 0" and "== -1" can hold together
+        resolve(description(tmp_path, {**units, "fine": {"step": 0.002, "active_when": "coarse.active != 0"}}, links),
+                {u.name: u.variables for u in (coarse, follower, device)})
+
+
+def test_conditions_read_equal_or_not_equal():
+    from orchestrator.description import Condition
+
+    follow, none, zero = Condition("c", "r", -1, negated=True), Condition("c", "r", -1), Condition("c", "r", 0)
+    assert str(follow) == "c.r != -1" and str(none) == "c.r == -1"
+    assert [follow.holds(v) for v in (-1, 0, 5)] == [False, True, True]
+    assert follow.excludes(none) and none.excludes(follow) and none.excludes(zero)
+    assert not follow.excludes(zero) and not follow.excludes(Condition("c", "r", 3, negated=True))
+    assert not none.excludes(Condition("d", "r", 0))  # another variable: may hold together
+
+
 def test_nan_output_stops_the_run_naming_unit_time_and_variable(tmp_path):
     def diverge(slave, t, h):
         slave.values["y"] = float("nan") if t > 0.003 else 1.0

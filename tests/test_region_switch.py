@@ -4,14 +4,19 @@
     x = 3.5 cm and slides 3 cm along x, so the active child changes once, in the overlap.
 
 The reference is the body refined over both regions and solved as one system at the fine step
-(models.units.reference), with the same device.
+(models.units.reference), with the same device. The same switch runs on the paper's Hex20 block and
+on that block cut into Tet10 (each brick into six; regions of the tetrahedra whose centroids lie in
+the bricks' regions, Tet10 children split 2 x 2 x 2 into eight).
 """
+
+import functools
 
 import numpy as np
 import pytest
 
 from models.body import SOFT_TISSUE
 from models.bodyconfig import BodyConfig
+from models.fe import box_mesh
 from models.units.coarse import CoarseUnit
 from models.units.device import DeviceUnit
 from models.units.fine import FineUnit
@@ -27,8 +32,9 @@ PRESS_AND_SLIDE = dict(preset="press-and-slide")
 def slide(intervals=INTERVALS, config=BodyConfig(), **device):
     """Co-simulation with the units: log rows (t, tool x, rendered force z, active region, energy)."""
     layers = config.layers()
-    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, M * H_FINE, 135)
-    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, 135) for r in range(len(layers.regions))]
+    width = config.port_width(layers)
+    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, M * H_FINE, width)
+    fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, width) for r in range(len(layers.regions))]
     device = DeviceUnit(H_FINE, **(PRESS_AND_SLIDE | device))
     coarse.start()
     log, switches, active = [], [], coarse.active
@@ -66,10 +72,24 @@ def reference(steps, config=BodyConfig(), **device):
     return np.array(log)
 
 
-@pytest.fixture(scope="module")
-def runs():
-    coarse, log, switches = slide()
-    return dict(coarse=coarse, log=log, switches=switches, ref=reference(len(log)))
+def tet_block() -> BodyConfig:
+    """The paper's block as Tet10 (box_mesh: six per brick), bottom fixed, the bricks' two regions."""
+    mesh = box_mesh("Tet10", 5, 4, 2, size=(0.10, 0.08, 0.04))
+    return BodyConfig(element="Tet10", child_element="Tet10", nodes=tuple(map(tuple, mesh.nodes.tolist())),
+                      cells=tuple(map(tuple, mesh.cells.tolist())), fixed_box=((-1, -1, -1e-9), (1, 1, 1e-9)),
+                      region_boxes=(((0.02, 0.02, 0.02), (0.06, 0.06, 0.04)), ((0.04, 0.02, 0.02), (0.08, 0.06, 0.04))))
+
+
+@functools.cache
+def _runs(body: str) -> dict:
+    config = BodyConfig() if body == "hex20" else tet_block()
+    coarse, log, switches = slide(config=config)
+    return dict(coarse=coarse, log=log, switches=switches, ref=reference(len(log), config=config))
+
+
+@pytest.fixture(scope="module", params=["hex20", "tet10"])
+def runs(request):
+    return _runs(request.param)
 
 
 def test_sliding_tool_switches_once_in_the_middle_of_the_overlap(runs):
@@ -126,11 +146,11 @@ def test_coarse_fmu_switches_and_publishes_a_hand_over(tiny):
         coarse.terminate()
 
 
-def test_the_force_dips_over_fine_element_edges_in_the_monolithic_body_too(runs):
+def test_the_force_dips_over_fine_element_edges_in_the_monolithic_body_too():
     """The dips of about a third during the slide (docs/slide.png) are the point contact on the
     discretised surface (softer over the fine elements' edges at x = 4, 5 and 6 cm), not the coupling:
     the monolithic body has them where the co-simulation has them."""
-    ref, log = runs["ref"], runs["log"]
+    ref, log = _runs("hex20")["ref"], _runs("hex20")["log"]  # (the bricks' edges)
     for edge in (0.04, 0.05, 0.06):
         near = np.abs(ref[:, 1] - edge) < 5e-4
         between = np.abs(ref[:, 1] - (edge + 0.005)) < 1e-3 if edge < 0.06 else np.abs(ref[:, 1] - 0.0645) < 5e-4

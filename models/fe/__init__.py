@@ -7,7 +7,7 @@ from models.fe.elements import (ELEMENTS, TET_ELEMENTS, Hex8, Hex20, Hex27, Hex3
 from models.fe.generate import box_hex8, box_mesh, box_tet4, elevate
 from models.fe.material import Material, RayleighDamping
 from models.fe.mesh import FaceSet, Mesh
-from models.fe.meshfile import read_mesh, write_mesh  # meshio is imported when a file is read or written
+from models.fe.meshfile import MeshSets, read_mesh, read_mesh_sets, write_mesh  # meshio is imported when a file is read or written
 from models.fe.quadrature import collapsed_gauss_tet, gauss_legendre_hex, gauss_legendre_quad
 from models.fe.solvers import factorize
 
@@ -15,5 +15,6 @@ __all__ = [
     "ELEMENTS", "TET_ELEMENTS", "Dirichlet", "FaceSet", "Hex8", "Hex20", "Hex27", "Hex32", "HexElement", "Material",
     "Mesh", "RayleighDamping", "Tet4", "Tet10", "TetElement", "any_element", "box_hex8", "box_mesh", "box_tet4",
     "collapsed_gauss_tet", "elevate", "element_by_name", "face_traction", "factorize", "gauss_legendre_hex",
-    "gauss_legendre_quad", "mass", "point_load", "read_mesh", "solve_static", "stiffness", "write_mesh",
+    "gauss_legendre_quad", "mass", "MeshSets", "point_load", "read_mesh", "read_mesh_sets", "solve_static", "stiffness",
+    "write_mesh",
 ]

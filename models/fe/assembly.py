@@ -64,7 +64,7 @@ def mass(mesh: Mesh, material: Material, elements=None, quadrature_order=None) -
     """Consistent mass matrix M (n_dofs x n_dofs, kg)."""
     cells = _select(mesh, elements)
     N, _, wdet = _geometry(mesh, cells, quadrature_order)
-    m = material.rho * np.einsum("eq,qa,qb->eab", wdet, N, N)
+    m = material.rho * np.matmul((wdet[:, :, None] * N[None]).transpose(0, 2, 1), N)  # (a BLAS product, not einsum)
     Me = m[:, :, None, :, None] * np.eye(3)[None, None, :, None, :]
     return _scatter(cells, Me, mesh.n_dofs)
 

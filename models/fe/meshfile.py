@@ -1,5 +1,6 @@
 """Hexahedral and tetrahedral meshes from and to files, through meshio (VTK node order on both sides)."""
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ VOLUME_TYPES = {"hexahedron", "hexahedron20", "hexahedron24", "hexahedron27", "t
 
 
 def read_mesh(path, element=None, file_format=None) -> Mesh:
-    """Read the hexahedra of a mesh file.
+    """Read the volume cells of a mesh file (hexahedra or tetrahedra) as a :class:`Mesh`.
 
     Args:
         path: any format meshio reads (.vtu, .msh, .inp, ...).
@@ -25,6 +26,28 @@ def read_mesh(path, element=None, file_format=None) -> Mesh:
             made from the cells' corners (straight-edged geometry), e.g. Hex32 from a Hex8 file.
         file_format: meshio's format name when the suffix is ambiguous (".msh" is "gmsh" or "ansys").
     """
+    return read_mesh_sets(path, element, file_format).mesh
+
+
+@dataclass(frozen=True)
+class MeshSets:
+    """A mesh and the named sets of its file, in the mesh's own numbering.
+
+    ``cells``: name -> indices of the volume cells in the set (gmsh physical volumes, Abaqus element
+    sets); ``nodes``: name -> indices of the corner nodes in the set or on its cells of any dimension
+    (gmsh physical surfaces, Abaqus node and element sets). Midside nodes a type change adds are in no
+    set: a set is known by its corners."""
+
+    mesh: Mesh
+    cells: dict
+    nodes: dict
+
+    def names(self) -> str:
+        return ", ".join(sorted(set(self.cells) | set(self.nodes))) or "none"
+
+
+def read_mesh_sets(path, element=None, file_format=None) -> MeshSets:
+    """As :func:`read_mesh`, with the file's named cell and node sets."""
     path = Path(path)
     if not path.is_file():
         raise MeshError(f"{path}: no such mesh file")
@@ -34,38 +57,58 @@ def read_mesh(path, element=None, file_format=None) -> Mesh:
         data = meshio.read(path, file_format=file_format)
     except (Exception, SystemExit) as exc:  # meshio raises many types, and exits on some files
         raise MeshError(f"{path}: cannot read as a mesh ({exc or type(exc).__name__})") from None
-    by_type = {}
-    for block in data.cells:  # a file may hold several blocks of one type (gmsh: one per physical group)
-        by_type.setdefault(block.type, []).append(block.data)
-    by_type = {t: np.concatenate(blocks) for t, blocks in by_type.items()}
-    volume = sorted(t for t in by_type if t in VOLUME_TYPES)
+    types = {block.type for block in data.cells}
+    volume = sorted(t for t in types if t in VOLUME_TYPES)
     if not volume:
-        raise MeshError(f"{path}: no volume cells (found {', '.join(by_type) or 'none'}): a body needs hexahedra "
-                        "or tetrahedra")
+        raise MeshError(f"{path}: no volume cells (found {', '.join(sorted(types)) or 'none'}): a body needs "
+                        "hexahedra or tetrahedra")
     unsupported = [t for t in volume if t not in MESHIO_TYPES.values()]
     if unsupported or len(volume) > 1:
         raise MeshError(f"{path}: cells of {', '.join(volume)}" + (f" ({', '.join(unsupported)} not supported)"
                         if unsupported else "") + f"; a mesh is one type of {', '.join(MESHIO_TYPES.values())}")
     own = next(name for name, mtype in MESHIO_TYPES.items() if mtype == volume[0])
-    cells = by_type[volume[0]]
+    # a file may hold several blocks of one type (gmsh: one per physical group): concatenated in order
+    blocks = [k for k, block in enumerate(data.cells) if block.type == volume[0]]
+    offsets = dict(zip(blocks, np.cumsum([0] + [len(data.cells[k].data) for k in blocks])))
+    cells = np.concatenate([data.cells[k].data for k in blocks])
     target = any_element(element or own)
     base = "Tet4" if any_element(own).n_corners == 4 else "Hex8"
     if any_element(base).n_corners != target.n_corners:
         raise MeshError(f"{path}: a {target.name} mesh cannot be made from {own} cells")
+    used, inverse = np.unique(cells, return_inverse=True)  # points no volume cell uses are dropped
+    compact = inverse.reshape(cells.shape)
     try:
         if target.name == own:
-            return _compact(data.points[:, :3], cells, own)
-        corners = cells[:, :target.n_corners]
-        return elevate(*_compact(data.points[:, :3], corners, base, as_mesh=False), target)
+            mesh = Mesh(data.points[used, :3], compact, own)
+        else:
+            mesh = elevate(data.points[used, :3], compact[:, :target.n_corners], target)
     except MeshError as exc:
         raise MeshError(f"{path}: {exc}") from None
-
-
-def _compact(points, cells, element, as_mesh=True):
-    # Drop points no volume cell uses (files often carry lower-dimensional cells too).
-    used, inverse = np.unique(cells, return_inverse=True)
-    nodes, cells = points[used], inverse.reshape(cells.shape)
-    return Mesh(nodes, cells, element) if as_mesh else (nodes, cells)
+    # file point -> mesh node, for the corners (a type change renumbers the nodes)
+    node_of = np.full(len(data.points), -1, dtype=np.int64)
+    n = target.n_corners
+    node_of[cells[:, :n].ravel()] = mesh.cells[:, :n].ravel()
+    cell_sets, node_sets = {}, {}
+    for name, per_block in (data.cell_sets or {}).items():
+        if name.startswith("gmsh:"):
+            continue
+        inside, points = [], [np.asarray(data.point_sets.get(name, []), dtype=np.int64)]
+        for k, idx in enumerate(per_block):
+            if idx is None or not len(idx):
+                continue
+            idx = np.asarray(idx, dtype=np.int64)
+            points.append(data.cells[k].data[idx].ravel())
+            if k in offsets:
+                inside.append(offsets[k] + idx)
+        if inside:
+            cell_sets[name] = np.unique(np.concatenate(inside))
+        nodes = node_of[np.concatenate(points)]
+        node_sets[name] = np.unique(nodes[nodes >= 0])
+    for name, idx in (data.point_sets or {}).items():
+        if name not in node_sets:
+            nodes = node_of[np.asarray(idx, dtype=np.int64)]
+            node_sets[name] = np.unique(nodes[nodes >= 0])
+    return MeshSets(mesh, cell_sets, node_sets)
 
 
 def write_mesh(mesh: Mesh, path, point_data=None, file_format=None, cell_data=None):

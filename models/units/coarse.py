@@ -17,6 +17,39 @@ def node_dofs(nodes) -> np.ndarray:
     return (3 * np.asarray(nodes, dtype=np.int64)[:, None] + np.arange(3)).ravel()
 
 
+def xy_boxes(layers) -> list[tuple]:
+    """Per child region, the (lo, hi) x-y corners where the tool is over it: the layers' tool boxes
+    (automatic regions), else the rectangle of the region's parent nodes."""
+    if layers.tool_boxes is not None:
+        return [(np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)) for lo, hi in layers.tool_boxes]
+    return [(p.min(0), p.max(0)) for p in (layers.parent.nodes[r.parent_nodes][:, :2] for r in layers.regions)]
+
+
+def pick_region(boxes, active: int, position, hysteresis: float = 0.1) -> int:
+    """The region the tool tip is deepest inside, in x and y, of ``boxes`` ((lo, hi) x-y corners per
+    region): the ``active`` one unless another is deeper by ``hysteresis`` times the region's size;
+    WHOLE when the tool is over none (no child models that place), the active one when there is no
+    position.
+
+    Adjacent regions switch just past their common border; overlapping ones in the middle of the
+    overlap, where both children resolve the tool equally far from their interfaces. From WHOLE a
+    region is entered once the tool is inside it by the hysteresis."""
+    if position is None or not np.all(np.isfinite(position)):
+        return active
+    xy = np.asarray(position, dtype=float)[:2]
+    depth = np.array([np.min(np.minimum(xy - lo, hi - xy)) for lo, hi in boxes])
+    best = int(np.argmax(depth))
+    lo, hi = boxes[best]
+    margin = hysteresis * np.min(hi - lo)
+    if active == WHOLE:
+        return best if depth[best] > margin else WHOLE
+    if depth[active] < 0 and depth[best] <= 0:
+        return WHOLE
+    if depth[best] <= 0 or depth[best] - depth[active] <= margin:
+        return active
+    return best
+
+
 class CoarseUnit:
     """The parent without the active region, offering its Norton equivalent at step H; over no region
     (``active == WHOLE``) the whole parent, offering the tool port itself at step H (models.units.whole).
@@ -42,8 +75,7 @@ class CoarseUnit:
         self._relaxations = {}  # (new region's body, old region's inner nodes) -> what _relax solves with
         n_dofs = layers.parent.n_dofs
         self.full_u, self.full_v = np.zeros(n_dofs), np.zeros(n_dofs)
-        xy = [layers.parent.nodes[r.parent_nodes][:, :2] for r in layers.regions]
-        self.boxes = [(p.min(0), p.max(0)) for p in xy]
+        self.boxes = xy_boxes(layers)
         self.version = 0
         self.t0 = 0.0
         self.active = None
@@ -104,27 +136,8 @@ class CoarseUnit:
         self.port.force = lam
 
     def region_for(self, position) -> int:
-        """The region the tool tip is deepest inside, in x and y (the active one unless another is deeper
-        by ``hysteresis`` times the region's size); WHOLE when the tool is over none (no child models
-        that place), the active one when there is no position.
-
-        Adjacent regions switch just past their common border; overlapping ones in the middle of the
-        overlap, where both children resolve the tool equally far from their interfaces. From WHOLE a
-        region is entered once the tool is inside it by the hysteresis."""
-        if position is None or not np.all(np.isfinite(position)):
-            return self.active
-        xy = np.asarray(position, dtype=float)[:2]
-        depth = np.array([np.min(np.minimum(xy - lo, hi - xy)) for lo, hi in self.boxes])
-        best = int(np.argmax(depth))
-        lo, hi = self.boxes[best]
-        margin = self.hysteresis * np.min(hi - lo)
-        if self.active == WHOLE:
-            return best if depth[best] > margin else WHOLE
-        if depth[self.active] < 0 and depth[best] <= 0:
-            return WHOLE
-        if depth[best] <= 0 or depth[best] - depth[self.active] <= margin:
-            return self.active
-        return best
+        """The region the tool is over (pick_region with this unit's boxes, active region and hysteresis)."""
+        return pick_region(self.boxes, self.active, position, self.hysteresis)
 
     def switch(self, region: int, release=None, tool_force=None, tool_position=None):
         """Make ``region`` active at the current coarse point.

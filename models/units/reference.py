@@ -15,7 +15,12 @@ from models.units.contact import ToolPort, ToolSurface, region_surface
 
 
 def covering(config: BodyConfig) -> BodyConfig:
-    """``config`` with its regions replaced by one region covering all of them (their bounding patch)."""
+    """``config`` with its regions replaced by one region covering all of them: their bounding patch
+    on a block, their union on a body from a mesh file."""
+    if config.cells:
+        union = np.unique(np.concatenate([r.elements for r in config.layers().regions]))
+        return BodyConfig(**{**config.__dict__, "region_boxes": (), "region_sets": (), "regions": "",
+                             "region_cells": (tuple(union.tolist()),)})
     origins = np.array(config.region_origins)
     lo, hi = origins.min(0), origins.max(0) + np.array(config.patch)
     return BodyConfig(**{**config.__dict__, "patch": tuple(int(x) for x in hi - lo),

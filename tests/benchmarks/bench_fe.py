@@ -96,6 +96,10 @@ def table(rows):
     return "\n".join(lines)
 
 
+ORGAN_LINE = ("The organ-like sample (gmsh's curved Tet10, automatic regions): its mesh, assembly, factorization, "
+              "set-up and per-step costs are in [organ.md](organ.md) (`tests/benchmarks/bench_organ.py`).")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200, help="solves per timing sample")
@@ -113,6 +117,7 @@ def main():
         "dense Cholesky is skipped above 5000 DOFs.", "",
         table(rows), "",
         f"Fastest per-step solve on the fine region (the 1 kHz unit): **{fastest}**.", "",
+        ORGAN_LINE, "",
     ])
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)
