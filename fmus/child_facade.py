@@ -22,7 +22,8 @@ class ChildMesh(DerivedOutputs, Initialization):
     ``region_index = -1`` (FOLLOW): one instance serves every region, the one the parent's
     active_region names, switching at each hand-over (a body whose regions were picked automatically
     has tens of them: one unit in the description instead of one per region). Every region's unit is
-    built at set-up, so a switch assembles nothing.
+    built at set-up (prepare = "all"), so a switch assembles nothing; with prepare = "on_switch" each
+    region's at its first switch.
 
     Subclasses name the unit (``make_unit``) and may add variables (``more_variables``) and outputs
     refreshed after each step (``publish_more``).
@@ -118,12 +119,18 @@ class ChildMesh(DerivedOutputs, Initialization):
         """Refresh a subclass's own outputs after a step."""
 
     def _build(self):
-        material, damping = body_material(self)
-        layers = self.config.layers()
-        regions = range(self.regions) if self.region_index == FOLLOW else [self.region_index]
-        self.units = {r: self.make_unit(layers, material, damping, r).prepare() for r in regions}  # none mid-run
+        self._made = (self.config.layers(), *body_material(self))
+        if self.prepare == "all":  # nothing assembled mid-run
+            regions = range(self.regions) if self.region_index == FOLLOW else [self.region_index]
+            self.units = {r: self.make_unit(*self._made, r).prepare() for r in regions}
         self.serving = 0 if self.region_index == FOLLOW else self.region_index
-        self.unit = self.units[self.serving]
+        self.unit = self._unit_for(self.serving)
+
+    def _unit_for(self, region: int):
+        """The unit of ``region``: made at set-up (prepare = "all"), else now, its factors at first use."""
+        if region not in self.units:
+            self.units[region] = self.make_unit(*self._made, region)
+        return self.units[region]
 
     def _tool_out(self) -> dict:
         """Tool port data for [time, time + h]: the free step runs on first read (direct feedthrough)."""
@@ -162,11 +169,11 @@ class ChildMesh(DerivedOutputs, Initialization):
     def _follow(self):
         """Following: serve the parent's active region from its hand-over on (before the first step, the
         parent's start region as it is: both at rest)."""
-        if self.region_index == FOLLOW and self.active_region in self.units and self.active_region != self.serving:
+        if self.region_index == FOLLOW and 0 <= self.active_region < self.regions and self.active_region != self.serving:
             if self.handover_version == self._taken_version and self._stepped:
                 return  # the hand-over for it has not come yet
             self.serving = self.active_region
-            self.unit = self.units[self.serving]
+            self.unit = self._unit_for(self.serving)
             self.forget_outputs()
 
     def _maybe_take_over(self):
@@ -230,7 +237,7 @@ class ChildMesh(DerivedOutputs, Initialization):
 
     def _set_fmu_state(self, state):
         self.serving, self._stepped = state["serving"], True
-        self.unit = self.units[self.serving]
+        self.unit = self._unit_for(self.serving)
         self.unit.restore(state["unit"])
         self.time, self._tool, self._taken_version = state["time"], state["tool"], state["taken"]
         for a, b in zip((self.tool_force, self.tool_position), state["arrays"]):

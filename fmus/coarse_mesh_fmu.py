@@ -88,7 +88,9 @@ class CoarseMesh(DerivedOutputs, Initialization):
     def _build(self):
         material, damping = body_material(self)
         self.unit = CoarseUnit(self.config.layers(), material, damping, self.step_size, self.width,
-                               region=self.region_index, method=FMU_FACTORIZATION).prepare()  # no assembly mid-run
+                               region=self.region_index, method=FMU_FACTORIZATION)
+        if self.prepare == "all":
+            self.unit.prepare()  # no assembly mid-run (else each region's at its first switch)
         self.unit.start(0.0)
         self._publish()
 

@@ -220,12 +220,18 @@ BODY_PARAMETERS = (("E", "Young's modulus, Pa", 0.0, None), ("nu", "Poisson's ra
                    ("beta", "Rayleigh stiffness coefficient, s", 0.0, None))
 
 
+PREPARE = ("all", "on_switch")  # when a mesh unit builds its regions' matrices: at set-up, or at each's first switch
+
+
 def body_parameters(ports: PortVariables, slave, step: float, region_doc: str, regions: int, lowest: int = 0):
     """Register the parameters every mesh unit has: step, region_index (``lowest`` to ``regions`` - 1),
     material and damping."""
     slave.step_size, slave.region_index = step, 0
     slave.E, slave.nu, slave.rho, slave.alpha, slave.beta = 5.0e3, 0.45, 1000.0, 2.0, 1e-3
+    slave.prepare = "all"
     ports.scalar("step", slave, "step_size", PARAMETER, description="communication step, s", low=0.0)
+    ports.text("prepare", slave, "prepare", description="all: every region's matrices and factors at set-up (no "
+               "pause at a switch); on_switch: a region's at its first switch (a quick set-up, a pause there)")
     ports.scalar("region_index", slave, "region_index", PARAMETER, kind=Integer, description=region_doc, low=lowest,
                  high=regions - 1)
     for name, doc, low, high in BODY_PARAMETERS:
@@ -240,6 +246,8 @@ def body_problems(slave, regions: int, lowest: int = 0) -> list[str]:
     problems = []
     if not slave.step_size > 0:
         problems.append(f"step must be positive, got {slave.step_size} s")
+    if slave.prepare not in PREPARE:
+        problems.append(f"prepare must be one of {', '.join(PREPARE)}, got {slave.prepare!r}")
     if not lowest <= slave.region_index < regions:
         problems.append(f"region_index {slave.region_index} does not exist: this body has {regions} regions "
                         f"({lowest} to {regions - 1})")

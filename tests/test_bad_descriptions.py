@@ -129,6 +129,8 @@ UNIT_CASES = {
                                    ["unit fine0", "region_index = 3 is above its declared maximum 1"]),
     "unknown operator preset": (edit('"operator.depth"', '"operator.preset" = "poke", "operator.depth"'),
                                 ["unit device", "unknown operator preset 'poke'", "press-and-slide"]),
+    "unknown prepare": (edit("region_index = 0", 'region_index = 0, prepare = "later"'),
+                        ["unit fine0", "prepare must be one of all, on_switch, got 'later'"]),
     "unknown precision": (edit("region_index = 0", 'region_index = 0, precision = "half"'),
                           ["unit fine0", "precision must be 'double' or 'single', got 'half'"]),
     "FMU path with a NUL byte": (edit('[units.device]\nfmu = "', '[units.device]\nfmu = "\\u0000'),

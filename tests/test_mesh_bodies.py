@@ -104,9 +104,10 @@ active_when = "coarse.active_region == -1"
 [record]"""
 
 
-def _slide_system(fmus, follow: bool) -> str:
+def _slide_system(fmus, follow: bool, lazy: bool = False) -> str:
     """models/systems/palpation.toml on these FMUs (two children, one per region), or with one child
-    following the active region instead (as models/systems/organ.toml has)."""
+    following the active region instead (as models/systems/organ.toml has); ``lazy``: the mesh units
+    build each region's matrices at its first switch (prepare = "on_switch")."""
     text = (Path(__file__).resolve().parents[1] / "models" / "systems" / "palpation.toml").read_text()
     for name in ("CoarseMesh", "FineMesh", "HapticDevice"):
         text = text.replace(f"../../fmus/build/{name}.fmu", str(fmus / f"{name}.fmu"))
@@ -116,6 +117,10 @@ def _slide_system(fmus, follow: bool) -> str:
         text = text[:text.index("[units.fine0]")] + FOLLOWER.format(fmu=fmus / "FineMesh.fmu") + text[
             text.index("[units.device]") + len("[units.device]"):]
         text = text[:text.index("[[connections]]")] + FOLLOWER_CONNECTIONS + text[text.index("[record]") + 8:]
+    if lazy:
+        text = text.replace("region_index = -1 }", 'region_index = -1, prepare = "on_switch" }').replace(
+            "step = 0.01\n", 'step = 0.01\nparameters = { prepare = "on_switch" }\n', 1)
+        assert text.count("on_switch") == 2
     return text
 
 
@@ -123,18 +128,21 @@ def test_one_child_following_the_active_region_equals_one_child_per_region(tmp_p
     """The tetrahedral block (5 x 4 x 2 bricks of six Tet10) with the paper's two overlapping regions,
     the tool pressed and slid across both
     (palpation.toml's operator): one FineMesh with region_index = -1 gives the same signals, to 1e-12,
-    as the two FineMesh units of palpation.toml, the switch, hand-over and release included."""
+    as the two FineMesh units of palpation.toml, the switch, hand-over and release included; and so
+    does it with every region's matrices built at its first switch (prepare = "on_switch")."""
     config = load_config(_config(tmp_path, TWO_REGIONS, divisions=(5, 4, 2)))  # the paper's regions' bricks
     fmus = tmp_path / "fmus"
     build_all(config, fmus, names=["CoarseMesh", "FineMesh", "HapticDevice"], progress=lambda *_: None)
     runs = {}
-    for follow in (False, True):
-        path = tmp_path / f"slide_{follow}.toml"
-        path.write_text(_slide_system(fmus, follow))
-        out = run_system(path, out=tmp_path / f"out_{follow}", progress=False)
-        runs[follow] = read_signals(out / "signals.csv")
-    (header, fixed), (header_f, followed) = runs[False], runs[True]
-    assert header == header_f
+    for follow, lazy in ((False, False), (True, False), (True, True)):
+        path = tmp_path / f"slide_{follow}_{lazy}.toml"
+        path.write_text(_slide_system(fmus, follow, lazy))
+        out = run_system(path, out=tmp_path / f"out_{follow}_{lazy}", progress=False)
+        runs[follow, lazy] = read_signals(out / "signals.csv")
+    (header, fixed), (header_f, followed), (header_l, lazily) = runs[False, False], runs[True, False], runs[True, True]
+    assert header == header_f == header_l
+    # built at its first switch, a region's matrices are the same: so are the signals
+    assert np.abs(lazily - followed).max() <= 1e-12 * max(1.0, np.abs(followed).max())
     region = fixed[:, header.index("coarse.active_region")]
     assert list(np.unique(region)) == [0.0, 1.0] and np.count_nonzero(np.diff(region)) == 1  # one switch
     force = fixed[:, header.index("device.rendered_force[3]")]

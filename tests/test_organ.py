@@ -144,7 +144,8 @@ def test_the_organ_system_checks_against_its_fmus(tmp_path):
     text = (ROOT / "models" / "systems" / "organ.toml").read_text().replace("../../fmus/build/organ/", f"{fmus}/")
     (tmp_path / "organ.toml").write_text(text)
     check_units(tmp_path / "organ.toml")
-    bad = text.replace('parameters = { region_index = -1 }  # any region', 'parameters = { region_index = 66 }  # any region')
+    bad = text.replace('region_index = -1, prepare = "on_switch" }  # any region', 'region_index = 66 }  # any region')
+    assert bad != text
     (tmp_path / "bad.toml").write_text(bad)
     with pytest.raises(Exception, match="unit fine: region_index = 66 is above its declared maximum 65"):
         check_units(tmp_path / "bad.toml")

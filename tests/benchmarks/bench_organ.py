@@ -74,7 +74,11 @@ def run(system: Path, out: Path, concurrent: bool) -> dict:
     subprocess.run(cmd, check=True, env=env(), capture_output=True, text=True)
     wall = time.perf_counter() - t
     timing = json.loads((out / "timing.json").read_text())
-    return dict(wall=wall, **timing)
+    from orchestrator.run import read_signals
+
+    header, data = read_signals(out / "signals.csv")
+    regions = sorted({int(r) for r in data[:, header.index("coarse.active_region")]})
+    return dict(wall=wall, regions=regions, **timing)
 
 
 def main():
@@ -121,7 +125,8 @@ def write(path: Path, f: dict, t_build: float, runs: dict):
         f"| the four FMUs (`norton-cosim build --config ... --no-validate`) | {t_build:.1f} |",
         "",
         "models/systems/organ.toml (3 s: press 7 mm over 1 s, slide 3 cm over 2 s; coarse 100 Hz, fine "
-        "1 kHz, device 4 kHz), each a fresh `norton-cosim run` process:",
+        "1 kHz, device 4 kHz; prepare = \"on_switch\": each region's matrices at its first switch, inside "
+        "the loop), each a fresh `norton-cosim run` process:",
         "",
         "| execution | set-up s | loop s | loop real-time factor | coarse ms/step | fine ms/step | device ms/step | wall s |",
         "|---|---|---|---|---|---|---|---|",
@@ -132,6 +137,9 @@ def write(path: Path, f: dict, t_build: float, runs: dict):
         lines.append(f"| {kind} | {r['setup_seconds']:.1f} | {r['loop_seconds']:.1f} | "
                      f"{r['loop_real_time_factor']:.2f} | {per.get('coarse', float('nan')):.2f} | "
                      f"{per.get('fine', float('nan')):.2f} | {per.get('device', float('nan')):.3f} | {r['wall']:.1f} |")
+    for kind, r in runs.items():
+        lines.append("")
+        lines.append(f"{kind}: active regions over the run {r['regions']} (-1: none; each met first inside the loop).")
     lines += ["", "Per step: the unit's FMI step and the exchanges into and out of it, over the run "
               "(timing.json: step_seconds + exchange_seconds over steps); the fine unit's free step runs when "
               "the device first reads its tool port, so it is counted under exchange.", ""]
