@@ -68,7 +68,7 @@ def cmd_run(args) -> int:
               "ready to run")
         return 0
     folder = run_system(args.file, stop_time=args.stop_time, out=args.out, real_time=args.real_time or None,
-                        execution="concurrent" if args.concurrent else None)
+                        execution="concurrent" if args.concurrent else "haptic-loop" if args.haptic_loop else None)
     print(timing_summary(json.loads((folder / "timing.json").read_text())))
     print(f"results in {folder}")
     return 0
@@ -76,7 +76,7 @@ def cmd_run(args) -> int:
 
 def timing_summary(timing: dict) -> str:
     """How fast a run went (timing.json): one line, and for a real-time run a second with the deadlines
-    each unit missed and the worst lag behind the wall clock."""
+    each unit missed and the worst lag behind the wall clock, and one per unit on the wall clock."""
     loop = timing.get("loop_real_time_factor")
     text = (f"simulated {timing['simulated_seconds']:g} s in {timing['wall_seconds']:.2f} s: set-up "
             f"{timing['setup_seconds']:.2f} s, stepping loop " + ("-" if loop is None else f"{loop:.2f}x real time"))
@@ -89,6 +89,12 @@ def timing_summary(timing: dict) -> str:
             text += f"\nreal time NOT kept: deadlines missed by {per_unit} steps; worst lag {lag:.1f} ms"
         else:
             text += f"\nreal time kept: no deadline missed; worst lag {lag:.2f} ms"
+        for u, loop in (paced.get("on_the_clock") or {}).items():
+            if loop:
+                late, age = loop["lateness"], loop["input_age"]
+                text += (f"\n{u} on the wall clock: {loop['steps']:,} steps, lateness p50 / p99.9 / max "
+                         f"{late['p50'] * 1e3:.2f} / {late['p99.9'] * 1e3:.2f} / {late['max'] * 1e3:.2f} ms; its data's age "
+                         f"p50 / max {age['p50'] * 1e3:.2f} / {age['max'] * 1e3:.2f} ms")
     return text
 
 
@@ -154,6 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--real-time", action="store_true", help="pace to the wall clock and count missed deadlines")
     r.add_argument("--concurrent", action="store_true",
                    help="each unit in a worker process of its own (execution = \"concurrent\")")
+    r.add_argument("--haptic-loop", action="store_true",
+                   help="the fastest unit (the device) in a process of its own on the wall clock, never waiting; "
+                        "the others in this one, kept to the clock (execution = \"haptic-loop\")")
     r.add_argument("--check-only", action="store_true",
                    help="check the description against its FMUs and stop (nothing is run or written)")
     r.set_defaults(func=cmd_run)

@@ -44,7 +44,9 @@ _CONDITION = re.compile(r"^\s*(?P<unit>\w+)\.(?P<var>[\w.\[\],]+)\s*(?P<op>==|!=
 _UNIT_KEYS = {"fmu", "step", "parameters", "active_when"}
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 _RECORD_KEYS = {"signals", "fields"}
-EXECUTIONS = ("sequential", "concurrent")  # one process for every unit, or a worker process each
+# one process for every unit; a worker process each; the fastest unit (the device) in a worker on the wall
+# clock and the others in the master's process (real time implied: orchestrator/paced.py)
+EXECUTIONS = ("sequential", "concurrent", "haptic-loop")
 _TOP_KEYS = {"name", "stop_time", "start_time", "output_interval", "real_time", "base_tick", "units", "connections",
              "record", "visual_interval", "algorithm", "body", "execution"}
 ALGORITHMS = ("fast-first", "jacobi")

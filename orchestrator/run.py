@@ -9,6 +9,7 @@ import csv
 import json
 import sys
 import time
+from array import array
 from datetime import datetime
 from pathlib import Path
 
@@ -209,30 +210,41 @@ class FieldRecorder:
 class RealTimePacer:
     """Sleeps so that simulated time keeps to the wall clock; counts deadlines missed per unit.
 
-    A deadline is missed at tick T when the wall clock is already past T's simulated time (by more
-    than one base tick); it is charged to the units whose step ended at T.
+    A unit misses a deadline at tick T, where its step ended, when the wall clock is already past T's
+    simulated time by more than its own step (its data for the next step came later than a step).
     """
 
-    def __init__(self, system):
+    def __init__(self, system, origin=None, on_clock=()):
         self.system = system
         self.start = None
-        self.misses = {u: 0 for u in system.ticks}
+        self.on_clock = set(on_clock)  # units that keep the clock themselves: their lateness is their own
+        self.origin = origin  # () -> (wall, simulated) time the clock started at, when a unit on the clock set it
+        self.sleeps = origin is None
+        self.lags = array("d")  # per tick after the first: how late the master finished it, s (0: early)
+        self.misses = {u: 0 for u in system.ticks if u not in self.on_clock}
         self.worst_lag = 0.0
 
     def on_tick(self, master, tick):
         now = time.perf_counter()
+        if self.origin is not None and self.origin() is not None:  # the device's loop keeps the clock
+            self.start = self.origin()[0] - (self.origin()[1] - master.time_of(0))
+            self.origin = None
         if self.start is None:
             self.start = now
             return
         due = self.start + (master.time_of(tick) - master.time_of(0))
         if now < due:
-            time.sleep(due - now)
+            self.lags.append(0.0)
+            if self.sleeps:  # (not when a unit on the clock keeps it: the master waits for its values)
+                time.sleep(due - now)
             return
         lag = now - due
+        self.lags.append(lag)
         self.worst_lag = max(self.worst_lag, lag)
         if lag > float(self.system.base_tick):
+            base = float(self.system.base_tick)
             for u, k in self.system.ticks.items():
-                if tick % k == 0 and u in master.active:
+                if tick % k == 0 and u in master.active and lag > k * base and u in self.misses:
                     self.misses[u] += 1
 
     def close(self):
@@ -307,23 +319,51 @@ def start_values(desc, system, unit) -> dict:
     return values
 
 
-def open_system(path, stop_time=None, execution=None):
+def paced_unit(desc, system) -> str:
+    """The unit real-time concurrent execution steps on the wall clock: the one at the base tick (the
+    haptic device); ScenarioError when that is not one unconditioned unit."""
+    fastest = [u for u, k in system.ticks.items() if k == 1]
+    if len(fastest) != 1:
+        raise ScenarioError([f"{desc.path}: real-time concurrent execution steps one unit on the wall clock, the "
+                             f"fastest; {' and '.join(fastest) or 'no unit'} step at the smallest step"])
+    if desc.units[fastest[0]].active_when is not None:
+        raise ScenarioError([f"{desc.path}: unit {fastest[0]} steps on the wall clock in real-time concurrent "
+                             f"execution, so it cannot have active_when"])
+    return fastest[0]
+
+
+def on_the_clock(slaves: dict) -> dict:
+    """The units whose worker steps them on the wall clock (name -> PacedSlave)."""
+    from orchestrator.paced import PacedSlave
+
+    return {u: s for u, s in slaves.items() if isinstance(s, PacedSlave)}
+
+
+def open_system(path, stop_time=None, execution=None, real_time=None):
     """Description, resolved system and slaves, configured (parameters set, nothing built yet) and
     checked: a ``stop_time`` that overrides the description's (before any unit is opened), every
     unit's ``parameter_problems`` and every value an FMU refuses are reported as a ScenarioError
     before t = 0. ``execution`` overrides the description's: "concurrent" opens each unit in a worker
-    process of its own (orchestrator.workers.WorkerSlave)."""
+    process of its own (orchestrator.workers.WorkerSlave); with ``real_time`` too, the fastest unit's
+    worker steps it on the wall clock (orchestrator.paced.PacedSlave)."""
     desc, system = check_system(path)
     wrong = stop_problems(desc, system.ticks, system.base_tick, stop_time)
     if wrong:
         raise ScenarioError([f"--stop-time: {p}" for p in wrong])
-    kind = FmuSlave
-    if (execution or desc.execution) == "concurrent":
+    kind, paced, execution = FmuSlave, None, execution or desc.execution
+    if execution == "concurrent":
         from orchestrator.workers import WorkerSlave as kind
+    if execution == "haptic-loop" or (execution == "concurrent" and (desc.real_time if real_time is None else real_time)):
+        paced = paced_unit(desc, system)
     slaves = {}
     try:
         for u in desc.units.values():
-            slaves[u.name] = kind(u.fmu, u.name, start_values(desc, system, u.name))
+            if u.name == paced:
+                from orchestrator.paced import PacedSlave
+
+                slaves[u.name] = PacedSlave(u.fmu, u.name, start_values(desc, system, u.name))
+            else:
+                slaves[u.name] = kind(u.fmu, u.name, start_values(desc, system, u.name))
         problems = []
         for name, slave in slaves.items():
             try:
@@ -449,10 +489,10 @@ class _Interrupt:
 def run_system(path, results=Path("results"), stop_time=None, out=None, progress=True, real_time=None,
                execution=None) -> Path:
     """Run the description at ``path``; returns the run folder. Raises ScenarioError or SimulationError.
-    ``execution``: "sequential" or "concurrent", overriding the description's."""
+    ``execution``: "sequential", "concurrent" or "haptic-loop", overriding the description's."""
     if out and Path(out).exists() and (not Path(out).is_dir() or any(Path(out).iterdir())):
         raise ScenarioError(f"{out}: exists and is not empty; a run never overwrites another (choose another --out)")
-    desc, system, slaves = open_system(path, stop_time, execution)
+    desc, system, slaves = open_system(path, stop_time, execution, real_time)
     if execution and execution != desc.execution:  # run.toml says how it ran
         import dataclasses
 
@@ -463,18 +503,22 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     folder = Path(out) if out else new_run_folder(Path(results), desc.name)
     folder.mkdir(parents=True, exist_ok=True)
     stop = desc.stop_time if stop_time is None else stop_time
-    paced = desc.real_time if real_time is None else real_time
+    paced = (desc.real_time if real_time is None else real_time) or execution == "haptic-loop"
     write_resolved(desc, system, folder, stop, paced)
+    on_clock = on_the_clock(slaves)
+    for slave in on_clock.values():  # a unit on the wall clock ends its loop at the stop time
+        slave.stop_time = stop
     timed = {u: TimedSlave(s) for u, s in slaves.items()}
     ticks_total = system.tick_of(stop - desc.start_time)
     out_every = system.tick_of(desc.output_interval) if desc.output_interval else 1
     vis_every = system.tick_of(desc.visual_interval) if desc.visual_interval else max(out_every, 1)
     signals = SignalRecorder(system, folder / "signals.csv", out_every)
     fields = FieldRecorder(system, folder / "fields", vis_every, slaves)
-    pacer = RealTimePacer(system) if paced else None
+    origin = next(iter(on_clock.values())).clock_origin if on_clock else None
+    pacer = RealTimePacer(system, origin, on_clock) if paced else None
     observers = [signals, fields] + ([pacer] if pacer else []) + ([Progress(ticks_total)] if progress else [])
     master = Master(system, timed, observers)
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     setup = None
     error = finished = None
     interrupt = _Interrupt(master.request_stop)
@@ -498,8 +542,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         setup = wall if setup is None else setup
         loop = wall - setup  # the stepping loop: what has to keep up with the clock (as the pacer does)
         simulated = master.time_of(master.tick) - desc.start_time
-        timing = {"execution": execution, "wall_seconds": wall, "setup_seconds": setup, "loop_seconds": loop,
-                  "simulated_seconds": simulated,
+        timing = {"execution": execution, "cpu_seconds": time.process_time() - cpu0, "wall_seconds": wall,
+                  "setup_seconds": setup, "loop_seconds": loop, "simulated_seconds": simulated,
                   "real_time_factor": simulated / wall if wall > 0 else None,
                   "loop_real_time_factor": simulated / loop if loop > 0 else None,
                   "units": {u: {"steps": master.steps[u], "step_seconds": master.step_seconds[u],
@@ -507,7 +551,15 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
                                 "achieved_rate_hz": master.steps[u] / loop if loop > 0 else None,
                                 "nominal_rate_hz": 1.0 / desc.units[u].step} for u, t in timed.items()}}
         if pacer is not None:
-            timing["real_time"] = {"deadline_misses": pacer.misses, "worst_lag_seconds": pacer.worst_lag}
+            from orchestrator.paced import percentiles
+
+            timing["real_time"] = {"deadline_misses": pacer.misses, "worst_lag_seconds": pacer.worst_lag,
+                                   "master_lag": percentiles(pacer.lags)}
+        if on_clock:
+            for s in on_clock.values():  # the loop's figures arrive when it stops
+                if s.report() is None:
+                    s.terminate()
+            timing.setdefault("real_time", {})["on_the_clock"] = {u: s.report() for u, s in on_clock.items()}
         if finished is not None:
             timing["ended_by"] = {"unit": finished.unit, "time": finished.time}
         (folder / "timing.json").write_text(json.dumps(timing, indent=1))

@@ -181,6 +181,10 @@ def _serve(conn, path: str, name: str, parameters: dict, parent: int):
                     key, kind, vtype, refs = args
                     prepared[key] = getattr(slave, kind)(vtype, refs)
                     value = None
+                elif op == "loop":  # real time: step on the wall clock until told to stop (orchestrator/paced.py)
+                    from orchestrator.paced import loop
+
+                    value = loop(slave, prepared, args)
                 elif op == "warnings":
                     value = list(slave.warnings)
                 elif op == "terminate":

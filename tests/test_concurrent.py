@@ -146,10 +146,10 @@ def test_no_worker_outlives_the_master(tiny, crasher, tmp_path, how):
     assert not _alive(workers), f"workers left after {how}: {sorted(_alive(workers))}"
 
 
-def test_execution_must_be_sequential_or_concurrent(tiny, tmp_path, capsys):
+def test_execution_must_be_one_of_the_three(tiny, tmp_path, capsys):
     path = tmp_path / "system.toml"
     path.write_text('execution = "parallel"\n' + system_text(tiny, 0.01, 0.05))
     assert main(["run", str(path), "--check-only"]) == 2
-    assert "execution must be one of sequential, concurrent, got 'parallel'" in capsys.readouterr().err
+    assert "execution must be one of sequential, concurrent, haptic-loop, got 'parallel'" in capsys.readouterr().err
     with pytest.raises(ScenarioError):
         run_system(path, out=tmp_path / "out", progress=False)

@@ -1,0 +1,114 @@
+"""Real time on the paper's body: how late the device's steps are, how old its data, and what it renders.
+
+Run:  .venv/bin/python tests/benchmarks/bench_latency.py [--seconds 60] [--out results/benchmarks/latency.md]
+
+In one sitting, BLAS on one thread, each a fresh `norton-cosim run` process on models/systems/palpation.toml
+(press and slide across two regions, the slide repeated to fill the run: the reference is the preset's
+3 s, so longer runs hold the end position):
+- deterministic: sequential, not paced (the reference for the rendered force);
+- sequential real time (--real-time): every unit in one process, the master sleeping to the clock;
+- haptic loop (--haptic-loop): the device in its worker on the clock, the rest in the master's process;
+- concurrent real time (--concurrent --real-time): every unit in a worker, the device on the clock.
+Per run: device-step lateness p50 / p99 / p99.9 / max (sequential: the master's lag at each tick; on
+the clock: the loop's own), the age of the device's newest tool data and how late it arrived, the
+master's deadline misses per unit, the rendered force against the deterministic run (RMS of the
+difference over RMS of the force), CPU time of the master and of the device's loop, set-up time.
+Not a test: the figures depend on the machine and its load.
+"""
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+from datetime import date
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+CLI = str(Path(sys.executable).parent / "norton-cosim")
+SYSTEM = ROOT / "models" / "systems" / "palpation.toml"
+MODES = {"deterministic": [], "sequential real time": ["--real-time"], "haptic loop": ["--haptic-loop"],
+         "concurrent real time": ["--concurrent", "--real-time"]}
+
+
+def run(system: Path, folder: Path, args: list, seconds: float) -> dict:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    subprocess.run([CLI, "run", str(system), "--out", str(folder), "--stop-time", str(seconds)] + args,
+                   check=True, env=env, capture_output=True, text=True)
+    from orchestrator.run import read_signals
+
+    header, data = read_signals(folder / "signals.csv")
+    return {"timing": json.loads((folder / "timing.json").read_text()),
+            "force": data[:, header.index("device.rendered_force[3]")]}
+
+
+def ms(p: dict, key: str) -> str:
+    value = p.get(key, float("nan")) if p else float("nan")
+    return "-" if value != value else f"{1e3 * value:.2f}"
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "benchmarks" / "latency.md")
+    args = parser.parse_args()
+    subprocess.run([CLI, "build", "--no-validate"], check=True, capture_output=True)
+    with tempfile.TemporaryDirectory() as folder:
+        runs = {name: run(SYSTEM, Path(folder) / str(i), extra, args.seconds)
+                for i, (name, extra) in enumerate(MODES.items())}
+    write(args.out, runs, args.seconds)
+    print(args.out.read_text())
+
+
+def write(path: Path, runs: dict, seconds: float):
+    reference = runs["deterministic"]["force"]
+    lines = [
+        "# Real time on the paper's body: device lateness, data age, rendered force",
+        "",
+        f"Measured {date.today()} on {platform.node()} ({os.cpu_count()} cores, Python {platform.python_version()}), "
+        f"BLAS on one thread, by `.venv/bin/python tests/benchmarks/bench_latency.py --seconds {seconds:g}`: "
+        f"models/systems/palpation.toml for {seconds:g} s (device 4 kHz, fine 1 kHz, coarse 100 Hz), each mode a "
+        "fresh process, one sitting. The machine is shared; compare within this file only.",
+        "",
+        "| mode | lateness p50 / p99 / p99.9 / max, ms | tool data age p50 / p99 / max, ms | tool data late p50 / p99 / max, ms "
+        "| master's misses (coarse / fine / device) | force RMS diff | CPU master / loop, s | set-up, s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, r in runs.items():
+        t = r["timing"]
+        rt = t.get("real_time", {})
+        loop = rt.get("on_the_clock", {}).get("device")
+        lateness = loop["lateness"] if loop else rt.get("master_lag")
+        late = " / ".join(ms(lateness, k) for k in ("p50", "p99", "p99.9", "max")) if lateness else "-"
+        age = " / ".join(ms(loop["input_age"], k) for k in ("p50", "p99", "max")) if loop else "0 (waits)"
+        delay = " / ".join(ms(loop["input_delay"], k) for k in ("p50", "p99", "max")) if loop else "-"
+        misses = rt.get("deadline_misses")
+        fine = sum(v for u, v in misses.items() if u.startswith("fine")) if misses else None
+        missed = f"{misses['coarse']} / {fine} / {misses['device']}" if misses else "-"
+        f = r["force"]
+        diff = np.sqrt(np.mean((f - reference) ** 2)) / np.sqrt(np.mean(reference ** 2)) if f.shape == reference.shape else float("nan")
+        cpu = f"{t['cpu_seconds']:.1f} / {loop['cpu_seconds']:.1f}" if loop else f"{t['cpu_seconds']:.1f} / -"
+        lines.append(f"| {name} | {late} | {age} | {delay} | {missed} | {100 * diff:.2f}% | {cpu} | {t['setup_seconds']:.1f} |")
+    lines += [
+        "",
+        "Lateness: the device step's start on the wall clock minus its scheduled start (sequential: the master's "
+        "lag at each tick, as the device steps inside it). Tool data age: the device's simulated time minus the "
+        "time its newest tool data were due for; late: when they arrived minus when they were due, on the wall "
+        "clock. Misses: the master's ticks that ended later than the unit's own step after they were due. Force "
+        "RMS diff: device.rendered_force[3] against the deterministic run, sampled every 5 ms. CPU: the master's "
+        "process, and the device loop's worker (concurrent: the other workers are not counted).",
+        "",
+        "Goal (issue 20): lateness p99.9 at most 1 ms, no device step later than 2 ms at a region switch, force "
+        "within 2% RMS. The large body (30k parent DOFs) is not in this table yet.",
+        "",
+    ]
+    path.write_text("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,151 @@
+"""Real time with the device on the wall clock (orchestrator/paced.py): execution = "haptic-loop" (the
+device in its worker, the rest in the master's process) and "concurrent" with real_time (every unit in a
+worker). The loop is tested on palpation.toml for what does not depend on the machine's load: it steps
+every device step of the run, records its lateness and its data's age, renders the press as the
+deterministic run does, and leaves no process behind.
+
+A late provider: the device's inputs held back on purpose by 1 to 5 of the fine unit's intervals in
+simulated time (DelayedInputs: deterministic, independent of the load). The device then renders the last
+tool-port equivalent it has (a damper and a constant force), and the claim of the design, that this keeps
+the undamped body's energy bounded, does NOT hold yet: the tests say so (xfail, strict), with what was
+measured (docs/design.md, "Real time: the device never waits").
+"""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from orchestrator.errors import ScenarioError
+from orchestrator.master import Master
+from orchestrator.run import SignalRecorder, open_system, read_signals, run_system
+from tests.test_concurrent import _alive, _system
+
+FINE_STEP = 0.001
+
+
+class DelayedInputs:
+    """A slave whose inputs take effect ``delay`` s (simulated) after the master moved them: a provider
+    late by that much, as the device on the clock sees it. Everything else goes straight through."""
+
+    def __init__(self, slave, delay: float):
+        self.slave, self.delay, self.now, self.queue = slave, delay, 0.0, []
+
+    def __getattr__(self, name):
+        return getattr(self.slave, name)
+
+    def setter(self, vtype, refs):
+        set_ = self.slave.setter(vtype, refs)
+        return lambda values: self.queue.append((self.now + self.delay, set_, list(values)))
+
+    def set_values(self, vtype, refs, values):
+        self.setter(vtype, refs)(values)
+
+    def do_step(self, t, h):
+        due = [q for q in self.queue if q[0] <= t + 1e-9]
+        for q in due:  # in the order they were moved
+            q[1](q[2])
+        self.queue = [q for q in self.queue if q[0] > t + 1e-9]
+        self.slave.do_step(t, h)
+        self.now = t + h
+
+
+def _delayed_run(path, folder, delay: float):
+    desc, system, slaves = open_system(path)
+    if delay:
+        slaves["device"] = DelayedInputs(slaves["device"], delay)
+    folder.mkdir()
+    recorder = SignalRecorder(system, folder / "signals.csv", system.tick_of(desc.output_interval))
+    master = Master(system, slaves, [recorder])
+    try:
+        master.initialize()
+        master.run()
+    finally:
+        recorder.close()
+        master.terminate()
+    return read_signals(folder / "signals.csv")
+
+
+@pytest.fixture(scope="module")
+def held_runs(paper, tmp_path_factory):
+    """Palpation, undamped (no Rayleigh damping), pressed and held, with the device's inputs late by
+    0, 1, 3 and 5 fine intervals."""
+    folder = tmp_path_factory.mktemp("held")
+    path = _system(paper, "palpation", folder, **{
+        "stop_time = 3.0": "stop_time = 3.0", "alpha = 2.0": "alpha = 0.0", "beta = 1e-3": "beta = 0.0",
+        '"operator.preset" = "press-and-slide"': '"operator.preset" = "press"',
+        '"coarse.energy"]': '"coarse.energy", "fine0.energy", "fine1.energy"]'})
+    return {d: _delayed_run(path, folder / f"d{d}", d * FINE_STEP) for d in (0, 1, 3, 5)}
+
+
+def _energy(header, data):
+    """The body's: the coarse mesh's and its active child's (an inactive unit's column is empty)."""
+    return sum(np.nan_to_num(data[:, header.index(f"{u}.energy")]) for u in ("coarse", "fine0", "fine1"))
+
+
+@pytest.mark.xfail(strict=True, reason="not yet: with the tool-port data 1 or 3 fine intervals late the undamped "
+                   "body's energy rose to 500x and 6500x the prompt run's (contact chatter; measured 2026-12-20)")
+@pytest.mark.parametrize("delay", [1, 3, 5])
+def test_a_late_provider_leaves_the_device_on_a_passive_model(held_runs, delay):
+    (h0, base), (h, late) = held_runs[0], held_runs[delay]
+    t = late[:, 0]
+    e, e0 = _energy(h, late), _energy(h0, base)
+    f = late[:, h.index("device.rendered_force[3]")]
+    assert np.all(np.isfinite(e)) and np.max(np.abs(f)) > 0.01  # it pressed (over 10 mN)
+    held = t >= 1.2  # the press is over (1 s): nothing more goes in but what the operator holds
+    assert e[held].max() <= 1.05 * e0[held].max(), "the delayed run gained energy over the prompt one"
+    first, last = held & (t < 2.1), t >= 2.1
+    assert e[last].max() <= 1.02 * e[first].max(), "the energy grows while the tool holds"
+
+
+def test_the_device_steps_on_the_clock_and_renders_the_press(paper, tmp_path):
+    path = _system(paper, "palpation", tmp_path, **{"stop_time = 3.0": "stop_time = 1.5"})
+    live = run_system(path, out=tmp_path / "live", progress=False, execution="haptic-loop")
+    batch = run_system(path, out=tmp_path / "batch", progress=False)
+    timing = json.loads((live / "timing.json").read_text())
+    loop = timing["real_time"]["on_the_clock"]["device"]
+    assert timing["execution"] == "haptic-loop" and 'real_time = true' in (live / "run.toml").read_text()
+    assert loop["steps"] == 6000 and loop["lateness"]["count"] == 6000  # every step of 1.5 s at 4 kHz
+    assert 0 <= loop["lateness"]["p50"] <= loop["lateness"]["max"]
+    assert loop["input_delay"]["count"] > 1000 and loop["input_age"]["p50"] >= 0  # the tool data arrived, ~1 kHz
+    (h1, a), (h2, b) = read_signals(batch / "signals.csv"), read_signals(live / "signals.csv")
+    assert h1 == h2 and a.shape == b.shape
+    f_batch, f_live = (x[:, h1.index("device.rendered_force[3]")] for x in (a, b))
+    pressed = a[:, 0] >= 1.0  # the press is done: a quasi-static force of about 40 mN
+    assert f_batch[pressed].min() > 0.02
+    np.testing.assert_allclose(f_live[pressed], f_batch[pressed], rtol=0.1)
+    assert not _alive(_descendants()), "a worker outlived the run"
+
+
+def _descendants() -> set:
+    """This process's descendants but multiprocessing's resource tracker (which lives as long as it does)."""
+    from pathlib import Path
+
+    from tests.test_concurrent import _children
+
+    def tracker(pid):
+        try:
+            return b"resource_tracker" in (Path("/proc") / str(pid) / "cmdline").read_bytes()
+        except OSError:
+            return False
+    return {p for p in _children(os.getpid()) if not tracker(p)}
+
+
+def test_concurrent_real_time_puts_the_device_on_the_clock(paper, tmp_path):
+    path = _system(paper, "palpation", tmp_path, **{"stop_time = 3.0": "stop_time = 0.2"})
+    folder = run_system(path, out=tmp_path / "out", progress=False, execution="concurrent", real_time=True)
+    loop = json.loads((folder / "timing.json").read_text())["real_time"]["on_the_clock"]["device"]
+    assert loop["steps"] == 800
+    _, data = read_signals(folder / "signals.csv")
+    assert data.shape[0] == 41 and np.isfinite(data).all()
+
+
+def test_the_unit_on_the_clock_must_be_one_unconditioned_unit(paper, tmp_path):
+    two = _system(paper, "palpation", tmp_path / "two", **{"step = 0.01": "step = 0.00025"})
+    with pytest.raises(ScenarioError, match="steps one unit on the wall clock, the fastest; coarse and device"):
+        open_system(two, execution="haptic-loop")
+    gated = _system(paper, "palpation", tmp_path / "gated", **{
+        'parameters = { "operator.preset"': 'active_when = "coarse.active_region == 0"\nparameters = { "operator.preset"'})
+    with pytest.raises(ScenarioError, match="unit device steps on the wall clock .* cannot have active_when"):
+        open_system(gated, execution="haptic-loop")
