@@ -68,7 +68,11 @@ def test_a_tetrahedral_body_from_a_mesh_file_builds_and_is_pressed(tmp_path):
     (('child_element = "Tet10"', 'child_element = "Hex20"'), "a tetrahedral parent needs tetrahedral children"),
 ])
 def test_mesh_body_mistakes_are_named(tmp_path, change, message):
-    path = _config(tmp_path, CONFIG.replace(*change))
+    _refused(_config(tmp_path, CONFIG.replace(*change)), message)
+
+
+def _refused(path, message: str):
+    """The build configuration at ``path`` is refused with ``message`` in the error."""
     with pytest.raises((MeshError, ModelError)) as caught:
         load_config(path)
     assert message in str(caught.value)
@@ -231,10 +235,7 @@ def test_a_gmsh_physical_surface_fixes_exactly_its_faces():
     (('mesh = "block.inp"', 'mesh = "body.toml"\n'), "cannot read as a mesh"),
 ])
 def test_named_set_mistakes_are_named(tmp_path, change, message):
-    path = _abaqus(tmp_path, SETS.replace(*change))
-    with pytest.raises((MeshError, ModelError)) as caught:
-        load_config(path)
-    assert message in str(caught.value)
+    _refused(_abaqus(tmp_path, SETS.replace(*change)), message)
 
 
 def test_a_mesh_script_that_cannot_make_a_mesh_is_named(tmp_path):
