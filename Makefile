@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo fe-demo test bench fmus venv clean figures units-doc organ
+.PHONY: demo fe-demo test bench fmus venv clean figures units-doc organ large
 
 venv: $(STAMP)
 
@@ -29,6 +29,11 @@ demo: $(FMUS)
 organ: $(STAMP)
 	$(VENV)/bin/norton-cosim build --config models/bodies/organ.toml --out fmus/build/organ --no-validate
 	$(VENV)/bin/norton-cosim run models/systems/organ.toml
+
+# The large body (36k parent DOFs): its FMUs, and a run with the device on the wall clock.
+large: $(STAMP)
+	$(VENV)/bin/norton-cosim build --config models/bodies/large.toml --out fmus/build/large --no-validate
+	$(VENV)/bin/norton-cosim run models/systems/large.toml --haptic-loop
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -10,7 +10,7 @@ loop (``_loop``) and the two sides meet only in a shared memory block:
   getter, or the recorders' reads), each a float64 row ``[seq, stamp, values...]``. A writer makes seq
   odd, writes, makes it even; a reader copies and takes the copy only when seq was even and unchanged
   around it (a seqlock: nobody ever waits on a lock, and nobody sees half a write);
-- a control row: the loop's simulated time, its stop flag, the master's simulated time.
+- a control row: the loop's simulated time, its stop flag, its steps taken.
 
 The master's writes take effect at the device's next step; the master's reads wait until the device has
 reached the master's time (it always gets there: it runs on the clock), so the master cannot run ahead of
@@ -33,7 +33,7 @@ from orchestrator.errors import SimulationError
 from orchestrator.workers import WorkerSlave
 
 SLEEP_MARGIN = 3e-4  # s: sleep until this long before a step is due, then spin (time.sleep overshoots)
-CONTROL = 4  # control row: [loop's simulated time, stop flag, steps taken, master's simulated time]
+CONTROL = 3  # control row: [loop's simulated time, stop flag, steps taken]
 LEAD = 0.02  # s between the master's start of the loop and its first step (the worker's wake-up)
 WAIT_TIMEOUT = 30.0  # s of wall time the master waits for the loop to reach its time before it gives up
 
@@ -103,8 +103,9 @@ class PacedSlave(WorkerSlave):
         key = (kind, vtype, tuple(refs))
         if key not in self._index:
             if self._block is not None:
-                raise SimulationError(f"unit {self.name}: runs on the wall clock; {'writing' if kind == 'in' else 'reading'} "
-                                      f"values it was not given before the run started is not supported")
+                what = "writing" if kind == "in" else "reading"
+                raise SimulationError(f"unit {self.name}: runs on the wall clock; {what} values it was not given "
+                                      "before the run started is not supported")
             self._index[key] = len(self._slots)
             self._slots.append((kind, vtype, list(refs), super()._prepare("getter" if kind == "out" else "setter",
                                                                          vtype, refs)))
@@ -144,7 +145,6 @@ class PacedSlave(WorkerSlave):
         self._block = _Slots(sizes, self._shm.buf)
         self._block.array[:] = 0.0
         self._block.control[0] = t
-        self._block.control[3] = t
         for i, (kind, vtype, refs, _) in enumerate(self._slots):  # what the outputs are now
             if kind == "out":
                 self._block.write(i, t, self._call("get", self._slots[i][3]))
@@ -162,7 +162,6 @@ class PacedSlave(WorkerSlave):
     def _read(self, i, vtype):
         """The slot's values once the loop has reached the master's time."""
         control, deadline = self._block.control, None
-        control[3] = self.now
         while control[0] < self.now - 1e-12 and not control[1]:
             if deadline is None:
                 deadline = time.perf_counter() + WAIT_TIMEOUT
@@ -219,7 +218,8 @@ def loop(slave, prepared: dict, args) -> dict:
 
 
 def _run(slave, prepared, block, layout, t0, h, stop_time, wall0) -> dict:
-    inputs = [(i, prepared[key], _TYPES.get(vtype)) for i, (kind, key, vtype) in enumerate(layout) if kind == "in"]
+    inputs = [(i, prepared[key], _TYPES.get(vtype))
+              for i, (kind, key, vtype) in enumerate(layout) if kind == "in"]
     outputs = [(i, prepared[key]) for i, (kind, key, _) in enumerate(layout) if kind == "out"]
     seen = {i: block.rows[i][0] for i, _, _ in inputs}
     stamps = {i: t0 for i, _, _ in inputs}

@@ -149,3 +149,47 @@ def test_the_unit_on_the_clock_must_be_one_unconditioned_unit(paper, tmp_path):
         'parameters = { "operator.preset"': 'active_when = "coarse.active_region == 0"\nparameters = { "operator.preset"'})
     with pytest.raises(ScenarioError, match="unit device steps on the wall clock .* cannot have active_when"):
         open_system(gated, execution="haptic-loop")
+
+
+def _writer(name: str, sizes: list, rounds: int):
+    from multiprocessing import shared_memory
+
+    from orchestrator.paced import _Slots
+
+    shm = shared_memory.SharedMemory(name=name)
+    try:
+        block = _Slots(sizes, shm.buf)
+        for k in range(1, rounds + 1):
+            block.write(0, float(k), [float(k)] * sizes[0])
+        block.control[1] = 1.0
+    finally:
+        del block
+        shm.close()
+
+
+def test_a_reader_never_sees_half_a_write():
+    """The shared block's rows (orchestrator/paced.py): one process writes rows of 2,000 equal values as
+    fast as it can while this one reads; every row read is whole (all values the stamp's)."""
+    import multiprocessing
+    from multiprocessing import shared_memory
+
+    from orchestrator.paced import _Slots
+
+    sizes = [2000]
+    shm = shared_memory.SharedMemory(create=True, size=_Slots.nbytes(sizes))
+    try:
+        block = _Slots(sizes, shm.buf)
+        block.array[:] = 0.0
+        writer = multiprocessing.get_context("spawn").Process(target=_writer, args=(shm.name, sizes, 50_000))
+        writer.start()
+        reads, changed, last = 0, 0, 0.0
+        while not block.control[1] and writer.is_alive() or reads == 0:
+            _, stamp, values = block.read(0)
+            assert np.all(values == stamp), "a torn row"
+            reads, changed, last = reads + 1, changed + (stamp != last), stamp
+        writer.join(30)
+        assert writer.exitcode == 0 and changed > 10  # it read many different rows while they were written
+    finally:
+        del block
+        shm.close()
+        shm.unlink()

@@ -1,6 +1,8 @@
-"""Real time on the paper's body: how late the device's steps are, how old its data, and what it renders.
+"""Real time on the paper's body and the large one: how late the device's steps are, how old its data,
+and what it renders.
 
-Run:  .venv/bin/python tests/benchmarks/bench_latency.py [--seconds 60] [--out results/benchmarks/latency.md]
+Run:  .venv/bin/python tests/benchmarks/bench_latency.py [--seconds 60] [--bodies paper large]
+      [--out results/benchmarks/latency.md]
 
 In one sitting, BLAS on one thread, each a fresh `norton-cosim run` process on models/systems/palpation.toml
 (press and slide across two regions, the slide repeated to fill the run: the reference is the preset's
@@ -9,6 +11,8 @@ In one sitting, BLAS on one thread, each a fresh `norton-cosim run` process on m
 - sequential real time (--real-time): every unit in one process, the master sleeping to the clock;
 - haptic loop (--haptic-loop): the device in its worker on the clock, the rest in the master's process;
 - concurrent real time (--concurrent --real-time): every unit in a worker, the device on the clock.
+The large body (models/systems/large.toml on FMUs built from models/bodies/large.toml, 36k parent DOFs,
+coarse at 10 Hz) runs the deterministic, sequential real-time and haptic-loop modes.
 Per run: device-step lateness p50 / p99 / p99.9 / max (sequential: the master's lag at each tick; on
 the clock: the loop's own), the age of the device's newest tool data and how late it arrived, the
 master's deadline misses per unit, the rendered force against the deterministic run (RMS of the
@@ -32,6 +36,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 CLI = str(Path(sys.executable).parent / "norton-cosim")
 SYSTEM = ROOT / "models" / "systems" / "palpation.toml"
+LARGE = (ROOT / "models" / "systems" / "large.toml", ROOT / "models" / "bodies" / "large.toml")
 MODES = {"deterministic": [], "sequential real time": ["--real-time"], "haptic loop": ["--haptic-loop"],
          "concurrent real time": ["--concurrent", "--real-time"]}
 
@@ -55,30 +60,51 @@ def ms(p: dict, key: str) -> str:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--bodies", nargs="+", default=["paper", "large"], choices=["paper", "large"])
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "benchmarks" / "latency.md")
     args = parser.parse_args()
     subprocess.run([CLI, "build", "--no-validate"], check=True, capture_output=True)
+    runs = {}
     with tempfile.TemporaryDirectory() as folder:
-        runs = {name: run(SYSTEM, Path(folder) / str(i), extra, args.seconds)
-                for i, (name, extra) in enumerate(MODES.items())}
+        folder = Path(folder)
+        for body in args.bodies:
+            system, modes = SYSTEM, MODES
+            if body == "large":
+                system, config = LARGE
+                subprocess.run([CLI, "build", "--config", str(config), "--out", str(folder / "large"), "--no-validate"],
+                               check=True, capture_output=True)
+                text = system.read_text().replace("../../fmus/build/large/", f"{folder / 'large'}/")
+                system = folder / "large.toml"
+                system.write_text(text)
+                modes = {k: v for k, v in MODES.items() if k != "concurrent real time"}
+            runs[body] = {name: run(system, folder / f"{body}{i}", extra, args.seconds)
+                          for i, (name, extra) in enumerate(modes.items())}
     write(args.out, runs, args.seconds)
     print(args.out.read_text())
 
 
-def write(path: Path, runs: dict, seconds: float):
-    reference = runs["deterministic"]["force"]
+def write(path: Path, bodies: dict, seconds: float):
     lines = [
-        "# Real time on the paper's body: device lateness, data age, rendered force",
+        "# Real time: device lateness, data age, rendered force",
         "",
         f"Measured {date.today()} on {platform.node()} ({os.cpu_count()} cores, Python {platform.python_version()}), "
         f"BLAS on one thread, by `.venv/bin/python tests/benchmarks/bench_latency.py --seconds {seconds:g}`: "
-        f"models/systems/palpation.toml for {seconds:g} s (device 4 kHz, fine 1 kHz, coarse 100 Hz), each mode a "
-        "fresh process, one sitting. The machine is shared; compare within this file only.",
+        f"{seconds:g} s of models/systems/palpation.toml (the paper's body: device 4 kHz, fine 1 kHz, coarse 100 Hz) "
+        "and of models/systems/large.toml (36k parent DOFs: coarse 10 Hz), each mode a fresh process, one sitting. "
+        "The machine is shared; compare within this file only.",
         "",
-        "| mode | lateness p50 / p99 / p99.9 / max, ms | tool data age p50 / p99 / max, ms | tool data late p50 / p99 / max, ms "
-        "| master's misses (coarse / fine / device) | force RMS diff | CPU master / loop, s | set-up, s |",
-        "|---|---|---|---|---|---|---|---|",
+        "| body | mode | lateness p50 / p99 / p99.9 / max, ms | tool data age p50 / p99 / max, ms | tool data late p50 / p99 / max, ms "
+        "| master's misses (coarse / fine) | force RMS diff | CPU master / loop, s | set-up, s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
+    for body, runs in bodies.items():
+        lines += _rows(body, runs)
+    _footer(lines)
+    path.write_text("\n".join(lines))
+
+
+def _rows(body: str, runs: dict) -> list:
+    reference, rows = runs["deterministic"]["force"], []
     for name, r in runs.items():
         t = r["timing"]
         rt = t.get("real_time", {})
@@ -89,11 +115,17 @@ def write(path: Path, runs: dict, seconds: float):
         delay = " / ".join(ms(loop["input_delay"], k) for k in ("p50", "p99", "max")) if loop else "-"
         misses = rt.get("deadline_misses")
         fine = sum(v for u, v in misses.items() if u.startswith("fine")) if misses else None
-        missed = f"{misses['coarse']} / {fine} / {misses['device']}" if misses else "-"
+        missed = f"{misses['coarse']} / {fine}" if misses else "-"
         f = r["force"]
-        diff = np.sqrt(np.mean((f - reference) ** 2)) / np.sqrt(np.mean(reference ** 2)) if f.shape == reference.shape else float("nan")
+        same = f.shape == reference.shape
+        diff = np.sqrt(np.mean((f - reference) ** 2)) / np.sqrt(np.mean(reference ** 2)) if same else float("nan")
         cpu = f"{t['cpu_seconds']:.1f} / {loop['cpu_seconds']:.1f}" if loop else f"{t['cpu_seconds']:.1f} / -"
-        lines.append(f"| {name} | {late} | {age} | {delay} | {missed} | {100 * diff:.2f}% | {cpu} | {t['setup_seconds']:.1f} |")
+        rows.append(f"| {body} | {name} | {late} | {age} | {delay} | {missed} | {100 * diff:.2f}% | {cpu} | "
+                    f"{t['setup_seconds']:.1f} |")
+    return rows
+
+
+def _footer(lines: list):
     lines += [
         "",
         "Lateness: the device step's start on the wall clock minus its scheduled start (sequential: the master's "
@@ -104,10 +136,9 @@ def write(path: Path, runs: dict, seconds: float):
         "process, and the device loop's worker (concurrent: the other workers are not counted).",
         "",
         "Goal (issue 20): lateness p99.9 at most 1 ms, no device step later than 2 ms at a region switch, force "
-        "within 2% RMS. The large body (30k parent DOFs) is not in this table yet.",
+        "within 2% RMS.",
         "",
     ]
-    path.write_text("\n".join(lines))
 
 
 if __name__ == "__main__":
