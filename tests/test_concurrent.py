@@ -130,13 +130,21 @@ def test_no_worker_outlives_the_master(tiny, crasher, tmp_path, how):
             break
         time.sleep(0.2)
     assert len(workers) >= 5, "the workers did not start"  # coarse, fine0, fine1, device, crash
+    if stop_and_reap(proc, workers, how):
+        _, data = read_signals(out / "signals.csv")
+        assert 0 < data[-1, 0] < 600
+
+
+def stop_and_reap(proc, workers: set, how: str) -> str | None:
+    """Stop the run ``proc`` by Ctrl-C to its process group ("sigint": it must end as an interrupted run
+    does; returns its stderr) or by SIGKILL of the master ("sigkill": None); then none of ``workers``
+    may be left."""
+    stderr = None
     if how == "sigint":
         os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in a terminal reaches the whole process group
         _, stderr = proc.communicate(timeout=120)
         assert proc.returncode == 130, stderr
         assert "stopped: interrupted at t = " in stderr and "Traceback" not in stderr
-        _, data = read_signals(out / "signals.csv")
-        assert 0 < data[-1, 0] < 600
     else:
         proc.kill()
         proc.communicate(timeout=60)
@@ -144,6 +152,7 @@ def test_no_worker_outlives_the_master(tiny, crasher, tmp_path, how):
     while _alive(workers) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not _alive(workers), f"workers left after {how}: {sorted(_alive(workers))}"
+    return stderr
 
 
 def test_execution_must_be_one_of_the_three(tiny, tmp_path, capsys):

@@ -201,12 +201,11 @@ def test_a_reader_never_sees_half_a_write():
 @pytest.mark.parametrize("how", ["sigint", "sigkill"])
 def test_no_process_outlives_a_haptic_loop_run(paper, tmp_path, how):
     """Ctrl-C stops the run with its figures on disk; a killed master takes the device's worker with it."""
-    import signal
     import subprocess
     import sys
     import time
 
-    from tests.test_concurrent import ROOT
+    from tests.test_concurrent import ROOT, stop_and_reap
 
     path = _system(paper, "palpation", tmp_path, **{"stop_time = 3.0": "stop_time = 600.0"})
     out = tmp_path / "out"
@@ -220,16 +219,6 @@ def test_no_process_outlives_a_haptic_loop_run(paper, tmp_path, how):
             break
         time.sleep(0.2)
     assert workers, "the device's worker did not start"
-    if how == "sigint":
-        os.killpg(proc.pid, signal.SIGINT)
-        _, stderr = proc.communicate(timeout=120)
-        assert proc.returncode == 130 and "stopped: interrupted at t = " in stderr and "Traceback" not in stderr
+    if stop_and_reap(proc, workers, how):
         loop = json.loads((out / "timing.json").read_text())["real_time"]["on_the_clock"]["device"]
         assert loop["steps"] > 0
-    else:
-        proc.kill()
-        proc.communicate(timeout=60)
-    deadline = time.monotonic() + 30
-    while _alive(workers) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not _alive(workers), f"left after {how}: {sorted(_alive(workers))}"
