@@ -127,7 +127,6 @@ def build_all(config: dict, out_dir=None, names=None, progress=print, fmi: int =
 
 # which mesh each FMU's field.u lives on: the parent's, or each child region's fine mesh
 FIELD_MESHES = {"CoarseMesh": "parent", "FineMesh": "regions", "Cutting": "regions"}
-REGION_BITS = 62  # regions per int64 word of a region_mask
 
 
 def write_field_meshes(config: dict, into: Path, name: str):
@@ -149,6 +148,8 @@ def write_field_meshes(config: dict, into: Path, name: str):
     folder.mkdir()
     if kind == "parent":
         # bit k % 62 of word k // 62: the element belongs to region k (one word, a plain column, up to 62)
+        from orchestrator.fields import REGION_BITS  # the reader's format
+
         words = -(-len(layers.regions) // REGION_BITS)
         mask = np.zeros((layers.parent.n_elements, words), dtype=np.int64)
         for k, region in enumerate(layers.regions):

@@ -88,6 +88,16 @@ class BodyConfig:
         return len(self.region_cells or self.region_boxes) if self.regions != "auto" else len(self.layers().regions)
 
     def layers(self) -> MultiLayerMesh:
+        """The multi-layer mesh of this configuration, made on first use and kept (the configuration is
+        frozen): a facade asks for the region count when it is made and for the layers when it builds,
+        and automatic regions take seconds to pick (5.6 s on the organ sample)."""
+        made = self.__dict__.get("_layers")
+        if made is None:
+            made = self._make_layers()
+            object.__setattr__(self, "_layers", made)  # not a field: asdict and comparison ignore it
+        return made
+
+    def _make_layers(self) -> MultiLayerMesh:
         if self.cells:
             return self._file_layers()
         plain = BodyConfig()

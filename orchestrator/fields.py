@@ -88,13 +88,16 @@ def colour_scale_mm(magnitude_mm: float, size_m: float) -> float:
     return max(magnitude_mm, 1e-3 * size_m * 1e3)
 
 
+REGION_BITS = 62  # regions per int64 word of a coarse field mesh's region_mask (fmus.build writes it)
+
+
 def in_region(masks, k: int) -> np.ndarray:
     """Whether each cell of a coarse field mesh is in region ``k``, from its cell data region_mask
-    (meshio's list per cell block): bit k of one int64 per cell, or bit k % 62 of word k // 62 of
-    several when there are more than 62 regions (fmus.build.write_field_meshes)."""
+    (meshio's list per cell block): bit k of one int64 per cell, or bit k % REGION_BITS of word
+    k // REGION_BITS of several when there are more regions (fmus.build.write_field_meshes)."""
     mask = np.concatenate(masks)
-    word = mask if mask.ndim == 1 else mask[:, k // 62]
-    return ((word >> (k % 62 if mask.ndim > 1 else k)) & 1).astype(bool)
+    word = mask if mask.ndim == 1 else mask[:, k // REGION_BITS]
+    return ((word >> (k % REGION_BITS if mask.ndim > 1 else k)) & 1).astype(bool)
 
 
 def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exaggeration=1.0, highlight=None,

@@ -6,6 +6,8 @@ coarse step and no switch stand between the tool and the body. It offers the sam
 fine mesh unit, so the device runs against either; tests compare the co-simulated rendered force with it.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -19,12 +21,10 @@ def covering(config: BodyConfig) -> BodyConfig:
     on a block, their union on a body from a mesh file."""
     if config.cells:
         union = np.unique(np.concatenate([r.elements for r in config.layers().regions]))
-        return BodyConfig(**{**config.__dict__, "region_boxes": (), "region_sets": (), "regions": "",
-                             "region_cells": (tuple(union.tolist()),)})
+        return replace(config, region_boxes=(), region_sets=(), regions="", region_cells=(tuple(union.tolist()),))
     origins = np.array(config.region_origins)
     lo, hi = origins.min(0), origins.max(0) + np.array(config.patch)
-    return BodyConfig(**{**config.__dict__, "patch": tuple(int(x) for x in hi - lo),
-                         "region_origins": (tuple(int(x) for x in lo),)})
+    return replace(config, patch=tuple(int(x) for x in hi - lo), region_origins=(tuple(int(x) for x in lo),))
 
 
 class ReferenceBody:
