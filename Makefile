@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo fe-demo test bench fmus venv clean figures units-doc organ large
+.PHONY: demo fe-demo test bench fmus venv clean figures units-doc organ large live vendor-three
 
 venv: $(STAMP)
 
@@ -34,6 +34,18 @@ organ: $(STAMP)
 large: $(STAMP)
 	$(VENV)/bin/norton-cosim build --config models/bodies/large.toml --out fmus/build/large --no-validate
 	$(VENV)/bin/norton-cosim run models/systems/large.toml --haptic-loop
+
+# The paper's body on the wall clock, touched from the browser: open the address it prints.
+live: $(FMUS)
+	$(VENV)/bin/norton-cosim live models/systems/palpation.toml
+
+# three.js for the live page, from the npm registry into the package (committed; run to update it).
+THREE_VERSION := 0.187.0
+vendor-three:
+	rm -rf build/three && mkdir -p build/three
+	cd build/three && npm pack --silent three@$(THREE_VERSION) && tar xzf three-$(THREE_VERSION).tgz
+	cp build/three/package/build/three.module.js build/three/package/build/three.core.js \
+	   build/three/package/examples/jsm/controls/OrbitControls.js build/three/package/LICENSE orchestrator/live/static/three/
 
 test: $(STAMP)
 	$(PY) -m pytest -q

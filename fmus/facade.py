@@ -13,6 +13,14 @@ import numpy as np
 CONFIG_NAME = "build_config.json"
 # causalities and kinds as the facades name them; each build maps them to its FMI version's
 INPUT, OUTPUT, PARAMETER, CALCULATED = "input", "output", "parameter", "calculatedParameter"
+# a parameter that may change between steps (FMI: causality parameter, variability tunable), which a
+# description need not connect: the device's operator.target, set by whoever drives the hand
+TUNABLE = "tunable"
+
+
+def fmi_causality(causality: str) -> str:
+    """The FMI causality of a facade's causality (a tunable one is a parameter)."""
+    return PARAMETER if causality == TUNABLE else causality
 Real, Integer, Boolean = "Real", "Integer", "Boolean"
 
 # the tool port's provider outputs, in the order a device takes them (Z row-major first; u last, which
@@ -83,6 +91,8 @@ class PortVariables:
         raise NotImplementedError
 
     def _variability(self, causality, kind="Real"):
+        if causality == TUNABLE:
+            return self.VARIABILITY.tunable
         if causality in (PARAMETER, CALCULATED):
             return self.VARIABILITY.fixed
         return self.VARIABILITY.continuous if kind == "Real" else self.VARIABILITY.discrete
@@ -383,5 +393,6 @@ def guarded(slave, what: str, fn, *args):
 # the names facades import from here (fmus/*_fmu.py, child_facade.py)
 __all__ = ["Boolean", "CALCULATED", "CONFIG_NAME", "DerivedOutputs", "FacadeBase", "FILE_PATH", "FMU_FACTORIZATION",
            "INPUT", "Initialization", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real", "STEP", "TOOL_OUTPUTS",
+           "TUNABLE",
            "TOOL_SIZE", "body_material", "body_parameters", "body_problems", "check_step", "guarded", "read_config",
            "shaped_names", "tool_values_of"]

@@ -9,7 +9,7 @@ from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Variability
 from pythonfmu import Fmi2Slave as _Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
-from fmus.facade import OUTPUT, FacadeBase, PortVariables, shaped_names
+from fmus.facade import OUTPUT, FacadeBase, PortVariables, fmi_causality, shaped_names
 
 FMI_VERSION = 2
 
@@ -43,7 +43,8 @@ class Fmi2Ports(PortVariables):
                 at = offset + k
                 getter = (lambda at=at: float(getattr(owner, attr)[at]))
                 setter = (lambda v, at=at: getattr(owner, attr).__setitem__(at, v)) if causality != OUTPUT else None
-                refs[name].append(self._register(Real(full, causality=getattr(Fmi2Causality, causality),
+                fmi = getattr(Fmi2Causality, fmi_causality(causality))
+                refs[name].append(self._register(Real(full, causality=fmi,
                                                       description=description, variability=self._variability(causality),
                                                       getter=getter, setter=setter)))
             offset += len(refs[name])

@@ -11,7 +11,7 @@ from pythonfmu3 import Fmi3Slave as _Fmi3Slave
 from pythonfmu3 import Int64, String
 from pythonfmu3.fmi3slave import Fmi3StepResult
 
-from fmus.facade import OUTPUT, FacadeBase, PortVariables
+from fmus.facade import OUTPUT, FacadeBase, PortVariables, fmi_causality
 
 FMI_VERSION = 3
 
@@ -92,7 +92,8 @@ class Fmi3Ports(PortVariables):
                 setter = ((lambda v, a=a, b=b: getattr(owner, attr).reshape(-1).__setitem__(slice(a, b), v))
                           if causality != OUTPUT else None)
             dims = [Dimension(start=str(d)) for d in shape]
-            refs[name] = [self._register(Float64(name, causality=getattr(Fmi3Causality, causality), getter=getter,
+            fmi = getattr(Fmi3Causality, fmi_causality(causality))
+            refs[name] = [self._register(Float64(name, causality=fmi, getter=getter,
                                                  description=description, variability=self._variability(causality),
                                                  dimensions=dims, setter=setter))]
             self._where[refs[name][0]] = (len(self.blocks) - 1, a, b)

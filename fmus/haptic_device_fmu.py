@@ -5,10 +5,14 @@ FMI-version free: fmus/build.py joins it with fmus/fmi3.py's base (the default) 
 
 import numpy as np
 
-from fmus.facade import INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, Boolean, Initialization, Integer, guarded
+from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, TUNABLE, Boolean, Initialization, Integer,
+                         guarded)
 from models.units.device import DeviceUnit, trajectory_from_csv
 
 PRESETS = ("press", "press-and-slide", "release")
+# who drives the tool: the preset or CSV (script), or the operator.target input, which `norton-cosim live`
+# sets from the browser page's pointer (mouse) or from a real device's datagrams (bridge)
+OPERATORS = ("script", "mouse", "bridge")
 
 
 class HapticDevice(Initialization):
@@ -24,6 +28,8 @@ class HapticDevice(Initialization):
         self.mass, self.damping = defaults.mass.copy(), defaults.damping.copy()
         self.kp, self.kd, self.f_max = defaults.kp, defaults.kd, defaults.f_max
         self.preset, self.trajectory_csv = defaults.preset, ""
+        self.operator = "script"
+        self.hand = np.array(defaults.start, dtype=float)  # operator.target: the hand, when not scripted
         self.start = np.array(defaults.start, dtype=float)
         self.depth, self.slide = defaults.depth, defaults.slide
         self.tool_in = np.zeros(26)  # the tool port's inputs, one array (PortVariables.fields)
@@ -40,6 +46,11 @@ class HapticDevice(Initialization):
         v.vector("damping", self, "damping", 3, PARAMETER, description="N s/m per axis")
         v.scalar("operator.kp", self, "kp", PARAMETER, description="operator PD stiffness, N/m")
         v.scalar("operator.kd", self, "kd", PARAMETER, description="operator PD damping, N s/m")
+        v.text("operator", self, "operator", description="who drives the tool: script (operator.preset or "
+               "operator.csv) | mouse | bridge (both: the operator.target input)")
+        v.vector("operator.target", self, "hand", 3, TUNABLE,
+                 description="the operator's hand when operator is mouse or bridge, set between steps: where the PD "
+                 "pulls the tool, m")
         v.text("operator.preset", self, "preset", description="press | press-and-slide | release")
         v.text("operator.csv", self, "trajectory_csv", description="CSV of time, x, y, z (s, m); overrides the preset",
                path=True)
@@ -75,7 +86,15 @@ class HapticDevice(Initialization):
         self._publish()
 
     def _make_unit(self) -> DeviceUnit:
-        trajectory = trajectory_from_csv(self.trajectory_csv) if self.trajectory_csv else None
+        from models.errors import ModelError
+
+        if self.operator not in OPERATORS:
+            raise ModelError(f"unknown operator {self.operator!r}; known: {', '.join(OPERATORS)}")
+        if self.operator != "script":
+            hand = self.hand  # (the input's array, written in place)
+            trajectory = lambda t: hand.tolist()  # noqa: E731
+        else:
+            trajectory = trajectory_from_csv(self.trajectory_csv) if self.trajectory_csv else None
         return DeviceUnit(self.step_size, mass=self.mass, damping=self.damping, kp=self.kp, kd=self.kd,
                           f_max=self.f_max, preset=self.preset, start=tuple(self.start), depth=self.depth,
                           slide=self.slide, trajectory=trajectory)

@@ -98,6 +98,12 @@ def timing_summary(timing: dict) -> str:
     return text
 
 
+def cmd_live(args) -> int:
+    from orchestrator.live import main_live
+
+    return main_live(args)
+
+
 def cmd_sweep(args) -> int:
     from orchestrator.sweep import sweep
 
@@ -166,6 +172,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--check-only", action="store_true",
                    help="check the description against its FMUs and stop (nothing is run or written)")
     r.set_defaults(func=cmd_run)
+    lv = sub.add_parser("live", help="run a system on the wall clock and touch it from a browser page "
+                        "(or drive it from a device through the UDP bridge)")
+    lv.add_argument("system", type=Path)
+    lv.add_argument("--port", type=int, default=8765, help="the page's port on 127.0.0.1 (0: any free one)")
+    lv.add_argument("--operator", choices=("mouse", "bridge", "script"),
+                    help="who drives the device: the page's pointer (default), a device through the bridge "
+                         "(the default with --udp-port), or the description's script (the page watches)")
+    lv.add_argument("--udp-port", type=int, help="the device bridge's UDP port on 127.0.0.1 (default 8766 "
+                    "with --operator bridge)")
+    lv.add_argument("--stop-time", type=float, default=600.0, help="simulated seconds per run (default 600)")
+    lv.add_argument("--results", type=Path, default=Path("results"), help="where the run folders go")
+    lv.add_argument("--fps", type=float, default=30.0, help="page updates per second (default 30)")
+    lv.set_defaults(func=cmd_live)
     w = sub.add_parser("sweep", help="run a description for every combination of a parameter grid")
     w.add_argument("file", type=Path)
     w.add_argument("--grid", action="append", required=True, metavar="NAMES=VALUES",

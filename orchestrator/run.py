@@ -414,6 +414,19 @@ def consistency_warnings(desc, system) -> list[str]:
     return out
 
 
+def operator_warnings(desc, system) -> list[str]:
+    """One line per unit whose hand is to be driven live (operator = "mouse" or "bridge") in a batch run,
+    where nothing drives it: its tool would stay where operator.target is, silently."""
+    out = []
+    for unit in desc.units:
+        value = system.parameters.get(unit, desc.units[unit].parameters).get("operator")
+        if value in ("mouse", "bridge"):
+            out.append(f"unit {unit}: operator = {value!r}, but nothing drives the hand in this run: the tool stays "
+                       f"at operator.target; `norton-cosim live` connects the {value}, and operator = \"script\" "
+                       "follows operator.preset or operator.csv")
+    return out
+
+
 def resolved_description(desc, system, stop: float, real_time: bool) -> dict:
     """The description exactly as it runs: command-line overrides applied, FMU and file paths absolute,
     every connection and record. ``norton-cosim run`` of it runs the same system again."""
@@ -487,9 +500,10 @@ class _Interrupt:
 
 
 def run_system(path, results=Path("results"), stop_time=None, out=None, progress=True, real_time=None,
-               execution=None) -> Path:
+               execution=None, attach=None) -> Path:
     """Run the description at ``path``; returns the run folder. Raises ScenarioError or SimulationError.
-    ``execution``: "sequential", "concurrent" or "haptic-loop", overriding the description's."""
+    ``execution``: "sequential", "concurrent" or "haptic-loop", overriding the description's.
+    ``attach(desc, system, slaves, pacer, folder)`` -> further observers of the master (the live page's)."""
     if out and Path(out).exists() and (not Path(out).is_dir() or any(Path(out).iterdir())):
         raise ScenarioError(f"{out}: exists and is not empty; a run never overwrites another (choose another --out)")
     desc, system, slaves = open_system(path, stop_time, execution, real_time)
@@ -498,7 +512,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
 
         desc = dataclasses.replace(desc, execution=execution)
     execution = desc.execution
-    for line in stale_warnings(desc) + consistency_warnings(desc, system):
+    for line in stale_warnings(desc) + consistency_warnings(desc, system) + (
+            [] if attach else operator_warnings(desc, system)):
         print(f"warning: {line}", file=sys.stderr)
     folder = Path(out) if out else new_run_folder(Path(results), desc.name)
     folder.mkdir(parents=True, exist_ok=True)
@@ -516,7 +531,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     fields = FieldRecorder(system, folder / "fields", vis_every, slaves)
     origin = next(iter(on_clock.values())).clock_origin if on_clock else None
     pacer = RealTimePacer(system, origin, on_clock) if paced else None
-    observers = [signals, fields] + ([pacer] if pacer else []) + ([Progress(ticks_total)] if progress else [])
+    extra = list(attach(desc, system, slaves, pacer, folder)) if attach else []
+    observers = [signals, fields] + extra + ([pacer] if pacer else []) + ([Progress(ticks_total)] if progress else [])
     master = Master(system, timed, observers)
     wall0, cpu0 = time.perf_counter(), time.process_time()
     setup = None

@@ -1,0 +1,117 @@
+"""`norton-cosim live`: a system run on the wall clock, touched from a browser page or a device bridge.
+
+The session runs the system with the master in the main thread (sequential real time: one process),
+the web server and the UDP bridge in threads. Each run (the first, and a new one after the page's
+reset or swap) is a run folder like a batch run's, with operator.csv (the hand's path) and replay.toml
+(the same run again from that path, without the clock) beside it.
+"""
+
+import sys
+import tempfile
+from pathlib import Path
+
+from orchestrator.errors import Interrupted, ScenarioError
+
+OPERATORS = ("mouse", "bridge", "script")
+SWAPS = {"FineMesh.fmu": "Cutting.fmu", "Cutting.fmu": "FineMesh.fmu"}  # what the page's swap exchanges
+
+
+def variant(desc, system, stop: float, operator: str, swapped: bool, folder: Path, device: str) -> Path:
+    """The description as the live session runs it: ``operator`` on the device (its hand starting at
+    operator.start), every fine unit's FMU exchanged for the cutting unit's (or back) when ``swapped``,
+    paths absolute. Written into ``folder``; returns its path."""
+    import tomli_w
+
+    from orchestrator.run import resolved_description
+
+    data = resolved_description(desc, system, stop, True)
+    data["execution"] = "sequential"
+    parameters = data["units"][device].setdefault("parameters", {})
+    parameters["operator"] = operator
+    if operator != "script":
+        start = parameters.get("operator.start", system.variables[device]["operator.start"].start)
+        parameters["operator.target"] = [float(x) for x in (start if isinstance(start, (list, tuple)) else
+                                                            str(start).split())]
+    if swapped:
+        for unit in data["units"].values():
+            fmu = Path(unit["fmu"])
+            if fmu.name in SWAPS and (fmu.parent / SWAPS[fmu.name]).is_file():
+                unit["fmu"] = str(fmu.parent / SWAPS[fmu.name])
+    path = folder / ("swapped.toml" if swapped else "live.toml")
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+def can_swap(desc) -> bool:
+    return any(u.fmu.name in SWAPS and (u.fmu.parent / SWAPS[u.fmu.name]).is_file() for u in desc.units.values())
+
+
+def live(path, port: int = 8765, results=Path("results"), operator: str | None = None, stop_time: float = 600.0,
+         udp_port: int | None = None, fps: float = 30.0, say=print) -> list[Path]:
+    """Run ``path`` live until its stop time, the page's stop or Ctrl-C (Interrupted). Returns the run
+    folders, one per run of the session (a reset or a swap starts another)."""
+    from orchestrator.live.link import Hub, LiveLink, device_unit
+    from orchestrator.live.server import Server
+    from orchestrator.run import check_system, run_system
+
+    operator = operator or ("bridge" if udp_port is not None else "mouse")
+    if operator not in OPERATORS:
+        raise ScenarioError(f"--operator: {operator!r} is none of {', '.join(OPERATORS)}")
+    desc, system = check_system(path)
+    device = device_unit(system)
+    if device is None or "operator" not in system.variables[device]:
+        raise ScenarioError([f"{desc.path}: no unit has an operator.target input and an operator parameter: "
+                             "a live run drives a device unit (HapticDevice, built by this version)"])
+    hub = Hub()
+    server = Server(hub, port, fps).start()
+    bridge = None
+    folders, swapped = [], False
+    try:
+        if operator == "bridge":
+            from orchestrator.live.bridge import Bridge
+
+            try:
+                bridge = Bridge(hub, 8766 if udp_port is None else udp_port).start()
+            except OSError as exc:
+                raise ScenarioError(f"the device bridge cannot listen on udp://127.0.0.1:{udp_port or 8766}: "
+                                    f"{exc.strerror or exc}") from None
+        with tempfile.TemporaryDirectory(prefix="norton-live-") as work:
+            say(f"live: open http://127.0.0.1:{server.port}/ (Ctrl-C stops; results in {results}/)"
+                + (f"; device bridge on udp://127.0.0.1:{bridge.port}" if bridge else ""), flush=True)
+            current = variant(desc, system, stop_time, operator, swapped, Path(work), device)
+            while True:
+                links = []
+
+                def attach(d, s, slaves, pacer, folder):
+                    links.append(LiveLink(hub, d, s, slaves, pacer, folder, fps, bridge=bridge is not None))
+                    return links
+
+                try:
+                    folder = run_system(current, results, progress=False, real_time=True, attach=attach)
+                except Interrupted:
+                    if links:
+                        folders.append(links[0].folder)
+                    raise
+                folders.append(folder)
+                ended = links[0].ended_by if links else None
+                say(f"live: run in {folder}" + (f" ({ended})" if ended else ""), flush=True)
+                if ended == "swap" and can_swap(desc):
+                    swapped = not swapped
+                    current = variant(desc, system, stop_time, operator, swapped, Path(work), device)
+                if ended not in ("reset", "swap"):
+                    return folders
+    finally:
+        server.stop()
+        if bridge is not None:
+            bridge.stop()
+
+
+def main_live(args) -> int:
+    """The CLI's `live` (orchestrator/cli.py)."""
+    try:
+        live(args.system, port=args.port, results=Path(args.results), operator=args.operator,
+             stop_time=args.stop_time, udp_port=args.udp_port, fps=args.fps)
+    except Interrupted as exc:
+        print(f"live: {exc}", file=sys.stderr)
+        return 130
+    return 0
