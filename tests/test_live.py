@@ -20,6 +20,7 @@ import pytest
 
 from orchestrator.live.link import DISPLACEMENT, FRAME, POINTS, TRIANGLES
 from orchestrator.run import read_signals, run_system
+from tests.test_concurrent import _alive, _children
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "results" / "live"  # screenshots and the bridge's round trip, kept by CI
@@ -307,10 +308,15 @@ def test_a_device_drives_the_body_through_the_udp_bridge_at_1_khz(live_palpation
                                 capture_output=True, text=True, cwd=ROOT, timeout=120,
                                 env=dict(os.environ, PYTHONPATH=str(ROOT)))
         assert client.returncode == 0, client.stdout + client.stderr
+        helpers = _children(live.proc.pid)  # the bridge's process (and multiprocessing's resource tracker)
         os.killpg(live.proc.pid, signal.SIGINT)
         code, _, err = live.wait()
     finally:
         live.kill()
+    deadline = time.monotonic() + 10  # (the resource tracker ends when it sees its pipe close)
+    while _alive(helpers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert helpers and not _alive(helpers), f"left after Ctrl-C: {sorted(_alive(helpers))}"
     got = json.loads(figures.read_text())
     print(client.stdout)
     ARTIFACTS.mkdir(parents=True, exist_ok=True)

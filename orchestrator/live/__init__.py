@@ -1,7 +1,7 @@
 """`norton-cosim live`: a system run on the wall clock, touched from a browser page or a device bridge.
 
 The session runs the system with the master in the main thread (sequential real time: one process),
-the web server and the UDP bridge in threads. Each run (the first, and a new one after the page's
+the web server in a thread, the UDP bridge in a process of its own. Each run (the first, and a new one after the page's
 reset or swap) is a run folder like a batch run's, with operator.csv (the hand's path) and replay.toml
 (the same run again from that path, without the clock) beside it.
 """
@@ -70,11 +70,7 @@ def live(path, port: int = 8765, results=Path("results"), operator: str | None =
         if operator == "bridge":
             from orchestrator.live.bridge import Bridge
 
-            try:
-                bridge = Bridge(hub, 8766 if udp_port is None else udp_port).start()
-            except OSError as exc:
-                raise ScenarioError(f"the device bridge cannot listen on udp://127.0.0.1:{udp_port or 8766}: "
-                                    f"{exc.strerror or exc}") from None
+            bridge = Bridge(8766 if udp_port is None else udp_port)
         with tempfile.TemporaryDirectory(prefix="norton-live-") as work:
             say(f"live: open http://127.0.0.1:{server.port}/ (Ctrl-C stops; results in {results}/)"
                 + (f"; device bridge on udp://127.0.0.1:{bridge.port}" if bridge else ""), flush=True)
@@ -83,7 +79,7 @@ def live(path, port: int = 8765, results=Path("results"), operator: str | None =
                 links = []
 
                 def attach(d, s, slaves, pacer, folder):
-                    links.append(LiveLink(hub, d, s, slaves, pacer, folder, fps, bridge=bridge is not None))
+                    links.append(LiveLink(hub, d, s, slaves, pacer, folder, fps, bridge=bridge))
                     return links
 
                 try:

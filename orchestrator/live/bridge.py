@@ -4,13 +4,25 @@ In: the device's time, position and velocity. Out, at once, from the simulation'
 the force to render, the simulated tool, and the body's local Norton model at the contact point (Z,
 f_eq0, f_eq1 over [t0, t0 + H], the contact point and normal), so that the device's own servo loop
 can render at 4-8 kHz between datagrams. Little-endian, fixed sizes, a magic word and a sequence number.
+
+The UDP end runs in a process of its own: in a thread beside the master, the thousand wake-ups a
+second took the master's interpreter lock often enough that the master fell behind the clock (2 s at
+worst in 10 s, against 40 ms without the bridge; results/benchmarks/live.md). It meets the master in a
+shared block with two seqlock rows (orchestrator.paced._Slots): the hand (written by the bridge at
+each datagram) and the device's latest step (written by the master when a datagram has come since).
 """
 
+import math
+import multiprocessing
+import os
+import signal
 import socket
 import struct
-import threading
+from multiprocessing import shared_memory
 
 import numpy as np
+
+from orchestrator.errors import ScenarioError
 
 REQUEST = struct.Struct("<4sId3d3d")  # magic, sequence, device time (s), position (m), velocity (m/s)
 REQUEST_MAGIC = b"NCB1"
@@ -18,8 +30,9 @@ REQUEST_MAGIC = b"NCB1"
 # position (m), Z (3 x 3 row-major, N s/m), f_eq0, f_eq1 (N), t0, H (s), contact point (m), outward normal
 REPLY = struct.Struct("<4sId d 3d 3d 9d 3d 3d d d 3d 3d")
 REPLY_MAGIC = b"NCR1"
-TOOL_FIELDS = ("tool.Z", "tool.f_eq0", "tool.f_eq1", "tool.t0", "tool.H", "tool.x", "tool.normal")
-NAN3 = [float("nan")] * 3
+SNAPSHOT = 31  # the reply's numbers after the sequence
+HAND, DEVICE = 0, 1  # the shared block's rows: [sequence, x, y, z] and the SNAPSHOT numbers
+NAN3 = [math.nan] * 3
 
 
 def request(sequence: int, t: float, position, velocity) -> bytes:
@@ -36,16 +49,20 @@ def parse_request(data: bytes):
     return seq, t, rest[0:3], rest[3:6]
 
 
-def reply(sequence: int, snapshot: dict) -> bytes:
-    """The reply to ``sequence`` from the device's latest snapshot (LiveLink), NaN before the first."""
+def snapshot_values(snapshot: dict) -> list:
+    """The reply's SNAPSHOT numbers from a device step's snapshot (LiveLink), NaN for what it lacks."""
     tool = snapshot.get("tool", {})
-    z = tool.get("tool.Z", [float("nan")] * 9)
-    values = ([snapshot.get("time", float("nan")), 1.0 if snapshot.get("contact") else 0.0]
-              + list(snapshot.get("force", NAN3)) + list(snapshot.get("position", NAN3)) + list(z)
-              + list(tool.get("tool.f_eq0", NAN3)) + list(tool.get("tool.f_eq1", NAN3))
-              + [tool.get("tool.t0", [float("nan")])[0], tool.get("tool.H", [float("nan")])[0]]
+    values = ([snapshot.get("time", math.nan), 1.0 if snapshot.get("contact") else 0.0]
+              + list(snapshot.get("force", NAN3)) + list(snapshot.get("position", NAN3))
+              + list(tool.get("tool.Z", [math.nan] * 9)) + list(tool.get("tool.f_eq0", NAN3))
+              + list(tool.get("tool.f_eq1", NAN3)) + [tool.get("tool.t0", [math.nan])[0], tool.get("tool.H", [math.nan])[0]]
               + list(tool.get("tool.x", NAN3)) + list(tool.get("tool.normal", NAN3)))
-    return REPLY.pack(REPLY_MAGIC, sequence & 0xFFFFFFFF, *values)
+    return [float(x) for x in values]
+
+
+def reply(sequence: int, snapshot: dict) -> bytes:
+    """The reply to ``sequence`` from a device step's snapshot; NaN before the first."""
+    return REPLY.pack(REPLY_MAGIC, sequence & 0xFFFFFFFF, *snapshot_values(snapshot))
 
 
 def parse_reply(data: bytes) -> dict | None:
@@ -60,47 +77,93 @@ def parse_reply(data: bytes) -> dict | None:
 
 
 class Bridge:
-    """The UDP end in the simulation: a thread answering each datagram at once with the latest device
-    step, and putting the device's position where the hand goes (hub.point)."""
+    """The master's end: starts the UDP process, and gives the master the hand (``hand()``, None when
+    no datagram came since it last asked) and takes its device steps (``publish``)."""
 
-    def __init__(self, hub, port: int = 8766):
-        self.hub = hub
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.2)
-        self.port = self.sock.getsockname()[1]
-        self.received = self.refused = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._serve, name="live-bridge", daemon=True)
+    def __init__(self, port: int = 8766):
+        from orchestrator.paced import _Slots
 
-    def start(self) -> "Bridge":
-        self._thread.start()
-        return self
+        sizes = [4, SNAPSHOT]
+        self._shm = shared_memory.SharedMemory(create=True, size=_Slots.nbytes(sizes))
+        self.slots = _Slots(sizes, self._shm.buf)
+        self.slots.array[:] = 0.0
+        self.slots.write(DEVICE, 0.0, snapshot_values({}))
+        self._seen = self.slots.rows[HAND][0]
+        context = multiprocessing.get_context("spawn")
+        here, there = context.Pipe()
+        self.process = context.Process(target=_serve, args=(there, self._shm.name, sizes, port, os.getpid()),
+                                       name="live-bridge", daemon=True)
+        self.process.start()
+        there.close()
+        ok = here.poll(60)
+        answer = here.recv() if ok else ("error", "the bridge process did not start")
+        here.close()
+        if answer[0] != "ok":
+            self.stop()
+            raise ScenarioError(f"the device bridge cannot listen on udp://127.0.0.1:{port}: {answer[1]}")
+        self.port = answer[1]
 
-    def _serve(self):
-        while not self._stop.is_set():
-            try:
-                data, address = self.sock.recvfrom(2048)
-            except socket.timeout:
-                continue
-            except OSError:
-                break
-            parsed = parse_request(data) if address[0] == "127.0.0.1" else None
-            if parsed is None:
-                self.refused += 1
-                continue
-            self.received += 1
-            seq, _, position, _ = parsed
-            self.hub.point(position)
-            with self.hub.lock:
-                snapshot = self.hub.device  # the last device step's that the previous datagram asked for
-            self.hub.device_wanted = True
-            try:
-                self.sock.sendto(reply(seq, snapshot), address)
-            except OSError:
-                pass
+    def hand(self):
+        """The device's position of the newest datagram, once: None when none came since the last call."""
+        row = self.slots.rows[HAND]
+        if row[0] == self._seen:  # (one float read per device step when nothing came)
+            return None
+        seq, _, values = self.slots.read(HAND)
+        self._seen = seq
+        return values[1:4]
+
+    def publish(self, values):
+        self.slots.write(DEVICE, 0.0, values)
+
+    @property
+    def received(self) -> int:
+        return int(self.slots.control[0])
+
+    @property
+    def refused(self) -> int:
+        return int(self.slots.control[2])
 
     def stop(self):
-        self._stop.set()
-        self._thread.join(5)
-        self.sock.close()
+        if self.process.is_alive():
+            self.process.terminate()
+        self.process.join(5)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(5)
+        self.slots = None
+        self._shm.close()
+        self._shm.unlink()
+
+
+def _serve(conn, name: str, sizes: list, port: int, parent: int):
+    """The bridge process: answer each datagram from the DEVICE row, put its position in the HAND row."""
+    from orchestrator.paced import _Slots
+    from orchestrator.workers import _die_with_parent
+
+    _die_with_parent(parent)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the master's to handle
+    shm = shared_memory.SharedMemory(name=name)
+    slots = _Slots(sizes, shm.buf)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind(("127.0.0.1", port))
+    except OSError as exc:
+        conn.send(("error", exc.strerror or str(exc)))
+        return
+    conn.send(("ok", sock.getsockname()[1]))
+    conn.close()
+    control = slots.control
+    while True:
+        data, address = sock.recvfrom(2048)
+        parsed = parse_request(data) if address[0] == "127.0.0.1" else None
+        if parsed is None:
+            control[2] += 1
+            continue
+        control[0] += 1
+        seq, _, position, _ = parsed
+        slots.write(HAND, 0.0, [float(seq), *position])
+        _, _, values = slots.read(DEVICE)  # the device's step the previous datagram asked for
+        try:
+            sock.sendto(REPLY.pack(REPLY_MAGIC, seq, *values.tolist()), address)
+        except OSError:
+            pass

@@ -1,8 +1,9 @@
 """Between a running system and the people (or devices) touching it: the hub both sides share, and the
 master's observer that feeds the hand into the device and publishes what the page shows.
 
-Threads: the master runs in the main thread and calls ``LiveLink.on_tick``; the web server and the
-UDP bridge run in threads of their own and meet the master only in ``Hub`` (one lock, short holds).
+Threads: the master runs in the main thread and calls ``LiveLink.on_tick``; the web server runs in a
+thread of its own and meets the master only in ``Hub`` (one lock, short holds). The UDP bridge is a
+process of its own (orchestrator/live/bridge.py), met through its shared block.
 """
 
 import math
@@ -79,8 +80,6 @@ class Hub:
     state: dict = field(default_factory=dict)  # the latest figures (JSON)
     published: int = 0  # counts publications: a client sends what is newer than what it sent
     watchers: int = 0  # pages connected (the server counts them)
-    device: dict = field(default_factory=dict)  # the device's outputs and tool inputs (the bridge's replies)
-    device_wanted: bool = True  # the bridge asks for a new ``device`` (once per datagram, not every step)
     failure: str | None = None  # why the session ended, when it did not end well
 
     def command(self, what: str):
@@ -116,12 +115,12 @@ class LiveLink:
     page's commands, and publishes figures and the bodies' surfaces about ``fps`` times a second of
     wall time."""
 
-    def __init__(self, hub: Hub, desc, system, slaves, pacer, folder: Path, fps=30.0, bridge=False):
+    def __init__(self, hub: Hub, desc, system, slaves, pacer, folder: Path, fps=30.0, bridge=None):
         from orchestrator.fields import field_mesh
 
         self.hub, self.system, self.pacer, self.fps, self.bridge = hub, system, pacer, fps, bridge
         self.folder = Path(folder)
-        self.speed = 10 * HAND_SPEED if bridge else HAND_SPEED  # a real device moves smoothly, and faster
+        self.speed = 10 * HAND_SPEED if bridge is not None else HAND_SPEED  # a real device's hand is smooth, faster
         self.device = device_unit(system)
         self.every = system.ticks[self.device] if self.device else 1
         self.surfaces: list[Surface] = []
@@ -202,14 +201,16 @@ class LiveLink:
                 hub.commands.clear()
             for c in commands:
                 self._command(master, c)
+        if self.bridge is not None:
+            position = self.bridge.hand()
+            if position is not None:  # a datagram came: its device's position is where the hand goes, and
+                hub.pointer = np.asarray(position)  # the reply to the next one is this step's
+                self.bridge.publish(self._device_values(master))
         pointer = hub.pointer
         if self.pause_started is not None:
             self._wait_while_paused(master)
         if pointer is not None:
             self._follow(master, tick, pointer)
-        if self.bridge and hub.device_wanted:  # (read without the lock: a flag the bridge raises)
-            hub.device_wanted = False
-            self._device_snapshot(master)
         now = time.perf_counter()
         if now >= self.next_publish:
             self.next_publish = now + 1.0 / self.fps
@@ -267,15 +268,14 @@ class LiveLink:
         self.csv.write(",".join(repr(float(x)) for x in (t, *hand)) + "\n")
         self.last_row = (t, hand.copy())
 
-    def _device_snapshot(self, master):
+    def _device_values(self, master) -> list:
+        """What the bridge replies with (bridge.SNAPSHOT numbers), from the device's last step."""
+        from orchestrator.live.bridge import snapshot_values
+
         position_force_velocity = self.get_device()
-        tool = dict(zip(self.tool_names, _split(self.get_tool(), self.tool_names)))
-        contact = bool(self.get_contact()[0])
-        snapshot = {"time": master.time_of(master.tick), "position": position_force_velocity[0:3],
-                    "force": position_force_velocity[3:6], "velocity": position_force_velocity[6:9],
-                    "contact": contact, "tool": tool}
-        with self.hub.lock:
-            self.hub.device = snapshot
+        return snapshot_values({"time": master.time_of(master.tick), "position": position_force_velocity[0:3],
+                                "force": position_force_velocity[3:6], "contact": bool(self.get_contact()[0]),
+                                "tool": dict(zip(self.tool_names, _split(self.get_tool(), self.tool_names)))})
 
     def _publish(self, master, tick):
         s = self.system

@@ -153,8 +153,11 @@ def main():
                   f"| the same, run paused | {page['paused_fps']:.0f} |"]
     else:
         lines += ["| page frames per second | not measured: no playwright or Chromium |"]
-    lines += ["", "The round trip is the bridge thread's: it answers each datagram at once from the last device step "
-              "(it never waits for a step), so it measures the GIL and the loopback, not the simulation. "
+    lines += ["", "The round trip is the bridge process's: it answers each datagram at once from the last device step "
+              "the master published (it never waits for a step), so it measures the loopback and that process, not "
+              "the simulation. The same day with the bridge in a thread of the master's process (commit a120421) "
+              "the round trip was 0.70 / 3.43 / 6.3 ms and the master fell behind, 66 / 171 / 172 ms (p50 / p99.9 / "
+              "max), against 0.29 / 35 / 38 ms without the bridge: the datagrams' wake-ups took its interpreter lock. "
               "The page's frame rate here is software rendering on a shared 2-core machine without a GPU; "
               "a desktop browser renders the paper's body on its GPU.", ""]
     args.out.write_text("\n".join(lines))
