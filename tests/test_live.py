@@ -182,6 +182,46 @@ def test_a_page_presses_and_slides_pauses_swaps_and_the_run_replays_exactly(live
     assert np.array_equal(both, np.isfinite(d2)) and np.abs(d1[both] - d2[both]).max() < 1e-12
 
 
+def test_a_child_following_the_active_region_is_drawn_with_the_region_it_serves(paper, tmp_path):
+    from tests.test_mesh_bodies import _slide_system
+
+    system = tmp_path / "follower.toml"
+    system.write_text(_slide_system(paper["FineMesh"].parent, follow=True))
+    live = Live(system, tmp_path / "results", "--stop-time", "120")
+    seen = {}
+
+    async def conversation(page):
+        await page.until(lambda: page.hello and page.frames > 0 and page.state)
+        (child,) = [k for k, m in enumerate(page.hello["meshes"]) if not m["parent"]]
+        top = page.hello["bounds"][1][2]
+        await page.point(*START, top - 0.004)
+        await page.until(lambda: page.state["active_region"] == 0 and page.state["active_mesh"] == child)
+        seen["first"] = page.hello["meshes"][child]["region"]
+        meshes = []  # the child's entry of each "meshes" message: a mesh changed within the run
+        await page.point(START[0] + 0.03, START[1], top - 0.004)  # across into region 1
+        deadline = time.monotonic() + 90
+        while not (page.state["active_region"] == 1 and meshes):
+            assert time.monotonic() < deadline, page.state
+            msg = await page.ws.receive(timeout=30)
+            if msg.type.name == "TEXT":
+                data = json.loads(msg.data)
+                if data["type"] == "meshes":
+                    meshes.append(data["meshes"][child])
+                elif data["type"] == "state":
+                    page.state = data
+        seen["then"] = meshes[-1]
+        await page.say("stop")
+        await page.until(lambda: False, timeout=120)
+
+    try:
+        _talk(live.port, conversation)
+        code, _, err = live.wait()
+    finally:
+        live.kill()
+    assert code == 0, err
+    assert seen["first"] == 0 and seen["then"]["region"] == 1 and seen["then"]["nodes"] > 0
+
+
 def test_reset_starts_the_run_again_from_the_start(live_palpation, tmp_path):
     live = Live(live_palpation, tmp_path / "results", "--stop-time", "120")
 

@@ -41,9 +41,10 @@ class Surface:
     cell_of_triangle: np.ndarray
     region_mask: list | None  # the parent's per-cell region bits (meshio cell data), else None
     region: int | None  # a child's region_index (-1: it follows the active region)
+    loaded: int | None = None  # the region whose fine mesh this is (a follower's changes with the region)
 
     @classmethod
-    def of(cls, key, unit, mesh, region):
+    def of(cls, key, unit, mesh, region, loaded=None):
         from orchestrator.fields import _boundary
 
         faces, cells = _boundary(mesh)
@@ -51,7 +52,8 @@ class Surface:
             faces, cells = np.concatenate([faces[:, [0, 1, 2]], faces[:, [0, 2, 3]]]), np.concatenate([cells, cells])
         nodes, local = np.unique(faces, return_inverse=True)
         return cls(key, unit, nodes, np.asarray(mesh.points, dtype=float)[nodes],
-                   local.reshape(faces.shape).astype(np.uint32), cells, mesh.cell_data.get("region_mask"), region)
+                   local.reshape(faces.shape).astype(np.uint32), cells, mesh.cell_data.get("region_mask"), region,
+                   region if loaded is None else loaded)
 
     def geometry(self, index: int) -> list[bytes]:
         return [binary(POINTS, index, self.points.astype(np.float32).ravel()),
@@ -75,6 +77,7 @@ class Hub:
     run: int = 0  # counts the runs of the session: a client that saw another one takes the geometry again
     hello: dict = field(default_factory=dict)  # the run's description for a page (JSON)
     geometry: list = field(default_factory=list)  # binary messages: each surface's points and triangles
+    geometry_version: int = 0  # counts changes of ``geometry`` within a run (a follower's new region)
     visible: dict = field(default_factory=dict)  # mesh index -> its VISIBLE message
     frames: dict = field(default_factory=dict)  # mesh index -> its latest DISPLACEMENT message
     state: dict = field(default_factory=dict)  # the latest figures (JSON)
@@ -124,14 +127,18 @@ class LiveLink:
         self.device = device_unit(system)
         self.every = system.ticks[self.device] if self.device else 1
         self.surfaces: list[Surface] = []
+        self.resources = {}  # surface index -> its unit's resources (where a follower's meshes are)
         for unit in desc.units:
             if "field.u" not in system.variables[unit]:
                 continue
             given = system.parameters.get(unit, desc.units[unit].parameters)
+            region = given.get("region_index")
             resources = getattr(slaves[unit], "resources", None)
-            mesh = None if resources is None else field_mesh(resources, "field.u", given)
+            first = {"region_index": 0} if region == -1 else given  # a follower: region 0's mesh until told
+            mesh = None if resources is None else field_mesh(resources, "field.u", first)
             if mesh is not None:
-                self.surfaces.append(Surface.of(f"{unit}.field.u", unit, mesh, given.get("region_index")))
+                self.resources[len(self.surfaces)] = resources
+                self.surfaces.append(Surface.of(f"{unit}.field.u", unit, mesh, region, 0 if region == -1 else None))
         parents = [k for k, s in enumerate(self.surfaces) if s.region_mask is not None]
         self.parent = parents[0] if parents else None
         self.hand = None
@@ -170,9 +177,7 @@ class LiveLink:
         self.get_region = (prepared(master.slaves[deciders[0]], "getter", "Integer", [_ref(s, deciders[0], "active_region")])
                            if deciders else None)
         geometry = [m for k, sf in enumerate(self.surfaces) for m in sf.geometry(k)]
-        hello = {"type": "hello", "device": d, "hand": self.hand.tolist(),
-                 "meshes": [{"key": sf.key, "unit": sf.unit, "nodes": len(sf.nodes), "triangles": len(sf.triangles),
-                             "parent": k == self.parent} for k, sf in enumerate(self.surfaces)],
+        hello = {"type": "hello", "device": d, "hand": self.hand.tolist(), "meshes": self._meshes(),
                  "bounds": self._bounds(), "steps": {u: float(s.ticks[u] * s.base_tick) for u in s.ticks}}
         with self.hub.lock:
             self.hub.hello, self.hub.geometry = hello, geometry
@@ -181,6 +186,28 @@ class LiveLink:
             self.hub.pointer = None
         self._row(master.time_of(0), self.hand)
         self.steps_seen, self.wall_seen = dict(master.steps), time.perf_counter()
+
+    def _meshes(self) -> list:
+        return [{"key": sf.key, "unit": sf.unit, "nodes": len(sf.nodes), "triangles": len(sf.triangles),
+                 "parent": k == self.parent, "region": sf.loaded} for k, sf in enumerate(self.surfaces)]
+
+    def _follow_region(self, k: int, region: int):
+        """A child following the active region (region_index = -1) serves ``region`` now: its surface is
+        that region's fine mesh, and pages take the new geometry."""
+        from orchestrator.fields import field_mesh
+
+        sf = self.surfaces[k]
+        mesh = field_mesh(self.resources[k], "field.u", {"region_index": region})
+        if mesh is None:
+            return
+        self.surfaces[k] = Surface.of(sf.key, sf.unit, mesh, sf.region, region)
+        self.shown.pop(k, None)
+        geometry = [m for i, surface in enumerate(self.surfaces) for m in surface.geometry(i)]
+        with self.hub.lock:
+            self.hub.geometry = geometry
+            self.hub.hello = self.hub.hello | {"meshes": self._meshes()}
+            self.hub.frames.pop(k, None)
+            self.hub.geometry_version += 1
 
     def _bounds(self) -> list:
         if not self.surfaces:
@@ -290,6 +317,9 @@ class LiveLink:
                 continue
             if k != self.parent:
                 child = k
+                if sf.region == -1 and region >= 0 and sf.loaded != region:
+                    self._follow_region(k, region)
+                    sf = self.surfaces[k]
             if not self.hub.watchers:  # no page to show them to (a device alone): not read
                 continue
             u = np.asarray(self.field_get[k](), dtype=float).reshape(-1, 3)

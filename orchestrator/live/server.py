@@ -116,18 +116,23 @@ class Server:
         self.clients += 1
         self.hub.watchers = self.clients
         reader = asyncio.ensure_future(self._read(ws))
-        hub, sent_run, sent_published, sent = self.hub, 0, 0, {}
+        hub, sent_run, sent_published, sent, sent_geometry = self.hub, 0, 0, {}, 0
         try:
             while not ws.closed and not reader.done():
                 with hub.lock:
-                    run, hello, geometry = hub.run, hub.hello, list(hub.geometry)
+                    run, hello, geometry, version = hub.run, hub.hello, list(hub.geometry), hub.geometry_version
                     published, state = hub.published, hub.state
                     frames, visible, paused = dict(hub.frames), dict(hub.visible), hub.paused
                 if run != sent_run and hello:
                     await ws.send_str(json.dumps(hello))
                     for message in geometry:
                         await ws.send_bytes(message)
-                    sent_run, sent_published, sent = run, 0, {}
+                    sent_run, sent_published, sent, sent_geometry = run, 0, {}, version
+                elif version != sent_geometry:  # a mesh changed (a follower's region): its new geometry
+                    await ws.send_str(json.dumps({"type": "meshes", "meshes": hello["meshes"]}))
+                    for message in geometry:
+                        await ws.send_bytes(message)
+                    sent, sent_geometry = {}, version
                 if sent_run == run and published != sent_published:
                     messages = {("visible", k): m for k, m in visible.items()} | {("frame", k): m for k, m in frames.items()}
                     for key, message in messages.items():

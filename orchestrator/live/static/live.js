@@ -93,6 +93,12 @@ function onBinary(buffer) {
   const m = meshes[k];
   if (!m) return;
   if (kind === POINTS) {
+    if (m.object) {  // a new mesh for this unit (a child following the active region): the old one goes
+      scene.remove(m.object);
+      m.geometry.dispose();
+      m.geometry = new THREE.BufferGeometry();
+      m.triangles = m.visible = null;
+    }
     m.base = new Float32Array(buffer, HEADER, count).slice();
     m.geometry.setAttribute('position', new THREE.BufferAttribute(m.base.slice(), 3));
     m.geometry.setAttribute('color', new THREE.BufferAttribute(colours(new Float32Array(count), count / 3), 3));
@@ -182,6 +188,7 @@ ws.onmessage = (event) => {
   const message = JSON.parse(event.data);
   if (message.type === 'hello') onHello(message);
   else if (message.type === 'state') onState(message);
+  else if (message.type === 'meshes') message.meshes.forEach((info, k) => { if (meshes[k]) meshes[k].info = info; });
   else if (message.type === 'error') live.errors.push(message.message);
 };
 function send(message) { if (ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(message)); }
