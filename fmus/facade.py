@@ -16,12 +16,12 @@ INPUT, OUTPUT, PARAMETER, CALCULATED = "input", "output", "parameter", "calculat
 # a parameter that may change between steps (FMI: causality parameter, variability tunable), which a
 # description need not connect: the device's operator.target, set by whoever drives the hand
 TUNABLE = "tunable"
+Real, Integer, Boolean = "Real", "Integer", "Boolean"
 
 
 def fmi_causality(causality: str) -> str:
     """The FMI causality of a facade's causality (a tunable one is a parameter)."""
     return PARAMETER if causality == TUNABLE else causality
-Real, Integer, Boolean = "Real", "Integer", "Boolean"
 
 # the tool port's provider outputs, in the order a device takes them (Z row-major first; u last, which
 # the device does not take): one block of one array on each side
@@ -393,6 +393,5 @@ def guarded(slave, what: str, fn, *args):
 # the names facades import from here (fmus/*_fmu.py, child_facade.py)
 __all__ = ["Boolean", "CALCULATED", "CONFIG_NAME", "DerivedOutputs", "FacadeBase", "FILE_PATH", "FMU_FACTORIZATION",
            "INPUT", "Initialization", "Integer", "OUTPUT", "PARAMETER", "PortVariables", "Real", "STEP", "TOOL_OUTPUTS",
-           "TUNABLE",
-           "TOOL_SIZE", "body_material", "body_parameters", "body_problems", "check_step", "guarded", "read_config",
+           "TOOL_SIZE", "TUNABLE", "body_material", "body_parameters", "body_problems", "check_step", "guarded", "read_config",
            "shaped_names", "tool_values_of"]

@@ -10,8 +10,8 @@ from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, TUNABLE, 
 from models.units.device import DeviceUnit, trajectory_from_csv
 
 PRESETS = ("press", "press-and-slide", "release")
-# who drives the tool: the preset or CSV (script), or the operator.target input, which `norton-cosim live`
-# sets from the browser page's pointer (mouse) or from a real device's datagrams (bridge)
+# who drives the tool: the preset or CSV (script), or operator.target (a tunable parameter), which
+# `norton-cosim live` sets from the browser page's pointer (mouse) or a real device's datagrams (bridge)
 OPERATORS = ("script", "mouse", "bridge")
 
 
@@ -47,7 +47,7 @@ class HapticDevice(Initialization):
         v.scalar("operator.kp", self, "kp", PARAMETER, description="operator PD stiffness, N/m")
         v.scalar("operator.kd", self, "kd", PARAMETER, description="operator PD damping, N s/m")
         v.text("operator", self, "operator", description="who drives the tool: script (operator.preset or "
-               "operator.csv) | mouse | bridge (both: the operator.target input)")
+               "operator.csv) | mouse | bridge (both follow operator.target)")
         v.vector("operator.target", self, "hand", 3, TUNABLE,
                  description="the operator's hand when operator is mouse or bridge, set between steps: where the PD "
                  "pulls the tool, m")
@@ -91,7 +91,7 @@ class HapticDevice(Initialization):
         if self.operator not in OPERATORS:
             raise ModelError(f"unknown operator {self.operator!r}; known: {', '.join(OPERATORS)}")
         if self.operator != "script":
-            hand = self.hand  # (the input's array, written in place)
+            hand = self.hand  # (the parameter's array, written in place between steps)
             trajectory = lambda t: hand.tolist()  # noqa: E731
         else:
             trajectory = trajectory_from_csv(self.trajectory_csv) if self.trajectory_csv else None

@@ -20,7 +20,7 @@ import pytest
 
 from orchestrator.live.link import DISPLACEMENT, FRAME, POINTS, TRIANGLES
 from orchestrator.run import read_signals, run_system
-from tests.test_concurrent import _alive, _children
+from tests.test_concurrent import _alive, _children, crasher  # noqa: F401 (crasher: a fixture)
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "results" / "live"  # screenshots and the bridge's round trip, kept by CI
@@ -289,6 +289,15 @@ def test_a_port_in_use_and_a_batch_run_of_a_live_operator_are_said(live_palpatio
     run_system(path, out=tmp_path / "batch", progress=False)
     assert ("unit device: operator = 'mouse', but nothing drives the hand in this run: the tool stays at "
             "operator.target") in capsys.readouterr().err
+
+
+def test_a_system_without_a_device_to_drive_is_refused(crasher, tmp_path, capsys):
+    from orchestrator.cli import main
+
+    path = tmp_path / "no_device.toml"
+    path.write_text(f'stop_time = 0.1\n[units.crash]\nfmu = "{crasher}"\nstep = 0.01\nparameters = {{ exit_at = -1.0 }}\n')
+    assert main(["live", str(path), "--port", "0"]) == 2
+    assert "no unit has the parameters operator and operator.target" in capsys.readouterr().err
 
 
 def _outside_address() -> str | None:

@@ -60,7 +60,7 @@ def live(path, port: int = 8765, results=Path("results"), operator: str | None =
     desc, system = check_system(path)
     device = device_unit(system)
     if device is None or "operator" not in system.variables[device]:
-        raise ScenarioError([f"{desc.path}: no unit has an operator.target input and an operator parameter: "
+        raise ScenarioError([f"{desc.path}: no unit has the parameters operator and operator.target: "
                              "a live run drives a device unit (HapticDevice, built by this version)"])
     hub = Hub()
     server = Server(hub, port, fps).start()

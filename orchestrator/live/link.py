@@ -103,7 +103,7 @@ def _ref(system, unit, name):
 
 
 def device_unit(system) -> str | None:
-    """The unit the hand drives: the one with an operator.target input."""
+    """The unit the hand drives: the one with an operator.target (a tunable parameter; an input would do)."""
     for unit, variables in system.variables.items():
         v = variables.get("operator.target")
         if v is not None and v.causality in ("input", "parameter"):
