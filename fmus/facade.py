@@ -287,8 +287,10 @@ def check_step(h: float, step: float):
 # when the factor objects were freed at fmi2Terminate, and again once in two runs on 2026-12-12.
 # Those aborts had causes of their own (orchestrator.fmi.free_and_unload, hold_pythonfmu_library):
 # with them fixed, cholespy inside the FMUs aborted none of 60 such processes, but the palpation
-# loop was no faster (tests/benchmarks/bench_compare.py: 1.02x, 0.98x, 1.01x at 1, 4, 8 kHz).
-FMU_FACTORIZATION = "splu-or-inverse"
+# loop was no faster (tests/benchmarks/bench_compare.py: 1.02x, 0.98x, 1.01x at 1, 4, 8 kHz). So the
+# FMUs take cholespy only for matrices of more than models.fe.solvers.LARGE_ROWS rows (a large body's
+# coarse mesh), where its solves are twice as fast as SuperLU's ("sized").
+FMU_FACTORIZATION = "sized"
 
 
 class Initialization:

@@ -105,3 +105,19 @@ def test_single_precision_keeps_float32_copies_and_rounds_each_product_by_about_
     assert type(factorize(sp.identity(50, format="csr") * 2.0, "splu-mmd", "single")).__name__ == "_SuperLU"
     with pytest.raises(ModelError, match="unknown precision"):
         factorize(A, "splu-or-inverse", "half")
+
+
+def test_the_fmus_choice_takes_cholespy_only_above_large_rows(monkeypatch):
+    import scipy.sparse as sp
+
+    import models.fe.solvers as solvers
+
+    n = 3000
+    chain = sp.diags([np.full(n - 1, -1.0), np.full(n, 2.5), np.full(n - 1, -1.0)], [-1, 0, 1], format="csr")
+    b = np.arange(n, dtype=float)
+    expected = "_Cholespy" if importlib.util.find_spec("cholespy") else "_SuperLU"
+    for rows, kind in ((n, "_SuperLU"), (n - 1, expected)):  # at LARGE_ROWS itself, SuperLU
+        monkeypatch.setattr(solvers, "LARGE_ROWS", rows)
+        f = factorize(chain, "sized")
+        assert type(f).__name__ == kind
+        assert np.linalg.norm(chain @ f.solve(b) - b) <= 1e-12 * np.linalg.norm(b)

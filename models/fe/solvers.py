@@ -170,10 +170,29 @@ class _Pardiso(Factorization):
         return self._solver.solve(self._A, np.asarray(b, dtype=float))
 
 
+# Rows from which the FMUs' choice ("sized") takes cholespy instead of SuperLU. On the large body's coarse
+# effective matrix (33,342 free rows, 5.1 million entries; tests/benchmarks/bench_fe.py --large) a cholespy
+# solve took 45 ms against SuperLU's 103 ms, for about the same factorization time (21 and 20 s), and the
+# coarse step of models/systems/large.toml fell from 125 to 58 ms. At the paper's sizes (below 2,000 rows)
+# cholespy made the palpation loop no faster (facade.FMU_FACTORIZATION's note).
+LARGE_ROWS = 5000
+
+
+def _sized(A, method):
+    """splu-or-inverse up to LARGE_ROWS rows; cholespy above, where installed (else SuperLU still)."""
+    if A.shape[0] > LARGE_ROWS:
+        try:
+            return _Cholespy(A, "cholespy")
+        except ImportError:
+            pass
+    return _splu_or_inverse(A, "splu-or-inverse")
+
+
 METHODS = {
     "splu-colamd": lambda A, m: _SuperLU(A, m, "COLAMD"),
     "splu-mmd": lambda A, m: _SuperLU(A, m, "MMD_AT_PLUS_A"),
     "splu-or-inverse": _splu_or_inverse,
+    "sized": _sized,
     "dense-cholesky": _DenseCholesky,
     "dense-inverse": _DenseInverse,
     "cholespy": _Cholespy,
