@@ -142,6 +142,7 @@ def test_a_page_presses_and_slides_pauses_swaps_and_the_run_replays_exactly(live
         meshes = page.hello["meshes"]
         for k, m in enumerate(meshes):  # each surface's points and triangles, once, as the hello says
             assert page.binary[(POINTS, k)] == 3 * m["nodes"] and page.binary[(TRIANGLES, k)] == 3 * m["triangles"]
+        assert page.hello["can_swap"]  # Cutting.fmu lies beside FineMesh.fmu
         top = page.hello["bounds"][1][2]
         await page.say("jump")
         await page.point(*START, top - 0.004)  # 4 mm below the surface

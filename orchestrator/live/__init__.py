@@ -62,7 +62,7 @@ def live(path, port: int = 8765, results=Path("results"), operator: str | None =
     if device is None or "operator" not in system.variables[device]:
         raise ScenarioError([f"{desc.path}: no unit has the parameters operator and operator.target: "
                              "a live run drives a device unit (HapticDevice, built by this version)"])
-    hub = Hub()
+    hub = Hub(can_swap=can_swap(desc))
     server = Server(hub, port, fps).start()
     bridge = None
     folders, swapped = [], False
@@ -91,9 +91,12 @@ def live(path, port: int = 8765, results=Path("results"), operator: str | None =
                 folders.append(folder)
                 ended = links[0].ended_by if links else None
                 say(f"live: run in {folder}" + (f" ({ended})" if ended else ""), flush=True)
-                if ended == "swap" and can_swap(desc):
+                if ended == "swap" and hub.can_swap:
                     swapped = not swapped
                     current = variant(desc, system, stop_time, operator, swapped, Path(work), device)
+                elif ended == "swap":
+                    say(f"live: no {' or '.join(SWAPS)} beside this description's FMUs to swap with: the run starts "
+                        "again as it was", flush=True)
                 if ended not in ("reset", "swap"):
                     return folders
     finally:

@@ -83,7 +83,7 @@ class Hub:
     state: dict = field(default_factory=dict)  # the latest figures (JSON)
     published: int = 0  # counts publications: a client sends what is newer than what it sent
     watchers: int = 0  # pages connected (the server counts them)
-    failure: str | None = None  # why the session ended, when it did not end well
+    can_swap: bool = False  # a Cutting (or FineMesh) FMU lies beside a fine unit's: the page's swap works
 
     def command(self, what: str):
         with self.lock:
@@ -178,6 +178,7 @@ class LiveLink:
                            if deciders else None)
         geometry = [m for k, sf in enumerate(self.surfaces) for m in sf.geometry(k)]
         hello = {"type": "hello", "device": d, "hand": self.hand.tolist(), "meshes": self._meshes(),
+                 "can_swap": self.hub.can_swap,
                  "bounds": self._bounds(), "steps": {u: float(s.ticks[u] * s.base_tick) for u in s.ticks}}
         with self.hub.lock:
             self.hub.hello, self.hub.geometry = hello, geometry

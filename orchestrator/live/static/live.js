@@ -73,6 +73,9 @@ function onHello(hello) {
   [tool, hand, contact].forEach((o, k) => o.scale.setScalar(size * [0.03, 0.03, 0.015][k]));
   live.hello = hello;
   live.plot = [];
+  const swap = document.getElementById('swap');
+  swap.disabled = !hello.can_swap;
+  swap.title = hello.can_swap ? '' : 'no Cutting.fmu beside the fine units\' FMU';
 }
 
 function setIndex(m) {
