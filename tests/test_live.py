@@ -21,20 +21,11 @@ import pytest
 from orchestrator.live.link import DISPLACEMENT, FRAME, POINTS, TRIANGLES
 from orchestrator.run import read_signals, run_system
 from tests.test_concurrent import _alive, _children, crasher  # noqa: F401 (crasher: a fixture)
+from tests.test_fmi_versions import _palpation
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "results" / "live"  # screenshots and the bridge's round trip, kept by CI
 START = (0.035, 0.04)  # the device's operator.start in x-y: over region 0
-
-
-def _palpation(fmus, folder: Path) -> Path:
-    text = (ROOT / "models" / "systems" / "palpation.toml").read_text()
-    for name, path in fmus.items():
-        text = text.replace(f'"../../fmus/build/{name}.fmu"', f'"{path}"')
-    folder.mkdir(exist_ok=True)
-    path = folder / "palpation.toml"
-    path.write_text(text)
-    return path
 
 
 class Live:
