@@ -163,7 +163,7 @@ class LiveLink:
         self.get_device = prepared(slave, "getter", "Real", [_ref(s, d, n) for n in names])
         tool = [n for n in ("tool.Z", "tool.f_eq0", "tool.f_eq1", "tool.t0", "tool.H", "tool.x", "tool.normal")
                 if n in s.variables[d]]
-        self.tool_names = tool
+        self.tool_sizes = [(n, s.variables[d][n].size) for n in tool]  # (name, entries), as get_tool gives them
         self.get_tool = prepared(slave, "getter", "Real", [_ref(s, d, n) for n in tool])
         self.get_contact = prepared(slave, "getter", "Boolean", [_ref(s, d, "contact")])
         self.set_hand = prepared(slave, "setter", "Real", [_ref(s, d, "operator.target")])
@@ -296,6 +296,13 @@ class LiveLink:
         self.csv.write(",".join(repr(float(x)) for x in (t, *hand)) + "\n")
         self.last_row = (t, hand.copy())
 
+    def _tool(self) -> dict:
+        """The device's tool inputs (Z, f_eq0, ...): name -> its values."""
+        values, out, pos = self.get_tool(), {}, 0
+        for name, size in self.tool_sizes:
+            out[name], pos = values[pos: pos + size], pos + size
+        return out
+
     def _device_values(self, master) -> list:
         """What the bridge replies with (bridge.SNAPSHOT numbers), from the device's last step."""
         from orchestrator.live.bridge import snapshot_values
@@ -303,13 +310,13 @@ class LiveLink:
         position_force_velocity = self.get_device()
         return snapshot_values({"time": master.time_of(master.tick), "position": position_force_velocity[0:3],
                                 "force": position_force_velocity[3:6], "contact": bool(self.get_contact()[0]),
-                                "tool": dict(zip(self.tool_names, _split(self.get_tool(), self.tool_names)))})
+                                "tool": self._tool()})
 
     def _publish(self, master, tick):
         s = self.system
         t = master.time_of(tick)
         pfv = self.get_device()
-        tool = dict(zip(self.tool_names, _split(self.get_tool(), self.tool_names)))
+        tool = self._tool()
         region = int(self.get_region()[0]) if self.get_region is not None else -1
         frames, visible = {}, {}
         child = None
@@ -384,16 +391,6 @@ def write_replay(folder: Path, device: str, reached: float) -> Path:
     path.write_text(f"# The live run in {folder.name} again, its hand replayed from operator.csv: "
                     f"`norton-cosim run {path}`.\n" + tomli_w.dumps(data))
     return path
-
-
-def _split(values, names):
-    sizes = {"tool.Z": 9, "tool.t0": 1, "tool.H": 1}
-    out, pos = [], 0
-    for n in names:
-        k = sizes.get(n, 3)
-        out.append(values[pos: pos + k])
-        pos += k
-    return out
 
 
 def _finite(x):
