@@ -292,6 +292,14 @@ def test_a_system_without_a_device_to_drive_is_refused(crasher, tmp_path, capsys
     assert "no unit has the parameters operator and operator.target" in capsys.readouterr().err
 
 
+def test_an_fmi2_build_is_refused_with_what_to_build(paper2, tmp_path, capsys):
+    from orchestrator.cli import main
+
+    path = _palpation(paper2, tmp_path / "fmi2")
+    assert main(["live", str(path), "--port", "0"]) == 2
+    assert "unit device: a live run reads the FMI 3 build's array ports" in capsys.readouterr().err
+
+
 def _outside_address() -> str | None:
     """An address of this machine that is not the loopback, if it has one."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -62,6 +62,9 @@ def live(path, port: int = 8765, results=Path("results"), operator: str | None =
     if device is None or "operator" not in system.variables[device]:
         raise ScenarioError([f"{desc.path}: no unit has the parameters operator and operator.target: "
                              "a live run drives a device unit (HapticDevice, built by this version)"])
+    if "tool.position" not in system.variables[device]:  # FMI 2: tool.position[1], ...
+        raise ScenarioError([f"{desc.path}: unit {device}: a live run reads the FMI 3 build's array ports; this "
+                             "FMU is an FMI 2 build (build it without --fmi 2)"])
     hub = Hub(can_swap=can_swap(desc))
     server = Server(hub, port, fps).start()
     bridge = None

@@ -105,7 +105,7 @@ def _ref(system, unit, name):
 def device_unit(system) -> str | None:
     """The unit the hand drives: the one with an operator.target (a tunable parameter; an input would do)."""
     for unit, variables in system.variables.items():
-        v = variables.get("operator.target")
+        v = variables.get("operator.target", variables.get("operator.target[1]"))  # (FMI 3, FMI 2)
         if v is not None and v.causality in ("input", "parameter"):
             return unit
     return None
