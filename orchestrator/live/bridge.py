@@ -115,14 +115,6 @@ class Bridge:
     def publish(self, values):
         self.slots.write(DEVICE, 0.0, values)
 
-    @property
-    def received(self) -> int:
-        return int(self.slots.control[0])
-
-    @property
-    def refused(self) -> int:
-        return int(self.slots.control[2])
-
     def stop(self):
         if self.process.is_alive():
             self.process.terminate()
@@ -152,14 +144,11 @@ def _serve(conn, name: str, sizes: list, port: int, parent: int):
         return
     conn.send(("ok", sock.getsockname()[1]))
     conn.close()
-    control = slots.control
     while True:
         data, address = sock.recvfrom(2048)
         parsed = parse_request(data) if address[0] == "127.0.0.1" else None
         if parsed is None:
-            control[2] += 1
             continue
-        control[0] += 1
         seq, _, position, _ = parsed
         slots.write(HAND, 0.0, [float(seq), *position])
         _, _, values = slots.read(DEVICE)  # the device's step the previous datagram asked for

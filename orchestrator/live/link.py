@@ -166,8 +166,9 @@ class LiveLink:
         self.tool_sizes = [(n, s.variables[d][n].size) for n in tool]  # (name, entries), as get_tool gives them
         self.get_tool = prepared(slave, "getter", "Real", [_ref(s, d, n) for n in tool])
         self.get_contact = prepared(slave, "getter", "Boolean", [_ref(s, d, "contact")])
-        self.set_hand = prepared(slave, "setter", "Real", [_ref(s, d, "operator.target")])
-        self.hand = np.asarray(slave.get_values("Real", [_ref(s, d, "operator.target")]), dtype=float)
+        target = [_ref(s, d, "operator.target")]
+        self.set_hand = prepared(slave, "setter", "Real", target)
+        self.hand = np.asarray(slave.get_values("Real", target), dtype=float)
         self.field_get = {k: prepared(master.slaves[sf.unit], "getter", "Real", [_ref(s, sf.unit, "field.u")])
                           for k, sf in enumerate(self.surfaces)}
         self.removed_get = {k: prepared(master.slaves[sf.unit], "getter", "Real", [_ref(s, sf.unit, "field.removed")])

@@ -55,7 +55,6 @@ class Server:
     def __init__(self, hub, port: int = 8765, fps: float = 30.0):
         self.hub, self.requested, self.fps = hub, port, fps
         self.port = None
-        self.clients = 0
         self._loop = self._stop = self._thread = None
         self._ready = threading.Event()
         self._error = None
@@ -113,8 +112,7 @@ class Server:
     async def _socket(self, request):
         ws = web.WebSocketResponse(max_msg_size=1 << 16)
         await ws.prepare(request)
-        self.clients += 1
-        self.hub.watchers = self.clients
+        self.hub.watchers += 1  # (only this thread writes it)
         reader = asyncio.ensure_future(self._read(ws))
         hub, sent_run, sent_published, sent, sent_geometry = self.hub, 0, 0, {}, 0
         try:
@@ -146,8 +144,7 @@ class Server:
             pass
         finally:
             reader.cancel()
-            self.clients -= 1
-            self.hub.watchers = self.clients
+            self.hub.watchers -= 1
         return ws
 
     async def _read(self, ws):
