@@ -37,7 +37,9 @@ class ChildMesh(DerivedOutputs, Initialization):
         self.rZ = np.zeros((w, w))
         self.r_f_eq0, self.r_f_eq1, self.r_u = (np.zeros(w) for _ in range(3))
         self.r_t0, self.r_H, self.r_version, self.r_n = 0.0, 0.0, 0, 0
-        self.tool_in = np.array([0.04, 0.04, 0.05, 0.0, 0.0, 0.0])  # tool.position, tool.f (PortVariables.fields)
+        # tool.position, tool.f, tool.f_eq (PortVariables.fields)
+        self.tool_in = np.array([0.04, 0.04, 0.05] + [0.0] * 6)
+        self._f_eq_given = False  # tool.f_eq is optional: a consumer may not give it
         self.time, self.contact_node = 0.0, 0
         self.n_handover = 3 * config["region_nodes"]
         self.n_field = 3 * config["fine_nodes"]
@@ -71,8 +73,11 @@ class ChildMesh(DerivedOutputs, Initialization):
         v.scalar("region.n", self, "r_n", INPUT, kind=Integer, description="live port DOFs (the rest is padding)")
         v.vector("region.f", self, "f_out", w, OUTPUT, description="port force on the parent, N")
         tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip, m"),
-                                          ("tool.f", (3,), "force of the tool on the body, N")], INPUT)
-        self.tool_position, self.tool_force = tool["tool.position"], tool["tool.f"]  # views
+                                          ("tool.f", (3,), "force of the tool on the body, N"),
+                                          ("tool.f_eq", (3,),
+                                           "(optional) the equivalent force tool.f was solved against, N")],
+                         INPUT)
+        self.tool_position, self.tool_force, self.tool_f_eq = tool["tool.position"], tool["tool.f"], tool["tool.f_eq"]
         feed = [f"region.{n}" for n in ("t0", "H", "version", "n", "f_eq0", "f_eq1", "u", "Z")] + ["tool.position"]
         feed += ["handover.version", "active_region", "handover.u", "handover.v"]
         self._tool_idle = {"Z": np.zeros((3, 3)), **{k: np.zeros(3) for k in TOOL_VECTORS}, "t0": 0.0, "H": 0.0,
@@ -99,6 +104,7 @@ class ChildMesh(DerivedOutputs, Initialization):
         v.problems_output(self.check_parameters)
         self.ports = v
         self._interval_inputs = v.references([n for n in feed if not n.startswith("tool.")])
+        self._f_eq_refs = v.references(["tool.f_eq"])
 
     def more_variables(self, ports):
         """Extra parameters and outputs of a subclass."""
@@ -165,6 +171,8 @@ class ChildMesh(DerivedOutputs, Initialization):
         if self._tool is not None and not self._interval_inputs.isdisjoint(vrs):
             self._tool = None
             self.unit.discard_tool_outputs()
+        if not self._f_eq_given and not self._f_eq_refs.isdisjoint(vrs):
+            self._f_eq_given = True
 
     def _follow(self):
         """Following: serve the parent's active region from its hand-over on (before the first step, the
@@ -194,7 +202,7 @@ class ChildMesh(DerivedOutputs, Initialization):
         check_step(h, self.step_size)
         self.time = t
         self._tool_out()
-        self.unit.step(t, self.tool_position, self.tool_force)
+        self.unit.step(t, self.tool_position, self.tool_force, self.tool_f_eq if self._f_eq_given else None)
         self._tool = None
         self.time = t + h
         self.contact_node = int(self.unit.contact_node or 0)
@@ -233,14 +241,16 @@ class ChildMesh(DerivedOutputs, Initialization):
 
     def _get_fmu_state(self):
         return {"unit": self.unit.state(), "serving": self.serving, "time": self.time, "tool": self._tool,
-                "taken": self._taken_version, "arrays": [a.copy() for a in (self.tool_force, self.tool_position)]}
+                "taken": self._taken_version, "f_eq_given": self._f_eq_given,
+                "arrays": [a.copy() for a in (self.tool_force, self.tool_position, self.tool_f_eq)]}
 
     def _set_fmu_state(self, state):
         self.serving, self._stepped = state["serving"], True
         self.unit = self._unit_for(self.serving)
         self.unit.restore(state["unit"])
         self.time, self._tool, self._taken_version = state["time"], state["tool"], state["taken"]
-        for a, b in zip((self.tool_force, self.tool_position), state["arrays"]):
+        self._f_eq_given = state["f_eq_given"]
+        for a, b in zip((self.tool_force, self.tool_position, self.tool_f_eq), state["arrays"]):
             a[:] = b
         self.forget_outputs()
 

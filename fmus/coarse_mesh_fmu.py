@@ -28,8 +28,9 @@ class CoarseMesh(DerivedOutputs, Initialization):
         self.t0, self.H, self.port_version, self.n = 0.0, 0.0, 0, 0
         self.n_handover = 3 * config["region_nodes"]
         # the tool port's inputs, one array: tool.position (picks the active region; the whole body's
-        # contact point while no child is active) and tool.f (the new child's start at a switch)
-        self.tool_in = np.array([-1.0, -1.0, -1.0, 0.0, 0.0, 0.0])
+        # contact point while no child is active), tool.f (the new child's start at a switch) and tool.f_eq
+        # (what tool.f was solved against: optional, a consumer may not give it)
+        self.tool_in = np.array([-1.0, -1.0, -1.0] + [0.0] * 6)
         self.release_u, self.release_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
         self.release_region = -1
         self.active_region, self.handover_version = 0, 0
@@ -69,8 +70,10 @@ class CoarseMesh(DerivedOutputs, Initialization):
         # the tool port: its outputs serve while the tool is over no child region (active_region = -1),
         # when the whole parent renders the contact at its own step; its inputs, always
         tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip: picks the active region, m"),
-                                          ("tool.f", (3,), "force of the tool on the body, N")], INPUT)
-        self.tool_position, self.tool_force = tool["tool.position"], tool["tool.f"]  # views
+                                          ("tool.f", (3,), "force of the tool on the body, N"),
+                                          ("tool.f_eq", (3,), "(optional) the equivalent force tool.f was solved "
+                                           "against, N")], INPUT)
+        self.tool_position, self.tool_force, self.tool_f_eq = tool["tool.position"], tool["tool.f"], tool["tool.f_eq"]
         feed = ["tool.position"]
         v.fields(self, "tool_values", TOOL_OUTPUTS, OUTPUT, depends_on=feed)
         v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed,
@@ -79,11 +82,14 @@ class CoarseMesh(DerivedOutputs, Initialization):
         self.ports = v
         self._position_refs = v.references(feed)
         self._positioned = False  # no tool position given yet: keep the active region
+        self._f_eq_refs, self._f_eq_given = v.references(["tool.f_eq"]), False
         self._contact_warned = False  # said once
 
     def inputs_changed(self, vrs):
         if not self._positioned and not self._position_refs.isdisjoint(vrs):
             self._positioned = True
+        if not self._f_eq_given and not self._f_eq_refs.isdisjoint(vrs):
+            self._f_eq_given = True
 
     def _build(self):
         material, damping = body_material(self)
@@ -107,7 +113,8 @@ class CoarseMesh(DerivedOutputs, Initialization):
         position = self.tool_position if self._positioned and np.all(np.isfinite(self.tool_position)) else None
         self._warn_of_coarse_contact()
         switches = u.switches
-        u.step(self.f_in, position, release, self.tool_force.copy())
+        f_eq = self.tool_f_eq.copy() if self._f_eq_given else None
+        u.step(self.f_in, position, release, self.tool_force.copy(), f_eq)
         if u.switches != switches:
             self.handover_version += 1
         self._publish()
@@ -182,10 +189,11 @@ class CoarseMesh(DerivedOutputs, Initialization):
 
     def _get_fmu_state(self):
         return {"unit": self.unit.state(), "f_in": self.f_in.copy(), "handover_version": self.handover_version,
-                "positioned": self._positioned}
+                "positioned": self._positioned, "f_eq_given": self._f_eq_given}
 
     def _set_fmu_state(self, state):
         self.unit.restore(state["unit"])
         self.f_in[:] = state["f_in"]
         self.handover_version, self._positioned = state["handover_version"], state["positioned"]
+        self._f_eq_given = state["f_eq_given"]
         self._publish()

@@ -35,7 +35,8 @@ class HapticDevice(Initialization):
         self.tool_in = np.zeros(26)  # the tool port's inputs, one array (PortVariables.fields)
         self.tool_in[20:23] = (0.0, 0.0, 1.0)  # the normal
         self.port_version = 0
-        self.outputs = self.start.tolist() + [0.0] * 9  # position, force on the body, velocity, rendered force
+        # position, force on the body, the f_eq it was solved against, velocity, rendered force
+        self.outputs = self.start.tolist() + [0.0] * 12
         self.contact, self.saturated = False, False
         self.unit = None
         self._inputs_new = True  # the tool inputs changed since the unit last took them
@@ -63,6 +64,7 @@ class HapticDevice(Initialization):
                  description="changes whenever tool.Z changes")
         v.fields(self, "outputs", [("tool.position", (3,), "tool tip, m"),  # in the order the body's units take them
                                    ("tool.f", (3,), "force on the body at the interval end, N"),
+                                   ("tool.f_eq", (3,), "the body's equivalent force tool.f was solved against, N"),
                                    ("tool.velocity", (3,), "tool tip velocity, m/s"),
                                    ("rendered_force", (3,), "force on the operator, N")],
                  OUTPUT)

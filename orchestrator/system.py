@@ -149,6 +149,11 @@ def _fits(vtype: str, value, native: str | None = None) -> bool:
     return isinstance(value, str)
 
 
+# port quantities a unit's inputs may go without (they keep their start values and the unit knows they
+# were never set): a provider's <port>.f_eq, the equivalent force the consumer solved its force against
+# (docs/design.md, "A late provider")
+OPTIONAL_PORT_INPUTS = frozenset({"f_eq"})
+
 FILE_PATH = "FilePath"  # the declared type of a String parameter that names a file
 
 
@@ -349,6 +354,8 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                    and v.causality == "input"}
             for rest, vi in ins.items():
                 vo = outs.get(rest)
+                if vo is None and base_name(rest) in OPTIONAL_PORT_INPUTS:
+                    continue  # the other side does not give it: the input keeps its start value
                 if vo is None:
                     problems.append(f"{where}: unit {dst}: input {pd}.{rest} has no matching output {ps}.{rest} in {src}")
                 elif vo.type != vi.type:
@@ -378,6 +385,8 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             if v.causality != "input":
                 continue
             src = sources.get((unit, name), [])
+            if not src and base_name(name).rpartition(".")[2] in OPTIONAL_PORT_INPUTS:
+                continue  # an optional port quantity (a tool port given fixed values, or a consumer without it)
             if not src and name not in parameters[unit] and base_name(name) not in parameters[unit]:
                 # (a fixed value counts as a source; an FMI 2 vector may be given by its base name)
                 unconnected.setdefault(base_name(name), []).append(name)

@@ -291,6 +291,28 @@ def test_unmatched_port_input_is_named(tmp_path):
     assert any("unit fine: input p.extra has no matching output p.extra in coarse" in p for p in problems)
 
 
+def test_a_providers_f_eq_input_is_optional_but_nothing_else_is(tmp_path):
+    """<port>.f_eq (the equivalent the consumer solved its force against) may be missing on the consumer:
+    a consumer written before it, or one that cannot say, still joins the port; any other unmatched input
+    is still an error."""
+    provider, consumer = port_units()
+    Var = type(provider.variables[0])
+    provider.variables += [Var("p.f_eq[1]", "Real", "input", "continuous", 98),
+                           Var("p.f_eq[2]", "Real", "input", "continuous", 99)]
+    units = {"coarse": {"step": 0.01}, "fine": {"step": 0.001}}
+    ports = [{"ports": ["coarse.p", "fine.p"]}]
+    system = resolve(description(tmp_path, units, ports), {"coarse": provider.variables, "fine": consumer.variables})
+    assert not any(link.input.name.startswith("p.f_eq[") for link in system.links)  # resolved, f_eq unlinked
+    consumer.variables += [Var("p.f_eq[1]", "Real", "output", "continuous", 98),
+                           Var("p.f_eq[2]", "Real", "output", "continuous", 99)]
+    system = resolve(description(tmp_path, units, ports), {"coarse": provider.variables, "fine": consumer.variables})
+    assert ("fine", "p.f_eq[2]", "coarse", "p.f_eq[2]") in {(l.source, l.output.name, l.target, l.input.name)
+                                                             for l in system.links}  # given: it moves
+    provider.variables.append(Var("p.g", "Real", "input", "continuous", 97))
+    problems = problems_of(tmp_path, units, ports, {"coarse": provider.variables, "fine": consumer.variables})
+    assert len(problems) == 2 and "input p.g has no matching output p.g in fine" in problems[0]
+
+
 def test_feedthrough_loop_is_an_error_before_t0(tmp_path):
     a = MockSlave("a", inputs=["x"], outputs=["y"])
     b = MockSlave("b", inputs=["x"], outputs=["y"])

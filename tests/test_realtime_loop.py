@@ -4,11 +4,13 @@ worker). The loop is tested on palpation.toml for what does not depend on the ma
 every device step of the run, records its lateness and its data's age, renders the press as the
 deterministic run does, and leaves no process behind.
 
-A late provider: the device's inputs held back on purpose by 1 to 5 of the fine unit's intervals in
-simulated time (DelayedInputs: deterministic, independent of the load). The device then renders the last
-tool-port equivalent it has (a damper and a constant force), and the claim of the design, that this keeps
-the undamped body's energy bounded, does NOT hold yet: the tests say so (xfail, strict), with what was
-measured (docs/design.md, "Real time: the device never waits").
+A late provider: the device's inputs held back on purpose by 1 to 20 of the fine unit's intervals in
+simulated time (DelayedInputs: deterministic, independent of the load). The device renders the last
+tool-port equivalent it has (a damper and a constant force), takes a late contact point only partly
+along the normal, and tells the body which equivalent it solved its force against (tool.f_eq), from which
+the body takes its port force as a wave (models.units.contact.held_correction). The undamped body's
+energy then stays as the prompt run's; without tool.f_eq it grows 10^4 to 10^5 times (the control below),
+as it did before: 500 to 6,500 times (docs/design.md, "Real time: the device never waits").
 """
 
 import json
@@ -51,8 +53,11 @@ class DelayedInputs:
         self.now = t + h
 
 
-def _delayed_run(path, folder, delay: float):
+def _delayed_run(path, folder, delay: float, told: bool = True):
+    """The run with the device's inputs ``delay`` s late; ``told`` False: the body is not given tool.f_eq."""
     desc, system, slaves = open_system(path)
+    if not told:
+        system.links = [link for link in system.links if link.input.name != "tool.f_eq"]
     if delay:
         slaves["device"] = DelayedInputs(slaves["device"], delay)
     folder.mkdir()
@@ -70,13 +75,15 @@ def _delayed_run(path, folder, delay: float):
 @pytest.fixture(scope="module")
 def held_runs(paper, tmp_path_factory):
     """Palpation, undamped (no Rayleigh damping), pressed and held, with the device's inputs late by
-    0, 1, 3 and 5 fine intervals."""
+    0, 1, 3, 5 and 20 fine intervals, and late by 3 with the body not told what the device used ("3-blind")."""
     folder = tmp_path_factory.mktemp("held")
     path = _system(paper, "palpation", folder, **{
         "stop_time = 3.0": "stop_time = 3.0", "alpha = 2.0": "alpha = 0.0", "beta = 1e-3": "beta = 0.0",
         '"operator.preset" = "press-and-slide"': '"operator.preset" = "press"',
         '"coarse.energy"]': '"coarse.energy", "fine0.energy", "fine1.energy"]'})
-    return {d: _delayed_run(path, folder / f"d{d}", d * FINE_STEP) for d in (0, 1, 3, 5)}
+    runs = {d: _delayed_run(path, folder / f"d{d}", d * FINE_STEP) for d in (0, 1, 3, 5, 20)}
+    runs["3-blind"] = _delayed_run(path, folder / "blind", 3 * FINE_STEP, told=False)
+    return runs
 
 
 def _energy(header, data):
@@ -84,19 +91,29 @@ def _energy(header, data):
     return sum(np.nan_to_num(data[:, header.index(f"{u}.energy")]) for u in ("coarse", "fine0", "fine1"))
 
 
-@pytest.mark.xfail(strict=True, reason="not yet: with the tool-port data 1 or 3 fine intervals late the undamped "
-                   "body's energy rose to 500x and 6500x the prompt run's (contact chatter; measured 2026-12-20)")
-@pytest.mark.parametrize("delay", [1, 3, 5])
+@pytest.mark.parametrize("delay", [1, 3, 5, 20])
 def test_a_late_provider_leaves_the_device_on_a_passive_model(held_runs, delay):
     (h0, base), (h, late) = held_runs[0], held_runs[delay]
     t = late[:, 0]
     e, e0 = _energy(h, late), _energy(h0, base)
-    f = late[:, h.index("device.rendered_force[3]")]
+    f, f0 = (x[:, h.index("device.rendered_force[3]")] for x in (late, base))
     assert np.all(np.isfinite(e)) and np.max(np.abs(f)) > 0.01  # it pressed (over 10 mN)
     held = t >= 1.2  # the press is over (1 s): nothing more goes in but what the operator holds
     assert e[held].max() <= 1.05 * e0[held].max(), "the delayed run gained energy over the prompt one"
     first, last = held & (t < 2.1), t >= 2.1
     assert e[last].max() <= 1.02 * e[first].max(), "the energy grows while the tool holds"
+    # and it renders the press: within 2% RMS of the prompt run (measured 0.0-0.6% for 1 to 20 intervals)
+    assert np.sqrt(np.mean((f - f0) ** 2)) <= 0.02 * np.sqrt(np.mean(f0 ** 2))
+
+
+def test_without_the_equivalent_it_used_a_late_device_pumps_energy_into_the_body(held_runs):
+    """The control: the same 3 intervals late, the body not given tool.f_eq, takes the device's force as
+    it comes, and the delay closes an active loop through the contact (the energy held rose to 2.8e5 times
+    the prompt run's, measured 2026-12-20, against 1.0003 times told)."""
+    (h0, base), (h, blind), (_, told) = held_runs[0], held_runs["3-blind"], held_runs[3]
+    held = base[:, 0] >= 1.2
+    e0, e_blind, e_told = (_energy(h0, x)[held].max() for x in (base, blind, told))
+    assert e_told <= 1.05 * e0 and e_blind > 2 * e0
 
 
 def test_the_device_steps_on_the_clock_and_renders_the_press(paper, tmp_path):

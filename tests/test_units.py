@@ -378,3 +378,35 @@ def test_the_port_force_at_an_intervals_end_holds_until_the_next_step_completes(
     np.testing.assert_array_equal(fine.region_force(), at_end)
     fine.step(10 * H_FINE, tip, force)
     assert np.abs(fine.region_force() - at_end).max() > 0
+
+
+def test_the_held_correction_changes_nothing_when_the_newest_equivalent_was_used():
+    """models.units.contact.held_correction: lambda_P = lambda + (f_eq1 - f_eq_used) / 2, applied only
+    while the tool pushes; with f_eq_used = f_eq1 (data on time) the force passes bit for bit."""
+    from models.units.contact import held_correction
+
+    force, f_eq1, old = np.array([0.01, -0.02, 0.3]), np.array([0.1, 0.2, -0.7]), np.array([0.3, 0.2, -0.1])
+    assert np.array_equal(held_correction(force, f_eq1, f_eq1.copy()), force)
+    assert np.allclose(held_correction(force, f_eq1, old), force + 0.5 * (f_eq1 - old), rtol=0, atol=1e-15)
+    assert np.array_equal(held_correction(np.zeros(3), f_eq1, old), np.zeros(3))  # nothing touches
+    assert np.array_equal(held_correction(force, f_eq1, None), force)  # not told (tool.f_eq not connected)
+    assert np.array_equal(held_correction(force, None, old), force)  # no free step offered
+
+
+def test_late_port_data_move_the_devices_contact_point_only_part_way_along_the_normal():
+    """Port data whose interval began before the device's step: the point is taken along the surface but
+    only LATE_BLEND of the way along the normal (data on time: all the way, as before)."""
+    from models.units.device import LATE_BLEND
+
+    def device_after(t0):
+        d = DeviceUnit(2.5e-4, preset="press", start=(0.0, 0.0, 0.1))  # far above: no contact
+        d.set_tool(Z=np.eye(3), f_eq0=np.zeros(3), f_eq1=np.zeros(3), x=np.array([0.0, 0.0, 0.04]),
+                   normal=np.array([0.0, 0.0, 1.0]), v=np.zeros(3), t0=0.0, H=1e-3, version=1)
+        d.step(0.0)
+        d.set_tool(x=np.array([0.001, 0.0, 0.05]), t0=t0)  # 1 mm along, 10 mm out
+        d.step(t0 if t0 == 0.001 else 0.00125)
+        return d.x_body
+
+    on_time, late = device_after(0.001), device_after(0.00075)
+    assert on_time[2] == pytest.approx(0.05) and on_time[0] == pytest.approx(0.001)
+    assert late[2] == pytest.approx(0.04 + LATE_BLEND * 0.01) and late[0] == pytest.approx(0.001)

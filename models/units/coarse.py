@@ -240,11 +240,12 @@ class CoarseUnit:
         self.v0 = s.v[self.port.port].copy()
         self.f_eq0, self.f_eq1 = self.port.free_step()
 
-    def step(self, port_force, tool_position=None, release=None, tool_force=None):
+    def step(self, port_force, tool_position=None, release=None, tool_force=None, tool_f_eq=None):
         """Take lambda at t0 + H (width,), correct, switch region if the tool at ``tool_position`` asks
-        for it (the new child starts under ``tool_force``, the tool's force on the body), predict."""
+        for it (the new child starts under ``tool_force``, the tool's force on the body), predict.
+        ``tool_f_eq``: the equivalent force the tool's force was solved against (the whole body's tool port)."""
         if self.active == WHOLE:
-            self.whole.complete(tool_position, self.t0, np.zeros(3) if tool_force is None else tool_force)
+            self.whole.complete(tool_position, self.t0, np.zeros(3) if tool_force is None else tool_force, tool_f_eq)
         else:
             self.port.correct(np.asarray(port_force, dtype=float)[: self.n])
         self.t0 += self.H

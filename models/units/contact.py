@@ -285,9 +285,12 @@ class ToolPort:
         self.port.force = force
         self.pending = None
 
-    def complete(self, force):
-        """End the step with the tool's force on the body at t + h (3,)."""
-        self.port.correct(np.asarray(force, dtype=float))
+    def complete(self, force, f_eq_used=None):
+        """End the step with the tool's force on the body at t + h (3,). ``f_eq_used``: the equivalent
+        force the tool's force was solved against (the consumer's tool.f_eq; None or not finite: not known).
+        """
+        f_eq1 = None if self.pending is None else self.pending["f_eq1"]
+        self.port.correct(held_correction(force, f_eq1, f_eq_used))
         self.pending = None
 
     def state(self) -> dict:
@@ -303,6 +306,27 @@ class ToolPort:
         self.pending = None if state["pending"] is None else {k: np.copy(v) for k, v in state["pending"].items()}
         if state["before"] is not None:
             self._before = (stepper, *(np.copy(x) for x in state["before"]))
+
+
+def held_correction(force, f_eq1, f_eq_used) -> np.ndarray:
+    """The port force a provider takes from a consumer that may have solved it against an older
+    equivalent than the one offered for the interval (a device on the wall clock whose data came late).
+
+    The consumer's force lambda and its port velocity v obey lambda = f_eq_used + Z v. The provider's end
+    velocity is v_P = v_free + Z^-1 (lambda_P - lambda_n), and f_eq1 = lambda_n - Z v_free. Taking the
+    consumer's lambda + Z v as an incoming wave, lambda_P + Z v_P = lambda + Z v, gives
+    lambda_P = lambda + (f_eq1 - f_eq_used) / 2. With the newest equivalent used, f_eq_used = f_eq1 and
+    lambda_P = lambda: the scheme as it is. Applied only while the consumer pushes (lambda not zero):
+    nothing touches the body otherwise. Measured on the undamped paper's body, the device's data 1 to 200
+    fine intervals late: with it (and the device's LATE_BLEND) the energy stays within 3% of the prompt
+    run's; without it, it grew 10^4 to 10^5 times (tests/test_realtime_loop.py, docs/design.md)."""
+    force = np.asarray(force, dtype=float)
+    if f_eq1 is None or f_eq_used is None or not np.any(force):
+        return force
+    used = np.asarray(f_eq_used, dtype=float)
+    if not np.all(np.isfinite(used)):
+        return force
+    return force + 0.5 * (np.asarray(f_eq1, dtype=float) - used)
 
 
 def region_surface(region, faces=None) -> ToolSurface:

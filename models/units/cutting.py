@@ -25,8 +25,8 @@ class CuttingUnit(FineUnit):
     def consumer_system(self):
         return self.body.consumer_without(np.flatnonzero(self.removed))
 
-    def step(self, t, tool_position, tool_force):
-        super().step(t, tool_position, tool_force)
+    def step(self, t, tool_position, tool_force, tool_f_eq=None):
+        super().step(t, tool_position, tool_force, tool_f_eq)
         if np.linalg.norm(tool_force) > self.cut_force:
             self._cut(self.contact_node)
 

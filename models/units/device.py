@@ -22,6 +22,7 @@ from models.norton import inverse, inverse3
 
 SURFACE_Z = 0.04  # m, top of the paper's block
 GAP_GAIN = 0.2
+LATE_BLEND = 0.2  # how far late port data move the contact point along the normal (_late_point)
 CATCH_UP_DISTANCE = 2e-4  # m: a new contact point this close to the tracked one along the normal is caught up with
 
 
@@ -113,6 +114,7 @@ class DeviceUnit:
         self._x = _floats(self.trajectory(0.0))
         self._v, self._a, self._v_body, self._force = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
         self._x_body = [math.nan] * 3
+        self._f_eq = [0.0] * 3  # f_eq(theta) of the last step: the equivalent its force was solved against
         self._damping = self.damping.tolist()  # fixed when the unit is made, as the mass (_step_terms)
         self.contact = False
         self._touching = False
@@ -163,6 +165,17 @@ class DeviceUnit:
         else:
             self._x_body, self._v_body, self._catch_up = list(port_x), list(port_v), None
 
+    def _late_point(self, port_x) -> list:
+        """The contact point to take from port data that came after their interval began (a provider late
+        on the wall clock): the port's point along the surface, but along the normal only LATE_BLEND of the
+        way from the device's own point to the port's, which is as old as the data. Taken at once, that
+        old position closed a delayed feedback loop through the contact (GAP_GAIN): 1 to 5 fine intervals
+        late, the undamped body's energy grew 500 to 6,500 times while the tool held still
+        (tests/test_realtime_loop.py)."""
+        n = self.port["normal"].tolist()
+        along = (1.0 - LATE_BLEND) * _dot([b - q for b, q in zip(self._x_body, port_x)], n) / _dot(n, n)
+        return [q + along * ni for q, ni in zip(port_x, n)]
+
     def _step_terms(self, h, body) -> tuple:
         """(effective masses, slope of the normal velocity per unit lambda_n) for step h and the body model,
         kept while both stay (mass and damping are fixed when the unit is made)."""
@@ -201,6 +214,8 @@ class DeviceUnit:
         t_end = t + h
         f_eq0, f_eq1, port_x, port_v = self._port()
         if p["t0"] != self._based_t0 and all(map(math.isfinite, port_x)):
+            if t > p["t0"] + 1e-9 and all(map(math.isfinite, self._x_body)):
+                port_x = self._late_point(port_x)
             self._rebase(port_x, port_v, p["H"], h)
             self._based_t0 = p["t0"]
         if self._catch_up:
@@ -255,11 +270,13 @@ class DeviceUnit:
         v0, v1, v2 = v0 + h * a0, v1 + h * a1, v2 + h * a2
         self._x = [x0 + h * v0, x1 + h * v1, x2 + h * v2]
         self._v, self._a, self._force = [v0, v1, v2], [a0, a1, a2], [l0, l1, l2]
+        self._f_eq = [e0, e1, e2]
         self.time = t_end
 
     def outputs(self) -> list:
-        """position, force on the body, velocity, rendered force (4 x 3 floats), as the FMU publishes them."""
-        return self._x + self._force + self._v + [-f for f in self._force]
+        """position, force on the body, the equivalent force it was solved against, velocity, rendered force
+        (5 x 3 floats), as the FMU publishes them."""
+        return self._x + self._force + self._f_eq + self._v + [-f for f in self._force]
 
     @property
     def rendered_force(self) -> np.ndarray:

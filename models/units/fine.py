@@ -195,10 +195,11 @@ class FineUnit:
         if self._started_here:
             self.consumer.f_eq0, self.consumer.f_eq1, self._started_t0 = self._interval_before
 
-    def step(self, t: float, tool_position, tool_force):
-        """Complete the step [t, t + h] with the tool's port force (3,) at t + h."""
+    def step(self, t: float, tool_position, tool_force, tool_f_eq=None):
+        """Complete the step [t, t + h] with the tool's port force (3,) at t + h, solved against the
+        equivalent force ``tool_f_eq`` (the consumer's tool.f_eq; None: not known)."""
         self.tool_outputs(tool_position, t)
-        self.tool.complete(tool_force)
+        self.tool.complete(tool_force, tool_f_eq)
         self.time = t + self.h
         self._force_terms = (self._theta(self.time), (self.consumer.f_eq0, self.consumer.f_eq1))
 

@@ -58,10 +58,10 @@ class WholeBody:
     def tool_outputs(self, tool_position, t: float) -> dict:
         return self.tool.outputs(self.stepper, tool_position, t, self.H, lambda: self._no_load)
 
-    def complete(self, tool_position, t: float, tool_force):
-        """End [t, t + H] with the tool's force on the body at its end."""
+    def complete(self, tool_position, t: float, tool_force, tool_f_eq=None):
+        """End [t, t + H] with the tool's force on the body at its end (solved against ``tool_f_eq``)."""
         self.tool_outputs(tool_position, t)
-        self.tool.complete(tool_force)
+        self.tool.complete(tool_force, tool_f_eq)
 
     def now(self) -> tuple[np.ndarray, np.ndarray]:
         """(u, v) at the body's time, also while the next free step is pending."""
