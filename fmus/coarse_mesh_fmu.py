@@ -9,7 +9,7 @@ from fmus.facade import (FMU_FACTORIZATION, INPUT, OUTPUT, STEP, TOOL_OUTPUTS, T
                          Initialization, Integer, body_material, body_parameters, body_problems, check_step, guarded,
                          read_config, tool_values_of)
 from models.bodyconfig import BodyConfig
-from models.units.coarse import WHOLE, CoarseUnit
+from models.units.coarse import OUTSIDE, WHOLE, WHOLE_ROWS, CoarseUnit
 
 
 class CoarseMesh(DerivedOutputs, Initialization):
@@ -39,6 +39,10 @@ class CoarseMesh(DerivedOutputs, Initialization):
         v = self.Ports(self)
         self.regions = self.config.n_regions
         body_parameters(v, self, 0.01, "child region active at the start (-1: none)", self.regions, lowest=WHOLE)
+        self.outside = "auto"
+        v.text("outside", self, "outside", description="where a region's factors come from: own (factored for it), "
+               "whole (from the whole parent's: one solve of the port's width per region) or auto (whole above "
+               f"{WHOLE_ROWS} parent DOFs)")
         v.matrix("region.Z", self, "Z", w, w, OUTPUT, description="equivalent impedance, N s/m")
         v.vector("region.f_eq0", self, "f_eq0", w, OUTPUT, description="equivalent force at t0, N")
         v.vector("region.f_eq1", self, "f_eq1", w, OUTPUT, description="equivalent force at t0 + H, N")
@@ -78,7 +82,7 @@ class CoarseMesh(DerivedOutputs, Initialization):
         v.fields(self, "tool_values", TOOL_OUTPUTS, OUTPUT, depends_on=feed)
         v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed,
                  description="changes whenever tool.Z changes; 0 while a child renders")
-        v.problems_output(lambda: body_problems(self, self.regions, lowest=WHOLE))
+        v.problems_output(self.check_parameters)
         self.ports = v
         self._position_refs = v.references(feed)
         self._positioned = False  # no tool position given yet: keep the active region
@@ -91,10 +95,16 @@ class CoarseMesh(DerivedOutputs, Initialization):
         if not self._f_eq_given and not self._f_eq_refs.isdisjoint(vrs):
             self._f_eq_given = True
 
+    def check_parameters(self) -> list[str]:
+        problems = body_problems(self, self.regions, lowest=WHOLE)
+        if self.outside not in OUTSIDE:
+            problems.append(f"outside must be one of {', '.join(OUTSIDE)}, got {self.outside!r}")
+        return problems
+
     def _build(self):
         material, damping = body_material(self)
         self.unit = CoarseUnit(self.config.layers(), material, damping, self.step_size, self.width,
-                               region=self.region_index, method=FMU_FACTORIZATION)
+                               region=self.region_index, method=FMU_FACTORIZATION, outside=self.outside)
         if self.prepare == "all":
             self.unit.prepare()  # no assembly mid-run (else each region's at its first switch)
         self.unit.start(0.0)

@@ -49,7 +49,7 @@ class System:
 _PARENT_MATRICES = weakref.WeakKeyDictionary()  # parent mesh -> {material: (K, M)}
 
 
-def _parent_matrices(parent, material):
+def parent_matrices(parent, material):
     """(K, M) of every element of ``parent``, assembled on first need and kept while the mesh lives."""
     per_material = _PARENT_MATRICES.setdefault(parent, {})
     if material not in per_material:
@@ -98,11 +98,18 @@ class CoupledBody:
         # the whole parent's matrices (assembled once per mesh and material) less the region's elements:
         # one small assembly per region instead of the parent's (measured on the organ sample, 66 regions
         # of a 1,096-cell Tet10 parent: 0.33 s per region before)
-        K_all, M_all = _parent_matrices(parent, self.material)
-        Kp = (K_all - stiffness(parent, self.material, elements=r.elements))[odofs][:, odofs]
-        Mp = (M_all - mass(parent, self.material, elements=r.elements))[odofs][:, odofs]
+        K_all, M_all = parent_matrices(parent, self.material)
+        K_region, M_region = self.region_matrices
+        Kp = (K_all - K_region)[odofs][:, odofs]
+        Mp = (M_all - M_region)[odofs][:, odofs]
         return System(Mp, self.damping.matrix(Mp, Kp), Kp,
                       Dirichlet(3 * self.n_outside, _node_dofs(self.fixed_outside)), rayleigh=self._rayleigh)
+
+    @cached_property
+    def region_matrices(self):
+        """(K, M) of the region's parent elements alone, on every parent DOF."""
+        parent, elements = self.layers.parent, self.region.elements
+        return stiffness(parent, self.material, elements=elements), mass(parent, self.material, elements=elements)
 
     @cached_property
     def fine_matrices(self):

@@ -62,10 +62,13 @@ class Newmark:
             with its system's parts built beforehand, a switch into the region builds only the factor
             with that impedance and the damping's remainder.
         dissipation: d of ``scheme``; 0 (default) is average acceleration.
+        factor: M~'s factorization on the free DOFs when the caller has it (models.outside: a parent less
+            a region's elements, from the whole parent's factor); else it is factored here.
     """
 
     def __init__(self, M, C, K, dt: float, bc: Dirichlet | None = None, method: str | None = None,
-                 rayleigh=None, precision: str = "double", parts: dict | None = None, dissipation: float = 0.0):
+                 rayleigh=None, precision: str = "double", parts: dict | None = None, dissipation: float = 0.0,
+                 factor=None):
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ModelError(f"time step must be a positive number of seconds, got {dt!r}")
         self.M = sp.csr_matrix(M)
@@ -81,7 +84,10 @@ class Newmark:
         effective = (self.M + self.gamma * self.dt * self.C + self.beta * self.dt**2 * self.K).tocsr()
         self.effective = effective
         self.precision = precision
-        self._factor = factorize(self.bc.reduce(effective), method, precision)
+        n_free = self.bc.free.size
+        if factor is not None and tuple(factor.shape) != (n_free, n_free):
+            raise ModelError(f"the given factor is {factor.shape[0]} x {factor.shape[1]}, not the {n_free} free DOFs")
+        self._factor = factorize(self.bc.reduce(effective), method, precision) if factor is None else factor
         self._effective_fc = effective[self.bc.free][:, self.bc.fixed]
         self._parts = {} if parts is None else parts
         self._K = k_product(self._parts, self.K, precision)  # x -> K x, every step
@@ -129,6 +135,10 @@ class Newmark:
         if self._mass_factor is None:
             self._mass_factor = mass_factor(self._parts, self.M, self.bc, self.method)
         return self
+
+    def mass_factorization(self):
+        """M's factor on the free DOFs (made now if it was not)."""
+        return self.prepare()._mass_factor
 
     def initialize(self, u0=None, v0=None, f0=None):
         """Set u, v and the consistent acceleration M a = f0 - C v - K u (free DOFs)."""

@@ -131,6 +131,8 @@ UNIT_CASES = {
                                 ["unit device", "unknown operator preset 'poke'", "press-and-slide"]),
     "unknown prepare": (edit("region_index = 0", 'region_index = 0, prepare = "later"'),
                         ["unit fine0", "prepare must be one of all, on_switch, got 'later'"]),
+    "unknown outside": (edit('[units.coarse]\nfmu = "', '[units.coarse]\nparameters = { outside = "both" }\nfmu = "'),
+                        ["unit coarse", "outside must be one of auto, own, whole, got 'both'"]),
     "unknown precision": (edit("region_index = 0", 'region_index = 0, precision = "half"'),
                           ["unit fine0", "precision must be 'double' or 'single', got 'half'"]),
     "FMU path with a NUL byte": (edit('[units.device]\nfmu = "', '[units.device]\nfmu = "\\u0000'),

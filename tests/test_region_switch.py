@@ -29,11 +29,11 @@ H_FINE, M, INTERVALS = 1e-3, 10, 300
 PRESS_AND_SLIDE = dict(preset="press-and-slide")
 
 
-def slide(intervals=INTERVALS, config=BodyConfig(), **device):
+def slide(intervals=INTERVALS, config=BodyConfig(), outside="auto", **device):
     """Co-simulation with the units: log rows (t, tool x, rendered force z, active region, energy)."""
     layers = config.layers()
     width = config.port_width(layers)
-    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, M * H_FINE, width)
+    coarse = CoarseUnit(layers, SOFT_TISSUE, DAMPED, M * H_FINE, width, outside=outside)
     fines = [FineUnit(layers, SOFT_TISSUE, DAMPED, H_FINE, r, width) for r in range(len(layers.regions))]
     device = DeviceUnit(H_FINE, **(PRESS_AND_SLIDE | device))
     coarse.start()

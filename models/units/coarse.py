@@ -5,12 +5,19 @@ import numpy as np
 from models.coupled import CoupledBody
 from models.errors import ModelError
 from models.fe.solvers import factorize
+from models.newmark import Newmark
 from models.norton import ProviderPort
+from models.outside import OutsideFactor
 from models.units.contact import region_surface
 from models.units.handover import ChildStart
 from models.units.whole import WholeBody
 
 WHOLE = -1  # the active "region" when the tool is over none: the whole parent renders the tool itself
+# parent DOFs above which a region's provider takes its factors from the whole parent's (models.outside):
+# there a region's own two factorizations take tens of seconds (36k DOFs: about 40 s each), while below a
+# few thousand they take milliseconds and the n x k blocks W (two per region) would only cost memory
+WHOLE_ROWS = 20_000
+OUTSIDE = ("auto", "own", "whole")  # CoarseUnit's outside choices
 
 
 def node_dofs(nodes) -> np.ndarray:
@@ -61,6 +68,9 @@ class CoarseUnit:
         region: index of the region active at the start (WHOLE: none).
         hysteresis: fraction of a region's size the tool must be inside another region before switching
             to it (leaving every region switches to WHOLE at once).
+        outside: how a region's provider gets its factors: "own" (factored for the region), "whole" (from
+            the whole parent's, models.outside: a k-column solve instead of two factorizations), or "auto":
+            "whole" for a parent of more than WHOLE_ROWS DOFs.
 
     After ``start()`` the outputs hold for [t0, t0 + H]; ``step(port_force, tool_position, release)``
     takes the child's port force at t0 + H, corrects, switches region if the tool asks for it, and
@@ -68,9 +78,12 @@ class CoarseUnit:
     """
 
     def __init__(self, layers, material, damping, H: float, width: int, region: int = 0, method=None,
-                 hysteresis: float = 0.1):
+                 hysteresis: float = 0.1, outside: str = "auto"):
+        if outside not in OUTSIDE:
+            raise ModelError(f"outside must be one of {', '.join(OUTSIDE)}, got {outside!r}")
         self.layers, self.material, self.damping, self.H, self.width = layers, material, damping, H, width
         self.method, self.hysteresis = method, hysteresis
+        self.outside = ("whole" if layers.parent.n_dofs > WHOLE_ROWS else "own") if outside == "auto" else outside
         self._ports: dict[int, tuple] = {}
         self._relaxations = {}  # (new region's body, old region's inner nodes) -> what _relax solves with
         n_dofs = layers.parent.n_dofs
@@ -115,10 +128,29 @@ class CoarseUnit:
             n = body.port_provider.size
             if n > self.width:
                 raise ModelError(f"region {region} has {n} port DOFs, more than the port width {self.width}")
-            port = ProviderPort(body.provider.stepper(self.H, self.method), body.port_provider)
+            port = self._provider_port(body)
             start = ChildStart(body, body.consumer, region_surface(body.region), self.method)
             self._ports[region] = (body, port, start)
         return self._ports[region]
+
+    def _provider_port(self, body) -> ProviderPort:
+        """The region's provider port: its stepper factored for it, or (outside = "whole") with factors
+        derived from the whole parent's (models.outside), which the whole body keeps anyway."""
+        system = body.provider
+        if self.outside == "own":
+            return ProviderPort(system.stepper(self.H, self.method), body.port_provider)
+        whole = self._whole_body().stepper
+        K_region, M_region = body.region_matrices
+        s = whole.gamma * self.H
+        effective_region = M_region + s * self.damping.matrix(M_region, K_region) + whole.beta * self.H**2 * K_region
+        outside_free = node_dofs(body.region.outside_nodes)[system.bc.free]
+        effective = OutsideFactor(whole._factor, whole.bc.free, outside_free, effective_region)
+        masses = OutsideFactor(whole.mass_factorization(), whole.bc.free, outside_free, M_region)
+        stepper = Newmark(system.M, system.C, system.K, self.H, bc=system.bc, method=self.method,
+                          rayleigh=system.rayleigh, parts={("mass factor", self.method): masses}, factor=effective)
+        port_free = np.searchsorted(system.bc.free, body.port_provider)  # the port among the free DOFs
+        response = effective.columns(port_free)
+        return ProviderPort(stepper, body.port_provider, response=response, gram=response[port_free])
 
     def _activate(self, region, lam):
         if not 0 <= region < len(self.layers.regions):

@@ -8,8 +8,8 @@ the tool tip, exactly as a child does at its fine step (models.units.contact.Too
 import numpy as np
 import scipy.sparse as sp
 
-from models.coupled import System, _node_dofs
-from models.fe import Dirichlet, mass, stiffness
+from models.coupled import System, _node_dofs, parent_matrices
+from models.fe import Dirichlet
 from models.units.contact import ToolPort, ToolSurface
 
 
@@ -23,7 +23,7 @@ class WholeBody:
 
     def __init__(self, layers, material, damping, H: float, method=None):
         parent = layers.parent
-        K, M = stiffness(parent, material), mass(parent, material)
+        K, M = parent_matrices(parent, material)  # shared with the regions' providers (models.coupled)
         fixed_nodes = layers.parent_fixed_nodes()
         self.system = System(M, damping.matrix(M, K), K, Dirichlet(parent.n_dofs, _node_dofs(fixed_nodes)),
                              rayleigh=(damping.alpha, damping.beta))
