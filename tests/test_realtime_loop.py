@@ -10,7 +10,7 @@ tool-port equivalent it has (a damper and a constant force), takes a late contac
 along the normal, and tells the body which equivalent it solved its force against (tool.f_eq), from which
 the body takes its port force as a wave (models.units.contact.held_correction). The undamped body's
 energy then stays as the prompt run's; without tool.f_eq it grows 10^4 to 10^5 times (the control below),
-as it did before: 500 to 6,500 times (docs/design.md, "Real time: the device never waits").
+as it did before: 580 to 10,000 times (docs/design.md, "Real time: the device never waits").
 """
 
 import json

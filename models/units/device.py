@@ -170,7 +170,7 @@ class DeviceUnit:
         on the wall clock): the port's point along the surface, but along the normal only LATE_BLEND of the
         way from the device's own point to the port's, which is as old as the data. Taken at once, that
         old position closed a delayed feedback loop through the contact (GAP_GAIN): 1 to 5 fine intervals
-        late, the undamped body's energy grew 500 to 6,500 times while the tool held still
+        late, the undamped body's energy grew 580 to 10,000 times while the tool held still
         (tests/test_realtime_loop.py)."""
         n = self.port["normal"].tolist()
         along = (1.0 - LATE_BLEND) * _dot([b - q for b, q in zip(self._x_body, port_x)], n) / _dot(n, n)
