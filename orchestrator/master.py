@@ -286,9 +286,14 @@ class Master:
         return newly
 
     # --- running -----------------------------------------------------------------------------------
-    def initialize(self):
+    def initialize(self, on_setup=None):
+        """Set every unit up (where our units build their matrices and factors) and move the first values.
+        ``on_setup(unit, index, count)`` is called before each unit's set-up (a progress display: on a large
+        body one unit's takes a minute)."""
         start = self.system.description.start_time
-        for u in self.units:
+        for i, u in enumerate(self.units):
+            if on_setup is not None:
+                on_setup(u, i, len(self.units))
             self.slaves[u].setup(start)
         self.active = frozenset()
         self._evaluate_activation()

@@ -257,7 +257,13 @@ class Progress:
 
         self.bar = tqdm(total=total_ticks, unit="tick", desc="co-simulation", disable=None, mininterval=0.5)
 
+    def setting_up(self, unit, index, count):
+        """Name the unit being set up on the bar (with its elapsed time) until the loop starts."""
+        self.bar.set_description(f"setting up {unit} ({index + 1} of {count})")
+
     def on_tick(self, master, tick):
+        if tick == 0:
+            self.bar.set_description("co-simulation")
         self.bar.update(1)
 
     def close(self):
@@ -532,7 +538,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     origin = next(iter(on_clock.values())).clock_origin if on_clock else None
     pacer = RealTimePacer(system, origin, on_clock) if paced else None
     extra = list(attach(desc, system, slaves, pacer, folder)) if attach else []
-    observers = [signals, fields] + extra + ([pacer] if pacer else []) + ([Progress(ticks_total)] if progress else [])
+    shown = Progress(ticks_total) if progress else None
+    observers = [signals, fields] + extra + ([pacer] if pacer else []) + ([shown] if shown else [])
     master = Master(system, timed, observers)
     wall0, cpu0 = time.perf_counter(), time.process_time()
     setup = None
@@ -542,7 +549,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         # one BLAS thread: the units' products are small, and on a busy 2-core machine the default
         # threads made the stepping loop 4.5x slower (16.7 s against 3.7 s for the same 0.5 s run)
         with interrupt, threadpool_limits(limits=1):
-            master.initialize()  # the units build their matrices and factors here, before the first step
+            # the units build their matrices and factors here, before the first step
+            master.initialize(on_setup=shown.setting_up if shown else None)
             setup = time.perf_counter() - wall0
             master.run(stop)
     except Finished as exc:  # a unit asked to end the simulation: a normal end, where it asked

@@ -467,3 +467,26 @@ def test_without_a_cycle_of_plans_the_units_step_in_the_same_order(tmp_path):
     patterned.run(0.05)
     assert steps_of(log_patterned) == steps_of(log_cycled) and len(steps_of(log_cycled)) == 80
     assert not cycled._plans and len(patterned._plans) == 3 and not patterned._cycles
+
+
+def test_initialize_names_each_unit_before_its_set_up(tmp_path):
+    """Master.initialize's on_setup (what the run's progress bar shows: a large body's set-up takes a
+    minute) is called once per unit, before that unit's set-up, with its place in the order."""
+    master, log = chain(tmp_path, [0.01, 0.005, 0.001])
+    master.initialize(on_setup=lambda unit, i, n: log.append(("announced", unit, i, n)))
+    events = [(e[0], e[1]) for e in log if e[0] in ("announced", "setup")]
+    assert events == [x for u in master.units for x in (("announced", u), ("setup", u))]
+    assert [e[2:] for e in log if e[0] == "announced"] == [(i, 3) for i in range(3)]
+
+
+def test_the_progress_bar_says_which_unit_it_sets_up_then_co_simulation():
+    from orchestrator.run import Progress
+
+    shown = Progress(10)
+    try:
+        shown.setting_up("coarse", 0, 4)
+        assert shown.bar.desc.startswith("setting up coarse (1 of 4)")
+        shown.on_tick(None, 0)
+        assert shown.bar.desc.startswith("co-simulation")
+    finally:
+        shown.close()
