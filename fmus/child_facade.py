@@ -39,7 +39,6 @@ class ChildMesh(DerivedOutputs, Initialization):
         self.r_t0, self.r_H, self.r_version, self.r_n = 0.0, 0.0, 0, 0
         # tool.position, tool.f, tool.f_eq (PortVariables.fields)
         self.tool_in = np.array([0.04, 0.04, 0.05] + [0.0] * 6)
-        self._f_eq_given = False  # tool.f_eq is optional: a consumer may not give it
         self.time, self.contact_node = 0.0, 0
         self.n_handover = 3 * config["region_nodes"]
         self.n_field = 3 * config["fine_nodes"]
@@ -104,7 +103,6 @@ class ChildMesh(DerivedOutputs, Initialization):
         v.problems_output(self.check_parameters)
         self.ports = v
         self._interval_inputs = v.references([n for n in feed if not n.startswith("tool.")])
-        self._f_eq_refs = v.references(["tool.f_eq"])
 
     def more_variables(self, ports):
         """Extra parameters and outputs of a subclass."""
@@ -171,8 +169,6 @@ class ChildMesh(DerivedOutputs, Initialization):
         if self._tool is not None and not self._interval_inputs.isdisjoint(vrs):
             self._tool = None
             self.unit.discard_tool_outputs()
-        if not self._f_eq_given and not self._f_eq_refs.isdisjoint(vrs):
-            self._f_eq_given = True
 
     def _follow(self):
         """Following: serve the parent's active region from its hand-over on (before the first step, the
@@ -202,7 +198,8 @@ class ChildMesh(DerivedOutputs, Initialization):
         check_step(h, self.step_size)
         self.time = t
         self._tool_out()
-        self.unit.step(t, self.tool_position, self.tool_force, self.tool_f_eq if self._f_eq_given else None)
+        f_eq = self.tool_f_eq if self.ports.was_set("tool.f_eq") else None  # optional: a consumer may not give it
+        self.unit.step(t, self.tool_position, self.tool_force, f_eq)
         self._tool = None
         self.time = t + h
         self.contact_node = int(self.unit.contact_node or 0)
@@ -241,7 +238,7 @@ class ChildMesh(DerivedOutputs, Initialization):
 
     def _get_fmu_state(self):
         return {"unit": self.unit.state(), "serving": self.serving, "time": self.time, "tool": self._tool,
-                "taken": self._taken_version, "f_eq_given": self._f_eq_given,
+                "taken": self._taken_version,
                 "arrays": [a.copy() for a in (self.tool_force, self.tool_position, self.tool_f_eq)]}
 
     def _set_fmu_state(self, state):
@@ -249,7 +246,6 @@ class ChildMesh(DerivedOutputs, Initialization):
         self.unit = self._unit_for(self.serving)
         self.unit.restore(state["unit"])
         self.time, self._tool, self._taken_version = state["time"], state["tool"], state["taken"]
-        self._f_eq_given = state["f_eq_given"]
         for a, b in zip((self.tool_force, self.tool_position, self.tool_f_eq), state["arrays"]):
             a[:] = b
         self.forget_outputs()

@@ -86,14 +86,11 @@ class CoarseMesh(DerivedOutputs, Initialization):
         self.ports = v
         self._position_refs = v.references(feed)
         self._positioned = False  # no tool position given yet: keep the active region
-        self._f_eq_refs, self._f_eq_given = v.references(["tool.f_eq"]), False
         self._contact_warned = False  # said once
 
     def inputs_changed(self, vrs):
         if not self._positioned and not self._position_refs.isdisjoint(vrs):
             self._positioned = True
-        if not self._f_eq_given and not self._f_eq_refs.isdisjoint(vrs):
-            self._f_eq_given = True
 
     def check_parameters(self) -> list[str]:
         problems = body_problems(self, self.regions, lowest=WHOLE)
@@ -123,7 +120,7 @@ class CoarseMesh(DerivedOutputs, Initialization):
         position = self.tool_position if self._positioned and np.all(np.isfinite(self.tool_position)) else None
         self._warn_of_coarse_contact()
         switches = u.switches
-        f_eq = self.tool_f_eq.copy() if self._f_eq_given else None
+        f_eq = self.tool_f_eq.copy() if self.ports.was_set("tool.f_eq") else None  # optional
         u.step(self.f_in, position, release, self.tool_force.copy(), f_eq)
         if u.switches != switches:
             self.handover_version += 1
@@ -199,11 +196,10 @@ class CoarseMesh(DerivedOutputs, Initialization):
 
     def _get_fmu_state(self):
         return {"unit": self.unit.state(), "f_in": self.f_in.copy(), "handover_version": self.handover_version,
-                "positioned": self._positioned, "f_eq_given": self._f_eq_given}
+                "positioned": self._positioned}
 
     def _set_fmu_state(self, state):
         self.unit.restore(state["unit"])
         self.f_in[:] = state["f_in"]
         self.handover_version, self._positioned = state["handover_version"], state["positioned"]
-        self._f_eq_given = state["f_eq_given"]
         self._publish()

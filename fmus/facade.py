@@ -78,6 +78,7 @@ class PortVariables:
         self.paths: list[str] = []
         self.shapes: dict[str, tuple] = {}
         self._refs: dict[str, list[int]] = {}  # quantity -> its value references
+        self._set: set[int] = set()  # the value references a master has set (``was_set``)
         self._parameters = []  # (owner, attr, offset, size) of every parameter; size None: a scalar
 
     # --- what a build provides: its variable classes and enums, and how it lays out ``fields`` ------
@@ -131,6 +132,7 @@ class PortVariables:
             hook()
 
     def _changed(self, vrs):
+        self._set.update(vrs)
         hook = getattr(self.slave, "inputs_changed", None)
         if hook is not None:
             hook(vrs)
@@ -201,6 +203,11 @@ class PortVariables:
         ref = self._string("parameter_problems", text, None, CALCULATED,
                            "what is wrong with the parameters, one per line (empty: nothing)")
         self._declared("parameter_problems", (), CALCULATED, None, [ref])
+
+    def was_set(self, name) -> bool:
+        """Whether a master has ever set (an entry of) the input quantity ``name``: an optional input
+        (orchestrator.system.OPTIONAL_PORT_INPUTS) that nothing is connected to never is."""
+        return not self._set.isdisjoint(self._refs[name])
 
     def references(self, names) -> set:
         """Value references of the quantities ``names`` (every entry of each)."""
