@@ -44,6 +44,11 @@ def scheme(dissipation: float = 0.0) -> tuple[float, float]:
     return (GAMMA, BETA) if d == 0 else (0.5 + d, (1.0 + d) ** 2 / 4)
 
 
+def effective_matrix(M, C, K, dt: float, gamma: float = GAMMA, beta: float = BETA) -> sp.csr_matrix:
+    """M~ = M + gamma dt C + beta dt^2 K."""
+    return (M + gamma * dt * C + beta * dt**2 * K).tocsr()
+
+
 class Newmark:
     """Newmark stepper for M a + C v + K u = f.
 
@@ -81,7 +86,7 @@ class Newmark:
         self.method = method
         self.gamma, self.beta = scheme(dissipation)  # the scheme, read by ports built on this stepper
         self.bc = bc or Dirichlet(n)
-        effective = (self.M + self.gamma * self.dt * self.C + self.beta * self.dt**2 * self.K).tocsr()
+        effective = effective_matrix(self.M, self.C, self.K, self.dt, self.gamma, self.beta)
         self.effective = effective
         self.precision = precision
         n_free = self.bc.free.size

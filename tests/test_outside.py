@@ -9,6 +9,7 @@ from models.coupled import CoupledBody, _node_dofs
 from models.errors import ModelError
 from models.fe import Dirichlet
 from models.fe.solvers import factorize
+from models.newmark import effective_matrix
 from models.outside import OutsideFactor
 from tests.layered import DAMPED, layers
 
@@ -16,7 +17,7 @@ H = 0.01
 
 
 def _effective(M, K):
-    return M + 0.5 * H * DAMPED.matrix(M, K) + 0.25 * H**2 * K
+    return effective_matrix(M, DAMPED.matrix(M, K), K, H)
 
 
 @pytest.mark.parametrize("region", [0, 1])

@@ -5,7 +5,7 @@ import numpy as np
 from models.coupled import CoupledBody
 from models.errors import ModelError
 from models.fe.solvers import factorize
-from models.newmark import Newmark
+from models.newmark import Newmark, effective_matrix
 from models.norton import ProviderPort
 from models.outside import OutsideFactor
 from models.units.contact import region_surface
@@ -141,8 +141,8 @@ class CoarseUnit:
             return ProviderPort(system.stepper(self.H, self.method), body.port_provider)
         whole = self._whole_body().stepper
         K_region, M_region = body.region_matrices
-        s = whole.gamma * self.H
-        effective_region = M_region + s * self.damping.matrix(M_region, K_region) + whole.beta * self.H**2 * K_region
+        effective_region = effective_matrix(M_region, self.damping.matrix(M_region, K_region), K_region, self.H,
+                                            whole.gamma, whole.beta)
         outside_free = node_dofs(body.region.outside_nodes)[system.bc.free]
         effective = OutsideFactor(whole._factor, whole.bc.free, outside_free, effective_region)
         masses = OutsideFactor(whole.mass_factorization(), whole.bc.free, outside_free, M_region)
