@@ -291,6 +291,20 @@ def test_cutting_removes_elements_under_a_hard_press_and_keeps_the_port_valid():
     assert device.x[2] < 0.0385
 
 
+def test_a_cut_mid_interval_does_not_start_the_coarse_interval_again(monkeypatch):
+    # A cut rebuilds the child's consumer with the same parent port: the interval under way goes on
+    # (its profile, its running means), so the child starts each coarse interval once, cut or not.
+    from models.norton import ConsumerPort
+
+    starts = []
+    original = ConsumerPort.start_interval
+    monkeypatch.setattr(ConsumerPort, "start_interval",
+                        lambda self, *args, **kwargs: starts.append(1) or original(self, *args, **kwargs))
+    child, _, _ = cutting_chain(cut_force=0.02)
+    assert child.cut_count > 0
+    assert len(starts) == 120
+
+
 def test_no_cut_below_the_cutting_force():
     child, _, _ = cutting_chain(cut_force=1.0)
     assert child.cut_count == 0

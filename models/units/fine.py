@@ -106,7 +106,7 @@ class FineUnit:
             self.consumer.reset_interval()
             return
         self._csys = csys
-        previous = self.consumer
+        previous, carried = self.consumer, False
         self.consumer = ConsumerPort(csys.M, csys.C, csys.K, self.h, self.body.port_consumer, r["Z"],
                                      bc=csys.bc, method=self.method, rayleigh=csys.rayleigh, precision=self.precision,
                                      parts=csys.stepper_parts, dissipation=self.dissipation, scheme=REGION_SCHEME)
@@ -116,8 +116,10 @@ class FineUnit:
             s.u[s.bc.fixed] = s.v[s.bc.fixed] = s.a[s.bc.fixed] = 0.0
             if np.array_equal(previous.matrix, self.consumer.matrix):  # the same port (a cut): its interval goes on
                 self.consumer.set_interval_state(previous.interval_state())
+                carried = True
         self._built_version = r["version"]
-        self._started_t0, self._force_terms = None, None
+        if not carried:  # (a cut mid-interval does not start the interval again)
+            self._started_t0, self._force_terms = None, None
         self.tool.attach(self.consumer.stepper)
 
     def _reusable(self, csys) -> bool:
