@@ -10,6 +10,7 @@ from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, DerivedOu
                          body_material, body_parameters, body_problems, check_step, guarded, read_config,
                          tool_values_of)
 from models.bodyconfig import BodyConfig
+from models.norton import REGION_SCHEME, Pipeline
 from models.units.fine import CHILD_DISSIPATION
 
 
@@ -73,13 +74,29 @@ class ChildMesh(DerivedOutputs, Initialization):
         v.scalar("region.n", self, "r_n", INPUT, kind=Integer, description="live port DOFs (the rest is padding)")
         v.vector("region.f", self, "f_out", w, OUTPUT,
                  description="port force on the parent, its mean over the interval, N")
+        pipelining = []
+        if v.ARRAYS:  # optional: given by an overlapped parent, whose data then come one interval late
+            self.p_f_spec, self.p_u_free, self.p_held = (np.zeros(w) for _ in range(3))
+            self.p_B1, self.p_D = np.zeros((w, w)), np.zeros((w, w))
+            v.vector("region.f_spec", self, "p_f_spec", w, INPUT,
+                     description="(optional) the parent's next equivalent force from its speculative step, N")
+            v.vector("region.u_free", self, "p_u_free", w, INPUT, description="(optional) its free port "
+                     "displacement at t0 + H, m")
+            v.vector("region.held", self, "p_held", w, INPUT, description="(optional) the port force it held, N")
+            v.matrix("region.B1", self, "p_B1", w, w, INPUT, description="(optional) change of its next equivalent "
+                     "force per change of the port force")
+            v.matrix("region.D", self, "p_D", w, w, INPUT, description="(optional) change of its port displacement "
+                     "per change of the port force, m/N")
+            pipelining = [f"region.{n}" for n in ("f_spec", "u_free", "held", "B1", "D")]
+        self._pipelined_by = None  # (version, Pipeline) built from region.B1 and region.D
         tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip, m"),
                                           ("tool.f", (3,), "force of the tool on the body, N"),
                                           ("tool.f_eq", (3,),
                                            "(optional) the equivalent force tool.f was solved against, N")],
                          INPUT)
         self.tool_position, self.tool_force, self.tool_f_eq = tool["tool.position"], tool["tool.f"], tool["tool.f_eq"]
-        feed = [f"region.{n}" for n in ("t0", "H", "version", "n", "f_eq0", "f_eq1", "u", "Z")] + ["tool.position"]
+        feed = [f"region.{n}" for n in ("t0", "H", "version", "n", "f_eq0", "f_eq1", "u", "Z")] + pipelining
+        feed += ["tool.position"]
         feed += ["handover.version", "active_region", "handover.u", "handover.v"]
         self._tool_idle = {"Z": np.zeros((3, 3)), **{k: np.zeros(3) for k in TOOL_VECTORS}, "t0": 0.0, "H": 0.0,
                            "version": 0}
@@ -192,6 +209,13 @@ class ChildMesh(DerivedOutputs, Initialization):
 
     def _push_region(self):
         self.unit.set_region(self.rZ, self.r_f_eq0, self.r_f_eq1, self.r_u, self.r_t0, self.r_H, self.r_version)
+        if getattr(self, "p_f_spec", None) is not None and self.ports.was_set("region.f_spec"):
+            n = self.unit.n
+            if self._pipelined_by is None or self._pipelined_by[0] != self.r_version:
+                self._pipelined_by = (self.r_version, Pipeline(self.p_B1[:n, :n], self.p_D[:n, :n], REGION_SCHEME))
+            self.unit.set_pipeline(dict(spec=self.p_f_spec[:n].copy(), u_free=self.p_u_free[:n].copy(),
+                                        held=self.p_held[:n].copy(), pipeline=self._pipelined_by[1],
+                                        version=self.r_version))
 
     def do_step(self, current_time, step_size):
         return self.step_result(guarded(self, STEP, self._step, current_time, step_size), current_time + step_size)

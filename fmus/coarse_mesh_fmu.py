@@ -56,6 +56,19 @@ class CoarseMesh(DerivedOutputs, Initialization):
         v.scalar("region.n", self, "n", OUTPUT, kind=Integer, description="live port DOFs (the rest is padding)")
         v.vector("region.f", self, "f_in", w, INPUT,
                  description="port force on the parent, its mean over [t0, t0 + H], N")
+        if v.ARRAYS:  # pipelining (docs/design.md): moved only when this unit's step overlaps its child's
+            v.vector("region.f_spec", self, "pipe_f_spec", w, OUTPUT,
+                     description="the next interval's equivalent force from the speculative free step, N")
+            v.vector("region.u_free", self, "pipe_u_free", w, OUTPUT,
+                     description="free port displacement at t0 + H, m")
+            v.vector("region.held", self, "pipe_held", w, OUTPUT, description="port force held over [t0, t0 + H], N")
+            v.matrix("region.B1", self, "pipe_B1", w, w, OUTPUT,
+                     description="the next equivalent force's change per change of the port force (with Z)")
+            v.matrix("region.D", self, "pipe_D", w, w, OUTPUT,
+                     description="the port displacement's change at t0 + H per change of the port force, m/N")
+        v.scalar("overlap.wait", self, "overlap_wait", OUTPUT, kind=Integer, depends_on=["tool.position"],
+                 description="1 when the next step must be waited for (it switches region, or the coarse mesh "
+                 "renders the tool); 0: it may run while the children step (overlap = true)")
         v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
         v.vector("port_force_total", self, "port_total", 3, OUTPUT,
                  description="resultant of the port forces the child exerts on the parent, N")
@@ -89,6 +102,7 @@ class CoarseMesh(DerivedOutputs, Initialization):
         self._position_refs = v.references(feed)
         self._positioned = False  # no tool position given yet: keep the active region
         self._contact_warned = False  # said once
+        self._pipelining = False  # the pipelining outputs were read: each step computes them
 
     def inputs_changed(self, vrs):
         if not self._positioned and not self._position_refs.isdisjoint(vrs):
@@ -112,6 +126,21 @@ class CoarseMesh(DerivedOutputs, Initialization):
     def do_step(self, current_time, step_size):
         return self.step_result(guarded(self, STEP, self._step, current_time, step_size), current_time + step_size)
 
+    def _position(self):
+        """The tool position the next step picks the region with; None before one was given."""
+        return self.tool_position if self._positioned and np.all(np.isfinite(self.tool_position)) else None
+
+    @property
+    def overlap_wait(self) -> int:
+        """1 when the next step, with the inputs as set, switches region or steps the whole parent (which
+        renders the tool at its own step): its outputs are needed at once. Else 0: the child forms the next
+        interval's equivalent itself from the pipelining data, and the step may run meanwhile."""
+        u = self.unit
+        if u is None or u.active == WHOLE:
+            return 1
+        position = self._position()
+        return int(position is not None and u.region_for(position) != u.active)
+
     def _step(self, t, h):
         check_step(h, self.step_size)
         u = self.unit
@@ -119,7 +148,7 @@ class CoarseMesh(DerivedOutputs, Initialization):
         if self.release_region == u.active != WHOLE:
             k = 3 * u.region_node_count(u.active)
             release = (self.release_u[:k], self.release_v[:k])
-        position = self.tool_position if self._positioned and np.all(np.isfinite(self.tool_position)) else None
+        position = self._position()
         self._warn_of_coarse_contact()
         switches = u.switches
         f_eq = self.tool_f_eq.copy() if self.ports.was_set("tool.f_eq") else None  # optional
@@ -127,6 +156,8 @@ class CoarseMesh(DerivedOutputs, Initialization):
         if u.switches != switches:
             self.handover_version += 1
         self._publish()
+        if self._pipelining:  # read after the step before: computed within the step, which may overlap
+            self.derived("pipe_f_spec", self._pipeline)  # the children's (not when the master reads them)
         return True
 
     def _warn_of_coarse_contact(self):
@@ -188,6 +219,28 @@ class CoarseMesh(DerivedOutputs, Initialization):
             out["handover_u"][: hu.size], out["handover_v"][: hv.size] = hu, hv
         return out
 
+    def _pipeline(self):
+        """The pipelining data of the interval the outputs hold for (CoarseUnit.pipeline_data: one
+        speculative step), padded; zeros over no region."""
+        w = self.width
+        out = {"pipe_f_spec": np.zeros(w), "pipe_u_free": np.zeros(w), "pipe_held": np.zeros(w),
+               "pipe_B1": np.zeros((w, w)), "pipe_D": np.zeros((w, w))}
+        if not self._pipelining and self.unit is not None and not self._initializing:
+            self._pipelining = True  # from now on every step computes them; every prepared region's B1 now
+            self.unit.prepare_pipelines()
+        data = None if self.unit is None or self._initializing else self.unit.pipeline_data()
+        if data is not None:
+            u = self.unit
+            out["pipe_f_spec"], out["pipe_u_free"], out["pipe_held"] = (u.padded(data[k]) for k in
+                                                                         ("spec", "u_free", "held"))
+            out["pipe_B1"], out["pipe_D"] = u.padded(data["pipeline"].B1), u.padded(data["pipeline"].D)
+        return out
+
+    pipe_f_spec = property(lambda self: self.derived("pipe_f_spec", self._pipeline))
+    pipe_u_free = property(lambda self: self.derived("pipe_u_free", self._pipeline))
+    pipe_held = property(lambda self: self.derived("pipe_held", self._pipeline))
+    pipe_B1 = property(lambda self: self.derived("pipe_B1", self._pipeline))
+    pipe_D = property(lambda self: self.derived("pipe_D", self._pipeline))
     energy = property(lambda self: self.derived("energy", self._energy))
     port_total = property(lambda self: self.derived("port_total", self._port_total))
     handover_u = property(lambda self: self.derived("handover_u", self._handover))

@@ -83,6 +83,9 @@ class PortVariables:
 
     # --- what a build provides: its variable classes and enums, and how it lays out ``fields`` ------
     KINDS: dict = {}  # "Real", "Integer", "Boolean" -> the build's variable class
+    # one variable per quantity (FMI 3); quantities of n x n entries that only a pipelined port needs are
+    # declared in that build alone (FMI 2's model description would grow by two Z's worth of scalars)
+    ARRAYS = False
     STRING = None  # its String class
     CAUSALITY = None  # its causality enum
     VARIABILITY = None  # its variability enum

@@ -27,6 +27,7 @@ class Fmi3Ports(PortVariables):
     """
 
     KINDS, STRING = {"Real": Float64, "Integer": Int64, "Boolean": Boolean}, String
+    ARRAYS = True
     CAUSALITY, VARIABILITY = Fmi3Causality, Fmi3Variability
 
     def __init__(self, slave):

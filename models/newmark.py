@@ -193,6 +193,37 @@ class Newmark:
             a[free] = self._factor.solve(rhs) - alpha * v_pred[free]
         return self._advance(u_pred, v_pred, a)
 
+    def step_columns(self, U, V, A, F=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``step`` for k states at once, each a column of U, V, A (n, k) under the loads F (n, k; default
+        none), the fixed DOFs held at zero: one solve with k right-hand sides instead of k solves (a
+        pipelined port's B1 needs a step from each of its n unit states). Returns the new (U, V, A); the
+        stepper's own state is untouched."""
+        U, V, A = (np.asarray(x, dtype=float) for x in (U, V, A))
+        F = np.zeros_like(U) if F is None else np.asarray(F, dtype=float)
+        dt, beta, gamma = self.dt, self.beta, self.gamma
+        u_pred = U + dt * V + (0.5 - beta) * dt**2 * A
+        v_pred = V + (1 - gamma) * dt * A
+        fixed, free = self.bc.fixed, self.bc.free
+        product = getattr(self._K, "__self__", None)  # a sparse matrix's own product takes the k columns
+        K = (lambda X: product @ X) if product is not None else (
+            lambda X: np.column_stack([self._K(x) for x in X.T]) if X.shape[1] else np.zeros_like(X))
+        a = np.zeros_like(U)
+        if fixed.size:
+            a[fixed] = -u_pred[fixed] / (beta * dt**2)
+        if self._rayleigh is None:
+            r = F - self.C @ v_pred - K(u_pred)
+            rhs = r[free] - (self._effective_fc @ a[fixed] if fixed.size else 0.0)
+            a[free] = self._factor.solve(rhs)
+        else:
+            alpha, w_coefficient, block = self._rayleigh
+            r = F - K(u_pred + w_coefficient * v_pred)
+            if block is not None:
+                dofs, R = block
+                r[dofs] -= R @ v_pred[dofs]
+            rhs = r[free] - (self._effective_fc @ (a[fixed] + alpha * v_pred[fixed]) if fixed.size else 0.0)
+            a[free] = self._factor.solve(rhs) - alpha * v_pred[free]
+        return u_pred + beta * dt**2 * a, v_pred + gamma * dt * a, a
+
     def _advance(self, u_pred, v_pred, a):
         self.u = u_pred + self.beta * self.dt**2 * a
         self.v = v_pred + self.gamma * self.dt * a

@@ -217,6 +217,8 @@ class ProviderPort:
             self.matrix = 0.5 * (S + S.T)
         self.force = np.zeros(self.n)
         self._LT = self.L.T if isinstance(self.L, FactoredInterpolation) else self.L.T.tocsr()  # once, not per step
+        self._columns = None  # "mean", pipelining: one step's (U, V, A) from each unit correction (pipeline_matrices)
+        self._spec = None  # "mean": the speculative step kept (speculate(keep=True)), for the next free step
 
     def move(self, interpolation: FactoredInterpolation, response, gram):
         """The same port at another point of the same stepper (a sliding tool): L, M~^-1 L^T and
@@ -275,20 +277,45 @@ class ProviderPort:
         return f_eq0, self.force - self.matrix @ self.port_state()
 
     def saved(self) -> dict:
-        """The port's own state (the force, and for "mean" the load the acceleration holds and the last F),
-        copied, for ``restore``."""
+        """The port's own state (the force, and for "mean" the load the acceleration holds, the last F and
+        the speculative step kept), copied, for ``restore``."""
         return dict(force=self._force.copy(), end=self._end.copy(),
-                    F_prev=None if self._F_prev is None else self._F_prev.copy())
+                    F_prev=None if self._F_prev is None else self._F_prev.copy(), spec=self._saved_spec())
 
     def restore(self, saved: dict):
+        """Back to ``saved``, the stepper's state already restored (a kept speculative step is tied to it)."""
         self._force, self._end = np.copy(saved["force"]), np.copy(saved["end"])
         self._F_prev = None if saved["F_prev"] is None else np.copy(saved["F_prev"])
+        spec = saved.get("spec")
+        self._spec = None
+        if spec is not None:
+            s = self.stepper
+            self._spec = dict(state=tuple(np.copy(x) for x in spec["state"]), end=np.copy(spec["end"]),
+                              **{spec["at"]: (s.u, s.v, s.a)})
+            if spec["change"] is not None:
+                self._spec["change"] = np.copy(spec["change"])
+
+    def _saved_spec(self) -> dict | None:
+        """The kept speculative step, copied, with which of its states the stepper is now in ("base": its
+        start; "corrected": its start corrected), or None when it is in neither (the step no longer applies)."""
+        spec, s = self._spec, self.stepper
+        if spec is None:
+            return None
+        now = (s.u, s.v, s.a)
+        at = next((k for k in ("corrected", "base") if k in spec and all(x is y for x, y in zip(spec[k], now))),
+                  None)
+        if at is None:
+            return None
+        return dict(state=tuple(np.copy(x) for x in spec["state"]), end=np.copy(spec["end"]), at=at,
+                    change=np.copy(spec["change"]) if "change" in spec else None)
 
     def _mean_free_step(self, f_ext=None) -> tuple[np.ndarray, np.ndarray]:
         """The "mean" scheme's free step: the held mean force Lambda as the step's mean port load (the
         end load 2 Lambda - the load the acceleration holds), F = Lambda - Z v_free, and the line
         (F - s / 2, F + s / 2) with s the change of F since the interval before."""
-        F = self._mean_step(f_ext)
+        F = self._kept_step() if f_ext is None else None
+        if F is None:
+            F = self._mean_step(f_ext)
         slope = np.zeros(self.n) if self._F_prev is None else F - self._F_prev
         self._F_prev = F
         return F - 0.5 * slope, F + 0.5 * slope
@@ -300,6 +327,24 @@ class ProviderPort:
         before = self.values(s.u)
         self._end = 2.0 * self._force - self._end
         s.step(self._port_load(self._end, f_ext))
+        return self._force - self.matrix @ ((self.values(s.u) - before) / s.dt)
+
+    def _kept_step(self) -> np.ndarray | None:
+        """The free step from the speculative one kept during the interval before, when the stepper is
+        that step's start corrected by ``correct`` and nothing else: the step is linear in its start state
+        and its end load does not depend on the correction, so it is the speculative step plus the kept
+        columns' step (pipeline_matrices) times the correction, without a solve. F as ``_mean_step``'s;
+        None when it does not apply (the step is then taken)."""
+        spec, self._spec = self._spec, None
+        s = self.stepper
+        if spec is None or "corrected" not in spec or any(
+                x is not y for x, y in zip(spec["corrected"], (s.u, s.v, s.a))):
+            return None
+        before = self.values(s.u)
+        (u, v, a), (U, V, A), change = spec["state"], self._columns, spec["change"]
+        s.u, s.v, s.a = u + U @ change, v + V @ change, a + A @ change
+        s.steps += 1
+        self._end = spec["end"]
         return self._force - self.matrix @ ((self.values(s.u) - before) / s.dt)
 
     def _port_load(self, force, f_ext=None) -> np.ndarray:
@@ -323,31 +368,22 @@ class ProviderPort:
         M~^-1 L^T e_i, twice that for "mean", Delta v = gamma H Delta a, Delta u = beta H^2 Delta a), with
         that increment held as the load ("end") or no load ("mean": its end load does not change, since
         the acceleration already holds the increment twice and the mean holds it once); D = beta H^2
-        L M~^-1 L^T (twice that for "mean"). n solves, constant while Z and H are; the stepper's state is
-        kept."""
+        L M~^-1 L^T (twice that for "mean"). One solve with n right-hand sides, constant while Z and H are;
+        the stepper's state is kept."""
         if self.mode != "dynamic":
             raise ModelError(f"pipelining needs the dynamic coupling, not {self.mode}")
         s, n = self.stepper, self.n
-        saved = (s.u, s.v, s.a, s.steps)
-        free = s.bc.free
         scale = 2.0 if self.scheme == "mean" else 1.0
-        G = np.empty((n, n))
-        try:
-            for i in range(n):
-                e = np.zeros(n)
-                e[i] = 1.0
-                da = np.zeros(s.n_dofs)
-                da[free] = scale * self._response[:, i]
-                s.u, s.v, s.a = s.beta * s.dt**2 * da, s.gamma * s.dt * da, da
-                if self.scheme == "mean":
-                    start = self.values(s.u)
-                    s.step(self._port_load(np.zeros(n)))
-                    G[:, i] = (self.values(s.u) - start) / s.dt
-                else:
-                    s.step(self._port_load(e))
-                    G[:, i] = self.values(s.v)
-        finally:
-            s.u, s.v, s.a, s.steps = saved
+        # the n unit states stepped at once (Newmark.step_columns: one solve with n right-hand sides)
+        A = np.zeros((s.n_dofs, n))
+        A[s.bc.free] = self._response
+        U, V = s.beta * s.dt**2 * A, s.gamma * s.dt * A
+        if self.scheme == "mean":
+            self._columns = s.step_columns(U, V, A)  # of a unit change of the end load: kept for _kept_step
+            G = scale * (self.values(self._columns[0]) - self.values(U)) / s.dt
+        else:
+            loads = np.column_stack([self._port_load(e) for e in np.eye(n)]) if n else np.zeros((s.n_dofs, 0))
+            G = self.values(s.step_columns(U, V, A, loads)[1])
         gram = self.values_of_response()
         return np.eye(n) - self.matrix @ G, scale * s.beta * s.dt**2 * gram
 
@@ -360,15 +396,21 @@ class ProviderPort:
             return self.L @ full
         return self.L @ self._response
 
-    def speculate(self, f_ext=None) -> np.ndarray:
+    def speculate(self, f_ext=None, keep=False) -> np.ndarray:
         """The next interval's f_eq1 ("end"; F for "mean") as if the port force did not change: a free step
         from the current state (the free state of the interval just offered, not yet corrected) with the
-        held force. The stepper's state is kept. ``f_ext``: the next interval's load on the provider."""
+        held force. The stepper's state is kept. ``f_ext``: the next interval's load on the provider.
+        ``keep`` ("mean", after pipeline_matrices): the step is kept, and the next free step, after the
+        correction, is formed from it without a solve (``_kept_step``): pipelining then costs one solve
+        per interval, as the step alone does."""
         s = self.stepper
         saved = (s.u, s.v, s.a, s.steps, self._end)
         try:
             if self.scheme == "mean":
-                return self._mean_step(f_ext)
+                F = self._mean_step(f_ext)
+                if keep and f_ext is None and self._columns is not None:
+                    self._spec = dict(base=saved[:3], state=(s.u, s.v, s.a), end=self._end)
+                return F
             s.step(self._port_load(self.force, f_ext))
             return self.force - self.matrix @ self.values(s.v)
         finally:
@@ -399,11 +441,17 @@ class ProviderPort:
                 da[s.bc.free] = self._response @ change
             else:
                 da = self._response @ change
+            spec = self._spec
+            kept = spec is not None and "base" in spec and all(x is y for x, y in zip(spec["base"], (s.u, s.v, s.a)))
             s.u = s.u + s.beta * s.dt**2 * da
             s.v = s.v + s.gamma * s.dt * da
             s.a = s.a + da
             if self.scheme == "mean":
                 self._end = self._end + change
+            if kept:  # the speculative step's start, corrected: the next free step can be formed from it
+                spec["corrected"], spec["change"] = (s.u, s.v, s.a), change
+            else:
+                self._spec = None
         self._force = port_force
 
 

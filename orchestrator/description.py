@@ -41,7 +41,7 @@ from pathlib import Path
 from orchestrator.errors import ScenarioError
 
 _CONDITION = re.compile(r"^\s*(?P<unit>\w+)\.(?P<var>[\w.\[\],]+)\s*(?P<op>==|!=)\s*(?P<value>-?\d+)\s*$")
-_UNIT_KEYS = {"fmu", "step", "parameters", "active_when"}
+_UNIT_KEYS = {"fmu", "step", "parameters", "active_when", "overlap"}
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 _RECORD_KEYS = {"signals", "fields"}
 # one process for every unit; a worker process each; the fastest unit (the device) in a worker on the wall
@@ -86,6 +86,9 @@ class UnitSpec:
     step: float
     parameters: dict = field(default_factory=dict)
     active_when: Condition | None = None
+    # steps while the faster units step its next interval; its outputs reach them one of its steps later
+    # (orchestrator/master.py, docs/design.md "Overlapping the coarse mesh's step")
+    overlap: bool = False
 
 
 @dataclass(frozen=True)
@@ -213,7 +216,11 @@ def parse_description(data: dict, path: Path) -> SystemDescription:
             problems.append(f"{w}: 'parameters' must be a table")
             parameters = {}
         condition = _condition(problems, w, spec["active_when"]) if "active_when" in spec else None
-        units[name] = UnitSpec(name, fmu_path, step, dict(parameters), condition)
+        overlap = spec.get("overlap", False)
+        if not isinstance(overlap, bool):
+            problems.append(f"{w}: overlap must be true or false, got {overlap!r}")
+            overlap = False
+        units[name] = UnitSpec(name, fmu_path, step, dict(parameters), condition, overlap)
     for fmu_path, names in missing.items():
         problems.append(f"{where}: unit{'s' if len(names) > 1 else ''} {', '.join(names)}: {missing_fmu(fmu_path)}")
     for u in units.values():

@@ -15,6 +15,13 @@ Written by hand: no co-simulation library offers the order the Norton port needs
 Between its communication points a faster unit keeps reading a slower unit's outputs as they were at
 the slower unit's last communication point. The master knows slaves, links and ticks, nothing else.
 
+A unit marked ``overlap = true`` (one, the slowest) steps while the faster units step its next interval:
+at its tick the master sets its inputs and, when its Integer output ``overlap.wait`` reads 0, starts its
+step and goes on; at its next tick it waits for that step to end, moves what the step gave (one of its
+steps late, which a consumer of a pipelined Norton port makes exact: docs/design.md), and starts the next.
+When ``overlap.wait`` reads 1 (a region switch, the coarse mesh rendering the tool) the step is taken
+in order as above. Observers' reads of the unit during its step wait for it (``when_settled``).
+
 ``algorithm = "jacobi"`` in a description drops phase 1: every unit steps on the values moved at the
 last tick, as fixed-step masters such as libcosim do. That is only for comparisons: a Norton port's
 provider then corrects with the consumer's force of one step before (see README, "Other masters").
@@ -152,8 +159,59 @@ class Master:
         self._observers = [(max(1, int(getattr(o, "every", 1) or 1)), o) for o in self.observers
                            if not getattr(o, "idle", False)]
         self._cycles = {}  # active set -> the plan of each phase of the tick cycle, filled as met
+        self._overlap = self._overlapped(system, slaves)  # (unit, its overlap.wait getter) or None
+        self.in_flight = None  # (unit, tick its step started, the batches its outputs move in, whether it decides)
+        self._later = []  # observers' reads of the unit in flight: fn(slave), called when its step has ended
+        self.overlapped_steps = 0  # the overlapped unit's steps that ran while the faster units stepped
         self.stop_requested = False
         self.initialized = False
+
+    def _overlapped(self, system, slaves):
+        from orchestrator.system import OVERLAP_WAIT
+
+        names = [u for u in slaves if system.description.units[u].overlap]
+        if not names:
+            return None
+        u = names[0]
+        slave = slaves[u]
+        if getattr(slave, "start_step", None) is None or getattr(slave, "finish_step", None) is None:
+            raise SimulationError(f"unit {u}: overlap = true, but its slave cannot step in the background (it "
+                                  "runs in a worker process of its own: orchestrator/workers.py)")
+        return u, prepared(slave, "getter", "Integer", [system.variables[u][OVERLAP_WAIT].value_reference])
+
+    def when_settled(self, unit: str, read):
+        """``read(slave)`` of ``unit`` now, or, while its step is in flight, when that step has ended (in
+        the order asked): what it reads is then what it would have been right after the step."""
+        if self.in_flight is not None and self.in_flight[0] == unit:
+            self._later.append(read)
+        else:
+            read(self.slaves[unit])
+
+    def settle(self):
+        """Wait for the overlapped unit's step in flight, if any, and do what its end does: the active set
+        checked (the step must not have changed it: its overlap.wait read 0), its outputs moved, the
+        observers' reads of it made."""
+        if self.in_flight is None:
+            return
+        u, started, batches, decides = self.in_flight
+        self.in_flight = None
+        slave, tally = self.slaves[u], self._tally[u]
+        t0 = time.perf_counter()
+        slave.finish_step()
+        tally[1] += time.perf_counter() - t0
+        self._gates_stale(u)
+        later, self._later = self._later, []
+        if decides:
+            before = self.active
+            newly = self._evaluate_activation()
+            if self.active != before or newly:
+                raise SimulationError(f"unit {u}: its step ending at t = {self.time_of(started):g} s changed the "
+                                      "active units, though its overlap.wait read 0 before it (its faster units "
+                                      "have already stepped on): its FMU must report 1 for such a step")
+        for read in later:
+            read(slave)
+        for b in batches:
+            self._move(b)
 
     @property
     def steps(self) -> dict:
@@ -320,6 +378,7 @@ class Master:
         if not self.initialized:
             self.initialize()
         self._advance(end, should_stop=should_stop, stoppable=True)
+        self.settle()
         self.stop_requested = False  # a request stops one run
 
     def _advance(self, end: int, clock=time.perf_counter, should_stop=None, stoppable=False):
@@ -327,7 +386,7 @@ class Master:
         ``should_stop()`` is true). One loop, with what every tick reads held in locals: on a trivial
         unit the master's own share of a tick (outside the timed step) fell from 0.50 to 0.34 us."""
         cycles, period, start, base = self._cycles, self._period, self._start, self._base
-        gates, observers, move = self._gates, self._observers, self._move
+        gates, observers, move, overlap = self._gates, self._observers, self._move, self._overlap
         T, cycle = self.tick, None  # the active set's plans by phase: it changes only where a unit decides
         while T < end:
             if stoppable and (self.stop_requested or (should_stop is not None and should_stop())):
@@ -341,8 +400,25 @@ class Master:
             plan = cycle[T % period] if cycle is not None else None
             unit_steps, after, decides, ending = plan if plan is not None else self._plan(T)
             for u, pulls, slave, ticks, h, tally in unit_steps:
-                for b in pulls:
-                    move(b)
+                if overlap is not None and u == overlap[0]:
+                    self.settle()
+                    for b in pulls:
+                        move(b)
+                    if not overlap[1]()[0]:  # its step may run while the faster units step on
+                        t0 = clock()
+                        slave.start_step(start + (T - ticks) * base, h)
+                        tally[1] += clock() - t0
+                        tally[0] += 1
+                        self.overlapped_steps += 1
+                        self._gates_stale(u)
+                        held = [b for b in after if b.source == u]
+                        after = [b for b in after if b.source != u]
+                        self.in_flight = (u, T, held, decides and u in self._deciders)
+                        decides = decides and any(d in self._deciders for d in ending if d != u)
+                        continue
+                else:
+                    for b in pulls:
+                        move(b)
                 t0 = clock()  # timed here, not by a wrapper around each slave: a call per step costs
                 slave.do_step(start + (T - ticks) * base, h)
                 tally[1] += clock() - t0
@@ -377,6 +453,13 @@ class Master:
 
     def terminate(self):
         problems = []
+        if self.in_flight is not None:  # a run stopped by an error elsewhere: its last step ends first
+            unit = self.in_flight[0]
+            try:
+                self.settle()
+            except Exception as exc:
+                problems.append(f"unit {unit}: its last step failed: {exc}")
+                self.in_flight, self._later = None, []
         for u, s in self.slaves.items():
             try:
                 s.terminate()

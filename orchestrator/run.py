@@ -5,6 +5,7 @@ A run writes results/<system>-<timestamp>/: run.toml (the description as resolve
 rate), timing.json (wall time per unit, achieved rates) and signals.png.
 """
 
+import collections
 import csv
 import json
 import sys
@@ -95,6 +96,7 @@ class SignalRecorder:
         self.writer = csv.writer(self.file)
         self.writer.writerow(["time"] + [f"{u}.{name}" for u, name in self.columns])
         self.rows, self.written = 0, None  # rows written, and the tick of the last
+        self._pending = collections.deque()  # [row, reads still to come] not yet written, in order
 
     @property
     def idle(self) -> bool:
@@ -113,16 +115,32 @@ class SignalRecorder:
             self._write(master, master.tick)
 
     def _write(self, master, tick):
+        """The row of ``tick``; a unit whose step is in flight (overlap) fills its columns when that step
+        has ended, and the rows behind it wait: written in order, one coarse step late."""
         self.written = tick
         row = [master.time_of(tick)] + [""] * len(self.columns)
+        entry = [row, 1]  # the row, and how many of its units' reads are still to come (1: being made)
+        self._pending.append(entry)
         for (unit, vtype), (refs, cols) in self.groups.items():
             if unit in master.active:
-                for col, value in zip(cols, master.slaves[unit].get_values(vtype, refs)):
-                    row[col] = value.hex() if isinstance(value, bytes) else value  # a Binary as hex digits
-        self.writer.writerow(row)
-        self.rows += 1
-        if self.rows % 50 == 0:
-            self.file.flush()
+                entry[1] += 1
+                master.when_settled(unit, lambda slave, vtype=vtype, refs=refs, cols=cols: self._fill(
+                    entry, cols, slave.get_values(vtype, refs)))
+        self._fill(entry, [], [])
+
+    def _fill(self, entry, cols, values):
+        row = entry[0]
+        for col, value in zip(cols, values):
+            row[col] = value.hex() if isinstance(value, bytes) else value  # a Binary as hex digits
+        entry[1] -= 1
+        self._flush()
+
+    def _flush(self):
+        while self._pending and self._pending[0][1] == 0:
+            self.writer.writerow(self._pending.popleft()[0])
+            self.rows += 1
+            if self.rows % 50 == 0:
+                self.file.flush()
 
     def close(self):
         self.file.close()
@@ -181,17 +199,23 @@ class FieldRecorder:
         t = master.time_of(tick)
         self.times.append(t)
         for key, (unit, refs) in self.fields.items():
-            values = (np.asarray(master.slaves[unit].get_values("Real", refs), dtype="<f8") if unit in master.active
-                      else np.full(self.sizes[key], np.nan))
-            self.raw[key].write(values.tobytes())
-            cells = {}
-            if unit in master.active:
-                slave = master.slaves[unit]
-                cells = {name: slave.get_values("Real", refs) for name, refs in self.cell_fields.get(key, {}).items()}
-            if key in self.series:
-                self.series[key].add(t, values, cells)
-            if np.all(np.isfinite(values)):
-                self.last[key], self.last_time[key], self.last_cells[key] = values, t, cells
+            if unit in master.active:  # (a unit whose step is in flight: when it has ended, frames in order)
+                master.when_settled(unit, lambda slave, key=key, refs=refs: self._frame(key, t, slave, refs))
+            else:
+                self._frame(key, t, None, refs)
+
+    def _frame(self, key, t, slave, refs):
+        """The frame of ``key`` at ``t`` from ``slave`` (None: the unit is inactive, a frame of NaN)."""
+        values = (np.asarray(slave.get_values("Real", refs), dtype="<f8") if slave is not None
+                  else np.full(self.sizes[key], np.nan))
+        self.raw[key].write(values.tobytes())
+        cells = {}
+        if slave is not None:
+            cells = {name: slave.get_values("Real", refs) for name, refs in self.cell_fields.get(key, {}).items()}
+        if key in self.series:
+            self.series[key].add(t, values, cells)
+        if np.all(np.isfinite(values)):
+            self.last[key], self.last_time[key], self.last_cells[key] = values, t, cells
 
     def close(self):
         for key, f in self.raw.items():
@@ -351,7 +375,8 @@ def open_system(path, stop_time=None, execution=None, real_time=None):
     unit's ``parameter_problems`` and every value an FMU refuses are reported as a ScenarioError
     before t = 0. ``execution`` overrides the description's: "concurrent" opens each unit in a worker
     process of its own (orchestrator.workers.WorkerSlave); with ``real_time`` too, the fastest unit's
-    worker steps it on the wall clock (orchestrator.paced.PacedSlave)."""
+    worker steps it on the wall clock (orchestrator.paced.PacedSlave). A unit with ``overlap = true``
+    is in a worker of its own in every execution."""
     desc, system = check_system(path)
     wrong = stop_problems(desc, system.ticks, system.base_tick, stop_time)
     if wrong:
@@ -368,6 +393,10 @@ def open_system(path, stop_time=None, execution=None, real_time=None):
                 from orchestrator.paced import PacedSlave
 
                 slaves[u.name] = PacedSlave(u.fmu, u.name, start_values(desc, system, u.name))
+            elif u.overlap and kind is FmuSlave:  # it steps alongside the others: in a worker of its own
+                from orchestrator.workers import WorkerSlave
+
+                slaves[u.name] = WorkerSlave(u.fmu, u.name, start_values(desc, system, u.name))
             else:
                 slaves[u.name] = kind(u.fmu, u.name, start_values(desc, system, u.name))
         problems = []
@@ -444,6 +473,8 @@ def resolved_description(desc, system, stop: float, real_time: bool) -> dict:
             entry["parameters"] = own
         if u.active_when:
             entry["active_when"] = str(u.active_when)
+        if u.overlap:
+            entry["overlap"] = True
         units[u.name] = entry
     data = {"name": desc.name, "stop_time": stop, "start_time": desc.start_time, "base_tick": float(system.base_tick),
             "real_time": bool(real_time), "algorithm": desc.algorithm, "execution": desc.execution}
@@ -559,6 +590,12 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         error = exc
     finally:
         wall = time.perf_counter() - wall0
+        try:  # an overlapped step still in flight ends, and the rows waiting for it are written
+            master.settle()
+        except Finished as exc:
+            finished = finished or exc
+        except SimulationError as exc:
+            error = error or exc
         if finished is not None:
             signals.last_row(master)
         for o in observers:
@@ -573,7 +610,9 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
                   "units": {u: {"steps": master.steps[u], "step_seconds": master.step_seconds[u],
                                 "exchange_seconds": t.exchange_seconds,
                                 "achieved_rate_hz": master.steps[u] / loop if loop > 0 else None,
-                                "nominal_rate_hz": 1.0 / desc.units[u].step} for u, t in timed.items()}}
+                                "nominal_rate_hz": 1.0 / desc.units[u].step}
+                            | ({"overlapped_steps": master.overlapped_steps} if desc.units[u].overlap else {})
+                            for u, t in timed.items()}}
         if pacer is not None:
             from orchestrator.paced import percentiles
 

@@ -153,6 +153,13 @@ def _fits(vtype: str, value, native: str | None = None) -> bool:
 # were never set): a provider's <port>.f_eq, the equivalent force the consumer solved its force against
 # (docs/design.md, "A late provider")
 OPTIONAL_PORT_INPUTS = frozenset({"f_eq"})
+# what a Norton port's provider publishes so that its consumer can form the next interval's equivalent itself
+# (docs/design.md, "Pipelining a Norton port"): moved only from a provider whose step overlaps (``overlap =
+# true``), else a consumer keeps its start values and takes the provider's equivalents as they come. B1 and D
+# change only with Z, so they move with the port's version as Z does.
+PIPELINE_PORT_QUANTITIES = frozenset({"f_spec", "u_free", "held", "B1", "D"})
+WITH_THE_VERSION = frozenset({"Z", "B1", "D"})
+OVERLAP_WAIT = "overlap.wait"  # an overlapped unit's Integer output: 1 when its next step must be waited for
 
 FILE_PATH = "FilePath"  # the declared type of a String parameter that names a file
 
@@ -352,8 +359,11 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                     and v.causality == "output"}
             ins = {n[len(pd) + 1:]: v for n, v in by_unit[dst].items() if n.startswith(pd + ".")
                    and v.causality == "input"}
+            overlapped = desc.units[src].overlap
             for rest, vi in ins.items():
                 vo = outs.get(rest)
+                if base_name(rest) in PIPELINE_PORT_QUANTITIES and not (overlapped and vo is not None):
+                    continue  # the consumer takes the provider's equivalents as they come
                 if vo is None and base_name(rest) in OPTIONAL_PORT_INPUTS:
                     continue  # the other side does not give it: the input keeps its start value
                 if vo is None:
@@ -366,7 +376,7 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
                 else:
                     # a port's impedance changes only with its version (DESIGN.md section 4), and the
                     # version itself needs moving only when it changes
-                    is_z = base_name(rest) == "Z"
+                    is_z = base_name(rest) in WITH_THE_VERSION
                     gate = by_unit[src].get(f"{ps}.version") if is_z or rest == "version" else None
                     links.append(Link(src, vo, dst, vi, gate, condition))
 
@@ -385,7 +395,7 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             if v.causality != "input":
                 continue
             src = sources.get((unit, name), [])
-            if not src and base_name(name).rpartition(".")[2] in OPTIONAL_PORT_INPUTS:
+            if not src and base_name(name).rpartition(".")[2] in OPTIONAL_PORT_INPUTS | PIPELINE_PORT_QUANTITIES:
                 continue  # an optional port quantity (a tool port given fixed values, or a consumer without it)
             if not src and name not in parameters[unit] and base_name(name) not in parameters[unit]:
                 # (a fixed value counts as a source; an FMI 2 vector may be given by its base name)
@@ -425,12 +435,58 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
         ticks[u] = max(1, int(round(ratio)))
 
     problems += [f"{where}: {p}" for p in stop_problems(desc, ticks, tick, desc.stop_time)]
+    problems += [f"{where}: {p}" for p in overlap_problems(desc, by_unit, ticks, links, port_pairs)]
     ordered = []
     if not problems:
         ordered = _order(links, dependencies, problems, where)
     if problems:
         raise ScenarioError(problems)
     return ResolvedSystem(desc, by_unit, ordered, ticks, tick, dependencies, port_pairs, parameters)
+
+
+def overlap_problems(desc: SystemDescription, by_unit: dict, ticks: dict, links: list, port_pairs: list) -> list[str]:
+    """What keeps the units marked ``overlap = true`` from stepping while the faster units step: the master
+    supports one, the slowest, whose step is a whole multiple of every other's, with the fast-first
+    algorithm; it says when a step must be waited for (OVERLAP_WAIT), and each Norton port it provides
+    carries the pipelining quantities to its consumer, which forms its equivalents from them."""
+    overlapped = [u for u in desc.units.values() if u.overlap]
+    if not overlapped:
+        return []
+    out = []
+    if len(overlapped) > 1:
+        out.append(f"units {', '.join(u.name for u in overlapped)}: overlap = true on more than one unit (the "
+                   "master overlaps one, the slowest)")
+    if desc.algorithm != "fast-first":
+        out.append(f"overlap = true needs algorithm = \"fast-first\", not {desc.algorithm!r}")
+    for u in overlapped[:1]:
+        k = ticks.get(u.name)
+        slower = [o for o, t in ticks.items() if o != u.name and k is not None and (t >= k or k % t)]
+        if slower:
+            out.append(f"unit {u.name}: overlap = true needs the slowest unit, whose step is a whole multiple of "
+                       f"every other's; not so for {', '.join(slower)}")
+        wait = by_unit[u.name].get(OVERLAP_WAIT)
+        if wait is None or wait.causality != "output" or wait.type != "Integer":
+            out.append(f"unit {u.name}: overlap = true, but it has no Integer output {OVERLAP_WAIT} (1 when its next "
+                       "step must be waited for): its FMU cannot say when stepping it alongside the others is exact")
+        # each of its Norton ports that offers the pipelining quantities must carry them all (a port that
+        # offers none, the coarse mesh's tool port, serves only while the unit's overlap.wait is 1)
+        for provider, consumer in port_pairs:
+            if provider != u.name:
+                continue
+            moved = {base_name(x.output.name): x for x in links if x.source == provider and x.target == consumer}
+            for port in sorted({n[: -len(".f_eq0")] for n in moved if n.endswith(".f_eq0")}):
+                offered = any(_expand(by_unit[provider], f"{port}.{q}") for q in PIPELINE_PORT_QUANTITIES)
+                missing = sorted(q for q in PIPELINE_PORT_QUANTITIES if f"{port}.{q}" not in moved)
+                if not offered and moved[f"{port}.f_eq0"].condition is not None:
+                    continue  # serves only sometimes: the unit waits then (its overlap.wait)
+                if offered and missing:
+                    out.append(f"unit {u.name}: overlap = true, but its port {port} to {consumer} does not carry "
+                               f"{', '.join(missing)} ({consumer} has no such inputs: an FMI 2 build has none), so "
+                               f"{consumer} could not form the port's equivalents itself")
+                elif not offered:
+                    out.append(f"unit {u.name}: overlap = true, but it offers no pipelining data on its port {port} "
+                               f"({', '.join(sorted(PIPELINE_PORT_QUANTITIES))}; an FMI 2 build has none)")
+    return out
 
 
 def _order(links, dependencies, problems, where):

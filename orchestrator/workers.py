@@ -32,6 +32,7 @@ class WorkerSlave:
         self.path, self.name = Path(path), name
         self._warnings: list[str] = []  # what the unit logged as warnings, once each (kept at terminate)
         self._prepared = 0
+        self._stepping = False  # a step started (start_step) whose reply has not been read
         ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: nothing of the master's FMUs inherited
         self._conn, child = ctx.Pipe()
         self.process = ctx.Process(target=_serve, args=(child, str(path), name, dict(parameters or {}), os.getpid()),
@@ -71,6 +72,18 @@ class WorkerSlave:
     def do_step(self, t: float, h: float):
         self._call("do_step", t, h)
 
+    def start_step(self, t: float, h: float):
+        """Start the step and return: the worker steps while the master goes on (``overlap = true``).
+        The next call waits for it first; ``finish_step`` waits for it alone."""
+        self._send("do_step", t, h)
+        self._stepping = True
+
+    def finish_step(self):
+        """Wait for the step ``start_step`` started (raises what it raised); nothing when none is."""
+        if self._stepping:
+            self._stepping = False
+            self._reply()
+
     def get(self, names) -> dict:
         return self._call("get", None, list(names))
 
@@ -91,6 +104,10 @@ class WorkerSlave:
         """Terminate the FMU in its worker, which then exits; a worker that does not is killed."""
         try:
             if self.process.is_alive() and not self._conn.closed:
+                try:
+                    self.finish_step()
+                except SimulationError:  # a step that failed: the run reports it; the worker still stops
+                    pass
                 self._warnings = self._call("terminate")
         except SimulationError:
             pass
@@ -107,11 +124,15 @@ class WorkerSlave:
         return self._prepared
 
     def _call(self, op, *args):
+        self.finish_step()
+        self._send(op, *args)
+        return self._reply()
+
+    def _send(self, op, *args):
         try:
             self._conn.send((op, args))
         except (BrokenPipeError, ConnectionResetError, OSError):
             raise self._died() from None
-        return self._reply()
 
     def _reply(self):
         try:

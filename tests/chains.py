@@ -8,12 +8,14 @@ def hand_region_data(coarse, fine):
                     coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version)
 
 
-def coarse_interval(coarse, fine, n, h, device=None, tool_force=None, position=None, on_step=None):
-    """Interval n: region data down, m fine steps (each with the device's substeps), port force up.
+def coarse_interval(coarse, fine, n, h, device=None, tool_force=None, position=None, on_step=None, hand=True):
+    """Interval n: region data down (``hand``: else the caller gave them), m fine steps (each with the
+    device's substeps), port force up.
 
     Without a device, ``tool_force(t)`` (3,) pushes at ``position``. ``on_step(t)`` runs after each fine step.
     """
-    hand_region_data(coarse, fine)
+    if hand:
+        hand_region_data(coarse, fine)
     m = int(round(coarse.H / h))
     for k in range(m):
         t = (n * m + k) * h

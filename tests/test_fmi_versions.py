@@ -9,7 +9,7 @@ import pytest
 from orchestrator.cli import main
 from orchestrator.fmi import read_variables
 from orchestrator.run import read_signals, run_system
-from orchestrator.system import elements
+from orchestrator.system import PIPELINE_PORT_QUANTITIES, elements
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -17,11 +17,15 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.parametrize("name", ["CoarseMesh", "FineMesh", "HapticDevice", "Cutting"])
 def test_both_builds_declare_the_same_quantities(tiny, tiny2, name):
     # every FMI 3 variable is the FMI 2 build's scalars of the same name, causality and kind, in the
-    # same order: the facade declares each quantity once
+    # same order: the facade declares each quantity once; only the FMI 3 build has the region port's
+    # pipelining data (n x n arrays, for an overlapped coarse mesh: docs/design.md)
+    pipelining = {f"region.{q}" for q in PIPELINE_PORT_QUANTITIES}
     fmi3 = [(e, v.causality, v.type) for v in read_variables(tiny[name]) if v.causality != "independent"
-            for e in elements(v)]
+            and v.name not in pipelining for e in elements(v)]
     fmi2 = [(v.name, v.causality, v.type) for v in read_variables(tiny2[name])]
     assert fmi3 == fmi2
+    given = {v.name for v in read_variables(tiny[name])} & pipelining
+    assert given == (pipelining if name in ("CoarseMesh", "FineMesh", "Cutting") else set())
     arrays = [v for v in read_variables(tiny[name]) if v.shape]
     assert arrays and all(len(v.shape) in (1, 2) for v in arrays)
 
@@ -30,7 +34,7 @@ def test_the_paper_body_ports_are_one_variable_each(paper):
     v = {x.name: x for x in read_variables(paper["FineMesh"])}
     n = v["region.f_eq0"].shape[0]
     assert n == 135 and v["region.Z"].shape == (n, n) and v["tool.Z"].shape == (3, 3)
-    assert len(v) < 60  # against 38,000 scalars in the FMI 2 build
+    assert len(v) < 70  # against 38,000 scalars in the FMI 2 build
 
 
 def _palpation(fmus, folder: Path) -> Path:

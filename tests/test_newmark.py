@@ -185,3 +185,28 @@ def test_single_precision_products_keep_the_undamped_energy_and_follow_double():
     assert np.ptp(e_double) <= 1e-10 * e_double[0]
     assert 0 < np.ptp(e_single) <= 1e-4 * e_single[0]  # rounded, and bounded (20,000 steps: 7e-5)
     assert np.abs(u_single - u_double).max() <= 1e-3 * np.abs(u_double).max()  # undamped: measured 1.5e-4
+
+
+@pytest.mark.parametrize("supported, rayleigh", [(True, False), (True, True), (False, True)])
+def test_stepping_several_states_at_once_is_stepping_each(supported, rayleigh):
+    # step_columns (a pipelined port's B1: n unit states, one solve with n right-hand sides) must give
+    # what step gives for each column, the fixed DOFs held at zero, whatever the damping's form
+    beam = Cantilever("Hex20", (4, 1, 1), slenderness=8)
+    if not supported:
+        beam.bc = Dirichlet(beam.K.shape[0])
+    damping = RayleighDamping(alpha=3.0, beta=2e-4)
+    C = damping.matrix(beam.M, beam.K)
+    stepper = Newmark(beam.M, C, beam.K, dt=1e-3, bc=beam.bc,
+                      rayleigh=(damping.alpha, damping.beta) if rayleigh else None)
+    assert (stepper._rayleigh is not None) == rayleigh
+    rng = np.random.default_rng(7)
+    U, V, A, F = (rng.normal(size=(beam.K.shape[0], 3)) for _ in range(4))
+    for X in (U, V, A):
+        X[beam.bc.fixed] = 0.0
+    together = stepper.step_columns(U, V, A, F)
+    assert not np.any(stepper.u)  # its own state untouched
+    for j in range(3):
+        stepper.u, stepper.v, stepper.a = U[:, j].copy(), V[:, j].copy(), A[:, j].copy()
+        stepper.step(F[:, j])
+        for mine, theirs in zip((stepper.u, stepper.v, stepper.a), together):
+            assert np.abs(theirs[:, j] - mine).max() <= 1e-12 * np.abs(mine).max()

@@ -186,6 +186,54 @@ def test_a_child_that_forms_each_region_equivalent_itself_runs_the_sequential_sc
     assert fine.pipeline_mismatch <= 1e-12 * np.abs(f_seq).max()
 
 
+def test_a_child_given_the_parents_data_one_interval_late_runs_the_sequential_scheme():
+    # The overlapped parent (docs/design.md, "Overlapping the coarse mesh's step"): its step with the port
+    # force of interval n - 1 runs while the child steps interval n, so at interval n the child has the
+    # data the parent published one interval before (those of n - 1, with the pipelining data of n) and
+    # forms n's equivalent itself. A step that hands over (a new version) is waited for: its data are
+    # fresh. The run equals the sequential one that takes the parent's equivalents, to rounding.
+    where, press = centre_press()
+    runs = []
+    for overlapped in (False, True):
+        coarse, fine = started_chain()
+        forces, states, published = [], [], []
+        for n in range(30):
+            if n == 20:
+                hand_over_again(coarse, fine, n, press, where)
+            if not overlapped:
+                hand_region_data(coarse, fine)
+            elif n == 0 or n == 20:  # the parent's data are fresh: waited for
+                hand_region_data(coarse, fine)
+                fine.set_pipeline(coarse.pipeline_data())
+                fresh = n
+            elif n - 2 >= fresh:  # what the parent's step with interval n - 2's force published
+                fine.set_region(*published[n - 2][0])
+                fine.set_pipeline(published[n - 2][1])
+            coarse_interval(coarse, fine, n, H_FINE, tool_force=press, position=where, hand=False)
+            published.append(((coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
+                               coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version), coarse.pipeline_data()))
+            forces.append(fine.region_force().copy())
+            states.append(fine.consumer.stepper.u.copy())
+        runs.append((np.array(forces), np.array(states), fine))
+    (f_seq, u_seq, _), (f_late, u_late, fine) = runs
+    assert np.abs(f_seq).max() > 1e-3  # N: the press reached the port
+    assert np.abs(f_late - f_seq).max() <= 1e-12 * np.abs(f_seq).max()
+    assert np.abs(u_late - u_seq).max() <= 1e-12 * np.abs(u_seq).max()
+    assert fine.pipelined_intervals == 30 - 2  # all but the first and the first after the new version
+
+
+def test_a_child_refuses_pipelined_region_data_more_than_one_interval_old():
+    where, press = centre_press()
+    coarse, fine = started_chain()
+    hand_region_data(coarse, fine)
+    fine.set_pipeline(coarse.pipeline_data())
+    for n in (0, 1):  # the second interval formed from the first's pipelining data
+        coarse_interval(coarse, fine, n, H_FINE, tool_force=press, position=where, hand=False)
+    assert fine.pipelined_intervals == 1
+    with pytest.raises(ModelError, match="more than one interval old"):
+        fine.tool_outputs(where, 2 * M * H_FINE)
+
+
 def test_coarse_and_fine_units_reproduce_the_two_level_driver():
     body = coupled_body()
     node = body.surface_node_nearest(CENTRE_TOP)

@@ -111,6 +111,14 @@ class CoarseUnit:
         self._whole_body().prepare()
         return self
 
+    def prepare_pipelines(self):
+        """Form the pipelining matrices (B1, D) of every region built so far now, not at its first switch
+        (on the large body about 3 s each: one solve of the port's width of columns)."""
+        for region, (_, port, _) in self._ports.items():
+            if region not in self._pipelines:
+                self._pipelines[region] = Pipeline(*port.pipeline_matrices(), port.scheme)
+        return self
+
     def _whole_body(self) -> WholeBody:
         if self.whole is None:
             self.whole = WholeBody(self.layers, self.material, self.damping, self.H, self.method)
@@ -292,14 +300,15 @@ class CoarseUnit:
         """What the child needs to form the next interval's region equivalent itself (docs/design.md,
         "Pipelining a Norton port"), for the interval the outputs hold for: the speculative F of the next
         one, the free port displacement at t0 + H, the force held over this interval, the active port's
-        Pipeline (B1, D: n solves, once per region) and the version they belong to; None over no region.
-        Costs a speculative step; the stepper's state is kept."""
+        Pipeline (B1, D: one solve of n columns, once per region) and the version they belong to; None over no region.
+        Costs a speculative step, which the next step then reuses (ProviderPort.speculate(keep=True)): with
+        pipelining a coarse step costs one solve, as without; the stepper's state is kept."""
         if self.active == WHOLE:
             return None
         if self.active not in self._pipelines:
             self._pipelines[self.active] = Pipeline(*self.port.pipeline_matrices(), self.port.scheme)
         s = self.port.stepper
-        return dict(spec=self.port.speculate(), u_free=s.u[self.port.port].copy(), held=self.port.force.copy(),
+        return dict(spec=self.port.speculate(keep=True), u_free=s.u[self.port.port].copy(), held=self.port.force.copy(),
                     pipeline=self._pipelines[self.active], version=self.version)
 
     def padded(self, x) -> np.ndarray:

@@ -37,6 +37,7 @@ class FineUnit:
         self.precision = check_precision(precision)  # of the child's dense products (models.fe.solvers)
         self.dissipation = float(dissipation)  # the child's Newmark scheme (models.newmark.scheme)
         self.body = CoupledBody(layers, region, material, damping)
+        self.region_index = region
         self.n = self.body.port_consumer.size
         if self.n > width:
             raise ModelError(f"region {region} has {self.n} port DOFs, more than the port width {width}")
@@ -136,7 +137,24 @@ class FineUnit:
 
     def _theta(self, t_end):
         r = self.region_in
-        return 1.0 if r["H"] <= 0 else min(max((t_end - r["t0"]) / r["H"], 0.0), 1.0)
+        t0 = r["t0"] if self._started_t0 is None else self._started_t0
+        return 1.0 if r["H"] <= 0 else min(max((t_end - t0) / r["H"], 0.0), 1.0)
+
+    def _interval_start(self, t) -> tuple[float, bool]:
+        """(start of the coarse interval that step [t, t + h] belongs to, whether the region data are one
+        interval behind it). A parent that steps while its child does (an overlapped parent, docs/design.md,
+        "Overlapping the coarse mesh's step") delivers the data of interval k during interval k + 1, with
+        the pipelining data of k + 1; the child then forms k + 1's equivalent itself."""
+        r = self.region_in
+        H, tol = r["H"], 1e-6 * self.h
+        if H <= 0 or t < r["t0"] + H - tol or self._pipeline_in is None:
+            # (without pipelining data: a master that reads the outputs before it sets the new region data,
+            # as libcosim's observers do, gets the last interval's end; the outputs follow the new data)
+            return r["t0"], False
+        if t >= r["t0"] + 2 * H - tol:
+            raise ModelError(f"region {self.region_index}: at t = {t:g} s the parent's region data are for "
+                             f"[{r['t0']:g}, {r['t0'] + H:g}] s, more than one interval old")
+        return r["t0"] + H, True
 
     # --- hand-over and release ---------------------------------------------------------------------
     def _now(self) -> tuple[np.ndarray, np.ndarray]:
@@ -196,26 +214,36 @@ class FineUnit:
 
     def _region_load(self, t):
         r = self.region_in
-        self._started_here = self._started_t0 != r["t0"]
+        start, behind = self._interval_start(t)
+        self._started_here = self._started_t0 != start
         if self._started_here:
             self._interval_before = (self.consumer.interval_state(), self._started_t0, self._pipeline_used,
                                      self.pipelined_intervals, self.pipeline_mismatch)
-            f_eq0, f_eq1, u = self._formed() or (r["f_eq0"], r["f_eq1"], r["u"])
+            if behind:  # the parent's data of the interval that ended came with those of this one
+                formed = self._formed(self._pipeline_in, compare=False)
+                if formed is None:
+                    raise ModelError(f"region {self.region_index}: at t = {t:g} s the region data are one "
+                                     "interval behind and their pipelining data are of another region version")
+            else:
+                formed = self._formed(self._pipeline_used) or (r["f_eq0"], r["f_eq1"], r["u"])
+            f_eq0, f_eq1, u = formed
             self.consumer.start_interval(f_eq0, f_eq1, r["H"] or None, u if r["H"] > 0 else None)
-            self._started_t0 = r["t0"]
+            self._started_t0 = start
             self._pipeline_used = self._pipeline_in
         return self.consumer.load(self._theta(t + self.h))
 
-    def _formed(self):
-        """(f_eq0, f_eq1, u) of the interval starting now, formed from the data that came with the one
-        that ended (same region version) and this unit's port force over it; None without them."""
-        data, r = self._pipeline_used, self.region_in
+    def _formed(self, data, compare=True):
+        """(f_eq0, f_eq1, u) of the interval starting now, formed from ``data``, the pipelining data that
+        came with the interval that ended (same region version), and this unit's port force over it;
+        None without them. ``compare``: the parent's own data for it are at hand, to measure against."""
+        r = self.region_in
         if data is None or data["version"] != r["version"] or self._started_t0 is None:
             return None
         formed = data["pipeline"].next_interval((self.consumer.f_eq0, self.consumer.f_eq1), data["spec"],
                                                 data["u_free"], data["held"], self.consumer.port_force())
-        self.pipeline_mismatch = max(self.pipeline_mismatch, *(
-            float(np.abs(a - b).max()) for a, b in zip(formed[:2], (r["f_eq0"], r["f_eq1"]))))
+        if compare:
+            self.pipeline_mismatch = max(self.pipeline_mismatch, *(
+                float(np.abs(a - b).max()) for a, b in zip(formed[:2], (r["f_eq0"], r["f_eq1"]))))
         self.pipelined_intervals += 1
         return formed
 
