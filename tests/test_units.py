@@ -159,30 +159,50 @@ def test_a_parent_switching_back_and_forth_relaxes_as_it_did_the_first_time():
     assert len(units[0]._relaxations) == 2
 
 
+def press_twice(feed):
+    """The centre press over 30 intervals, the parent handing the same port over again at interval 20,
+    run twice: taking the parent's region data at each interval, and with ``feed(n, coarse, fine,
+    published)`` giving the child its data (``published``: per interval so far, what the parent published
+    after it: its region data and pipelining data). Both must give the same port forces and states to
+    rounding, and the second run's child must have formed all but two intervals' equivalents itself (not
+    the first, nor the first after the new version). Returns the first run's port forces and the second's child."""
+    where, press = centre_press()
+    runs = []
+    for given in (None, feed):
+        coarse, fine = started_chain()
+        forces, states, published = [], [], []
+        for n in range(30):
+            if n == 20:
+                hand_over_again(coarse, fine, n, press, where)
+            if given is None:
+                hand_region_data(coarse, fine)
+            else:
+                given(n, coarse, fine, published)
+            coarse_interval(coarse, fine, n, H_FINE, tool_force=press, position=where, hand=False)
+            published.append(((coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
+                               coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version),
+                              coarse.pipeline_data() if given is not None else None))
+            forces.append(fine.region_force().copy())
+            states.append(fine.consumer.stepper.u.copy())
+        runs.append((np.array(forces), np.array(states), fine))
+    (f_seq, u_seq, _), (f, u, fine) = runs
+    assert np.abs(f_seq).max() > 1e-3  # N: the press reached the port
+    assert np.abs(f - f_seq).max() <= 1e-12 * np.abs(f_seq).max()
+    assert np.abs(u - u_seq).max() <= 1e-12 * np.abs(u_seq).max()
+    assert fine.pipelined_intervals == 30 - 2
+    return f_seq, fine
+
+
 def test_a_child_that_forms_each_region_equivalent_itself_runs_the_sequential_scheme():
     # Pipelining in the units (docs/design.md, "Pipelining a Norton port"): the parent publishes, with
     # each interval, the speculative step of the next one; the child forms that next interval's
     # equivalent itself from it and its own port force, so it would not need the parent's step. Run in
     # the sequential loop, this equals the run that takes the parent's equivalents, to rounding.
-    where, press = centre_press()
-    runs = []
-    for pipelined in (False, True):
-        coarse, fine = started_chain()
-        forces, states = [], []
-        for n in range(30):
-            if n == 20:  # a new version, whose first interval is the parent's
-                hand_over_again(coarse, fine, n, press, where)
-            if pipelined:
-                fine.set_pipeline(coarse.pipeline_data())
-            coarse_interval(coarse, fine, n, H_FINE, tool_force=press, position=where)
-            forces.append(fine.region_force().copy())
-            states.append(fine.consumer.stepper.u.copy())
-        runs.append((np.array(forces), np.array(states), fine))
-    (f_seq, u_seq, _), (f_pipe, u_pipe, fine) = runs
-    assert np.abs(f_seq).max() > 1e-3  # N: the press reached the port
-    assert np.abs(f_pipe - f_seq).max() <= 1e-12 * np.abs(f_seq).max()
-    assert np.abs(u_pipe - u_seq).max() <= 1e-12 * np.abs(u_seq).max()
-    assert fine.pipelined_intervals == 30 - 2  # not the first, nor the first after the new version
+    def feed(n, coarse, fine, published):
+        fine.set_pipeline(coarse.pipeline_data())
+        hand_region_data(coarse, fine)
+
+    f_seq, fine = press_twice(feed)
     assert fine.pipeline_mismatch <= 1e-12 * np.abs(f_seq).max()
 
 
@@ -192,34 +212,18 @@ def test_a_child_given_the_parents_data_one_interval_late_runs_the_sequential_sc
     # data the parent published one interval before (those of n - 1, with the pipelining data of n) and
     # forms n's equivalent itself. A step that hands over (a new version) is waited for: its data are
     # fresh. The run equals the sequential one that takes the parent's equivalents, to rounding.
-    where, press = centre_press()
-    runs = []
-    for overlapped in (False, True):
-        coarse, fine = started_chain()
-        forces, states, published = [], [], []
-        for n in range(30):
-            if n == 20:
-                hand_over_again(coarse, fine, n, press, where)
-            if not overlapped:
-                hand_region_data(coarse, fine)
-            elif n == 0 or n == 20:  # the parent's data are fresh: waited for
-                hand_region_data(coarse, fine)
-                fine.set_pipeline(coarse.pipeline_data())
-                fresh = n
-            elif n - 2 >= fresh:  # what the parent's step with interval n - 2's force published
-                fine.set_region(*published[n - 2][0])
-                fine.set_pipeline(published[n - 2][1])
-            coarse_interval(coarse, fine, n, H_FINE, tool_force=press, position=where, hand=False)
-            published.append(((coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
-                               coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version), coarse.pipeline_data()))
-            forces.append(fine.region_force().copy())
-            states.append(fine.consumer.stepper.u.copy())
-        runs.append((np.array(forces), np.array(states), fine))
-    (f_seq, u_seq, _), (f_late, u_late, fine) = runs
-    assert np.abs(f_seq).max() > 1e-3  # N: the press reached the port
-    assert np.abs(f_late - f_seq).max() <= 1e-12 * np.abs(f_seq).max()
-    assert np.abs(u_late - u_seq).max() <= 1e-12 * np.abs(u_seq).max()
-    assert fine.pipelined_intervals == 30 - 2  # all but the first and the first after the new version
+    fresh = []
+
+    def feed(n, coarse, fine, published):
+        if n in (0, 20):  # the parent's data are fresh: waited for
+            hand_region_data(coarse, fine)
+            fine.set_pipeline(coarse.pipeline_data())
+            fresh.append(n)
+        elif n - 2 >= fresh[-1]:  # what the parent's step with interval n - 2's force published
+            fine.set_region(*published[n - 2][0])
+            fine.set_pipeline(published[n - 2][1])
+
+    press_twice(feed)
 
 
 def test_a_child_refuses_pipelined_region_data_more_than_one_interval_old():
