@@ -201,6 +201,8 @@ class Master:
         tally[1] += time.perf_counter() - t0
         self._gates_stale(u)
         later, self._later = self._later, []
+        for read in later:
+            read(slave)
         if decides:
             before = self.active
             newly = self._evaluate_activation()
@@ -208,8 +210,6 @@ class Master:
                 raise SimulationError(f"unit {u}: its step ending at t = {self.time_of(started):g} s changed the "
                                       "active units, though its overlap.wait read 0 before it (its faster units "
                                       "have already stepped on): its FMU must report 1 for such a step")
-        for read in later:
-            read(slave)
         for b in batches:
             self._move(b)
 

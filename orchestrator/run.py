@@ -143,6 +143,9 @@ class SignalRecorder:
                 self.file.flush()
 
     def close(self):
+        for row, _ in self._pending:  # rows still waiting for a unit whose step never ended (it failed)
+            self.writer.writerow(row)
+        self._pending.clear()
         self.file.close()
 
 

@@ -144,6 +144,34 @@ def test_observers_read_an_overlapped_unit_as_it_is_right_after_its_step(tmp_pat
     assert dict(rows)[5] == dict(rows)[9] == 0.005 and dict(rows)[10] == 0.01 and dict(rows)[20] == 0.02
 
 
+def test_rows_waiting_for_a_step_that_failed_are_kept_with_that_units_cells_empty(tmp_path):
+    from orchestrator.run import SignalRecorder
+
+    master, _, slow = slow_and_fast(tmp_path)
+    finish = slow.finish_step
+
+    def failing():
+        if slow.pending is not None and slow.pending[0] >= 0.01:
+            slow.pending = None
+            raise SimulationError("unit slow: step at t = 0.01 s failed")
+        finish()
+    slow.finish_step = failing
+    system = master.system
+    system.description.record_signals.extend([("slow", "y"), ("fast", "y")])
+    recorder = SignalRecorder(system, tmp_path / "signals.csv", 1)
+    master.observers.append(recorder)
+    master._observers = [(1, recorder)]
+    with pytest.raises(SimulationError, match="step at t = 0.01 s failed"):
+        master.run()
+    recorder.close()
+    header, data = read_signals(tmp_path / "signals.csv")
+    assert header == ["time", "slow.y", "fast.y"]
+    # every tick up to the failure is there: slow's cells where its step had ended, empty after
+    assert data.shape[0] == 20 and np.allclose(data[:, 0], np.arange(20) / 1000)
+    assert np.all(np.isfinite(data[:15, 1])) and np.all(np.isnan(data[15:, 1]))
+    assert np.allclose(data[:, 2], np.arange(20) / 1000)
+
+
 def overlap_units():
     slow = MockSlave("slow", inputs=["x"], outputs=["y", "overlap.wait"], integer=["overlap.wait"])
     fast = MockSlave("fast", inputs=["y"], outputs=["x"])
