@@ -4,6 +4,8 @@ late the device's steps and how old its data are.
 
 Run:  .venv/bin/python tests/benchmarks/bench_overlap.py [--seconds 20] [--rounds 2]
       [--out results/benchmarks/overlap.md]
+      .venv/bin/python tests/benchmarks/bench_overlap.py --coarse-steps [--steps 6]
+      (prints what one coarse step of the large body costs, plain and with the pipelining data)
 
 models/systems/large.toml on FMUs built from models/bodies/large.toml (36k parent DOFs, coarse at 10 Hz,
 children at 1 kHz, device at 4 kHz), BLAS on one thread, each run a fresh `norton-cosim run` process.
@@ -30,12 +32,55 @@ from tests.benchmarks.bench_latency import CLI, LARGE, ROOT, ms, run  # noqa: E4
 MODES = {"deterministic": [], "haptic loop": ["--haptic-loop"]}
 
 
+def coarse_steps(steps: int):
+    """The large body's CoarseUnit in this process: set-up, then ``steps`` plain steps, then as many with
+    the pipelining data published before each (the first forms B1 and D), each timed."""
+    import time
+    import tomllib
+
+    from threadpoolctl import threadpool_limits
+
+    from fmus.facade import FMU_FACTORIZATION
+    from models.bodyconfig import BodyConfig
+    from models.fe import Material, RayleighDamping
+    from models.units.coarse import CoarseUnit
+
+    config = BodyConfig.from_dict(tomllib.loads(LARGE[1].read_text()))
+    with threadpool_limits(limits=1):
+        t = time.perf_counter()
+        layers = config.layers()
+        width = config.port_width(layers)
+        unit = CoarseUnit(layers, Material(5e3, 0.45, 1000.0), RayleighDamping(2.0, 1e-3), 0.1, width,
+                          method=FMU_FACTORIZATION, outside="auto").prepare()
+        unit.start(0.0)
+        print(f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.node()}: set-up "
+              f"{time.perf_counter() - t:.1f} s, port width {width}")
+        force = np.zeros(width)
+        for pipelined in (False, True):
+            step_ms, data_ms = [], []
+            for _ in range(steps):
+                if pipelined:
+                    t = time.perf_counter()
+                    unit.pipeline_data()
+                    data_ms.append(1e3 * (time.perf_counter() - t))
+                t = time.perf_counter()
+                unit.step(force)
+                step_ms.append(1e3 * (time.perf_counter() - t))
+            print(("with pipelining" if pipelined else "plain") + ": step ms " + " ".join(f"{x:.0f}" for x in step_ms)
+                  + ("; pipeline_data ms " + " ".join(f"{x:.0f}" for x in data_ms) if pipelined else ""))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "benchmarks" / "overlap.md")
+    parser.add_argument("--coarse-steps", action="store_true", help="time the large body's coarse steps alone")
+    parser.add_argument("--steps", type=int, default=6)
     args = parser.parse_args()
+    if args.coarse_steps:
+        coarse_steps(args.steps)
+        return
     started = datetime.now(timezone.utc)
     rows = []
     with tempfile.TemporaryDirectory() as folder:
