@@ -162,36 +162,9 @@ class Newmark:
         ``u_fixed`` gives the fixed DOFs' displacement at the step's end (default zero).
         """
         f = self._vector(f, "load")
-        dt, beta, gamma = self.dt, self.beta, self.gamma
-        u_pred = self.u + dt * self.v + (0.5 - beta) * dt**2 * self.a
-        v_pred = self.v + (1 - gamma) * dt * self.a
-        fixed, free = self.bc.fixed, self.bc.free
-        if self._rayleigh is not None and not fixed.size:  # every DOF free (a child region): no indexing
-            alpha, w_coefficient, block = self._rayleigh
-            r = f - self._K(u_pred + w_coefficient * v_pred)
-            if block is not None:
-                dofs, R = block
-                r[dofs] -= R @ v_pred[dofs]
-            a = self._factor.solve(r)
-            a -= alpha * v_pred
-            return self._advance(u_pred, v_pred, a)
-        a = np.zeros(self.n_dofs)
-        if fixed.size:
-            target = self.bc.fixed_values(0.0 if u_fixed is None else u_fixed)
-            a[fixed] = (target - u_pred[fixed]) / (beta * dt**2)
-        if self._rayleigh is None:
-            r = f - self._C(v_pred) - self._K(u_pred)
-            rhs = r[free] - (self._effective_fc @ a[fixed] if fixed.size else 0.0)
-            a[free] = self._factor.solve(rhs)
-        else:
-            alpha, w_coefficient, block = self._rayleigh
-            r = f - self._K(u_pred + w_coefficient * v_pred)
-            if block is not None:
-                dofs, R = block
-                r[dofs] -= R @ v_pred[dofs]
-            rhs = r[free] - (self._effective_fc @ (a[fixed] + alpha * v_pred[fixed]) if fixed.size else 0.0)
-            a[free] = self._factor.solve(rhs) - alpha * v_pred[free]
-        return self._advance(u_pred, v_pred, a)
+        u_pred, v_pred = self._predictors(self.u, self.v, self.a)
+        target = self.bc.fixed_values(0.0 if u_fixed is None else u_fixed) if self.bc.fixed.size else None
+        return self._advance(u_pred, v_pred, self._acceleration(u_pred, v_pred, f, target, self._K, self._C))
 
     def step_columns(self, U, V, A, F=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``step`` for k states at once, each a column of U, V, A (n, k) under the loads F (n, k; default
@@ -200,29 +173,47 @@ class Newmark:
         stepper's own state is untouched."""
         U, V, A = (np.asarray(x, dtype=float) for x in (U, V, A))
         F = np.zeros_like(U) if F is None else np.asarray(F, dtype=float)
-        dt, beta, gamma = self.dt, self.beta, self.gamma
-        u_pred = U + dt * V + (0.5 - beta) * dt**2 * A
-        v_pred = V + (1 - gamma) * dt * A
-        fixed, free = self.bc.fixed, self.bc.free
         product = getattr(self._K, "__self__", None)  # a sparse matrix's own product takes the k columns
         K = (lambda X: product @ X) if product is not None else (
             lambda X: np.column_stack([self._K(x) for x in X.T]) if X.shape[1] else np.zeros_like(X))
-        a = np.zeros_like(U)
+        u_pred, v_pred = self._predictors(U, V, A)
+        a = self._acceleration(u_pred, v_pred, F, 0.0, K, lambda X: self.C @ X)
+        return u_pred + self.beta * self.dt**2 * a, v_pred + self.gamma * self.dt * a, a
+
+    def _predictors(self, u, v, a):
+        dt = self.dt
+        return u + dt * v + (0.5 - self.beta) * dt**2 * a, v + (1 - self.gamma) * dt * a
+
+    def _acceleration(self, u_pred, v_pred, f, target, K, C) -> np.ndarray:
+        """The acceleration at the step's end from the predictors, under the load ``f``, the fixed DOFs
+        reaching ``target`` (unused when none are fixed). ``K``, ``C``: x -> K x, C x for the shape given
+        (one state, or states as columns: step and step_columns share this)."""
+        fixed, free = self.bc.fixed, self.bc.free
+        if self._rayleigh is not None and not fixed.size:  # every DOF free (a child region): no indexing
+            alpha, w_coefficient, block = self._rayleigh
+            r = f - K(u_pred + w_coefficient * v_pred)
+            if block is not None:
+                dofs, R = block
+                r[dofs] -= R @ v_pred[dofs]
+            a = self._factor.solve(r)
+            a -= alpha * v_pred
+            return a
+        a = np.zeros_like(u_pred)
         if fixed.size:
-            a[fixed] = -u_pred[fixed] / (beta * dt**2)
+            a[fixed] = (target - u_pred[fixed]) / (self.beta * self.dt**2)
         if self._rayleigh is None:
-            r = F - self.C @ v_pred - K(u_pred)
+            r = f - C(v_pred) - K(u_pred)
             rhs = r[free] - (self._effective_fc @ a[fixed] if fixed.size else 0.0)
             a[free] = self._factor.solve(rhs)
         else:
             alpha, w_coefficient, block = self._rayleigh
-            r = F - K(u_pred + w_coefficient * v_pred)
+            r = f - K(u_pred + w_coefficient * v_pred)
             if block is not None:
                 dofs, R = block
                 r[dofs] -= R @ v_pred[dofs]
             rhs = r[free] - (self._effective_fc @ (a[fixed] + alpha * v_pred[fixed]) if fixed.size else 0.0)
             a[free] = self._factor.solve(rhs) - alpha * v_pred[free]
-        return u_pred + beta * dt**2 * a, v_pred + gamma * dt * a, a
+        return a
 
     def _advance(self, u_pred, v_pred, a):
         self.u = u_pred + self.beta * self.dt**2 * a
