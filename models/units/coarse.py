@@ -115,9 +115,14 @@ class CoarseUnit:
         """Form the pipelining matrices (B1, D) of every region built so far now, not at its first switch
         (on the large body about 3 s each: one solve of the port's width of columns)."""
         for region, (_, port, _) in self._ports.items():
-            if region not in self._pipelines:
-                self._pipelines[region] = Pipeline(*port.pipeline_matrices(), port.scheme)
+            self._pipeline_of(region, port)
         return self
+
+    def _pipeline_of(self, region, port) -> Pipeline:
+        """``region``'s Pipeline (B1, D of its ``port``), formed on first need and kept."""
+        if region not in self._pipelines:
+            self._pipelines[region] = Pipeline(*port.pipeline_matrices(), port.scheme)
+        return self._pipelines[region]
 
     def _whole_body(self) -> WholeBody:
         if self.whole is None:
@@ -300,16 +305,16 @@ class CoarseUnit:
         """What the child needs to form the next interval's region equivalent itself (docs/design.md,
         "Pipelining a Norton port"), for the interval the outputs hold for: the speculative F of the next
         one, the free port displacement at t0 + H, the force held over this interval, the active port's
-        Pipeline (B1, D: one solve of n columns, once per region) and the version they belong to; None over no region.
-        Costs a speculative step, which the next step then reuses (ProviderPort.speculate(keep=True)): with
-        pipelining a coarse step costs one solve, as without; the stepper's state is kept."""
+        Pipeline (B1, D: one solve of n columns, once per region) and the version they belong to; None
+        over no region. Costs a speculative step, which the next step then reuses
+        (ProviderPort.speculate(keep=True)): with pipelining a coarse step costs one solve, as without; the
+        stepper's state is kept."""
         if self.active == WHOLE:
             return None
-        if self.active not in self._pipelines:
-            self._pipelines[self.active] = Pipeline(*self.port.pipeline_matrices(), self.port.scheme)
+        pipeline = self._pipeline_of(self.active, self.port)
         s = self.port.stepper
-        return dict(spec=self.port.speculate(keep=True), u_free=s.u[self.port.port].copy(), held=self.port.force.copy(),
-                    pipeline=self._pipelines[self.active], version=self.version)
+        return dict(spec=self.port.speculate(keep=True), u_free=s.u[self.port.port].copy(),
+                    held=self.port.force.copy(), pipeline=pipeline, version=self.version)
 
     def padded(self, x) -> np.ndarray:
         out = np.zeros(self.width if np.ndim(x) == 1 else (self.width, self.width))
