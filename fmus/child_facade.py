@@ -64,6 +64,9 @@ class ChildMesh(DerivedOutputs, Initialization):
         v.text("precision", self, "precision", description="double | single: the precision of the step's dense "
                "products (single: about 1e-7 of each, faster)")
         v.matrix("region.Z", self, "rZ", w, w, INPUT)
+        self.rS = np.zeros((w, w))
+        v.matrix("region.S", self, "rS", w, w, INPUT, description="(optional) the parent's port spring, its static "
+                 "stiffness at the port, N/m; zeros: the child sees the damper Z alone")
         v.vector("region.f_eq0", self, "r_f_eq0", w, INPUT)
         v.vector("region.f_eq1", self, "r_f_eq1", w, INPUT)
         v.vector("region.u", self, "r_u", w, INPUT,
@@ -95,7 +98,7 @@ class ChildMesh(DerivedOutputs, Initialization):
                                            "(optional) the equivalent force tool.f was solved against, N")],
                          INPUT)
         self.tool_position, self.tool_force, self.tool_f_eq = tool["tool.position"], tool["tool.f"], tool["tool.f_eq"]
-        feed = [f"region.{n}" for n in ("t0", "H", "version", "n", "f_eq0", "f_eq1", "u", "Z")] + pipelining
+        feed = [f"region.{n}" for n in ("t0", "H", "version", "n", "f_eq0", "f_eq1", "u", "Z", "S")] + pipelining
         feed += ["tool.position"]
         feed += ["handover.version", "active_region", "handover.u", "handover.v"]
         self._tool_idle = {"Z": np.zeros((3, 3)), **{k: np.zeros(3) for k in TOOL_VECTORS}, "t0": 0.0, "H": 0.0,
@@ -208,7 +211,8 @@ class ChildMesh(DerivedOutputs, Initialization):
             self.forget_outputs()
 
     def _push_region(self):
-        self.unit.set_region(self.rZ, self.r_f_eq0, self.r_f_eq1, self.r_u, self.r_t0, self.r_H, self.r_version)
+        self.unit.set_region(self.rZ, self.r_f_eq0, self.r_f_eq1, self.r_u, self.r_t0, self.r_H, self.r_version,
+                             self.rS)
         if getattr(self, "p_f_spec", None) is not None and self.ports.was_set("region.f_spec"):
             n = self.unit.n
             if self._pipelined_by is None or self._pipelined_by[0] != self.r_version:

@@ -23,7 +23,7 @@ class CoarseMesh(DerivedOutputs, Initialization):
         config = read_config(self.resources)
         self.config = BodyConfig.from_dict(config)
         w = self.width = config["width"]
-        self.Z = np.zeros((w, w))
+        self.Z, self.S = np.zeros((w, w)), np.zeros((w, w))
         self.f_eq0, self.f_eq1, self.u0, self.v0, self.f_in = (np.zeros(w) for _ in range(5))
         self.t0, self.H, self.port_version, self.n = 0.0, 0.0, 0, 0
         self.n_handover = 3 * config["region_nodes"]
@@ -44,6 +44,8 @@ class CoarseMesh(DerivedOutputs, Initialization):
                "whole (from the whole parent's: one solve of the port's width per region) or auto (whole above "
                f"{WHOLE_ROWS} parent DOFs)")
         v.matrix("region.Z", self, "Z", w, w, OUTPUT, description="equivalent impedance, N s/m")
+        v.matrix("region.S", self, "S", w, w, OUTPUT, description="port spring: the parent's static stiffness at "
+                 "the port (changes with Z), N/m; the child sees it beside the damper Z - H S / 2")
         v.vector("region.f_eq0", self, "f_eq0", w, OUTPUT,
                  description="equivalent force line at t0 (its mean over the interval is the equivalent force), N")
         v.vector("region.f_eq1", self, "f_eq1", w, OUTPUT, description="equivalent force line at t0 + H, N")
@@ -177,7 +179,7 @@ class CoarseMesh(DerivedOutputs, Initialization):
         (energy, resultant, hand-over, field) on first read, as most steps nobody reads them."""
         u = self.unit
         if self.port_version != u.version:
-            self.Z[:] = u.padded(u.Z)
+            self.Z[:], self.S[:] = u.padded(u.Z), u.padded(u.S)
         self.f_eq0[:], self.f_eq1[:] = u.padded(u.f_eq0), u.padded(u.f_eq1)
         self.u0[:], self.v0[:] = u.padded(u.u0), u.padded(u.v0)
         self.t0, self.H, self.port_version, self.n = u.t0, u.H, u.version, u.n

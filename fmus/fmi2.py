@@ -44,8 +44,10 @@ class Fmi2Ports(PortVariables):
                 getter = (lambda at=at: float(getattr(owner, attr)[at]))
                 setter = (lambda v, at=at: getattr(owner, attr).__setitem__(at, v)) if causality != OUTPUT else None
                 fmi = getattr(Fmi2Causality, fmi_causality(causality))
-                refs[name].append(self._register(Real(full, causality=fmi,
-                                                      description=description, variability=self._variability(causality),
+                # the quantity's description on its first entry only: on an n x n quantity it would otherwise
+                # be written n^2 times (a 135-DOF port's region.S: 2.4 MB of a model description)
+                refs[name].append(self._register(Real(full, causality=fmi, description=description if not k else None,
+                                                      variability=self._variability(causality),
                                                       getter=getter, setter=setter)))
             offset += len(refs[name])
         self.blocks.append((start, offset, owner, attr, causality))

@@ -303,6 +303,8 @@ class TwoLevel:
         mode: "dynamic" (default), "static-diagonal" (the paper's) or "static-schur".
         drift_gain: the "end" scheme's interface drift correction (see ConsumerPort); 0 switches it off.
         scheme: the dynamic coupling's "mean" (the default, models.norton.REGION_SCHEME) or "end" scheme.
+        spring: the mean scheme's port spring (the parent's static stiffness at the port; docs/design.md,
+            "The port's spring"); False: the damper alone, the scheme as it was before issue 21.
         pipelined: the consumer forms each interval's equivalent itself from what the provider
             published during the interval before (models.norton.Pipeline), as it will when the two run
             concurrently; the provider still steps and corrects, and ``pipeline_mismatch`` is the largest
@@ -310,18 +312,19 @@ class TwoLevel:
     """
 
     def __init__(self, body: CoupledBody, h: float, m: int, load: Load, mode="dynamic", method=None,
-                 drift_gain: float | None = None, pipelined: bool = False, scheme: str = REGION_SCHEME):
+                 drift_gain: float | None = None, pipelined: bool = False, scheme: str = REGION_SCHEME,
+                 spring: bool = True):
         if int(m) != m or m < 1:
             raise ModelError(f"the rate ratio m must be a positive integer, got {m!r}")
         self.body, self.h, self.m, self.load = body, h, int(m), load
         self.provider = ProviderPort(body.provider.stepper(self.m * h, method), body.port_provider, mode,
-                                     scheme=scheme)
+                                     scheme=scheme, spring=None if spring else False)
         self.dof = body.consumer_dof(load.node, load.component)
         csys = body.consumer
         bc = _with_fixed(csys, self.dof) if load.displacement is not None else csys.bc
         self.consumer = ConsumerPort(csys.M, csys.C, csys.K, h, body.port_consumer, self.provider.matrix,
                                      mode, bc=bc, method=method, drift_gain=drift_gain, rayleigh=csys.rayleigh,
-                                     scheme=scheme)
+                                     scheme=scheme, spring=self.provider.spring, H=self.m * h)
         self._fixed_pos = np.searchsorted(bc.fixed, self.dof)
         self.intervals = 0
         self.pipeline = Pipeline(*self.provider.pipeline_matrices(), self.provider.scheme) if pipelined else None

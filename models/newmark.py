@@ -18,6 +18,11 @@ C and one with K (written by hand; it is algebra on the scheme above):
 
 so a = M~^-1 (f - K w - (1 - alpha' gamma dt) R v*) - alpha' v*. On the child region the products
 with C and K are each about a third of a step (memory-bound), so this saves about a fifth of it.
+
+A spring on a few DOFs (a region port's, models.norton: the parent's static stiffness S at the port)
+joins K as a dense block: M~ gets beta dt^2 S there, and the residual - S u* (- S (u* - alpha' beta dt^2 v*)
+in the Rayleigh form, since alpha' M~ v* holds alpha' beta dt^2 S v*), so K's product, which the steppers
+of one system share, stays the body's own.
 """
 
 import math
@@ -69,11 +74,13 @@ class Newmark:
         dissipation: d of ``scheme``; 0 (default) is average acceleration.
         factor: M~'s factorization on the free DOFs when the caller has it (models.outside: a parent less
             a region's elements, from the whole parent's factor); else it is factored here.
+        spring: (dofs, S), a stiffness S (k x k, dense, symmetric) on the free DOFs ``dofs`` added to K (a
+            region port's spring); K's product and the energy stay those of K alone.
     """
 
     def __init__(self, M, C, K, dt: float, bc: Dirichlet | None = None, method: str | None = None,
                  rayleigh=None, precision: str = "double", parts: dict | None = None, dissipation: float = 0.0,
-                 factor=None):
+                 factor=None, spring=None):
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ModelError(f"time step must be a positive number of seconds, got {dt!r}")
         self.M = sp.csr_matrix(M)
@@ -86,7 +93,13 @@ class Newmark:
         self.method = method
         self.gamma, self.beta = scheme(dissipation)  # the scheme, read by ports built on this stepper
         self.bc = bc or Dirichlet(n)
+        self._spring = None if spring is None else self._spring_block(*spring)
         effective = effective_matrix(self.M, self.C, self.K, self.dt, self.gamma, self.beta)
+        if self._spring is not None:
+            dofs, S = self._spring
+            rows, cols = np.repeat(dofs, dofs.size), np.tile(dofs, dofs.size)
+            effective = (effective + sp.csr_matrix((self.beta * self.dt**2 * S.ravel(), (rows, cols)),
+                                                   shape=effective.shape)).tocsr()
         self.effective = effective
         self.precision = precision
         n_free = self.bc.free.size
@@ -104,6 +117,22 @@ class Newmark:
         self.v = np.zeros(n)
         self.a = np.zeros(n)
         self.steps = 0
+
+    def _spring_block(self, dofs, S):
+        dofs, S = np.asarray(dofs, dtype=np.int64), np.asarray(S, dtype=float)
+        if dofs.ndim != 1 or S.shape != (dofs.size, dofs.size):
+            raise ModelError(f"a spring block must be k x k on k DOFs, got {S.shape} on {dofs.shape}")
+        if np.unique(dofs).size != dofs.size or np.isin(dofs, self.bc.fixed).any():
+            raise ModelError("a spring block's DOFs must be distinct and free")
+        return dofs, 0.5 * (S + S.T)
+
+    def _spring_force(self, u, v=None, alpha=0.0):
+        """S (u - alpha beta dt^2 v) on the spring's DOFs, (k,) or (k, columns), or None without a spring."""
+        if self._spring is None:
+            return None
+        dofs, S = self._spring
+        x = u[dofs] if v is None or not alpha else u[dofs] - alpha * self.beta * self.dt**2 * v[dofs]
+        return S @ x
 
     def _rayleigh_form(self, rayleigh):
         """(alpha', coefficient of v* in w, (1 - alpha' gamma dt) R as (DOFs, dense block) or None), or
@@ -150,6 +179,8 @@ class Newmark:
         self.u = self._vector(u0, "initial displacement")
         self.v = self._vector(v0, "initial velocity")
         r = self._vector(f0, "initial load") - self.C @ self.v - self.K @ self.u
+        if self._spring is not None:
+            r[self._spring[0]] -= self._spring_force(self.u)
         free = self.bc.free
         self.prepare()
         self.a = np.zeros(self.n_dofs)
@@ -195,6 +226,8 @@ class Newmark:
             if block is not None:
                 dofs, R = block
                 r[dofs] -= R @ v_pred[dofs]
+            if self._spring is not None:
+                r[self._spring[0]] -= self._spring_force(u_pred, v_pred, alpha)
             a = self._factor.solve(r)
             a -= alpha * v_pred
             return a
@@ -203,6 +236,8 @@ class Newmark:
             a[fixed] = (target - u_pred[fixed]) / (self.beta * self.dt**2)
         if self._rayleigh is None:
             r = f - C(v_pred) - K(u_pred)
+            if self._spring is not None:
+                r[self._spring[0]] -= self._spring_force(u_pred)
             rhs = r[free] - (self._effective_fc @ a[fixed] if fixed.size else 0.0)
             a[free] = self._factor.solve(rhs)
         else:
@@ -211,6 +246,8 @@ class Newmark:
             if block is not None:
                 dofs, R = block
                 r[dofs] -= R @ v_pred[dofs]
+            if self._spring is not None:
+                r[self._spring[0]] -= self._spring_force(u_pred, v_pred, alpha)
             rhs = r[free] - (self._effective_fc @ (a[fixed] + alpha * v_pred[fixed]) if fixed.size else 0.0)
             a[free] = self._factor.solve(rhs) - alpha * v_pred[free]
         return a

@@ -35,6 +35,16 @@ value by more than the reserve. (The identity is the trapezoidal rule's: exact f
 acceleration consumer; for one with a little numerical dissipation, as the fine unit's, the reserve is
 still measured with it, and the guarantee is not proven.)
 
+The region port's spring (docs/design.md, "The port's spring"): the provider also offers S = (L K*^-1 L^T)^-1,
+its static stiffness at the port. The consumer then sees it as the spring S on its port displacement beside
+the damper Z - H S / 2 (positive semidefinite: 2 Z / H is the Schur complement of K + 2 C / H + 4 M / H^2),
+with a flat profile at F - S u_port(t_n) (the same bubble or jump), and returns L = F + Z (u_port(t_n + H) -
+u_port(t_n)) / H: the mean of what it felt plus the spring's end-point mean less its exact mean, which is
+what the provider's trapezoid pairs with its end states. The damper alone hands back the exact mean, and the
+provider's quasi-static response then comes out wrong by about H^2 lambda'' / 12 (an error in phase with a
+slow press, 1.4-5 times the monolithic body's at H for m >= 5-20). The energy identity holds with Z - H S / 2
+in place of Z (both sides count the spring's work alike), and so does the reserve.
+
 "end" (the tool port's, and the earlier region scheme; a Gravouil-Combescure-type coupling):
 
 - provider: a free Newmark step with lambda_n held, giving v_free, and offers f_eq0 = lambda_n - Z v(t_n),
@@ -148,6 +158,31 @@ class _Transposed:
         out[self.f.columns] += y @ self.f.dense
 
 
+def spring_from_flexibility(flexibility) -> np.ndarray:
+    """S = (L K^-1 L^T)^-1 from the flexibility L K^-1 L^T, made exactly symmetric."""
+    S = np.linalg.inv(np.asarray(flexibility, dtype=float))
+    return 0.5 * (S + S.T)
+
+
+def port_damper(Z, spring, H) -> np.ndarray:
+    """The damper a consumer keeps beside the spring S: Z - H S / 2 (docs/design.md, "The port's spring").
+    Positive semidefinite when S is the provider's static stiffness; a clear error when it is not (a spring
+    stiffer than the provider's impedance allows), beyond rounding."""
+    Z, S = np.asarray(Z, dtype=float), np.asarray(spring, dtype=float)
+    if Z.shape != S.shape:
+        raise ModelError(f"the port spring is {S.shape[0]} x {S.shape[1]}, its impedance {Z.shape[0]} x {Z.shape[1]}")
+    if not (isinstance(H, (int, float)) and math.isfinite(H) and H > 0):
+        raise ModelError(f"a port spring needs the provider's step H > 0, got {H!r}")
+    damper = Z - 0.5 * H * S
+    damper = 0.5 * (damper + damper.T)
+    if Z.size:
+        low, scale = np.linalg.eigvalsh(damper)[0], np.abs(np.linalg.eigvalsh(0.5 * (Z + Z.T))).max()
+        if low < -1e-9 * scale:
+            raise ModelError(f"the port spring is stiffer than the impedance allows at H = {H:g} s: Z - H S / 2 has "
+                             f"the eigenvalue {low:.3g} N s/m (the spring must be the provider's static stiffness)")
+    return damper
+
+
 def _check_port(stepper: Newmark, port_dofs) -> np.ndarray:
     port = np.asarray(port_dofs, dtype=np.int64)
     if port.ndim != 1 or not port.size:
@@ -172,9 +207,14 @@ class ProviderPort:
         scheme: the dynamic mode's "mean" or "end" scheme (module docstring); the static modes have one.
         response, gram: M~^-1 L^T on the stepper's free DOFs, (n_free, n), and L M~^-1 L^T, (n, n), when the
             caller has them (dynamic mode; both or neither).
+        spring: the "mean" scheme's port spring S, the provider's static stiffness at the port (L K^-1 L^T)^-1
+            (n, n), N/m: None computes it from a factor of K (one more factorization and n solves), an array
+            gives it (a caller that has K's factor elsewhere, models.outside), False leaves it out (the
+            scheme without it, as before issue 21; docs/design.md, "The port's spring"). Only for "mean".
 
     Attributes:
         matrix: Z (N s/m) in dynamic mode, S (N/m) in the static modes; (n, n).
+        spring: the "mean" scheme's S (n, n), N/m, or None.
         force: the last port force on the provider (n,), N: lambda at the interval's end ("end"), the
             interval's mean Lambda ("mean"). Setting it re-anchors the port: the stepper's acceleration is
             taken to hold that force (as ``Newmark.initialize`` with it makes it) and the next equivalent
@@ -182,7 +222,7 @@ class ProviderPort:
     """
 
     def __init__(self, stepper: Newmark, port_dofs=None, mode: str = "dynamic", interpolation=None, response=None,
-                 gram=None, scheme: str = "end"):
+                 gram=None, scheme: str = "end", spring=None):
         if mode not in MODES:
             raise ModelError(f"unknown coupling mode {mode!r}; known: {', '.join(MODES)}")
         if scheme not in SCHEMES:
@@ -210,15 +250,35 @@ class ProviderPort:
             self._response = stepper._factor.solve(L_free.T.toarray())
             self.matrix = self._impedance(L_free @ self._response)
         else:
-            L_free = self.L[:, stepper.bc.free]
-            self._static = factorize(stepper.bc.reduce(stepper.K), stepper.method)
-            flexibility = L_free @ self._static.solve(L_free.T.toarray())
+            flexibility = self._static_flexibility()
             S = np.diag(1.0 / np.diag(flexibility)) if mode == "static-diagonal" else np.linalg.inv(flexibility)
             self.matrix = 0.5 * (S + S.T)
+        self.spring = self._spring(spring) if mode == "dynamic" and self.scheme == "mean" else None
+        if spring is not None and spring is not False and self.spring is None:
+            raise ModelError("a port spring belongs to the dynamic mean-force scheme only")
         self.force = np.zeros(self.n)
         self._LT = self.L.T if isinstance(self.L, FactoredInterpolation) else self.L.T.tocsr()  # once, not per step
         self._columns = None  # "mean", pipelining: one step's (U, V, A) from each unit correction (pipeline_matrices)
         self._spec = None  # "mean": the speculative step kept (speculate(keep=True)), for the next free step
+
+    def _static_flexibility(self) -> np.ndarray:
+        """L K^-1 L^T, (n, n), from a factor of K on the free DOFs (kept for the static modes' steps)."""
+        stepper = self.stepper
+        L_free = self.L[:, stepper.bc.free]
+        self._static = factorize(stepper.bc.reduce(stepper.K), stepper.method)
+        return L_free @ self._static.solve(L_free.T.toarray())
+
+    def _spring(self, spring) -> np.ndarray | None:
+        if spring is False:
+            return None
+        if spring is None:
+            flexibility = self._static_flexibility()
+            self._static = None  # the dynamic mode steps with M~'s factor: K's is not kept
+            return spring_from_flexibility(flexibility)
+        S = np.asarray(spring, dtype=float)
+        if S.shape != (self.n, self.n) or not np.all(np.isfinite(S)):
+            raise ModelError(f"the port spring must be a finite {self.n} x {self.n} matrix, got shape {S.shape}")
+        return 0.5 * (S + S.T)
 
     def move(self, interpolation: FactoredInterpolation, response, gram):
         """The same port at another point of the same stepper (a sliding tool): L, M~^-1 L^T and
@@ -502,16 +562,20 @@ class ConsumerPort:
         dissipation: the consumer's Newmark scheme (models.newmark.scheme); 0 is average acceleration.
         scheme: the dynamic mode's "mean" or "end" scheme, as the provider's (module docstring).
         energy_cap: the "mean" scheme's reserve, at most this fraction of the consumer's energy.
+        spring, H: the "mean" scheme's port spring S (the provider's ``spring``) and the provider's step H:
+            the consumer then sees the provider as that spring beside the damper Z - H S / 2, and takes the
+            line's mean alone (docs/design.md, "The port's spring"); None (default): the damper Z alone.
 
     The "mean" scheme's consumer keeps, per interval: the profile's values at its steps' ends (``nodes``,
-    (m + 1, n), the first the load the acceleration holds), their running step-mean sums, its port
+    (m + 1, n), the first the load the acceleration holds), the running sums of their step means (plus,
+    beside a spring, its force at the interval's start: the sums of the force F refers to), its port
     displacement at the interval's start, the port work so far, and across intervals its reserve.
     A unit that steps the stepper itself (not with ``step``) calls ``after_step`` after each step.
     """
 
     def __init__(self, M, C, K, h, port_dofs, matrix, mode="dynamic", bc=None, method=None, drift_gain=None,
                  rayleigh=None, precision="double", parts=None, dissipation=0.0, scheme="end",
-                 energy_cap=ENERGY_CAP):
+                 energy_cap=ENERGY_CAP, spring=None, H=None):
         if scheme not in SCHEMES:
             raise ModelError(f"unknown coupling scheme {scheme!r}; known: {', '.join(SCHEMES)}")
         self.mode = mode
@@ -525,8 +589,14 @@ class ConsumerPort:
         port = np.asarray(port_dofs, dtype=np.int64)
         if self.matrix.shape != (port.size, port.size):
             raise ModelError(f"port matrix must be {port.size} x {port.size}, got {self.matrix.shape}")
+        if spring is not None and self.scheme != "mean":
+            raise ModelError("a port spring belongs to the dynamic mean-force scheme only")
+        self.spring = None if spring is None else np.asarray(spring, dtype=float)
+        # the damper in the consumer's C: Z, or beside the spring Z - H S / 2
+        self.damper = self.matrix if spring is None else port_damper(self.matrix, self.spring, H)
+        self.H = None if spring is None else float(H)  # the provider's step the damper beside the spring is for
         L = sp.csr_matrix((np.ones(port.size), (port, np.arange(port.size))), shape=(n_dofs, port.size))
-        added = L @ sp.csr_matrix(self.matrix) @ L.T
+        added = L @ sp.csr_matrix(self.damper) @ L.T
         C = sp.csr_matrix(C) if C is not None else sp.csr_matrix((n_dofs, n_dofs))
         self.own_K = sp.csr_matrix(K)
         if mode == "dynamic":
@@ -534,10 +604,11 @@ class ConsumerPort:
         else:
             K = K + added
         self.stepper = Newmark(M, C, K, h, bc=bc, method=method, rayleigh=rayleigh, precision=precision,
-                               parts=parts if mode == "dynamic" else None, dissipation=dissipation)
+                               parts=parts if mode == "dynamic" else None, dissipation=dissipation,
+                               spring=None if spring is None else (port, self.spring))
         self.port = _check_port(self.stepper, port)
         self.f_eq0 = self.f_eq1 = np.zeros(port.size)
-        self._Zinv = None  # "mean": Z^-1, for the budget, on first use
+        self._Zinv = None  # "mean": the damper's inverse, for the budget, on first use
         self.jumps = 0  # "mean": intervals whose profile had to start with a jump (statistics)
         self.reset_interval()
 
@@ -609,11 +680,12 @@ class ConsumerPort:
 
     def _largest_rho(self, A, C):
         """The largest rho in [0, 1] with h sum_j |A_j + rho C_j|^2_{Z^-1} / 4 within the reserve, or None
-        (always None while Z is not positive definite: no provider yet, its Z still zero)."""
+        (always None while Z is not positive definite: no provider yet, its Z still zero). Z here is the
+        damper in the consumer (beside a spring, Z - H S / 2): only it dissipates what the shape can make."""
         if self._Zinv is None:
             try:
-                np.linalg.cholesky(self.matrix)
-                self._Zinv = inverse(self.matrix)
+                np.linalg.cholesky(self.damper)
+                self._Zinv = inverse(self.damper)
             except np.linalg.LinAlgError:
                 self._Zinv = False
         if self._Zinv is False:
@@ -670,7 +742,13 @@ class ConsumerPort:
         if H and (m < 1 or abs(m * self.h - H) > 1e-9 * H):
             raise ModelError(f"the interval H = {H} s is not a whole number of consumer steps h = {self.h} s")
         F = 0.5 * (f_eq0 + f_eq1)
-        nodes, jump = self._profile(F, f_eq1 - f_eq0, m)
+        s = self.stepper
+        held = np.zeros_like(F)  # the spring's force at the interval's start, S u_port(t_n)
+        if self.spring is None:
+            nodes, jump = self._profile(F, f_eq1 - f_eq0, m)
+        else:  # the spring follows the port: the profile is F less its force at the start, flat
+            held = self.spring @ s.u[self.port]
+            nodes, jump = self._profile(F - held, np.zeros_like(F), m)
         if jump:
             self.jumps += 1
             if not np.array_equal(nodes[0], self.f_end):
@@ -678,11 +756,10 @@ class ConsumerPort:
         self.f_eq0, self.f_eq1 = f_eq0, f_eq1
         self.nodes, self.m = nodes, m
         cum = np.zeros_like(nodes)
-        np.cumsum(0.5 * (nodes[1:] + nodes[:-1]), axis=0, out=cum[1:])
+        np.cumsum(0.5 * (nodes[1:] + nodes[:-1]) + held, axis=0, out=cum[1:])  # of the force F refers to
         self._cum = cum
-        s = self.stepper
         self._u0 = self._u_prev = s.u[self.port].copy()
-        self._lam_prev = nodes[0] + self.matrix @ s.v[self.port]
+        self._lam_prev = self._received(nodes[0], s.u[self.port], s.v[self.port])
         self._work, self._steps = 0.0, 0
 
     def _f_eq(self, theta: float) -> np.ndarray:
@@ -722,11 +799,16 @@ class ConsumerPort:
             return
         s = self.stepper
         u, f_eq = s.u[self.port], self._f_eq(theta)
-        lam = f_eq + self.matrix @ s.v[self.port]
+        lam = self._received(f_eq, u, s.v[self.port])
         self._work += (u - self._u_prev) @ (lam + self._lam_prev) * 0.5
         self._u_prev, self._lam_prev = u, lam
         self._steps = min(max(int(round(theta * self.m)), 1), self.m)
         self.f_end = f_eq
+
+    def _received(self, f_eq, u, v) -> np.ndarray:
+        """The force the consumer exerts on the port, f_eq + damper v (+ S u beside a spring)."""
+        lam = f_eq + self.damper @ v
+        return lam if self.spring is None else lam + self.spring @ u
 
     def port_state(self, u=None, v=None) -> np.ndarray:
         """The port's state the returned force refers to: velocity ("end" dynamic), displacement ("mean",

@@ -3,7 +3,8 @@
 DESIGN.md section 4 fixes the variables of a port P with n DOFs: provider outputs P.Z (n x n),
 P.f_eq0 and P.f_eq1 (n), P.t0, P.H and the Integer P.version; the provider's input is P.f (n). The
 consumer has the same names with the causalities swapped. The `tool` port adds P.x and P.normal (3,
-provider outputs) and P.position (3, consumer output, provider input). In an FMI 3 FMU each is one
+provider outputs) and P.position (3, consumer output, provider input). A port may also offer P.S (n x n,
+the provider's port spring), checked when it is there. In an FMI 3 FMU each is one
 variable, an array of that shape; in an FMI 2 FMU its entries are scalars P.Z[i,j], P.f_eq0[i], ...
 (indices from 1). Each rule returns a list of problems; an empty list is a pass.
 """
@@ -23,6 +24,11 @@ PORT_VARIABLES = {
     "H": ("1", "Real", "output"),
     "version": ("1", "Integer", "output"),
     "f": ("n", "Real", "input"),
+}
+# what a port may offer beyond that, checked when it is there: the provider's port spring (docs/design.md,
+# "The port's spring"); a consumer without it sees the damper Z alone
+OPTIONAL_VARIABLES = {
+    "S": ("nxn", "Real", "output"),
 }
 TOOL_VARIABLES = {
     "x": (3, "Real", "output"),
@@ -79,6 +85,7 @@ def check_port(variables: list[Variable], prefix: str, role: str) -> list[str]:
     spec = dict(PORT_VARIABLES)
     if prefix == "tool" or "normal" in groups:
         spec.update(TOOL_VARIABLES)
+    spec.update({base: v for base, v in OPTIONAL_VARIABLES.items() if base in groups})
     n = _port_size(groups)
     if n is None:
         return [f"port {prefix}: no {prefix}.f_eq0 array or {prefix}.f_eq0[i] variables, so no port of that name"]

@@ -151,14 +151,15 @@ def _fits(vtype: str, value, native: str | None = None) -> bool:
 
 # port quantities a unit's inputs may go without (they keep their start values and the unit knows they
 # were never set): a provider's <port>.f_eq, the equivalent force the consumer solved its force against
-# (docs/design.md, "A late provider")
-OPTIONAL_PORT_INPUTS = frozenset({"f_eq"})
+# (docs/design.md, "A late provider"), and a consumer's <port>.S, the provider's port spring (docs/design.md,
+# "The port's spring": without it the consumer sees the damper Z alone)
+OPTIONAL_PORT_INPUTS = frozenset({"f_eq", "S"})
 # what a Norton port's provider publishes so that its consumer can form the next interval's equivalent itself
 # (docs/design.md, "Pipelining a Norton port"): moved only from a provider whose step overlaps (``overlap =
 # true``), else a consumer keeps its start values and takes the provider's equivalents as they come. B1 and D
 # change only with Z, so they move with the port's version as Z does.
 PIPELINE_PORT_QUANTITIES = frozenset({"f_spec", "u_free", "held", "B1", "D"})
-WITH_THE_VERSION = frozenset({"Z", "B1", "D"})
+WITH_THE_VERSION = frozenset({"Z", "S", "B1", "D"})
 OVERLAP_WAIT = "overlap.wait"  # an overlapped unit's Integer output: 1 when its next step must be waited for
 
 FILE_PATH = "FilePath"  # the declared type of a String parameter that names a file

@@ -5,7 +5,7 @@ TOOL_KEYS = ("Z", "f_eq0", "f_eq1", "x", "normal", "v", "t0", "H", "version")
 
 def hand_region_data(coarse, fine):
     fine.set_region(coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
-                    coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version)
+                    coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version, coarse.padded(coarse.S))
 
 
 def coarse_interval(coarse, fine, n, h, device=None, tool_force=None, position=None, on_step=None, hand=True):

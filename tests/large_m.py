@@ -67,10 +67,11 @@ class EnergyRun:
         return float(-np.log(self.relative[-1]) / self.seconds) if self.relative[-1] > 0 else np.inf
 
 
-def energy_run(name: str, E: float, m: int, fine_steps: int = 10_000, scheme: str = "mean") -> EnergyRun:
+def energy_run(name: str, E: float, m: int, fine_steps: int = 10_000, scheme: str = "mean",
+               spring: bool = True) -> EnergyRun:
     b = body(name, E, False)
     load = Load(top_node(b, name), 2, force=half_sine_pulse(0.05, PULSE_INTERVALS * m * H_FINE))
-    driver = TwoLevel(b, H_FINE, m, load, scheme=scheme)
+    driver = TwoLevel(b, H_FINE, m, load, scheme=scheme, spring=spring)
     n = max(-(-fine_steps // m), PULSE_INTERVALS + 1)
     energy = np.empty(n)
     for i in range(n):
@@ -89,12 +90,14 @@ def _indentation(name: str, E: float):
 
 
 @lru_cache(maxsize=None)
-def force_errors(name: str, E: float, m: int, scheme: str = "mean", clock=None) -> tuple[float, float, float]:
+def force_errors(name: str, E: float, m: int, scheme: str = "mean", clock=None,
+                 spring: bool = True) -> tuple[float, float, float]:
     """(coupled error, bar, seconds per coarse interval): RMS force errors over 1 s against the monolithic
-    body at h, relative to the reference's RMS; ``clock`` (a time.perf_counter) times the coupled run."""
+    body at h, relative to the reference's RMS; ``clock`` (a time.perf_counter) times the coupled run.
+    ``spring``: the mean scheme's port spring (False: the damper alone, as before issue 21)."""
     b, load, reference = _indentation(name, E)
     n = 1000 // m
-    driver = TwoLevel(b, H_FINE, m, load, scheme=scheme)
+    driver = TwoLevel(b, H_FINE, m, load, scheme=scheme, spring=spring)
     force = np.empty(n)
     start = clock() if clock else 0.0
     for i in range(n):

@@ -150,19 +150,24 @@ def test_the_mean_scheme_needs_an_average_acceleration_provider():
         ProviderPort(dissipative, coupled_body().port_provider, scheme="mean")
 
 
+@pytest.mark.parametrize("spring", [True, False])
 @pytest.mark.parametrize("m", [2, 7, 40])
-def test_the_consumers_profile_averages_to_F_starts_where_the_last_ended_and_spends_only_the_reserve(m):
+def test_the_consumers_profile_averages_to_F_starts_where_the_last_ended_and_spends_only_the_reserve(m, spring):
     body = coupled_body(damped=False)
     load = Load(load_node(body), 2, force=half_sine_pulse(0.05, 5 * m * H_FINE))
-    driver = TwoLevel(body, H_FINE, m, load)
+    driver = TwoLevel(body, H_FINE, m, load, spring=spring)
     c = driver.consumer
-    Z_inv = np.linalg.inv(c.matrix)
+    assert (c.spring is not None) == spring
+    Z_inv = np.linalg.inv(c.damper)  # what dissipates: beside a spring, Z - H S / 2
     continuous = 0
     for _ in range(3000 // m):
-        f_end, jumps = c.f_end.copy(), c.jumps
+        f_end, jumps, energy = c.f_end.copy(), c.jumps, sum(c.energy())
         driver.interval()
         nodes, budget = c.nodes, c.reserve  # the reserve this interval's shape was chosen with
+        assert budget <= 0.01 * energy * (1 + 1e-12)  # capped when the interval before closed
         F = 0.5 * (c.f_eq0 + c.f_eq1)
+        if spring:  # the profile is F less the spring's force at the interval's start, and flat
+            F = F - c.spring @ c.interval_state()["u0"]
         step_means = 0.5 * (nodes[1:] + nodes[:-1])
         assert np.abs(step_means.mean(axis=0) - F).max() <= 1e-12 * max(np.abs(F).max(), 1e-12)
         assert budget >= -1e-12 * sum(driver.provider.stepper.energy()) - 1e-30
@@ -175,7 +180,6 @@ def test_the_consumers_profile_averages_to_F_starts_where_the_last_ended_and_spe
         assert worst <= max(budget, 0.0) * (1 + 1e-9) + 1e-30
     assert c.jumps + continuous == 3000 // m
     assert continuous > 0  # the reserve did pay for shapes that start where the last interval ended
-    assert c.reserve <= 0.01 * sum(c.energy()) * (1 + 1e-12)
 
 
 def test_the_3x3_inverse_by_cofactors_equals_numpys_and_names_a_singular_matrix():
@@ -209,3 +213,26 @@ def test_a_tool_ports_impedance_on_floats_is_numpys_entry_by_entry():
         assert np.array_equal(ProviderPort._impedance(port, gram), np.eye(size) * 1e3)
     with pytest.raises(np.linalg.LinAlgError):
         ProviderPort._impedance(port, np.zeros((3, 3)))  # singular: numpy's error, as before
+
+
+def test_the_port_spring_is_the_static_stiffness_and_leaves_a_positive_damper():
+    from models.norton import ConsumerPort, ProviderPort, port_damper
+
+    body = coupled_body()
+    H = 20 * H_FINE
+    provider = ProviderPort(body.provider.stepper(H), body.port_provider, scheme="mean")
+    static = ProviderPort(body.provider.stepper(H), body.port_provider, mode="static-schur")
+    S = provider.spring
+    assert np.abs(S - static.matrix).max() <= 1e-9 * np.abs(S).max()  # the Schur complement of K at the port
+    damper = port_damper(provider.matrix, S, H)
+    assert np.linalg.eigvalsh(damper).min() > 0  # 2 Z / H is the Schur complement of K + 2 C / H + 4 M / H^2
+    with pytest.raises(ModelError, match="stiffer than the impedance allows"):
+        port_damper(provider.matrix, 3.0 * S, H)
+    assert ProviderPort(body.provider.stepper(H), body.port_provider, scheme="mean", spring=False).spring is None
+    with pytest.raises(ModelError, match="dynamic mean-force scheme only"):
+        ProviderPort(body.provider.stepper(H), body.port_provider, scheme="end", spring=S)
+    c = body.consumer
+    with pytest.raises(ModelError, match="dynamic mean-force scheme only"):
+        ConsumerPort(c.M, c.C, c.K, H_FINE, body.port_consumer, provider.matrix, scheme="end", spring=S, H=H)
+    with pytest.raises(ModelError, match="needs the provider's step H"):
+        ConsumerPort(c.M, c.C, c.K, H_FINE, body.port_consumer, provider.matrix, scheme="mean", spring=S)

@@ -19,7 +19,7 @@ from tests.chains import coarse_interval
 from tests.test_fmus import TINY
 
 H, h, SUB = 0.01, 1e-3, 4
-REGION = ("Z", "f_eq0", "f_eq1", "u")
+REGION = ("Z", "S", "f_eq0", "f_eq1", "u")
 TOOL_IN = ("f_eq0", "f_eq1", "x", "normal", "v")
 DEVICE = dict(preset="press", start=(0.01, 0.01, 0.023), depth=0.005)
 

@@ -101,6 +101,23 @@ def test_size_mismatch_is_named(tiny2, tmp_path):
     assert f"region.Z[{n},{n}]: missing (the port has n = {n})" in problems
 
 
+def test_the_port_spring_is_optional_and_checked_when_there(tiny2, tmp_path):
+    n = port_size(tiny2["CoarseMesh"])
+
+    def drop(keep):
+        def edit(root):
+            variables = root.find("ModelVariables")
+            for v in [v for v in variables if v.get("name").startswith("region.S[") and not keep(v.get("name"))]:
+                variables.remove(v)
+        return edit
+
+    without = broken_copy(tiny2["CoarseMesh"], tmp_path / "without.fmu", drop(lambda name: False))
+    assert check_fmu(without, PORTS["CoarseMesh"], validate_model=False) == []
+    short = broken_copy(tiny2["CoarseMesh"], tmp_path / "short.fmu", drop(lambda name: name != f"region.S[{n},{n}]"))
+    assert f"region.S[{n},{n}]: missing (the port has n = {n})" in check_fmu(short, PORTS["CoarseMesh"],
+                                                                             validate_model=False)
+
+
 def test_wrong_type_wrong_role_and_no_port_at_all(tiny2, tmp_path):
     def real_version(root):
         variable(root, "region.version").find("Integer").tag = "Real"
@@ -113,7 +130,7 @@ def test_wrong_type_wrong_role_and_no_port_at_all(tiny2, tmp_path):
     assert f"region.Z: {n * n} of {n * n} entries causality output, expected input (region.Z[1,1] to region.Z[{n},{n}])" \
         in wrong_role
     assert f"region.f: {n} of {n} entries causality input, expected output (region.f[1] to region.f[{n}])" in wrong_role
-    assert len(wrong_role) == 8  # n, Z, f_eq0, f_eq1, t0, H, version, f
+    assert len(wrong_role) == 9  # n, Z, S, f_eq0, f_eq1, t0, H, version, f
     problems = check_fmu(tiny2["HapticDevice"], {"region": "provider"}, validate_model=False)
     assert problems == ["port region: no region.f_eq0 array or region.f_eq0[i] variables, so no port of that name"]
 
@@ -139,7 +156,7 @@ def test_fmi3_port_problems_are_named_per_array(tiny, tmp_path):
                         lambda root: variable(root, "tool.f").set("causality", "input"))
     assert "tool.f: causality input, expected output" in check_fmu(wrong, PORTS["HapticDevice"], validate_model=False)
     wrong_role = check_fmu(tiny["CoarseMesh"], {"region": "consumer"}, validate_model=False)
-    assert "region.Z: causality output, expected input" in wrong_role and len(wrong_role) == 8
+    assert "region.Z: causality output, expected input" in wrong_role and len(wrong_role) == 9  # with region.S
 
 
 def test_not_an_fmu(tmp_path):

@@ -1,5 +1,6 @@
-"""The coupling at large rate ratios (issue 21; docs/design.md, "The mean-force scheme"), measured as in
-tests/large_m.py: undamped energy after a pulse, damped force error against the monolithic body at H.
+"""The coupling at large rate ratios (issue 21; docs/design.md, "The mean-force scheme" and "The port's
+spring"), measured as in tests/large_m.py: undamped energy after a pulse, damped force error against the
+monolithic body at H.
 
     parent (Hex20, 891 or 5,343 DOFs) --region port, 135 DOFs, step H = m h-- child (32 Hex32, h = 1 ms)
 """
@@ -10,10 +11,9 @@ import pytest
 from tests.large_m import MATERIALS, MS, PULSE_INTERVALS, body, energy_run, force_errors
 
 # Where the force error is still above the issue's bar (the monolithic body stepped at H), measured
-# 2026-12-20 (results/benchmarks/coupling_large_m.md): error over bar 1.4-5.1. Not yet: a strict xfail,
-# so that a change that meets the bar shows up.
-ABOVE_THE_BAR = {(30e3, 5), (5e3, 20), (30e3, 20), (5e3, 50), (30e3, 50), (5e3, 100), (30e3, 100), (5e3, 200),
-                 (30e3, 200)}
+# 2026-12-21 (results/benchmarks/coupling_large_m.md): the soft larger parent at m = 50, 1.5 times the
+# bar. Not yet: a strict xfail, so that a change that meets the bar shows up.
+MEDIUM_ABOVE_THE_BAR = {(5e3, 50)}
 
 
 @pytest.mark.parametrize("E", MATERIALS)
@@ -27,32 +27,43 @@ def test_undamped_energy_never_rises_above_its_end_of_pulse_value(E, m):
 
 
 @pytest.mark.parametrize("E", MATERIALS)
+@pytest.mark.parametrize("m", [m for m in MS if m > 1])
+def test_damped_force_error_no_larger_than_the_monolithic_body_at_H(E, m):
+    error, bar, _ = force_errors("paper", E, m)
+    assert bar > 0
+    assert error <= bar
+
+
+@pytest.mark.parametrize("E", MATERIALS)
 @pytest.mark.parametrize("m", [50, 100])
-def test_on_a_parent_of_5k_dofs_too(E, m):
+def test_on_a_parent_of_5k_dofs_the_energy_holds(E, m):
     assert body("medium", E, False).layers.parent.n_dofs >= 5_000
     run = energy_run("medium", E, m)
     assert np.all(np.isfinite(run.relative)) and run.largest <= 1.02
+
+
+@pytest.mark.parametrize("E, m", [pytest.param(E, m, marks=pytest.mark.xfail(
+    (E, m) in MEDIUM_ABOVE_THE_BAR, strict=True, reason="issue 21: above the monolithic body at H (not yet)"))
+    for E in MATERIALS for m in (50, 100)])
+def test_on_a_parent_of_5k_dofs_the_force_error_is_no_larger_than_the_monolithic_body_at_H(E, m):
     error, bar, _ = force_errors("medium", E, m)
-    assert 0 < error <= 8 * bar  # measured today: 2.8-5.8x (issue 21's bar is 1x; not yet)
+    assert 0 < error <= bar
+
+
+def test_on_a_parent_of_5k_dofs_it_stays_within_twice_the_bar_where_it_is_not_yet_below():
+    for E, m in MEDIUM_ABOVE_THE_BAR:
+        error, bar, _ = force_errors("medium", E, m)
+        assert error <= 2 * bar  # measured: 1.48x (2.75x without the port's spring)
+
+
+@pytest.mark.parametrize("m", [20, 50, 100])
+def test_without_the_spring_the_error_is_above_the_bar(m):
+    # the control: the damper alone (the scheme before the port's spring) misses the bar at these m
+    error, bar, _ = force_errors("paper", 30e3, m, spring=False)
+    assert error > 1.2 * bar
 
 
 @pytest.mark.parametrize("m", [50, 100])
 def test_the_end_scheme_makes_energy_there(m):
     # the control: the earlier scheme, velocity-continuous with its drift correction, fails the bound
     assert energy_run("paper", 30e3, m, scheme="end").largest > 1.5
-
-
-@pytest.mark.parametrize("E", MATERIALS)
-@pytest.mark.parametrize("m", [m for m in MS if m > 1])
-def test_damped_force_error_is_within_six_times_the_monolithic_body_at_H(E, m):
-    error, bar, _ = force_errors("paper", E, m)
-    assert bar > 0
-    assert error <= 6 * bar  # measured today: at most 5.1x
-
-
-@pytest.mark.parametrize("E, m", [pytest.param(E, m, marks=pytest.mark.xfail(
-    (E, m) in ABOVE_THE_BAR, strict=True, reason="issue 21: above the monolithic body at H (not yet)"))
-    for E in MATERIALS for m in MS if m > 1])
-def test_damped_force_error_no_larger_than_the_monolithic_body_at_H(E, m):
-    error, bar, _ = force_errors("paper", E, m)
-    assert error <= bar

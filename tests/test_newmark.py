@@ -122,21 +122,27 @@ def test_bad_time_step_is_rejected(dt):
         Newmark(*sdof(), dt=dt)
 
 
+def port_block_beam(supported, seed, scale):
+    """A slender Hex20 cantilever (clamped, or every DOF free), its Rayleigh damping, the DOFs of two tip
+    nodes, and a random symmetric positive definite block on them: dense, and as a sparse matrix on every
+    DOF (a port's impedance or spring)."""
+    beam = Cantilever("Hex20", (6, 1, 1), slenderness=12)
+    if not supported:
+        beam.bc = Dirichlet(beam.K.shape[0])
+    port = (3 * beam.tip_nodes[:2, None] + np.arange(3)).ravel()
+    A = np.random.default_rng(seed).normal(size=(port.size, port.size))
+    block = scale * (A @ A.T + np.eye(port.size))
+    sparse = sp.lil_matrix(beam.K.shape)
+    sparse[np.ix_(port, port)] = block
+    return beam, RayleighDamping(alpha=3.0, beta=2e-4), port, block, sparse.tocsr()
+
+
 @pytest.mark.parametrize("supported", [True, False])
 def test_rayleigh_form_steps_as_the_plain_scheme_with_a_remainder_and_moving_supports(supported):
     # C = alpha M + beta K + R, R a dense block on a few DOFs (a port's impedance): the step with one
     # product (K) must equal the plain step with two (C and K), prescribed support motion included;
     # unsupported (every DOF free, as a child region), the step takes its path without indexing
-    beam = Cantilever("Hex20", (6, 1, 1), slenderness=12)
-    if not supported:
-        beam.bc = Dirichlet(beam.K.shape[0])
-    damping = RayleighDamping(alpha=3.0, beta=2e-4)
-    rng = np.random.default_rng(4)
-    port = (3 * beam.tip_nodes[:2, None] + np.arange(3)).ravel()
-    Z = rng.normal(size=(port.size, port.size))
-    R = sp.csr_matrix((beam.K.shape[0], beam.K.shape[0]))
-    R = sp.lil_matrix(R)
-    R[np.ix_(port, port)] = 5.0 * (Z @ Z.T + np.eye(port.size))
+    beam, damping, port, _, R = port_block_beam(supported, seed=4, scale=5.0)
     C = (damping.matrix(beam.M, beam.K) + R).tocsr()
     dt = 2e-4
     plain = Newmark(beam.M, C, beam.K, dt=dt, bc=beam.bc, method="splu-mmd")
@@ -157,6 +163,38 @@ def test_rayleigh_form_steps_as_the_plain_scheme_with_a_remainder_and_moving_sup
     assert np.abs(fast.v - plain.v).max() <= 1e-10 * np.abs(plain.v).max()
     # a remainder as large as C itself: the plain scheme is kept
     assert Newmark(beam.M, C, beam.K, dt=dt, bc=beam.bc, rayleigh=(0.0, 0.0))._rayleigh is None
+
+
+@pytest.mark.parametrize("supported", [True, False])
+@pytest.mark.parametrize("rayleigh", [True, False])
+def test_a_spring_block_steps_as_the_spring_in_the_stiffness(supported, rayleigh):
+    # a region port's spring (models.norton): a dense block added to K on a few DOFs, kept out of K's product
+    beam, damping, port, S, added = port_block_beam(supported, seed=8, scale=1e3)
+    rng = np.random.default_rng(9)
+    C = damping.matrix(beam.M, beam.K)
+    form = (damping.alpha, damping.beta) if rayleigh else None
+    dt = 2e-4
+    joined = Newmark(beam.M, C, beam.K + added, dt=dt, bc=beam.bc)
+    spring = Newmark(beam.M, C, beam.K, dt=dt, bc=beam.bc, rayleigh=form, spring=(port, S))
+    assert (spring._rayleigh is not None) == rayleigh
+    u0 = 1e-4 * rng.normal(size=beam.K.shape[0])
+    u0[beam.bc.fixed] = 0.0
+    for s in (joined, spring):
+        s.initialize(u0=u0, f0=beam.tip_load([0.0, 0.0, -0.2]))
+    assert np.abs(spring.a - joined.a).max() <= 1e-9 * np.abs(joined.a).max()
+    load = beam.tip_load([0.0, 0.0, -0.5])
+    for k in range(300):
+        support = None if not supported else np.full(beam.bc.fixed.size, 1e-4 * np.sin(300.0 * k * dt))
+        joined.step(load, support)
+        spring.step(load, support)
+    assert np.abs(spring.u - joined.u).max() <= 1e-10 * np.abs(joined.u).max()
+    assert np.abs(spring.v - joined.v).max() <= 1e-10 * np.abs(joined.v).max()
+    # the energy is the body's own, without the spring's
+    assert np.isclose(spring.energy()[1], 0.5 * spring.u @ (beam.K @ spring.u), rtol=1e-12)
+    with pytest.raises(ModelError, match="spring block's DOFs must be distinct and free"):
+        Newmark(beam.M, C, beam.K, dt=dt, bc=Dirichlet(beam.K.shape[0], port[:1]), spring=(port, S))
+    with pytest.raises(ModelError, match="k x k on k DOFs"):
+        Newmark(beam.M, C, beam.K, dt=dt, spring=(port, S[:2]))
 
 
 def test_single_precision_products_keep_the_undamped_energy_and_follow_double():

@@ -180,7 +180,8 @@ def press_twice(feed):
                 given(n, coarse, fine, published)
             coarse_interval(coarse, fine, n, H_FINE, tool_force=press, position=where, hand=False)
             published.append(((coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
-                               coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version),
+                               coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version,
+                               coarse.padded(coarse.S)),
                               coarse.pipeline_data() if given is not None else None))
             forces.append(fine.region_force().copy())
             states.append(fine.consumer.stepper.u.copy())
@@ -397,7 +398,7 @@ def test_tool_outputs_read_before_new_region_inputs_are_redone_with_them():
     coarse = CoarseUnit(layers(), SOFT_TISSUE, DAMPED, 10 * H_FINE, WIDTH)
     coarse.start()
     data = dict(Z=coarse.padded(coarse.Z), f_eq0=coarse.padded(coarse.f_eq0), f_eq1=coarse.padded(coarse.f_eq1),
-                u=coarse.padded(coarse.u0), t0=coarse.t0, H=coarse.H, version=coarse.version)
+                u=coarse.padded(coarse.u0), t0=coarse.t0, H=coarse.H, version=coarse.version, S=coarse.padded(coarse.S))
     pushed = dict(data, f_eq0=data["f_eq0"] + 0.01, f_eq1=data["f_eq1"] + 0.02)
     tip, force = np.array([0.04, 0.04, 0.05]), np.array([0.0, 0.0, -0.01])
     late, fresh = (FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH) for _ in range(2))
@@ -512,3 +513,28 @@ def test_late_port_data_move_the_devices_contact_point_only_part_way_along_the_n
     on_time, late = device_after(0.001), device_after(0.00075)
     assert on_time[2] == pytest.approx(0.05) and on_time[0] == pytest.approx(0.001)
     assert late[2] == pytest.approx(0.04 + LATE_BLEND * 0.01) and late[0] == pytest.approx(0.001)
+
+
+def test_the_child_sees_the_parents_port_spring_when_given_it_and_the_damper_alone_without():
+    # docs/design.md, "The port's spring": region.S moves with the version as Z does; zeros (a provider
+    # without it) leave the child with the damper Z alone
+    from models.norton import ProviderPort
+
+    where, press = centre_press()
+    coarse, fine = started_chain()
+    hand_region_data(coarse, fine)
+    fine.tool_outputs(where, 0.0)
+    c = fine.consumer
+    static = ProviderPort(coarse.port.stepper, coarse.body.port_provider, mode="static-schur").matrix
+    assert np.abs(c.spring - static).max() <= 1e-9 * np.abs(static).max()  # the parent's static stiffness
+    assert np.abs(c.damper - (c.matrix - 0.5 * coarse.H * c.spring)).max() <= 1e-12 * np.abs(c.matrix).max()
+    plain = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH)
+    plain.set_region(coarse.padded(coarse.Z), coarse.padded(coarse.f_eq0), coarse.padded(coarse.f_eq1),
+                     coarse.padded(coarse.u0), coarse.t0, coarse.H, coarse.version)
+    plain.tool_outputs(where, 0.0)
+    assert plain.consumer.spring is None and plain.consumer.damper is plain.consumer.matrix
+    # the same port handed over again with its spring: the child is kept, not factored anew
+    kept = fine.consumer
+    hand_over_again(coarse, fine, 1, press, where)
+    fine.tool_outputs(where, M * H_FINE)
+    assert fine.consumer is kept

@@ -6,7 +6,7 @@ from models.coupled import CoupledBody
 from models.errors import ModelError
 from models.fe.solvers import factorize
 from models.newmark import Newmark, effective_matrix
-from models.norton import REGION_SCHEME, Pipeline, ProviderPort
+from models.norton import REGION_SCHEME, Pipeline, ProviderPort, spring_from_flexibility
 from models.outside import OutsideFactor
 from models.units.contact import region_surface
 from models.units.handover import ChildStart
@@ -87,6 +87,7 @@ class CoarseUnit:
         self._ports: dict[int, tuple] = {}
         self._relaxations = {}  # (new region's body, old region's inner nodes) -> what _relax solves with
         self._pipelines = {}  # region -> its port's Pipeline (B1, D), formed on first need
+        self._statics = None  # the whole parent's K factor (outside = "whole"), for the port springs
         n_dofs = layers.parent.n_dofs
         self.full_u, self.full_v = np.zeros(n_dofs), np.zeros(n_dofs)
         self.boxes = xy_boxes(layers)
@@ -164,8 +165,19 @@ class CoarseUnit:
                           rayleigh=system.rayleigh, parts={("mass factor", self.method): masses}, factor=effective)
         port_free = np.searchsorted(system.bc.free, body.port_provider)  # the port among the free DOFs
         response = effective.columns(port_free)
+        # the port's spring, the outside's static stiffness at the port, from the whole parent's K factor
+        statics = OutsideFactor(self._whole_statics(), whole.bc.free, outside_free, K_region)
+        spring = spring_from_flexibility(statics.columns(port_free)[port_free])
         return ProviderPort(stepper, body.port_provider, response=response, gram=response[port_free],
-                            scheme=REGION_SCHEME)
+                            scheme=REGION_SCHEME, spring=spring)
+
+    def _whole_statics(self):
+        """The whole parent's stiffness factored on its free DOFs (for the regions' port springs when their
+        factors come from the whole parent's): once, on first need."""
+        if self._statics is None:
+            whole = self._whole_body().stepper
+            self._statics = factorize(whole.bc.reduce(whole.K), self.method)
+        return self._statics
 
     def _activate(self, region, lam):
         if not 0 <= region < len(self.layers.regions):
@@ -333,6 +345,14 @@ class CoarseUnit:
     @property
     def Z(self) -> np.ndarray:
         return np.zeros((0, 0)) if self.active == WHOLE else self.port.matrix
+
+    @property
+    def S(self) -> np.ndarray:
+        """The port's spring, the outside's static stiffness at the port (N/m; docs/design.md, "The port's
+        spring"), as Z changes only with the version."""
+        if self.active == WHOLE or self.port.spring is None:
+            return np.zeros((self.n, self.n))
+        return self.port.spring
 
     def energy(self) -> float:
         return self.whole.energy() if self.active == WHOLE else sum(self.port.stepper.energy())

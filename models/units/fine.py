@@ -23,9 +23,9 @@ class FineUnit:
     """The child region's fine mesh between the parent (slower) and the tool (faster).
 
     Region inputs (from the parent, held for [t0, t0 + H]): Z (n x n), f_eq0, f_eq1, u (the parent's
-    port displacement at t0), version. Tool side: the contact point is the free-surface point under
-    the tool tip (models.units.contact); the unit offers the tool port's Z (3 x 3) and equivalent
-    forces over its own step h.
+    port displacement at t0), version, and S (n x n), the parent's port spring (zeros: none). Tool side:
+    the contact point is the free-surface point under the tool tip (models.units.contact); the unit
+    offers the tool port's Z (3 x 3) and equivalent forces over its own step h.
 
     The tool's equivalent forces for [t, t + h] need the parent's newest data, so they are computed
     when first asked for (``tool_outputs``), after the region inputs of time t are set: a direct
@@ -43,7 +43,7 @@ class FineUnit:
             raise ModelError(f"region {region} has {self.n} port DOFs, more than the port width {width}")
         self.width, self.h, self.method = width, h, method
         self.region_in = dict(Z=np.zeros((self.n, self.n)), f_eq0=np.zeros(self.n), f_eq1=np.zeros(self.n),
-                              u=np.zeros(self.n), t0=0.0, H=0.0, version=0)
+                              u=np.zeros(self.n), t0=0.0, H=0.0, version=0, S=np.zeros((self.n, self.n)))
         mesh = self.body.region.mesh
         self.tool = ToolPort(self.body.consumer_prolongation, None)
         self._set_surface(mesh.boundary_faces())
@@ -82,12 +82,15 @@ class FineUnit:
         self.tool.touch = region_surface(self.body.region, faces)
 
     # --- region side ---------------------------------------------------------------------------
-    def set_region(self, Z, f_eq0, f_eq1, u, t0, H, version):
-        """Region port inputs; only the first n entries of padded vectors are used."""
+    def set_region(self, Z, f_eq0, f_eq1, u, t0, H, version, S=None):
+        """Region port inputs; only the first n entries of padded vectors are used. ``S``: the parent's
+        port spring (its static stiffness at the port, moving with the version as Z does); None or zeros:
+        none, the child sees the damper Z alone (docs/design.md, "The port's spring")."""
         n = self.n
+        S = np.zeros((n, n)) if S is None else np.asarray(S, dtype=float)[:n, :n]
         self.region_in = dict(Z=np.asarray(Z, dtype=float)[:n, :n], f_eq0=np.asarray(f_eq0, float)[:n],
                               f_eq1=np.asarray(f_eq1, float)[:n], u=np.asarray(u, float)[:n], t0=float(t0),
-                              H=float(H), version=int(version))
+                              H=float(H), version=int(version), S=S)
 
     def set_pipeline(self, data):
         """The parent's pipelining data that come with the current region inputs
@@ -108,14 +111,16 @@ class FineUnit:
             return
         self._csys = csys
         previous, carried = self.consumer, False
+        spring = self._spring()
         self.consumer = ConsumerPort(csys.M, csys.C, csys.K, self.h, self.body.port_consumer, r["Z"],
                                      bc=csys.bc, method=self.method, rayleigh=csys.rayleigh, precision=self.precision,
-                                     parts=csys.stepper_parts, dissipation=self.dissipation, scheme=REGION_SCHEME)
+                                     parts=csys.stepper_parts, dissipation=self.dissipation, scheme=REGION_SCHEME,
+                                     spring=spring, H=r["H"] if spring is not None else None)
         if previous is not None:
             old, s = previous.stepper, self.consumer.stepper
             s.u, s.v, s.a, s.steps = old.u.copy(), old.v.copy(), old.a.copy(), old.steps
             s.u[s.bc.fixed] = s.v[s.bc.fixed] = s.a[s.bc.fixed] = 0.0
-            if np.array_equal(previous.matrix, self.consumer.matrix):  # the same port (a cut): its interval goes on
+            if _same_port(previous, self.consumer):  # the same port (a cut): its interval goes on
                 self.consumer.set_interval_state(previous.interval_state())
                 carried = True
         self._built_version = r["version"]
@@ -128,8 +133,15 @@ class FineUnit:
         system and the same parent impedance. A parent hands its region the same port each time the
         region becomes active again, and factoring the child anew with it took 20-30 ms of the tick
         that switched back (a haptic loop runs 1 ms ticks)."""
-        return (self.consumer is not None and csys is self._csys
-                and np.array_equal(self.region_in["Z"], self.consumer.matrix))
+        if self.consumer is None or csys is not self._csys:
+            return False
+        r, c, spring = self.region_in, self.consumer, self._spring()
+        return np.array_equal(r["Z"], c.matrix) and _same_spring(spring, r["H"], c.spring, c.H)
+
+    def _spring(self):
+        """The parent's port spring from the region inputs, or None (not given: zeros)."""
+        S = self.region_in["S"]
+        return S if S.size and np.any(S) else None
 
     def consumer_system(self):
         """The child's matrices (a cutting unit returns them without the cut elements)."""
@@ -313,6 +325,17 @@ class FineUnit:
             _copied(state["pipeline"])
         self.tool.restore(state["tool"], s)
         self.time, self._force_terms = state["time"], _copied(state["force_terms"])
+
+
+def _same_port(a: ConsumerPort, b: ConsumerPort) -> bool:
+    """Whether two consumers see the same parent port (Z, and the spring and the step it goes with)."""
+    return np.array_equal(a.matrix, b.matrix) and _same_spring(a.spring, a.H, b.spring, b.H)
+
+
+def _same_spring(spring_a, H_a, spring_b, H_b) -> bool:
+    if spring_a is None or spring_b is None:
+        return spring_a is None and spring_b is None
+    return H_a == H_b and np.array_equal(spring_a, spring_b)
 
 
 def _copied(x):

@@ -61,15 +61,19 @@ def accuracy_table(duration):
     reference = mono_h.run(n_fine)["load_f"]
     mono_cost = (time.perf_counter() - t0) / n_fine
     rows = []
-    cases = [("dynamic", m, None, "mean") for m in (1, 2, 5, 10, 20)]
-    cases += [("dynamic", m, gain, "end") for m in (10, 20) for gain in (None, 0.0)]
-    cases += [("static-schur", 10, None, "end"), ("static-diagonal", 10, None, "end")]
-    for mode, m, gain, scheme in cases:
+    # (mode, m, drift gain, scheme, the mean scheme's port spring)
+    cases = [("dynamic", m, None, "mean", True) for m in (1, 2, 5, 10, 20)]
+    cases += [("dynamic", m, None, "mean", False) for m in (10, 20)]
+    cases += [("dynamic", m, gain, "end", False) for m in (10, 20) for gain in (None, 0.0)]
+    cases += [("static-schur", 10, None, "end", False), ("static-diagonal", 10, None, "end", False)]
+    for mode, m, gain, scheme, spring in cases:
         ref = reference[m - 1::m]
         kwargs = {} if gain is None else {"drift_gain": gain}
-        rec, per = timed_run(TwoLevel(body, H_FINE, m, load, mode=mode, scheme=scheme, **kwargs), n_fine // m)
+        rec, per = timed_run(TwoLevel(body, H_FINE, m, load, mode=mode, scheme=scheme, spring=spring, **kwargs),
+                             n_fine // m)
         coarse = Monolithic(body, m * H_FINE, load).run(n_fine // m)["load_f"] if mode == "dynamic" else None
         label = mode + (f", {scheme} force" if mode == "dynamic" else "") + (
+            (" + spring" if spring else ", damper alone") if scheme == "mean" else "") + (
             "" if gain is None else ", no drift correction" if gain == 0 else f", gain {gain}")
         err = rms(rec["load_f"], ref)
         note = "" if err < 1.0 else \
@@ -89,7 +93,7 @@ def drift_table(intervals):
             kwargs = {} if gain is None else {"drift_gain": gain}
             rec, _ = timed_run(TwoLevel(body, H_FINE, m, load, scheme=scheme, **kwargs), intervals)
             e = rec["energy"]
-            label = "mean force (none needed)" if scheme == "mean" else "end force, " + (
+            label = "mean force + spring (none needed)" if scheme == "mean" else "end force, " + (
                 "off" if gain == 0 else "on (0.3)")
             rows.append((m, label, rec["drift"].max(), rec["drift"][-50:].max(), e[5:].max() / e[4], e[-1] / e[4]))
     return rows
@@ -147,7 +151,7 @@ def main():
         "| m | fine everywhere (ms) | coupled (ms) | speedup |", "|---:|---:|---:|---:|",
     ]
     for label, m, err, coarse, dmax, per, note in rows:
-        if label == "dynamic, mean force":
+        if label == "dynamic, mean force + spring":
             lines.append(f"| {m} | {m * everywhere * 1e3:.2f} | {per:.2f} | {m * everywhere * 1e3 / per:.1f}x |")
     lines += [
         "", f"## Interface drift and energy: undamped, half-sine pulse of 50 mN over 5 intervals, "

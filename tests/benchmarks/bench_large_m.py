@@ -3,7 +3,9 @@
 Run:  .venv/bin/python tests/benchmarks/bench_large_m.py [--out results/benchmarks/coupling_large_m.md]
 
 Measured as tests/large_m.py does (its docstring has the bodies and loads), for the region port's
-mean-force scheme and, beside it, the end-force scheme it replaced (docs/design.md, "The Norton port"):
+scheme (mean force, the parent's static spring beside the damper: "spring") and, beside it, the schemes
+it replaced: the mean force with the damper alone ("mean", until the spring) and the end force ("end")
+(docs/design.md, "The Norton port" and "The port's spring"):
 
 - undamped, a 50 mN half-sine pulse over 5 intervals, at least 10^4 child steps: the largest and the last
   energy after the pulse over the energy at its end, and the decay rate (the scheme's numerical
@@ -28,15 +30,17 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 from tests.large_m import MATERIALS, MS, body, energy_run, force_errors  # noqa: E402
 
-CASES = [("paper", scheme, m) for scheme in ("mean", "end") for m in MS] + [
-    ("medium", scheme, m) for scheme in ("mean", "end") for m in (50, 100)]
+SCHEMES = {"spring": ("mean", True), "mean": ("mean", False), "end": ("end", False)}  # label: (scheme, spring)
+CASES = [("paper", label, m) for label in SCHEMES for m in MS] + [
+    ("medium", label, m) for label in SCHEMES for m in (50, 100)]
 
 
-def row(name, scheme, E, m):
-    energy = energy_run(name, E, m, scheme=scheme)
+def row(name, label, E, m):
+    scheme, spring = SCHEMES[label]
+    energy = energy_run(name, E, m, scheme=scheme, spring=spring)
     force_errors.cache_clear()  # timed: not from the cache
-    error, bar, per = force_errors(name, E, m, scheme=scheme, clock=time.perf_counter)
-    return dict(name=name, dofs=body(name, E, False).layers.parent.n_dofs, scheme=scheme, E=E, m=m,
+    error, bar, per = force_errors(name, E, m, scheme=scheme, clock=time.perf_counter, spring=spring)
+    return dict(name=name, dofs=body(name, E, False).layers.parent.n_dofs, scheme=label, E=E, m=m,
                 largest=energy.largest, last=energy.last, decay=energy.decay, error=error, bar=bar, per=per)
 
 
@@ -59,11 +63,12 @@ def figure(rows, path: Path):
     import matplotlib.pyplot as plt
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
-    colours = {"mean": "tab:blue", "end": "tab:red"}
-    for scheme in ("mean", "end"):
+    colours = {"spring": "tab:green", "mean": "tab:blue", "end": "tab:red"}
+    names = {"spring": "mean force + spring", "mean": "mean force, damper alone", "end": "end force"}
+    for scheme in SCHEMES:
         for E, style in zip(MATERIALS, ("-", "--")):
             paper = [r for r in rows if r["name"] == "paper" and r["scheme"] == scheme and r["E"] == E]
-            label = f"{scheme} force, E = {E / 1e3:g} kPa"
+            label = f"{names[scheme]}, E = {E / 1e3:g} kPa"
             left.plot([r["m"] for r in paper], [r["largest"] for r in paper], style, marker="o",
                       color=colours[scheme], label=label)
             ratios = [(r["m"], r["error"] / r["bar"]) for r in paper if r["bar"] > 0]
@@ -104,8 +109,9 @@ def main():
              f"{started:%Y-%m-%d %H:%M} UTC, {platform.node()} ({os.cpu_count()} cores, Python "
              f"{platform.python_version()}, BLAS on one thread); `.venv/bin/python tests/benchmarks/bench_large_m.py`.",
              "Child step 1 ms, parent step m ms, 135 port DOFs; parents: the paper's (891 DOFs) and "
-             "models/bodies/medium.toml (5,343 DOFs). Schemes: mean (the region port's) and end (the one it "
-             "replaced), docs/design.md \"The Norton port\".", "",
+             "models/bodies/medium.toml (5,343 DOFs). Schemes: spring (the region port's: mean force, the parent's "
+             "static spring beside the damper), mean (the damper alone, until the spring) and end (before that); "
+             "docs/design.md \"The Norton port\" and \"The port's spring\".", "",
              "Energy: undamped, 50 mN half-sine over 5 intervals, at least 10^4 child steps; the largest and last "
              "energy after the pulse over the energy at its end, and the decay rate (numerical dissipation). "
              "Error: damped, 2 mm indentation at 2 Hz for 1 s, RMS force error against the monolithic body at "
