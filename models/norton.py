@@ -251,8 +251,8 @@ class ProviderPort:
             self.matrix = self._impedance(L_free @ self._response)
         else:
             flexibility = self._static_flexibility()
-            S = np.diag(1.0 / np.diag(flexibility)) if mode == "static-diagonal" else np.linalg.inv(flexibility)
-            self.matrix = 0.5 * (S + S.T)
+            self.matrix = np.diag(1.0 / np.diag(flexibility)) if mode == "static-diagonal" else \
+                spring_from_flexibility(flexibility)
         self.spring = self._spring(spring) if mode == "dynamic" and self.scheme == "mean" else None
         if spring is not None and spring is not False and self.spring is None:
             raise ModelError("a port spring belongs to the dynamic mean-force scheme only")
