@@ -221,13 +221,7 @@ class Newmark:
         (one state, or states as columns: step and step_columns share this)."""
         fixed, free = self.bc.fixed, self.bc.free
         if self._rayleigh is not None and not fixed.size:  # every DOF free (a child region): no indexing
-            alpha, w_coefficient, block = self._rayleigh
-            r = f - K(u_pred + w_coefficient * v_pred)
-            if block is not None:
-                dofs, R = block
-                r[dofs] -= R @ v_pred[dofs]
-            if self._spring is not None:
-                r[self._spring[0]] -= self._spring_force(u_pred, v_pred, alpha)
+            r, alpha = self._rayleigh_residual(u_pred, v_pred, f, K)
             a = self._factor.solve(r)
             a -= alpha * v_pred
             return a
@@ -241,16 +235,22 @@ class Newmark:
             rhs = r[free] - (self._effective_fc @ a[fixed] if fixed.size else 0.0)
             a[free] = self._factor.solve(rhs)
         else:
-            alpha, w_coefficient, block = self._rayleigh
-            r = f - K(u_pred + w_coefficient * v_pred)
-            if block is not None:
-                dofs, R = block
-                r[dofs] -= R @ v_pred[dofs]
-            if self._spring is not None:
-                r[self._spring[0]] -= self._spring_force(u_pred, v_pred, alpha)
+            r, alpha = self._rayleigh_residual(u_pred, v_pred, f, K)
             rhs = r[free] - (self._effective_fc @ (a[fixed] + alpha * v_pred[fixed]) if fixed.size else 0.0)
             a[free] = self._factor.solve(rhs) - alpha * v_pred[free]
         return a
+
+    def _rayleigh_residual(self, u_pred, v_pred, f, K):
+        """(f - K w - (1 - alpha' gamma dt) R v* - the spring's share, alpha'): the Rayleigh form's
+        right-hand side (module docstring), with every DOF's rows."""
+        alpha, w_coefficient, block = self._rayleigh
+        r = f - K(u_pred + w_coefficient * v_pred)
+        if block is not None:
+            dofs, R = block
+            r[dofs] -= R @ v_pred[dofs]
+        if self._spring is not None:
+            r[self._spring[0]] -= self._spring_force(u_pred, v_pred, alpha)
+        return r, alpha
 
     def _advance(self, u_pred, v_pred, a):
         self.u = u_pred + self.beta * self.dt**2 * a
