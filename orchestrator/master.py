@@ -162,6 +162,8 @@ class Master:
         self._overlap = self._overlapped(system, slaves)  # (unit, its overlap.wait getter) or None
         self.in_flight = None  # (unit, tick its step started, the batches its outputs move in, whether it decides)
         self._later = []  # observers' reads of the unit in flight: fn(slave), called when its step has ended
+        self._latest = {}  # key -> the value ``latest`` last read
+        self._asked = set()  # the keys whose read waits for the step in flight
         self.overlapped_steps = 0  # the overlapped unit's steps that ran while the faster units stepped
         self.stop_requested = False
         self.initialized = False
@@ -186,6 +188,19 @@ class Master:
             self._later.append(read)
         else:
             read(self.slaves[unit])
+
+    def latest(self, unit: str, key, read):
+        """``read()`` of ``unit`` without waiting for it (the live page, which must not hold the master up):
+        its value now, or, while the unit's step is in flight, the value of the last read of ``key`` (None
+        before any), read again when that step has ended."""
+        if key not in self._asked:
+            self._asked.add(key)
+
+            def take(_slave):
+                self._asked.discard(key)
+                self._latest[key] = read()
+            self.when_settled(unit, take)
+        return self._latest.get(key)
 
     def settle(self):
         """Wait for the overlapped unit's step in flight, if any, and do what its end does: the active set
@@ -460,6 +475,7 @@ class Master:
             except Exception as exc:
                 problems.append(f"unit {unit}: its last step failed: {exc}")
                 self.in_flight, self._later = None, []
+                self._asked.clear()
         for u, s in self.slaves.items():
             try:
                 s.terminate()

@@ -67,6 +67,7 @@ class Page:
         self.ws, self.hello, self.state, self.errors, self.hellos = ws, None, None, [], 0
         self.binary = {}  # (kind, mesh) -> count of values of the last one
         self.frames = 0
+        self.frames_of = {}  # mesh -> displacement frames received
 
     async def until(self, condition, timeout=90.0):
         deadline = time.monotonic() + timeout
@@ -90,6 +91,8 @@ class Page:
                 assert len(msg.data) == FRAME.size + count * (1 if kind == 3 else 4)
                 self.binary[(kind, mesh)] = count
                 self.frames += kind == DISPLACEMENT
+                if kind == DISPLACEMENT:
+                    self.frames_of[mesh] = self.frames_of.get(mesh, 0) + 1
             else:
                 return False  # closed
         return True
@@ -262,6 +265,35 @@ def test_the_script_drives_while_a_page_watches_and_the_session_ends_at_the_stop
     (run,) = live.runs()
     assert _column(run, "time")[-1] == pytest.approx(1.5) and _column(run, "device.rendered_force[3]").max() > 0.02
     assert "operator = \"script\"" in (run / "run.toml").read_text()
+
+
+def test_a_page_watches_a_session_whose_coarse_mesh_steps_beside_its_children(paper, tmp_path):
+    """overlap = true in a live session: the page gets the parent's field and the active region without
+    holding the master up for the coarse step in flight (Master.latest), across the region switch."""
+    from tests.test_concurrent import _system
+    from tests.test_overlap import OVERLAPPED
+
+    path = _system(paper, "palpation", tmp_path / "system", **OVERLAPPED)
+    live = Live(path, tmp_path / "results", "--operator", "script", "--stop-time", "2.5")
+    seen = {"regions": set()}
+
+    async def conversation(page):
+        while await page.until(lambda: page.state is not None, timeout=120):  # until the session ends
+            seen["regions"].add(page.state["active_region"])
+            seen["hello"], seen["frames"], page.state = page.hello, page.frames_of, None
+        return True
+
+    try:
+        _talk(live.port, conversation)
+        code, out, err = live.wait()
+    finally:
+        live.kill()
+    assert code == 0, err
+    (run,) = live.runs()
+    coarse = json.loads((run / "timing.json").read_text())["units"]["coarse"]
+    assert coarse["steps"] == 250 and coarse["overlapped_steps"] == 249  # all but the switch's
+    parent = next(k for k, m in enumerate(seen["hello"]["meshes"]) if m["parent"])
+    assert seen["regions"] >= {0, 1} and seen["frames"].get(parent, 0) > 10
 
 
 def test_a_port_in_use_and_a_batch_run_of_a_live_operator_are_said(live_palpation, tmp_path, capsys):

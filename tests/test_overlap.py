@@ -247,3 +247,29 @@ def test_an_fmi2_build_cannot_overlap(paper2, tmp_path):
     path = _system(paper2, "palpation", tmp_path, **OVERLAPPED)
     with pytest.raises(ScenarioError, match="offers no pipelining data on its port region"):
         run_system(path, out=tmp_path / "run", progress=False)
+
+
+def test_the_live_pages_reads_of_an_overlapped_unit_do_not_wait_for_its_step(tmp_path):
+    """Master.latest (the live page's reads): while the overlapped unit's step runs, a read gives the value
+    of that unit's last ended step and leaves the step running (a worker's reply is not waited for);
+    the value is read again when the step has ended."""
+    master, log, slow = slow_and_fast(tmp_path)
+    seen = next(v.value_reference for v in slow.variables if v.name == "seen")
+    rows = []
+
+    class Page:  # a read every tick
+        def on_tick(self, m, tick):
+            value = m.latest("slow", "seen", lambda: slow.get_values("Real", [seen]))
+            rows.append((tick, value[0], slow.pending is not None))
+
+    master.observers.append(Page())
+    master._observers = [(1, o) for o in master.observers]
+    master.run()
+    in_flight = {t for t, _, pending in rows if pending}
+    assert in_flight == set(range(5, 21))  # every tick with a step running (the last ends after tick 20)
+    assert [e[0] for e in log if e[0] in ("start", "finish")] == ["start", "finish"] * 4  # ended by the master
+    value = dict((t, x) for t, x, _ in rows)
+    # the value of the last step that had ended: one slow step behind what the recorders write for the
+    # tick (0.005 from tick 5 on, 0.01 from 10: the test above), none ended before tick 10
+    assert value[4] == value[9] == 0.0 and value[10] == value[14] == 0.005 and value[15] == value[19] == 0.01
+    assert value[20] == 0.015

@@ -175,6 +175,7 @@ class LiveLink:
                             for k, sf in enumerate(self.surfaces) if "field.removed" in s.variables[sf.unit]}
         deciders = [u for u in s.variables if "active_region" in s.variables[u]
                     and s.variables[u]["active_region"].causality == "output"]
+        self.deciders = deciders
         self.get_region = (prepared(master.slaves[deciders[0]], "getter", "Integer", [_ref(s, deciders[0], "active_region")])
                            if deciders else None)
         geometry = [m for k, sf in enumerate(self.surfaces) for m in sf.geometry(k)]
@@ -313,12 +314,20 @@ class LiveLink:
                                 "force": position_force_velocity[3:6], "contact": bool(self.get_contact()[0]),
                                 "tool": self._tool()})
 
+    def _region(self, master) -> int:
+        """The active region (-1: none, or no unit decides it), as the deciding unit last gave it: a read of
+        a unit whose step is in flight (``overlap = true``) does not wait for that step (Master.latest)."""
+        if self.get_region is None:
+            return -1
+        value = master.latest(self.deciders[0], "active_region", self.get_region)
+        return -1 if value is None else int(value[0])
+
     def _publish(self, master, tick):
         s = self.system
         t = master.time_of(tick)
         pfv = self.get_device()
         tool = self._tool()
-        region = int(self.get_region()[0]) if self.get_region is not None else -1
+        region = self._region(master)
         frames, visible = {}, {}
         child = None
         for k, sf in enumerate(self.surfaces):
@@ -331,7 +340,10 @@ class LiveLink:
                     sf = self.surfaces[k]
             if not self.hub.watchers:  # no page to show them to (a device alone): not read
                 continue
-            u = np.asarray(self.field_get[k](), dtype=float).reshape(-1, 3)
+            u = master.latest(sf.unit, ("field", k), self.field_get[k])
+            if u is None:
+                continue
+            u = np.asarray(u, dtype=float).reshape(-1, 3)
             frames[k] = binary(DISPLACEMENT, k, u[sf.nodes].astype(np.float32).ravel(), t)
         for k, sf in enumerate(self.surfaces):  # what to hide: a child's region in the parent, cut cells
             hidden = None
@@ -339,8 +351,10 @@ class LiveLink:
                 from orchestrator.fields import in_region
 
                 hidden = in_region(sf.region_mask, region)
-            if k in self.removed_get and sf.unit in master.active:
-                cut = np.asarray(self.removed_get[k]()) != 0
+            removed = master.latest(sf.unit, ("removed", k), self.removed_get[k]) if (
+                k in self.removed_get and sf.unit in master.active) else None
+            if removed is not None:
+                cut = np.asarray(removed) != 0
                 hidden = cut if hidden is None else hidden | cut
             key = None if hidden is None else hidden.tobytes()
             if self.shown.get(k, b"none") != key:

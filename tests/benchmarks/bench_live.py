@@ -149,8 +149,9 @@ def main():
         f"| WebSocket traffic to one page | {updates['kB_per_s']:.0f} kB/s |",
     ]
     if page:
-        lines += [f"| page frames per second, headless Chromium, software GL: run stepping | {page['running_fps']:.0f} |",
-                  f"| the same, run paused | {page['paused_fps']:.0f} |"]
+        lines += [f"| page drawings per second (on a change only), headless Chromium, software GL: run stepping | "
+                  f"{page['running_fps']:.0f} |",
+                  f"| the same, run paused (nothing changes) | {page['paused_fps']:.0f} |"]
     else:
         lines += ["| page frames per second | not measured: no playwright or Chromium |"]
     lines += ["", "The round trip is the bridge process's: it answers each datagram at once from the last device step "

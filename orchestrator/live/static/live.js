@@ -32,13 +32,15 @@ scene.add(tool, hand, contact, arrow);
 [tool, hand, contact, arrow].forEach(o => { o.visible = false; });
 
 let meshes = [];  // per mesh of hello: { info, base, geometry, object, triangles, visible }
-let top = 0, size = 0.1, depth = 0, pressing = false, pointerXY = null, lastSent = 0;
+let top = 0, size = 0.1, depth = 0, pressing = false, pointerXY = null, lastSent = 0, dirty = true;
+let stateShown = true;  // whether live.state has been drawn
 
 function resize() {
   const w = view.clientWidth, h = view.clientHeight;
   renderer.setSize(w, h);
   camera.aspect = w / h;
   camera.updateProjectionMatrix();
+  dirty = true;
 }
 window.addEventListener('resize', resize);
 resize();
@@ -100,7 +102,7 @@ function onBinary(buffer) {
       scene.remove(m.object);
       m.geometry.dispose();
       m.geometry = new THREE.BufferGeometry();
-      m.triangles = m.visible = null;
+      m.triangles = m.visible = m.pending = null;
     }
     m.base = new Float32Array(buffer, HEADER, count).slice();
     m.geometry.setAttribute('position', new THREE.BufferAttribute(m.base.slice(), 3));
@@ -117,25 +119,37 @@ function onBinary(buffer) {
     m.visible = new Uint8Array(buffer, HEADER, count).slice();
     setIndex(m);
   } else if (kind === DISPLACEMENT && m.base) {
-    const u = new Float32Array(buffer, HEADER, count);
-    const position = m.geometry.getAttribute('position');
-    for (let i = 0; i < count; i++) position.array[i] = m.base[i] + u[i];
-    position.needsUpdate = true;
-    m.geometry.setAttribute('color', new THREE.BufferAttribute(colours(u, count / 3), 3));
-    m.geometry.computeVertexNormals();
+    m.pending = new Float32Array(buffer, HEADER, count);  // shown at the next drawing: only the newest counts
     live.frames += 1;
   }
 }
 
+function applyDisplacement(m) {  // the newest displacement frame a mesh got since the last drawing
+  const u = m.pending;
+  m.pending = null;
+  if (!u || !m.base || u.length !== m.base.length) return;
+  const position = m.geometry.getAttribute('position');
+  for (let i = 0; i < u.length; i++) position.array[i] = m.base[i] + u[i];
+  position.needsUpdate = true;
+  m.geometry.setAttribute('color', new THREE.BufferAttribute(colours(u, u.length / 3), 3));
+  m.geometry.computeVertexNormals();
+}
+
 function show(id, text) { document.getElementById(id).textContent = text; }
 
-function onState(s) {
+function onState(s) {  // kept at once; drawn (the scene, the table, the plot) at the next drawing
   live.state = s;
   const f = s.force || [0, 0, 0];
   const magnitude = Math.hypot(f[0], f[1], f[2]);
   live.maxForce = Math.max(live.maxForce, magnitude);
   live.plot.push([s.time, magnitude, f[2]]);
   while (live.plot.length && live.plot[0][0] < s.time - PLOT_SECONDS) live.plot.shift();
+  stateShown = false;
+}
+
+function showState(s) {
+  const f = s.force || [0, 0, 0];
+  const magnitude = Math.hypot(f[0], f[1], f[2]);
   if (s.tool) { tool.position.set(...s.tool); tool.visible = true; }
   if (s.hand) { hand.position.set(...s.hand); hand.visible = true; }
   const cp = s.contact_point;
@@ -187,6 +201,7 @@ ws.binaryType = 'arraybuffer';
 ws.onopen = () => { show('status', 'connected'); };
 ws.onclose = () => { const s = document.getElementById('status'); s.textContent = 'disconnected (the run ended)'; s.className = 'off'; };
 ws.onmessage = (event) => {
+  dirty = true;  // what it brings changes the scene: draw it at the next animation frame
   if (typeof event.data !== 'string') return onBinary(event.data);
   const message = JSON.parse(event.data);
   if (message.type === 'hello') onHello(message);
@@ -239,12 +254,19 @@ window.addEventListener('keydown', (e) => {
   if (e.key === 'r' || e.key === 'R') send({ type: 'reset' });
 });
 
+// Drawn once per animation frame at most, and only when something changed (a message, the camera, the
+// window), with the newest of what came meanwhile: with software GL (no GPU) a drawing takes 0.1-0.3 s,
+// and drawing every message (30 states and frames a second) put the page seconds behind the run.
 let drawn = 0, since = performance.now();
 function animate() {
   requestAnimationFrame(animate);
-  controls.update();
-  renderer.render(scene, camera);
-  drawn += 1;
+  meshes.forEach(applyDisplacement);
+  if (!stateShown && live.state) { stateShown = true; showState(live.state); }
+  if (controls.update() || dirty) {
+    dirty = false;
+    renderer.render(scene, camera);
+    drawn += 1;
+  }
   const now = performance.now();
   if (now - since > 1000) { live.fps = (drawn * 1000) / (now - since); show('fps', live.fps.toFixed(0)); drawn = 0; since = now; }
 }
