@@ -20,7 +20,8 @@ a constant force past the interval's end (models/units/device.py clamps theta at
 
 What the loop records, per step: lateness (start on the wall clock minus scheduled start) and the age of
 its newest input (its simulated time minus the time the data were due for); per input update: how late
-it arrived on the wall clock. ``report()`` summarizes them for timing.json.
+it arrived on the wall clock. ``report()`` summarizes them for timing.json, with a trace of the worst
+lateness and age in every 10 ms of simulated time (to see what happened at a region switch).
 """
 
 import math
@@ -36,6 +37,7 @@ SLEEP_MARGIN = 3e-4  # s: sleep until this long before a step is due, then spin 
 CONTROL = 3  # control row: [loop's simulated time, stop flag, steps taken]
 LEAD = 0.02  # s between the master's start of the loop and its first step (the worker's wake-up)
 WAIT_TIMEOUT = 30.0  # s of wall time the master waits for the loop to reach its time before it gives up
+TRACE_EVERY = 0.01  # s of simulated time per entry of the loop's trace (the worst lateness and age in it)
 
 
 _TYPES = {"Integer": int, "Boolean": bool}  # the shared block holds float64; what an FMU takes back
@@ -228,6 +230,7 @@ def _run(slave, prepared, block, layout, t0, h, stop_time, wall0) -> dict:
     lateness, age, delays = [], [], []
     busy, cpu0 = 0.0, time.process_time()
     k = 0
+    per_entry = max(1, int(round(TRACE_EVERY / h)))
     while k < n_max and not control[1]:
         due = wall0 + k * h
         now = clock()
@@ -254,4 +257,17 @@ def _run(slave, prepared, block, layout, t0, h, stop_time, wall0) -> dict:
         busy += clock() - start
     return {"steps": k, "step": h, "busy_seconds": busy, "cpu_seconds": time.process_time() - cpu0, "lateness": percentiles(lateness),
             "late_steps": int(np.sum(np.asarray(lateness) > h)), "input_age": percentiles(age),
-            "input_delay": percentiles(delays)}
+            "input_delay": percentiles(delays), "trace": _trace(lateness, age, t0, h, per_entry)}
+
+
+def _trace(lateness, age, t0, h, per_entry) -> dict:
+    """The worst lateness and input age of every ``per_entry`` steps, from ``t0`` on: enough to see what
+    happened at a given time (a region switch) without keeping every step (an hour at 4 kHz is 14 million)."""
+    def worst(x):
+        x = np.asarray(x, dtype=float)
+        if not x.size:
+            return []
+        pad = -x.size % per_entry
+        return np.max(np.pad(x, (0, pad), constant_values=-np.inf).reshape(-1, per_entry), axis=1).tolist()
+
+    return {"start": t0, "every": per_entry * h, "lateness_max": worst(lateness), "age_max": worst(age)}

@@ -126,6 +126,9 @@ def test_the_device_steps_on_the_clock_and_renders_the_press(paper, tmp_path):
     assert loop["steps"] == 6000 and loop["lateness"]["count"] == 6000  # every step of 1.5 s at 4 kHz
     assert 0 <= loop["lateness"]["p50"] <= loop["lateness"]["max"]
     assert loop["input_delay"]["count"] > 0 and loop["input_age"]["p50"] >= 0  # the tool data arrived
+    trace = loop["trace"]  # the worst of every 10 ms (40 steps): 150 entries, whose worst is the run's
+    assert trace["every"] == pytest.approx(0.01) and len(trace["lateness_max"]) == len(trace["age_max"]) == 150
+    assert max(trace["lateness_max"]) == loop["lateness"]["max"] and max(trace["age_max"]) == loop["input_age"]["max"]
     (h1, a), (h2, b) = read_signals(batch / "signals.csv"), read_signals(live / "signals.csv")
     assert h1 == h2 and a.shape == b.shape
     f_batch, f_live = (x[:, h1.index("device.rendered_force[3]")] for x in (a, b))

@@ -16,12 +16,14 @@ coarse at 10 Hz) runs the deterministic, sequential real-time and haptic-loop mo
 Per run: device-step lateness p50 / p99 / p99.9 / max (sequential: the master's lag at each tick; on
 the clock: the loop's own), the age of the device's newest tool data and how late it arrived, the
 master's deadline misses per unit, the rendered force against the deterministic run (RMS of the
-difference over RMS of the force), CPU time of the master and of the device's loop, set-up time.
+difference over RMS of the force), CPU time of the master and of the device's loop, set-up time; the
+worst lateness and data age at the region switch; the share of the CPU time the hypervisor stole.
 Not a test: the figures depend on the machine and its load.
 """
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -41,15 +43,50 @@ MODES = {"deterministic": [], "sequential real time": ["--real-time"], "haptic l
          "concurrent real time": ["--concurrent", "--real-time"]}
 
 
+SWITCH_WINDOW = (-0.01, 0.1)  # s around a change of coarse.active_region: "at a region switch"
+
+
+def steal() -> tuple[float, float]:
+    """(seconds the hypervisor took from this machine's CPUs, seconds of CPU time in all) since boot, from
+    /proc/stat (steal is its eighth field), or NaN where there is none."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:]
+    except OSError:
+        return math.nan, math.nan
+    tick = os.sysconf("SC_CLK_TCK")
+    return int(fields[7]) / tick, sum(int(x) for x in fields[:8]) / tick
+
+
 def run(system: Path, folder: Path, args: list, seconds: float) -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    before = steal()
     subprocess.run([CLI, "run", str(system), "--out", str(folder), "--stop-time", str(seconds)] + args,
                    check=True, env=env, capture_output=True, text=True)
+    after = steal()
     from orchestrator.run import read_signals
 
     header, data = read_signals(folder / "signals.csv")
-    return {"timing": json.loads((folder / "timing.json").read_text()),
-            "force": data[:, header.index("device.rendered_force[3]")]}
+    region = data[:, header.index("coarse.active_region")]
+    switches = data[1:, 0][np.diff(region) != 0]
+    return {"timing": json.loads((folder / "timing.json").read_text()), "switches": switches,
+            "force": data[:, header.index("device.rendered_force[3]")],
+            "steal": (after[0] - before[0]) / max(after[1] - before[1], 1e-9)}
+
+
+def at_switches(loop: dict, switches) -> tuple[float, float]:
+    """(worst lateness, worst data age) of the device's steps within SWITCH_WINDOW of a region switch, s,
+    from the loop's trace; NaN without a switch or a trace."""
+    trace = loop.get("trace") if loop else None
+    if trace is None or not len(switches):
+        return math.nan, math.nan
+    t = trace["start"] + trace["every"] * np.arange(len(trace["lateness_max"]))
+    near = np.zeros(t.size, dtype=bool)
+    for s in switches:  # an entry covers [t, t + every]
+        near |= (t + trace["every"] > s + SWITCH_WINDOW[0]) & (t < s + SWITCH_WINDOW[1])
+    if not near.any():
+        return math.nan, math.nan
+    return (float(np.max(np.asarray(trace["lateness_max"])[near])),
+            float(np.max(np.asarray(trace["age_max"])[near])) if trace["age_max"] else math.nan)
 
 
 def ms(p: dict, key: str) -> str:
@@ -94,8 +131,9 @@ def write(path: Path, bodies: dict, seconds: float):
         "The machine is shared; compare within this file only.",
         "",
         "| body | mode | lateness p50 / p99 / p99.9 / max, ms | tool data age p50 / p99 / max, ms | tool data late p50 / p99 / max, ms "
-        "| master's misses (coarse / fine) | force RMS diff | CPU master / loop, s | set-up, s |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| at a switch: lateness / data age max, ms | master's misses (coarse / fine) | force RMS diff "
+        "| CPU master / loop, s | stolen | set-up, s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for body, runs in bodies.items():
         lines += _rows(body, runs)
@@ -120,8 +158,10 @@ def _rows(body: str, runs: dict) -> list:
         same = f.shape == reference.shape
         diff = np.sqrt(np.mean((f - reference) ** 2)) / np.sqrt(np.mean(reference ** 2)) if same else float("nan")
         cpu = f"{t['cpu_seconds']:.1f} / {loop['cpu_seconds']:.1f}" if loop else f"{t['cpu_seconds']:.1f} / -"
-        rows.append(f"| {body} | {name} | {late} | {age} | {delay} | {missed} | {100 * diff:.2f}% | {cpu} | "
-                    f"{t['setup_seconds']:.1f} |")
+        switch = " / ".join("-" if x != x else f"{1e3 * x:.2f}" for x in at_switches(loop, r["switches"]))
+        stolen = "-" if r["steal"] != r["steal"] else f"{100 * r['steal']:.1f}%"
+        rows.append(f"| {body} | {name} | {late} | {age} | {delay} | {switch if loop else '-'} | {missed} | "
+                    f"{100 * diff:.2f}% | {cpu} | {stolen} | {t['setup_seconds']:.1f} |")
     return rows
 
 
@@ -133,7 +173,10 @@ def _footer(lines: list):
         "time its newest tool data were due for; late: when they arrived minus when they were due, on the wall "
         "clock. Misses: the master's ticks that ended later than the unit's own step after they were due. Force "
         "RMS diff: device.rendered_force[3] against the deterministic run, sampled every 5 ms. CPU: the master's "
-        "process, and the device loop's worker (concurrent: the other workers are not counted).",
+        "process, and the device loop's worker (concurrent: the other workers are not counted). At a switch: the "
+        "worst lateness and data age of the device's steps from 10 ms before to 100 ms after each change of "
+        "coarse.active_region (from the loop's trace: the worst of every 10 ms). Stolen: the share of the "
+        "machine's CPU time its hypervisor took during the run (/proc/stat), which no process here can have back.",
         "",
         "Goal (issue 20): lateness p99.9 at most 1 ms, no device step later than 2 ms at a region switch, force "
         "within 2% RMS.",
