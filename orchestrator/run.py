@@ -616,6 +616,9 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
                                 "nominal_rate_hz": 1.0 / desc.units[u].step}
                             | ({"overlapped_steps": master.overlapped_steps} if desc.units[u].overlap else {})
                             for u, t in timed.items()}}
+        for u, slave in slaves.items():  # a worker's own CPU time (a unit on the clock reports its loop's)
+            if u not in on_clock and hasattr(slave, "cpu_seconds") and u in timing["units"]:
+                timing["units"][u]["worker_cpu_seconds"] = slave.cpu_seconds()
         if pacer is not None:
             from orchestrator.paced import percentiles
 

@@ -17,6 +17,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 from orchestrator.errors import Finished, ScenarioError, SimulationError
@@ -99,6 +100,13 @@ class WorkerSlave:
             except SimulationError:
                 pass
         return self._warnings
+
+    def cpu_seconds(self) -> float | None:
+        """The worker process's CPU time so far (its FMU's set-up and steps), s; None when it cannot say."""
+        try:
+            return float(self._call("cpu"))
+        except (SimulationError, OSError, EOFError):  # a worker that died, or its pipe closed
+            return None
 
     def terminate(self):
         """Terminate the FMU in its worker, which then exits; a worker that does not is killed."""
@@ -208,6 +216,8 @@ def _serve(conn, path: str, name: str, parameters: dict, parent: int):
                     value = loop(slave, prepared, args)
                 elif op == "warnings":
                     value = list(slave.warnings)
+                elif op == "cpu":  # this process's CPU time so far, s (timing.json)
+                    value = time.process_time()
                 elif op == "terminate":
                     slave.terminate()
                     conn.send(("ok", list(slave.warnings)))

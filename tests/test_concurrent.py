@@ -6,6 +6,7 @@ message and what was recorded on disk; no worker outlives the master, whether it
 or killed.
 """
 
+import json
 import os
 import signal
 import subprocess
@@ -49,8 +50,13 @@ def test_a_concurrent_run_is_the_sequential_run(paper, tmp_path, name):
     for field in ("coarse.field.u", "fine0.field.u", "fine1.field.u"):
         x, y = (np.load(runs[m] / "fields" / f"{field}.npz")["values"] for m in ("sequential", "concurrent"))
         np.testing.assert_allclose(y, x, rtol=0, atol=1e-12, equal_nan=True)
-    assert '"execution": "concurrent"' in (runs["concurrent"] / "timing.json").read_text()
+    timing = {m: json.loads((runs[m] / "timing.json").read_text()) for m in runs}
+    assert timing["concurrent"]["execution"] == "concurrent"
     assert 'execution = "concurrent"' in (runs["concurrent"] / "run.toml").read_text()
+    # each worker's own CPU time (its FMU's set-up and steps): there in concurrent runs, not in sequential
+    units = timing["concurrent"]["units"]
+    assert all(units[u]["worker_cpu_seconds"] > 0 for u in units) and units["coarse"]["steps"] == 250
+    assert not any("worker_cpu_seconds" in v for v in timing["sequential"]["units"].values())
 
 
 @pytest.fixture(scope="module")

@@ -132,7 +132,7 @@ def write(path: Path, bodies: dict, seconds: float):
         "",
         "| body | mode | lateness p50 / p99 / p99.9 / max, ms | tool data age p50 / p99 / max, ms | tool data late p50 / p99 / max, ms "
         "| at a switch: lateness / data age max, ms | master's misses (coarse / fine) | force RMS diff "
-        "| CPU master / loop, s | stolen | set-up, s |",
+        "| CPU master / loop / other workers, s | stolen | set-up, s |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for body, runs in bodies.items():
@@ -158,6 +158,8 @@ def _rows(body: str, runs: dict) -> list:
         same = f.shape == reference.shape
         diff = np.sqrt(np.mean((f - reference) ** 2)) / np.sqrt(np.mean(reference ** 2)) if same else float("nan")
         cpu = f"{t['cpu_seconds']:.1f} / {loop['cpu_seconds']:.1f}" if loop else f"{t['cpu_seconds']:.1f} / -"
+        workers = [v["worker_cpu_seconds"] for v in t["units"].values() if v.get("worker_cpu_seconds") is not None]
+        cpu += f" / {sum(workers):.1f}" if workers else " / -"
         switch = " / ".join("-" if x != x else f"{1e3 * x:.2f}" for x in at_switches(loop, r["switches"]))
         stolen = "-" if r["steal"] != r["steal"] else f"{100 * r['steal']:.1f}%"
         rows.append(f"| {body} | {name} | {late} | {age} | {delay} | {switch if loop else '-'} | {missed} | "
@@ -173,7 +175,8 @@ def _footer(lines: list):
         "time its newest tool data were due for; late: when they arrived minus when they were due, on the wall "
         "clock. Misses: the master's ticks that ended later than the unit's own step after they were due. Force "
         "RMS diff: device.rendered_force[3] against the deterministic run, sampled every 5 ms. CPU: the master's "
-        "process, and the device loop's worker (concurrent: the other workers are not counted). At a switch: the "
+        "process, the device loop's worker, and the other workers together (concurrent execution; each is in "
+        "timing.json's units as worker_cpu_seconds). At a switch: the "
         "worst lateness and data age of the device's steps from 10 ms before to 100 ms after each change of "
         "coarse.active_region (from the loop's trace: the worst of every 10 ms). Stolen: the share of the "
         "machine's CPU time its hypervisor took during the run (/proc/stat), which no process here can have back.",
