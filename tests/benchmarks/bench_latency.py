@@ -36,9 +36,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
+from tests.benchmarks.large_build import large_description  # noqa: E402 (after the path)
+
 CLI = str(Path(sys.executable).parent / "norton-cosim")
 SYSTEM = ROOT / "models" / "systems" / "palpation.toml"
-LARGE = (ROOT / "models" / "systems" / "large.toml", ROOT / "models" / "bodies" / "large.toml")
 MODES = {"deterministic": [], "sequential real time": ["--real-time"], "haptic loop": ["--haptic-loop"],
          "concurrent real time": ["--concurrent", "--real-time"]}
 
@@ -107,12 +108,8 @@ def main():
         for body in args.bodies:
             system, modes = SYSTEM, MODES
             if body == "large":
-                system, config = LARGE
-                subprocess.run([CLI, "build", "--config", str(config), "--out", str(folder / "large"), "--no-validate"],
-                               check=True, capture_output=True)
-                text = system.read_text().replace("../../fmus/build/large/", f"{folder / 'large'}/")
                 system = folder / "large.toml"
-                system.write_text(text)
+                system.write_text(large_description(folder))
                 modes = {k: v for k, v in MODES.items() if k != "concurrent real time"}
             runs[body] = {name: run(system, folder / f"{body}{i}", extra, args.seconds)
                           for i, (name, extra) in enumerate(modes.items())}

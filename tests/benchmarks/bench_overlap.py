@@ -18,7 +18,6 @@ and its load.
 import argparse
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 from datetime import datetime, timezone
@@ -27,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-from tests.benchmarks.bench_latency import CLI, LARGE, ROOT, ms, run  # noqa: E402
+from tests.benchmarks.bench_latency import ROOT, ms, run  # noqa: E402
+from tests.benchmarks.large_build import LARGE_CONFIG, large_description  # noqa: E402
 
 MODES = {"deterministic": [], "haptic loop": ["--haptic-loop"]}
 
@@ -45,7 +45,7 @@ def coarse_steps(steps: int):
     from models.fe import Material, RayleighDamping
     from models.units.coarse import CoarseUnit
 
-    config = BodyConfig.from_dict(tomllib.loads(LARGE[1].read_text()))
+    config = BodyConfig.from_dict(tomllib.loads(LARGE_CONFIG.read_text()))
     with threadpool_limits(limits=1):
         t = time.perf_counter()
         layers = config.layers()
@@ -85,10 +85,7 @@ def main():
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
-        system, config = LARGE
-        subprocess.run([CLI, "build", "--config", str(config), "--out", str(folder / "large"), "--no-validate"],
-                       check=True, capture_output=True)
-        text = system.read_text().replace("../../fmus/build/large/", f"{folder / 'large'}/")
+        text = large_description(folder)
         plain, overlapped = folder / "plain.toml", folder / "overlapped.toml"
         plain.write_text(text)
         overlapped.write_text(text.replace("step = 0.1\n", "step = 0.1\noverlap = true\n", 1))

@@ -25,10 +25,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
+from tests.benchmarks.large_build import large_description  # noqa: E402 (after the path)
 os.environ.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
 CLI = str(Path(sys.executable).parent / "norton-cosim")
 SYSTEMS = {"paper": ROOT / "models" / "systems" / "palpation.toml", "large": ROOT / "models" / "systems" / "large.toml"}
-LARGE_CONFIG = ROOT / "models" / "bodies" / "large.toml"
 
 
 def measure(system: Path, out: Path) -> dict:
@@ -68,11 +68,8 @@ def main():
         for body in args.bodies:
             system = SYSTEMS[body]
             if body == "large":
-                subprocess.run([CLI, "build", "--config", str(LARGE_CONFIG), "--out", str(folder / "large"),
-                                "--no-validate"], check=True, capture_output=True)
-                text = system.read_text().replace("../../fmus/build/large/", f"{folder / 'large'}/")
                 system = folder / "large.toml"
-                system.write_text(text)
+                system.write_text(large_description(folder))
             for r in range(args.repeats):
                 m = measure(system, folder / f"{body}{r}")
                 switches = ", ".join(f"{1e3 * s:.1f} ms at {t:.2f} s" for t, s in m["switches"]) or "none"
