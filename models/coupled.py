@@ -305,6 +305,8 @@ class TwoLevel:
         scheme: the dynamic coupling's "mean" (the default, models.norton.REGION_SCHEME) or "end" scheme.
         spring: the mean scheme's port spring (the parent's static stiffness at the port; docs/design.md,
             "The port's spring"); False: the damper alone, the scheme as it was before issue 21.
+        trend: beside the spring, the rest of the equivalent force follows the line of its change since the
+            interval before (docs/design.md, "The rest's trend"); False: flat, as the spring first had it.
         pipelined: the consumer forms each interval's equivalent itself from what the provider
             published during the interval before (models.norton.Pipeline), as it will when the two run
             concurrently; the provider still steps and corrects, and ``pipeline_mismatch`` is the largest
@@ -313,7 +315,7 @@ class TwoLevel:
 
     def __init__(self, body: CoupledBody, h: float, m: int, load: Load, mode="dynamic", method=None,
                  drift_gain: float | None = None, pipelined: bool = False, scheme: str = REGION_SCHEME,
-                 spring: bool = True):
+                 spring: bool = True, trend: bool = True):
         if int(m) != m or m < 1:
             raise ModelError(f"the rate ratio m must be a positive integer, got {m!r}")
         self.body, self.h, self.m, self.load = body, h, int(m), load
@@ -324,7 +326,8 @@ class TwoLevel:
         bc = _with_fixed(csys, self.dof) if load.displacement is not None else csys.bc
         self.consumer = ConsumerPort(csys.M, csys.C, csys.K, h, body.port_consumer, self.provider.matrix,
                                      mode, bc=bc, method=method, drift_gain=drift_gain, rayleigh=csys.rayleigh,
-                                     scheme=scheme, spring=self.provider.spring, H=self.m * h)
+                                     scheme=scheme, spring=self.provider.spring, H=self.m * h,
+                                     trend=trend)
         self._fixed_pos = np.searchsorted(bc.fixed, self.dof)
         self.intervals = 0
         self.pipeline = Pipeline(*self.provider.pipeline_matrices(), self.provider.scheme) if pipelined else None

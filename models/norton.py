@@ -38,12 +38,14 @@ still measured with it, and the guarantee is not proven.)
 The region port's spring (docs/design.md, "The port's spring"): the provider also offers S = (L K*^-1 L^T)^-1,
 its static stiffness at the port. The consumer then sees it as the spring S on its port displacement beside
 the damper Z - H S / 2 (positive semidefinite: 2 Z / H is the Schur complement of K + 2 C / H + 4 M / H^2),
-with a flat profile at F - S u_port(t_n) (the same bubble or jump), and returns L = F + Z (u_port(t_n + H) -
+with the rest g = F - S u_port(t_n) as the profile's mean, and returns L = F + Z (u_port(t_n + H) -
 u_port(t_n)) / H: the mean of what it felt plus the spring's end-point mean less its exact mean, which is
 what the provider's trapezoid pairs with its end states. The damper alone hands back the exact mean, and the
 provider's quasi-static response then comes out wrong by about H^2 lambda'' / 12 (an error in phase with a
-slow press, 1.4-5 times the monolithic body's at H for m >= 5-20). The energy identity holds with Z - H S / 2
-in place of Z (both sides count the spring's work alike), and so does the reserve.
+slow press, 1.4-5 times the monolithic body's at H for m >= 5-20). The profile's line has the rest's change
+since the interval before as its slope (docs/design.md, "The rest's trend"), not F's: F's change holds the
+spring's, which the spring already follows. The energy identity holds with Z - H S / 2 in place of Z (both
+sides count the spring's work alike), and so does the reserve, which pays for that line as for F's.
 
 "end" (the tool port's, and the earlier region scheme; a Gravouil-Combescure-type coupling):
 
@@ -563,8 +565,11 @@ class ConsumerPort:
         scheme: the dynamic mode's "mean" or "end" scheme, as the provider's (module docstring).
         energy_cap: the "mean" scheme's reserve, at most this fraction of the consumer's energy.
         spring, H: the "mean" scheme's port spring S (the provider's ``spring``) and the provider's step H:
-            the consumer then sees the provider as that spring beside the damper Z - H S / 2, and takes the
-            line's mean alone (docs/design.md, "The port's spring"); None (default): the damper Z alone.
+            the consumer then sees the provider as that spring beside the damper Z - H S / 2 (docs/design.md,
+            "The port's spring"); None (default): the damper Z alone.
+        trend: beside a spring, the rest of the equivalent force g = F - S u_port(t_n) follows a line with
+            its change since the interval before (True, the default), or stays flat over the interval
+            (False: the scheme as the spring first had it; docs/design.md, "The rest's trend").
 
     The "mean" scheme's consumer keeps, per interval: the profile's values at its steps' ends (``nodes``,
     (m + 1, n), the first the load the acceleration holds), the running sums of their step means (plus,
@@ -575,7 +580,7 @@ class ConsumerPort:
 
     def __init__(self, M, C, K, h, port_dofs, matrix, mode="dynamic", bc=None, method=None, drift_gain=None,
                  rayleigh=None, precision="double", parts=None, dissipation=0.0, scheme="end",
-                 energy_cap=ENERGY_CAP, spring=None, H=None):
+                 energy_cap=ENERGY_CAP, spring=None, H=None, trend=True):
         if scheme not in SCHEMES:
             raise ModelError(f"unknown coupling scheme {scheme!r}; known: {', '.join(SCHEMES)}")
         self.mode = mode
@@ -595,6 +600,7 @@ class ConsumerPort:
         # the damper in the consumer's C: Z, or beside the spring Z - H S / 2
         self.damper = self.matrix if spring is None else port_damper(self.matrix, self.spring, H)
         self.H = None if spring is None else float(H)  # the provider's step the damper beside the spring is for
+        self.trend = bool(trend)
         L = sp.csr_matrix((np.ones(port.size), (port, np.arange(port.size))), shape=(n_dofs, port.size))
         added = L @ sp.csr_matrix(self.damper) @ L.T
         C = sp.csr_matrix(C) if C is not None else sp.csr_matrix((n_dofs, n_dofs))
@@ -625,6 +631,7 @@ class ConsumerPort:
         self.m = 1
         self._work, self._u_prev, self._lam_prev, self._steps = 0.0, None, None, 0
         self.mean_force = np.zeros(n)  # Lambda of the last closed interval
+        self._rest = None  # beside a spring: the last interval's g = F - S u_port(t_n), for the trend
 
     def interval_state(self) -> dict:
         """Everything about the interval (and the f_eq of either scheme), to put back with
@@ -632,7 +639,7 @@ class ConsumerPort:
         return dict(f_eq0=self.f_eq0, f_eq1=self.f_eq1, f_end=self.f_end, nodes=self.nodes, cum=self._cum,
                     u0=self._u0, m=self.m, work=self._work, u_prev=self._u_prev,
                     lam_prev=self._lam_prev, steps=self._steps, mean_force=self.mean_force,
-                    reserve=self.reserve, jumps=self.jumps)
+                    reserve=self.reserve, jumps=self.jumps, rest=self._rest)
 
     def set_interval_state(self, state: dict):
         self.f_eq0, self.f_eq1, self.f_end, self.nodes, self._cum = (state[k] for k in ("f_eq0", "f_eq1", "f_end",
@@ -640,6 +647,7 @@ class ConsumerPort:
         self._u0, self.m, self._work = state["u0"], state["m"], state["work"]
         self._u_prev, self._lam_prev, self._steps = state["u_prev"], state["lam_prev"], state["steps"]
         self.mean_force, self.reserve, self.jumps = state["mean_force"], state["reserve"], state["jumps"]
+        self._rest = state["rest"]
 
     def _close_interval(self):
         """The interval's mean force and the port's energy balance into the reserve."""
@@ -746,9 +754,13 @@ class ConsumerPort:
         held = np.zeros_like(F)  # the spring's force at the interval's start, S u_port(t_n)
         if self.spring is None:
             nodes, jump = self._profile(F, f_eq1 - f_eq0, m)
-        else:  # the spring follows the port: the profile is F less its force at the start, flat
+        else:  # the spring follows the port: the profile is the rest, F less its force at the start ...
             held = self.spring @ s.u[self.port]
-            nodes, jump = self._profile(F - held, np.zeros_like(F), m)
+            rest = F - held
+            # ... on the line of the rest's change since the interval before (not F's: the spring has that)
+            trend = rest - self._rest if self.trend and self._rest is not None else np.zeros_like(F)
+            self._rest = rest
+            nodes, jump = self._profile(rest, trend, m)
         if jump:
             self.jumps += 1
             if not np.array_equal(nodes[0], self.f_end):

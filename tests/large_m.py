@@ -68,10 +68,10 @@ class EnergyRun:
 
 
 def energy_run(name: str, E: float, m: int, fine_steps: int = 10_000, scheme: str = "mean",
-               spring: bool = True) -> EnergyRun:
+               spring: bool = True, trend: bool = True) -> EnergyRun:
     b = body(name, E, False)
     load = Load(top_node(b, name), 2, force=half_sine_pulse(0.05, PULSE_INTERVALS * m * H_FINE))
-    driver = TwoLevel(b, H_FINE, m, load, scheme=scheme, spring=spring)
+    driver = TwoLevel(b, H_FINE, m, load, scheme=scheme, spring=spring, trend=trend)
     n = max(-(-fine_steps // m), PULSE_INTERVALS + 1)
     energy = np.empty(n)
     for i in range(n):
@@ -91,13 +91,14 @@ def _indentation(name: str, E: float):
 
 @lru_cache(maxsize=None)
 def force_errors(name: str, E: float, m: int, scheme: str = "mean", clock=None,
-                 spring: bool = True) -> tuple[float, float, float]:
+                 spring: bool = True, trend: bool = True) -> tuple[float, float, float]:
     """(coupled error, bar, seconds per coarse interval): RMS force errors over 1 s against the monolithic
     body at h, relative to the reference's RMS; ``clock`` (a time.perf_counter) times the coupled run.
-    ``spring``: the mean scheme's port spring (False: the damper alone, as before issue 21)."""
+    ``spring``: the mean scheme's port spring (False: the damper alone, as before issue 21); ``trend``: the
+    rest of the equivalent force beside it on the line of its change (False: flat)."""
     b, load, reference = _indentation(name, E)
     n = 1000 // m
-    driver = TwoLevel(b, H_FINE, m, load, scheme=scheme, spring=spring)
+    driver = TwoLevel(b, H_FINE, m, load, scheme=scheme, spring=spring, trend=trend)
     force = np.empty(n)
     start = clock() if clock else 0.0
     for i in range(n):

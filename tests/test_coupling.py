@@ -159,15 +159,25 @@ def test_the_consumers_profile_averages_to_F_starts_where_the_last_ended_and_spe
     c = driver.consumer
     assert (c.spring is not None) == spring
     Z_inv = np.linalg.inv(c.damper)  # what dissipates: beside a spring, Z - H S / 2
-    continuous = 0
+    continuous, rest, rhos = 0, None, []
     for _ in range(3000 // m):
         f_end, jumps, energy = c.f_end.copy(), c.jumps, sum(c.energy())
         driver.interval()
         nodes, budget = c.nodes, c.reserve  # the reserve this interval's shape was chosen with
         assert budget <= 0.01 * energy * (1 + 1e-12)  # capped when the interval before closed
         F = 0.5 * (c.f_eq0 + c.f_eq1)
-        if spring:  # the profile is F less the spring's force at the interval's start, and flat
-            F = F - c.spring @ c.interval_state()["u0"]
+        if spring:  # the profile is the rest, F less the spring's force at the interval's start ...
+            F, before = F - c.spring @ c.interval_state()["u0"], rest
+            rest = c.interval_state()["rest"]
+            assert np.array_equal(rest, F)
+            # ... on the line of its change since the interval before, scaled by rho in [0, 1] (the bubble
+            # is zero at the interval's end): the profile ends at rest + rho (rest - before) / 2
+            trend = np.zeros_like(F) if before is None else rest - before
+            end = nodes[-1] - rest
+            rho = 2 * (end @ trend) / (trend @ trend) if trend.any() else 0.0
+            assert -1e-9 <= rho <= 1 + 1e-9
+            assert np.abs(end - 0.5 * rho * trend).max() <= 1e-9 * max(np.abs(rest).max(), 1e-12)
+            rhos.append(rho)
         step_means = 0.5 * (nodes[1:] + nodes[:-1])
         assert np.abs(step_means.mean(axis=0) - F).max() <= 1e-12 * max(np.abs(F).max(), 1e-12)
         assert budget >= -1e-12 * sum(driver.provider.stepper.energy()) - 1e-30
@@ -180,6 +190,7 @@ def test_the_consumers_profile_averages_to_F_starts_where_the_last_ended_and_spe
         assert worst <= max(budget, 0.0) * (1 + 1e-9) + 1e-30
     assert c.jumps + continuous == 3000 // m
     assert continuous > 0  # the reserve did pay for shapes that start where the last interval ended
+    assert not spring or np.median(rhos) > 0  # the trend is used (rho median 0.03-0.8, m = 40 to 2)
 
 
 def test_the_3x3_inverse_by_cofactors_equals_numpys_and_names_a_singular_matrix():

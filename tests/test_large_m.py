@@ -1,5 +1,5 @@
-"""The coupling at large rate ratios (issue 21; docs/design.md, "The mean-force scheme" and "The port's
-spring"), measured as in tests/large_m.py: undamped energy after a pulse, damped force error against the
+"""The coupling at large rate ratios (issue 21; docs/design.md, "The mean-force scheme", "The port's
+spring" and "The rest's trend"), measured as in tests/large_m.py: undamped energy after a pulse, damped force error against the
 monolithic body at H.
 
     parent (Hex20, 891 or 5,343 DOFs) --region port, 135 DOFs, step H = m h-- child (32 Hex32, h = 1 ms)
@@ -9,11 +9,6 @@ import numpy as np
 import pytest
 
 from tests.large_m import MATERIALS, MS, PULSE_INTERVALS, body, energy_run, force_errors
-
-# Where the force error is still above the issue's bar (the monolithic body stepped at H), measured
-# 2026-12-21 (results/benchmarks/coupling_large_m.md): the soft larger parent at m = 50, 1.5 times the
-# bar. Not yet: a strict xfail, so that a change that meets the bar shows up.
-MEDIUM_ABOVE_THE_BAR = {(5e3, 50)}
 
 
 @pytest.mark.parametrize("E", MATERIALS)
@@ -35,25 +30,24 @@ def test_damped_force_error_no_larger_than_the_monolithic_body_at_H(E, m):
 
 
 @pytest.mark.parametrize("E", MATERIALS)
-@pytest.mark.parametrize("m", [50, 100])
+@pytest.mark.parametrize("m", [20, 50, 100])
 def test_on_a_parent_of_5k_dofs_the_energy_holds(E, m):
     assert body("medium", E, False).layers.parent.n_dofs >= 5_000
     run = energy_run("medium", E, m)
     assert np.all(np.isfinite(run.relative)) and run.largest <= 1.02
 
 
-@pytest.mark.parametrize("E, m", [pytest.param(E, m, marks=pytest.mark.xfail(
-    (E, m) in MEDIUM_ABOVE_THE_BAR, strict=True, reason="issue 21: above the monolithic body at H (not yet)"))
-    for E in MATERIALS for m in (50, 100)])
+@pytest.mark.parametrize("E", MATERIALS)
+@pytest.mark.parametrize("m", [20, 50, 100])
 def test_on_a_parent_of_5k_dofs_the_force_error_is_no_larger_than_the_monolithic_body_at_H(E, m):
     error, bar, _ = force_errors("medium", E, m)
     assert 0 < error <= bar
 
 
-def test_on_a_parent_of_5k_dofs_it_stays_within_twice_the_bar_where_it_is_not_yet_below():
-    for E, m in MEDIUM_ABOVE_THE_BAR:
-        error, bar, _ = force_errors("medium", E, m)
-        assert error <= 2 * bar  # measured: 1.48x (2.75x without the port's spring)
+def test_without_the_rests_trend_the_soft_larger_parent_at_m_50_is_above_the_bar():
+    # the control: the rest of the equivalent force flat beside the spring (as the spring first had it)
+    error, bar, _ = force_errors("medium", 5e3, 50, trend=False)
+    assert error > 1.2 * bar  # measured 1.48 times the bar
 
 
 @pytest.mark.parametrize("m", [20, 50, 100])

@@ -61,19 +61,21 @@ def accuracy_table(duration):
     reference = mono_h.run(n_fine)["load_f"]
     mono_cost = (time.perf_counter() - t0) / n_fine
     rows = []
-    # (mode, m, drift gain, scheme, the mean scheme's port spring)
-    cases = [("dynamic", m, None, "mean", True) for m in (1, 2, 5, 10, 20)]
-    cases += [("dynamic", m, None, "mean", False) for m in (10, 20)]
-    cases += [("dynamic", m, gain, "end", False) for m in (10, 20) for gain in (None, 0.0)]
-    cases += [("static-schur", 10, None, "end", False), ("static-diagonal", 10, None, "end", False)]
-    for mode, m, gain, scheme, spring in cases:
+    # (mode, m, drift gain, scheme, the mean scheme's port spring, the rest's trend beside it)
+    cases = [("dynamic", m, None, "mean", True, True) for m in (1, 2, 5, 10, 20)]
+    cases += [("dynamic", m, None, "mean", True, False) for m in (10, 20)]
+    cases += [("dynamic", m, None, "mean", False, False) for m in (10, 20)]
+    cases += [("dynamic", m, gain, "end", False, False) for m in (10, 20) for gain in (None, 0.0)]
+    cases += [("static-schur", 10, None, "end", False, False), ("static-diagonal", 10, None, "end", False, False)]
+    for mode, m, gain, scheme, spring, trend in cases:
         ref = reference[m - 1::m]
         kwargs = {} if gain is None else {"drift_gain": gain}
-        rec, per = timed_run(TwoLevel(body, H_FINE, m, load, mode=mode, scheme=scheme, spring=spring, **kwargs),
-                             n_fine // m)
+        rec, per = timed_run(TwoLevel(body, H_FINE, m, load, mode=mode, scheme=scheme, spring=spring, trend=trend,
+                                      **kwargs), n_fine // m)
         coarse = Monolithic(body, m * H_FINE, load).run(n_fine // m)["load_f"] if mode == "dynamic" else None
         label = mode + (f", {scheme} force" if mode == "dynamic" else "") + (
-            (" + spring" if spring else ", damper alone") if scheme == "mean" else "") + (
+            ((" + spring + trend" if trend else " + spring, rest flat") if spring else ", damper alone")
+            if scheme == "mean" else "") + (
             "" if gain is None else ", no drift correction" if gain == 0 else f", gain {gain}")
         err = rms(rec["load_f"], ref)
         note = "" if err < 1.0 else \
@@ -93,7 +95,7 @@ def drift_table(intervals):
             kwargs = {} if gain is None else {"drift_gain": gain}
             rec, _ = timed_run(TwoLevel(body, H_FINE, m, load, scheme=scheme, **kwargs), intervals)
             e = rec["energy"]
-            label = "mean force + spring (none needed)" if scheme == "mean" else "end force, " + (
+            label = "mean force + spring + trend (none needed)" if scheme == "mean" else "end force, " + (
                 "off" if gain == 0 else "on (0.3)")
             rows.append((m, label, rec["drift"].max(), rec["drift"][-50:].max(), e[5:].max() / e[4], e[-1] / e[4]))
     return rows
@@ -131,6 +133,8 @@ def main():
         "Paper's body: 40 Hex20 parent bricks, 10 x 8 x 4 cm, E = 5 kPa, nu = 0.45, rho = 1000 kg/m^3,",
         "Rayleigh alpha = 2 /s, beta = 1 ms, bottom fixed; child region of 2 x 2 x 1 top bricks refined into",
         "32 Hex32 (135 port DOFs). Child step h = 1 ms, parent step H = m h.", "",
+        "Large rate ratios (m up to 200, E = 5 and 30 kPa, a 5,343-DOF parent beside this one; energy, numerical",
+        "dissipation and cost per m): [coupling_large_m.md](coupling_large_m.md), `bench_large_m.py`.", "",
         f"## Accuracy: smooth 2 mm indentation at 1 Hz for {args.duration:g} s", "",
         f"Error: RMS of the load-point force error at the coarse points, relative to the RMS force of the",
         f"monolithic reference at step h (peak force {peak * 1e3:.1f} mN). 'monolithic at H' is the same",
@@ -151,7 +155,7 @@ def main():
         "| m | fine everywhere (ms) | coupled (ms) | speedup |", "|---:|---:|---:|---:|",
     ]
     for label, m, err, coarse, dmax, per, note in rows:
-        if label == "dynamic, mean force + spring":
+        if label == "dynamic, mean force + spring + trend":
             lines.append(f"| {m} | {m * everywhere * 1e3:.2f} | {per:.2f} | {m * everywhere * 1e3 / per:.1f}x |")
     lines += [
         "", f"## Interface drift and energy: undamped, half-sine pulse of 50 mN over 5 intervals, "

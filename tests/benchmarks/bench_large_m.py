@@ -3,9 +3,10 @@
 Run:  .venv/bin/python tests/benchmarks/bench_large_m.py [--out results/benchmarks/coupling_large_m.md]
 
 Measured as tests/large_m.py does (its docstring has the bodies and loads), for the region port's
-scheme (mean force, the parent's static spring beside the damper: "spring") and, beside it, the schemes
-it replaced: the mean force with the damper alone ("mean", until the spring) and the end force ("end")
-(docs/design.md, "The Norton port" and "The port's spring"):
+scheme (mean force, the parent's static spring beside the damper, the rest of the equivalent force on
+the line of its trend: "spring") and, beside it, the schemes it replaced: the same with the rest flat
+("flat", the spring as it came first), the mean force with the damper alone ("mean", until the spring)
+and the end force ("end") (docs/design.md, "The Norton port", "The port's spring", "The rest's trend"):
 
 - undamped, a 50 mN half-sine pulse over 5 intervals, at least 10^4 child steps: the largest and the last
   energy after the pulse over the energy at its end, and the decay rate (the scheme's numerical
@@ -30,16 +31,18 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 from tests.large_m import MATERIALS, MS, body, energy_run, force_errors  # noqa: E402
 
-SCHEMES = {"spring": ("mean", True), "mean": ("mean", False), "end": ("end", False)}  # label: (scheme, spring)
+# label: (scheme, spring, the rest's trend)
+SCHEMES = {"spring": ("mean", True, True), "flat": ("mean", True, False), "mean": ("mean", False, False),
+           "end": ("end", False, False)}
 CASES = [("paper", label, m) for label in SCHEMES for m in MS] + [
-    ("medium", label, m) for label in SCHEMES for m in (50, 100)]
+    ("medium", label, m) for label in SCHEMES for m in (20, 50, 100)]
 
 
 def row(name, label, E, m):
-    scheme, spring = SCHEMES[label]
-    energy = energy_run(name, E, m, scheme=scheme, spring=spring)
+    scheme, spring, trend = SCHEMES[label]
+    energy = energy_run(name, E, m, scheme=scheme, spring=spring, trend=trend)
     force_errors.cache_clear()  # timed: not from the cache
-    error, bar, per = force_errors(name, E, m, scheme=scheme, clock=time.perf_counter, spring=spring)
+    error, bar, per = force_errors(name, E, m, scheme=scheme, clock=time.perf_counter, spring=spring, trend=trend)
     return dict(name=name, dofs=body(name, E, False).layers.parent.n_dofs, scheme=label, E=E, m=m,
                 largest=energy.largest, last=energy.last, decay=energy.decay, error=error, bar=bar, per=per)
 
@@ -63,8 +66,9 @@ def figure(rows, path: Path):
     import matplotlib.pyplot as plt
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
-    colours = {"spring": "tab:green", "mean": "tab:blue", "end": "tab:red"}
-    names = {"spring": "mean force + spring", "mean": "mean force, damper alone", "end": "end force"}
+    colours = {"spring": "tab:green", "flat": "tab:olive", "mean": "tab:blue", "end": "tab:red"}
+    names = {"spring": "mean force + spring + trend", "flat": "mean force + spring, rest flat",
+             "mean": "mean force, damper alone", "end": "end force"}
     for scheme in SCHEMES:
         for E, style in zip(MATERIALS, ("-", "--")):
             paper = [r for r in rows if r["name"] == "paper" and r["scheme"] == scheme and r["E"] == E]
@@ -110,8 +114,10 @@ def main():
              f"{platform.python_version()}, BLAS on one thread); `.venv/bin/python tests/benchmarks/bench_large_m.py`.",
              "Child step 1 ms, parent step m ms, 135 port DOFs; parents: the paper's (891 DOFs) and "
              "models/bodies/medium.toml (5,343 DOFs). Schemes: spring (the region port's: mean force, the parent's "
-             "static spring beside the damper), mean (the damper alone, until the spring) and end (before that); "
-             "docs/design.md \"The Norton port\" and \"The port's spring\".", "",
+             "static spring beside the damper, the rest of the equivalent force on the line of its trend), flat "
+             "(the same with the rest flat: the spring as it came first), mean (the damper alone, until the "
+             "spring) and end (before that); docs/design.md \"The Norton port\", \"The port's spring\" and "
+             "\"The rest's trend\".", "",
              "Energy: undamped, 50 mN half-sine over 5 intervals, at least 10^4 child steps; the largest and last "
              "energy after the pulse over the energy at its end, and the decay rate (numerical dissipation). "
              "Error: damped, 2 mm indentation at 2 Hz for 1 s, RMS force error against the monolithic body at "
