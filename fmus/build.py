@@ -163,12 +163,14 @@ def write_field_meshes(config: dict, into: Path, name: str):
 
 
 def stage(config: dict, into: Path, name: str, fmi: int = 3) -> list[Path]:
-    """Copy the packages FMU ``name`` carries (models/, the facade and its FMI ``fmi`` base), the build
+    """Copy the packages FMU ``name`` carries (models/ and fmus/'s facades and FMI bases), the build
     configuration and its field meshes."""
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "build")
     shutil.copytree(ROOT / "models", into / "models", ignore=ignore)
     (into / "fmus").mkdir()
-    for shared in SHARED + (FACADES[name], f"fmi{fmi}.py"):
+    # Every facade and both FMI bases, not just this FMU's: a process imports one FMU's copy of fmus/ first
+    # (fmus.use_packages_beside), and that copy must serve every other FMU loaded beside it.
+    for shared in SHARED + tuple(FACADES.values()) + tuple(f"fmi{v}.py" for v in FMI_VERSIONS):
         shutil.copy2(ROOT / "fmus" / shared, into / "fmus" / shared)
     (into / "build_config.json").write_text(json.dumps(config, indent=1))
     (into / "build_info.json").write_text(json.dumps(build_info(), indent=1))
