@@ -47,8 +47,9 @@ vendor-three:
 	cp build/three/package/build/three.module.js build/three/package/build/three.core.js \
 	   build/three/package/examples/jsm/controls/OrbitControls.js build/three/package/LICENSE orchestrator/live/static/three/
 
+# On every core (pytest-xdist), a test file per worker (its module fixtures built once), BLAS on one thread.
 test: $(STAMP)
-	$(PY) -m pytest -q
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist loadfile
 
 fmus: $(STAMP)
 	$(VENV)/bin/norton-cosim build

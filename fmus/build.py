@@ -238,11 +238,13 @@ def build_fmu(name: str, config: dict, out_dir: Path = DEFAULT_OUT, fmi: int = 3
         if fmi == 3:
             from pythonfmu3.builder import FmuBuilder
 
+            _check_builder(FmuBuilder, "pythonfmu3")
             path = FmuBuilder.build_FMU(script, dest=out_dir, project_files=files, canGetAndSetFMUState=True,
                                         needsExecutionTool=True, canHandleVariableCommunicationStepSize=False)
         else:
             from pythonfmu.builder import FmuBuilder
 
+            _check_builder(FmuBuilder, "pythonfmu")
             path = FmuBuilder.build_FMU(script, dest=out_dir, project_files=files, canGetAndSetFMUstate=True,
                                         needsExecutionTool=True, canHandleVariableCommunicationStepSize=False)
     ports = declarations_of(name, config, fmi)
@@ -251,6 +253,20 @@ def build_fmu(name: str, config: dict, out_dir: Path = DEFAULT_OUT, fmi: int = 3
     else:
         finish_model_description(Path(path), ports.feedthrough, ports.ranges, ports.paths)
     return Path(path)
+
+
+def _check_builder(builder, package: str):
+    """Refuse to build with a copy of ``package`` that has no binaries to put in the FMU. Each FMU carries
+    pythonfmu's Python files (not its libraries) in its resources, and a process that loaded one has that
+    folder on its path: a first import of the builder after that finds the FMU's copy, which would
+    build FMUs without a binary."""
+    import sys
+
+    binaries = Path(sys.modules[builder.__module__].__file__).parent / "resources" / "binaries"
+    if not any(binaries.glob("*/*")):
+        raise RuntimeError(f"{package} was imported from {binaries.parents[1]}, which has no binaries (an FMU's "
+                           f"copy, found first once an FMU was loaded in this process): build in a process that "
+                           f"has loaded no FMU, or import {package}.builder before loading one")
 
 
 def facade_class(name: str, fmi: int = 3):

@@ -11,6 +11,9 @@ from models.fe import FaceSet, Mesh, box_mesh
 from models.multilayer import MultiLayerMesh
 from models.regions import surface_patches, top_patches
 
+_LAYERS: dict = {}  # configuration (its repr) -> its MultiLayerMesh, for BodyConfig.layers
+_LAYERS_KEPT = 4
+
 MIN_DEPTH_EDGES = 1.2  # automatic regions reach at least this many typical cell edges below the surface
 
 # keys that only a body from a mesh file takes
@@ -89,11 +92,16 @@ class BodyConfig:
 
     def layers(self) -> MultiLayerMesh:
         """The multi-layer mesh of this configuration, made on first use and kept (the configuration is
-        frozen): a facade asks for the region count when it is made and for the layers when it builds,
-        and automatic regions take seconds to pick (5.6 s on the organ sample)."""
+        frozen), and shared with every equal configuration in this process: a build makes each facade
+        and writes its field meshes from its own copy of the configuration, and the organ sample's 66
+        regions take seconds to subdivide. Nothing changes a MultiLayerMesh once it is made."""
         made = self.__dict__.get("_layers")
         if made is None:
-            made = self._make_layers()
+            key = repr(sorted(asdict(self).items()))
+            made = _LAYERS.pop(key, None) or self._make_layers()
+            _LAYERS[key] = made  # the newest last
+            while len(_LAYERS) > _LAYERS_KEPT:
+                _LAYERS.pop(next(iter(_LAYERS)))
             object.__setattr__(self, "_layers", made)  # not a field: asdict and comparison ignore it
         return made
 

@@ -21,7 +21,8 @@ from models.newmark import Newmark
 from models.norton import REGION_SCHEME, ConsumerPort, Pipeline, ProviderPort
 
 
-def _node_dofs(nodes) -> np.ndarray:
+def node_dofs(nodes) -> np.ndarray:
+    """The x, y and z DOF indices of each of ``nodes``, one after the other (3 n,)."""
     return (3 * np.asarray(nodes, dtype=np.int64)[:, None] + np.arange(3)).ravel()
 
 
@@ -94,7 +95,7 @@ class CoupledBody:
     def provider(self) -> System:
         """The parent without the region (K*, M*, C*) on its outside nodes; fixed faces fixed."""
         r, parent = self.region, self.layers.parent
-        odofs = _node_dofs(r.outside_nodes)
+        odofs = node_dofs(r.outside_nodes)
         # the whole parent's matrices (assembled once per mesh and material) less the region's elements:
         # one small assembly per region instead of the parent's (measured on the organ sample, 66 regions
         # of a 1,096-cell Tet10 parent: 0.33 s per region before)
@@ -103,7 +104,7 @@ class CoupledBody:
         Kp = (K_all - K_region)[odofs][:, odofs]
         Mp = (M_all - M_region)[odofs][:, odofs]
         return System(Mp, self.damping.matrix(Mp, Kp), Kp,
-                      Dirichlet(3 * self.n_outside, _node_dofs(self.fixed_outside)), rayleigh=self._rayleigh)
+                      Dirichlet(3 * self.n_outside, node_dofs(self.fixed_outside)), rayleigh=self._rayleigh)
 
     @cached_property
     def region_matrices(self):
@@ -143,7 +144,7 @@ class CoupledBody:
         Kc, Mc = (Q.T @ Kf @ Q).tocsr(), (Q.T @ Mf @ Q).tocsr()
         fixed_shared = np.flatnonzero(np.isin(self.region.shared_nodes, self._fixed_parent))
         orphans = np.flatnonzero(~np.isin(self.region.interior_nodes, np.unique(mesh.cells[keep])))
-        fixed = np.concatenate([_node_dofs(orphans), _node_dofs(self.n_interior + fixed_shared)])
+        fixed = np.concatenate([node_dofs(orphans), node_dofs(self.n_interior + fixed_shared)])
         return System(Mc, self.damping.matrix(Mc, Kc).tocsr(), Kc, Dirichlet(Kc.shape[0], fixed), rayleigh=self._rayleigh)
 
     @cached_property
@@ -161,7 +162,7 @@ class CoupledBody:
         Km = sp.csr_matrix(Q.T @ Kf @ Q + sp.block_diag((Kp, pad)))
         Mm = sp.csr_matrix(Q.T @ Mf @ Q + sp.block_diag((Mp, pad)))
         return System(Mm, self.damping.matrix(Mm, Km).tocsr(), Km,
-                      Dirichlet(Km.shape[0], _node_dofs(self.fixed_outside)), rayleigh=self._rayleigh)
+                      Dirichlet(Km.shape[0], node_dofs(self.fixed_outside)), rayleigh=self._rayleigh)
 
     def _fine_prolongation(self, interior_offset, shared_columns, n_columns) -> sp.csr_matrix:
         """Fine DOFs from a system's DOFs: interior nodes copied, interface nodes through T."""

@@ -58,7 +58,8 @@ def cmd_check(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from orchestrator.run import check_units, consistency_warnings, run_system, stale_warnings
+    from orchestrator.opening import check_units, consistency_warnings, stale_warnings
+    from orchestrator.run import run_system
 
     if args.check_only:
         desc, system = check_units(args.file)
@@ -133,7 +134,7 @@ def cmd_import(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from orchestrator.run import replot
+    from orchestrator.plot import replot
 
     for out in replot(args.result):
         print(f"wrote {out}")

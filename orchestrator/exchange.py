@@ -27,7 +27,7 @@ _TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "String": 
 
 
 def _resolved(path, what: str):
-    from orchestrator.run import check_system
+    from orchestrator.opening import check_system
 
     desc, system = check_system(path)
     conditional = [u.name for u in desc.units.values() if u.active_when]
@@ -45,14 +45,14 @@ def _resolved(path, what: str):
 
 
 def _start_values(desc, system, unit):
-    from orchestrator.run import start_values
+    from orchestrator.opening import start_values
 
-    from orchestrator.system import _expand, flat_values
+    from orchestrator.system import expand, flat_values
 
     variables = system.variables[unit]
     for name, value in start_values(desc, system, unit).items():
         if name not in variables and isinstance(value, list):  # an FMI 2 vector given by its base name
-            for entry, x in zip(_expand(variables, name), flat_values(value)):
+            for entry, x in zip(expand(variables, name), flat_values(value)):
                 yield entry, variables[entry].type, x
         else:
             yield name, variables[name].type, value

@@ -70,7 +70,7 @@ HEX_FACES = ((0, 4, 7, 3), (1, 2, 6, 5), (0, 1, 5, 4), (3, 7, 6, 2), (0, 3, 2, 1
 TET_FACES = ((0, 2, 1), (0, 1, 3), (1, 2, 3), (0, 3, 2))
 
 
-def _boundary(mesh):
+def boundary_faces(mesh):
     """(faces of corner node indices on the mesh's boundary: quadrilaterals of bricks or triangles of
     tetrahedra, the cell each belongs to)."""
     hexes = [c.data[:, :8] for c in mesh.cells if c.type.startswith("hexahedron")]
@@ -114,7 +114,7 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     def surface(mesh, displacement, keep=None):
-        faces, cell_of_face = _boundary(mesh)
+        faces, cell_of_face = boundary_faces(mesh)
         if keep is not None:
             faces, cell_of_face = faces[keep[cell_of_face]], cell_of_face[keep[cell_of_face]]
         u = np.asarray(displacement, dtype=float).reshape(-1, 3)[: len(mesh.points)]

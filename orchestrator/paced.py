@@ -52,7 +52,7 @@ def percentiles(x) -> dict:
     return {"p50": float(p[0]), "p99": float(p[1]), "p99.9": float(p[2]), "max": float(x.max()), "count": int(x.size)}
 
 
-class _Slots:
+class Slots:
     """The shared block's layout: slot i is a row of ``2 + size`` float64 at ``offsets[i]``."""
 
     def __init__(self, sizes: list[int], buffer):
@@ -143,8 +143,8 @@ class PacedSlave(WorkerSlave):
     # --- the loop, from the master's side ---------------------------------------------------------
     def _start(self, t: float, h: float):
         sizes = [self._call("count", refs) for _, _, refs, _ in self._slots]
-        self._shm = shared_memory.SharedMemory(create=True, size=_Slots.nbytes(sizes))
-        self._block = _Slots(sizes, self._shm.buf)
+        self._shm = shared_memory.SharedMemory(create=True, size=Slots.nbytes(sizes))
+        self._block = Slots(sizes, self._shm.buf)
         self._block.array[:] = 0.0
         self._block.control[0] = t
         for i, (kind, vtype, refs, _) in enumerate(self._slots):  # what the outputs are now
@@ -152,7 +152,7 @@ class PacedSlave(WorkerSlave):
                 self._block.write(i, t, self._call("get", self._slots[i][3]))
         layout = [(kind, key, vtype) for kind, vtype, _, key in self._slots]
         self._origin = (time.perf_counter() + LEAD, t)
-        self._conn.send(("loop", (self._shm.name, sizes, layout, t, h, self.stop_time, self._origin[0])))
+        self._conn.send(("run", (loop, (self._shm.name, sizes, layout, t, h, self.stop_time, self._origin[0]))))
 
     def clock_origin(self):
         """(wall clock, simulated time) at the loop's first step, once it started: the run's clock."""
@@ -214,7 +214,7 @@ def loop(slave, prepared: dict, args) -> dict:
     name, sizes, layout, t0, h, stop_time, wall0 = args
     shm = shared_memory.SharedMemory(name=name)
     try:
-        return _run(slave, prepared, _Slots(sizes, shm.buf), layout, t0, h, stop_time, wall0)
+        return _run(slave, prepared, Slots(sizes, shm.buf), layout, t0, h, stop_time, wall0)
     finally:
         shm.close()
 

@@ -121,7 +121,7 @@ def signal_summary(path: Path) -> dict:
     """Per recorded signal: its largest magnitude ("peak:<name>") and its last value ("final:<name>")."""
     import numpy as np
 
-    from orchestrator.run import read_signals
+    from orchestrator.recorders import read_signals
 
     header, data = read_signals(path)
     out = {}

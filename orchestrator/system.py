@@ -53,7 +53,7 @@ class ResolvedSystem:
         return int(round(Fraction(seconds).limit_denominator(10**9) / self.base_tick))
 
 
-def _expand(names: dict, name: str) -> list[str]:
+def expand(names: dict, name: str) -> list[str]:
     """``name`` itself, or all entries ``name[...]`` of a vector or matrix, in index order."""
     if name in names:
         return [name]
@@ -272,7 +272,7 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             problems.append(f"{where}: [body]: no unit has a parameter {p!r}")
     for u in desc.units.values():
         for p, value in parameters[u.name].items():  # parameters, or inputs held at a fixed value
-            entries = None if p in by_unit[u.name] else _expand(by_unit[u.name], p)  # FMI 2 vector by base name
+            entries = None if p in by_unit[u.name] else expand(by_unit[u.name], p)  # FMI 2 vector by base name
             v = by_unit[u.name][entries[0]] if entries else var(u.name, p, what="parameter")
             if v is not None and v.causality == "structuralParameter":
                 problems.append(f"{where}: unit {u.name}: {p} is a structural parameter (it sizes arrays): this master "
@@ -287,14 +287,14 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
         if u.active_when:
             var(u.active_when.unit, u.active_when.variable, "output", "output for active_when")
     for unit, name in desc.record_signals + desc.record_fields:
-        if not _expand(by_unit[unit], name):
+        if not expand(by_unit[unit], name):
             problems.append(f"{where}: unit {unit}: nothing named {name!r} to record")
 
     failed = set()  # units a connection into failed: their unconnected inputs follow from that problem
     for c in desc.connections:
         (a, pa), (b, pb) = c.source, c.target
         if c.kind == "signal":
-            outs, ins = _expand(by_unit[a], pa), _expand(by_unit[b], pb)
+            outs, ins = expand(by_unit[a], pa), expand(by_unit[b], pb)
             if not outs or not ins:
                 unit, name, what = (a, pa, "output") if not outs else (b, pb, "input")
                 problems.append(f"{where}: unit {unit}: no {what} {name!r}{_did_you_mean(by_unit[unit], name, what)}")
@@ -328,7 +328,7 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             continue
         # port connection: both ways, by name under the prefixes
         sides = {a: pa, b: pb}
-        f_eq0 = {u: _expand(by_unit[u], f"{p}.f_eq0") for u, p in sides.items()}
+        f_eq0 = {u: expand(by_unit[u], f"{p}.f_eq0") for u, p in sides.items()}
         providers = [u for u, p in sides.items() if f_eq0[u] and by_unit[u][f_eq0[u][0]].causality == "output"]
         if len(providers) == 2:
             problems.append(f"{where}: {a}.{pa} and {b}.{pb} are both providers (both output {pa}.f_eq0)")
@@ -476,7 +476,7 @@ def overlap_problems(desc: SystemDescription, by_unit: dict, ticks: dict, links:
                 continue
             moved = {base_name(x.output.name): x for x in links if x.source == provider and x.target == consumer}
             for port in sorted({n[: -len(".f_eq0")] for n in moved if n.endswith(".f_eq0")}):
-                offered = any(_expand(by_unit[provider], f"{port}.{q}") for q in PIPELINE_PORT_QUANTITIES)
+                offered = any(expand(by_unit[provider], f"{port}.{q}") for q in PIPELINE_PORT_QUANTITIES)
                 missing = sorted(q for q in PIPELINE_PORT_QUANTITIES if f"{port}.{q}" not in moved)
                 if not offered and moved[f"{port}.f_eq0"].condition is not None:
                     continue  # serves only sometimes: the unit waits then (its overlap.wait)

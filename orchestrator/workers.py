@@ -166,7 +166,7 @@ class WorkerSlave:
         self.process.join(5.0)
 
 
-def _die_with_parent(parent: int):
+def die_with_parent(parent: int):
     """Have the kernel kill this process when the master dies (Linux), and make sure it has not already."""
     if sys.platform.startswith("linux"):
         import ctypes
@@ -179,7 +179,7 @@ def _die_with_parent(parent: int):
 
 def _serve(conn, path: str, name: str, parameters: dict, parent: int):
     """The worker: an FmuSlave answering the master's requests until terminate or a closed pipe."""
-    _die_with_parent(parent)
+    die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the master's to handle
     from threadpoolctl import threadpool_limits
 
@@ -210,10 +210,9 @@ def _serve(conn, path: str, name: str, parameters: dict, parent: int):
                     key, kind, vtype, refs = args
                     prepared[key] = getattr(slave, kind)(vtype, refs)
                     value = None
-                elif op == "loop":  # real time: step on the wall clock until told to stop (orchestrator/paced.py)
-                    from orchestrator.paced import loop
-
-                    value = loop(slave, prepared, args)
+                elif op == "run":  # a module-level function of another module's, sent by reference:
+                    operation, rest = args  # the paced loop (orchestrator.paced.loop) plugs in so
+                    value = operation(slave, prepared, rest)
                 elif op == "warnings":
                     value = list(slave.warnings)
                 elif op == "cpu":  # this process's CPU time so far, s (timing.json)

@@ -1,7 +1,23 @@
+import fcntl
+import os
+import shutil
+from pathlib import Path
+
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from models.fe import ELEMENTS
+
+# pythonfmu's builders before any FMU loads: a loaded FMU puts its resources folder, with its own copy of
+# pythonfmu's Python files but no binaries, on the path (fmus.build._check_builder)
+import pythonfmu.builder  # noqa: E402,F401
+import pythonfmu3.builder  # noqa: E402,F401
+
+# BLAS on one thread in every test process: the suite runs on both cores (pytest-xdist), and a BLAS
+# thread per core in each would oversubscribe them (runs pin themselves so too; tests/test_run.py
+# checks that with more threads allowed)
+_ONE_BLAS_THREAD = threadpool_limits(limits=1)
 
 ELEMENT_NAMES = list(ELEMENTS)
 
@@ -11,45 +27,67 @@ def rng():
     return np.random.default_rng(20261212)
 
 
-def _tiny_fmus(tmp_path_factory, fmi):
-    from fmus.build import build_all, load_config
-    from tests.test_fmus import TINY
+def built_once(tmp_path_factory, name: str, build) -> Path:
+    """A folder ``build(folder)`` fills, made once per test run and shared by every pytest-xdist worker.
 
-    folder = tmp_path_factory.mktemp(f"fmus{fmi}")
-    config_file = folder / "tiny.toml"
-    config_file.write_text(TINY)
-    paths = build_all(load_config(config_file), folder / "build", progress=lambda *_: None, fmi=fmi)
-    return {p.stem: p for p in paths}
+    The first worker to ask builds under an exclusive lock; the others wait on it and reuse the folder. A
+    failed build leaves no mark, so the next worker tries again (and fails with its own traceback).
+    """
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # one run's workers share it
+    folder = shared / f"built-{name}"
+    with open(shared / f"built-{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            if not (folder / ".done").exists():
+                shutil.rmtree(folder, ignore_errors=True)
+                folder.mkdir()
+                build(folder)
+                (folder / ".done").touch()
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    return folder
+
+
+def _fmus(tmp_path_factory, name, config_text, fmi):
+    """The four FMUs of a body (``config_text`` a build configuration; None: the paper's), by unit name."""
+    from fmus.build import build_all, load_config
+
+    def build(folder):
+        config = None
+        if config_text is not None:
+            config = folder / "body.toml"
+            config.write_text(config_text)
+        build_all(load_config(config), folder / "build", progress=lambda *_: None, fmi=fmi)
+
+    folder = built_once(tmp_path_factory, name, build)
+    return {p.stem: p for p in sorted((folder / "build").glob("*.fmu"))}
 
 
 @pytest.fixture(scope="session")
 def tiny(tmp_path_factory):
-    """The four FMUs of the tiny body (tests/test_fmus.py's TINY), built once per test session: FMI 3,
-    the default build."""
-    return _tiny_fmus(tmp_path_factory, 3)
+    """The four FMUs of the tiny body (tests/test_fmus.py's TINY), built once per test run: FMI 3, the
+    default build."""
+    from tests.test_fmus import TINY
+
+    return _fmus(tmp_path_factory, "tiny3", TINY, 3)
 
 
 @pytest.fixture(scope="session")
 def tiny2(tmp_path_factory):
     """The same four FMUs built for FMI 2 (`norton-cosim build --fmi 2`: scalar ports, for libcosim)."""
-    return _tiny_fmus(tmp_path_factory, 2)
+    from tests.test_fmus import TINY
+
+    return _fmus(tmp_path_factory, "tiny2", TINY, 2)
 
 
 @pytest.fixture(scope="session")
 def paper(tmp_path_factory):
-    """The four FMUs of the default body (the paper's), built once per test session, not validated."""
-    from fmus.build import build_all, load_config
-
-    folder = tmp_path_factory.mktemp("paper_fmus")
-    paths = build_all(load_config(None), folder, progress=lambda *_: None)
-    return {p.stem: p for p in paths}
+    """The four FMUs of the default body (the paper's), built once per test run, not validated."""
+    return _fmus(tmp_path_factory, "paper3", None, 3)
 
 
 @pytest.fixture(scope="session")
 def paper2(tmp_path_factory):
     """The default body's four FMUs built for FMI 2, not validated."""
-    from fmus.build import build_all, load_config
-
-    folder = tmp_path_factory.mktemp("paper_fmus2")
-    paths = build_all(load_config(None), folder, progress=lambda *_: None, fmi=2)
-    return {p.stem: p for p in paths}
+    return _fmus(tmp_path_factory, "paper2", None, 2)

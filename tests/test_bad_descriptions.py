@@ -255,7 +255,7 @@ def test_units_given_different_materials_are_warned_of(fmus, tmp_path, capsys):
 
 
 def test_body_parameters_reach_every_unit_that_has_them(fmus, tmp_path, capsys):
-    from orchestrator.run import check_system, start_values
+    from orchestrator.opening import check_system, start_values
 
     path = tmp_path / "body.toml"
     path.write_text(system_text(fmus, 0.01, 0.05, ", E = 9e3") + "[body]\nE = 8e3\nnu = 0.4\n")

@@ -19,7 +19,8 @@ import pytest
 
 from orchestrator.cli import main
 from orchestrator.errors import ScenarioError, SimulationError
-from orchestrator.run import read_signals, run_system
+from orchestrator.recorders import read_signals
+from orchestrator.run import run_system
 from tests.test_run import system_text
 
 ROOT = Path(__file__).resolve().parents[1]

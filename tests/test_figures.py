@@ -9,7 +9,7 @@ import numpy as np
 def test_signal_panels_name_units_components_and_draw_long_vectors_as_an_image(tmp_path, monkeypatch):
     import matplotlib.figure
 
-    from orchestrator.run import plot_signals
+    from orchestrator.figures import plot_signals
 
     t = np.linspace(0, 1, 11)
     columns = {"device.rendered_force[1]": t, "device.rendered_force[2]": 2 * t, "device.rendered_force[3]": 3 * t}

@@ -8,7 +8,8 @@ import pytest
 
 from orchestrator.cli import main
 from orchestrator.fmi import read_variables
-from orchestrator.run import read_signals, run_system
+from orchestrator.recorders import read_signals
+from orchestrator.run import run_system
 from orchestrator.system import PIPELINE_PORT_QUANTITIES, elements
 
 ROOT = Path(__file__).resolve().parents[1]

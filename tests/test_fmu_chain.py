@@ -26,9 +26,9 @@ DEVICE = dict(preset="press", start=(0.01, 0.01, 0.023), depth=0.005)
 
 def names(slave, prefix, key):
     """The variables of quantity ``prefix.key`` in ``slave``: one FMI 3 array, or FMI 2's entries in order."""
-    from orchestrator.system import _expand
+    from orchestrator.system import expand
 
-    return _expand(slave.variables, f"{prefix}.{key}")
+    return expand(slave.variables, f"{prefix}.{key}")
 
 
 def flat(values: dict) -> list:

@@ -5,7 +5,7 @@ A tiny body (2 x 2 x 1 Hex20 parent, one-brick regions) keeps the ports narrow, 
 """
 
 import os
-import shutil
+import re
 import subprocess
 import sys
 import zipfile
@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from fmus.build import build_all, load_config
 from orchestrator.conformance import check_fmu
 from orchestrator.errors import SimulationError
 from orchestrator.fmi import FmuSlave
@@ -238,15 +237,60 @@ def test_step_other_than_the_parameter_is_refused_with_a_reason(tiny):
         slave.terminate()
 
 
-@pytest.mark.parametrize("fmi", [3, 2])
-def test_paper_size_fmus_validate(tmp_path, fmi):
-    # 135 port DOFs: 18,225 impedance entries per FMU: one array variable in FMI 3 (validated in well
-    # under a second), 18,225 scalars in FMI 2 (fmpy's validation takes about half a minute each)
-    paths = build_all(load_config(None), tmp_path, progress=lambda *_: None, fmi=fmi)
-    for path in paths:
+class _NamesByShape:
+    """Stands in for lark.Lark in fmpy's check of structured variable names and parses one name of each
+    shape: the name with every run of digits made one digit. The grammar (identifiers, indices, quoted
+    names) takes a run of digits wherever it takes one digit, so a name is valid exactly when its shape
+    is. fmpy's Earley parse takes about 9 ms a name, and an FMI 2 build of the paper's body has 38,689 of
+    them per FMU (about 7 minutes); they have a few dozen shapes."""
+
+    from lark import Lark as _Lark  # the real parser, taken before the test puts this class in its place
+
+    def __init__(self, *args, **kwargs):
+        self._parser, self._seen = self._Lark(*args, **kwargs), {}
+
+    def parse(self, name):
+        shape = re.sub(r"[0-9]+", "0", name)
+        if shape not in self._seen:
+            try:
+                self._seen[shape] = (self._parser.parse(shape), None)
+            except Exception as exc:  # what fmpy's own loop catches, kept to be raised for each name
+                self._seen[shape] = (None, exc)
+        tree, exc = self._seen[shape]
+        if exc is not None:
+            raise exc
+        return tree
+
+
+def test_names_of_each_shape_stand_for_all_of_that_shape():
+    from lark import Lark
+
+    grammar = r"""
+        name       : part ("." part)*
+        part       : letter (letter | digit)* index?
+        index      : "[" digit+ "]"
+        letter     : "a".."z" | "A".."Z"
+        digit      : "0".."9"
+        """
+    names = _NamesByShape(grammar, start="name")
+    assert names.parse("region.Z[10]") is not None and names.parse("region.Z[3]") is not None
+    assert len(names._seen) == 1
+    with pytest.raises(Exception):
+        names.parse("region.9Z[1]")  # a digit first: invalid, as it is for the real parser
+    with pytest.raises(Exception):
+        Lark(grammar, start="name").parse("region.9Z[1]")
+
+
+@pytest.mark.parametrize("build", ["paper", "paper2"])
+def test_paper_size_fmus_validate(build, request, monkeypatch):
+    # 135 port DOFs: 18,225 impedance entries per FMU: one array variable in FMI 3, 18,225 scalars in FMI 2;
+    # every check of fmpy's on every variable, the names' grammar on one name of each shape
+    import lark
+
+    monkeypatch.setattr(lark, "Lark", _NamesByShape)
+    for path in request.getfixturevalue(build).values():
         assert validate_fmu(str(path)) == [], path.name
         assert check_fmu(path, PORTS[path.stem], validate_model=False) == []
-    shutil.rmtree(tmp_path, ignore_errors=True)
 
 
 def test_cutting_offers_exactly_the_ports_of_the_fine_mesh(tiny):

@@ -6,7 +6,7 @@ from pathlib import Path
 from fmus.build import build_all, load_config
 from models.bodyconfig import BodyConfig
 from models.units.coarse import pick_region, xy_boxes
-from orchestrator.run import check_units
+from orchestrator.opening import check_units
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "models" / "bodies" / "large.toml"

@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 
 from orchestrator.live.link import DISPLACEMENT, FRAME, POINTS, TRIANGLES
-from orchestrator.run import read_signals, run_system
+from orchestrator.recorders import read_signals
+from orchestrator.run import run_system
 from tests.test_concurrent import _alive, _children, crasher  # noqa: F401 (crasher: a fixture)
 from tests.test_fmi_versions import _palpation
 

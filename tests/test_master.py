@@ -480,7 +480,7 @@ def test_initialize_names_each_unit_before_its_set_up(tmp_path):
 
 
 def test_the_progress_bar_says_which_unit_it_sets_up_then_co_simulation():
-    from orchestrator.run import Progress
+    from orchestrator.timing import Progress
 
     shown = Progress(10)
     try:

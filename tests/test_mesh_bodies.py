@@ -10,7 +10,8 @@ import pytest
 from fmus.build import build_all, load_config
 from models.errors import MeshError, ModelError
 from models.fe import box_mesh, write_mesh
-from orchestrator.run import read_signals, run_system
+from orchestrator.recorders import read_signals
+from orchestrator.run import run_system
 from tests.test_run import DEVICE, system_text
 
 CONFIG = """

@@ -137,7 +137,7 @@ def test_the_organ_system_checks_against_its_fmus(tmp_path):
     """models/systems/organ.toml as shipped, against FMUs built from models/bodies/organ.toml: every
     name, size, condition and parameter checks (run --check-only: instantiated, not set up)."""
     from fmus.build import build_all
-    from orchestrator.run import check_units
+    from orchestrator.opening import check_units
 
     fmus = tmp_path / "organ"
     build_all(organ_layers()[0], fmus, names=["CoarseMesh", "FineMesh", "HapticDevice"], progress=lambda *_: None)

@@ -116,7 +116,7 @@ def test_libcosim_runs_our_fmus_from_our_osp_structure_with_the_same_port_forces
 def test_osp_structure_lists_every_link_and_start_value(tiny2, tmp_path):
     from xml.etree import ElementTree as ET
 
-    from orchestrator.run import check_system
+    from orchestrator.opening import check_system
 
     path = tmp_path / "system.toml"
     path.write_text(one_rate_text(tiny2, "jacobi"))

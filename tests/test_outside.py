@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from models.body import SOFT_TISSUE
-from models.coupled import CoupledBody, _node_dofs
+from models.coupled import CoupledBody, node_dofs
 from models.errors import ModelError
 from models.fe import Dirichlet
 from models.fe.solvers import factorize
@@ -27,10 +27,10 @@ def test_the_outside_solve_from_the_whole_factor_is_the_outside_factors(region):
     from models.coupled import parent_matrices
 
     K, M = parent_matrices(parent, SOFT_TISSUE)
-    whole_bc = Dirichlet(parent.n_dofs, _node_dofs(body.layers.parent_fixed_nodes()))
+    whole_bc = Dirichlet(parent.n_dofs, node_dofs(body.layers.parent_fixed_nodes()))
     system = body.provider
     own = factorize(system.bc.reduce(_effective(system.M, system.K)), "splu-or-inverse")
-    outside_free = _node_dofs(body.region.outside_nodes)[system.bc.free]
+    outside_free = node_dofs(body.region.outside_nodes)[system.bc.free]
     K_r, M_r = body.region_matrices
     derived = OutsideFactor(factorize(whole_bc.reduce(_effective(M, K)), "cholespy"), whole_bc.free, outside_free,
                             _effective(M_r, K_r))

@@ -14,7 +14,8 @@ import pytest
 
 from orchestrator.errors import ScenarioError, SimulationError
 from orchestrator.master import Master
-from orchestrator.run import read_signals, run_system
+from orchestrator.recorders import read_signals
+from orchestrator.run import run_system
 from orchestrator.system import resolve
 from tests.mock_slave import MockSlave
 from tests.test_concurrent import _system
@@ -145,7 +146,7 @@ def test_observers_read_an_overlapped_unit_as_it_is_right_after_its_step(tmp_pat
 
 
 def test_rows_waiting_for_a_step_that_failed_are_kept_with_that_units_cells_empty(tmp_path):
-    from orchestrator.run import SignalRecorder
+    from orchestrator.recorders import SignalRecorder
 
     master, _, slow = slow_and_fast(tmp_path)
     finish = slow.finish_step

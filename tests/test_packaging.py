@@ -7,6 +7,7 @@ package does not declare (pythonfmu3 once was only a test extra) fails here.
 
 import csv
 import os
+import shutil
 import subprocess
 import sys
 import venv
@@ -25,11 +26,21 @@ def _run(args, cwd, timeout=900):
     return done.stdout + done.stderr
 
 
+def _copy_tracked(into: Path):
+    listed = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                            capture_output=True, check=True).stdout
+    for name in filter(None, listed.decode().split("\0")):
+        if (ROOT / name).is_file():  # a file deleted but not yet committed is listed too
+            (into / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, into / name)
+
+
 @pytest.mark.slow
 def test_wheel_installs_builds_and_runs(tmp_path):
+    source = tmp_path / "source"  # the files git has or would add, as a clone has them (and the build's
+    _copy_tracked(source)          # build/ folder lands there, not in the work tree)
     wheels = tmp_path / "wheels"
-    _run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", wheels,
-          ROOT], cwd=tmp_path)
+    _run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w", wheels, source], cwd=tmp_path)
     (wheel,) = wheels.glob("norton_cosim-*.whl")
 
     env = tmp_path / "env"
@@ -54,3 +65,27 @@ def test_wheel_installs_builds_and_runs(tmp_path):
         rows = list(csv.DictReader(f))
     assert float(rows[-1]["time"]) == pytest.approx(0.8)
     assert rows[-1]["device.contact"] == "True" and float(rows[-1]["device.rendered_force[3]"]) > 0.01  # N: pressing
+
+
+LOADED_THEN_BUILT = """
+import sys
+from orchestrator.fmi import FmuSlave
+from fmus.build import build_fmu, load_config
+
+slave = FmuSlave(sys.argv[1], "device")  # the FMU's resources folder is now on this process's path
+try:
+    build_fmu("HapticDevice", load_config(None), sys.argv[2])
+except RuntimeError as exc:
+    print(exc)
+    sys.exit(3)
+"""
+
+
+def test_a_build_after_an_fmu_loaded_refuses_the_fmus_copy_of_pythonfmu(tiny, tmp_path):
+    # the FMU's pythonfmu3 (Python files only) comes first on the path once it is loaded: building with
+    # it gave FMUs without a binary ("no binary for x86_64-linux (has: none)") and no word of why
+    done = subprocess.run([sys.executable, "-c", LOADED_THEN_BUILT, str(tiny["HapticDevice"]), str(tmp_path / "out")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 3, done.stdout + done.stderr
+    assert "has no binaries" in done.stdout and "build in a process that has loaded no FMU" in done.stdout
+    assert not list((tmp_path / "out").glob("*.fmu"))

@@ -21,7 +21,9 @@ import pytest
 
 from orchestrator.errors import ScenarioError
 from orchestrator.master import Master
-from orchestrator.run import SignalRecorder, open_system, read_signals, run_system
+from orchestrator.opening import open_system
+from orchestrator.recorders import SignalRecorder, read_signals
+from orchestrator.run import run_system
 from tests.test_concurrent import _alive, _system
 
 FINE_STEP = 0.001
@@ -177,11 +179,11 @@ def test_the_unit_on_the_clock_must_be_one_unconditioned_unit(paper, tmp_path):
 def _writer(name: str, sizes: list, rounds: int):
     from multiprocessing import shared_memory
 
-    from orchestrator.paced import _Slots
+    from orchestrator.paced import Slots
 
     shm = shared_memory.SharedMemory(name=name)
     try:
-        block = _Slots(sizes, shm.buf)
+        block = Slots(sizes, shm.buf)
         for k in range(1, rounds + 1):
             block.write(0, float(k), [float(k)] * sizes[0])
         block.control[1] = 1.0
@@ -196,12 +198,12 @@ def test_a_reader_never_sees_half_a_write():
     import multiprocessing
     from multiprocessing import shared_memory
 
-    from orchestrator.paced import _Slots
+    from orchestrator.paced import Slots
 
     sizes = [2000]
-    shm = shared_memory.SharedMemory(create=True, size=_Slots.nbytes(sizes))
+    shm = shared_memory.SharedMemory(create=True, size=Slots.nbytes(sizes))
     try:
-        block = _Slots(sizes, shm.buf)
+        block = Slots(sizes, shm.buf)
         block.array[:] = 0.0
         writer = multiprocessing.get_context("spawn").Process(target=_writer, args=(shm.name, sizes, 50_000))
         writer.start()

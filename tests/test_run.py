@@ -132,7 +132,7 @@ def test_swapping_in_the_cutting_unit_runs_to_the_end_and_the_cut_shows(tiny, tm
     # the cut shows: the fine field's frames carry the removed elements, which deformed.png leaves out
     import meshio
 
-    from orchestrator.run import replot
+    from orchestrator.plot import replot
 
     last = meshio.read(sorted((folder / "fields" / "fine0.field.u").glob("frame_*.vtu"))[-1])
     assert np.concatenate(last.cell_data["removed"]).sum() == count
@@ -302,7 +302,7 @@ def test_a_stop_time_that_cannot_run_is_an_error(tiny, tmp_path, capsys, stop, e
 
 
 def test_a_run_keeps_blas_to_one_thread(tiny, tmp_path, monkeypatch):
-    from threadpoolctl import threadpool_info
+    from threadpoolctl import threadpool_info, threadpool_limits
 
     import orchestrator.run as run
 
@@ -316,7 +316,8 @@ def test_a_run_keeps_blas_to_one_thread(tiny, tmp_path, monkeypatch):
     monkeypatch.setattr(run, "Master", Watched)
     path = tmp_path / "system.toml"
     path.write_text(system_text(tiny, 0.01, 0.02))
-    run_system(path, out=tmp_path / "out", progress=False)
+    with threadpool_limits(limits=2):  # the suite's processes keep one (tests/conftest.py)
+        run_system(path, out=tmp_path / "out", progress=False)
     assert seen and set(seen) == {1}
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from models.bodyconfig import BodyConfig
-from models.coupled import CoupledBody, _node_dofs
+from models.coupled import CoupledBody, node_dofs
 from models.units.contact import ToolPort, ToolSurface, region_surface
 
 
@@ -47,7 +47,7 @@ class ReferenceBody:
         """(parent DOFs from the system's DOFs, the parent's touchable surface outside the region): the
         system's first DOFs are the parent's outside nodes (CoupledBody.monolithic)."""
         r, parent = self.body.region, layers.parent
-        rows = _node_dofs(r.outside_nodes)
+        rows = node_dofs(r.outside_nodes)
         P = sp.csr_matrix((np.ones(rows.size), (rows, np.arange(rows.size))), shape=(parent.n_dofs, self.stepper.n_dofs))
         outside_elements = np.setdiff1d(np.arange(parent.n_elements), r.elements)
         fixed = layers.parent_fixed_nodes()

@@ -8,7 +8,7 @@ the tool tip, exactly as a child does at its fine step (models.units.contact.Too
 import numpy as np
 import scipy.sparse as sp
 
-from models.coupled import System, _node_dofs, parent_matrices
+from models.coupled import System, node_dofs, parent_matrices
 from models.fe import Dirichlet
 from models.units.contact import ToolPort, ToolSurface
 
@@ -25,7 +25,7 @@ class WholeBody:
         parent = layers.parent
         K, M = parent_matrices(parent, material)  # shared with the regions' providers (models.coupled)
         fixed_nodes = layers.parent_fixed_nodes()
-        self.system = System(M, damping.matrix(M, K), K, Dirichlet(parent.n_dofs, _node_dofs(fixed_nodes)),
+        self.system = System(M, damping.matrix(M, K), K, Dirichlet(parent.n_dofs, node_dofs(fixed_nodes)),
                              rayleigh=(damping.alpha, damping.beta))
         self.stepper = self.system.stepper(H, method)
         self.H = H

@@ -52,7 +52,8 @@ def live(path, port: int = 8765, results=Path("results"), operator: str | None =
     folders, one per run of the session (a reset or a swap starts another)."""
     from orchestrator.live.link import Hub, LiveLink, device_unit
     from orchestrator.live.server import Server
-    from orchestrator.run import check_system, run_system
+    from orchestrator.opening import check_system
+    from orchestrator.run import run_system
 
     operator = operator or ("bridge" if udp_port is not None else "mouse")
     if operator not in OPERATORS:

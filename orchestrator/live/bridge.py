@@ -8,7 +8,7 @@ can render at 4-8 kHz between datagrams. Little-endian, fixed sizes, a magic wor
 The UDP end runs in a process of its own: in a thread beside the master, the thousand wake-ups a
 second took the master's interpreter lock often enough that the master fell behind the clock (2 s at
 worst in 10 s, against 40 ms without the bridge; results/benchmarks/live.md). It meets the master in a
-shared block with two seqlock rows (orchestrator.paced._Slots): the hand (written by the bridge at
+shared block with two seqlock rows (orchestrator.paced.Slots): the hand (written by the bridge at
 each datagram) and the device's latest step (written by the master when a datagram has come since).
 """
 
@@ -81,11 +81,11 @@ class Bridge:
     no datagram came since it last asked) and takes its device steps (``publish``)."""
 
     def __init__(self, port: int = 8766):
-        from orchestrator.paced import _Slots
+        from orchestrator.paced import Slots
 
         sizes = [4, SNAPSHOT]
-        self._shm = shared_memory.SharedMemory(create=True, size=_Slots.nbytes(sizes))
-        self.slots = _Slots(sizes, self._shm.buf)
+        self._shm = shared_memory.SharedMemory(create=True, size=Slots.nbytes(sizes))
+        self.slots = Slots(sizes, self._shm.buf)
         self.slots.array[:] = 0.0
         self.slots.write(DEVICE, 0.0, snapshot_values({}))
         self._seen = self.slots.rows[HAND][0]
@@ -129,13 +129,13 @@ class Bridge:
 
 def _serve(conn, name: str, sizes: list, port: int, parent: int):
     """The bridge process: answer each datagram from the DEVICE row, put its position in the HAND row."""
-    from orchestrator.paced import _Slots
-    from orchestrator.workers import _die_with_parent
+    from orchestrator.paced import Slots
+    from orchestrator.workers import die_with_parent
 
-    _die_with_parent(parent)
+    die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the master's to handle
     shm = shared_memory.SharedMemory(name=name)
-    slots = _Slots(sizes, shm.buf)
+    slots = Slots(sizes, shm.buf)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.bind(("127.0.0.1", port))

@@ -45,9 +45,9 @@ class Surface:
 
     @classmethod
     def of(cls, key, unit, mesh, region, loaded=None):
-        from orchestrator.fields import _boundary
+        from orchestrator.fields import boundary_faces
 
-        faces, cells = _boundary(mesh)
+        faces, cells = boundary_faces(mesh)
         if faces.shape[1] == 4:  # a quadrilateral as two triangles
             faces, cells = np.concatenate([faces[:, [0, 1, 2]], faces[:, [0, 2, 3]]]), np.concatenate([cells, cells])
         nodes, local = np.unique(faces, return_inverse=True)

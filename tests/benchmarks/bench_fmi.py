@@ -33,7 +33,7 @@ CLI = [str(Path(sys.executable).parent / "norton-cosim")]  # the command as a us
 CHECK = """
 import json, sys, time
 t0 = time.perf_counter()
-from orchestrator.run import check_system, check_units
+from orchestrator.opening import check_system, check_units
 t1 = time.perf_counter()
 desc, system = check_system(sys.argv[1])
 t2 = time.perf_counter()

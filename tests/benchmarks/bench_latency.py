@@ -64,7 +64,7 @@ def run(system: Path, folder: Path, args: list, seconds: float) -> dict:
     subprocess.run([CLI, "run", str(system), "--out", str(folder), "--stop-time", str(seconds)] + args,
                    check=True, env=env, capture_output=True, text=True)
     after = steal()
-    from orchestrator.run import read_signals
+    from orchestrator.recorders import read_signals
 
     header, data = read_signals(folder / "signals.csv")
     region = data[:, header.index("coarse.active_region")]

@@ -74,7 +74,7 @@ def run(system: Path, out: Path, concurrent: bool) -> dict:
     subprocess.run(cmd, check=True, env=env(), capture_output=True, text=True)
     wall = time.perf_counter() - t
     timing = json.loads((out / "timing.json").read_text())
-    from orchestrator.run import read_signals
+    from orchestrator.recorders import read_signals
 
     header, data = read_signals(out / "signals.csv")
     regions = sorted({int(r) for r in data[:, header.index("coarse.active_region")]})

@@ -681,7 +681,7 @@ def repeated_calls(folder: Path, calls=5000) -> list:
     the device), each repeated alone, warm: [(what, values, us per call)], fastest of REPEATS + 1
     rounds. Through the master's own prepared getters and setters, after a few ticks of the palpation."""
     from orchestrator.master import Master
-    from orchestrator.run import open_system
+    from orchestrator.opening import open_system
 
     path = folder / "calls.toml"
     path.write_text(palpation_text(1000.0))

@@ -33,7 +33,8 @@ SYSTEMS = {"paper": ROOT / "models" / "systems" / "palpation.toml", "large": ROO
 
 def measure(system: Path, out: Path) -> dict:
     from orchestrator import master
-    from orchestrator.run import read_signals, run_system
+    from orchestrator.recorders import read_signals
+    from orchestrator.run import run_system
     from tests.benchmarks.tick_timer import timed_masters
 
     with timed_masters(master.Master) as ticks:

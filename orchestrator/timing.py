@@ -1,0 +1,117 @@
+"""What a run measures of itself: the time spent reading and writing each unit (TimedSlave), the pacer
+that keeps a real-time run to the wall clock and counts its missed deadlines, the progress bar, and
+timing.json's record."""
+
+import time
+from array import array
+
+from orchestrator.master import prepared
+
+
+class TimedSlave:
+    """Wraps a slave and adds up the wall time of the values read from and written to it (an output
+    computed when first read, like a port's free step, counts as exchange). Its steps go straight to the
+    slave: the master times them (Master.step_seconds)."""
+
+    def __init__(self, slave):
+        self.slave, self.exchange_seconds = slave, 0.0
+        self.do_step = slave.do_step
+
+    def get_values(self, vtype, refs):
+        t0 = time.perf_counter()
+        try:
+            return self.slave.get_values(vtype, refs)
+        finally:
+            self.exchange_seconds += time.perf_counter() - t0
+
+    def set_values(self, vtype, refs, values):
+        t0 = time.perf_counter()
+        try:
+            return self.slave.set_values(vtype, refs, values)
+        finally:
+            self.exchange_seconds += time.perf_counter() - t0
+
+    def getter(self, vtype, refs):
+        get, clock = prepared(self.slave, "getter", vtype, refs), time.perf_counter
+
+        def timed():
+            t0 = clock()
+            values = get()
+            self.exchange_seconds += clock() - t0
+            return values
+        return timed
+
+    def setter(self, vtype, refs):
+        set_, clock = prepared(self.slave, "setter", vtype, refs), time.perf_counter
+
+        def timed(values):
+            t0 = clock()
+            set_(values)
+            self.exchange_seconds += clock() - t0
+        return timed
+
+    def __getattr__(self, name):
+        return getattr(self.slave, name)
+
+
+class RealTimePacer:
+    """Sleeps so that simulated time keeps to the wall clock; counts deadlines missed per unit.
+
+    A unit misses a deadline at tick T, where its step ended, when the wall clock is already past T's
+    simulated time by more than its own step (its data for the next step came later than a step).
+    """
+
+    def __init__(self, system, origin=None, on_clock=()):
+        self.system = system
+        self.start = None
+        self.on_clock = set(on_clock)  # units that keep the clock themselves: their lateness is their own
+        self.origin = origin  # () -> (wall, simulated) time the clock started at, when a unit on the clock set it
+        self.sleeps = origin is None
+        self.lags = array("d")  # per tick after the first: how late the master finished it, s (0: early)
+        self.misses = {u: 0 for u in system.ticks if u not in self.on_clock}
+        self.worst_lag = 0.0
+
+    def on_tick(self, master, tick):
+        now = time.perf_counter()
+        if self.origin is not None and self.origin() is not None:  # the device's loop keeps the clock
+            self.start = self.origin()[0] - (self.origin()[1] - master.time_of(0))
+            self.origin = None
+        if self.start is None:
+            self.start = now
+            return
+        due = self.start + (master.time_of(tick) - master.time_of(0))
+        if now < due:
+            self.lags.append(0.0)
+            if self.sleeps:  # (not when a unit on the clock keeps it: the master waits for its values)
+                time.sleep(due - now)
+            return
+        lag = now - due
+        self.lags.append(lag)
+        self.worst_lag = max(self.worst_lag, lag)
+        if lag > float(self.system.base_tick):
+            base = float(self.system.base_tick)
+            for u, k in self.system.ticks.items():
+                if tick % k == 0 and u in master.active and lag > k * base and u in self.misses:
+                    self.misses[u] += 1
+
+    def close(self):
+        pass
+
+
+class Progress:
+    def __init__(self, total_ticks):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total_ticks, unit="tick", desc="co-simulation", disable=None, mininterval=0.5)
+
+    def setting_up(self, unit, index, count):
+        """Name the unit being set up on the bar (with its elapsed time) until the loop starts."""
+        self.bar.set_description(f"setting up {unit} ({index + 1} of {count})")
+
+    def on_tick(self, master, tick):
+        if tick == 0:
+            self.bar.set_description("co-simulation")
+        self.bar.update(1)
+
+    def close(self):
+        self.bar.close()
