@@ -38,3 +38,48 @@ def test_the_readme_is_short_and_starts_with_the_two_commands():
     assert "```\nmake demo\nmake test\n```" in text
     for link in ("docs/reference.md", "docs/design.md", "docs/performance.md", "LICENSE"):
         assert (ROOT / link).is_file() and link in text
+
+
+def _anchors(markdown: str) -> set[str]:
+    """The anchors GitHub gives a file's headings: lower case, punctuation but - and _ dropped, spaces as -,
+    a repeated heading numbered (-1, -2, ...)."""
+    import re
+
+    seen, anchors = {}, set()
+    in_code = False
+    for line in markdown.splitlines():
+        if line.startswith("```"):
+            in_code = not in_code
+        if in_code or not re.match(r"^#{1,6} ", line):
+            continue
+        slug = re.sub(r"[^\w\- ]", "", line.lstrip("#").strip().lower()).replace(" ", "-")
+        n = seen.get(slug, 0)
+        seen[slug] = n + 1
+        anchors.add(slug if n == 0 else f"{slug}-{n}")
+    return anchors
+
+
+def test_every_link_in_the_readme_and_docs_resolves():
+    """Each relative link of README.md and docs/*.md names a file that exists and, after a #, a heading
+    of that file."""
+    import re
+
+    broken = []
+    for page in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        text = page.read_text()
+        text = re.sub(r"```.*?```", "", text, flags=re.S)  # code blocks hold no links
+        for target in re.findall(r"\]\(([^)\s]+)\)", text):
+            if re.match(r"^[a-z]+:", target):  # http:, https:, mailto:
+                continue
+            path, _, anchor = target.partition("#")
+            file = (page.parent / path).resolve() if path else page
+            if not file.exists():
+                broken.append(f"{page.relative_to(ROOT)}: {target}: no such file")
+            elif anchor and file.suffix == ".md" and anchor not in _anchors(file.read_text()):
+                broken.append(f"{page.relative_to(ROOT)}: {target}: no heading #{anchor} in {file.name}")
+    assert not broken, "\n".join(broken)
+
+
+def test_the_anchor_rule_matches_githubs():
+    assert _anchors("# Real time: the device on the wall clock\n## Where no child region is\n## Notes\n## Notes") == {
+        "real-time-the-device-on-the-wall-clock", "where-no-child-region-is", "notes", "notes-1"}

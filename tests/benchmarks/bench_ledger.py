@@ -15,7 +15,10 @@ temporary folder). Per unit, from the run's timing.json and from wrappers around
   cholespy, Cholesky), the symmetric dense products and every sparse matrix product, timed where they
   are called; the small dense port products (n x n, numpy's @ on arrays) are not caught and count as
   the rest;
-- the rest: the unit's time less its numerical work (FMI calls, Python, copies);
+- the unit's Python: the time in the unit's own methods (models/units, outermost call; bench_realtime.Layers)
+  less its numerical work: its arithmetic in Python, copies, the small port products;
+- facade and FMI calls: the rest of the time in the unit (the FMU's Python facade, pythonfmu's C++ and
+  ctypes, the values' conversions);
 - the floor: the bytes the unit's numerical work streams per step (each matrix's size, counted once per
   call; cholespy's factor is not visible, so its solves add none) over the memory bandwidth of a large matrix-vector product measured in the same sitting: what
   the products would cost if they ran at the machine's memory speed and nothing else took time.
@@ -159,50 +162,51 @@ def bandwidth(n: int = 4096, rounds: int = 5) -> float:
 
 
 def description(body: str, scratch: Path) -> Path:
-    """The body's shipped system, with its FMUs built when missing; a path to a description to run."""
-    from fmus.build import build_all, load_config
+    """The body's shipped system, with its FMUs built when missing (by the CLI, in a process of its own:
+    this one has loaded FMUs, whose copy of pythonfmu3 cannot build); a path to a description to run."""
+    import subprocess
 
-    if body == "paper":
-        if not all((ROOT / "fmus" / "build" / f"{n}.fmu").is_file() for n in ("CoarseMesh", "FineMesh", "HapticDevice")):
-            build_all(load_config(None), ROOT / "fmus" / "build")
-        return SYSTEMS / "palpation.toml"
-    if body == "organ":
-        out = ROOT / "fmus" / "build" / "organ"
-        if not all((out / f"{n}.fmu").is_file() for n in ("CoarseMesh", "FineMesh", "HapticDevice")):
-            build_all(load_config(ROOT / "models" / "bodies" / "organ.toml"), out,
-                      names=["CoarseMesh", "FineMesh", "HapticDevice"])
-        return SYSTEMS / "organ.toml"
-    from tests.benchmarks.large_build import large_description
+    from tests.benchmarks.large_build import CLI, large_description
 
-    path = scratch / "large.toml"
-    path.write_text(large_description(scratch))
-    return path
+    if body == "large":
+        path = scratch / "large.toml"
+        path.write_text(large_description(scratch))
+        return path
+    out, config = (ROOT / "fmus" / "build", []) if body == "paper" else (
+        ROOT / "fmus" / "build" / "organ", ["--config", str(ROOT / "models" / "bodies" / "organ.toml")])
+    if not all((out / f"{n}.fmu").is_file() for n in ("CoarseMesh", "FineMesh", "HapticDevice")):
+        subprocess.run([CLI, "build", *config, "--out", str(out), "--no-validate"], check=True, capture_output=True)
+    return SYSTEMS / ("palpation.toml" if body == "paper" else "organ.toml")
 
 
 def measure(body: str, seconds: float, scratch: Path) -> dict:
     from orchestrator.run import run_system
 
     path = description(body, scratch)
-    kernels = Kernels()
-    undo = kernels.install()
+    from tests.benchmarks.bench_realtime import Layers
+
+    kernels, layers = Kernels(), Layers()
+    undo = [kernels.install(), layers.install()]
     try:
         folder = run_system(path, out=scratch / f"{body}-run", stop_time=seconds, progress=False)
     finally:
-        undo()
+        for u in undo:
+            u()
     timing = json.loads((folder / "timing.json").read_text())
     units = {}
     for unit, t in timing["units"].items():
         inside = t["step_seconds"] + t["exchange_seconds"]
-        units[unit] = {"steps": t["steps"], "inside": inside, "numerical": kernels.seconds[unit],
+        model = layers.time[(unit, "model", "step")] + layers.time[(unit, "model", "exchange")]
+        units[unit] = {"steps": t["steps"], "inside": inside, "numerical": kernels.seconds[unit], "model": model,
                        "bytes": kernels.bytes[unit], "kernel_calls": kernels.calls[unit]}
     return {"seconds": seconds, "setup": timing["setup_seconds"], "loop": timing["loop_seconds"],
             "loop_real_time_factor": timing["loop_real_time_factor"], "units": units}
 
 
 def table(results: dict, speed: float) -> list[str]:
-    lines = ["| body | unit | steps | in the unit, us/step | numerical work, us/step | the rest, us/step | "
-             "floor, us/step | in the unit, s per simulated s | numerical, s per simulated s |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| body | unit | steps | in the unit, us/step | numerical work | the unit's Python | facade and FMI calls | "
+             "floor | in the unit, s per simulated s | numerical, s per simulated s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     summary = ["| body | simulated (s) | set-up (s) | loop (s) | loop, times real time | units (s) | "
                "of which numerical (s) | master and recorders (s) |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for body, r in results.items():
@@ -213,13 +217,14 @@ def table(results: dict, speed: float) -> list[str]:
                        f"{r['loop'] - inside_all:.2f} |")
         for unit, u in r["units"].items():
             if not u["steps"]:
-                lines.append(f"| {body} | {unit} | 0 | - | - | - | - | - | - |")
+                lines.append(f"| {body} | {unit} | 0 | - | - | - | - | - | - | - |")
                 continue
             per = 1e6 / u["steps"]
             floor = u["bytes"] / speed * per
+            python = max(u["model"] - u["numerical"], 0.0)
             lines.append(f"| {body} | {unit} | {u['steps']} | {u['inside'] * per:.1f} | {u['numerical'] * per:.1f} | "
-                         f"{(u['inside'] - u['numerical']) * per:.1f} | {floor:.1f} | {u['inside'] / r['seconds']:.3f} | "
-                         f"{u['numerical'] / r['seconds']:.3f} |")
+                         f"{python * per:.1f} | {(u['inside'] - u['numerical'] - python) * per:.1f} | {floor:.1f} | "
+                         f"{u['inside'] / r['seconds']:.3f} | {u['numerical'] / r['seconds']:.3f} |")
     return summary + [""] + lines
 
 
@@ -255,8 +260,9 @@ def main(argv=None):
         f"Memory bandwidth of a 4096 x 4096 matrix-vector product in this sitting: {speed / 1e9:.2f} GB/s (the floor's speed).",
         "",
         "What each part is: tests/benchmarks/bench_ledger.py's docstring. \"In the unit\" is the unit's steps and",
-        "the values read from and written to it; numerical work is its solves and large products; the rest is",
-        "FMI calls, Python and copies; the floor is its products' bytes at the memory bandwidth.",
+        "the values read from and written to it; numerical work is its solves and large products; the unit's",
+        "Python is the rest of its own methods (models/units); facade and FMI calls what remains; the floor is",
+        "its products' bytes at the memory bandwidth. Per-step columns in us.",
         "", *table(results, speed), ""])
     Path(args.out).write_text(text)
     print(text)

@@ -218,15 +218,14 @@ class Layers:
                     layers.calls[(slave.name, "step")] += 1
             return do_step
 
-        def initialized(m):
-            initialize(m)
+        def initialized(m, *args, **kwargs):
+            initialize(m, *args, **kwargs)
             names = set(m.slaves)
             from pythonfmu import Fmi2Slave
             from pythonfmu3 import Fmi3Slave
 
             for o in gc.get_objects():
-                if isinstance(o, (Fmi2Slave, Fmi3Slave)) and o.instance_name in names and getattr(o, "unit", None) \
-                        is not None:
+                if isinstance(o, (Fmi2Slave, Fmi3Slave)) and o.instance_name in names and hasattr(o, "unit"):
                     layers._wrap(o)
 
         fmi.FmuSlave._raw_call, master.Master.initialize = raw_call, initialized
@@ -240,15 +239,21 @@ class Layers:
         return undo
 
     def _wrap(self, facade):
-        name, context, depth = facade.instance_name, ["step"], [0]
+        name, context, depth, wrapped = facade.instance_name, ["step"], [0], [None]
         for call in (c for c in FACADE_CALLS if hasattr(facade, c)):
             fn, kind = getattr(facade, call), "step" if call == "do_step" else "exchange"
 
             def entered(*args, fn=fn, kind=kind, key=(name, "facade", kind)):
                 context[0] = kind
+                if facade.unit is not wrapped[0]:  # a child following the active region makes a new unit
+                    wrapped[0] = facade.unit
+                    self._wrap_unit(name, facade.unit, context, depth)
                 return self._timed(fn, key)(*args)
             setattr(facade, call, entered)
-        unit = facade.unit
+
+    def _wrap_unit(self, name, unit, context, depth):
+        if unit is None:
+            return
         for attr in dir(type(unit)):
             fn = getattr(unit, attr, None)
             if attr.startswith("_") or not callable(fn) or isinstance(getattr(type(unit), attr, None), property):
