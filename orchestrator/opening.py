@@ -4,7 +4,8 @@ and the warnings a run gives before it starts (stale builds, inconsistent bodies
 from orchestrator.description import load_description
 from orchestrator.errors import CosimError, ScenarioError, SimulationError
 from orchestrator.fmi import FmuSlave, binary_problem, read_dependencies, read_variables, stale_sources, unsupported
-from orchestrator.system import FILE_PATH, file_value, resolve, stop_problems
+from orchestrator.rules import resolve
+from orchestrator.system import FILE_PATH, file_value, stop_problems
 
 
 def check_system(path):

@@ -16,7 +16,7 @@ from orchestrator.cli import main
 from orchestrator.description import parse_description
 from orchestrator.errors import ScenarioError
 from orchestrator.fmi import read_dependencies, read_variables
-from orchestrator.system import resolve
+from orchestrator.rules import resolve
 from tests.test_run import system_text
 
 TOOL_SIGNAL = 'signal = ["coarse.active_region", "fine0.active_region"]'

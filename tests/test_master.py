@@ -10,7 +10,7 @@ import pytest
 from orchestrator.description import parse_description
 from orchestrator.errors import ScenarioError, SimulationError
 from orchestrator.master import Master
-from orchestrator.system import resolve
+from orchestrator.rules import resolve
 from tests.mock_slave import MockSlave
 
 

@@ -16,7 +16,7 @@ from orchestrator.errors import ScenarioError, SimulationError
 from orchestrator.master import Master
 from orchestrator.recorders import read_signals
 from orchestrator.run import run_system
-from orchestrator.system import resolve
+from orchestrator.rules import resolve
 from tests.mock_slave import MockSlave
 from tests.test_concurrent import _system
 from tests.test_master import description, problems_of
