@@ -150,12 +150,15 @@ def plot_signals(folder: Path) -> list[Path]:
         names = list(units)
         x = np.arange(len(names))
         ax.bar(x - 0.2, [units[u]["nominal_rate_hz"] for u in names], 0.4, label="nominal")
-        ax.bar(x + 0.2, [units[u]["achieved_rate_hz"] or 0 for u in names], 0.4, label="achieved (stepping loop, wall clock)")
-        ax.set_xticks(x, names)
+        ax.bar(x + 0.2, [units[u]["achieved_rate_hz"] or 0 for u in names], 0.4,
+               label="achieved while active (wall clock)")
+        shares = [units[u].get("active_share") for u in names]  # (a run written before it has none)
+        labels = [u if share is None else f"{u}\nactive {100 * share:.0f}%" for u, share in zip(names, shares)]
+        ax.set_xticks(x, labels)
         ax.set_yscale("log")
         ax.set_ylabel("steps per second")
         ax.legend(fontsize=8)
-        fig.subplots_adjust(left=0.13, right=0.98, top=0.95, bottom=0.1)
+        fig.subplots_adjust(left=0.13, right=0.98, top=0.95, bottom=0.17)
         fig.savefig(folder / "rates.png", dpi=110)
         plt.close(fig)
         written.append(folder / "rates.png")

@@ -19,7 +19,7 @@ from orchestrator.master import Master
 from orchestrator.opening import (consistency_warnings, on_the_clock, open_system, operator_warnings,
                                   stale_warnings, start_values)
 from orchestrator.recorders import FieldRecorder, SignalRecorder
-from orchestrator.timing import Progress, RealTimePacer, TimedSlave
+from orchestrator.timing import ActiveClock, Progress, RealTimePacer, TimedSlave, unit_rates
 
 
 def new_run_folder(root: Path, name: str) -> Path:
@@ -141,7 +141,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     pacer = RealTimePacer(system, origin, on_clock) if paced else None
     extra = list(attach(desc, system, slaves, pacer, folder)) if attach else []
     shown = Progress(ticks_total) if progress else None
-    observers = [signals, fields] + extra + ([pacer] if pacer else []) + ([shown] if shown else [])
+    active = ActiveClock(system.ticks)
+    observers = [signals, fields, active] + extra + ([pacer] if pacer else []) + ([shown] if shown else [])
     master = Master(system, timed, observers)
     wall0, cpu0 = time.perf_counter(), time.process_time()
     setup = None
@@ -161,6 +162,7 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         error = exc
     finally:
         wall = time.perf_counter() - wall0
+        active.close()  # the loop's end: its last span ends with the loop, not with the writing after it
         try:  # an overlapped step still in flight ends, and the rows waiting for it are written
             master.settle()
         except Finished as exc:
@@ -179,9 +181,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
                   "real_time_factor": simulated / wall if wall > 0 else None,
                   "loop_real_time_factor": simulated / loop if loop > 0 else None,
                   "units": {u: {"steps": master.steps[u], "step_seconds": master.step_seconds[u],
-                                "exchange_seconds": t.exchange_seconds,
-                                "achieved_rate_hz": master.steps[u] / loop if loop > 0 else None,
-                                "nominal_rate_hz": 1.0 / desc.units[u].step}
+                                "exchange_seconds": t.exchange_seconds}
+                            | unit_rates(master.steps[u], active.seconds[u], loop, desc.units[u].step)
                             | ({"overlapped_steps": master.overlapped_steps} if desc.units[u].overlap else {})
                             for u, t in timed.items()}}
         for u, slave in slaves.items():  # a worker's own CPU time (a unit on the clock reports its loop's)

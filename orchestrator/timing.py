@@ -70,9 +70,13 @@ class RealTimePacer:
         self.lags = array("d")  # per tick after the first: how late the master finished it, s (0: early)
         self.misses = {u: 0 for u in system.ticks if u not in self.on_clock}
         self.worst_lag = 0.0
+        self._active = frozenset()  # the units active over the interval that ends at this tick
 
     def on_tick(self, master, tick):
         now = time.perf_counter()
+        # master.active is already the next interval's: a unit that becomes active at this tick did not step
+        # to it, so its deadline is not counted (the misses would exceed the steps)
+        stepped, self._active = self._active, master.active
         if self.origin is not None and self.origin() is not None:  # the device's loop keeps the clock
             self.start = self.origin()[0] - (self.origin()[1] - master.time_of(0))
             self.origin = None
@@ -91,11 +95,45 @@ class RealTimePacer:
         if lag > float(self.system.base_tick):
             base = float(self.system.base_tick)
             for u, k in self.system.ticks.items():
-                if tick % k == 0 and u in master.active and lag > k * base and u in self.misses:
+                if tick % k == 0 and u in stepped and lag > k * base and u in self.misses:
                     self.misses[u] += 1
 
     def close(self):
         pass
+
+
+class ActiveClock:
+    """The wall time during which each unit was active, an observer of every tick: a unit's achieved rate
+    is its steps over this time, not over the whole loop (a child active for a third of the run is not
+    three times late). Ticks of one active set make one span; only a change of the set costs a reading of
+    the clock."""
+
+    def __init__(self, units):
+        self.seconds = dict.fromkeys(units, 0.0)
+        self._active, self._since = None, 0.0
+
+    def on_tick(self, master, tick):
+        if master.active is not self._active:  # the master replaces its frozenset when the set changes
+            now = time.perf_counter()
+            self._close(now)
+            self._active, self._since = master.active, now
+
+    def _close(self, now):
+        for u in self._active or ():
+            if u in self.seconds:
+                self.seconds[u] += now - self._since
+
+    def close(self):
+        self._close(time.perf_counter())
+        self._active = None
+
+
+def unit_rates(steps: int, active_seconds: float, loop: float, step: float) -> dict:
+    """A unit's figures in timing.json: its achieved rate over the time it was active, that time's share
+    of the stepping loop, and its nominal rate."""
+    return {"achieved_rate_hz": steps / active_seconds if active_seconds > 0 and steps else None,
+            "active_seconds": active_seconds, "active_share": active_seconds / loop if loop > 0 else None,
+            "nominal_rate_hz": 1.0 / step}
 
 
 class Progress:

@@ -152,8 +152,59 @@ def test_real_time_mode_paces_to_the_wall_clock_and_reports_misses(tiny, tmp_pat
     assert timing["setup_seconds"] > 0 and timing["setup_seconds"] + timing["loop_seconds"] == pytest.approx(
         timing["wall_seconds"])
     assert timing["loop_real_time_factor"] == pytest.approx(0.2 / timing["loop_seconds"])
-    device = timing["units"]["device"]
-    assert device["achieved_rate_hz"] == pytest.approx(device["steps"] / timing["loop_seconds"])
+    device = timing["units"]["device"]  # active through the whole loop
+    assert device["active_share"] == pytest.approx(1.0, abs=1e-3)
+    assert device["achieved_rate_hz"] == pytest.approx(device["steps"] / device["active_seconds"])
+    for name, unit in timing["units"].items():
+        assert timing["real_time"]["deadline_misses"].get(name, 0) <= unit["steps"]
+
+
+class _Lagging:
+    """A master seen by the pacer: ``active`` per tick, and the clock always ``lag`` seconds past the tick."""
+
+    def __init__(self, active_at):
+        self.active_at, self.active = active_at, frozenset()
+
+    def time_of(self, tick):
+        return tick * 1e-3
+
+
+def test_deadlines_are_counted_only_for_steps_that_ended_there(monkeypatch):
+    # fine1 becomes active at tick 3 (the master's active set is then already the next interval's): it did
+    # not step to tick 3, so it missed no deadline there; the old count (2,301 misses of 2,300 steps) did
+    from types import SimpleNamespace
+
+    import orchestrator.timing as timing
+
+    system = SimpleNamespace(ticks={"fine0": 1, "fine1": 1}, base_tick=1e-3)
+    pacer, clock = timing.RealTimePacer(system), [0.0]
+    monkeypatch.setattr(timing.time, "perf_counter", lambda: clock[0])
+    master = _Lagging({0: {"fine0"}, 1: {"fine0"}, 2: {"fine0"}, 3: {"fine0", "fine1"}, 4: {"fine0", "fine1"},
+                       5: {"fine0", "fine1"}})
+    for tick in range(6):
+        master.active = frozenset(master.active_at[tick])
+        clock[0] = master.time_of(tick) + (0.0 if tick == 0 else 0.05)  # 50 ms late after the first tick
+        pacer.on_tick(master, tick)
+    assert pacer.misses == {"fine0": 5, "fine1": 2}  # fine1 stepped to ticks 4 and 5 only
+
+
+def test_a_units_active_time_is_the_wall_time_of_the_ticks_it_was_active(monkeypatch):
+    import orchestrator.timing as timing
+
+    clock = [0.0]
+    monkeypatch.setattr(timing.time, "perf_counter", lambda: clock[0])
+    watch, master = timing.ActiveClock(["coarse", "fine0", "fine1"]), _Lagging({})
+    for tick, (at, active) in enumerate([(0.0, {"coarse", "fine0"}), (0.5, {"coarse", "fine0"}),
+                                         (1.0, {"coarse", "fine1"}), (1.2, {"coarse", "fine1"})]):
+        clock[0] = at
+        if active != master.active:
+            master.active = frozenset(active)
+        watch.on_tick(master, tick)
+    clock[0] = 2.0
+    watch.close()
+    assert watch.seconds == {"coarse": 2.0, "fine0": 1.0, "fine1": 1.0}
+    rates = timing.unit_rates(500, watch.seconds["fine1"], 2.0, 1e-3)
+    assert rates["achieved_rate_hz"] == 500 and rates["active_share"] == 0.5 and rates["nominal_rate_hz"] == 1000
 
 
 def test_every_unreadable_fmu_is_reported_at_once(tiny, tmp_path):
