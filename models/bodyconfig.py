@@ -98,7 +98,9 @@ class BodyConfig:
         made = self.__dict__.get("_layers")
         if made is None:
             key = repr(sorted(asdict(self).items()))
-            made = _LAYERS.pop(key, None) or self._make_layers()
+            made = _LAYERS.pop(key, None)
+            if made is None:
+                made = self._make_layers()
             _LAYERS[key] = made  # the newest last
             while len(_LAYERS) > _LAYERS_KEPT:
                 _LAYERS.pop(next(iter(_LAYERS)))

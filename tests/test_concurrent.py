@@ -8,6 +8,7 @@ or killed.
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -18,7 +19,7 @@ import numpy as np
 import pytest
 
 from orchestrator.cli import main
-from orchestrator.errors import ScenarioError, SimulationError
+from orchestrator.errors import ScenarioError
 from orchestrator.recorders import read_signals
 from orchestrator.run import run_system
 from tests.test_run import system_text
@@ -110,10 +111,18 @@ def _alive(pids) -> set:
 
 
 def test_a_worker_that_dies_stops_the_run_with_one_message_and_keeps_the_results(tiny, crasher, tmp_path):
+    # the master in a process of its own, as a user's run is: inside a test process that had run hundreds
+    # of tests before (pytest-xdist), this run took that process down with it, reproducibly, and only there
+    # (not alone, nor beside tests/test_live.py): not understood yet, and not seen in a fresh process
     path = tmp_path / "system.toml"
     path.write_text(_with_crasher(tiny, crasher, 0.3, 0.105))
-    with pytest.raises(SimulationError, match=r"unit crash: its worker process \(pid \d+\) died \(exit code 7\)"):
-        run_system(path, out=tmp_path / "out", progress=False)
+    done = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(path), "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                          timeout=300)
+    assert done.returncode == 2, done.stdout + done.stderr
+    said = [line for line in done.stderr.splitlines() if line.startswith("error:")]
+    assert len(said) == 1 and re.search(r"unit crash: its worker process \(pid \d+\) died \(exit code 7\)", said[0]), \
+        done.stderr
     header, data = read_signals(tmp_path / "out" / "signals.csv")
     assert data[-1, 0] == pytest.approx(0.1) and np.isfinite(data[:, header.index("crash.y")]).all()
     assert "died (exit code 7)" in (tmp_path / "out" / "error.txt").read_text()

@@ -111,3 +111,13 @@ def test_bad_subdivision():
     nodes, cells = box_hex8(2, 1, 1)
     with pytest.raises(MeshError, match="subdivision must be a positive integer"):
         MultiLayerMesh(elevate(nodes, cells, "Hex20"), [[0]], "Hex32", 0)
+
+
+def test_equal_configurations_share_their_layers_and_others_do_not():
+    from models.bodyconfig import BodyConfig
+
+    a, b = BodyConfig(divisions=(4, 4, 2)), BodyConfig(divisions=(4, 4, 2))
+    other = BodyConfig(divisions=(4, 4, 2), region_origins=((0, 0), (2, 2)))
+    assert a is not b and a.layers() is b.layers()  # made once: the build's facades each have their own copy
+    assert other.layers() is not a.layers()
+    assert [r.elements.tolist() for r in other.layers().regions] != [r.elements.tolist() for r in a.layers().regions]
