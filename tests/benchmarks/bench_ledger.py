@@ -53,12 +53,12 @@ SECONDS = {"paper": 3.0, "organ": 1.0, "large": 1.0}
 
 
 class Kernels:
-    """Wall time and bytes of the numerical kernels, by the unit that called them (``current``, set by
-    the wrapped slaves around each of their calls)."""
+    """Wall time and bytes of the numerical kernels, by the unit that called them: ``calling()``, the
+    unit whose FMI call is under way (bench_realtime.Layers.current) or None."""
 
-    def __init__(self):
+    def __init__(self, calling):
         self.seconds, self.bytes, self.calls = Counter(), Counter(), Counter()
-        self.current = None
+        self.calling = calling
 
     def _wrap(self, fn, size):
         def timed(obj, *args, **kwargs):
@@ -66,16 +66,16 @@ class Kernels:
             try:
                 return fn(obj, *args, **kwargs)
             finally:
-                if self.current is not None:
-                    self.seconds[self.current] += time.perf_counter() - t0
-                    self.bytes[self.current] += size(obj)
-                    self.calls[self.current] += 1
+                unit = self.calling()
+                if unit is not None:
+                    self.seconds[unit] += time.perf_counter() - t0
+                    self.bytes[unit] += size(obj)
+                    self.calls[unit] += 1
         return timed
 
     def install(self):
-        """Wrap the kernels and orchestrator.run's TimedSlave (so the unit calling is known); returns the undo."""
+        """Wrap the kernels; returns the undo."""
         from models.fe import solvers
-        from orchestrator import run
 
         undo = []
 
@@ -93,45 +93,6 @@ class Kernels:
         patch(solvers._Cholespy, "solve", lambda obj: 0)  # its factor stays inside cholespy: bytes unknown
         patch(sp._base._spbase, "_matmul_dispatch", _bytes_of)
 
-        kernels, base = self, run.TimedSlave
-
-        class Attributed(base):
-            def __init__(self, slave):
-                super().__init__(slave)
-                step, name = self.do_step, slave.name
-
-                def do_step(t, h):
-                    kernels.current = name
-                    try:
-                        return step(t, h)
-                    finally:
-                        kernels.current = None
-                self.do_step = do_step
-                self._name = name
-
-            def _attributed(self, fn):
-                def call(*args):
-                    kernels.current = self._name
-                    try:
-                        return fn(*args)
-                    finally:
-                        kernels.current = None
-                return call
-
-            def get_values(self, vtype, refs):
-                return self._attributed(super().get_values)(vtype, refs)
-
-            def set_values(self, vtype, refs, values):
-                return self._attributed(super().set_values)(vtype, refs, values)
-
-            def getter(self, vtype, refs):
-                return self._attributed(super().getter(vtype, refs))
-
-            def setter(self, vtype, refs):
-                return self._attributed(super().setter(vtype, refs))
-
-        run.TimedSlave = Attributed
-        undo.append(lambda: setattr(run, "TimedSlave", base))
         return lambda: [u() for u in reversed(undo)]
 
 
@@ -185,7 +146,8 @@ def measure(body: str, seconds: float, scratch: Path) -> dict:
     path = description(body, scratch)
     from tests.benchmarks.bench_realtime import Layers
 
-    kernels, layers = Kernels(), Layers()
+    layers = Layers()
+    kernels = Kernels(lambda: layers.current)
     undo = [kernels.install(), layers.install()]
     try:
         folder = run_system(path, out=scratch / f"{body}-run", stop_time=seconds, progress=False)

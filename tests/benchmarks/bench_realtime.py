@@ -174,6 +174,7 @@ class Layers:
     def __init__(self):
         self.time = Counter()  # (unit, layer, kind) -> s
         self.calls = Counter()  # (unit, kind) -> FMI calls made
+        self.current = None  # the unit whose FMI call is under way (bench_ledger attributes its kernels so)
 
     def _timed(self, fn, key, clock=time.perf_counter):
         def timed(*args):
@@ -196,10 +197,11 @@ class Layers:
         layers = self
 
         def raw_call(slave, what, fn, *args):
-            t0 = time.perf_counter()
+            t0, before, layers.current = time.perf_counter(), layers.current, slave.name
             try:
                 return raw(slave, what, fn, *args)
             finally:
+                layers.current = before
                 layers.time[(slave.name, "call", "exchange")] += time.perf_counter() - t0
                 layers.calls[(slave.name, "exchange")] += 1
 
@@ -210,10 +212,11 @@ class Layers:
             step = make_step(slave, fn, component)
 
             def do_step(t, h):
-                t0 = time.perf_counter()
+                t0, before, layers.current = time.perf_counter(), layers.current, slave.name
                 try:
                     return step(t, h)
                 finally:
+                    layers.current = before
                     layers.time[(slave.name, "call", "step")] += time.perf_counter() - t0
                     layers.calls[(slave.name, "step")] += 1
             return do_step
