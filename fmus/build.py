@@ -23,7 +23,7 @@ FACADES = {
     "HapticDevice": "haptic_device_fmu.py",
     "Cutting": "cutting_fmu.py",
 }
-SHARED = ("__init__.py", "facade.py", "child_facade.py")  # the fmus/ modules every FMU carries (and its base)
+SHARED = ("__init__.py", "facade.py", "child_facade.py")  # the fmus/ modules besides the facades and FMI bases (stage)
 FMI_VERSIONS = (3, 2)  # the default first
 DEFAULT_OUT = ROOT / "fmus" / "build"  # FMI 3; the FMI 2 build's default is its fmi2/ folder
 
