@@ -249,7 +249,10 @@ def build_fmu(name: str, config: dict, out_dir: Path = DEFAULT_OUT, fmi: int = 3
                                         needsExecutionTool=True, canHandleVariableCommunicationStepSize=False)
     ports = declarations_of(name, config, fmi)
     if fmi == 3:
-        finish_fmi3_description(Path(path), ports.feedthrough, ports.ranges, ports.paths, ports.array_starts)
+        facade = facade_class(name, fmi)
+        internal = facade.experiment[2] if getattr(facade, "steps_inside", False) else None
+        finish_fmi3_description(Path(path), ports.feedthrough, ports.ranges, ports.paths, ports.array_starts,
+                                internal)
     else:
         finish_model_description(Path(path), ports.feedthrough, ports.ranges, ports.paths)
     return Path(path)
@@ -368,12 +371,15 @@ CO_SIMULATION_FLAGS = {"needsExecutionTool": "true", "canGetAndSetFMUState": "tr
                        "canHandleVariableCommunicationStepSize": "false", "canSerializeFMUState": "false"}
 
 
-def finish_fmi3_description(fmu: Path, feedthrough: dict, ranges=None, paths=(), starts=None):
+def finish_fmi3_description(fmu: Path, feedthrough: dict, ranges=None, paths=(), starts=None, internal_step=None):
     """FMI 3: rewrite modelDescription.xml inside ``fmu`` with the outputs' dependencies (value
     references of the inputs each depends on directly), the parameters' ``ranges``, the declared type
     FilePath on ``paths``, whole start values of arrays (``starts``: name -> values; pythonfmu3 0.3
     writes one character of a start longer than 1,000) and the co-simulation flags as this project
-    sets them (pythonfmu3 0.3 writes every one of them with the value of its last common option)."""
+    sets them (pythonfmu3 0.3 writes every one of them with the value of its last common option).
+    ``internal_step``: the step (s) the FMU takes inside any doStep (its default step parameter), declared
+    as ``fixedInternalStepSize`` with variable communication steps: a master may then give it several of
+    its steps in one call where nothing it reads changes between them (orchestrator.master)."""
     from fmus.facade import FILE_PATH
 
     def edit(root):
@@ -405,5 +411,8 @@ def finish_fmi3_description(fmu: Path, feedthrough: dict, ranges=None, paths=(),
         cs = root.find("CoSimulation")
         for key, value in CO_SIMULATION_FLAGS.items():
             cs.set(key, value)
+        if internal_step is not None:
+            cs.set("canHandleVariableCommunicationStepSize", "true")
+            cs.set("fixedInternalStepSize", repr(float(internal_step)))
 
     _rewrite(fmu, edit)

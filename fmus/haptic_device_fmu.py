@@ -20,6 +20,10 @@ class HapticDevice(Initialization):
 
     description = "Haptic device: consumer of the tool port, scripted operator, unilateral contact"
     experiment = (0.0, 1.0, 2.5e-4)
+    # a doStep of k steps takes them one by one inside (fixedInternalStepSize: fmus.build), so that a
+    # deterministic master gives it one call per fine step instead of four (the arithmetic of a step is a
+    # few microseconds, the call around it tens)
+    steps_inside = True
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -115,7 +119,13 @@ class HapticDevice(Initialization):
                        x=p["tool.x"].copy(), normal=p["tool.normal"].copy(), v=p["tool.v"].copy(),
                        t0=float(p["tool.t0"][0]), H=float(p["tool.H"][0]), version=self.port_version)
             self._inputs_new = False
-        u.step(t, h)
+        n = max(1, round(h / self.step_size))  # the unit's own steps: h is k of them, or one of another size
+        if n == 1 or abs(n * self.step_size - h) > 1e-9 * h:
+            u.step(t, h)
+        else:
+            step = h / n
+            for k in range(n):
+                u.step(t + k * step, step)
         self._publish()
         return True
 

@@ -13,8 +13,6 @@ constraint between them. For a child region (a set of parent elements):
   the outside elements use.
 """
 
-from dataclasses import dataclass
-
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
@@ -24,36 +22,45 @@ from models.fe import FaceSet, Mesh, any_element
 from models.fe.elements import TET_CORNERS
 
 
-@dataclass
 class ChildRegion:
     """One child region and its fine mesh.
 
     Attributes:
         elements: parent element indices of the region.
         parent_nodes: the parent nodes of those elements (sorted): what a hand-over or release carries.
+        shared_nodes: parent node indices shared with the rest of the body (sorted).
+        outside_nodes: parent node indices used by elements outside the region (sorted).
+
+    and, made from the subdivision at their first use (``fine_made`` says whether they are):
         mesh: the fine mesh.
         parent_element, parent_xi: for each fine node, a parent element it lies in and its reference
             coordinates there (n_fine,), (n_fine, 3).
-        shared_nodes: parent node indices shared with the rest of the body (sorted).
-        outside_nodes: parent node indices used by elements outside the region (sorted).
         interface_nodes: fine node indices on Gamma (sorted).
         trace: T, (len(interface_nodes), len(shared_nodes)) sparse: u_fine[interface] = T u_shared.
         fixed_nodes: fine nodes on the parent's fixed faces and not on Gamma.
         interior_nodes: the other fine nodes (free surface and inside).
+
+    A body with many regions (the organ sample's 66) spends seconds subdividing them all, and a run
+    touches a few: the parent's side of a region (its nodes, its port) needs no fine mesh.
     """
 
-    index: int
-    elements: np.ndarray
-    parent_nodes: np.ndarray
-    mesh: Mesh
-    parent_element: np.ndarray
-    parent_xi: np.ndarray
-    shared_nodes: np.ndarray
-    outside_nodes: np.ndarray
-    interface_nodes: np.ndarray
-    trace: sp.csr_matrix
-    fixed_nodes: np.ndarray
-    interior_nodes: np.ndarray
+    FINE = ("mesh", "parent_element", "parent_xi", "interface_nodes", "trace", "fixed_nodes", "interior_nodes")
+
+    def __init__(self, index, elements, parent_nodes, shared_nodes, outside_nodes, make_fine):
+        self.index, self.elements, self.parent_nodes = index, elements, parent_nodes
+        self.shared_nodes, self.outside_nodes = shared_nodes, outside_nodes
+        self._make_fine, self._fine = make_fine, None
+
+    @property
+    def fine_made(self) -> bool:
+        return self._fine is not None
+
+    def __getattr__(self, name):  # only for what is not set: the fine mesh's parts
+        if name in ChildRegion.FINE:
+            if self.__dict__.get("_fine") is None:
+                self._fine = dict(zip(ChildRegion.FINE, self._make_fine(self)))
+            return self._fine[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def interpolate_parent(self, parent_mesh: Mesh, u_parent: np.ndarray) -> np.ndarray:
         """Parent displacement field (n_parent_nodes, 3) evaluated at every fine node: (n_fine, 3)."""
@@ -128,7 +135,7 @@ def subdivide(parent: Mesh, elements, n: int, child_element):
 
 
 class MultiLayerMesh:
-    """A parent mesh with child regions, everything prepared before the run.
+    """A parent mesh with child regions (each one's fine mesh made at its first use).
 
     Args:
         parent: the coarse mesh.
@@ -147,6 +154,9 @@ class MultiLayerMesh:
         self.child_element = any_element(child_element)
         self.subdivision = subdivision
         self.fixed_faces = fixed_faces if fixed_faces is not None else FaceSet(np.zeros(0, int), np.zeros(0, int))
+        if int(subdivision) != subdivision or subdivision < 1:
+            raise MeshError(f"subdivision must be a positive integer, got {subdivision!r}")
+        _sub_element_coordinates(parent.element, self.child_element, int(subdivision))  # a wrong pair fails now
         self.regions = [self._build(i, r) for i, r in enumerate(regions)]
 
     def parent_fixed_nodes(self) -> np.ndarray:
@@ -166,6 +176,12 @@ class MultiLayerMesh:
         outside_nodes = np.unique(parent.cells[outside])
         parent_nodes = np.unique(parent.cells[elements])
         shared = np.intersect1d(parent_nodes, outside_nodes)
+        return ChildRegion(index, elements, parent_nodes, shared, outside_nodes, self._fine_parts)
+
+    def _fine_parts(self, region: ChildRegion) -> tuple:
+        """The region's fine mesh and what ties it to the parent (ChildRegion.FINE, in that order)."""
+        parent, elements, shared = self.parent, region.elements, region.shared_nodes
+        outside = np.setdiff1d(np.arange(parent.n_elements), elements)
         mesh, (fine_of, owners, xi) = subdivide(parent, elements, self.subdivision, self.child_element)
 
         element = parent.element
@@ -199,5 +215,4 @@ class MultiLayerMesh:
         interior = np.setdiff1d(np.arange(mesh.n_nodes), np.concatenate([interface_nodes, fixed_nodes]))
 
         first = np.unique(fine_of, return_index=True)[1]
-        return ChildRegion(index, elements, parent_nodes, mesh, owners[first], xi[first], shared, outside_nodes,
-                           interface_nodes, trace, fixed_nodes, interior)
+        return mesh, owners[first], xi[first], interface_nodes, trace, fixed_nodes, interior

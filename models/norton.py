@@ -260,7 +260,7 @@ class ProviderPort:
             raise ModelError("a port spring belongs to the dynamic mean-force scheme only")
         self.force = np.zeros(self.n)
         self._LT = self.L.T if isinstance(self.L, FactoredInterpolation) else self.L.T.tocsr()  # once, not per step
-        self._columns = None  # "mean", pipelining: one step's (U, V, A) from each unit correction (pipeline_matrices)
+        self._columns = None  # "mean", pipelining: one step's accelerations from each unit correction (pipeline_matrices)
         self._spec = None  # "mean": the speculative step kept (speculate(keep=True)), for the next free step
 
     def _static_flexibility(self) -> np.ndarray:
@@ -356,6 +356,8 @@ class ProviderPort:
                               **{spec["at"]: (s.u, s.v, s.a)})
             if spec["change"] is not None:
                 self._spec["change"] = np.copy(spec["change"])
+            if spec.get("da") is not None:
+                self._spec["da"] = np.copy(spec["da"])
 
     def _saved_spec(self) -> dict | None:
         """The kept speculative step, copied, with which of its states the stepper is now in ("base": its
@@ -369,7 +371,8 @@ class ProviderPort:
         if at is None:
             return None
         return dict(state=tuple(np.copy(x) for x in spec["state"]), end=np.copy(spec["end"]), at=at,
-                    change=np.copy(spec["change"]) if "change" in spec else None)
+                    change=np.copy(spec["change"]) if "change" in spec else None,
+                    da=np.copy(spec["da"]) if "da" in spec else None)
 
     def _mean_free_step(self, f_ext=None) -> tuple[np.ndarray, np.ndarray]:
         """The "mean" scheme's free step: the held mean force Lambda as the step's mean port load (the
@@ -403,8 +406,18 @@ class ProviderPort:
                 x is not y for x, y in zip(spec["corrected"], (s.u, s.v, s.a))):
             return None
         before = self.values(s.u)
-        (u, v, a), (U, V, A), change = spec["state"], self._columns, spec["change"]
-        s.u, s.v, s.a = u + U @ change, v + V @ change, a + A @ change
+        (u, v, a), change = spec["state"], spec["change"]
+        # the kept columns' step from a correction da (= the response times the change, as ``correct`` made
+        # it) is, by Newmark's predictors, u: (gamma + 1/2) dt^2 da + beta dt^2 a1, v: dt da + gamma dt a1,
+        # a: a1 = the columns' accelerations times the change: one product of the parent's size, not three
+        da = spec.get("da")
+        if da is None:
+            da = self._correction(change)
+        a1 = self._columns @ change
+        dt = s.dt
+        s.u = u + (s.gamma + 0.5) * dt**2 * da + s.beta * dt**2 * a1
+        s.v = v + dt * da + s.gamma * dt * a1
+        s.a = a + a1
         s.steps += 1
         self._end = spec["end"]
         return self._force - self.matrix @ ((self.values(s.u) - before) / s.dt)
@@ -441,8 +454,8 @@ class ProviderPort:
         A[s.bc.free] = self._response
         U, V = s.beta * s.dt**2 * A, s.gamma * s.dt * A
         if self.scheme == "mean":
-            self._columns = s.step_columns(U, V, A)  # of a unit change of the end load: kept for _kept_step
-            G = scale * (self.values(self._columns[0]) - self.values(U)) / s.dt
+            U1, _, self._columns = s.step_columns(U, V, A)  # of a unit change of the end load: for _kept_step
+            G = scale * (self.values(U1) - self.values(U)) / s.dt
         else:
             loads = np.column_stack([self._port_load(e) for e in np.eye(n)]) if n else np.zeros((s.n_dofs, 0))
             G = self.values(s.step_columns(U, V, A, loads)[1])
@@ -478,6 +491,15 @@ class ProviderPort:
         finally:
             s.u, s.v, s.a, s.steps, self._end = saved
 
+    def _correction(self, change) -> np.ndarray:
+        """The acceleration change of every DOF from a change of the end load at the port: M~^-1 L^T change."""
+        s = self.stepper
+        if s.bc.fixed.size:
+            da = np.zeros(s.n_dofs)
+            da[s.bc.free] = self._response @ change
+            return da
+        return self._response @ change
+
     def _static_step(self, f):
         s = self.stepper
         s.u = s.bc.expand(self._static.solve(f[s.bc.free]))
@@ -498,11 +520,7 @@ class ProviderPort:
             s = self.stepper
             # "mean": the step's mean port load becomes the new force, so its end load moves by twice the change
             change = port_force - self._force if self.scheme == "end" else 2.0 * (port_force - self._force)
-            if s.bc.fixed.size:
-                da = np.zeros(s.n_dofs)
-                da[s.bc.free] = self._response @ change
-            else:
-                da = self._response @ change
+            da = self._correction(change)
             spec = self._spec
             kept = spec is not None and "base" in spec and all(x is y for x, y in zip(spec["base"], (s.u, s.v, s.a)))
             s.u = s.u + s.beta * s.dt**2 * da
@@ -511,7 +529,7 @@ class ProviderPort:
             if self.scheme == "mean":
                 self._end = self._end + change
             if kept:  # the speculative step's start, corrected: the next free step can be formed from it
-                spec["corrected"], spec["change"] = (s.u, s.v, s.a), change
+                spec["corrected"], spec["change"], spec["da"] = (s.u, s.v, s.a), change, da
             else:
                 self._spec = None
         self._force = port_force

@@ -561,6 +561,15 @@ class FmuSlave:
                 raise Finished(self.name, t + h)
         return do_step
 
+    @property
+    def fixed_internal_step(self) -> float | None:
+        """The step the FMU takes inside any doStep, where its model description declares one
+        (FMI 3 ``fixedInternalStepSize``) and variable communication steps; else None. A doStep of k
+        such steps is then the same as k of them (Master: "Steps inside one call")."""
+        cs = self.md.coSimulation
+        step = getattr(cs, "fixedInternalStepSize", None)
+        return float(step) if step and cs.canHandleVariableCommunicationStepSize else None
+
     def save(self):
         return self._call("saving state", self.fmu.getFMUState)
 

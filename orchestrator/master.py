@@ -22,6 +22,16 @@ steps late, which a consumer of a pipelined Norton port makes exact: docs/design
 When ``overlap.wait`` reads 1 (a region switch, the coarse mesh rendering the tool) the step is taken
 in order as above. Observers' reads of the unit during its step wait for it (``when_settled``).
 
+Steps inside one call: a unit whose FMU declares a fixed internal step equal to its step in the
+description (FMI 3 ``fixedInternalStepSize``, with variable communication steps) takes, in a run to a
+stop time, the steps between two points where anything it reads can change or anything of it is read
+in one doStep: the span is the greatest common divisor of the steps of the units it is linked to, of
+the units that decide activation and of the observers' intervals (an observer that reads or writes no
+unit, like a progress bar, says so with ``touches_units = False``; one without ``every``, like the
+real-time pacer, makes the span one tick: no such run takes several steps at once). What it reads is
+held over the span and nobody reads it within, so the results are those of its steps one by one.
+The device of the paper's demo then costs one call per fine step instead of four.
+
 ``algorithm = "jacobi"`` in a description drops phase 1: every unit steps on the values moved at the
 last tick, as fixed-step masters such as libcosim do. That is only for comparisons: a Norton port's
 provider then corrects with the consumer's force of one step before (see README, "Other masters").
@@ -146,7 +156,7 @@ class Master:
                 refs.append(ref)
         self._deciders = set(self._condition_refs)
         self._last_read = {}  # (deciding unit, value reference) -> the value read at the last evaluation
-        self._tally = {u: [0, 0.0] for u in slaves}  # per unit: steps, wall time inside them (timing.json)
+        self._tally = {u: [0, 0.0, 0] for u in slaves}  # per unit: steps, wall time inside them, calls (timing.json)
         # hot-path constants: float times (a unit's step exact), and per pattern of ticks the batches to move
         self._start, self._base = float(system.description.start_time), float(system.base_tick)
         self._h = {u: float(self.ticks[u] * system.base_tick) for u in slaves}
@@ -158,8 +168,15 @@ class Master:
         # observers with an ``every`` (ticks) are called only then; an ``idle`` one (nothing to record) never
         self._observers = [(max(1, int(getattr(o, "every", 1) or 1)), o) for o in self.observers
                            if not getattr(o, "idle", False)]
-        self._cycles = {}  # active set -> the plan of each phase of the tick cycle, filled as met
+        # units whose FMU takes its steps inside one call (module docstring, "Steps inside one call")
+        self._inside = {u for u in self.units if self._steps_inside(u)}
+        self._fusing = False  # in a run that may give them several steps per call (run)
+        self._spans = {}  # active set -> unit -> its steps' span in ticks, where it takes several per call
+        self._cycle_sets = {False: {}, True: {}}  # by _fusing: active set -> the plan of each phase of the tick cycle
+        self._cycles = self._cycle_sets[False]
         self._overlap = self._overlapped(system, slaves)  # (unit, its overlap.wait getter) or None
+        if self._overlap is not None:
+            self._inside.discard(self._overlap[0])
         self.in_flight = None  # (unit, tick its step started, the batches its outputs move in, whether it decides)
         self._later = []  # observers' reads of the unit in flight: fn(slave), called when its step has ended
         self._latest = {}  # key -> the value ``latest`` last read
@@ -180,6 +197,30 @@ class Master:
             raise SimulationError(f"unit {u}: overlap = true, but its slave cannot step in the background (it "
                                   "runs in a worker process of its own: orchestrator/workers.py)")
         return u, prepared(slave, "getter", "Integer", [system.variables[u][OVERLAP_WAIT].value_reference])
+
+    def _steps_inside(self, u) -> bool:
+        step = getattr(self.slaves[u], "fixed_internal_step", None)
+        return (isinstance(step, float) and not self._jacobi and u not in self._deciders
+                and abs(step - self._h[u]) <= 1e-9 * self._h[u])
+
+    def _span(self, u) -> int:
+        """``u``'s ticks per call in the current active set (module docstring): its own step's, or the
+        greatest common divisor of what it meets, where that is a multiple of it."""
+        spans = self._spans.get(self.active)
+        if spans is None:
+            spans = self._spans[self.active] = {}
+            linked = {}
+            for b in self.batches:
+                if self._serves(b) and b.source in self.active and b.target in self.active:
+                    linked.setdefault(b.source, set()).add(b.target)
+                    linked.setdefault(b.target, set()).add(b.source)
+            meets = [every for every, o in self._observers if getattr(o, "touches_units", True)]
+            meets += [self.ticks[d] for d in self._deciders]
+            for v in self._inside & self.active:
+                span = math.gcd(*meets, *(self.ticks[w] for w in linked.get(v, ()) if w != v))
+                if span > self.ticks[v] and span % self.ticks[v] == 0:
+                    spans[v] = span
+        return spans.get(u, self.ticks[u])
 
     def when_settled(self, unit: str, read):
         """``read(slave)`` of ``unit`` now, or, while its step is in flight, when that step has ended (in
@@ -231,12 +272,17 @@ class Master:
     @property
     def steps(self) -> dict:
         """Unit name -> steps taken."""
-        return {u: n for u, (n, _) in self._tally.items()}
+        return {u: n for u, (n, _, _) in self._tally.items()}
+
+    @property
+    def calls(self) -> dict:
+        """Unit name -> doStep calls made (fewer than its steps where it takes several per call)."""
+        return {u: calls for u, (_, _, calls) in self._tally.items()}
 
     @property
     def step_seconds(self) -> dict:
         """Unit name -> wall time inside its steps, timed by the master around each FMI call alone."""
-        return {u: seconds for u, (_, seconds) in self._tally.items()}
+        return {u: seconds for u, (_, seconds, _) in self._tally.items()}
 
     def time_of(self, tick: int) -> float:
         return self._start + tick * self._base
@@ -254,20 +300,22 @@ class Master:
             return plan
         # rates whose cycle is too long to keep a plan per phase: one per pattern of ending units
         ending = self._ending(T)
-        plan = self._plans.get((ending, self.active))
+        plan = self._plans.get((ending, self.active, self._fusing))
         if plan is None:
-            plan = self._plans[(ending, self.active)] = self._new_plan(ending)
+            plan = self._plans[(ending, self.active, self._fusing)] = self._new_plan(ending)
         return plan
 
     def _ending(self, T: int) -> tuple:
-        """The active units whose step ends at tick T, in step order."""
-        return tuple(u for u in self.units if u in self.active and T % self.ticks[u] == 0)
+        """The active units whose step (or call, "Steps inside one call") ends at tick T, in step order."""
+        span = self._span if self._fusing else self.ticks.__getitem__
+        return tuple(u for u in self.units if u in self.active and T % span(u) == 0)
 
     def _new_plan(self, ending: tuple) -> tuple:
         stepped, steps, pulled = set(), [], set()
         for u in ending:
             pulls = [] if self._jacobi else [b for b in self.into[u] if b.source in stepped and self._serves(b)]
-            steps.append((u, pulls, self.slaves[u], self.ticks[u], self._h[u], self._tally[u]))
+            span = self._span(u) if self._fusing else self.ticks[u]
+            steps.append((u, pulls, self.slaves[u], span, span * self._base, self._tally[u], span // self.ticks[u]))
             stepped.add(u)
             pulled.update(id(b) for b in pulls)
         # a batch pulled into a unit that stepped after its source holds still, unless an output
@@ -392,9 +440,32 @@ class Master:
         end = self.system.tick_of(stop - self.system.description.start_time)
         if not self.initialized:
             self.initialize()
-        self._advance(end, should_stop=should_stop, stoppable=True)
+        # several steps per call only from and to a point where every unit's step ends: each call then
+        # ends by the stop (a run stopped before it brings them to the tick it stopped at: _catch_up)
+        period = self._period
+        self._fusing = bool(self._inside) and period is not None and self.tick % period == 0 and end % period == 0
+        self._cycles = self._cycle_sets[self._fusing]
+        try:
+            self._advance(end, should_stop=should_stop, stoppable=True)
+            if self._fusing:
+                self._catch_up()
+        finally:
+            self._fusing, self._cycles = False, self._cycle_sets[False]
         self.settle()
         self.stop_requested = False  # a request stops one run
+
+    def _catch_up(self):
+        """After a run stopped between two calls of a unit that takes several steps per call: its steps
+        from its last call to the master's tick, in one call (nothing it reads has changed since)."""
+        T = self.tick
+        for u in self._inside & self.active:
+            span, k = self._span(u), self.ticks[u]
+            last, due = T - T % span, T - T % k
+            if due > last:
+                self.slaves[u].do_step(self._start + last * self._base, (due - last) * self._base)
+                self._tally[u][0] += (due - last) // k
+                self._tally[u][2] += 1
+                self._gates_stale(u)
 
     def _advance(self, end: int, clock=time.perf_counter, should_stop=None, stoppable=False):
         """Tick after tick up to tick ``end`` (``stoppable``: before each, unless a stop was requested or
@@ -414,7 +485,7 @@ class Master:
                 cycle = cycles.get(self.active)
             plan = cycle[T % period] if cycle is not None else None
             unit_steps, after, decides, ending = plan if plan is not None else self._plan(T)
-            for u, pulls, slave, ticks, h, tally in unit_steps:
+            for u, pulls, slave, ticks, h, tally, n in unit_steps:
                 if overlap is not None and u == overlap[0]:
                     self.settle()
                     for b in pulls:
@@ -423,7 +494,8 @@ class Master:
                         t0 = clock()
                         slave.start_step(start + (T - ticks) * base, h)
                         tally[1] += clock() - t0
-                        tally[0] += 1
+                        tally[0] += n
+                        tally[2] += 1
                         self.overlapped_steps += 1
                         self._gates_stale(u)
                         held = [b for b in after if b.source == u]
@@ -437,7 +509,8 @@ class Master:
                 t0 = clock()  # timed here, not by a wrapper around each slave: a call per step costs
                 slave.do_step(start + (T - ticks) * base, h)
                 tally[1] += clock() - t0
-                tally[0] += 1
+                tally[0] += n
+                tally[2] += 1
                 if gates:  # (the check inline: a call per step costs, as on a trivial unit)
                     self._gates_stale(u)
             if not decides:

@@ -180,7 +180,7 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
                   "setup_seconds": setup, "loop_seconds": loop, "simulated_seconds": simulated,
                   "real_time_factor": simulated / wall if wall > 0 else None,
                   "loop_real_time_factor": simulated / loop if loop > 0 else None,
-                  "units": {u: {"steps": master.steps[u], "step_seconds": master.step_seconds[u],
+                  "units": {u: {"steps": master.steps[u], "calls": master.calls[u], "step_seconds": master.step_seconds[u],
                                 "exchange_seconds": t.exchange_seconds}
                             | unit_rates(master.steps[u], active.seconds[u], loop, desc.units[u].step)
                             | ({"overlapped_steps": master.overlapped_steps} if desc.units[u].overlap else {})

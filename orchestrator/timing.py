@@ -108,6 +108,8 @@ class ActiveClock:
     three times late). Ticks of one active set make one span; only a change of the set costs a reading of
     the clock."""
 
+    touches_units = False  # (the master may give a unit several steps per call between its ticks)
+
     def __init__(self, units):
         self.seconds = dict.fromkeys(units, 0.0)
         self._active, self._since = None, 0.0
@@ -137,6 +139,8 @@ def unit_rates(steps: int, active_seconds: float, loop: float, step: float) -> d
 
 
 class Progress:
+    touches_units = False
+
     def __init__(self, total_ticks):
         from tqdm import tqdm
 

@@ -19,6 +19,7 @@ class MockSlave:
         self.values = {v.name: 0 for v in self.variables}
         self._step = step
         self.dependencies = dependencies or {}
+        self.fixed_internal_step = None  # a float: its steps may come several to a call (orchestrator.master)
 
     def setup(self, start_time):
         self.log.append(("setup", self.name, start_time))

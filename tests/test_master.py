@@ -490,3 +490,70 @@ def test_the_progress_bar_says_which_unit_it_sets_up_then_co_simulation():
         assert shown.bar.desc.startswith("co-simulation")
     finally:
         shown.close()
+
+
+def inside(slave, t, h):
+    """A unit that takes its 1 ms steps inside a call: its output counts them."""
+    n = round(h / 0.001)
+    assert abs(n * 0.001 - h) < 1e-12, "a call of a fraction of its step"
+    slave.values["y"] = round(t + h, 12)
+    slave.values.setdefault("steps", 0)
+    slave.values["steps"] += n
+
+
+def fused_chain(tmp_path, internal=0.001, observers=(), **extra):
+    master, log = chain(tmp_path, [0.010, 0.002, 0.001], **extra)
+    master.slaves["fast"]._step = inside
+    master.slaves["fast"].fixed_internal_step = internal
+    return Master(master.system, master.slaves, observers=list(observers)), log
+
+
+def test_a_unit_that_steps_inside_a_call_gets_the_steps_between_two_reads_in_one_and_nothing_else_changes(tmp_path):
+    plain, plain_log = chain(tmp_path, [0.010, 0.002, 0.001])
+    plain.run(0.02)
+    master, log = fused_chain(tmp_path)
+    master.run(0.02)
+    fast = [e for e in log if e[0] == "step" and e[1] == "fast"]
+    # the mid unit (2 ms) reads it and writes it: two of its 1 ms steps per call
+    assert [(e[2], e[3]) for e in fast] == [(round(0.002 * k, 12), 0.002) for k in range(10)]
+    assert master.steps["fast"] == 20 and master.calls["fast"] == 10 and master.slaves["fast"].values["steps"] == 20
+    # the slower units step in the same order on the same values
+    others = [e for e in log if e[0] == "step" and e[1] != "fast"]
+    assert others == [e for e in plain_log if e[0] == "step" and e[1] != "fast"]
+    assert plain.calls["fast"] == plain.steps["fast"] == 20
+
+
+class Reader:
+    """An observer of every tick that reads the units (the default: ``touches_units`` not said)."""
+
+    every = 1
+
+    def on_tick(self, m, tick):
+        pass
+
+
+class Quiet(Reader):
+    touches_units = False
+
+
+@pytest.mark.parametrize("why, make", [
+    ("an observer reads every tick", lambda tmp: fused_chain(tmp, observers=[Reader()])),
+    ("its declared step is not its step here", lambda tmp: fused_chain(tmp, internal=0.0005)),
+    ("jacobi", lambda tmp: fused_chain(tmp, algorithm="jacobi")),
+])
+def test_a_unit_steps_one_step_per_call_where_anything_could_change_or_read_it_between(tmp_path, why, make):
+    master, _ = make(tmp_path)
+    master.run(0.02)
+    assert master.calls["fast"] == master.steps["fast"] == 20, why
+
+
+def test_an_observer_that_touches_no_unit_and_a_stop_between_calls(tmp_path):
+    master, log = fused_chain(tmp_path, observers=[Quiet()])
+    master.run(0.02, should_stop=lambda: master.tick >= 5)  # stopped within a call's span
+    fast = [(e[2], e[3]) for e in log if e[0] == "step" and e[1] == "fast"]
+    assert fast == [(0.0, 0.002), (0.002, 0.002), (0.004, 0.001)]  # the last brought up to the tick
+    assert master.steps["fast"] == 5 == master.slaves["fast"].values["steps"]
+    master.run(0.02)  # on from tick 5: a step a call, its times continuing where it stood
+    fast = [(e[2], e[3]) for e in log if e[0] == "step" and e[1] == "fast"]
+    assert [t for t, _ in fast[3:]] == [round(0.001 * k, 12) for k in range(5, 20)]
+    assert master.steps["fast"] == 20 == master.slaves["fast"].values["steps"]

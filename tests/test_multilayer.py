@@ -121,3 +121,22 @@ def test_equal_configurations_share_their_layers_and_others_do_not():
     assert a is not b and a.layers() is b.layers()  # made once: the build's facades each have their own copy
     assert other.layers() is not a.layers()
     assert [r.elements.tolist() for r in other.layers().regions] != [r.elements.tolist() for r in a.layers().regions]
+
+
+def test_a_regions_fine_mesh_is_made_at_its_first_use_and_the_parents_side_needs_none():
+    from models.bodyconfig import BodyConfig
+
+    config = BodyConfig(divisions=(4, 4, 2), region_origins=((0, 0), (2, 2)))
+    ml = config._make_layers()  # a fresh one: the shared layers may have been used
+    assert not any(r.fine_made for r in ml.regions)
+    width = config.port_width(ml)  # the parent's side: the port, the hand-over's nodes
+    assert width > 0
+    assert not any(r.fine_made for r in ml.regions)
+    first = ml.regions[1].mesh
+    assert [r.fine_made for r in ml.regions] == [False, True]
+    assert ml.regions[1].mesh is first  # made once
+    fresh = config._make_layers().regions[1]
+    assert np.array_equal(fresh.mesh.nodes, first.nodes) and np.array_equal(fresh.trace.toarray(),
+                                                                             ml.regions[1].trace.toarray())
+    with pytest.raises(AttributeError, match="no attribute 'meshes'"):
+        ml.regions[0].meshes

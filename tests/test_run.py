@@ -6,6 +6,7 @@ The master's run equals the hand-written unit loop (no FMI) at m = 1 and m = 10.
 """
 
 import csv
+import json
 import tomllib
 from pathlib import Path
 
@@ -88,6 +89,9 @@ def test_master_run_equals_the_unit_loop(tiny, tmp_path, m):
     assert np.abs(data[:, 1:] - reference).max() < 1e-9 * np.abs(reference).max()
     for name in ("run.toml", "timing.json", "signals.png", "fields/coarse.field.u.npz"):
         assert (folder / name).stat().st_size > 0
+    # the device took its four steps per fine step in one call (fixedInternalStepSize), to the same numbers
+    device = json.loads((folder / "timing.json").read_text())["units"]["device"]
+    assert device["steps"] == SUB * round(stop / h) and device["calls"] == round(stop / h)
     resolved = tomllib.loads((folder / "run.toml").read_text())  # valid TOML, dotted names kept whole
     assert resolved["units"]["device"]["parameters"]["operator.depth"] == 0.005
     assert resolved["base_tick"] == pytest.approx(h / SUB)

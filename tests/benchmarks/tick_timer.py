@@ -11,7 +11,10 @@ from contextlib import contextmanager
 class TickTimer:
     """An observer that times each tick: from its call at the end of one tick to its call at the end of
     the next (the master calls it last). Keeps (seconds, simulated time at the tick's end) of the ticks
-    longer than ``longer_than`` s in ``ticks``; costs about 0.2 us a tick."""
+    longer than ``longer_than`` s in ``ticks``; costs about 0.2 us a tick. It reads no unit, so a master
+    may still give a unit several steps per call (orchestrator.master, "Steps inside one call")."""
+
+    touches_units = False
 
     def __init__(self, ticks: list, longer_than: float = 0.0, clock=time.perf_counter):
         self.ticks, self.longer_than, self.clock, self.last = ticks, longer_than, clock, None
