@@ -192,6 +192,7 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
             from orchestrator.paced import percentiles
 
             timing["real_time"] = {"deadline_misses": pacer.misses, "worst_lag_seconds": pacer.worst_lag,
+                                   "dropped_seconds": pacer.dropped,
                                    "master_lag": percentiles(pacer.lags)}
         if on_clock:
             for s in on_clock.values():  # the loop's figures arrive when it stops

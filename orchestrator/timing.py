@@ -59,6 +59,11 @@ class RealTimePacer:
 
     A unit misses a deadline at tick T, where its step ended, when the wall clock is already past T's
     simulated time by more than its own step (its data for the next step came later than a step).
+
+    ``drop_lost_time`` (a live session): a tick later than a base tick moves the clock's origin by its
+    lateness instead of running the ticks after it faster than the wall clock to pay the time back: the
+    simulation goes on at the clock's pace from where it is, ``dropped`` adds up the time given up. A
+    person's hand is where it is now, not where the clock says the body should have been.
     """
 
     def __init__(self, system, origin=None, on_clock=()):
@@ -70,6 +75,7 @@ class RealTimePacer:
         self.lags = array("d")  # per tick after the first: how late the master finished it, s (0: early)
         self.misses = {u: 0 for u in system.ticks if u not in self.on_clock}
         self.worst_lag = 0.0
+        self.drop_lost_time, self.dropped = False, 0.0
         self._active = frozenset()  # the units active over the interval that ends at this tick
 
     def on_tick(self, master, tick):
@@ -97,6 +103,16 @@ class RealTimePacer:
             for u, k in self.system.ticks.items():
                 if tick % k == 0 and u in stepped and lag > k * base and u in self.misses:
                     self.misses[u] += 1
+            if self.drop_lost_time and self.sleeps:  # (a unit on the clock keeps it: nothing to drop here)
+                self.start += lag
+                self.dropped += lag
+
+    def due(self, master, tick) -> float | None:
+        """The wall time (time.perf_counter) at which tick ``tick``'s simulated time is due on this clock,
+        or None before the clock has started."""
+        if self.start is None:
+            return None
+        return self.start + (master.time_of(tick) - master.time_of(0))
 
     def close(self):
         pass

@@ -406,6 +406,10 @@ def test_a_device_drives_the_body_through_the_udp_bridge_at_1_khz(live_palpation
     assert code == 130, err
     assert got["sent"] > 1000 and got["answered"] > 0.5 * got["sent"]  # one reply per datagram, nearly all
     assert got["contact_replies"] > 0 and got["largest_force"] > 0.05  # it pressed, and felt the body
+    # the replies say how old the body's data are; behind the clock the session drops the time lost, so they
+    # are not seconds old (the run paced in debt was: 11.7 s behind, while the round trip said 0.17 ms)
+    age = got["data_age_ms"]
+    assert 0.0 <= age["p50"] <= age["p99"] <= age["max"] and age["p50"] < 200.0
     (run,) = live.runs()
     assert _column(run, "device.tool.position[3]").min() < 0.04 - 0.001  # the tool followed the device in
     assert "bridge" in (run / "run.toml").read_text()
@@ -425,8 +429,10 @@ def test_the_bridge_protocol_round_trips_and_refuses_what_is_not_a_request():
     got = parse_reply(reply(7, snapshot))
     assert len(reply(7, snapshot)) == REPLY.size and got["sequence"] == 7 and got["contact"]
     assert got["Z"][2, 1] == 7 and got["f_eq1"] == [4, 5, 6] and got["H"] == 0.001 and got["force"] == [0, 0, 0.2]
+    assert np.isnan(got["age"]) and parse_reply(reply(7, snapshot, 0.004))["age"] == 0.004
     before = parse_reply(reply(1, {}))  # no device step yet: NaN, not zeros that look like a body
     assert not before["contact"] and np.isnan(before["force"]).all() and np.isnan(before["Z"]).all()
+    assert parse_reply(b"NCR1" + reply(1, {})[4:]) is None  # the protocol before the age: refused
 
 
 def _browser():

@@ -192,6 +192,31 @@ def test_deadlines_are_counted_only_for_steps_that_ended_there(monkeypatch):
     assert pacer.misses == {"fine0": 5, "fine1": 2}  # fine1 stepped to ticks 4 and 5 only
 
 
+@pytest.mark.parametrize("drop", [False, True])
+def test_a_live_clock_drops_the_time_lost_instead_of_racing_to_pay_it_back(monkeypatch, drop):
+    from types import SimpleNamespace
+
+    import orchestrator.timing as timing
+
+    system = SimpleNamespace(ticks={"fine0": 1}, base_tick=1e-3)
+    pacer, clock, slept = timing.RealTimePacer(system), [0.0], []
+    pacer.drop_lost_time = drop
+    monkeypatch.setattr(timing.time, "perf_counter", lambda: clock[0])
+    monkeypatch.setattr(timing.time, "sleep", lambda dt: slept.append(dt))
+    master = _Lagging({})
+    master.active = frozenset({"fine0"})
+    pacer.on_tick(master, 0)  # the clock starts
+    clock[0] = 0.501  # tick 1 ends half a second late (a region's first touch)
+    pacer.on_tick(master, 1)
+    clock[0] = 0.5015  # tick 2 takes its usual half tick
+    pacer.on_tick(master, 2)
+    if drop:  # on from where it is at the clock's pace: tick 2 is early and waits for its time
+        assert pacer.dropped == pytest.approx(0.5) and slept == [pytest.approx(0.0005)]
+        assert pacer.due(master, 2) == pytest.approx(0.502) and pacer.lags[-1] == 0.0
+    else:  # the batch run's clock: tick 2 is 0.4995 s late and runs at once, to catch up
+        assert pacer.dropped == 0.0 and slept == [] and pacer.lags[-1] == pytest.approx(0.4995)
+
+
 def test_a_units_active_time_is_the_wall_time_of_the_ticks_it_was_active(monkeypatch):
     import orchestrator.timing as timing
 

@@ -94,7 +94,10 @@ def live(path, port: int = 8765, results=Path("results"), operator: str | None =
                     raise
                 folders.append(folder)
                 ended = links[0].ended_by if links else None
-                say(f"live: run in {folder}" + (f" ({ended})" if ended else ""), flush=True)
+                dropped = links[0].pacer.dropped if links and links[0].pacer is not None else 0.0
+                say(f"live: run in {folder}" + (f" ({ended})" if ended else "")
+                    + (f"; the body fell behind the clock by {dropped:.2f} s in all, dropped, not caught up"
+                       if dropped > 0.05 else ""), flush=True)
                 if ended == "swap" and hub.can_swap:
                     swapped = not swapped
                     current = variant(desc, system, stop_time, operator, swapped, Path(work), device)

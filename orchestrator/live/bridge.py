@@ -3,7 +3,8 @@
 In: the device's time, position and velocity. Out, at once, from the simulation's latest device step:
 the force to render, the simulated tool, and the body's local Norton model at the contact point (Z,
 f_eq0, f_eq1 over [t0, t0 + H], the contact point and normal), so that the device's own servo loop
-can render at 4-8 kHz between datagrams. Little-endian, fixed sizes, a magic word and a sequence number.
+can render at 4-8 kHz between datagrams, and the age of those data (the wall time since their
+simulated instant was due on the session's clock: a body behind the clock shows it here). Little-endian, fixed sizes, a magic word and a sequence number.
 
 The UDP end runs in a process of its own: in a thread beside the master, the thousand wake-ups a
 second took the master's interpreter lock often enough that the master fell behind the clock (2 s at
@@ -18,6 +19,7 @@ import os
 import signal
 import socket
 import struct
+import time
 from multiprocessing import shared_memory
 
 import numpy as np
@@ -27,9 +29,10 @@ from orchestrator.errors import ScenarioError
 REQUEST = struct.Struct("<4sId3d3d")  # magic, sequence, device time (s), position (m), velocity (m/s)
 REQUEST_MAGIC = b"NCB1"
 # magic, the sequence answered, simulated time (s), contact (0 or 1), force to render (N), simulated tool
-# position (m), Z (3 x 3 row-major, N s/m), f_eq0, f_eq1 (N), t0, H (s), contact point (m), outward normal
-REPLY = struct.Struct("<4sId d 3d 3d 9d 3d 3d d d 3d 3d")
-REPLY_MAGIC = b"NCR1"
+# position (m), Z (3 x 3 row-major, N s/m), f_eq0, f_eq1 (N), t0, H (s), contact point (m), outward normal,
+# the data's age (s; NaN before the first step)
+REPLY = struct.Struct("<4sId d 3d 3d 9d 3d 3d d d 3d 3d d")
+REPLY_MAGIC = b"NCR2"  # (NCR1: without the age)
 SNAPSHOT = 31  # the reply's numbers after the sequence
 HAND, DEVICE = 0, 1  # the shared block's rows: [sequence, x, y, z] and the SNAPSHOT numbers
 NAN3 = [math.nan] * 3
@@ -60,9 +63,9 @@ def snapshot_values(snapshot: dict) -> list:
     return [float(x) for x in values]
 
 
-def reply(sequence: int, snapshot: dict) -> bytes:
-    """The reply to ``sequence`` from a device step's snapshot; NaN before the first."""
-    return REPLY.pack(REPLY_MAGIC, sequence & 0xFFFFFFFF, *snapshot_values(snapshot))
+def reply(sequence: int, snapshot: dict, age: float = math.nan) -> bytes:
+    """The reply to ``sequence`` from a device step's snapshot, its data ``age`` s old; NaN before the first."""
+    return REPLY.pack(REPLY_MAGIC, sequence & 0xFFFFFFFF, *snapshot_values(snapshot), age)
 
 
 def parse_reply(data: bytes) -> dict | None:
@@ -73,7 +76,7 @@ def parse_reply(data: bytes) -> dict | None:
         return None
     return {"sequence": seq, "time": t, "contact": contact > 0.5, "force": v[0:3], "tool": v[3:6],
             "Z": np.reshape(v[6:15], (3, 3)), "f_eq0": v[15:18], "f_eq1": v[18:21], "t0": v[21], "H": v[22],
-            "contact_point": v[23:26], "normal": v[26:29]}
+            "contact_point": v[23:26], "normal": v[26:29], "age": v[29]}
 
 
 class Bridge:
@@ -87,7 +90,7 @@ class Bridge:
         self._shm = shared_memory.SharedMemory(create=True, size=Slots.nbytes(sizes))
         self.slots = Slots(sizes, self._shm.buf)
         self.slots.array[:] = 0.0
-        self.slots.write(DEVICE, 0.0, snapshot_values({}))
+        self.slots.write(DEVICE, math.nan, snapshot_values({}))
         self._seen = self.slots.rows[HAND][0]
         context = multiprocessing.get_context("spawn")
         here, there = context.Pipe()
@@ -112,8 +115,10 @@ class Bridge:
         self._seen = seq
         return values[1:4]
 
-    def publish(self, values):
-        self.slots.write(DEVICE, 0.0, values)
+    def publish(self, values, due: float = math.nan):
+        """The device's latest step (SNAPSHOT numbers), whose simulated instant was due at wall time ``due``
+        (time.perf_counter, one clock for every process of the machine)."""
+        self.slots.write(DEVICE, due, values)
 
     def stop(self):
         if self.process.is_alive():
@@ -151,8 +156,9 @@ def _serve(conn, name: str, sizes: list, port: int, parent: int):
             continue
         seq, _, position, _ = parsed
         slots.write(HAND, 0.0, [float(seq), *position])
-        _, _, values = slots.read(DEVICE)  # the device's step the previous datagram asked for
+        _, due, values = slots.read(DEVICE)  # the device's step the previous datagram asked for
+        age = time.perf_counter() - due  # (NaN before the first)
         try:
-            sock.sendto(REPLY.pack(REPLY_MAGIC, seq, *values.tolist()), address)
+            sock.sendto(REPLY.pack(REPLY_MAGIC, seq, *values.tolist(), age), address)
         except OSError:
             pass

@@ -1,7 +1,8 @@
 """A reference client of the device bridge (orchestrator/live/bridge.py, docs/live.md): what a real
 device's servo loop does, in Python. Run as a program it stands in for a device: at ``--rate`` Hz for
 ``--seconds`` it sends a position that goes down into the body from above it and comes back up, and
-prints the round trip (p50 / p99 / max), how many replies came, and the largest force.
+prints the round trip (p50 / p99 / max), the age of the body's data in the replies (p50 / p99 / max:
+how far the simulation was behind the clock), how many replies came, and the largest force.
 
     python -m orchestrator.live.client --port 8766 --rate 1000 --seconds 10 [--json out.json]
 """
@@ -57,7 +58,7 @@ def drive(port, rate=1000.0, seconds=10.0, start=(0.035, 0.04, 0.043), depth=0.0
     client = BridgeClient(port)
     path = press(start, depth, seconds)
     period, t0 = 1.0 / rate, time.perf_counter()
-    trips, forces, contact, sent, answered = [], [], 0, 0, 0
+    trips, ages, forces, contact, sent, answered = [], [], [], 0, 0, 0
     k = 0
     while True:
         due = t0 + k * period
@@ -73,17 +74,22 @@ def drive(port, rate=1000.0, seconds=10.0, start=(0.035, 0.04, 0.043), depth=0.0
         if got is not None:
             answered += 1
             trips.append((time.perf_counter() - before) * 1e3)
+            if math.isfinite(got["age"]):
+                ages.append(got["age"] * 1e3)
             f = np.asarray(got["force"], dtype=float)
             if np.all(np.isfinite(f)):
                 forces.append(float(np.linalg.norm(f)))
             contact += bool(got["contact"])
         k += 1
     client.close()
-    trip = np.asarray(trips) if trips else np.array([np.nan])
-    return {"sent": sent, "answered": answered, "contact_replies": contact,
-            "round_trip_ms": {"p50": float(np.percentile(trip, 50)), "p99": float(np.percentile(trip, 99)),
-                              "max": float(np.max(trip))},
+    return {"sent": sent, "answered": answered, "contact_replies": contact, "round_trip_ms": _spread(trips),
+            "data_age_ms": _spread(ages),
             "largest_force": max(forces) if forces else None, "rate_hz": rate, "seconds": seconds}
+
+
+def _spread(x) -> dict:
+    x = np.asarray(x) if len(x) else np.array([np.nan])
+    return {"p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)), "max": float(np.max(x))}
 
 
 def main(argv=None) -> int:
@@ -95,10 +101,11 @@ def main(argv=None) -> int:
     parser.add_argument("--json", help="write the figures to this file too")
     args = parser.parse_args(argv)
     figures = drive(args.port, args.rate, args.seconds, depth=args.depth)
-    trip = figures["round_trip_ms"]
+    trip, age = figures["round_trip_ms"], figures["data_age_ms"]
     print(f"{figures['answered']} of {figures['sent']} datagrams answered; round trip p50 {trip['p50']:.3f} ms, "
-          f"p99 {trip['p99']:.3f} ms, max {trip['max']:.3f} ms; {figures['contact_replies']} replies in contact, "
-          f"largest force {figures['largest_force']} N")
+          f"p99 {trip['p99']:.3f} ms, max {trip['max']:.3f} ms; the body's data {age['p50']:.1f} ms old at p50, "
+          f"{age['p99']:.1f} ms at p99, {age['max']:.1f} ms at most; {figures['contact_replies']} replies in "
+          f"contact, largest force {figures['largest_force']} N")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(figures, f, indent=1)

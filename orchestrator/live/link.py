@@ -122,6 +122,8 @@ class LiveLink:
         from orchestrator.fields import field_mesh
 
         self.hub, self.system, self.pacer, self.fps, self.bridge = hub, system, pacer, fps, bridge
+        if pacer is not None:  # behind the clock, the session goes on from now: it never races to catch up
+            pacer.drop_lost_time = True
         self.folder = Path(folder)
         self.speed = 10 * HAND_SPEED if bridge is not None else HAND_SPEED  # a real device's hand is smooth, faster
         self.device = device_unit(system)
@@ -235,7 +237,7 @@ class LiveLink:
             position = self.bridge.hand()
             if position is not None:  # a datagram came: its device's position is where the hand goes, and
                 hub.pointer = np.asarray(position)  # the reply to the next one is this step's
-                self.bridge.publish(self._device_values(master))
+                self.bridge.publish(self._device_values(master), self._due(master, master.tick))
         pointer = hub.pointer
         if self.pause_started is not None:
             self._wait_while_paused(master)
@@ -314,6 +316,11 @@ class LiveLink:
                                 "force": position_force_velocity[3:6], "contact": bool(self.get_contact()[0]),
                                 "tool": self._tool()})
 
+    def _due(self, master, tick) -> float:
+        """When tick ``tick``'s data were due on the session's clock (time.perf_counter; NaN: no clock)."""
+        due = self.pacer.due(master, tick) if self.pacer is not None else None
+        return math.nan if due is None else due
+
     def _region(self, master) -> int:
         """The active region (-1: none, or no unit decides it), as the deciding unit last gave it: a read of
         a unit whose step is in flight (``overlap = true``) does not wait for that step (Master.latest)."""
@@ -374,7 +381,10 @@ class LiveLink:
                  "rates": rates, "nominal": {u: 1.0 / float(s.ticks[u] * s.base_tick) for u in s.ticks},
                  "lateness_ms": ({"p50": float(np.percentile(recent, 50)), "p99": float(np.percentile(recent, 99)),
                                   "max": float(recent.max())} if recent.size else None),
-                 "paused": self.pause_started is not None}
+                 "paused": self.pause_started is not None,
+                 # how old the body's data shown are: the wall time since their simulated instant was due
+                 "age_ms": max(0.0, (now - self._due(master, tick)) * 1e3),
+                 "dropped_s": self.pacer.dropped if self.pacer is not None else 0.0}
         state = _finite(state)
         with self.hub.lock:
             self.hub.frames.update(frames)

@@ -169,6 +169,8 @@ function showState(s) {
   c.textContent = s.contact ? 'yes' : 'no';
   c.className = 'n' + (s.contact ? ' contact' : '');
   show('region', s.active_region >= 0 ? `${s.active_region}` : 'none (coarse mesh)');
+  show('age', s.age_ms === undefined ? '-' : `${s.age_ms.toFixed(1)} ms`);
+  show('dropped', s.dropped_s === undefined ? '-' : `${s.dropped_s.toFixed(2)} s`);
   const l = s.lateness_ms;
   show('lateness', l ? `${l.p50.toFixed(2)} / ${l.p99.toFixed(2)} / ${l.max.toFixed(1)} ms` : '-');
   document.getElementById('pause').textContent = s.paused ? 'Resume' : 'Pause';
