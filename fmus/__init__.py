@@ -3,13 +3,13 @@
 import sys
 from pathlib import Path
 
-CARRIED = ("models", "fmus")  # the packages every FMU carries in its resources
+CARRIED = ("models", "fmus", "ports")  # the packages every FMU carries in its resources
 
 
 def use_packages_beside(script: str):
     """Forget packages imported from an FMU that has since been unloaded.
 
-    Each FMU carries its own copy of models/ and fmus/; in one process the first FMU's copy is the one
+    Each FMU carries its own copy of models/, fmus/ and ports/; in one process the first FMU's copy is the one
     imported. When that FMU is unloaded its folder is deleted, and a later FMU could not import a
     submodule the first never loaded. Called first thing by each facade script.
     """

@@ -163,10 +163,11 @@ def write_field_meshes(config: dict, into: Path, name: str):
 
 
 def stage(config: dict, into: Path, name: str, fmi: int = 3) -> list[Path]:
-    """Copy the packages FMU ``name`` carries (models/ and fmus/'s facades and FMI bases), the build
-    configuration and its field meshes."""
+    """Copy the packages FMU ``name`` carries (models/, ports/ and fmus/'s facades and FMI bases), the
+    build configuration and its field meshes."""
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "build")
     shutil.copytree(ROOT / "models", into / "models", ignore=ignore)
+    shutil.copytree(ROOT / "ports", into / "ports", ignore=ignore)
     (into / "fmus").mkdir()
     # Every facade and both FMI bases, not just this FMU's: a process imports one FMU's copy of fmus/ first
     # (fmus.use_packages_beside), and that copy must serve every other FMU loaded beside it.
@@ -175,7 +176,7 @@ def stage(config: dict, into: Path, name: str, fmi: int = 3) -> list[Path]:
     (into / "build_config.json").write_text(json.dumps(config, indent=1))
     (into / "build_info.json").write_text(json.dumps(build_info(), indent=1))
     meshes = write_field_meshes(config, into, name)
-    return [into / "models", into / "fmus", into / "build_config.json", into / "build_info.json"] + (
+    return [into / "models", into / "ports", into / "fmus", into / "build_config.json", into / "build_info.json"] + (
         [meshes] if meshes else [])
 
 
@@ -184,7 +185,8 @@ def build_info() -> dict:
     tell that the sources changed since (orchestrator.fmi.stale_sources)."""
     import hashlib
 
-    files = sorted(p for p in (ROOT / "models").rglob("*.py")) + sorted((ROOT / "fmus").glob("*.py"))
+    files = sorted(p for p in (ROOT / "models").rglob("*.py")) + sorted((ROOT / "fmus").glob("*.py")) + sorted(
+        (ROOT / "ports").glob("*.py"))
     return {"built_from": str(ROOT), "sources": {str(p.relative_to(ROOT)): hashlib.sha256(p.read_bytes()).hexdigest()
                                                  for p in files}}
 

@@ -6,6 +6,8 @@ base by the build.
 
 import numpy as np
 
+import ports
+
 from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, DerivedOutputs, Initialization, Integer,
                          body_material, body_parameters, body_problems, check_step, guarded, read_config,
                          tool_values_of)
@@ -67,8 +69,8 @@ class ChildMesh(DerivedOutputs, Initialization):
         self.rS = np.zeros((w, w))
         v.matrix("region.S", self, "rS", w, w, INPUT, description="(optional) the parent's port spring, its static "
                  "stiffness at the port, N/m; zeros: the child sees the damper Z alone")
-        v.vector("region.f_eq0", self, "r_f_eq0", w, INPUT)
-        v.vector("region.f_eq1", self, "r_f_eq1", w, INPUT)
+        v.vector(ports.region(ports.F_EQ0), self, "r_f_eq0", w, INPUT)
+        v.vector(ports.region(ports.F_EQ1), self, "r_f_eq1", w, INPUT)
         v.vector("region.u", self, "r_u", w, INPUT,
                  description="parent's port displacement at t0 (monitoring: the coupling keeps the sides equal)")
         v.scalar("region.t0", self, "r_t0", INPUT, description="start of the interval the data hold for, s")
@@ -90,7 +92,7 @@ class ChildMesh(DerivedOutputs, Initialization):
                      "force per change of the port force")
             v.matrix("region.D", self, "p_D", w, w, INPUT, description="(optional) change of its port displacement "
                      "per change of the port force, m/N")
-            pipelining = [f"region.{n}" for n in ("f_spec", "u_free", "held", "B1", "D")]
+            pipelining = [ports.region(n) for n in ports.PIPELINED]
         self._pipelined_by = None  # (version, Pipeline) built from region.B1 and region.D
         tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip, m"),
                                           ("tool.f", (3,), "force of the tool on the body, N"),
@@ -98,7 +100,7 @@ class ChildMesh(DerivedOutputs, Initialization):
                                            "(optional) the equivalent force tool.f was solved against, N")],
                          INPUT)
         self.tool_position, self.tool_force, self.tool_f_eq = tool["tool.position"], tool["tool.f"], tool["tool.f_eq"]
-        feed = [f"region.{n}" for n in ("t0", "H", "version", "n", "f_eq0", "f_eq1", "u", "Z", "S")] + pipelining
+        feed = [ports.region(n) for n in ports.REGION_FEED] + pipelining
         feed += ["tool.position"]
         feed += ["handover.version", "active_region", "handover.u", "handover.v"]
         self._tool_idle = {"Z": np.zeros((3, 3)), **{k: np.zeros(3) for k in TOOL_VECTORS}, "t0": 0.0, "H": 0.0,
@@ -281,7 +283,7 @@ class ChildMesh(DerivedOutputs, Initialization):
         self.forget_outputs()
 
 
-TOOL_VECTORS = ("f_eq0", "f_eq1", "x", "normal", "v", "u")
+TOOL_VECTORS = ports.TOOL_VECTORS
 
 # The tool port's version, read through the free step of the coming interval (ChildMesh._tool_out).
 ChildMesh.tool_version = property(lambda self: int(self._tool_out()["version"]))

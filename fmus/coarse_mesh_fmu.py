@@ -5,6 +5,8 @@ FMI-version free: fmus/build.py joins it with fmus/fmi3.py's base (the default) 
 
 import numpy as np
 
+import ports
+
 from fmus.facade import (FMU_FACTORIZATION, INPUT, OUTPUT, STEP, TOOL_OUTPUTS, TOOL_SIZE, DerivedOutputs,
                          Initialization, Integer, body_material, body_parameters, body_problems, check_step, guarded,
                          read_config, tool_values_of)
@@ -24,7 +26,7 @@ class CoarseMesh(DerivedOutputs, Initialization):
         self.config = BodyConfig.from_dict(config)
         w = self.width = config["width"]
         self.Z, self.S = np.zeros((w, w)), np.zeros((w, w))
-        self.f_eq0, self.f_eq1, self.u0, self.v0, self.f_in = (np.zeros(w) for _ in range(5))
+        self.eq0, self.eq1, self.u0, self.v0, self.f_in = (np.zeros(w) for _ in range(5))
         self.t0, self.H, self.port_version, self.n = 0.0, 0.0, 0, 0
         self.n_handover = 3 * config["region_nodes"]
         # the tool port's inputs, one array: tool.position (picks the active region; the whole body's
@@ -46,9 +48,9 @@ class CoarseMesh(DerivedOutputs, Initialization):
         v.matrix("region.Z", self, "Z", w, w, OUTPUT, description="equivalent impedance, N s/m")
         v.matrix("region.S", self, "S", w, w, OUTPUT, description="port spring: the parent's static stiffness at "
                  "the port (changes with Z), N/m; the child sees it beside the damper Z - H S / 2")
-        v.vector("region.f_eq0", self, "f_eq0", w, OUTPUT,
+        v.vector(ports.region(ports.F_EQ0), self, "eq0", w, OUTPUT,
                  description="equivalent force line at t0 (its mean over the interval is the equivalent force), N")
-        v.vector("region.f_eq1", self, "f_eq1", w, OUTPUT, description="equivalent force line at t0 + H, N")
+        v.vector(ports.region(ports.F_EQ1), self, "eq1", w, OUTPUT, description="equivalent force line at t0 + H, N")
         v.vector("region.u", self, "u0", w, OUTPUT, description="port displacement at t0, m")
         v.vector("region.v", self, "v0", w, OUTPUT, description="port velocity at t0, m/s")
         v.scalar("region.t0", self, "t0", OUTPUT, description="start of the interval the data hold for, s")
@@ -180,7 +182,7 @@ class CoarseMesh(DerivedOutputs, Initialization):
         u = self.unit
         if self.port_version != u.version:
             self.Z[:], self.S[:] = u.padded(u.Z), u.padded(u.S)
-        self.f_eq0[:], self.f_eq1[:] = u.padded(u.f_eq0), u.padded(u.f_eq1)
+        self.eq0[:], self.eq1[:] = u.padded(u.f_eq0), u.padded(u.f_eq1)
         self.u0[:], self.v0[:] = u.padded(u.u0), u.padded(u.v0)
         self.t0, self.H, self.port_version, self.n = u.t0, u.H, u.version, u.n
         self.active_region = u.active

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+import ports
+
 CONFIG_NAME = "build_config.json"
 # causalities and kinds as the facades name them; each build maps them to its FMI version's
 INPUT, OUTPUT, PARAMETER, CALCULATED = "input", "output", "parameter", "calculatedParameter"
@@ -23,30 +25,21 @@ def fmi_causality(causality: str) -> str:
     """The FMI causality of a facade's causality (a tunable one is a parameter)."""
     return PARAMETER if causality == TUNABLE else causality
 
-# the tool port's provider outputs, in the order a device takes them (Z row-major first; u last, which
-# the device does not take): one block of one array on each side
-TOOL_OUTPUTS = (("tool.Z", (3, 3), "impedance at the contact point, N s/m"),
-                ("tool.f_eq0", (3,), "equivalent force at t0, N"),
-                ("tool.f_eq1", (3,), "equivalent force at t0 + H, N"),
-                ("tool.t0", (), "start of the interval the data hold for, s"),
-                ("tool.H", (), "length of that interval, s"),
-                ("tool.x", (3,), "contact point on the body, m"), ("tool.normal", (3,), "outward unit normal there"),
-                ("tool.v", (3,), "body velocity at the contact point, m/s"),
-                ("tool.u", (3,), "body displacement at the contact point, m"))
+TOOL_OUTPUTS = ports.TOOL_OUTPUTS  # the tool port's provider outputs, in the order a device takes them
 TOOL_SIZE = sum(int(np.prod(shape)) for _, shape, _ in TOOL_OUTPUTS)  # values in TOOL_OUTPUTS
 
 
 def tool_values_of(tool: dict) -> list:
     """A provider's tool outputs (a ToolPort's dict: Z, f_eq0, f_eq1, t0, H, x, normal, v, u) as the
     floats TOOL_OUTPUTS registers, in its order; written out, as it runs once per interval."""
-    flat = np.ravel(tool["Z"]).tolist() + np.ravel(tool["f_eq0"]).tolist() + np.ravel(tool["f_eq1"]).tolist()
-    flat += [float(tool["t0"]), float(tool["H"])]
-    for key in ("x", "normal", "v", "u"):
+    flat = np.ravel(tool[ports.Z]).tolist() + np.ravel(tool[ports.F_EQ0]).tolist() + np.ravel(tool[ports.F_EQ1]).tolist()
+    flat += [float(tool[ports.T0]), float(tool[ports.H])]
+    for key in (ports.X, ports.NORMAL, ports.V, ports.U):
         flat += np.ravel(tool[key]).tolist()
     return flat
 
 
-FILE_PATH = "FilePath"  # declared type of a String parameter that names a file (build.finish_model_description)
+FILE_PATH = ports.FILE_PATH  # declared type of a String parameter that names a file (build.finish_model_description)
 
 
 def read_config(resources) -> dict:

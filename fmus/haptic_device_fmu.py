@@ -5,6 +5,8 @@ FMI-version free: fmus/build.py joins it with fmus/fmi3.py's base (the default) 
 
 import numpy as np
 
+import ports
+
 from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, TUNABLE, Boolean, Initialization, Integer,
                          guarded)
 from models.units.device import DeviceUnit, trajectory_from_csv
@@ -115,7 +117,8 @@ class HapticDevice(Initialization):
         u = self.unit
         if self._inputs_new:  # the device steps 1 to 8 times on one set of the body's port data
             p = self.tool
-            u.set_tool(Z=p["tool.Z"].copy(), f_eq0=p["tool.f_eq0"].copy(), f_eq1=p["tool.f_eq1"].copy(),
+            u.set_tool(Z=p[ports.tool(ports.Z)].copy(), f_eq0=p[ports.tool(ports.F_EQ0)].copy(),
+                       f_eq1=p[ports.tool(ports.F_EQ1)].copy(),
                        x=p["tool.x"].copy(), normal=p["tool.normal"].copy(), v=p["tool.v"].copy(),
                        t0=float(p["tool.t0"][0]), H=float(p["tool.H"][0]), version=self.port_version)
             self._inputs_new = False

@@ -73,6 +73,7 @@ and the consumer sees the exact static condensation of the parent.
 """
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -566,6 +567,27 @@ class Pipeline:
         return F - 0.5 * slope, F + 0.5 * slope, u
 
 
+@dataclass
+class IntervalState:
+    """A ConsumerPort's interval, as ``interval_state`` takes it and ``set_interval_state`` puts it back."""
+
+    f_eq0: object
+    f_eq1: object
+    f_end: object
+    nodes: object
+    cum: object
+    u0: object
+    m: object
+    work: object
+    u_prev: object
+    lam_prev: object
+    steps: object
+    mean_force: object
+    reserve: object
+    jumps: object
+    rest: object
+
+
 class ConsumerPort:
     """Consumer side: builds the consumer's stepper with the port matrix inside, applies f_eq(theta).
 
@@ -651,21 +673,21 @@ class ConsumerPort:
         self.mean_force = np.zeros(n)  # Lambda of the last closed interval
         self._rest = None  # beside a spring: the last interval's g = F - S u_port(t_n), for the trend
 
-    def interval_state(self) -> dict:
+    def interval_state(self) -> "IntervalState":
         """Everything about the interval (and the f_eq of either scheme), to put back with
         ``set_interval_state`` (arrays are replaced, never changed in place, so no copy is needed)."""
-        return dict(f_eq0=self.f_eq0, f_eq1=self.f_eq1, f_end=self.f_end, nodes=self.nodes, cum=self._cum,
-                    u0=self._u0, m=self.m, work=self._work, u_prev=self._u_prev,
-                    lam_prev=self._lam_prev, steps=self._steps, mean_force=self.mean_force,
-                    reserve=self.reserve, jumps=self.jumps, rest=self._rest)
+        return IntervalState(f_eq0=self.f_eq0, f_eq1=self.f_eq1, f_end=self.f_end, nodes=self.nodes, cum=self._cum,
+                             u0=self._u0, m=self.m, work=self._work, u_prev=self._u_prev, lam_prev=self._lam_prev,
+                             steps=self._steps, mean_force=self.mean_force, reserve=self.reserve, jumps=self.jumps,
+                             rest=self._rest)
 
-    def set_interval_state(self, state: dict):
-        self.f_eq0, self.f_eq1, self.f_end, self.nodes, self._cum = (state[k] for k in ("f_eq0", "f_eq1", "f_end",
-                                                                                       "nodes", "cum"))
-        self._u0, self.m, self._work = state["u0"], state["m"], state["work"]
-        self._u_prev, self._lam_prev, self._steps = state["u_prev"], state["lam_prev"], state["steps"]
-        self.mean_force, self.reserve, self.jumps = state["mean_force"], state["reserve"], state["jumps"]
-        self._rest = state["rest"]
+    def set_interval_state(self, state: "IntervalState"):
+        self.f_eq0, self.f_eq1, self.f_end, self.nodes, self._cum = state.f_eq0, state.f_eq1, state.f_end, state.nodes, \
+            state.cum
+        self._u0, self.m, self._work = state.u0, state.m, state.work
+        self._u_prev, self._lam_prev, self._steps = state.u_prev, state.lam_prev, state.steps
+        self.mean_force, self.reserve, self.jumps = state.mean_force, state.reserve, state.jumps
+        self._rest = state.rest
 
     def _close_interval(self):
         """The interval's mean force and the port's energy balance into the reserve."""

@@ -1,40 +1,24 @@
 """Port conformance: does an FMU offer a Norton port with every variable the protocol needs?
 
-DESIGN.md section 4 fixes the variables of a port P with n DOFs: provider outputs P.Z (n x n),
-P.f_eq0 and P.f_eq1 (n), P.t0, P.H and the Integer P.version; the provider's input is P.f (n). The
-consumer has the same names with the causalities swapped. The `tool` port adds P.x and P.normal (3,
-provider outputs) and P.position (3, consumer output, provider input). A port may also offer P.S (n x n,
-the provider's port spring), checked when it is there. In an FMI 3 FMU each is one
-variable, an array of that shape; in an FMI 2 FMU its entries are scalars P.Z[i,j], P.f_eq0[i], ...
-(indices from 1). Each rule returns a list of problems; an empty list is a pass.
+The variables a port P with n DOFs has are those of ports (its docstring): the provider's equivalent
+(Z, the force line, the interval, the version) and the consumer's port force; the `tool` port adds the
+contact point, its normal and the tool tip; a port may also offer the provider's spring, checked when it is
+there. In an FMI 3 FMU each is one variable, an array of that shape; in an FMI 2 FMU its entries are
+scalars (indices from 1). Each rule returns a list of problems; an empty list is a pass.
 """
 
 import re
 from collections import defaultdict
 
+import ports
 from orchestrator.fmi import Variable
 
 ROLES = ("provider", "consumer")
-# name -> (shape, type, provider causality); shape "n", "nxn", "1", or a fixed length
-PORT_VARIABLES = {
-    "Z": ("nxn", "Real", "output"),
-    "f_eq0": ("n", "Real", "output"),
-    "f_eq1": ("n", "Real", "output"),
-    "t0": ("1", "Real", "output"),
-    "H": ("1", "Real", "output"),
-    "version": ("1", "Integer", "output"),
-    "f": ("n", "Real", "input"),
-}
-# what a port may offer beyond that, checked when it is there: the provider's port spring (docs/design.md,
-# "The port's spring"); a consumer without it sees the damper Z alone
-OPTIONAL_VARIABLES = {
-    "S": ("nxn", "Real", "output"),
-}
-TOOL_VARIABLES = {
-    "x": (3, "Real", "output"),
-    "normal": (3, "Real", "output"),
-    "position": (3, "Real", "input"),
-}
+# name -> (shape, type, provider causality); shape "n", "nxn", "1", or a fixed length (ports)
+PORT_VARIABLES = ports.NORTON
+# what a port may offer beyond that, checked when it is there: the provider's port spring
+OPTIONAL_VARIABLES = ports.OPTIONAL
+TOOL_VARIABLES = ports.TOOL
 _INDEXED = re.compile(r"^(?P<base>.+)\[(?P<idx>\d+(?:,\d+)?)\]$")
 
 
@@ -139,7 +123,7 @@ def _shape_text(shape, n):
 
 
 def _port_size(groups):
-    sizes = [max(i[0] for i in groups[b]) for b in ("f_eq0", "f_eq1", "f") if b in groups and () not in groups[b]]
+    sizes = [max(i[0] for i in groups[b]) for b in (ports.F_EQ0, ports.F_EQ1, ports.F) if b in groups and () not in groups[b]]
     return max(sizes) if sizes else None
 
 

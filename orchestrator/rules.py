@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from fractions import Fraction
 from graphlib import CycleError, TopologicalSorter
 
+import ports
 from orchestrator.description import SystemDescription
 from orchestrator.errors import ScenarioError
 from orchestrator.system import (_INDEX, OPTIONAL_PORT_INPUTS, OVERLAP_WAIT, PIPELINE_PORT_QUANTITIES,
@@ -162,7 +163,7 @@ def port_links(check: Checking, desc: SystemDescription, c, failed: set) -> tupl
     by_unit = check.by_unit
     (a, pa), (b, pb) = c.source, c.target
     sides = {a: pa, b: pb}
-    f_eq0 = {u: expand(by_unit[u], f"{p}.f_eq0") for u, p in sides.items()}
+    f_eq0 = {u: expand(by_unit[u], ports.name(p, ports.F_EQ0)) for u, p in sides.items()}
     providers = [u for u, p in sides.items() if f_eq0[u] and by_unit[u][f_eq0[u][0]].causality == "output"]
     if len(providers) == 2:
         check.add(f"{a}.{pa} and {b}.{pb} are both providers (both output {pa}.f_eq0)")
@@ -319,10 +320,10 @@ def overlap_problems(desc: SystemDescription, by_unit: dict, ticks: dict, links:
             if provider != u.name:
                 continue
             moved = {base_name(x.output.name): x for x in links if x.source == provider and x.target == consumer}
-            for port in sorted({n[: -len(".f_eq0")] for n in moved if n.endswith(".f_eq0")}):
+            for port in sorted({n.rpartition(".")[0] for n in moved if ports.quantity_of(n) == ports.F_EQ0}):
                 offered = any(expand(by_unit[provider], f"{port}.{q}") for q in PIPELINE_PORT_QUANTITIES)
                 missing = sorted(q for q in PIPELINE_PORT_QUANTITIES if f"{port}.{q}" not in moved)
-                if not offered and moved[f"{port}.f_eq0"].condition is not None:
+                if not offered and moved[ports.name(port, ports.F_EQ0)].condition is not None:
                     continue  # serves only sometimes: the unit waits then (its overlap.wait)
                 if offered and missing:
                     out.append(f"unit {u.name}: overlap = true, but its port {port} to {consumer} does not carry "

@@ -12,6 +12,7 @@ from fractions import Fraction
 from graphlib import TopologicalSorter
 from pathlib import Path
 
+import ports
 from orchestrator.description import SystemDescription
 
 _INDEX = re.compile(r"^(?P<base>.+?)\[(?P<idx>[\d,]+)\]$")
@@ -83,8 +84,7 @@ def elements(v) -> list[str]:
     shape = _shape(v)
     if not shape:
         return [v.name]
-    return [f"{v.name}[{','.join(str(i + 1) for i in index)}]"
-            for index in itertools.product(*(range(d) for d in shape))]
+    return [ports.fmi2_entry(v.name, *(i + 1 for i in index)) for index in itertools.product(*(range(d) for d in shape))]
 
 
 def flat_values(value) -> list:
@@ -150,20 +150,13 @@ def _fits(vtype: str, value, native: str | None = None) -> bool:
     return isinstance(value, str)
 
 
-# port quantities a unit's inputs may go without (they keep their start values and the unit knows they
-# were never set): a provider's <port>.f_eq, the equivalent force the consumer solved its force against
-# (docs/design.md, "A late provider"), and a consumer's <port>.S, the provider's port spring (docs/design.md,
-# "The port's spring": without it the consumer sees the damper Z alone)
-OPTIONAL_PORT_INPUTS = frozenset({"f_eq", "S"})
-# what a Norton port's provider publishes so that its consumer can form the next interval's equivalent itself
-# (docs/design.md, "Pipelining a Norton port"): moved only from a provider whose step overlaps (``overlap =
-# true``), else a consumer keeps its start values and takes the provider's equivalents as they come. B1 and D
-# change only with Z, so they move with the port's version as Z does.
-PIPELINE_PORT_QUANTITIES = frozenset({"f_spec", "u_free", "held", "B1", "D"})
-WITH_THE_VERSION = frozenset({"Z", "S", "B1", "D"})
-OVERLAP_WAIT = "overlap.wait"  # an overlapped unit's Integer output: 1 when its next step must be waited for
-
-FILE_PATH = "FilePath"  # the declared type of a String parameter that names a file
+# the port's sets, named once (ports): inputs a unit may go without, what a pipelined provider publishes,
+# what moves with the version, an overlapped unit's wait output, the file-path type
+OPTIONAL_PORT_INPUTS = ports.OPTIONAL_INPUTS
+PIPELINE_PORT_QUANTITIES = frozenset(ports.PIPELINED)
+WITH_THE_VERSION = ports.WITH_THE_VERSION
+OVERLAP_WAIT = ports.OVERLAP_WAIT
+FILE_PATH = ports.FILE_PATH
 
 
 def file_value(description_path, value: str) -> str:

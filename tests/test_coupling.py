@@ -167,8 +167,8 @@ def test_the_consumers_profile_averages_to_F_starts_where_the_last_ended_and_spe
         assert budget <= 0.01 * energy * (1 + 1e-12)  # capped when the interval before closed
         F = 0.5 * (c.f_eq0 + c.f_eq1)
         if spring:  # the profile is the rest, F less the spring's force at the interval's start ...
-            F, before = F - c.spring @ c.interval_state()["u0"], rest
-            rest = c.interval_state()["rest"]
+            F, before = F - c.spring @ c.interval_state().u0, rest
+            rest = c.interval_state().rest
             assert np.array_equal(rest, F)
             # ... on the line of its change since the interval before, scaled by rho in [0, 1] (the bubble
             # is zero at the interval's end): the profile ends at rest + rho (rest - before) / 2

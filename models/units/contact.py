@@ -3,6 +3,8 @@
 from dataclasses import dataclass
 
 import numpy as np
+
+import ports
 import scipy.sparse as sp
 
 from models.errors import ModelError
@@ -269,7 +271,7 @@ class ToolPort:
             f_eq0, f_eq1 = self.port.free_step(load(), state=v0)
             self.pending = dict(t=t, f_eq0=f_eq0, f_eq1=f_eq1, u=u0, v=v0)
         p = self.pending
-        return dict(Z=self.port.matrix, f_eq0=p["f_eq0"], f_eq1=p["f_eq1"], x=self.contact.rest + p["u"],
+        return dict(Z=self.port.matrix, f_eq0=p[ports.F_EQ0], f_eq1=p[ports.F_EQ1], x=self.contact.rest + p["u"],
                     normal=self.contact.normal, u=p["u"], v=p["v"], t0=p["t"], H=h, version=self.version)
 
     def committed(self) -> tuple[np.ndarray, np.ndarray]:
@@ -289,7 +291,7 @@ class ToolPort:
         """End the step with the tool's force on the body at t + h (3,). ``f_eq_used``: the equivalent
         force the tool's force was solved against (the consumer's tool.f_eq; None or not finite: not known).
         """
-        f_eq1 = None if self.pending is None else self.pending["f_eq1"]
+        f_eq1 = None if self.pending is None else self.pending[ports.F_EQ1]
         self.port.correct(held_correction(force, f_eq1, f_eq_used))
         self.pending = None
 

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import ports
+
 from models.errors import ModelError
 from models.norton import inverse, inverse3
 
@@ -144,7 +146,7 @@ class DeviceUnit:
         """(f_eq0, f_eq1, x, v) of the port as lists of floats, once per port data."""
         if self._port_lists is None:
             p = self.port
-            self._port_lists = (p["f_eq0"].tolist(), p["f_eq1"].tolist(), p["x"].tolist(), p["v"].tolist())
+            self._port_lists = (p[ports.F_EQ0].tolist(), p[ports.F_EQ1].tolist(), p[ports.X].tolist(), p[ports.V].tolist())
         return self._port_lists
 
     def _rebase(self, port_x, port_v, H, h):

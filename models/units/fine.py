@@ -1,6 +1,10 @@
 """The fine mesh unit: consumer of the `region` port, provider of the `tool` port at the contact point."""
 
+import dataclasses
+
 import numpy as np
+
+import ports
 from scipy.spatial import cKDTree
 
 from models.coupled import CoupledBody
@@ -237,7 +241,7 @@ class FineUnit:
                     raise ModelError(f"region {self.region_index}: at t = {t:g} s the region data are one "
                                      "interval behind and their pipelining data are of another region version")
             else:
-                formed = self._formed(self._pipeline_used) or (r["f_eq0"], r["f_eq1"], r["u"])
+                formed = self._formed(self._pipeline_used) or (r[ports.F_EQ0], r[ports.F_EQ1], r[ports.U])
             f_eq0, f_eq1, u = formed
             self.consumer.start_interval(f_eq0, f_eq1, r["H"] or None, u if r["H"] > 0 else None)
             self._started_t0 = start
@@ -255,7 +259,7 @@ class FineUnit:
                                                 data["u_free"], data["held"], self.consumer.port_force())
         if compare:
             self.pipeline_mismatch = max(self.pipeline_mismatch, *(
-                float(np.abs(a - b).max()) for a, b in zip(formed[:2], (r["f_eq0"], r["f_eq1"]))))
+                float(np.abs(a - b).max()) for a, b in zip(formed[:2], (r[ports.F_EQ0], r[ports.F_EQ1]))))
         self.pipelined_intervals += 1
         return formed
 
@@ -346,4 +350,6 @@ def _copied(x):
         return {k: _copied(v) for k, v in x.items()}
     if isinstance(x, (tuple, list)):
         return type(x)(_copied(v) for v in x)
+    if dataclasses.is_dataclass(x):
+        return dataclasses.replace(x, **{f.name: _copied(getattr(x, f.name)) for f in dataclasses.fields(x)})
     return x

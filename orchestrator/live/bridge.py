@@ -24,6 +24,7 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
+import ports
 from orchestrator.errors import ScenarioError
 
 REQUEST = struct.Struct("<4sId3d3d")  # magic, sequence, device time (s), position (m), velocity (m/s)
@@ -57,9 +58,10 @@ def snapshot_values(snapshot: dict) -> list:
     tool = snapshot.get("tool", {})
     values = ([snapshot.get("time", math.nan), 1.0 if snapshot.get("contact") else 0.0]
               + list(snapshot.get("force", NAN3)) + list(snapshot.get("position", NAN3))
-              + list(tool.get("tool.Z", [math.nan] * 9)) + list(tool.get("tool.f_eq0", NAN3))
-              + list(tool.get("tool.f_eq1", NAN3)) + [tool.get("tool.t0", [math.nan])[0], tool.get("tool.H", [math.nan])[0]]
-              + list(tool.get("tool.x", NAN3)) + list(tool.get("tool.normal", NAN3)))
+              + list(tool.get(ports.tool(ports.Z), [math.nan] * 9)) + list(tool.get(ports.tool(ports.F_EQ0), NAN3))
+              + list(tool.get(ports.tool(ports.F_EQ1), NAN3)) + [tool.get(ports.tool(ports.T0), [math.nan])[0],
+                                                                  tool.get(ports.tool(ports.H), [math.nan])[0]]
+              + list(tool.get(ports.tool(ports.X), NAN3)) + list(tool.get(ports.tool(ports.NORMAL), NAN3)))
     return [float(x) for x in values]
 
 
@@ -75,7 +77,7 @@ def parse_reply(data: bytes) -> dict | None:
     if magic != REPLY_MAGIC:
         return None
     return {"sequence": seq, "time": t, "contact": contact > 0.5, "force": v[0:3], "tool": v[3:6],
-            "Z": np.reshape(v[6:15], (3, 3)), "f_eq0": v[15:18], "f_eq1": v[18:21], "t0": v[21], "H": v[22],
+            "Z": np.reshape(v[6:15], (3, 3)), ports.F_EQ0: v[15:18], ports.F_EQ1: v[18:21], "t0": v[21], "H": v[22],
             "contact_point": v[23:26], "normal": v[26:29], "age": v[29]}
 
 

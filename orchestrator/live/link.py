@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+import ports
 from orchestrator.master import prepared
 
 HAND_SPEED = 0.1  # m/s: the hand follows the pointer at most this fast, so a jump of the pointer is no jump
@@ -163,8 +164,8 @@ class LiveLink:
         slave = master.slaves[d]
         names = ("tool.position", "rendered_force", "tool.velocity")
         self.get_device = prepared(slave, "getter", "Real", [_ref(s, d, n) for n in names])
-        tool = [n for n in ("tool.Z", "tool.f_eq0", "tool.f_eq1", "tool.t0", "tool.H", "tool.x", "tool.normal")
-                if n in s.variables[d]]
+        tool = [n for n in (ports.tool(q) for q in (ports.Z, ports.F_EQ0, ports.F_EQ1, ports.T0, ports.H, ports.X,
+                                                    ports.NORMAL)) if n in s.variables[d]]
         self.tool_sizes = [(n, s.variables[d][n].size) for n in tool]  # (name, entries), as get_tool gives them
         self.get_tool = prepared(slave, "getter", "Real", [_ref(s, d, n) for n in tool])
         self.get_contact = prepared(slave, "getter", "Boolean", [_ref(s, d, "contact")])
@@ -187,6 +188,7 @@ class LiveLink:
         with self.hub.lock:
             self.hub.hello, self.hub.geometry = hello, geometry
             self.hub.visible, self.hub.frames = {}, {}
+            self.hub.state = {}  # the last run's figures are not this run's: none until it publishes
             self.hub.run += 1
             self.hub.pointer = None
         self._row(master.time_of(0), self.hand)

@@ -137,7 +137,8 @@ class Server:
                         if sent.get(key) is not message:  # (kept, not its id: a new one may take a freed id)
                             await ws.send_bytes(message)
                     sent = messages
-                    await ws.send_str(json.dumps(state | {"paused": paused}))
+                    if state:  # (none yet in a new run)
+                        await ws.send_str(json.dumps(state | {"paused": paused}))
                     sent_published = published
                 await asyncio.sleep(1.0 / self.fps)
         except (ConnectionResetError, asyncio.CancelledError):
