@@ -5,7 +5,7 @@ timing.json's record."""
 import time
 from array import array
 
-from orchestrator.master import prepared
+from orchestrator.batches import prepared
 
 
 class TimedSlave:

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 import ports
-from orchestrator.master import prepared
+from orchestrator.batches import prepared
 
 HAND_SPEED = 0.1  # m/s: the hand follows the pointer at most this fast, so a jump of the pointer is no jump
 FRAME = struct.Struct("<IIId")  # binary message header: kind, mesh index, count, simulated time

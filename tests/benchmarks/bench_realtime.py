@@ -153,7 +153,7 @@ def _where(frames) -> str:
         return "units"
     if any(re.search(r" \((fmus/|pythonfmu/|\w+_fmu\.py)", f) for f in frames):
         return "facades"
-    if "(orchestrator/fmi.py" in frames[-1]:
+    if "(orchestrator/fmi/" in frames[-1]:
         return "FMI calls"
     return "master and recorders"
 
