@@ -118,7 +118,9 @@ def run_one(description: str, folder: str) -> dict:
 
 
 def signal_summary(path: Path) -> dict:
-    """Per recorded signal: its largest magnitude ("peak:<name>") and its last value ("final:<name>")."""
+    """Per recorded signal: its largest magnitude with its sign ("peak:<name>": -0.05 for a force that
+    pressed down), how far it went ("range:<name>", max - min: a position's peak would be its start)
+    and its last value ("final:<name>")."""
     import numpy as np
 
     from orchestrator.recorders import read_signals
@@ -128,7 +130,8 @@ def signal_summary(path: Path) -> dict:
     for k, name in enumerate(header[1:], start=1):
         column = data[:, k][np.isfinite(data[:, k])] if data.size else []
         if len(column):
-            out[f"peak:{name}"] = float(np.abs(column).max())
+            out[f"peak:{name}"] = float(column[np.argmax(np.abs(column))])
+            out[f"range:{name}"] = float(column.max() - column.min())
             out[f"final:{name}"] = float(column[-1])
     return out
 
@@ -157,12 +160,38 @@ def sweep(path, grid, results=Path("results"), out=None, workers=None, scheduler
         with ProcessPoolExecutor(max_workers=workers) as pool:
             rows = list(pool.map(run_one, texts, run_dirs))
     table = write_summary(folder, points, run_dirs, rows)
+    units = quantity_units(path, axes, run_dirs)
     (folder / "sweep.json").write_text(json.dumps({"grid": [[list(a.names), list(a.values)] for a in axes],
-                                                   "metric": metric}, indent=1))
-    plot_summary(folder, axes, points, rows, metric)
+                                                   "metric": metric, "units": units}, indent=1))
+    plot_summary(folder, axes, points, rows, metric, units)
     failed = sum(r["status"] != "ok" for r in rows)
     progress(f"done: {len(rows) - failed} ok, {failed} failed; summary in {table}")
     return folder
+
+
+def quantity_units(path: Path, axes, run_dirs) -> dict:
+    """The units of the swept parameters (from the FMUs' model descriptions; ``body.<name>``: the first unit
+    that has it) and of the recorded signals (a run's signals.units.json), by name; what has none is left out."""
+    from orchestrator.description import load_description
+    from orchestrator.fmi import read_variables
+
+    units = {}
+    try:
+        desc = load_description(path)
+        variables = {u: {v.name: v for v in read_variables(d.fmu)} for u, d in desc.units.items()}
+    except (CosimError, OSError):
+        variables = {}
+    for name in (n for a in axes for n in a.names):
+        unit, _, parameter = name.partition(".")
+        found = [vs[parameter] for u, vs in variables.items() if parameter in vs and unit in (u, "body")]
+        if found and found[0].unit:
+            units[name] = found[0].unit
+    for run in run_dirs:
+        given = Path(run) / "run" / "signals.units.json"
+        if given.is_file():
+            units.update(json.loads(given.read_text()))
+            break
+    return units
 
 
 def write_summary(folder: Path, points, run_dirs, rows) -> Path:
@@ -193,24 +222,55 @@ def replot_summary(folder: Path):
     points = [{p: _value(r[p]) for p in parameters} for r in table]
     rows = [{k: (float(v) if k not in ("run", "status") and v != "" else v) for k, v in r.items()
              if k not in parameters and v != ""} for r in table]
-    return plot_summary(Path(folder), axes, points, rows, settings.get("metric"))
+    return plot_summary(Path(folder), axes, points, rows, settings.get("metric"), settings.get("units"))
+
+
+# a signal this far below the largest of its quantity's components (or a scalar's own spread this far below
+# its size) is round-off, not something the grid moved: the y-component of a press's resultant force is
+# about 1e-16 N beside 0.05 N in z, and its spread relative to itself is as large as any
+ROUND_OFF = 1e-9
+SUMMARY_KINDS = ("peak:", "range:")
 
 
 def most_varied(rows) -> str | None:
-    """The peak metric that changes most across the runs, relative to its size: what the grid moved."""
-    best, spread = None, -1.0
-    for k in sorted({k for r in rows for k in r if k.startswith("peak:")}):
+    """The peak or range metric that changes most across the runs relative to its size, among those above
+    round-off (ROUND_OFF): what the grid moved."""
+    names = sorted({k for r in rows for k in r if k.startswith(SUMMARY_KINDS)})
+    size = {k: max((abs(r[k]) for r in rows if k in r), default=0.0) for k in names}
+    quantity = {k: k.split(":", 1)[1].split("[", 1)[0] for k in names}  # the signal without its component
+    largest = {}
+    for k in names:
+        largest[quantity[k]] = max(largest.get(quantity[k], 0.0), size[k])
+    best, spread = None, 0.0
+    for k in names:
         values = [r[k] for r in rows if k in r]
-        size = max(abs(v) for v in values)
-        relative = (max(values) - min(values)) / size if size > 0 else 0.0
-        if relative > spread:
+        if size[k] <= ROUND_OFF * largest[quantity[k]] or size[k] == 0.0:
+            continue
+        relative = (max(values) - min(values)) / size[k]
+        if relative > max(spread, ROUND_OFF):
             best, spread = k, relative
     return best
 
 
-def plot_summary(folder: Path, axes, points, rows, metric=None):
-    """summary.png: ``metric`` (default: the peak that varies most, ``most_varied``) against the first
-    grid axis, one line per combination of the other axes."""
+def summary_labels(axes, metric: str, units: dict) -> tuple[str, str]:
+    """(x label, y label) of summary.png: the first grid axis's parameters and the metric, with their
+    units where the FMUs declare them (``units``: a parameter's or a recorded signal's name -> unit)."""
+    def unit_of(name):
+        base = name.split("[", 1)[0]
+        return units.get(name) or units.get(base)
+
+    x_unit = unit_of(axes[0].names[0])
+    kind, _, signal = metric.partition(":")
+    y_unit = unit_of(signal)
+    words = {"peak": "peak (largest magnitude, signed)", "range": "range (max - min)", "final": "final value"}
+    x = ", ".join(axes[0].names) + (f" ({x_unit})" if x_unit else "")
+    y = f"{signal}: {words.get(kind, kind)}" + (f" ({y_unit})" if y_unit else "")
+    return x, y
+
+
+def plot_summary(folder: Path, axes, points, rows, metric=None, units=None):
+    """summary.png: ``metric`` (default: the peak or range that varies most, ``most_varied``) against the
+    first grid axis, one line per combination of the other axes; labels with ``units`` (summary_labels)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -229,7 +289,8 @@ def plot_summary(folder: Path, axes, points, rows, metric=None):
     for key, xy in lines.items():
         xy.sort()
         ax.plot([a for a, _ in xy], [b for _, b in xy], "o-", label=", ".join(f"{n} = {v}" for n, v in key) or None)
-    ax.set(xlabel=", ".join(axes[0].names), ylabel=metric, title=f"sweep: {metric}")
+    xlabel, ylabel = summary_labels(axes, metric, units or {})
+    ax.set(xlabel=xlabel, ylabel=ylabel, title=f"sweep over {', '.join(a.names[0] for a in axes)}")
     if len(axes) > 1:
         ax.legend(fontsize=7)
     fig.tight_layout()

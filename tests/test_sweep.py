@@ -44,7 +44,7 @@ def test_local_sweep_runs_every_point_and_a_failure_is_a_row(tiny, tmp_path, cap
     failed = [r for r in rows if r["status"] != "ok"]
     assert [r["fine0.nu"] for r in failed] == ["0.5", "0.5"] and "Poisson" in failed[0]["status"]
     ok = {float(r["coarse.E"]): float(r[FORCE]) for r in rows if r["status"] == "ok"}
-    assert ok[8e3] > ok[3e3] > 0  # a stiffer body pushes back harder on the same press
+    assert ok[8e3] < ok[3e3] < 0  # a stiffer body pushes back harder on the same press (down: the sign kept)
     assert (out / "summary.png").stat().st_size > 0
     from orchestrator.sweep import most_varied
 
@@ -76,8 +76,28 @@ def test_a_body_grid_reaches_every_unit_and_plot_redraws_the_summary(tiny, tmp_p
     assert main(["sweep", str(path), "--grid", "body.E=3e3,8e3", "--workers", "2", "--out", str(out)]) == 0
     rows = read_summary(out)
     assert [r["status"] for r in rows] == ["ok", "ok"]
-    assert float(rows[1][FORCE]) > float(rows[0][FORCE]) > 0  # the whole body stiffer, not one unit
+    assert float(rows[1][FORCE]) < float(rows[0][FORCE]) < 0  # the whole body stiffer, not one unit
+    import json
+
+    units = json.loads((out / "sweep.json").read_text())["units"]
+    assert units["body.E"] == "Pa" and units["device.tool.f"] == "N"  # the figure's axes say them
     (out / "summary.png").unlink()
     capsys.readouterr()
     assert main(["plot", str(out)]) == 0
     assert f"wrote {out / 'summary.png'}" in capsys.readouterr().out and (out / "summary.png").stat().st_size > 0
+
+
+def test_the_summary_keeps_the_sign_ignores_round_off_and_labels_its_axes_with_units(tmp_path):
+    from orchestrator.sweep import Axis, most_varied, signal_summary, summary_labels
+
+    (tmp_path / "signals.csv").write_text("time,f[3],x[1]\n0,0.0,0.035\n0.1,-0.3,0.04\n0.2,0.1,0.065\n")
+    got = signal_summary(tmp_path / "signals.csv")
+    assert got["peak:f[3]"] == -0.3 and got["peak:x[1]"] == 0.065 and got["range:x[1]"] == pytest.approx(0.03)
+    # a resultant's y-component is round-off beside its z-component: its spread relative to itself is the
+    # largest, but it is not what the grid moved
+    rows = [{"peak:F[2]": 1e-16, "peak:F[3]": -0.050, "peak:E": 1e-3},
+            {"peak:F[2]": -2e-16, "peak:F[3]": -0.080, "peak:E": 1e-3 * (1 + 1e-12)}]
+    assert most_varied(rows) == "peak:F[3]"
+    assert most_varied([{"peak:E": 1.0}, {"peak:E": 1.0 + 1e-13}]) is None  # nothing moved: no figure
+    x, y = summary_labels([Axis(("body.E",), (3e3, 8e3))], "peak:device.tool.f[3]", {"body.E": "Pa", "device.tool.f": "N"})
+    assert x == "body.E (Pa)" and y == "device.tool.f[3]: peak (largest magnitude, signed) (N)"
