@@ -79,8 +79,10 @@ def timing_summary(timing: dict) -> str:
     """How fast a run went (timing.json): one line, and for a real-time run a second with the deadlines
     each unit missed and the worst lag behind the wall clock, and one per unit on the wall clock."""
     loop = timing.get("loop_real_time_factor")
+    opened = timing.get("open_seconds")
     text = (f"simulated {timing['simulated_seconds']:g} s in {timing['wall_seconds']:.2f} s: set-up "
-            f"{timing['setup_seconds']:.2f} s, stepping loop " + ("-" if loop is None else f"{loop:.2f}x real time"))
+            f"{timing['setup_seconds']:.2f} s, stepping loop " + ("-" if loop is None else f"{loop:.2f}x real time")
+            + ("" if opened is None else f" (before them, {opened:.2f} s to open the description and its FMUs)"))
     paced = timing.get("real_time")
     if paced:
         misses = paced["deadline_misses"]

@@ -114,7 +114,9 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     ``attach(desc, system, slaves, pacer, folder)`` -> further observers of the master (the live page's)."""
     if out and Path(out).exists() and (not Path(out).is_dir() or any(Path(out).iterdir())):
         raise ScenarioError(f"{out}: exists and is not empty; a run never overwrites another (choose another --out)")
+    opened = time.perf_counter()
     desc, system, slaves = open_system(path, stop_time, execution, real_time)
+    opened = time.perf_counter() - opened  # reading, resolving and checking; the FMUs loaded and configured
     if execution and execution != desc.execution:  # run.toml says how it ran
         import dataclasses
 
@@ -176,7 +178,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         setup = wall if setup is None else setup
         loop = wall - setup  # the stepping loop: what has to keep up with the clock (as the pacer does)
         simulated = master.time_of(master.tick) - desc.start_time
-        timing = {"execution": execution, "cpu_seconds": time.process_time() - cpu0, "wall_seconds": wall,
+        timing = {"execution": execution, "cpu_seconds": time.process_time() - cpu0, "open_seconds": opened,
+                  "wall_seconds": wall,
                   "setup_seconds": setup, "loop_seconds": loop, "simulated_seconds": simulated,
                   "real_time_factor": simulated / wall if wall > 0 else None,
                   "loop_real_time_factor": simulated / loop if loop > 0 else None,

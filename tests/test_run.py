@@ -337,6 +337,9 @@ def test_the_command_line_says_how_fast_the_run_went(tiny, tmp_path, capsys):
     timing = json.loads((tmp_path / "out" / "timing.json").read_text())
     assert f"simulated 0.05 s in {timing['wall_seconds']:.2f} s: set-up {timing['setup_seconds']:.2f} s" in said
     assert f"stepping loop {timing['loop_real_time_factor']:.2f}x real time" in said
+    # what came before the set-up (reading the description, loading the FMUs) is said too: it was 12 s of the
+    # organ's start, its 66 regions subdivided, while the line said "set-up 1.1 s"
+    assert 0 < timing["open_seconds"] and f"{timing['open_seconds']:.2f} s to open the description and its FMUs" in said
 
 
 def test_run_toml_is_what_ran_and_runs_again_to_the_same_signals(tiny, tmp_path, capsys):
