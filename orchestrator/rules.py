@@ -60,6 +60,7 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             links += found
             port_pairs += [pair] if pair else []
     source_rules(check, desc, links, parameters, failed)
+    unit_rules(check, links)
     ticks, tick = tick_rules(check, desc)
     check.problems += [f"{check.where}: {p}" for p in stop_problems(desc, ticks, tick, desc.stop_time)]
     check.problems += [f"{check.where}: {p}" for p in overlap_problems(desc, check.by_unit, ticks, links, port_pairs)]
@@ -185,6 +186,14 @@ def port_links(check: Checking, desc: SystemDescription, c, failed: set) -> tupl
                   "(FMI 2): a port joins units built for the same FMI version")
         failed.update((a, b))
         return [], pair
+    if pair is not None:  # the port's rules (orchestrator.conformance, as `check` applies them) on both sides
+        from orchestrator.conformance import check_port
+
+        for u, role in ((pair[0], "provider"), (pair[1], "consumer")):
+            wrong = check_port(list(by_unit[u].values()), sides[u], role)
+            check.problems += [f"{check.where}: unit {u} ({role} of port {sides[u]}): {w}" for w in wrong]
+            if wrong:
+                failed.add(u)
     links = []
     for src, dst in ((a, b), (b, a)):
         # a condition holds back what the provider offers; what the consumer returns always moves
@@ -220,6 +229,30 @@ def _port_direction(check: Checking, desc: SystemDescription, src, ps, dst, pd, 
             gate = by_unit[src].get(f"{ps}.version") if is_z or rest == "version" else None
             links.append(Link(src, vo, dst, vi, gate, condition))
     return links
+
+
+def unit_rules(check: Checking, links: list):
+    """Across every link, the units both sides declare agree: a force in mN into an input in N, or a
+    position in mm into one in m, would pass as a number a thousand times off. One problem per pair of
+    quantities (an FMI 2 port's entries share their quantity's units). A side that declares none is not
+    compared: nothing says it is wrong."""
+    said = set()
+    for link in links:
+        out, into = _unit_text(link.output.unit), _unit_text(link.input.unit)
+        if out is None or into is None or out == into:
+            continue
+        key = (link.source, base_name(link.output.name), link.target, base_name(link.input.name))
+        if key not in said:
+            said.add(key)
+            check.add(f"{link.source}.{base_name(link.output.name)} is in {out} but {link.target}."
+                      f"{base_name(link.input.name)} takes {into}: the units differ (convert one side, or declare "
+                      "the same unit)")
+
+
+def _unit_text(unit) -> str | None:
+    """A declared unit compared as written, spaces aside; none, "1" or "-" (dimensionless) is no unit."""
+    text = " ".join(str(unit).split()) if unit else ""
+    return None if text in ("", "1", "-") else text
 
 
 def source_rules(check: Checking, desc: SystemDescription, links: list, parameters: dict, failed: set):
