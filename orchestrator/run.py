@@ -210,7 +210,9 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         if isinstance(error, KeyboardInterrupt):
             error = Interrupted(f"interrupted at t = {master.time_of(master.tick):g} s; results so far in {folder}")
         if error is not None:  # before the FMUs are torn down: a unit that raised may crash that (README)
-            (folder / "error.txt").write_text(f"{error}\n")
+            said = [f"\nwhat unit {u} logged last:\n" + "\n".join(s.messages[-4:]) for u, s in slaves.items()
+                    if getattr(s, "failed", False) and getattr(s, "messages", None)]
+            (folder / "error.txt").write_text(f"{error}\n" + "".join(said))
         for u, slave in slaves.items():  # what the units warned of, once each
             for text in getattr(slave, "warnings", []):
                 print(f"warning: unit {u}: {text}", file=sys.stderr)

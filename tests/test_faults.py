@@ -83,13 +83,17 @@ def test_unit_raising_mid_run_keeps_signals_and_fields(tiny, faulty, tmp_path):
     # the FMU says what it says (pythonfmu: "Fatal py exception encountered"); we add unit and time
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert re.search(r"error: unit faulty: step at t = 0.05 s failed: \S", done.stderr), done.stderr[-1000:]
+    # the unit's own words reach the user: pythonfmu puts them on a second line, which was dropped
+    assert "RuntimeError('injected failure at t = 0.06')" in done.stderr, done.stderr[-1000:]
     header, data = read_csv(out / "signals.csv")
     assert header[:2] == ["time", "device.tool.f[1]"] and data[-1, 0] == pytest.approx(0.05)
     np.testing.assert_allclose(data[:, header.index("faulty.y")], data[:, 0])  # y = t: every row complete
     times, frames, npz = readable_fields(out)
     assert times == pytest.approx(list(data[:, 0])) and len(frames) == len(data)
     assert npz["values"].shape[0] == len(data) and np.isfinite(npz["values"]).all()
-    assert "unit faulty: step at t = 0.05 s failed" in (out / "error.txt").read_text()
+    error = (out / "error.txt").read_text()
+    assert "unit faulty: step at t = 0.05 s failed" in error
+    assert "what unit faulty logged last:" in error and "injected failure" in error  # its messages in full
 
 
 def test_nan_output_stops_the_run_naming_unit_variable_and_time(tiny, faulty, tmp_path):

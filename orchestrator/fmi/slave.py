@@ -100,7 +100,7 @@ class FmuSlave:
 
             self.failed = True
             self.fatal = self.fatal or getattr(exc, "status", None) == FATAL
-            recent = dict.fromkeys(m.splitlines()[0] for m in self.messages[-4:] if m.strip())
+            recent = dict.fromkeys(_said(m) for m in self.messages[-4:] if m.strip())
             detail = "; ".join(recent) or str(exc)
             raise SimulationError(f"unit {self.name}: {what} failed: {detail}") from None
 
@@ -426,3 +426,16 @@ class FmuSlave:
             shutil.rmtree(self._dir, ignore_errors=True)
 
 
+
+
+def _said(message: str) -> str:
+    """A logged message on one line, without a traceback after it: pythonfmu writes what failed on the
+    first line and the exception's repr on the next ("[doStep] PyObject_CallMethod\nRuntimeError('...')"),
+    which was dropped; our facades write the exception first and its traceback after (kept in error.txt)."""
+    lines = []
+    for line in message.splitlines():
+        if line.startswith("Traceback (most recent call last)"):
+            break
+        if line.strip():
+            lines.append(line.strip())
+    return " ".join(lines)
