@@ -59,7 +59,7 @@ class HapticDevice(Initialization):
                  description="the operator's hand when operator is mouse or bridge, set between steps: where the PD "
                  "pulls the tool, m")
         v.text("operator.preset", self, "preset", description="press | press-and-slide | release")
-        v.text("operator.csv", self, "trajectory_csv", description="CSV of time, x, y, z (s, m); overrides the preset",
+        v.text("operator.csv", self, "trajectory_csv", description="CSV of time, x, y, z; a header names them (t or time, any order) with their units (t_ms, x_mm, z (cm); s and m without); overrides the preset",
                path=True)
         v.vector("operator.start", self, "start", 3, PARAMETER, description="start of the reference, m")
         v.scalar("operator.depth", self, "depth", PARAMETER, description="press depth below the start, m")

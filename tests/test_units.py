@@ -315,6 +315,31 @@ def test_trajectory_from_csv_and_bad_inputs(tmp_path):
         trajectory_from_csv(bad)
     with pytest.raises(ModelError, match="unknown operator preset 'poke'"):
         DeviceUnit(1e-3, preset="poke")
+
+
+def test_a_trajectory_is_read_by_its_header_with_its_units_and_a_path_in_the_wrong_unit_is_refused(tmp_path):
+    def written(text):
+        path = tmp_path / f"p{abs(hash(text))}.csv"
+        path.write_text(text)
+        return path
+
+    # in ms and mm, columns in another order: read by name, converted (the tool jumped to (35, 40, 43) m)
+    mm = trajectory_from_csv(written("x_mm,y_mm,z (mm),t_ms\n0,0,50,0\n10,0,40,1000\n"))
+    assert np.allclose(mm(0.5), [0.005, 0.0, 0.045])
+    with pytest.raises(ModelError, match="has 4 columns \\(time, x, y, z\\), this one 3"):
+        trajectory_from_csv(written("0,0,0\n1,0,0\n"))
+    with pytest.raises(ModelError, match="column 'speed'"):
+        trajectory_from_csv(written("time,x,y,speed\n0,0,0,0\n1,0,0,0\n"))
+    with pytest.raises(ModelError, match="column 'x_in'"):
+        trajectory_from_csv(written("time,x_in,y,z\n0,0,0,0\n1,0,0,0\n"))
+    with pytest.raises(ModelError, match="each once"):
+        trajectory_from_csv(written("time,x,x,z\n0,0,0,0\n1,0,0,0\n"))
+    # millimetres without saying so, and a preset given in mm: beyond any device's reach
+    with pytest.raises(ModelError, match="moves 10 m from its start, beyond any haptic device's reach"):
+        trajectory_from_csv(written("time,x,y,z\n0,35,40,43\n1,45,40,43\n"))
+    with pytest.raises(ModelError, match="operator.depth 5, operator.slide 30.*beyond any haptic device's reach"):
+        DeviceUnit(1e-3, preset="press-and-slide", depth=5, slide=30)
+    DeviceUnit(1e-3, preset="press-and-slide", depth=0.005, slide=0.03)  # the demo's
     with pytest.raises(ModelError, match="mass and step must be positive"):
         DeviceUnit(1e-3, mass=-1.0)
 

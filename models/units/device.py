@@ -64,25 +64,73 @@ def _preset(name: str, start, depth: float, slide: float):
     return presets[name]
 
 
+# What a CSV's header may name, and the units a column's name may end in (t_ms, x_mm, "z (cm)"): each is
+# converted to s and m as read. Without a header the columns are time, x, y, z in s and m.
+AXES = {"time": "time", "t": "time", "x": "x", "y": "y", "z": "z"}
+TIME_UNITS, LENGTH_UNITS = {"s": 1.0, "ms": 1e-3}, {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
+# No haptic device's hand moves farther than this from where it starts: a path that does is written in
+# another unit (5 for 5 mm moved the tool 5 m through a 4 cm body, silently)
+WORKSPACE = 1.0  # m
+
+
 def trajectory_from_csv(path):
-    """Reference x(t) (3,) interpolated from a CSV of columns time, x, y, z (header allowed)."""
+    """Reference x(t) (3,) interpolated from a CSV of time, x, y, z: by its header's names (``time`` or
+    ``t``, ``x``, ``y``, ``z``, in any order, each with an optional unit, ``_ms`` / ``_mm`` / ``_cm`` or in
+    brackets, converted to s and m), or without a header in that order in s and m. Refused: another
+    number of columns, names it does not know, time not increasing, a path beyond WORKSPACE."""
     try:
-        data = np.loadtxt(path, delimiter=",", ndmin=2, skiprows=_header_rows(path))
+        with open(path) as f:
+            first = f.readline()
+        header = _header(first, path)
+        data = np.loadtxt(path, delimiter=",", ndmin=2, skiprows=1 if header else 0)
     except (OSError, ValueError) as exc:
         raise ModelError(f"{path}: cannot read a trajectory of time,x,y,z ({exc})") from None
-    if data.shape[1] != 4 or len(data) < 2 or np.any(np.diff(data[:, 0]) <= 0) or not np.all(np.isfinite(data)):
+    if data.shape[1] != 4:
+        raise ModelError(f"{path}: a trajectory has 4 columns (time, x, y, z), this one {data.shape[1]}")
+    if header:
+        order = [next(i for i, (axis, _) in enumerate(header) if axis == want) for want in ("time", "x", "y", "z")]
+        data = data[:, order] * np.array([header[i][1] for i in order])
+    if len(data) < 2 or np.any(np.diff(data[:, 0]) <= 0) or not np.all(np.isfinite(data)):
         raise ModelError(f"{path}: a trajectory needs >= 2 rows of time,x,y,z with increasing time")
+    check_workspace(data[:, 1:], f"{path}: the path")
     return lambda t: np.array([np.interp(t, data[:, 0], data[:, k]) for k in (1, 2, 3)])
 
 
-def _header_rows(path) -> int:
-    with open(path) as f:
-        first = f.readline()
+def _header(line: str, path) -> list | None:
+    """[(axis, scale to s or m)] of a header line, or None for a line of numbers."""
+    cells = [c.strip() for c in line.strip().split(",")]
     try:
-        [float(x) for x in first.split(",")]
-        return 0
+        [float(c) for c in cells]
+        return None
     except ValueError:
-        return 1
+        pass
+    out = []
+    for cell in cells:
+        name, unit = cell.lower(), None
+        if "(" in name and name.endswith(")"):
+            name, unit = name[:-1].split("(", 1)
+        elif "_" in name:
+            name, unit = name.rsplit("_", 1)
+        name, unit = name.strip(), None if unit is None else unit.strip()
+        axis = AXES.get(name)
+        units = TIME_UNITS if axis == "time" else LENGTH_UNITS
+        if axis is None or (unit is not None and unit not in units):
+            raise ModelError(f"{path}: column {cell!r}: a trajectory's columns are time (or t), x, y, z, with a unit "
+                             f"among {', '.join(TIME_UNITS)} for time and {', '.join(LENGTH_UNITS)} for x, y, z")
+        out.append((axis, units[unit] if unit else 1.0))
+    if sorted(a for a, _ in out) != ["time", "x", "y", "z"]:
+        raise ModelError(f"{path}: the header names {', '.join(c for c in cells)}: a trajectory's columns are "
+                         "time, x, y and z, each once")
+    return out
+
+
+def check_workspace(points, what: str):
+    """Refuse a path (rows of x, y, z in m) that moves farther than WORKSPACE from its start."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    reach = float(np.linalg.norm(points - points[0], axis=1).max()) if len(points) else 0.0
+    if reach > WORKSPACE:
+        raise ModelError(f"{what} moves {reach:g} m from its start, beyond any haptic device's reach ({WORKSPACE:g} m): "
+                         "positions are in m (5 mm is 0.005)")
 
 
 @dataclass
@@ -113,6 +161,9 @@ class DeviceUnit:
             raise ModelError("device mass and step must be positive, damping non-negative, f_max positive")
         if self.trajectory is None:
             self.trajectory = _preset(self.preset, self.start, self.depth, self.slide)
+            # a preset's path from its depth and slide, checked as a CSV's: the farthest it goes is at its end
+            check_workspace([self.trajectory(t) for t in (0.0, 1.0, 1.5, 2.5, 3.0)],
+                            f"operator.preset {self.preset!r} (operator.depth {self.depth:g}, operator.slide {self.slide:g})")
         self._x = _floats(self.trajectory(0.0))
         self._v, self._a, self._v_body, self._force = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
         self._x_body = [math.nan] * 3
