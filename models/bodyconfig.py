@@ -114,10 +114,37 @@ class BodyConfig:
         stray = [k for k in FILE_KEYS if getattr(self, k) != getattr(plain, k)]
         if stray:
             raise ModelError(f"{', '.join(stray)}: only for a body from a mesh file (give mesh = \"file\")")
+        self._check_block()
         mesh = box_mesh(self.element, *self.divisions, size=self.size)
         fixed = mesh.face_set(lambda x: np.isclose(x[:, 2], 0.0))
         regions = top_patches(mesh, patch=self.patch, origin_elements=[tuple(o) for o in self.region_origins])
         return MultiLayerMesh(mesh, regions, self.child_element, self.subdivision, fixed)
+
+    def _check_block(self):
+        """The block's numbers, each problem in one line: three positive whole divisions, three positive sizes,
+        a patch of two whole counts within the top, and every region's origin with its patch on the block
+        (one partly outside was clipped to what lay inside, silently)."""
+        def whole(values, n):
+            return (isinstance(values, (tuple, list)) and len(values) == n
+                    and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in values))
+
+        problems = []
+        if not whole(self.divisions, 3):
+            problems.append(f"divisions must be three whole numbers of bricks > 0 (x, y, z), got {list(self.divisions)}")
+        if not (len(self.size) == 3 and all(isinstance(v, (int, float)) and v > 0 for v in self.size)):
+            problems.append(f"size must be three lengths > 0 (x, y, z), m, got {list(self.size)}")
+        if not whole(self.patch, 2):
+            problems.append(f"patch must be two whole numbers of bricks > 0 (x, y), got {list(self.patch)}")
+        if not problems:
+            for k, origin in enumerate(self.region_origins):
+                ok = len(origin) == 2 and all(isinstance(v, int) and not isinstance(v, bool) for v in origin)
+                if not ok or not all(0 <= o <= d - p for o, d, p in zip(origin, self.divisions, self.patch)):
+                    problems.append(f"region_origins[{k}] = {list(origin)}: a {self.patch[0]} x {self.patch[1]} patch starts "
+                                    f"at whole brick offsets from 0 to {self.divisions[0] - self.patch[0]} in x and 0 to "
+                                    f"{self.divisions[1] - self.patch[1]} in y on this {self.divisions[0]} x "
+                                    f"{self.divisions[1]} block")
+        if problems:
+            raise ModelError("; ".join(problems))
 
     def _file_layers(self) -> MultiLayerMesh:
         mesh = Mesh(np.array(self.nodes, dtype=float), np.array(self.cells, dtype=np.int64), self.element)

@@ -61,6 +61,7 @@ def resolve(desc: SystemDescription, variables: dict, dependencies: dict | None 
             port_pairs += [pair] if pair else []
     source_rules(check, desc, links, parameters, failed)
     unit_rules(check, links)
+    rate_rules(check, desc, port_pairs)
     ticks, tick = tick_rules(check, desc)
     check.problems += [f"{check.where}: {p}" for p in stop_problems(desc, ticks, tick, desc.stop_time)]
     check.problems += [f"{check.where}: {p}" for p in overlap_problems(desc, check.by_unit, ticks, links, port_pairs)]
@@ -229,6 +230,17 @@ def _port_direction(check: Checking, desc: SystemDescription, src, ps, dst, pd, 
             gate = by_unit[src].get(f"{ps}.version") if is_z or rest == "version" else None
             links.append(Link(src, vo, dst, vi, gate, condition))
     return links
+
+
+def rate_rules(check: Checking, desc: SystemDescription, port_pairs: list):
+    """A Norton port's consumer is its faster side: it steps within the provider's interval, whose
+    equivalent it is given for the whole of it (a fine step of 1 s under a 10 ms coarse step passed every
+    check and failed at t = 0)."""
+    for provider, consumer in port_pairs:
+        hp, hc = desc.units[provider].step, desc.units[consumer].step
+        if hc > hp * (1 + 1e-9):
+            check.add(f"unit {consumer} steps {hc:g} s, more than {provider}'s {hp:g} s: the consumer of a Norton port "
+                      f"(here {consumer}) steps at least as often as its provider")
 
 
 def unit_rules(check: Checking, links: list):

@@ -127,3 +127,17 @@ def test_a_body_free_to_move_is_refused_by_the_dense_inverse(method):
     K = stiffness(mesh, Material(5e3, 0.3, 1000.0))
     with pytest.raises(ModelError, match="rigid motion"):
         solve_static(K, np.ones(mesh.n_dofs), Dirichlet(mesh.n_dofs), method=method)
+
+
+@pytest.mark.parametrize("given, message", [
+    (dict(divisions=(5, 4)), r"divisions must be three whole numbers of bricks > 0 \(x, y, z\), got \[5, 4\]"),
+    (dict(size=(0.1, -0.08, 0.04)), r"size must be three lengths > 0"),
+    (dict(patch=(2, 0)), r"patch must be two whole numbers"),
+    (dict(region_origins=((1, 1), (4, 1))), r"region_origins\[1\] = \[4, 1\]: a 2 x 2 patch starts at whole brick "
+                                            r"offsets from 0 to 3 in x"),
+])
+def test_a_block_configuration_mistake_is_one_message_not_a_traceback_or_a_clipped_region(given, message):
+    from models.bodyconfig import BodyConfig
+
+    with pytest.raises(ModelError, match=message):
+        BodyConfig(**given)._make_layers()

@@ -5,7 +5,7 @@ tests/test_bad_descriptions.py check the composition)."""
 from orchestrator.description import parse_description
 from orchestrator.fmi import Variable
 from orchestrator.rules import (Checking, given_parameters, parameter_rules, port_links, record_rules, signal_links,
-                                source_rules, tick_rules, unit_rules)
+                                rate_rules, source_rules, tick_rules, unit_rules)
 
 
 def var(name, causality, type_="Real", shape=(), low=None, high=None, vr=[0]):
@@ -137,3 +137,11 @@ def test_a_port_missing_a_quantity_or_declared_with_the_wrong_causality_is_refus
     assert "unit device (consumer of port tool): tool.t0: missing (input Real)" in said
     assert "unit device (consumer of port tool): tool.Z" in said and "parameter" in said
     assert failed == {"device"} and not any("unit body" in p for p in check.problems)
+
+
+def test_a_ports_consumer_slower_than_its_provider_is_refused(tmp_path):
+    desc = described(tmp_path, {"coarse": {"step": 0.01}, "fine": {"step": 1.0}, "device": {"step": 0.00025}})
+    check = checking()
+    rate_rules(check, desc, [("coarse", "fine"), ("fine", "device")])
+    assert check.problems == ["system.toml: unit fine steps 1 s, more than coarse's 0.01 s: the consumer of a Norton "
+                              "port (here fine) steps at least as often as its provider"]
