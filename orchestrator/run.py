@@ -25,12 +25,44 @@ from orchestrator.timing import ActiveClock, Progress, RealTimePacer, TimedSlave
 def new_run_folder(root: Path, name: str) -> Path:
     """results/<name>-<timestamp>, never an existing folder."""
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    root.mkdir(parents=True, exist_ok=True)
     folder, k = root / f"{name}-{stamp}", 1
-    while folder.exists():
-        k += 1
-        folder = root / f"{name}-{stamp}-{k}"
-    folder.mkdir(parents=True)
-    return folder
+    while True:
+        try:
+            folder.mkdir()  # (exists or made: atomic, so two runs started in one second get two folders)
+            return folder
+        except FileExistsError:
+            k += 1
+            folder = root / f"{name}-{stamp}-{k}"
+
+
+LOCK_NAME = ".run.lock"
+
+
+def claim_folder(folder: Path):
+    """Hold ``folder`` for this run: an exclusive lock on a file in it (the system releases it when the
+    process ends, however it ends, so a crashed run leaves nothing stuck), and the folder otherwise empty.
+    Two runs given one --out and started together both found it empty, wrote into it, and crashed with
+    one run's header over both runs' rows. Returns the lock's file, for release_folder."""
+    lock = open(folder / LOCK_NAME, "a")
+    try:
+        import fcntl
+
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except ImportError:  # (no fcntl: not a POSIX system; the emptiness check alone)
+        pass
+    except OSError:
+        lock.close()
+        raise ScenarioError(f"{folder}: another run is writing into it; choose another --out") from None
+    if any(p.name != LOCK_NAME for p in folder.iterdir()):
+        release_folder(folder, lock)
+        raise ScenarioError(f"{folder}: exists and is not empty; a run never overwrites another (choose another --out)")
+    return lock
+
+
+def release_folder(folder: Path, lock):
+    (folder / LOCK_NAME).unlink(missing_ok=True)
+    lock.close()
 
 
 def resolved_description(desc, system, stop: float, real_time: bool) -> dict:
@@ -127,6 +159,22 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         print(f"warning: {line}", file=sys.stderr)
     folder = Path(out) if out else new_run_folder(Path(results), desc.name)
     folder.mkdir(parents=True, exist_ok=True)
+    try:
+        lock = claim_folder(folder)
+    except ScenarioError:
+        for s in slaves.values():  # opened, not set up: let go of them before saying why
+            try:
+                s.terminate()
+            except Exception:  # (the refusal is what matters)
+                pass
+        raise
+    try:
+        return _run(desc, system, slaves, folder, stop_time, execution, real_time, attach, progress, opened)
+    finally:
+        release_folder(folder, lock)
+
+
+def _run(desc, system, slaves, folder, stop_time, execution, real_time, attach, progress, opened) -> Path:
     stop = desc.stop_time if stop_time is None else stop_time
     paced = (desc.real_time if real_time is None else real_time) or execution == "haptic-loop"
     write_resolved(desc, system, folder, stop, paced)
@@ -208,7 +256,8 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
         if error is None and interrupt.caught:
             error = KeyboardInterrupt()
         if isinstance(error, KeyboardInterrupt):
-            error = Interrupted(f"interrupted at t = {master.time_of(master.tick):g} s; results so far in {folder}")
+            error = Interrupted(f"interrupted at t = {master.time_of(master.tick):g} s; results so far in {folder} "
+                                f"(`norton-cosim plot {folder}` draws their figures)")
         if error is not None:  # before the FMUs are torn down: a unit that raised may crash that (README)
             said = [f"\nwhat unit {u} logged last:\n" + "\n".join(s.messages[-4:]) for u, s in slaves.items()
                     if getattr(s, "failed", False) and getattr(s, "messages", None)]

@@ -580,3 +580,50 @@ def test_a_contact_the_coarse_mesh_renders_is_warned_of_once(tiny, tmp_path, cap
     run_system(_written(tmp_path / "outside", text), out=tmp_path / "outside" / "out", progress=False)
     err = capsys.readouterr().err
     assert err.count("the tool touches where no child region is: the coarse mesh renders the contact there") == 1
+
+
+def test_two_runs_into_one_folder_started_together_one_runs_and_the_other_is_refused(tiny, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    path = tmp_path / "system.toml"
+    path.write_text(system_text(tiny, 0.01, 0.3))
+    out = tmp_path / "shared"
+    root = Path(__file__).resolve().parents[1]
+    command = [sys.executable, "-m", "orchestrator.cli", "run", str(path), "--out", str(out)]
+    env = dict(os.environ, PYTHONPATH=str(root))
+    runs = [subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=root, env=env)
+            for _ in range(2)]
+    done = [(r.wait(timeout=300), r.stderr.read()) for r in runs]
+    codes = sorted(code for code, _ in done)
+    said = "".join(err for _, err in done)
+    assert codes == [0, 2] and "Traceback" not in said, said[-2000:]
+    assert "another run is writing into it" in said or "exists and is not empty" in said
+    header, data = read_signals(out)
+    assert len(data) == round(0.3 / 0.01) + 1 and np.all(np.diff(data[:, 0]) > 0)  # one run's rows, whole
+    assert not (out / ".run.lock").exists()  # released
+
+
+def test_a_run_folder_claimed_by_another_process_is_refused_and_a_dead_claim_is_not(tmp_path):
+    import subprocess
+    import sys
+
+    from orchestrator.errors import ScenarioError
+    from orchestrator.run import claim_folder, release_folder
+
+    folder = tmp_path / "run"
+    folder.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", "import fcntl, sys, time; f = open(sys.argv[1], 'a'); "
+                               "fcntl.flock(f, fcntl.LOCK_EX); print('held', flush=True); time.sleep(60)",
+                               str(folder / ".run.lock")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(ScenarioError, match="another run is writing into it"):
+            claim_folder(folder)
+    finally:
+        holder.kill()
+        holder.wait()
+    lock = claim_folder(folder)  # its process gone, its claim went with it
+    release_folder(folder, lock)
+    assert list(folder.iterdir()) == []
