@@ -83,3 +83,18 @@ def test_every_link_in_the_readme_and_docs_resolves():
 def test_the_anchor_rule_matches_githubs():
     assert _anchors("# Real time: the device on the wall clock\n## Where no child region is\n## Notes\n## Notes") == {
         "real-time-the-device-on-the-wall-clock", "where-no-child-region-is", "notes", "notes-1"}
+
+
+def test_the_port_contract_names_every_port_variable_of_the_built_units(tiny):
+    """docs/ports.md is enough to write a unit: every quantity the built FMUs have under a port (region.*,
+    tool.*) is in it, as `P.<quantity>` (either port) or `<port>.<quantity>`."""
+    from orchestrator.fmi import read_variables
+
+    text = (ROOT / "docs" / "ports.md").read_text()
+    missing = set()
+    for name, fmu in tiny.items():
+        for v in read_variables(fmu):
+            port, _, quantity = v.name.split("[", 1)[0].partition(".")
+            if port in ("region", "tool") and f"`P.{quantity}`" not in text and f"`{port}.{quantity}`" not in text:
+                missing.add(f"{name}: {port}.{quantity}")
+    assert not missing, sorted(missing)

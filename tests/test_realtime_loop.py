@@ -167,8 +167,9 @@ def test_concurrent_real_time_puts_the_device_on_the_clock(paper, tmp_path):
 
 
 def test_the_unit_on_the_clock_must_be_one_unconditioned_unit(paper, tmp_path):
-    two = _system(paper, "palpation", tmp_path / "two", **{"step = 0.01": "step = 0.00025"})
-    with pytest.raises(ScenarioError, match="steps one unit on the wall clock, the fastest; coarse and device"):
+    # (every unit at the device's step: a port's consumer steps at least as often as its provider)
+    two = _system(paper, "palpation", tmp_path / "two", **{"step = 0.01": "step = 0.00025", "step = 0.001": "step = 0.00025"})
+    with pytest.raises(ScenarioError, match="steps one unit on the wall clock, the fastest; coarse and .*and device"):
         open_system(two, execution="haptic-loop")
     gated = _system(paper, "palpation", tmp_path / "gated", **{
         'parameters = { "operator.preset"': 'active_when = "coarse.active_region == 0"\nparameters = { "operator.preset"'})
