@@ -78,24 +78,25 @@ def combinations(axes) -> list[dict]:
 
 
 def variant_text(path: Path, point: dict) -> str:
-    """The description at ``path`` with ``point``'s parameters set, FMU paths made absolute."""
-    from orchestrator.description import load_description
+    """The description at ``path`` as it runs (orchestrator.writing.resolved_description: FMU and file paths
+    absolute) with ``point``'s parameters set: ``body.<name>`` in its [body] table (every unit that has the
+    parameter), ``<unit>.<name>`` among the unit's own."""
+    import tomli_w
 
-    desc = load_description(path)  # checks the base description, reports its problems
-    data = tomllib.loads(Path(path).read_text())
+    from orchestrator.opening import check_system
+    from orchestrator.writing import resolved_description
+
+    desc, system = check_system(path)  # checks the base description against its FMUs, reports its problems
     unknown = sorted({n.split(".", 1)[0] for n in point} - set(desc.units) - {"body"})
     if unknown:
         raise ScenarioError(f"{path}: the grid names unknown units: {', '.join(unknown)}")
+    data = resolved_description(desc, system, desc.stop_time, desc.real_time)
     for name, value in point.items():
         unit, parameter = name.split(".", 1)
-        if unit == "body":  # the [body] table: every unit that has the parameter
+        if unit == "body":
             data.setdefault("body", {})[parameter] = value
         else:
             data["units"][unit].setdefault("parameters", {})[parameter] = value
-    for unit in desc.units.values():
-        data["units"][unit.name]["fmu"] = str(unit.fmu)
-    import tomli_w
-
     return tomli_w.dumps(data)
 
 

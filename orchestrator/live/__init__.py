@@ -22,7 +22,7 @@ def variant(desc, system, stop: float, operator: str, swapped: bool, folder: Pat
     paths absolute. Written into ``folder``; returns its path."""
     import tomli_w
 
-    from orchestrator.run import resolved_description
+    from orchestrator.writing import resolved_description
 
     data = resolved_description(desc, system, stop, True)
     data["execution"] = "sequential"
