@@ -3,6 +3,7 @@ by a port's version where they move only with it, and the prepared getters and s
 
 from dataclasses import dataclass
 
+from orchestrator.protocols import PreparesExchange
 from orchestrator.system import ResolvedSystem
 
 
@@ -33,9 +34,8 @@ class Batch:
 def prepared(slave, kind: str, vtype: str, refs: list):
     """``slave``'s prepared ``getter`` (-> values) or ``setter`` (values ->) of ``refs``, where it offers
     them (FmuSlave: ctypes buffers built once), else one made of its get_values or set_values."""
-    make = getattr(slave, kind, None)
-    if make is not None:
-        return make(vtype, refs)
+    if isinstance(slave, PreparesExchange):
+        return getattr(slave, kind)(vtype, refs)
     if kind == "getter":
         return lambda: slave.get_values(vtype, refs)
     return lambda values: slave.set_values(vtype, refs, values)

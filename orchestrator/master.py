@@ -39,27 +39,18 @@ provider then corrects with the consumer's force of one step before (see README,
 
 import math
 import time
-from typing import Protocol
 
 import numpy as np
 
 from orchestrator.errors import SimulationError
 from orchestrator.batches import Batch, batches_of, condition_token, prepared
+from orchestrator.protocols import Capabilities, Watching
 from orchestrator.system import ResolvedSystem, elements
 
 
-class Slave(Protocol):
-    """What the master needs of a unit (orchestrator.fmi.FmuSlave implements it for FMUs)."""
-
-    def setup(self, start_time: float) -> None: ...
-    def get_values(self, vtype: str, refs: list) -> list: ...
-    def set_values(self, vtype: str, refs: list, values) -> None: ...
-    def do_step(self, t: float, h: float) -> None: ...
-    def terminate(self) -> None: ...
-
-
 class Master:
-    """Steps ``slaves`` (unit name -> Slave) as ``system`` says; observers get ``on_tick(master, T)``."""
+    """Steps ``slaves`` (unit name -> a Slave, orchestrator.protocols) as ``system`` says; observers
+    (orchestrator.protocols.Observer) get ``on_tick(master, T)``."""
 
     def __init__(self, system: ResolvedSystem, slaves: dict, observers=()):
         self.system, self.slaves, self.observers = system, slaves, list(observers)
@@ -96,8 +87,11 @@ class Master:
         period = math.lcm(*self.ticks.values()) if self.ticks else 1  # the pattern of ticks repeats with it
         self._period = period if period <= 100_000 else None
         # observers with an ``every`` (ticks) are called only then; an ``idle`` one (nothing to record) never
-        self._observers = [(max(1, int(getattr(o, "every", 1) or 1)), o) for o in self.observers
-                           if not getattr(o, "idle", False)]
+        # what each slave offers beyond Slave's methods, and how each observer is called: found once here
+        # (orchestrator.protocols)
+        self.capabilities = {u: Capabilities.of(s) for u, s in slaves.items()}
+        self._watching = [(Watching.of(o), o) for o in self.observers]
+        self._observers = [(w.every, o) for w, o in self._watching if not w.idle]
         # units whose FMU takes its steps inside one call (module docstring, "Steps inside one call")
         self._inside = {u for u in self.units if self._steps_inside(u)}
         self._fusing = False  # in a run that may give them several steps per call (run)
@@ -123,14 +117,14 @@ class Master:
             return None
         u = names[0]
         slave = slaves[u]
-        if getattr(slave, "start_step", None) is None or getattr(slave, "finish_step", None) is None:
+        if not self.capabilities[u].steps_in_background:
             raise SimulationError(f"unit {u}: overlap = true, but its slave cannot step in the background (it "
                                   "runs in a worker process of its own: orchestrator/workers.py)")
         return u, prepared(slave, "getter", "Integer", [system.variables[u][OVERLAP_WAIT].value_reference])
 
     def _steps_inside(self, u) -> bool:
-        step = getattr(self.slaves[u], "fixed_internal_step", None)
-        return (isinstance(step, float) and not self._jacobi and u not in self._deciders
+        step = self.capabilities[u].internal_step
+        return (step is not None and not self._jacobi and u not in self._deciders
                 and abs(step - self._h[u]) <= 1e-9 * self._h[u])
 
     def _span(self, u) -> int:
@@ -144,7 +138,7 @@ class Master:
                 if self._serves(b) and b.source in self.active and b.target in self.active:
                     linked.setdefault(b.source, set()).add(b.target)
                     linked.setdefault(b.target, set()).add(b.source)
-            meets = [every for every, o in self._observers if getattr(o, "touches_units", True)]
+            meets = [w.every for w, _ in self._watching if w.touches_units and not w.idle]
             meets += [self.ticks[d] for d in self._deciders]
             for v in self._inside & self.active:
                 span = math.gcd(*meets, *(self.ticks[w] for w in linked.get(v, ()) if w != v))

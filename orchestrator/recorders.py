@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from orchestrator.protocols import resources_of
 from orchestrator.system import elements, expand
 
 
@@ -109,7 +110,7 @@ class FieldRecorder:
         self.meshes, self.series, self.regions, self.cell_fields = {}, {}, {}, {}
         for u, n in system.description.record_fields:
             key = f"{u}.{n}"
-            resources = getattr((slaves or {}).get(u), "resources", None)
+            resources = resources_of((slaves or {}).get(u))
             given = system.parameters.get(u, system.description.units[u].parameters)
             mesh = None if resources is None else field_mesh(resources, n, given)
             if mesh is not None and 3 * len(mesh.points) > self.sizes[key]:

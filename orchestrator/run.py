@@ -17,6 +17,7 @@ from orchestrator.errors import Finished, Interrupted, ScenarioError, Simulation
 from orchestrator.figures import picture_of, plot_signals
 from orchestrator.master import Master
 from orchestrator.opening import consistency_warnings, on_the_clock, open_system, operator_warnings, stale_warnings
+from orchestrator.protocols import reported
 from orchestrator.recorders import FieldRecorder, SignalRecorder
 from orchestrator.timing import ActiveClock, Progress, RealTimePacer, TimedSlave, unit_rates
 from orchestrator.writing import write_resolved
@@ -217,11 +218,11 @@ def _run(desc, system, slaves, folder, stop_time, execution, real_time, attach, 
             error = Interrupted(f"interrupted at t = {master.time_of(master.tick):g} s; results so far in {folder} "
                                 f"(`norton-cosim plot {folder}` draws their figures)")
         if error is not None:  # before the FMUs are torn down: a unit that raised may crash that (README)
-            said = [f"\nwhat unit {u} logged last:\n" + "\n".join(s.messages[-4:]) for u, s in slaves.items()
-                    if getattr(s, "failed", False) and getattr(s, "messages", None)]
+            said = [f"\nwhat unit {u} logged last:\n" + "\n".join(reported(s)[1][-4:]) for u, s in slaves.items()
+                    if reported(s)[0] and reported(s)[1]]
             (folder / "error.txt").write_text(f"{error}\n" + "".join(said))
         for u, slave in slaves.items():  # what the units warned of, once each
-            for text in getattr(slave, "warnings", []):
+            for text in reported(slave)[2]:
                 print(f"warning: unit {u}: {text}", file=sys.stderr)
         try:
             master.terminate()

@@ -557,3 +557,24 @@ def test_an_observer_that_touches_no_unit_and_a_stop_between_calls(tmp_path):
     fast = [(e[2], e[3]) for e in log if e[0] == "step" and e[1] == "fast"]
     assert [t for t, _ in fast[3:]] == [round(0.001 * k, 12) for k in range(5, 20)]
     assert master.steps["fast"] == 20 == master.slaves["fast"].values["steps"]
+
+
+def test_the_master_finds_each_slaves_capabilities_and_each_observers_calls_once(tmp_path):
+    from orchestrator.protocols import Capabilities, Watching
+
+    class Bare:  # Slave's five methods and nothing else
+        def setup(self, t): ...
+        def get_values(self, vtype, refs): return [0.0] * len(refs)
+        def set_values(self, vtype, refs, values): ...
+        def do_step(self, t, h): ...
+        def terminate(self): ...
+
+    bare, mock = Capabilities.of(Bare()), Capabilities.of(MockSlave("m"))
+    assert bare == Capabilities(False, False, None, False)
+    assert not mock.prepares_exchange and mock.internal_step is None  # declared, but None: one step a call
+    fused = MockSlave("f")
+    fused.fixed_internal_step = 0.001
+    assert Capabilities.of(fused).internal_step == 0.001
+    assert Watching.of(Reader()) == Watching(1, False, True) and Watching.of(Quiet()).touches_units is False
+    master, _ = fused_chain(tmp_path, observers=[Quiet()])
+    assert master.capabilities["fast"].internal_step == 0.001 and master.capabilities["slow"].internal_step is None

@@ -18,6 +18,7 @@ import numpy as np
 
 import ports
 from orchestrator.batches import prepared
+from orchestrator.protocols import resources_of
 
 HAND_SPEED = 0.1  # m/s: the hand follows the pointer at most this fast, so a jump of the pointer is no jump
 FRAME = struct.Struct("<IIId")  # binary message header: kind, mesh index, count, simulated time
@@ -136,7 +137,7 @@ class LiveLink:
                 continue
             given = system.parameters.get(unit, desc.units[unit].parameters)
             region = given.get("region_index")
-            resources = getattr(slaves[unit], "resources", None)
+            resources = resources_of(slaves[unit])
             first = {"region_index": 0} if region == -1 else given  # a follower: region 0's mesh until told
             mesh = None if resources is None else field_mesh(resources, "field.u", first)
             if mesh is not None:
