@@ -12,11 +12,8 @@ from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, DerivedOu
                          body_material, body_parameters, body_problems, check_step, guarded, read_config,
                          tool_values_of)
 from models.bodyconfig import BodyConfig
-from models.norton import REGION_SCHEME, Pipeline
+from models.units.child import FOLLOW, RegionChild
 from models.units.fine import CHILD_DISSIPATION
-
-
-FOLLOW = -1  # region_index of a child that serves whichever region the parent makes active
 
 
 class ChildMesh(DerivedOutputs, Initialization):
@@ -46,13 +43,10 @@ class ChildMesh(DerivedOutputs, Initialization):
         self.n_handover = 3 * config["region_nodes"]
         self.n_field = 3 * config["fine_nodes"]
         self.handover_u, self.handover_v = np.zeros(self.n_handover), np.zeros(self.n_handover)
-        self.handover_version, self._taken_version = 0, 0
+        self.handover_version = 0
         self.active_region = 0
         self.release_region = -1
-        self.unit = None
-        self.units = {}  # region -> its unit (one, or every region's when following)
-        self.serving = None  # the region self.unit refines
-        self._stepped = False
+        self.child = None  # the units and the region served (models.units.child.RegionChild), made at set-up
         self._tool = None
         v = self.Ports(self)
         self.regions = self.config.n_regions
@@ -93,7 +87,6 @@ class ChildMesh(DerivedOutputs, Initialization):
             v.matrix("region.D", self, "p_D", w, w, INPUT, description="(optional) change of its port displacement "
                      "per change of the port force, m/N")
             pipelining = [ports.region(n) for n in ports.PIPELINED]
-        self._pipelined_by = None  # (version, Pipeline) built from region.B1 and region.D
         tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip, m"),
                                           ("tool.f", (3,), "force of the tool on the body, N"),
                                           ("tool.f_eq", (3,),
@@ -147,18 +140,24 @@ class ChildMesh(DerivedOutputs, Initialization):
         """Refresh a subclass's own outputs after a step."""
 
     def _build(self):
-        self._made = (self.config.layers(), *body_material(self))
-        if self.prepare == "all":  # nothing assembled mid-run
-            regions = range(self.regions) if self.region_index == FOLLOW else [self.region_index]
-            self.units = {r: self.make_unit(*self._made, r).prepare() for r in regions}
-        self.serving = 0 if self.region_index == FOLLOW else self.region_index
-        self.unit = self._unit_for(self.serving)
+        made = (self.config.layers(), *body_material(self))
+        self.child = RegionChild(lambda region: self.make_unit(*made, region), self.regions, self.region_index,
+                                 self.prepare)
 
-    def _unit_for(self, region: int):
-        """The unit of ``region``: made at set-up (prepare = "all"), else now, its factors at first use."""
-        if region not in self.units:
-            self.units[region] = self.make_unit(*self._made, region)
-        return self.units[region]
+    @property
+    def unit(self):
+        """The unit serving now (None before set-up)."""
+        return None if self.child is None else self.child.unit
+
+    @unit.setter
+    def unit(self, value):  # (Initialization: None when a build failed, so the next one starts afresh)
+        if value is not None:
+            raise ValueError("a child's unit is the one its RegionChild serves")
+        self.child = None
+
+    @property
+    def serving(self):
+        return None if self.child is None else self.child.serving
 
     def _tool_out(self) -> dict:
         """Tool port data for [time, time + h]: the free step runs on first read (direct feedthrough)."""
@@ -195,33 +194,19 @@ class ChildMesh(DerivedOutputs, Initialization):
             self.unit.discard_tool_outputs()
 
     def _follow(self):
-        """Following: serve the parent's active region from its hand-over on (before the first step, the
-        parent's start region as it is: both at rest)."""
-        if self.region_index == FOLLOW and 0 <= self.active_region < self.regions and self.active_region != self.serving:
-            if self.handover_version == self._taken_version and self._stepped:
-                return  # the hand-over for it has not come yet
-            self.serving = self.active_region
-            self.unit = self._unit_for(self.serving)
+        if self.child.follow(self.active_region, self.handover_version):
             self.forget_outputs()
 
     def _maybe_take_over(self):
-        """Start from the parent's hand-over when it is new and meant for the region served."""
-        if self.handover_version != self._taken_version and self.active_region == self.serving:
-            k = 3 * self.unit.parent_nodes.size
-            self.unit.take_over(self.handover_u[:k], self.handover_v[:k], self.tool_force.copy(), self.tool_position.copy())
-            self._taken_version = self.handover_version
+        if self.child.take_over(self.active_region, self.handover_version, self.handover_u, self.handover_v,
+                                self.tool_force, self.tool_position):
             self.forget_outputs()
 
     def _push_region(self):
-        self.unit.set_region(self.rZ, self.r_f_eq0, self.r_f_eq1, self.r_u, self.r_t0, self.r_H, self.r_version,
-                             self.rS)
-        if getattr(self, "p_f_spec", None) is not None and self.ports.was_set("region.f_spec"):
-            n = self.unit.n
-            if self._pipelined_by is None or self._pipelined_by[0] != self.r_version:
-                self._pipelined_by = (self.r_version, Pipeline(self.p_B1[:n, :n], self.p_D[:n, :n], REGION_SCHEME))
-            self.unit.set_pipeline(dict(spec=self.p_f_spec[:n].copy(), u_free=self.p_u_free[:n].copy(),
-                                        held=self.p_held[:n].copy(), pipeline=self._pipelined_by[1],
-                                        version=self.r_version))
+        pipelined = getattr(self, "p_f_spec", None) is not None and self.ports.was_set(ports.region(ports.F_SPEC))
+        self.child.push_region(self.rZ, self.r_f_eq0, self.r_f_eq1, self.r_u, self.r_t0, self.r_H, self.r_version,
+                               self.rS, (self.p_f_spec, self.p_u_free, self.p_held, self.p_B1, self.p_D)
+                               if pipelined else None)
 
     def do_step(self, current_time, step_size):
         return self.step_result(guarded(self, STEP, self._step, current_time, step_size), current_time + step_size)
@@ -236,7 +221,7 @@ class ChildMesh(DerivedOutputs, Initialization):
         self.time = t + h
         self.contact_node = int(self.unit.contact_node or 0)
         self.release_region = self.serving
-        self._stepped = True
+        self.child.stepped = True
         self.forget_outputs()
         self.publish_more()
         return True
@@ -269,15 +254,12 @@ class ChildMesh(DerivedOutputs, Initialization):
     energy = property(lambda self: self.derived("energy", self._energy))
 
     def _get_fmu_state(self):
-        return {"unit": self.unit.state(), "serving": self.serving, "time": self.time, "tool": self._tool,
-                "taken": self._taken_version,
+        return {"child": self.child.state(), "time": self.time, "tool": self._tool,
                 "arrays": [a.copy() for a in (self.tool_force, self.tool_position, self.tool_f_eq)]}
 
     def _set_fmu_state(self, state):
-        self.serving, self._stepped = state["serving"], True
-        self.unit = self._unit_for(self.serving)
-        self.unit.restore(state["unit"])
-        self.time, self._tool, self._taken_version = state["time"], state["tool"], state["taken"]
+        self.child.restore(state["child"])
+        self.time, self._tool = state["time"], state["tool"]
         for a, b in zip((self.tool_force, self.tool_position, self.tool_f_eq), state["arrays"]):
             a[:] = b
         self.forget_outputs()
