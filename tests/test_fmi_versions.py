@@ -78,3 +78,15 @@ def test_build_writes_fmi3_by_default_and_fmi2_when_asked(tmp_path, capsys):
         assert "HapticDevice.fmu: conforms" in capsys.readouterr().out  # validated, zero problems
         with zipfile.ZipFile(out / "HapticDevice.fmu") as z:
             assert ET.fromstring(z.read("modelDescription.xml")).get("fmiVersion") == version
+
+
+def test_a_slave_is_of_its_fmus_version_class(tiny, tiny2):
+    from orchestrator.fmi import Fmi2Slave, Fmi3Slave, FmuSlave
+
+    three, two = FmuSlave(tiny["HapticDevice"], "three"), FmuSlave(tiny2["HapticDevice"], "two")
+    try:
+        assert type(three) is Fmi3Slave and type(two) is Fmi2Slave and isinstance(two, FmuSlave)
+        assert three.fixed_internal_step == 0.00025 and two.fixed_internal_step is None  # FMI 3 declares it
+    finally:
+        three.terminate()
+        two.terminate()

@@ -8,8 +8,8 @@ from orchestrator.fmi.files import (CALLS, DISCARD, ERROR, FATAL, KINDS, WARNING
                                     binary_value, kind, model_description, read_dependencies, read_variables,
                                     shape_of, stale_sources, unit_of, unsupported, validate)
 from orchestrator.fmi.library import free_and_unload, hold_pythonfmu_library, library_path
-from orchestrator.fmi.slave import FmuSlave
+from orchestrator.fmi.slave import Fmi2Slave, Fmi3Slave, FmuSlave
 
-__all__ = ["CALLS", "DISCARD", "ERROR", "FATAL", "FmuSlave", "KINDS", "Variable", "WARNING", "binary_problem",
+__all__ = ["CALLS", "DISCARD", "ERROR", "FATAL", "Fmi2Slave", "Fmi3Slave", "FmuSlave", "KINDS", "Variable", "WARNING", "binary_problem",
            "binary_value", "free_and_unload", "hold_pythonfmu_library", "kind", "library_path", "model_description",
            "read_dependencies", "read_variables", "shape_of", "stale_sources", "unit_of", "unsupported", "validate"]
