@@ -118,7 +118,36 @@ class BodyConfig:
         mesh = box_mesh(self.element, *self.divisions, size=self.size)
         fixed = mesh.face_set(lambda x: np.isclose(x[:, 2], 0.0))
         regions = top_patches(mesh, patch=self.patch, origin_elements=[tuple(o) for o in self.region_origins])
+        self._check_borders(mesh, regions)
         return MultiLayerMesh(mesh, regions, self.child_element, self.subdivision, fixed)
+
+    def _check_borders(self, mesh, regions):
+        """Two regions that touch along a side must overlap: the coarse unit hands the tool from one to the
+        other by its x-y box with a hysteresis, so at a shared edge the old child stays active past its own
+        edge, where its fine mesh ends (the README's long block with regions at bricks 1-3 and 4-5: force
+        swings of 9-128 mN against 25-40 mN). A corner in common, or a brick between them, is fine."""
+        nodes = [np.unique(mesh.cells[r]) for r in regions]
+        boxes = [(mesh.nodes[n][:, :2].min(0), mesh.nodes[n][:, :2].max(0)) for n in nodes]
+
+        def covered(point, others):  # another region's box holds the side well inside (the coarse unit's 0.1)
+            return any(np.min(np.minimum(point - lo, hi - point)) > 0.1 * np.min(hi - lo)
+                       for k, (lo, hi) in enumerate(boxes) if k in others)
+
+        problems = []
+        for i in range(len(regions)):
+            for j in range(i + 1, len(regions)):
+                if np.intersect1d(regions[i], regions[j]).size:
+                    continue  # they overlap: the hand-over happens inside both
+                shared = np.intersect1d(nodes[i], nodes[j])
+                side = mesh.nodes[shared][:, :2] if shared.size else np.zeros((0, 2))
+                if (shared.size and np.ptp(side, axis=0).max() > 1e-9 * max(self.size)
+                        and not covered(side.mean(0), set(range(len(regions))) - {i, j})):
+                    a, b = self.region_origins[i], self.region_origins[j]
+                    problems.append(f"regions {i} (region_origins {list(a)}) and {j} ({list(b)}) touch along a side "
+                                    "without overlapping, so a slide across it leaves the first child's mesh before "
+                                    "the hand-over: give them a brick in common, or leave a brick between them")
+        if problems:
+            raise ModelError("; ".join(problems))
 
     def _check_block(self):
         """The block's numbers, each problem in one line: three positive whole divisions, three positive sizes,

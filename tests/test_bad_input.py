@@ -141,3 +141,13 @@ def test_a_block_configuration_mistake_is_one_message_not_a_traceback_or_a_clipp
 
     with pytest.raises(ModelError, match=message):
         BodyConfig(**given)._make_layers()
+
+
+def test_regions_that_touch_along_a_side_without_overlapping_are_refused_and_others_are_not():
+    from models.bodyconfig import BodyConfig
+
+    long = dict(divisions=(8, 4, 2), size=(0.16, 0.08, 0.04))
+    with pytest.raises(ModelError, match=r"regions 1 \(region_origins \[2, 1\]\) and 2 \(\[4, 1\]\) touch along a side"):
+        BodyConfig(region_origins=((1, 1), (2, 1), (4, 1)), **long)._make_layers()  # the README's example before
+    for fine in (((1, 1), (2, 1), (3, 1)), ((1, 1), (2, 1), (5, 1)), ((0, 0), (2, 2))):  # overlap, a gap, a corner
+        BodyConfig(region_origins=fine, **long)._make_layers()
