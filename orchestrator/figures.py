@@ -110,8 +110,9 @@ def plot_signals(folder: Path) -> list[Path]:
     header, data = read_signals(path)
     if data.size == 0 or len(header) < 2:
         return []
-    units_file = folder / "signals.units.json"
+    units_file, types_file = folder / "signals.units.json", folder / "signals.types.json"
     units = json.loads(units_file.read_text()) if units_file.is_file() else {}
+    types = json.loads(types_file.read_text()) if types_file.is_file() else {}  # (a run written before: none)
     groups = {}
     for k, h in enumerate(header[1:], start=1):
         if np.isfinite(data[:, k]).any():  # a text column (String, Binary) has nothing to draw
@@ -130,15 +131,30 @@ def plot_signals(folder: Path) -> list[Path]:
             ax.set_ylabel(f"{name}\nentry", fontsize=8)
             continue
         names = COMPONENTS if len(cols) == 3 else [h[len(name):] for _, h in cols]
+        values = data[:, [k for k, _ in cols]]
+        finite = values[np.isfinite(values)]
+        kind = types.get(name)
+        discrete = kind in ("Integer", "Boolean") or (kind is None and finite.size > 0 and np.all(finite == np.round(finite)))
         for (k, h), entry in zip(cols, names):
-            ax.plot(t, data[:, k], lw=0.9, label=entry or name)
+            if discrete:  # held between records, as the unit gave it: steps, not slopes
+                ax.step(t, data[:, k], where="post", lw=0.9, label=entry or name)
+            else:
+                ax.plot(t, data[:, k], lw=0.9, label=entry or name)
+        if discrete:
+            levels = np.unique(finite)
+            if kind == "Boolean":
+                ax.set_yticks([0, 1], ["no", "yes"])
+                ax.set_ylim(-0.15, 1.15)
+            elif levels.size <= 8:
+                ax.set_yticks(levels, [f"{int(v)}" for v in levels])
         ax.set_ylabel(label, fontsize=8)
-        if len(cols) > 1:
-            ax.legend(fontsize=7, loc="upper right", ncol=len(cols))
+        if len(cols) > 1:  # beside the panel, not over its data
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.005, 1.0), borderaxespad=0.0)
     axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(f"{folder.name}: recorded signals over {t[-1] - t[0]:g} s", fontsize=9)
     # fixed margins, in inches, instead of tight_layout (which took about 0.4 s of a 2.5 s demo run)
     height = fig.get_figheight()
-    fig.subplots_adjust(left=0.1, right=0.985, top=1 - 0.2 / height, bottom=0.5 / height, hspace=0.3 / 1.9)
+    fig.subplots_adjust(left=0.1, right=0.92, top=1 - 0.45 / height, bottom=0.5 / height, hspace=0.3 / 1.9)
     out = folder / "signals.png"
     fig.savefig(out, dpi=110)
     plt.close(fig)

@@ -30,12 +30,15 @@ class SignalRecorder:
                 for entry in elements(v):
                     self.columns.append((unit, entry))
                     cols.append(len(self.columns))
-        units = {}
+        units, types = {}, {}
         for unit, name in system.description.record_signals:
-            found = [system.variables[unit][n].unit for n in expand(system.variables[unit], name)]
-            if found and found[0]:
-                units[f"{unit}.{name}"] = found[0]
+            found = [system.variables[unit][n] for n in expand(system.variables[unit], name)]
+            if found and found[0].unit:
+                units[f"{unit}.{name}"] = found[0].unit
+            if found:
+                types[f"{unit}.{name}"] = found[0].type  # Real, Integer, Boolean, String (figures: how to draw it)
         Path(path).with_suffix(".units.json").write_text(json.dumps(units, indent=1))
+        Path(path).with_suffix(".types.json").write_text(json.dumps(types, indent=1))
         self.file = open(path, "w", newline="")
         self.writer = csv.writer(self.file)
         self.writer.writerow(["time"] + [f"{u}.{name}" for u, name in self.columns])

@@ -29,3 +29,40 @@ def test_signal_panels_name_units_components_and_draw_long_vectors_as_an_image(t
     force, removed = seen["axes"][0], seen["axes"][1]
     assert force == ("device.rendered_force (N)", ["x", "y", "z"], 0)
     assert removed[0].startswith("fine0.field.removed") and removed[1] == [] and removed[2] == 1  # an image
+
+
+def test_signals_png_has_a_title_steps_for_integers_and_booleans_and_legends_beside_the_data(tmp_path, monkeypatch):
+    import matplotlib.figure
+
+    from orchestrator.figures import plot_signals
+
+    t = np.linspace(0, 1, 11)
+    columns = {"device.contact": (t > 0.4).astype(float), "coarse.active_region": np.where(t > 0.6, 1.0, 0.0) - (t < 0.2),
+               "device.rendered_force[1]": 0.1 * t, "device.rendered_force[2]": 0.2 * t, "device.rendered_force[3]": t}
+    header = ["time"] + list(columns)
+    rows = np.column_stack([t] + list(columns.values()))
+    (tmp_path / "signals.csv").write_text(",".join(header) + "\n" + "\n".join(",".join(map(str, r)) for r in rows))
+    (tmp_path / "signals.types.json").write_text(json.dumps({"device.contact": "Boolean", "coarse.active_region": "Integer",
+                                                             "device.rendered_force": "Real"}))
+    seen = {}
+
+    def capture(fig, path, **kwargs):
+        seen["title"] = fig._suptitle.get_text() if fig._suptitle else ""
+        seen["panels"] = {ax.get_ylabel(): ax for ax in fig.axes if ax.get_ylabel()}
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", capture)
+    plot_signals(tmp_path)
+    panels = seen["panels"]
+    assert seen["title"] == f"{tmp_path.name}: recorded signals over 1 s"
+    contact, region, force = panels["device.contact"], panels["coarse.active_region"], panels["device.rendered_force"]
+    assert contact.lines[0].get_drawstyle() == "steps-post" and [x.get_text() for x in contact.get_yticklabels()] == ["no", "yes"]
+    assert region.lines[0].get_drawstyle() == "steps-post" and [x.get_text() for x in region.get_yticklabels()] == ["-1", "0", "1"]
+    assert force.lines[0].get_drawstyle() == "default"  # a float: lines
+    anchor = force.get_legend().get_bbox_to_anchor().transformed(force.transAxes.inverted())
+    assert anchor.x0 >= 1.0  # the legend sits right of the panel, over none of its data
+
+    # an Integer that stays 0 or 1 is a number, not a yes or no (the active region of a run in one region)
+    (tmp_path / "signals.csv").write_text("time,coarse.active_region\n0,0\n0.5,0\n1,1\n")
+    plot_signals(tmp_path)
+    region = seen["panels"]["coarse.active_region"]
+    assert [x.get_text() for x in region.get_yticklabels()] == ["0", "1"]
