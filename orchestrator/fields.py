@@ -6,6 +6,7 @@ unit's region_index parameter (a child region's fine mesh). The orchestrator rea
 no physics.
 """
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -100,13 +101,28 @@ def in_region(masks, k: int) -> np.ndarray:
     return ((word >> (k % REGION_BITS if mask.ndim > 1 else k)) & 1).astype(bool)
 
 
-def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exaggeration=1.0, highlight=None,
+def exaggeration_for(largest_m: float, size_m: float, aim: float = 0.05) -> float:
+    """A displacement scale that makes the largest displacement about ``aim`` of the body's size, rounded
+    to 1, 2 or 5 times a power of ten, and never below 1 (true scale): a 0.5 mm press on a 10 cm body is
+    invisible at true scale and shows only as colour."""
+    if not largest_m > 0 or not size_m > 0:
+        return 1.0
+    want = aim * size_m / largest_m
+    if want <= 1.0:
+        return 1.0
+    power = 10.0 ** math.floor(math.log10(want))
+    return max(1.0, max(k * power for k in (1, 2, 5) if k * power <= want))
+
+
+def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exaggeration="auto", highlight=None,
                      highlight_label="active region", hidden=None, overlay=None, overlay_label="fine mesh"):
     """A 3-D picture of the mesh's boundary displaced by ``displacement`` (n, 3) m, coloured by |u|;
     the boundary faces of the cells where ``highlight`` (bool per cell) is set are outlined in red,
     cells where ``hidden`` is set are left out, ``overlay`` = (mesh, displacement) is drawn over them
     (the active child's fine mesh in the coarse mesh's hole), and the tool tip is drawn on top.
-    ``exaggeration`` scales the displacement (1: true scale, said in the title)."""
+    ``exaggeration`` scales the displacement ("auto": exaggeration_for the largest one; 1: true scale),
+    written in the title; the colour scale's range is said there too when it is wider than the data (a
+    body barely touched: colour_scale_mm)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -122,6 +138,11 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
         return (mesh.points + exaggeration * u)[faces] * 100, magnitude[faces].mean(axis=1), cell_of_face
 
     keep = None if hidden is None else ~np.asarray(hidden, bool)
+    if exaggeration == "auto":
+        shown = [displacement] + ([overlay[1]] if overlay is not None else [])
+        largest_m = max(float(np.linalg.norm(np.asarray(d, dtype=float).reshape(-1, 3), axis=1).max(initial=0.0))
+                        for d in shown)
+        exaggeration = exaggeration_for(largest_m, float(np.ptp(mesh.points, axis=0).max()))
     parts = [surface(mesh, displacement, keep)]
     if overlay is not None:  # (mesh, displacement[, cells left out: removed by a cut])
         over_hidden = overlay[2] if len(overlay) > 2 else None
@@ -149,14 +170,23 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
     if overlay is not None:
         legend.append(Line2D([], [], color="k", lw=0.5, label=overlay_label))
     if tool is not None and np.all(np.isfinite(tool)):
-        legend.append(ax.scatter(*(np.asarray(tool) * 100), color="red", edgecolor="k", s=60, depthshade=False,
+        tool = np.asarray(tool, dtype=float)
+        if exaggeration != 1:  # on the drawn surface: moved as the body point under it is, exaggerated
+            u_all = np.asarray(displacement, dtype=float).reshape(-1, 3)[: len(mesh.points)]
+            near = int(np.argmin(np.linalg.norm((mesh.points - tool)[:, :2], axis=1)))
+            tool = tool + (exaggeration - 1) * u_all[near]
+        legend.append(ax.scatter(*(tool * 100), color="red", edgecolor="k", s=60, depthshade=False,
                                  zorder=4, label="tool tip"))
     if legend:
         ax.legend(handles=legend, loc="upper left", fontsize=8)
     scale = "true scale" if exaggeration == 1 else f"displacement x{exaggeration:g}"
+    colours = "" if top <= largest * (1 + 1e-9) else f"; colours 0-{top:.3g} mm, the scale's least"
     ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2] + 0.5), xlabel="x (cm)", ylabel="y (cm)",
-           zlabel="z (cm)", title=f"{title}\n({scale}, |u| up to {largest:.3g} mm)")
+           zlabel="z (cm)", title=f"{title}\n({scale}, |u| up to {largest:.3g} mm{colours})")
     ax.set_box_aspect(np.maximum(hi - lo, 1e-9))
+    from matplotlib.ticker import MaxNLocator
+
+    ax.zaxis.set_major_locator(MaxNLocator(4))  # a flat body's short z axis took a label every 5 mm, overlapping
     fig.colorbar(plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, top)), ax=ax, shrink=0.6,
                  pad=0.1, label="|u| (mm)")
     fig.tight_layout()

@@ -466,6 +466,14 @@ def test_each_field_goes_on_its_own_mesh_and_the_picture_shows_the_child_in_its_
     assert (folder / "deformed.png").stat().st_size > 0
 
 
+def test_a_small_deformation_is_drawn_exaggerated_and_the_title_says_by_how_much_and_the_colour_range():
+    from orchestrator.fields import exaggeration_for
+
+    assert exaggeration_for(0.005, 0.10) == 1.0  # a 5 mm press on a 10 cm body: true scale
+    assert exaggeration_for(0.0005, 0.10) == 10.0 and exaggeration_for(0.0002, 0.10) == 20.0
+    assert exaggeration_for(0.0, 0.10) == 1.0 and exaggeration_for(1e-9, 0.10) == 5e6
+
+
 def test_the_colour_scale_does_not_turn_a_touch_into_a_dent():
     from orchestrator.fields import colour_scale_mm
 
