@@ -98,3 +98,19 @@ def test_the_port_contract_names_every_port_variable_of_the_built_units(tiny):
             if port in ("region", "tool") and f"`P.{quantity}`" not in text and f"`{port}.{quantity}`" not in text:
                 missing.add(f"{name}: {port}.{quantity}")
     assert not missing, sorted(missing)
+
+
+def test_what_the_readme_and_the_demo_say_of_the_shipped_systems_is_true():
+    """palpation.toml and cutting.toml differ in the two lines they and the README say (fine0's fmu and
+    the cut count's record), and nothing else."""
+    import difflib
+
+    palpation = (ROOT / "models" / "systems" / "palpation.toml").read_text().splitlines()
+    cutting = (ROOT / "models" / "systems" / "cutting.toml").read_text().splitlines()
+    changed = [line for line in difflib.unified_diff(palpation, cutting, lineterm="", n=0)
+               if line[:1] in "+-" and not line.startswith(("+++", "---"))]
+    assert changed == ['-fmu = "../../fmus/build/FineMesh.fmu"', '-           "coarse.active_region", "coarse.energy"]',
+                       '+fmu = "../../fmus/build/Cutting.fmu"',
+                       '+           "coarse.active_region", "coarse.energy", "fine0.cut.count"]']
+    assert "differ in two lines" in "\n".join(palpation[:3])
+    assert "two lines differ" in (ROOT / "README.md").read_text()
