@@ -109,8 +109,8 @@ def test_what_the_readme_and_the_demo_say_of_the_shipped_systems_is_true():
     cutting = (ROOT / "models" / "systems" / "cutting.toml").read_text().splitlines()
     changed = [line for line in difflib.unified_diff(palpation, cutting, lineterm="", n=0)
                if line[:1] in "+-" and not line.startswith(("+++", "---"))]
-    assert changed == ['-fmu = "../../fmus/build/FineMesh.fmu"', '-           "coarse.active_region", "coarse.energy"]',
-                       '+fmu = "../../fmus/build/Cutting.fmu"',
+    assert changed == ['-fmu = "../../fmus/build/FineMesh.fmu"', '+fmu = "../../fmus/build/Cutting.fmu"',
+                       '-           "coarse.active_region", "coarse.energy"]',
                        '+           "coarse.active_region", "coarse.energy", "fine0.cut.count"]']
     assert "differ in two lines" in "\n".join(palpation[:3])
     assert "two lines differ" in (ROOT / "README.md").read_text()
