@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-FMU_SOURCES := $(wildcard models/*.py models/*/*.py fmus/*.py)
+FMU_SOURCES := $(wildcard models/*.py models/*/*.py fmus/*.py ports/*.py)
 FMUS := fmus/build/CoarseMesh.fmu fmus/build/FineMesh.fmu fmus/build/HapticDevice.fmu fmus/build/Cutting.fmu
 
 # Built again only when a source changed; `make fmus` also validates them (slow on wide ports).
