@@ -232,6 +232,29 @@ def test_a_run_refuses_what_a_unit_would_before_setting_up(case, fmus, tmp_path,
     assert not (tmp_path / "out").exists()  # refused before the run folder was made
 
 
+# what a run refused only at t = 0 (or never) before, each now refused before t = 0 by --check-only too
+AT_START = {
+    "a port consumer slower than its provider": (edit("step = 0.001\n", "step = 0.02\n"),
+                                                 "the consumer of a Norton port (here fine0) steps at least as often"),
+    "an operator's depth in mm": (edit('"operator.depth" = 0.005', '"operator.depth" = 5'),
+                                  "beyond any haptic device's reach"),
+    "a trajectory CSV in mm without saying so": (
+        edit('"operator.depth" = 0.005', '"operator.csv" = "mm.csv"'), "beyond any haptic device's reach"),
+}
+
+
+@pytest.mark.parametrize("case", list(AT_START))
+def test_check_only_refuses_what_a_run_refuses_at_the_start_with_the_same_message(case, fmus, tmp_path, capsys):
+    change, expected = AT_START[case]
+    (tmp_path / "mm.csv").write_text("time,x,y,z\n0,35,40,43\n1,45,40,43\n")
+    checked = run_broken(tmp_path, capsys, fmus, change, check_only=True)
+    ran = run_broken(tmp_path, capsys, fmus, change, check_only=False)
+    for rc, err, _ in (checked, ran):
+        assert rc == 2 and "Traceback" not in err and expected in err, err
+    assert checked[1].splitlines()[0] == ran[1].splitlines()[0]  # the same first line, both ways
+    assert not (tmp_path / "out").exists()  # the run refused before its folder was made
+
+
 def test_the_valid_description_passes_the_check(fmus, tmp_path, capsys):
     rc, err, _ = run_broken(tmp_path, capsys, fmus, lambda text, fmus: text)
     assert rc == 0 and err == ""
