@@ -96,7 +96,7 @@ class ChildMesh(DerivedOutputs, Initialization):
         feed = [ports.region(n) for n in ports.REGION_FEED] + pipelining
         feed += ["tool.position"]
         feed += ["handover.version", "active_region", "handover.u", "handover.v"]
-        self._tool_idle = {"Z": np.zeros((3, 3)), **{k: np.zeros(3) for k in TOOL_VECTORS}, "t0": 0.0, "H": 0.0,
+        self._tool_idle = {"Z": np.zeros((3, 3)), **{k: np.zeros(3) for k in ports.TOOL_VECTORS}, "t0": 0.0, "H": 0.0,
                            "version": 0}
         self._tool_flat = None  # (the tool outputs, tool_values of them), made on first read
         # in the order of the device's inputs (Z, f_eq0, f_eq1, t0, H, x, normal, v), then u: what moves
@@ -264,8 +264,6 @@ class ChildMesh(DerivedOutputs, Initialization):
             a[:] = b
         self.forget_outputs()
 
-
-TOOL_VECTORS = ports.TOOL_VECTORS
 
 # The tool port's version, read through the free step of the coming interval (ChildMesh._tool_out).
 ChildMesh.tool_version = property(lambda self: int(self._tool_out()["version"]))

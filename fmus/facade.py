@@ -202,7 +202,7 @@ class PortVariables:
 
     def was_set(self, name) -> bool:
         """Whether a master has ever set (an entry of) the input quantity ``name``: an optional input
-        (orchestrator.system.OPTIONAL_PORT_INPUTS) that nothing is connected to never is."""
+        (ports.OPTIONAL_INPUTS) that nothing is connected to never is."""
         return not self._set.isdisjoint(self._refs[name])
 
     def references(self, names) -> set:

@@ -92,6 +92,26 @@ def draw_body(folder: Path, layers: dict) -> list[Path]:
 COMPONENTS = ("x", "y", "z")
 
 
+def _draw_lines(ax, t, data, cols, labels, kind):
+    """One panel's lines: an Integer or a Boolean (``kind``, its FMI type; None: not known, so integral values
+    count as one) as steps held between records, a Boolean with no and yes, an Integer with its values."""
+    values = data[:, [k for k, _ in cols]]
+    finite = values[np.isfinite(values)]
+    discrete = kind in ("Integer", "Boolean") or (kind is None and finite.size > 0 and np.all(finite == np.round(finite)))
+    for (k, _), label in zip(cols, labels):
+        if discrete:  # held between records, as the unit gave it: steps, not slopes
+            ax.step(t, data[:, k], where="post", lw=0.9, label=label)
+        else:
+            ax.plot(t, data[:, k], lw=0.9, label=label)
+    if discrete:
+        levels = np.unique(finite)
+        if kind == "Boolean":
+            ax.set_yticks([0, 1], ["no", "yes"])
+            ax.set_ylim(-0.15, 1.15)
+        elif levels.size <= 8:
+            ax.set_yticks(levels, [f"{int(v)}" for v in levels])
+
+
 def plot_signals(folder: Path) -> list[Path]:
     """signals.png: one panel per recorded signal, with its unit (signals.units.json) and a 3-vector's
     entries named x, y, z; a vector of more than 8 entries is drawn as an image over time, not as lines
@@ -131,22 +151,7 @@ def plot_signals(folder: Path) -> list[Path]:
             ax.set_ylabel(f"{name}\nentry", fontsize=8)
             continue
         names = COMPONENTS if len(cols) == 3 else [h[len(name):] for _, h in cols]
-        values = data[:, [k for k, _ in cols]]
-        finite = values[np.isfinite(values)]
-        kind = types.get(name)
-        discrete = kind in ("Integer", "Boolean") or (kind is None and finite.size > 0 and np.all(finite == np.round(finite)))
-        for (k, h), entry in zip(cols, names):
-            if discrete:  # held between records, as the unit gave it: steps, not slopes
-                ax.step(t, data[:, k], where="post", lw=0.9, label=entry or name)
-            else:
-                ax.plot(t, data[:, k], lw=0.9, label=entry or name)
-        if discrete:
-            levels = np.unique(finite)
-            if kind == "Boolean":
-                ax.set_yticks([0, 1], ["no", "yes"])
-                ax.set_ylim(-0.15, 1.15)
-            elif levels.size <= 8:
-                ax.set_yticks(levels, [f"{int(v)}" for v in levels])
+        _draw_lines(ax, t, data, cols, [entry or name for entry in names], types.get(name))
         ax.set_ylabel(label, fontsize=8)
         if len(cols) > 1:  # beside the panel, not over its data
             ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.005, 1.0), borderaxespad=0.0)

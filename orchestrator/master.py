@@ -42,8 +42,9 @@ import time
 
 import numpy as np
 
-from orchestrator.errors import SimulationError
+import ports
 from orchestrator.batches import Batch, batches_of, condition_token, prepared
+from orchestrator.errors import SimulationError
 from orchestrator.protocols import Capabilities, Watching
 from orchestrator.system import ResolvedSystem, elements
 
@@ -110,8 +111,6 @@ class Master:
         self.initialized = False
 
     def _overlapped(self, system, slaves):
-        from orchestrator.system import OVERLAP_WAIT
-
         names = [u for u in slaves if system.description.units[u].overlap]
         if not names:
             return None
@@ -120,7 +119,7 @@ class Master:
         if not self.capabilities[u].steps_in_background:
             raise SimulationError(f"unit {u}: overlap = true, but its slave cannot step in the background (it "
                                   "runs in a worker process of its own: orchestrator/workers.py)")
-        return u, prepared(slave, "getter", "Integer", [system.variables[u][OVERLAP_WAIT].value_reference])
+        return u, prepared(slave, "getter", "Integer", [system.variables[u][ports.OVERLAP_WAIT].value_reference])
 
     def _steps_inside(self, u) -> bool:
         step = self.capabilities[u].internal_step

@@ -1,11 +1,12 @@
 """Opening a system description: read and resolve it against its FMUs, check the units before t = 0,
 and the warnings a run gives before it starts (stale builds, inconsistent bodies, the operator's path)."""
 
+import ports
 from orchestrator.description import load_description
 from orchestrator.errors import CosimError, ScenarioError, SimulationError
 from orchestrator.fmi import FmuSlave, binary_problem, read_dependencies, read_variables, stale_sources, unsupported
 from orchestrator.rules import resolve
-from orchestrator.system import FILE_PATH, file_value, stop_problems
+from orchestrator.system import file_value, stop_problems
 
 
 def check_system(path):
@@ -45,7 +46,7 @@ def start_values(desc, system, unit) -> dict:
     following the description."""
     values = dict(system.parameters.get(unit, desc.units[unit].parameters))
     for name, value in values.items():
-        if getattr(system.variables[unit].get(name), "declared_type", None) == FILE_PATH:
+        if getattr(system.variables[unit].get(name), "declared_type", None) == ports.FILE_PATH:
             values[name] = file_value(desc.path, value)
     if "step" in system.variables[unit] and "step" not in values:
         values["step"] = desc.units[unit].step

@@ -9,10 +9,10 @@ from fractions import Fraction
 from graphlib import CycleError, TopologicalSorter
 
 import ports
+from orchestrator.conformance import check_port
 from orchestrator.description import SystemDescription
 from orchestrator.errors import ScenarioError
-from orchestrator.system import (_INDEX, OPTIONAL_PORT_INPUTS, OVERLAP_WAIT, PIPELINE_PORT_QUANTITIES,
-                                 WITH_THE_VERSION, Link, ResolvedSystem, _did_you_mean, _entries, _shape,
+from orchestrator.system import (_INDEX, Link, ResolvedSystem, _did_you_mean, _entries, _shape,
                                  _shape_text, _size, base_name, expand, parameter_problem, stop_problems,
                                  value_problems)
 
@@ -188,8 +188,6 @@ def port_links(check: Checking, desc: SystemDescription, c, failed: set) -> tupl
         failed.update((a, b))
         return [], pair
     if pair is not None:  # the port's rules (orchestrator.conformance, as `check` applies them) on both sides
-        from orchestrator.conformance import check_port
-
         for u, role in ((pair[0], "provider"), (pair[1], "consumer")):
             wrong = check_port(list(by_unit[u].values()), sides[u], role)
             check.problems += [f"{check.where}: unit {u} ({role} of port {sides[u]}): {w}" for w in wrong]
@@ -213,9 +211,9 @@ def _port_direction(check: Checking, desc: SystemDescription, src, ps, dst, pd, 
     links = []
     for rest, vi in ins.items():
         vo = outs.get(rest)
-        if base_name(rest) in PIPELINE_PORT_QUANTITIES and not (overlapped and vo is not None):
+        if base_name(rest) in ports.PIPELINED and not (overlapped and vo is not None):
             continue  # the consumer takes the provider's equivalents as they come
-        if vo is None and base_name(rest) in OPTIONAL_PORT_INPUTS:
+        if vo is None and base_name(rest) in ports.OPTIONAL_INPUTS:
             continue  # the other side does not give it: the input keeps its start value
         if vo is None:
             check.add(f"unit {dst}: input {pd}.{rest} has no matching output {ps}.{rest} in {src}")
@@ -226,7 +224,7 @@ def _port_direction(check: Checking, desc: SystemDescription, src, ps, dst, pd, 
         else:
             # a port's impedance changes only with its version, and the version itself needs moving only
             # when it changes
-            is_z = base_name(rest) in WITH_THE_VERSION
+            is_z = base_name(rest) in ports.WITH_THE_VERSION
             gate = by_unit[src].get(f"{ps}.version") if is_z or rest == "version" else None
             links.append(Link(src, vo, dst, vi, gate, condition))
     return links
@@ -284,7 +282,7 @@ def source_rules(check: Checking, desc: SystemDescription, links: list, paramete
             if v.causality != "input":
                 continue
             src = sources.get((unit, name), [])
-            if not src and base_name(name).rpartition(".")[2] in OPTIONAL_PORT_INPUTS | PIPELINE_PORT_QUANTITIES:
+            if not src and base_name(name).rpartition(".")[2] in ports.OPTIONAL_INPUTS.union(ports.PIPELINED):
                 continue  # an optional port quantity (a tool port given fixed values, or a consumer without it)
             if not src and name not in parameters[unit] and base_name(name) not in parameters[unit]:
                 # (a fixed value counts as a source; an FMI 2 vector may be given by its base name)
@@ -355,9 +353,9 @@ def overlap_problems(desc: SystemDescription, by_unit: dict, ticks: dict, links:
         if slower:
             out.append(f"unit {u.name}: overlap = true needs the slowest unit, whose step is a whole multiple of "
                        f"every other's; not so for {', '.join(slower)}")
-        wait = by_unit[u.name].get(OVERLAP_WAIT)
+        wait = by_unit[u.name].get(ports.OVERLAP_WAIT)
         if wait is None or wait.causality != "output" or wait.type != "Integer":
-            out.append(f"unit {u.name}: overlap = true, but it has no Integer output {OVERLAP_WAIT} (1 when its next "
+            out.append(f"unit {u.name}: overlap = true, but it has no Integer output {ports.OVERLAP_WAIT} (1 when its next "
                        "step must be waited for): its FMU cannot say when stepping it alongside the others is exact")
         # each of its Norton ports that offers the pipelining quantities must carry them all (a port that
         # offers none, the coarse mesh's tool port, serves only while the unit's overlap.wait is 1)
@@ -366,8 +364,8 @@ def overlap_problems(desc: SystemDescription, by_unit: dict, ticks: dict, links:
                 continue
             moved = {base_name(x.output.name): x for x in links if x.source == provider and x.target == consumer}
             for port in sorted({n.rpartition(".")[0] for n in moved if ports.quantity_of(n) == ports.F_EQ0}):
-                offered = any(expand(by_unit[provider], f"{port}.{q}") for q in PIPELINE_PORT_QUANTITIES)
-                missing = sorted(q for q in PIPELINE_PORT_QUANTITIES if f"{port}.{q}" not in moved)
+                offered = any(expand(by_unit[provider], f"{port}.{q}") for q in ports.PIPELINED)
+                missing = sorted(q for q in ports.PIPELINED if f"{port}.{q}" not in moved)
                 if not offered and moved[ports.name(port, ports.F_EQ0)].condition is not None:
                     continue  # serves only sometimes: the unit waits then (its overlap.wait)
                 if offered and missing:
@@ -376,7 +374,7 @@ def overlap_problems(desc: SystemDescription, by_unit: dict, ticks: dict, links:
                                f"{consumer} could not form the port's equivalents itself")
                 elif not offered:
                     out.append(f"unit {u.name}: overlap = true, but it offers no pipelining data on its port {port} "
-                               f"({', '.join(sorted(PIPELINE_PORT_QUANTITIES))}; an FMI 2 build has none)")
+                               f"({', '.join(sorted(ports.PIPELINED))}; an FMI 2 build has none)")
     return out
 
 

@@ -40,6 +40,10 @@ def new_run_folder(root: Path, name: str) -> Path:
 LOCK_NAME = ".run.lock"
 
 
+def _occupied(folder) -> ScenarioError:
+    return ScenarioError(f"{folder}: exists and is not empty; a run never overwrites another (choose another --out)")
+
+
 def claim_folder(folder: Path):
     """Hold ``folder`` for this run: an exclusive lock on a file in it (the system releases it when the
     process ends, however it ends, so a crashed run leaves nothing stuck), and the folder otherwise empty.
@@ -57,7 +61,7 @@ def claim_folder(folder: Path):
         raise ScenarioError(f"{folder}: another run is writing into it; choose another --out") from None
     if any(p.name != LOCK_NAME for p in folder.iterdir()):
         release_folder(folder, lock)
-        raise ScenarioError(f"{folder}: exists and is not empty; a run never overwrites another (choose another --out)")
+        raise _occupied(folder)
     return lock
 
 
@@ -104,7 +108,7 @@ def run_system(path, results=Path("results"), stop_time=None, out=None, progress
     ``execution``: "sequential", "concurrent" or "haptic-loop", overriding the description's.
     ``attach(desc, system, slaves, pacer, folder)`` -> further observers of the master (the live page's)."""
     if out and Path(out).exists() and (not Path(out).is_dir() or any(Path(out).iterdir())):
-        raise ScenarioError(f"{out}: exists and is not empty; a run never overwrites another (choose another --out)")
+        raise _occupied(out)  # (before the FMUs are opened; claim_folder checks again, holding the folder)
     opened = time.perf_counter()
     desc, system, slaves = open_system(path, stop_time, execution, real_time)
     opened = time.perf_counter() - opened  # reading, resolving and checking; the FMUs loaded and configured
@@ -218,8 +222,8 @@ def _run(desc, system, slaves, folder, stop_time, execution, real_time, attach, 
             error = Interrupted(f"interrupted at t = {master.time_of(master.tick):g} s; results so far in {folder} "
                                 f"(`norton-cosim plot {folder}` draws their figures)")
         if error is not None:  # before the FMUs are torn down: a unit that raised may crash that (README)
-            said = [f"\nwhat unit {u} logged last:\n" + "\n".join(reported(s)[1][-4:]) for u, s in slaves.items()
-                    if reported(s)[0] and reported(s)[1]]
+            said = [f"\nwhat unit {u} logged last:\n" + "\n".join(messages[-4:])
+                    for u, (failed, messages, _) in ((u, reported(s)) for u, s in slaves.items()) if failed and messages]
             (folder / "error.txt").write_text(f"{error}\n" + "".join(said))
         for u, slave in slaves.items():  # what the units warned of, once each
             for text in reported(slave)[2]:

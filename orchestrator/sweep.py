@@ -77,27 +77,34 @@ def combinations(axes) -> list[dict]:
     return out
 
 
-def variant_text(path: Path, point: dict) -> str:
-    """The description at ``path`` as it runs (orchestrator.writing.resolved_description: FMU and file paths
-    absolute) with ``point``'s parameters set: ``body.<name>`` in its [body] table (every unit that has the
-    parameter), ``<unit>.<name>`` among the unit's own."""
+def variant_texts(path: Path, points: list) -> tuple[list, object]:
+    """(the description at ``path`` as it runs, once per point with the point's parameters set: ``body.<name>``
+    in its [body] table (every unit that has the parameter), ``<unit>.<name>`` among the unit's own; the
+    base's resolved system). The base is checked against its FMUs and resolved once
+    (orchestrator.writing.resolved_description: FMU and file paths absolute)."""
+    import copy
+
     import tomli_w
 
     from orchestrator.opening import check_system
     from orchestrator.writing import resolved_description
 
     desc, system = check_system(path)  # checks the base description against its FMUs, reports its problems
-    unknown = sorted({n.split(".", 1)[0] for n in point} - set(desc.units) - {"body"})
+    unknown = sorted({n.split(".", 1)[0] for point in points for n in point} - set(desc.units) - {"body"})
     if unknown:
         raise ScenarioError(f"{path}: the grid names unknown units: {', '.join(unknown)}")
-    data = resolved_description(desc, system, desc.stop_time, desc.real_time)
-    for name, value in point.items():
-        unit, parameter = name.split(".", 1)
-        if unit == "body":
-            data.setdefault("body", {})[parameter] = value
-        else:
-            data["units"][unit].setdefault("parameters", {})[parameter] = value
-    return tomli_w.dumps(data)
+    base = resolved_description(desc, system, desc.stop_time, desc.real_time)
+    texts = []
+    for point in points:
+        data = copy.deepcopy(base)
+        for name, value in point.items():
+            unit, parameter = name.split(".", 1)
+            if unit == "body":
+                data.setdefault("body", {})[parameter] = value
+            else:
+                data["units"][unit].setdefault("parameters", {})[parameter] = value
+        texts.append(tomli_w.dumps(data))
+    return texts, system
 
 
 def run_one(description: str, folder: str) -> dict:
@@ -143,7 +150,7 @@ def sweep(path, grid, results=Path("results"), out=None, workers=None, scheduler
     path = Path(path)
     axes = parse_grid(grid)
     points = combinations(axes)
-    texts = [variant_text(path, p) for p in points]
+    texts, system = variant_texts(path, points)
     name = tomllib.loads(path.read_text()).get("name", path.stem)
     folder = Path(out) if out else Path(results) / f"{name}-sweep-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     if folder.exists() and any(folder.iterdir()):
@@ -161,7 +168,7 @@ def sweep(path, grid, results=Path("results"), out=None, workers=None, scheduler
         with ProcessPoolExecutor(max_workers=workers) as pool:
             rows = list(pool.map(run_one, texts, run_dirs))
     table = write_summary(folder, points, run_dirs, rows)
-    units = quantity_units(path, axes, run_dirs)
+    units = quantity_units(system, axes, run_dirs)
     (folder / "sweep.json").write_text(json.dumps({"grid": [[list(a.names), list(a.values)] for a in axes],
                                                    "metric": metric, "units": units}, indent=1))
     plot_summary(folder, axes, points, rows, metric, units)
@@ -170,18 +177,11 @@ def sweep(path, grid, results=Path("results"), out=None, workers=None, scheduler
     return folder
 
 
-def quantity_units(path: Path, axes, run_dirs) -> dict:
-    """The units of the swept parameters (from the FMUs' model descriptions; ``body.<name>``: the first unit
-    that has it) and of the recorded signals (a run's signals.units.json), by name; what has none is left out."""
-    from orchestrator.description import load_description
-    from orchestrator.fmi import read_variables
-
-    units = {}
-    try:
-        desc = load_description(path)
-        variables = {u: {v.name: v for v in read_variables(d.fmu)} for u, d in desc.units.items()}
-    except (CosimError, OSError):
-        variables = {}
+def quantity_units(system, axes, run_dirs) -> dict:
+    """The units of the swept parameters (from the FMUs' model descriptions, as ``system`` resolved them;
+    ``body.<name>``: the first unit that has it) and of the recorded signals (a run's signals.units.json),
+    by name; what has none is left out."""
+    units, variables = {}, system.variables
     for name in (n for a in axes for n in a.names):
         unit, _, parameter = name.partition(".")
         found = [vs[parameter] for u, vs in variables.items() if parameter in vs and unit in (u, "body")]

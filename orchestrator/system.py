@@ -150,15 +150,6 @@ def _fits(vtype: str, value, native: str | None = None) -> bool:
     return isinstance(value, str)
 
 
-# the port's sets, named once (ports): inputs a unit may go without, what a pipelined provider publishes,
-# what moves with the version, an overlapped unit's wait output, the file-path type
-OPTIONAL_PORT_INPUTS = ports.OPTIONAL_INPUTS
-PIPELINE_PORT_QUANTITIES = frozenset(ports.PIPELINED)
-WITH_THE_VERSION = ports.WITH_THE_VERSION
-OVERLAP_WAIT = ports.OVERLAP_WAIT
-FILE_PATH = ports.FILE_PATH
-
-
 def file_value(description_path, value: str) -> str:
     """A FilePath parameter's value as the unit gets it: relative to the description's folder."""
     return str((Path(description_path).parent / value).resolve()) if value else value
@@ -174,7 +165,7 @@ def value_problems(v, value, description_path) -> list[str]:
                 out.append(f"{v.name} = {x} is below its declared minimum {v.low:g}")
             if v.high is not None and x > v.high:
                 out.append(f"{v.name} = {x} is above its declared maximum {v.high:g}")
-    if v.declared_type == FILE_PATH and value:
+    if v.declared_type == ports.FILE_PATH and value:
         try:
             path = file_value(description_path, value)
             if not Path(path).is_file():

@@ -89,7 +89,7 @@ class RealTimePacer:
         if self.start is None:
             self.start = now
             return
-        due = self.start + (master.time_of(tick) - master.time_of(0))
+        due = self.due(master, tick)
         if now < due:
             self.lags.append(0.0)
             if self.sleeps:  # (not when a unit on the clock keeps it: the master waits for its values)

@@ -6,11 +6,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import ports
 from orchestrator.cli import main
 from orchestrator.fmi import read_variables
 from orchestrator.recorders import read_signals
 from orchestrator.run import run_system
-from orchestrator.system import PIPELINE_PORT_QUANTITIES, elements
+from orchestrator.system import elements
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -20,7 +21,7 @@ def test_both_builds_declare_the_same_quantities(tiny, tiny2, name):
     # every FMI 3 variable is the FMI 2 build's scalars of the same name, causality and kind, in the
     # same order: the facade declares each quantity once; only the FMI 3 build has the region port's
     # pipelining data (n x n arrays, for an overlapped coarse mesh: docs/design.md)
-    pipelining = {f"region.{q}" for q in PIPELINE_PORT_QUANTITIES}
+    pipelining = {ports.region(q) for q in ports.PIPELINED}
     fmi3 = [(e, v.causality, v.type) for v in read_variables(tiny[name]) if v.causality != "independent"
             and v.name not in pipelining for e in elements(v)]
     fmi2 = [(v.name, v.causality, v.type) for v in read_variables(tiny2[name])]

@@ -364,16 +364,16 @@ class CoarseUnit:
         if self.active == WHOLE:
             return common | {"whole": self.whole.state()}
         s = self.port.stepper
-        arrays = dict(f_eq0=self.f_eq0, f_eq1=self.f_eq1, u0=self.u0, v0=self.v0, full_u=self.full_u,
-                      full_v=self.full_v, outside_u0=self.outside_u0, outside_v0=self.outside_v0)
+        arrays = dict(f_eq0=self.f_eq0, f_eq1=self.f_eq1, u0=self.u0, v0=self.v0, outside_u0=self.outside_u0,
+                      outside_v0=self.outside_v0)
         return {"u": s.u.copy(), "v": s.v.copy(), "a": s.a.copy(), "arrays": {k: np.copy(v) for k, v in arrays.items()},
                 "steps": s.steps, "port": self.port.saved()} | common
 
     def restore(self, state: dict):
+        self.full_u, self.full_v = np.copy(state["full_u"]), np.copy(state["full_v"])
         if state["active"] == WHOLE:
             self._whole_body().restore(state["whole"])
             self.active, self.n = WHOLE, 0
-            self.full_u, self.full_v = np.copy(state["full_u"]), np.copy(state["full_v"])
             self.t0, self.version, self.switches = state["t0"], state["version"], state["switches"]
             self._predict()
             return
@@ -384,6 +384,6 @@ class CoarseUnit:
         s.u, s.v, s.a = (np.copy(state[k]) for k in ("u", "v", "a"))
         s.steps = state["steps"]
         self.port.restore(state["port"])
-        for k, value in state["arrays"].items():  # the equivalent, the port's and the outside's state
+        for k, value in state["arrays"].items():  # the equivalent, the port's and the outside's state at t0
             setattr(self, k, np.copy(value))
         self.t0, self.version, self.switches = state["t0"], state["version"], state["switches"]

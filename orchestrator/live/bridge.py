@@ -37,6 +37,10 @@ REPLY_MAGIC = b"NCR2"  # (NCR1: without the age)
 SNAPSHOT = 31  # the reply's numbers after the sequence
 HAND, DEVICE = 0, 1  # the shared block's rows: [sequence, x, y, z] and the SNAPSHOT numbers
 NAN3 = [math.nan] * 3
+# the tool port's quantities a reply carries, in its order, each with what stands for it before a step (named
+# once here: a reply is made at each datagram)
+REPLY_TOOL = tuple((ports.tool(q), [math.nan] * n) for q, n in (
+    (ports.Z, 9), (ports.F_EQ0, 3), (ports.F_EQ1, 3), (ports.T0, 1), (ports.H, 1), (ports.X, 3), (ports.NORMAL, 3)))
 
 
 def request(sequence: int, t: float, position, velocity) -> bytes:
@@ -56,12 +60,11 @@ def parse_request(data: bytes):
 def snapshot_values(snapshot: dict) -> list:
     """The reply's SNAPSHOT numbers from a device step's snapshot (LiveLink), NaN for what it lacks."""
     tool = snapshot.get("tool", {})
-    values = ([snapshot.get("time", math.nan), 1.0 if snapshot.get("contact") else 0.0]
-              + list(snapshot.get("force", NAN3)) + list(snapshot.get("position", NAN3))
-              + list(tool.get(ports.tool(ports.Z), [math.nan] * 9)) + list(tool.get(ports.tool(ports.F_EQ0), NAN3))
-              + list(tool.get(ports.tool(ports.F_EQ1), NAN3)) + [tool.get(ports.tool(ports.T0), [math.nan])[0],
-                                                                  tool.get(ports.tool(ports.H), [math.nan])[0]]
-              + list(tool.get(ports.tool(ports.X), NAN3)) + list(tool.get(ports.tool(ports.NORMAL), NAN3)))
+    values = [snapshot.get("time", math.nan), 1.0 if snapshot.get("contact") else 0.0]
+    values += list(snapshot.get("force", NAN3)) + list(snapshot.get("position", NAN3))
+    for name, missing in REPLY_TOOL:  # (in the reply's order; t0 and H: the first of their values)
+        got = tool.get(name, missing)
+        values += [got[0]] if len(missing) == 1 else list(got)
     return [float(x) for x in values]
 
 
