@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from models.coupled import CoupledBody, Load, Monolithic, TwoLevel, half_sine_pulse, smooth_indentation
+from models.coupled import CoupledBody
+from reference.harness import Load, Monolithic, TwoLevel, half_sine_pulse, smooth_indentation
 from models.fe import Material, RayleighDamping
 from tests.layered import CENTRE_TOP, layers
 

@@ -8,7 +8,7 @@ Static exactness, m = 1 exactness, stability for m = 2..20 undamped, accuracy at
 import numpy as np
 import pytest
 
-from models.coupled import Load, Monolithic, TwoLevel, half_sine_pulse, smooth_indentation, static_solutions
+from reference.harness import Load, Monolithic, TwoLevel, half_sine_pulse, smooth_indentation, static_solutions
 from models.errors import ModelError
 from tests.layered import CENTRE_TOP, coupled_body
 
@@ -142,12 +142,12 @@ def test_bad_driver_arguments(kwargs, message):
 
 def test_the_mean_scheme_needs_an_average_acceleration_provider():
     from models.newmark import Newmark
-    from models.norton import ProviderPort
+    from models.norton import MeanProvider
 
     system = coupled_body().provider
     dissipative = Newmark(system.M, system.C, system.K, 0.01, bc=system.bc, dissipation=0.1)
     with pytest.raises(ModelError, match="mean-force scheme needs the provider's average-acceleration step"):
-        ProviderPort(dissipative, coupled_body().port_provider, scheme="mean")
+        MeanProvider(dissipative, coupled_body().port_provider)
 
 
 @pytest.mark.parametrize("spring", [True, False])
@@ -194,7 +194,7 @@ def test_the_consumers_profile_averages_to_F_starts_where_the_last_ended_and_spe
 
 
 def test_the_3x3_inverse_by_cofactors_equals_numpys_and_names_a_singular_matrix():
-    from models.norton import inverse, inverse3
+    from models.linalg import inverse, inverse3
 
     rng = np.random.default_rng(7)
     for _ in range(20):
@@ -210,7 +210,8 @@ def test_the_3x3_inverse_by_cofactors_equals_numpys_and_names_a_singular_matrix(
 def test_a_tool_ports_impedance_on_floats_is_numpys_entry_by_entry():
     from types import SimpleNamespace
 
-    from models.norton import ProviderPort, inverse
+    from models.linalg import inverse
+    from models.norton import ProviderPort
 
     port = SimpleNamespace(stepper=SimpleNamespace(gamma=0.5, dt=1e-3))  # what _impedance reads
     rng = np.random.default_rng(11)
@@ -227,23 +228,20 @@ def test_a_tool_ports_impedance_on_floats_is_numpys_entry_by_entry():
 
 
 def test_the_port_spring_is_the_static_stiffness_and_leaves_a_positive_damper():
-    from models.norton import ConsumerPort, ProviderPort, port_damper
+    from models.norton import MeanConsumer, MeanProvider, port_damper
+    from reference.schemes import DamperOnlyProvider, StaticProvider
 
     body = coupled_body()
     H = 20 * H_FINE
-    provider = ProviderPort(body.provider.stepper(H), body.port_provider, scheme="mean")
-    static = ProviderPort(body.provider.stepper(H), body.port_provider, mode="static-schur")
+    provider = MeanProvider(body.provider.stepper(H), body.port_provider)
+    static = StaticProvider(body.provider.stepper(H), body.port_provider, "static-schur")
     S = provider.spring
     assert np.abs(S - static.matrix).max() <= 1e-9 * np.abs(S).max()  # the Schur complement of K at the port
     damper = port_damper(provider.matrix, S, H)
     assert np.linalg.eigvalsh(damper).min() > 0  # 2 Z / H is the Schur complement of K + 2 C / H + 4 M / H^2
     with pytest.raises(ModelError, match="stiffer than the impedance allows"):
         port_damper(provider.matrix, 3.0 * S, H)
-    assert ProviderPort(body.provider.stepper(H), body.port_provider, scheme="mean", spring=False).spring is None
-    with pytest.raises(ModelError, match="dynamic mean-force scheme only"):
-        ProviderPort(body.provider.stepper(H), body.port_provider, scheme="end", spring=S)
+    assert DamperOnlyProvider(body.provider.stepper(H), body.port_provider).spring is None
     c = body.consumer
-    with pytest.raises(ModelError, match="dynamic mean-force scheme only"):
-        ConsumerPort(c.M, c.C, c.K, H_FINE, body.port_consumer, provider.matrix, scheme="end", spring=S, H=H)
     with pytest.raises(ModelError, match="needs the provider's step H"):
-        ConsumerPort(c.M, c.C, c.K, H_FINE, body.port_consumer, provider.matrix, scheme="mean", spring=S)
+        MeanConsumer(c.M, c.C, c.K, H_FINE, body.port_consumer, provider.matrix, spring=S)

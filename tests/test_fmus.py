@@ -293,6 +293,20 @@ def test_paper_size_fmus_validate(build, request, monkeypatch):
         assert check_fmu(path, PORTS[path.stem], validate_model=False) == []
 
 
+@pytest.mark.parametrize("name", list(PORTS))
+def test_an_fmu_carries_the_production_schemes_and_none_of_the_comparison_harness(tiny, name):
+    # reference/ (the two-level and monolithic harnesses, the port's comparison variants) stays in the tree
+    import zipfile
+
+    with zipfile.ZipFile(tiny[name]) as fmu:
+        names = fmu.namelist()
+        sources = {n: fmu.read(n).decode() for n in names if n.endswith(".py")}
+    assert any(n.endswith("models/norton/provider.py") for n in names)
+    assert not [n for n in names if "/reference/" in n or n.startswith("reference/")]
+    for marker in ("class TwoLevel", "class Monolithic", "class EndConsumer", "class StaticProvider", "static-diagonal"):
+        assert not [n for n, text in sources.items() if marker in text], marker
+
+
 def test_cutting_offers_exactly_the_ports_of_the_fine_mesh(tiny):
     from orchestrator.fmi import read_variables
 

@@ -174,7 +174,7 @@ def test_a_hand_over_on_the_organ_follows_the_monolithic_body():
     from models.units.coarse import CoarseUnit
     from models.units.device import DeviceUnit
     from models.units.fine import FineUnit
-    from models.units.reference import ReferenceBody
+    from reference.body import ReferenceBody
     from tests.chains import TOOL_KEYS, coarse_interval, hand_region_data
     from tests.layered import DAMPED
 

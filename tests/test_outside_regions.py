@@ -108,7 +108,7 @@ def test_the_press_outside_is_the_monolithic_bodys_pressed_at_the_same_place(pre
     """The monolithic reference (both regions refined, one system, stepped at the device's step),
     pressed at x = y = 1 cm on its parent surface: the coarse unit's rendering within 3% RMS, and
     within 2% of the peak while held (measured: 1.5% and 1.6%)."""
-    from models.units.reference import ReferenceBody, covering
+    from reference.body import ReferenceBody, covering
 
     body = ReferenceBody(covering(BodyConfig()).layers(), SOFT_TISSUE, DAMPED, H_DEVICE, surface="outside")
     device = DeviceUnit(H_DEVICE, preset="press", start=OUTSIDE)

@@ -8,9 +8,10 @@ waits for the other at a coarse point. The scheme must be the sequential one, to
 import numpy as np
 import pytest
 
-from models.coupled import Load, TwoLevel, half_sine_pulse, smooth_indentation
+from reference.harness import Load, TwoLevel, half_sine_pulse, smooth_indentation
 from models.errors import ModelError
 from models.norton import Pipeline
+from reference.schemes import EndPipeline, provider_for
 from tests.layered import CENTRE_TOP, coupled_body
 
 H_FINE = 1e-3  # s
@@ -57,7 +58,7 @@ def test_the_next_f_eq0_is_this_f_eq1_and_the_rest_is_affine_in_the_port_force()
     rng = np.random.default_rng(7)
     n = 4
     B1, D = rng.normal(size=(n, n)), rng.normal(size=(n, n))
-    pipe = Pipeline(B1, D)
+    pipe = EndPipeline(B1, D)
     f_eq0, f_eq1, spec, u_free, held = (rng.normal(size=n) for _ in range(5))
     f0, f1, u = pipe.next_interval((f_eq0, f_eq1), spec, u_free, held, held)  # no change of force: the speculation
     assert np.array_equal(f0, f_eq1) and np.array_equal(f1, spec) and np.array_equal(u, u_free)
@@ -71,7 +72,7 @@ def test_the_mean_schemes_next_line_passes_through_the_formed_mean_with_the_chan
     rng = np.random.default_rng(8)
     n = 4
     B1, D = rng.normal(size=(n, n)), rng.normal(size=(n, n))
-    pipe = Pipeline(B1, D, "mean")
+    pipe = Pipeline(B1, D)
     f_eq0, f_eq1, spec, u_free, held = (rng.normal(size=n) for _ in range(5))
     delta = rng.normal(size=n)
     f0, f1, u = pipe.next_interval((f_eq0, f_eq1), spec, u_free, held, held + delta)
@@ -80,7 +81,7 @@ def test_the_mean_schemes_next_line_passes_through_the_formed_mean_with_the_chan
     assert np.allclose(f1 - f0, F - F_this, rtol=0, atol=1e-14)
     assert np.allclose(u, u_free + D @ delta, rtol=0, atol=1e-14)
     with pytest.raises(ModelError, match="unknown coupling scheme 'middle'"):
-        Pipeline(B1, D, "middle")
+        provider_for("dynamic", "middle")
 
 
 def test_pipelining_needs_the_dynamic_coupling():

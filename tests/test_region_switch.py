@@ -4,7 +4,7 @@
     x = 3.5 cm and slides 3 cm along x, so the active child changes once, in the overlap.
 
 The reference is the body refined over both regions and solved as one system at the fine step
-(models.units.reference), with the same device. The same switch runs on the paper's Hex20 block and
+(reference.body), with the same device. The same switch runs on the paper's Hex20 block and
 on that block cut into Tet10 (each brick into six; regions of the tetrahedra whose centroids lie in
 the bricks' regions, Tet10 children split 2 x 2 x 2 into eight).
 """
@@ -20,7 +20,7 @@ from models.fe import box_mesh
 from models.units.coarse import CoarseUnit
 from models.units.device import DeviceUnit
 from models.units.fine import FineUnit
-from models.units.reference import ReferenceBody, covering
+from reference.body import ReferenceBody, covering
 from orchestrator.fmi import FmuSlave
 from tests.chains import TOOL_KEYS, coarse_interval, hand_region_data
 from tests.layered import DAMPED

@@ -156,7 +156,8 @@ def test_tet_children_split_each_tet_into_eight_and_carry_the_parents_field_exac
 
 
 def test_m1_coupling_of_a_tet_parent_and_tet_children_equals_the_monolithic_body():
-    from models.coupled import CoupledBody, Load, Monolithic, TwoLevel, half_sine_pulse
+    from models.coupled import CoupledBody
+    from reference.harness import Load, Monolithic, TwoLevel, half_sine_pulse
     from models.fe import RayleighDamping
 
     layers, _ = tet_layers()

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from models.body import SOFT_TISSUE
-from models.coupled import Load, TwoLevel, half_sine_pulse
+from reference.harness import Load, TwoLevel, half_sine_pulse
 from models.errors import ModelError
 from models.units.coarse import CoarseUnit
 from models.units.device import DeviceUnit, trajectory_from_csv
@@ -372,11 +372,11 @@ def test_cutting_removes_elements_under_a_hard_press_and_keeps_the_port_valid():
 def test_a_cut_mid_interval_does_not_start_the_coarse_interval_again(monkeypatch):
     # A cut rebuilds the child's consumer with the same parent port: the interval under way goes on
     # (its profile, its running means), so the child starts each coarse interval once, cut or not.
-    from models.norton import ConsumerPort
+    from models.norton import MeanConsumer
 
     starts = []
-    original = ConsumerPort.start_interval
-    monkeypatch.setattr(ConsumerPort, "start_interval",
+    original = MeanConsumer.start_interval
+    monkeypatch.setattr(MeanConsumer, "start_interval",
                         lambda self, *args, **kwargs: starts.append(1) or original(self, *args, **kwargs))
     child, _, _ = cutting_chain(cut_force=0.02)
     assert child.cut_count > 0
@@ -403,7 +403,7 @@ def test_contact_point_lies_under_the_tool_between_nodes():
 
 
 def test_tool_port_from_cached_face_responses_equals_a_fresh_port():
-    from models.norton import ProviderPort
+    from models.norton import EndProvider
 
     fine = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH)
     fine.tool_outputs([0.0413, 0.0377, 0.05], 0.0)  # builds the consumer and the tool port
@@ -412,7 +412,7 @@ def test_tool_port_from_cached_face_responses_equals_a_fresh_port():
     for tip in ([0.0413, 0.0377, 0.05], [0.0416, 0.0379, 0.05], [0.0501, 0.0377, 0.05], [0.09, 0.07, 0.05]):
         point = fine.contact_point_for(tip)
         fine.tool.attach(stepper, point)
-        fresh = ProviderPort(stepper, interpolation=point.L @ fine.body.consumer_prolongation)
+        fresh = EndProvider(stepper, interpolation=point.L @ fine.body.consumer_prolongation)
         assert np.abs(fine.tool.port.matrix - fresh.matrix).max() <= 1e-10 * np.abs(fresh.matrix).max()
         assert np.abs(fine.tool.port._response - fresh._response).max() <= 1e-10 * np.abs(fresh._response).max()
         solved.append(len(fine.tool._responses[1]))
@@ -543,14 +543,14 @@ def test_late_port_data_move_the_devices_contact_point_only_part_way_along_the_n
 def test_the_child_sees_the_parents_port_spring_when_given_it_and_the_damper_alone_without():
     # docs/design.md, "The port's spring": region.S moves with the version as Z does; zeros (a provider
     # without it) leave the child with the damper Z alone
-    from models.norton import ProviderPort
+    from reference.schemes import StaticProvider
 
     where, press = centre_press()
     coarse, fine = started_chain()
     hand_region_data(coarse, fine)
     fine.tool_outputs(where, 0.0)
     c = fine.consumer
-    static = ProviderPort(coarse.port.stepper, coarse.body.port_provider, mode="static-schur").matrix
+    static = StaticProvider(coarse.port.stepper, coarse.body.port_provider, "static-schur").matrix
     assert np.abs(c.spring - static).max() <= 1e-9 * np.abs(static).max()  # the parent's static stiffness
     assert np.abs(c.damper - (c.matrix - 0.5 * coarse.H * c.spring)).max() <= 1e-12 * np.abs(c.matrix).max()
     plain = FineUnit(layers(), SOFT_TISSUE, DAMPED, H_FINE, 0, WIDTH)

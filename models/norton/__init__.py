@@ -1,6 +1,6 @@
 """The Norton port: a slow provider (step H) seen by a fast consumer (step h = H / m).
 
-Written by hand: this is the project's coupling scheme (DESIGN.md section 4). The port joins n DOFs of
+Written by hand: this is the project's coupling scheme (docs/design.md, "The Norton port"). The port joins n DOFs of
 the provider (selected by L) to n DOFs of the consumer. lambda is the force the consumer exerts on the
 provider at the port; the provider exerts -lambda on the consumer.
 
@@ -8,7 +8,7 @@ Dynamic mode, two schemes. Both offer the consumer the provider as a damper Z = 
 (N s/m) plus an equivalent force f_eq(theta), theta = (t - t_n) / H, over each coarse interval [t_n, t_n + H];
 Z sits in the consumer's damping matrix (implicit, factored once). They differ in what crosses back.
 
-"mean" (the region port's, REGION_SCHEME; docs/design.md, "The mean-force scheme"): the provider's
+"mean" (the region port's, MeanProvider and MeanConsumer; docs/design.md, "The mean-force scheme"): the provider's
 average-acceleration step is the trapezoidal rule, in which a load enters only through its mean over the
 step, and its mean port velocity is affine in that mean: V = v_free + Z^-1 (Lambda - Lambda_held). So:
 
@@ -47,7 +47,8 @@ since the interval before as its slope (docs/design.md, "The rest's trend"), not
 spring's, which the spring already follows. The energy identity holds with Z - H S / 2 in place of Z (both
 sides count the spring's work alike), and so does the reserve, which pays for that line as for F's.
 
-"end" (the tool port's, and the earlier region scheme; a Gravouil-Combescure-type coupling):
+"end" (the tool port's, EndProvider, whose consumer is the haptic device; on the region port the earlier
+scheme, kept for comparison in reference/schemes.py; a Gravouil-Combescure-type coupling):
 
 - provider: a free Newmark step with lambda_n held, giving v_free, and offers f_eq0 = lambda_n - Z v(t_n),
   f_eq1 = lambda_n - Z v_free; f_eq linear between them;
@@ -62,9 +63,9 @@ displacement u_P(t_n) (the port's ``u`` output), it adds to f_eq the bias g Z (u
 target that closes the gap in about H / g. The bias reaches the provider through lambda, so action equals
 reaction. The bias is an explicit spring between the two sides, so the gain is bounded: g = 1 made the
 undamped paper body grow after about 3000 intervals at m = 3, while g = 0.3 and 0.5 stayed bounded over
-10^4 intervals for m = 2..20 (tests/benchmarks/bench_coupling.py); DRIFT_GAIN = 0.3 keeps a margin.
+10^4 intervals for m = 2..20 (tests/benchmarks/bench_coupling.py); reference.schemes.DRIFT_GAIN = 0.3 keeps a margin.
 
-Static comparison modes (Astley & Hayward 1998, and its exact version): the provider is quasi-static
+Static comparison modes (Astley & Hayward 1998, and its exact version; reference/schemes.py): the provider is quasi-static
 and offers a static stiffness S instead of Z: one value per port DOF, S_ii = F_i / u_i with the rest of
 the parent free (the paper's), or the full Schur complement (L K*^-1 L^T)^-1. Over each interval it
 solves K* u = L^T lambda_n and offers the constant f_eq = lambda_n - S u_port; the consumer feels a
@@ -72,13 +73,14 @@ spring S plus -f_eq and returns lambda = f_eq + S u_port. With the full Schur co
 and the consumer sees the exact static condensation of the parent.
 
 The package: the shared parts (parts.py), the provider's side with its pipelining data (provider.py), the
-consumer's side (consumer.py).
+consumer's side (consumer.py), one class per scheme. The comparison variants (the "end" consumer, the static
+modes, the flat rest, the provider without its spring) and the two-level harness live in reference/, which
+the FMUs do not carry.
 """
 
-from models.norton.consumer import ConsumerPort, IntervalState
-from models.norton.parts import (DRIFT_GAIN, ENERGY_CAP, MODES, REGION_SCHEME, SCHEMES, FactoredInterpolation, inverse,
-                                 inverse3, port_damper, spring_from_flexibility)
-from models.norton.provider import Pipeline, ProviderPort
+from models.norton.consumer import ConsumerPort, IntervalState, MeanConsumer
+from models.norton.parts import ENERGY_CAP, check_port, port_damper, spring_from_flexibility
+from models.norton.provider import EndProvider, MeanProvider, Pipeline, ProviderPort
 
-__all__ = ["ConsumerPort", "DRIFT_GAIN", "ENERGY_CAP", "FactoredInterpolation", "IntervalState", "MODES", "Pipeline",
-           "ProviderPort", "REGION_SCHEME", "SCHEMES", "inverse", "inverse3", "port_damper", "spring_from_flexibility"]
+__all__ = ["ConsumerPort", "ENERGY_CAP", "EndProvider", "IntervalState", "MeanConsumer", "MeanProvider", "Pipeline",
+           "ProviderPort", "check_port", "port_damper", "spring_from_flexibility"]

@@ -1,5 +1,7 @@
-"""The consumer's side of a Norton port (ConsumerPort: the equivalent it steps against, the force it
-returns, its reserve) and the state of its interval (IntervalState). The method: models/norton/__init__.py."""
+"""The consumer's side of a Norton port: what every consumer shares (ConsumerPort: its stepper with the
+port's damper inside, the load it steps under), the mean-force scheme's consumer (MeanConsumer: the profile
+it steps against, the force it returns, its reserve) and the state of its interval (IntervalState). The
+"end" scheme's consumer is a comparison variant (reference/schemes.py). The method: models/norton/__init__.py."""
 
 import math
 from dataclasses import dataclass
@@ -8,8 +10,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from models.errors import ModelError
+from models.linalg import inverse
 from models.newmark import Newmark
-from models.norton.parts import DRIFT_GAIN, ENERGY_CAP, SCHEMES, _check_port, inverse, port_damper
+from models.norton.parts import ENERGY_CAP, check_port, port_damper
 
 
 @dataclass
@@ -34,81 +37,125 @@ class IntervalState:
 
 
 class ConsumerPort:
-    """Consumer side: builds the consumer's stepper with the port matrix inside, applies f_eq(theta).
+    """What every consumer side shares: its stepper, with the port's matrix joined to the consumer's, and
+    the load it steps under, f_ext - L^T f_eq(theta). A scheme's class adds the equivalent f_eq(theta) it
+    forms from what the provider offers (``start_interval``) and the force it returns (``port_force``).
 
     Args:
         M, C, K: the consumer's matrices (C may be None).
         h: consumer step, s.
         port_dofs: (n,) consumer DOFs of the port, in the provider's port order.
-        matrix: the provider's Z (dynamic) or S (static), (n, n).
-        mode: as the provider's.
+        matrix: the provider's Z, (n, n).
         bc, method, rayleigh, precision: passed to Newmark (C = alpha M + beta K before the port's matrix
             joins it).
-        drift_gain: g of the "end" scheme's drift correction; 0 switches it off (the "mean" scheme has none).
-        parts: Newmark's, for the consumer's system (dynamic mode: the matrix joins C, not K or M).
+        parts: Newmark's, for the consumer's system (the port's matrix joins C, not K or M).
         dissipation: the consumer's Newmark scheme (models.newmark.scheme); 0 is average acceleration.
-        scheme: the dynamic mode's "mean" or "end" scheme, as the provider's (module docstring).
-        energy_cap: the "mean" scheme's reserve, at most this fraction of the consumer's energy.
-        spring, H: the "mean" scheme's port spring S (the provider's ``spring``) and the provider's step H:
-            the consumer then sees the provider as that spring beside the damper Z - H S / 2 (docs/design.md,
-            "The port's spring"); None (default): the damper Z alone.
-        trend: beside a spring, the rest of the equivalent force g = F - S u_port(t_n) follows a line with
-            its change since the interval before (True, the default), or stays flat over the interval
-            (False: the scheme as the spring first had it; docs/design.md, "The rest's trend").
-
-    The "mean" scheme's consumer keeps, per interval: the profile's values at its steps' ends (``nodes``,
-    (m + 1, n), the first the load the acceleration holds), the running sums of their step means (plus,
-    beside a spring, its force at the interval's start: the sums of the force F refers to), its port
-    displacement at the interval's start, the port work so far, and across intervals its reserve.
-    A unit that steps the stepper itself (not with ``step``) calls ``after_step`` after each step.
     """
 
-    def __init__(self, M, C, K, h, port_dofs, matrix, mode="dynamic", bc=None, method=None, drift_gain=None,
-                 rayleigh=None, precision="double", parts=None, dissipation=0.0, scheme="end",
-                 energy_cap=ENERGY_CAP, spring=None, H=None, trend=True):
-        if scheme not in SCHEMES:
-            raise ModelError(f"unknown coupling scheme {scheme!r}; known: {', '.join(SCHEMES)}")
-        self.mode = mode
-        self.scheme = scheme if mode == "dynamic" else "end"
-        default_gain = DRIFT_GAIN if self.scheme == "end" else 0.0
-        self.drift_gain = (default_gain if drift_gain is None else float(drift_gain)) if mode == "dynamic" else 0.0
+    scheme = ""
+    mode = "dynamic"  # the reference package's static consumers say otherwise
+
+    def __init__(self, M, C, K, h, port_dofs, matrix, bc=None, method=None, rayleigh=None, precision="double",
+                 parts=None, dissipation=0.0):
         self.matrix = np.asarray(matrix, dtype=float)
         self.h = float(h)
-        self.energy_cap = float(energy_cap)
         n_dofs = M.shape[0]
         port = np.asarray(port_dofs, dtype=np.int64)
         if self.matrix.shape != (port.size, port.size):
             raise ModelError(f"port matrix must be {port.size} x {port.size}, got {self.matrix.shape}")
-        if spring is not None and self.scheme != "mean":
-            raise ModelError("a port spring belongs to the dynamic mean-force scheme only")
-        self.spring = None if spring is None else np.asarray(spring, dtype=float)
-        # the damper in the consumer's C: Z, or beside the spring Z - H S / 2
-        self.damper = self.matrix if spring is None else port_damper(self.matrix, self.spring, H)
-        self.H = None if spring is None else float(H)  # the provider's step the damper beside the spring is for
-        self.trend = bool(trend)
+        self.damper = self._damper()
         L = sp.csr_matrix((np.ones(port.size), (port, np.arange(port.size))), shape=(n_dofs, port.size))
         added = L @ sp.csr_matrix(self.damper) @ L.T
         C = sp.csr_matrix(C) if C is not None else sp.csr_matrix((n_dofs, n_dofs))
         self.own_K = sp.csr_matrix(K)
-        if mode == "dynamic":
-            C = C + added
-        else:
-            K = K + added
-        self.stepper = Newmark(M, C, K, h, bc=bc, method=method, rayleigh=rayleigh, precision=precision,
-                               parts=parts if mode == "dynamic" else None, dissipation=dissipation,
-                               spring=None if spring is None else (port, self.spring))
-        self.port = _check_port(self.stepper, port)
+        self.stepper = self._stepper(M, C, K, added, port, bc=bc, method=method, rayleigh=rayleigh,
+                                     precision=precision, parts=parts, dissipation=dissipation)
+        self.port = check_port(self.stepper, port)
         self.f_eq0 = self.f_eq1 = np.zeros(port.size)
-        self._Zinv = None  # "mean": the damper's inverse, for the budget, on first use
-        self.jumps = 0  # "mean": intervals whose profile had to start with a jump (statistics)
         self.reset_interval()
 
-    # --- the "mean" scheme's interval ----------------------------------------------------------------
+    def _damper(self) -> np.ndarray:
+        """The matrix the port adds to the consumer's C: Z."""
+        return self.matrix
+
+    def _stepper(self, M, C, K, added, port, **options) -> Newmark:
+        """The consumer's stepper, the port's damper in C."""
+        return Newmark(M, C + added, K, self.h, **options)
+
+    def reset_interval(self, f_end=None):
+        """No interval open (a scheme's class forgets what it kept of the last)."""
+
+    def load(self, theta: float, f_ext=None) -> np.ndarray:
+        """The consumer's load vector for a step ending at fraction ``theta``: f_ext - L^T f_eq(theta)."""
+        f_eq = self._f_eq(theta)
+        if f_ext is None:  # the port's DOFs are distinct: a scatter, no read
+            f = np.zeros(self.stepper.n_dofs)
+            f[self.port] = -f_eq
+            return f
+        f = np.array(f_ext, dtype=float)
+        f[self.port] -= f_eq
+        return f
+
+    def step(self, theta: float, f_ext=None, u_fixed=None) -> np.ndarray:
+        """One consumer step ending at fraction ``theta`` of the coarse interval."""
+        u = self.stepper.step(self.load(theta, f_ext), u_fixed)
+        self.after_step(theta)
+        return u
+
+    def after_step(self, theta: float):
+        """What a scheme counts after each step (a unit that steps the stepper itself calls it)."""
+
+    def energy(self, u=None, v=None) -> tuple[float, float]:
+        """(kinetic, strain) energy of the consumer's own body, without the port's spring, J (of the state
+        ``u``, ``v`` when given)."""
+        s = self.stepper
+        u, v = s.u if u is None else u, s.v if v is None else v
+        return 0.5 * v @ (s.M @ v), 0.5 * u @ (self.own_K @ u)
+
+
+class MeanConsumer(ConsumerPort):
+    """The mean-force scheme's consumer (the region port's, models/norton/__init__.py): it steps against
+    a profile whose mean over its steps is the provider's F, returns the mean of its port force over the
+    interval and keeps the energy the port dissipated as the reserve that bounds the profile's shape.
+
+    Args (besides ConsumerPort's):
+        energy_cap: the reserve, at most this fraction of the consumer's energy.
+        spring, H: the port spring S (the provider's ``spring``) and the provider's step H: the consumer
+            then sees the provider as that spring beside the damper Z - H S / 2 (docs/design.md, "The port's
+            spring"); None (default, a provider that offers no spring): the damper Z alone.
+
+    Per interval it keeps: the profile's values at its steps' ends (``nodes``, (m + 1, n), the first the
+    load the acceleration holds), the running sums of their step means (plus, beside a spring, its force
+    at the interval's start: the sums of the force F refers to), its port displacement at the interval's
+    start, the port work so far, and across intervals its reserve. A unit that steps the stepper itself
+    (not with ``step``) calls ``after_step`` after each step.
+    """
+
+    scheme = "mean"
+
+    def __init__(self, M, C, K, h, port_dofs, matrix, bc=None, method=None, rayleigh=None, precision="double",
+                 parts=None, dissipation=0.0, energy_cap=ENERGY_CAP, spring=None, H=None):
+        self.energy_cap = float(energy_cap)
+        self.spring = None if spring is None else np.asarray(spring, dtype=float)
+        self._spring_H = H
+        self._Zinv = None  # the damper's inverse, for the budget, on first use
+        self.jumps = 0  # intervals whose profile had to start with a jump (statistics)
+        super().__init__(M, C, K, h, port_dofs, matrix, bc=bc, method=method, rayleigh=rayleigh,
+                         precision=precision, parts=parts, dissipation=dissipation)
+        self.H = None if spring is None else float(H)  # the provider's step the damper beside the spring is for
+
+    def _damper(self) -> np.ndarray:
+        """Z, or beside the spring Z - H S / 2."""
+        return self.matrix if self.spring is None else port_damper(self.matrix, self.spring, self._spring_H)
+
+    def _stepper(self, M, C, K, added, port, **options) -> Newmark:
+        return Newmark(M, C + added, K, self.h, spring=None if self.spring is None else (port, self.spring), **options)
+
     def reset_interval(self, f_end=None):
         """No interval open and no reserve; the port load the stepper's acceleration holds is ``f_end``
         (default zero: a new child, or one the caller initializes with ``load(0.0)``)."""
         n = self.port.size
-        self.reserve = 0.0  # "mean": the energy the port has dissipated and not yet spent, J
+        self.reserve = 0.0  # the energy the port has dissipated and not yet spent, J
         self.f_end = np.zeros(n) if f_end is None else np.array(f_end, dtype=float)
         self.nodes = None
         self._cum = None  # running sums of the profile's step means, (m + 1, n)
@@ -119,7 +166,7 @@ class ConsumerPort:
         self._rest = None  # beside a spring: the last interval's g = F - S u_port(t_n), for the trend
 
     def interval_state(self) -> "IntervalState":
-        """Everything about the interval (and the f_eq of either scheme), to put back with
+        """Everything about the interval (and the offered f_eq), to put back with
         ``set_interval_state`` (arrays are replaced, never changed in place, so no copy is needed)."""
         return IntervalState(f_eq0=self.f_eq0, f_eq1=self.f_eq1, f_end=self.f_end, nodes=self.nodes, cum=self._cum,
                              u0=self._u0, m=self.m, work=self._work, u_prev=self._u_prev, lam_prev=self._lam_prev,
@@ -212,24 +259,11 @@ class ConsumerPort:
         self.f_end = np.array(load, dtype=float)
 
     def start_interval(self, f_eq0, f_eq1, H=None, provider_displacement=None):
-        """Receive the provider's equivalent forces for the coming coarse interval of length H.
-
-        "end": ``provider_displacement``, the provider's port displacement at the interval's start, feeds
-        the drift correction (skipped when not given). "mean": closes the interval before (its mean
-        force, the reserve) and forms this one's profile; without H (no provider yet) the interval is
-        one step.
-        """
-        if self.scheme == "mean":
-            self._start_mean(np.asarray(f_eq0, dtype=float), np.asarray(f_eq1, dtype=float), H)
-            return
-        bias = 0.0
-        if self.drift_gain and provider_displacement is not None:
-            gap = self.stepper.u[self.port] - np.asarray(provider_displacement, dtype=float)
-            bias = self.drift_gain * self.matrix @ gap / H
-        self.f_eq0 = np.asarray(f_eq0, dtype=float) + bias
-        self.f_eq1 = np.asarray(f_eq1, dtype=float) + bias
-
-    def _start_mean(self, f_eq0, f_eq1, H):
+        """Receive the provider's equivalent forces for the coming coarse interval of length H: close the
+        interval before (its mean force, the reserve) and form this one's profile; without H (no provider
+        yet) the interval is one step. ``provider_displacement`` is not used (the "end" scheme's drift
+        correction takes it)."""
+        f_eq0, f_eq1 = np.asarray(f_eq0, dtype=float), np.asarray(f_eq1, dtype=float)
         self._close_interval()
         m = 1 if not H else int(round(H / self.h))
         if H and (m < 1 or abs(m * self.h - H) > 1e-9 * H):
@@ -243,7 +277,7 @@ class ConsumerPort:
             held = self.spring @ s.u[self.port]
             rest = F - held
             # ... on the line of the rest's change since the interval before (not F's: the spring has that)
-            trend = rest - self._rest if self.trend and self._rest is not None else np.zeros_like(F)
+            trend = self._trend(rest)
             self._rest = rest
             nodes, jump = self._profile(rest, trend, m)
         if jump:
@@ -259,9 +293,12 @@ class ConsumerPort:
         self._lam_prev = self._received(nodes[0], s.u[self.port], s.v[self.port])
         self._work, self._steps = 0.0, 0
 
+    def _trend(self, rest) -> np.ndarray:
+        """The rest's slope over the coming interval: its change since the interval before (none after a
+        reset)."""
+        return rest - self._rest if self._rest is not None else np.zeros_like(rest)
+
     def _f_eq(self, theta: float) -> np.ndarray:
-        if self.scheme == "end":
-            return (1.0 - theta) * self.f_eq0 + theta * self.f_eq1
         if self.nodes is None:
             return self.f_end
         x = min(max(theta, 0.0), 1.0) * self.m
@@ -272,27 +309,10 @@ class ConsumerPort:
         w = x - k
         return (1.0 - w) * self.nodes[k] + w * self.nodes[min(k + 1, self.m)]
 
-    def load(self, theta: float, f_ext=None) -> np.ndarray:
-        """The consumer's load vector for a step ending at fraction ``theta``: f_ext - L^T f_eq(theta)."""
-        f_eq = self._f_eq(theta)
-        if f_ext is None:  # the port's DOFs are distinct: a scatter, no read
-            f = np.zeros(self.stepper.n_dofs)
-            f[self.port] = -f_eq
-            return f
-        f = np.array(f_ext, dtype=float)
-        f[self.port] -= f_eq
-        return f
-
-    def step(self, theta: float, f_ext=None, u_fixed=None) -> np.ndarray:
-        """One consumer step ending at fraction ``theta`` of the coarse interval."""
-        u = self.stepper.step(self.load(theta, f_ext), u_fixed)
-        self.after_step(theta)
-        return u
-
     def after_step(self, theta: float):
-        """"mean": count the step ending at fraction ``theta`` into the port's work (the stepper holds its
-        end state)."""
-        if self.scheme != "mean" or self.nodes is None:
+        """Count the step ending at fraction ``theta`` into the port's work (the stepper holds its end
+        state)."""
+        if self.nodes is None:
             return
         s = self.stepper
         u, f_eq = s.u[self.port], self._f_eq(theta)
@@ -308,36 +328,20 @@ class ConsumerPort:
         return lam if self.spring is None else lam + self.spring @ u
 
     def port_state(self, u=None, v=None) -> np.ndarray:
-        """The port's state the returned force refers to: velocity ("end" dynamic), displacement ("mean",
-        and the static modes), of the stepper or of the state ``u``, ``v``."""
-        if self.mode == "dynamic" and self.scheme == "end":
-            return (self.stepper.v if v is None else v)[self.port]
+        """The port's state the returned force refers to: its displacement, of the stepper or of ``u``."""
         return (self.stepper.u if u is None else u)[self.port]
-
-    def energy(self, u=None, v=None) -> tuple[float, float]:
-        """(kinetic, strain) energy of the consumer's own body, without the port's spring, J (of the state
-        ``u``, ``v`` when given)."""
-        s = self.stepper
-        u, v = s.u if u is None else u, s.v if v is None else v
-        return 0.5 * v @ (s.M @ v), 0.5 * u @ (self.own_K @ u)
 
     def force_terms(self):
         """What ``port_force`` needs of the interval, to evaluate it later (after the next one started)."""
-        if self.scheme == "end":
-            return (self.f_eq0, self.f_eq1)
         return (self._cum, self._u0, self.m, self.mean_force)
 
     def port_force(self, theta: float = 1.0, state=None, f_eq=None) -> np.ndarray:
-        """The consumer's port force, N. "end": lambda = f_eq(theta) + Z v_port at fraction ``theta``
-        (1: the interval's end). "mean": the mean over the interval's steps up to ``theta`` (1: the whole
+        """The consumer's port force, N: its mean over the interval's steps up to ``theta`` (1: the whole
         interval, Lambda), F-profile mean + Z (u_port - u_port(t_n)) / (theta H); at theta 0 the last
-        interval's. ``state``: the port velocity ("end") or displacement ("mean") (default the
-        stepper's, ``port_state()``); ``f_eq``: ``force_terms()`` of the interval (default the current one's)."""
+        interval's. ``state``: the port displacement (default the stepper's, ``port_state()``); ``f_eq``:
+        ``force_terms()`` of the interval (default the current one's)."""
         terms = self.force_terms() if f_eq is None else f_eq
         state = self.port_state() if state is None else state
-        if self.scheme == "end" or self.mode != "dynamic":
-            f_eq0, f_eq1 = terms
-            return (1.0 - theta) * f_eq0 + theta * f_eq1 + self.matrix @ state
         cum, u0, m, last = terms
         if cum is None:
             return last.copy()

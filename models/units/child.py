@@ -8,7 +8,7 @@ data are pushed to the unit served, with an overlapped parent's pipelining data 
 once per port version. The facades (fmus/child_facade.py) only declare variables and forward here.
 """
 
-from models.norton import REGION_SCHEME, Pipeline
+from models.norton import Pipeline
 
 FOLLOW = -1  # region_index of a child that serves whichever region the parent makes active
 PREPARE = ("all", "on_switch")
@@ -65,7 +65,7 @@ class RegionChild:
         n = self.unit.n
         f_spec, u_free, held, B1, D = pipelining
         if self._pipelined_by is None or self._pipelined_by[0] != version:
-            self._pipelined_by = (version, Pipeline(B1[:n, :n], D[:n, :n], REGION_SCHEME))
+            self._pipelined_by = (version, Pipeline(B1[:n, :n], D[:n, :n]))
         self.unit.set_pipeline(dict(spec=f_spec[:n].copy(), u_free=u_free[:n].copy(), held=held[:n].copy(),
                                     pipeline=self._pipelined_by[1], version=version))
 

@@ -6,7 +6,7 @@ from models.coupled import CoupledBody
 from models.errors import ModelError
 from models.fe.solvers import factorize
 from models.newmark import Newmark, effective_matrix
-from models.norton import REGION_SCHEME, Pipeline, ProviderPort, spring_from_flexibility
+from models.norton import MeanProvider, Pipeline, spring_from_flexibility
 from models.outside import OutsideFactor
 from models.units.contact import region_surface
 from models.units.handover import ChildStart
@@ -122,7 +122,7 @@ class CoarseUnit:
     def _pipeline_of(self, region, port) -> Pipeline:
         """``region``'s Pipeline (B1, D of its ``port``), formed on first need and kept."""
         if region not in self._pipelines:
-            self._pipelines[region] = Pipeline(*port.pipeline_matrices(), port.scheme)
+            self._pipelines[region] = Pipeline(*port.pipeline_matrices())
         return self._pipelines[region]
 
     def _whole_body(self) -> WholeBody:
@@ -148,12 +148,12 @@ class CoarseUnit:
             self._ports[region] = (body, port, start)
         return self._ports[region]
 
-    def _provider_port(self, body) -> ProviderPort:
+    def _provider_port(self, body) -> MeanProvider:
         """The region's provider port: its stepper factored for it, or (outside = "whole") with factors
         derived from the whole parent's (models.outside), which the whole body keeps anyway."""
         system = body.provider
         if self.outside == "own":
-            return ProviderPort(system.stepper(self.H, self.method), body.port_provider, scheme=REGION_SCHEME)
+            return MeanProvider(system.stepper(self.H, self.method), body.port_provider)
         whole = self._whole_body().stepper
         K_region, M_region = body.region_matrices
         effective_region = effective_matrix(M_region, self.damping.matrix(M_region, K_region), K_region, self.H,
@@ -168,8 +168,7 @@ class CoarseUnit:
         # the port's spring, the outside's static stiffness at the port, from the whole parent's K factor
         statics = OutsideFactor(self._whole_statics(), whole.bc.free, outside_free, K_region)
         spring = spring_from_flexibility(statics.columns(port_free)[port_free])
-        return ProviderPort(stepper, body.port_provider, response=response, gram=response[port_free],
-                            scheme=REGION_SCHEME, spring=spring)
+        return MeanProvider(stepper, body.port_provider, response=response, gram=response[port_free], spring=spring)
 
     def _whole_statics(self):
         """The whole parent's stiffness factored on its free DOFs (for the regions' port springs when their
@@ -319,7 +318,7 @@ class CoarseUnit:
         one, the free port displacement at t0 + H, the force held over this interval, the active port's
         Pipeline (B1, D: one solve of n columns, once per region) and the version they belong to; None
         over no region. Costs a speculative step, which the next step then reuses
-        (ProviderPort.speculate(keep=True)): with pipelining a coarse step costs one solve, as without; the
+        (MeanProvider.speculate(keep=True)): with pipelining a coarse step costs one solve, as without; the
         stepper's state is kept."""
         if self.active == WHOLE:
             return None

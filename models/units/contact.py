@@ -8,7 +8,8 @@ import ports
 import scipy.sparse as sp
 
 from models.errors import ModelError
-from models.norton import FactoredInterpolation, ProviderPort
+from models.linalg import FactoredInterpolation
+from models.norton import EndProvider
 
 
 def face_normal(mesh, e, f) -> np.ndarray:
@@ -215,7 +216,7 @@ class ToolPort:
 
     def __init__(self, prolongation, touch: ToolSurface):
         self.prolongation, self.touch = prolongation, touch
-        self.port = None  # ProviderPort
+        self.port = None  # EndProvider
         self._responses = (None, {})  # (stepper, support -> M~^-1 of the support's node rows)
         self.contact: ContactPoint | None = None
         self.version = 0
@@ -238,8 +239,8 @@ class ToolPort:
         if self.port is not None and self.port.stepper is stepper:
             self.port.move(rows.with_weights(S), response @ S, S.T @ gram @ S)  # a point further on
         else:
-            self.port = ProviderPort(stepper, interpolation=rows.with_weights(S), response=response @ S,
-                                     gram=S.T @ gram @ S)
+            self.port = EndProvider(stepper, interpolation=rows.with_weights(S), response=response @ S,
+                                    gram=S.T @ gram @ S)
         self.port.force = np.array(force, dtype=float)
         self.contact = point
         self.version += 1

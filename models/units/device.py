@@ -20,7 +20,7 @@ import numpy as np
 import ports
 
 from models.errors import ModelError
-from models.norton import inverse, inverse3
+from models.linalg import inverse, inverse3
 
 SURFACE_Z = 0.04  # m, top of the paper's block
 GAP_GAIN = 0.2

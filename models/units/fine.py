@@ -11,7 +11,7 @@ from models.coupled import CoupledBody
 from models.errors import ModelError
 from models.fe.solvers import check_precision
 from models.newmark import k_product, mass_factor
-from models.norton import REGION_SCHEME, ConsumerPort
+from models.norton import MeanConsumer
 from models.units.contact import ContactPoint, ToolPort, region_surface
 from models.units.handover import ChildStart
 
@@ -116,10 +116,9 @@ class FineUnit:
         self._csys = csys
         previous, carried = self.consumer, False
         spring = self._spring()
-        self.consumer = ConsumerPort(csys.M, csys.C, csys.K, self.h, self.body.port_consumer, r["Z"],
+        self.consumer = MeanConsumer(csys.M, csys.C, csys.K, self.h, self.body.port_consumer, r["Z"],
                                      bc=csys.bc, method=self.method, rayleigh=csys.rayleigh, precision=self.precision,
-                                     parts=csys.stepper_parts, dissipation=self.dissipation, scheme=REGION_SCHEME,
-                                     spring=spring, H=r["H"] if spring is not None else None)
+                                     parts=csys.stepper_parts, dissipation=self.dissipation, spring=spring, H=r["H"] if spring is not None else None)
         if previous is not None:
             old, s = previous.stepper, self.consumer.stepper
             s.u, s.v, s.a, s.steps = old.u.copy(), old.v.copy(), old.a.copy(), old.steps
@@ -331,7 +330,7 @@ class FineUnit:
         self.time, self._force_terms = state["time"], _copied(state["force_terms"])
 
 
-def _same_port(a: ConsumerPort, b: ConsumerPort) -> bool:
+def _same_port(a: MeanConsumer, b: MeanConsumer) -> bool:
     """Whether two consumers see the same parent port (Z, and the spring and the step it goes with)."""
     return np.array_equal(a.matrix, b.matrix) and _same_spring(a.spring, a.H, b.spring, b.H)
 

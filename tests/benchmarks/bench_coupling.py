@@ -18,7 +18,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from models.body import SOFT_TISSUE  # noqa: E402
-from models.coupled import Load, Monolithic, TwoLevel, half_sine_pulse, smooth_indentation  # noqa: E402
+from reference.harness import Load, Monolithic, TwoLevel, half_sine_pulse, smooth_indentation  # noqa: E402
 from models.errors import ModelError  # noqa: E402
 from models.fe import Dirichlet, box_mesh, mass, stiffness  # noqa: E402
 from models.newmark import Newmark  # noqa: E402

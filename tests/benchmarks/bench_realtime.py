@@ -55,7 +55,7 @@ from models.units.coarse import CoarseUnit  # noqa: E402
 from models.units.contact import ToolPort, ToolSurface  # noqa: E402
 from models.units.device import DeviceUnit  # noqa: E402
 from models.units.fine import FineUnit  # noqa: E402
-from models.units.reference import ReferenceBody, covering  # noqa: E402
+from reference.body import ReferenceBody, covering  # noqa: E402
 from tests.benchmarks.bench_fe import machine  # noqa: E402
 from tests.chains import TOOL_KEYS, hand_region_data  # noqa: E402
 from tests.layered import DAMPED  # noqa: E402
