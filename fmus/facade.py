@@ -287,7 +287,7 @@ def check_step(h: float, step: float):
 # Inside an FMU the units factor with numpy and scipy only (SuperLU, or the dense inverse where
 # SuperLU's factors are dense: models.fe.solvers): with cholespy loaded in FMUs, a process that ran three
 # different ones aborted at exit ("corrupted double-linked list") in about 9 runs out of 20, also
-# when the factor objects were freed at fmi2Terminate, and again once in two runs on 2026-12-12.
+# when the factor objects were freed at fmi2Terminate.
 # Those aborts had causes of their own (orchestrator.fmi.free_and_unload, hold_pythonfmu_library):
 # with them fixed, cholespy inside the FMUs aborted none of 60 such processes, but the palpation
 # loop was no faster (tests/benchmarks/bench_compare.py: 1.02x, 0.98x, 1.01x at 1, 4, 8 kHz). So the

@@ -3,9 +3,8 @@
 Written by hand: the Woodbury identity applied to the multi-layer mesh's structure (no library offers a
 factor "of this one less those elements"). The coarse unit steps the parent without the active region's
 elements (K*, M*, C* on the outside nodes), and on a large body factoring that matrix, and its mass
-matrix for the consistent start, took tens of seconds per region at its first switch (36k DOFs: 41 s
-each, against 4 s for what this builds, measured 2026-12-20 on a loaded machine; docs/design.md,
-"Region switching on a large body").
+matrix for the consistent start, takes tens of seconds per region, ten times what this builds
+(docs/design.md, "Region switching on a large body").
 
 Write X for a matrix of the whole parent (its effective matrix M + gamma H C + beta H^2 K, or its mass
 matrix) on its free DOFs, factored once. Its DOFs split into the outside ones, O (the outside nodes'),

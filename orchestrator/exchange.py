@@ -8,8 +8,8 @@ What travels: units (FMU, step), parameters and fixed inputs as start values, an
 one variable-to-variable link (a port expands to its variables). What does not: activation conditions
 (neither format has them; exporting a description that has some is refused), FMI 3 arrays (both formats
 as written here connect scalars: export the FMI 2 build of our units) and the fast-first order
-(another master steps every unit on the values of its last communication point: see README, "Other
-masters"). Written by hand: both are small XML formats and no maintained Python writer fits.
+(another master steps every unit on the values of its last communication point: see docs/design.md,
+"Three levels, one order of exchange"). Written by hand: both are small XML formats and no maintained Python writer fits.
 """
 
 import zipfile

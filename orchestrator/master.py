@@ -34,7 +34,7 @@ The device of the paper's demo then costs one call per fine step instead of four
 
 ``algorithm = "jacobi"`` in a description drops phase 1: every unit steps on the values moved at the
 last tick, as fixed-step masters such as libcosim do. That is only for comparisons: a Norton port's
-provider then corrects with the consumer's force of one step before (see README, "Other masters").
+provider then corrects with the consumer's force of one step before (docs/design.md, "Three levels, one order of exchange").
 """
 
 import math

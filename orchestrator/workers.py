@@ -8,9 +8,9 @@ are prepared in the worker too, so a move sends a short key and its values, not 
 
 A worker never outlives the master: it asks the kernel to kill it when its parent dies
 (PR_SET_PDEATHSIG, Linux), ignores Ctrl-C (the master stops the run and then its workers), and exits
-when its pipe closes. Values go through the pipe, pickled: shared memory blocks with sequence counters
-come with the real-time mode, where the device loop must not wait for a reply (docs/design.md,
-"Concurrent execution").
+when its pipe closes. Values go through the pipe, pickled; a unit on the wall clock (orchestrator.paced)
+meets the master in a shared memory block instead, so that its loop never waits for a reply
+(docs/design.md, "Real time: the device never waits").
 """
 
 import multiprocessing

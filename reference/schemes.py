@@ -34,6 +34,7 @@ class EndConsumer(ConsumerPort):
     displacements (``drift_gain`` g, DRIFT_GAIN by default; 0 switches it off)."""
 
     scheme = "end"
+    jumps = 0  # its force never starts an interval with a jump (MeanConsumer's statistics)
 
     def __init__(self, M, C, K, h, port_dofs, matrix, drift_gain=None, **options):
         self.drift_gain = DRIFT_GAIN if drift_gain is None else float(drift_gain)

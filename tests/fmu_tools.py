@@ -2,7 +2,7 @@
 
 simulate_fmu leaves an instance it was given to its caller; this one frees it and unloads its library
 once, while Python is alive, having first loaded the copy that keeps a pythonfmu library from being the
-one left at exit (orchestrator.fmi.hold_pythonfmu_library, free_and_unload: README, "Benchmarks").
+one left at exit (orchestrator.fmi.hold_pythonfmu_library, free_and_unload: docs/design.md, "Processes at exit").
 """
 
 import shutil

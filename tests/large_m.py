@@ -95,7 +95,7 @@ def force_errors(name: str, E: float, m: int, scheme: str = "mean", clock=None,
                  spring: bool = True, trend: bool = True) -> tuple[float, float, float]:
     """(coupled error, bar, seconds per coarse interval): RMS force errors over 1 s against the monolithic
     body at h, relative to the reference's RMS; ``clock`` (a time.perf_counter) times the coupled run.
-    ``spring``: the mean scheme's port spring (False: the damper alone, as before issue 21); ``trend``: the
+    ``spring``: the mean scheme's port spring (False: the damper alone); ``trend``: the
     rest of the equivalent force beside it on the line of its change (False: flat)."""
     b, load, reference = _indentation(name, E)
     n = 1000 // m

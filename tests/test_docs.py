@@ -80,6 +80,33 @@ def test_every_link_in_the_readme_and_docs_resolves():
     assert not broken, "\n".join(broken)
 
 
+def test_every_section_named_in_the_sources_and_docs_exists():
+    """A reference such as docs/design.md, "The port's spring" (or README, "Tutorial") in a source file, a
+    test or a page names a heading of that file: the heading itself, or its start before a colon."""
+    import re
+
+    def headings(path):
+        return {line.lstrip("#").strip() for line in path.read_text().splitlines() if line.startswith("#")}
+
+    pattern = re.compile(r'((?:docs/)?\w+\.md|README),?\s+"([^"]+)"')
+    files = [p for d in ("models", "fmus", "orchestrator", "ports", "reference", "tests") for p in (ROOT / d).rglob("*.py")]
+    broken, seen = [], 0
+    for file in [*files, ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        text = re.sub(r"\s*\n\s*(#\s*)?", " ", file.read_text())  # a reference may wrap, in a comment too
+        for doc, section in pattern.findall(text):
+            name = doc.rsplit("/", 1)[-1]
+            target = ROOT / "README.md" if doc == "README" else next(
+                (t for t in (ROOT / "docs" / name, ROOT / name) if t.exists()), None)
+            if target is None:
+                broken.append(f"{file.relative_to(ROOT)}: {doc}: no such file")
+                continue
+            seen += 1
+            if not any(h == section or h.startswith(section + ":") for h in headings(target)):
+                broken.append(f'{file.relative_to(ROOT)}: {doc}, "{section}": no such heading')
+    assert seen > 20  # the pattern still finds the references
+    assert not broken, "\n".join(broken)
+
+
 def test_the_anchor_rule_matches_githubs():
     assert _anchors("# Real time: the device on the wall clock\n## Where no child region is\n## Notes\n## Notes") == {
         "real-time-the-device-on-the-wall-clock", "where-no-child-region-is", "notes", "notes-1"}

@@ -62,7 +62,7 @@ from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver
 from orchestrator.fmi import hold_pythonfmu_library
 structure, slave, refs, steps, fmu = sys.argv[1], sys.argv[2], json.loads(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
-hold_pythonfmu_library(fmu)  # before libcosim loads our FMUs (README, "Benchmarks")
+hold_pythonfmu_library(fmu)  # before libcosim loads our FMUs (docs/design.md, "Processes at exit")
 log_output_level(CosimLogLevel.ERROR)
 execution = CosimExecution.from_osp_config_file(structure)
 observer = CosimObserver.create_last_value()
