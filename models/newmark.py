@@ -170,6 +170,11 @@ class Newmark:
             self._mass_factor = mass_factor(self._parts, self.M, self.bc, self.method)
         return self
 
+    @property
+    def factor(self):
+        """The effective matrix's factor on the free DOFs (``solve``), as the steps use it."""
+        return self._factor
+
     def mass_factorization(self):
         """M's factor on the free DOFs (made now if it was not)."""
         return self.prepare()._mass_factor

@@ -12,8 +12,8 @@ import ports
 from orchestrator.conformance import check_port
 from orchestrator.description import SystemDescription
 from orchestrator.errors import ScenarioError
-from orchestrator.system import (_INDEX, Link, ResolvedSystem, _did_you_mean, _entries, _shape,
-                                 _shape_text, _size, base_name, expand, parameter_problem, stop_problems,
+from orchestrator.system import (ENTRY_INDEX, Link, ResolvedSystem, did_you_mean, entries_named, variable_shape,
+                                 shape_text, variable_size, base_name, expand, parameter_problem, stop_problems,
                                  value_problems)
 
 
@@ -125,7 +125,7 @@ def signal_links(check: Checking, c, failed: set) -> list:
     outs, ins = expand(by_unit[a], pa), expand(by_unit[b], pb)
     if not outs or not ins:
         unit, name, what = (a, pa, "output") if not outs else (b, pb, "input")
-        check.add(f"unit {unit}: no {what} {name!r}{_did_you_mean(by_unit[unit], name, what)}")
+        check.add(f"unit {unit}: no {what} {name!r}{did_you_mean(by_unit[unit], name, what)}")
         failed.add(b)
         return []
     wrong = [(u, n, c) for u, names, c in ((a, outs, "output"), (b, ins, "input")) for n in names[:1]
@@ -134,15 +134,15 @@ def signal_links(check: Checking, c, failed: set) -> list:
         for u, n, causality in wrong:
             check.add(f"unit {u}: {n} is {by_unit[u][n].causality}, not an {causality}")
         return []
-    arrays = [(u, n) for u, names in ((a, outs), (b, ins)) for n in names[:1] if _shape(by_unit[u][n])]
+    arrays = [(u, n) for u, names in ((a, outs), (b, ins)) for n in names[:1] if variable_shape(by_unit[u][n])]
     if arrays and (len(outs) != 1 or len(ins) != 1):
         (u, n), = arrays[:1]
         check.add(f"{u}.{n} is an array and the other side is not: an FMI 3 array moves whole, to an array of the "
                   "same shape (build both units for the same FMI version)")
         return []
-    if arrays and _shape(by_unit[a][outs[0]]) != _shape(by_unit[b][ins[0]]):
-        check.add(f"{a}.{pa} is {_shape_text(by_unit[a][outs[0]])} but {b}.{pb} is "
-                  f"{_shape_text(by_unit[b][ins[0]])}: an array moves whole, to one of its shape")
+    if arrays and variable_shape(by_unit[a][outs[0]]) != variable_shape(by_unit[b][ins[0]]):
+        check.add(f"{a}.{pa} is {shape_text(by_unit[a][outs[0]])} but {b}.{pb} is "
+                  f"{shape_text(by_unit[b][ins[0]])}: an array moves whole, to one of its shape")
         return []
     if len(outs) != len(ins):
         check.add(f"{a}.{pa} has {len(outs)} entries but {b}.{pb} has {len(ins)}")
@@ -171,7 +171,7 @@ def port_links(check: Checking, desc: SystemDescription, c, failed: set) -> tupl
         check.add(f"{a}.{pa} and {b}.{pb} are both providers (both output {pa}.f_eq0)")
         return [], None
     pair = (providers[0], b if providers[0] == a else a) if providers else None
-    sizes = {u: sum(_size(by_unit[u][n]) for n in f_eq0[u]) for u, p in sides.items()}
+    sizes = {u: sum(variable_size(by_unit[u][n]) for n in f_eq0[u]) for u, p in sides.items()}
     if 0 in sizes.values() and len(set(sizes.values())) > 1:
         norton, plain = (a, b) if sizes[a] else (b, a)
         check.add(f"{norton}.{sides[norton]} is a Norton port (it has f_eq0) but {plain}.{sides[plain]} is not")
@@ -179,8 +179,8 @@ def port_links(check: Checking, desc: SystemDescription, c, failed: set) -> tupl
     if len(set(sizes.values())) > 1:
         check.add(f"port sizes differ: {a}.{pa} has n = {sizes[a]}, {b}.{pb} has n = {sizes[b]}")
         return [], pair
-    arrays = {u: any(_shape(v) for n, v in by_unit[u].items() if n.startswith(p + ".")) for u, p in sides.items()}
-    entries = {u: any(_INDEX.match(n) for n in by_unit[u] if n.startswith(p + ".")) for u, p in sides.items()}
+    arrays = {u: any(variable_shape(v) for n, v in by_unit[u].items() if n.startswith(p + ".")) for u, p in sides.items()}
+    entries = {u: any(ENTRY_INDEX.match(n) for n in by_unit[u] if n.startswith(p + ".")) for u, p in sides.items()}
     if arrays[a] != arrays[b] and (entries[a] or entries[b]):
         fmi3, fmi2 = (a, b) if arrays[a] else (b, a)
         check.add(f"{fmi3}.{sides[fmi3]} has array variables (FMI 3) but {fmi2}.{sides[fmi2]} has scalar entries "
@@ -219,8 +219,8 @@ def _port_direction(check: Checking, desc: SystemDescription, src, ps, dst, pd, 
             check.add(f"unit {dst}: input {pd}.{rest} has no matching output {ps}.{rest} in {src}")
         elif vo.type != vi.type:
             check.add(f"{src}.{ps}.{rest} is {vo.type} but {dst}.{pd}.{rest} is {vi.type}")
-        elif _shape(vo) != _shape(vi):
-            check.add(f"{src}.{ps}.{rest} is {_shape_text(vo)} but {dst}.{pd}.{rest} is {_shape_text(vi)}")
+        elif variable_shape(vo) != variable_shape(vi):
+            check.add(f"{src}.{ps}.{rest} is {shape_text(vo)} but {dst}.{pd}.{rest} is {shape_text(vi)}")
         else:
             # a port's impedance changes only with its version, and the version itself needs moving only
             # when it changes
@@ -290,12 +290,12 @@ def source_rules(check: Checking, desc: SystemDescription, links: list, paramete
             elif len(src) > 1 and not all(_exclusive(desc, x, y) for i, x in enumerate(src) for y in src[i + 1:]):
                 clashing.setdefault((base_name(name), ", ".join(x.source for x in src)), []).append(name)
         for (base, units), entries in clashing.items():
-            check.add(f"unit {unit}: input {_entries(base, entries)} has two sources ({units}) that can be active "
+            check.add(f"unit {unit}: input {entries_named(base, entries)} has two sources ({units}) that can be active "
                       "together")
         if unit in failed:
             continue
         for base, entries in unconnected.items():
-            check.add(f"unit {unit}: input {_entries(base, entries)} is not connected (connect it, or give it a value "
+            check.add(f"unit {unit}: input {entries_named(base, entries)} is not connected (connect it, or give it a value "
                       "under parameters)")
 
 

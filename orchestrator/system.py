@@ -15,7 +15,7 @@ from pathlib import Path
 import ports
 from orchestrator.description import SystemDescription
 
-_INDEX = re.compile(r"^(?P<base>.+?)\[(?P<idx>[\d,]+)\]$")
+ENTRY_INDEX = re.compile(r"^(?P<base>.+?)\[(?P<idx>[\d,]+)\]$")
 
 
 @dataclass(frozen=True)
@@ -59,20 +59,20 @@ def expand(names: dict, name: str) -> list[str]:
     """``name`` itself, or all entries ``name[...]`` of a vector or matrix, in index order."""
     if name in names:
         return [name]
-    entries = [n for n in names if n.startswith(name + "[") and _INDEX.match(n) and _INDEX.match(n)["base"] == name]
-    return sorted(entries, key=lambda n: tuple(int(i) for i in _INDEX.match(n)["idx"].split(",")))
+    entries = [n for n in names if n.startswith(name + "[") and ENTRY_INDEX.match(n) and ENTRY_INDEX.match(n)["base"] == name]
+    return sorted(entries, key=lambda n: tuple(int(i) for i in ENTRY_INDEX.match(n)["idx"].split(",")))
 
 
-def _size(v) -> int:
+def variable_size(v) -> int:
     return getattr(v, "size", 1)
 
 
-def _shape(v) -> tuple:
+def variable_shape(v) -> tuple:
     return tuple(getattr(v, "shape", ()) or ())
 
 
-def _shape_text(v) -> str:
-    shape = _shape(v)
+def shape_text(v) -> str:
+    shape = variable_shape(v)
     return f"an array of shape {list(shape)}" if shape else "a scalar"
 
 
@@ -81,7 +81,7 @@ def elements(v) -> list[str]:
     for an FMI 3 array, as the FMI 2 build names its scalars."""
     import itertools
 
-    shape = _shape(v)
+    shape = variable_shape(v)
     if not shape:
         return [v.name]
     return [ports.fmi2_entry(v.name, *(i + 1 for i in index)) for index in itertools.product(*(range(d) for d in shape))]
@@ -110,11 +110,11 @@ def parameter_problem(v, value, entries=None) -> str | None:
             return f"has {len(entries)} entries, got {value!r}"
         bad = [x for x in flat_values(value) if not _fits(v.type, x, _native(v))]
         return f"entries are {v.type}, got {bad[0]!r}" if bad else None
-    shape = _shape(v)
+    shape = variable_shape(v)
     if shape:
         given = _nested_shape(value)
-        if given not in (shape, (_size(v),)):
-            return (f"is an array of shape {list(shape)}: give a TOML array of {_size(v)} values"
+        if given not in (shape, (variable_size(v),)):
+            return (f"is an array of shape {list(shape)}: give a TOML array of {variable_size(v)} values"
                     f"{' (or nested lists, row-major)' if len(shape) > 1 else ''}, got {value!r}")
         bad = [x for x in flat_values(value) if not _fits(v.type, x, _native(v))]
         return f"entries are {v.type}, got {bad[0]!r}" if bad else None
@@ -195,16 +195,16 @@ def stop_problems(desc: SystemDescription, ticks: dict, base_tick: Fraction, sto
 
 def base_name(name: str) -> str:
     """``x`` of ``x[2]`` or ``x[1,3]``; a scalar's own name."""
-    m = _INDEX.match(name)
+    m = ENTRY_INDEX.match(name)
     return m["base"] if m else name
 
 
-def _entries(base: str, entries: list) -> str:
+def entries_named(base: str, entries: list) -> str:
     """How a problem names the entries of one vector it concerns: the entry itself, or all of them at once."""
     return entries[0] if len(entries) == 1 else f"{base} ({len(entries)} entries)"
 
 
-def _did_you_mean(variables: dict, name: str, causality: str) -> str:
+def did_you_mean(variables: dict, name: str, causality: str) -> str:
     """' (did you mean ...?)' with the closest names of that causality, or nothing."""
     import difflib
 

@@ -48,7 +48,7 @@ class ProviderPort:
             self.matrix = self._impedance(gram)
         else:
             L_free = self.L[:, stepper.bc.free]
-            self._response = stepper._factor.solve(L_free.T.toarray())
+            self._response = stepper.factor.solve(L_free.T.toarray())
             self.matrix = self._impedance(L_free @ self._response)
         self.force = np.zeros(self.n)
 

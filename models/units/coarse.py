@@ -159,7 +159,7 @@ class CoarseUnit:
         effective_region = effective_matrix(M_region, self.damping.matrix(M_region, K_region), K_region, self.H,
                                             whole.gamma, whole.beta)
         outside_free = node_dofs(body.region.outside_nodes)[system.bc.free]
-        effective = OutsideFactor(whole._factor, whole.bc.free, outside_free, effective_region)
+        effective = OutsideFactor(whole.factor, whole.bc.free, outside_free, effective_region)
         masses = OutsideFactor(whole.mass_factorization(), whole.bc.free, outside_free, M_region)
         stepper = Newmark(system.M, system.C, system.K, self.H, bc=system.bc, method=self.method,
                           rayleigh=system.rayleigh, parts={("mass factor", self.method): masses}, factor=effective)

@@ -257,7 +257,7 @@ class ToolPort:
             dofs = (3 * np.asarray(point.nodes)[:, None] + np.arange(3)).ravel()
             rows = sp.csr_matrix(self.prolongation[dofs])
             free_rows = rows[:, stepper.bc.free]
-            response = stepper._factor.solve(free_rows.T.toarray())  # (n_free, 3 n_nodes)
+            response = stepper.factor.solve(free_rows.T.toarray())  # (n_free, 3 n_nodes)
             cache[point.support] = (FactoredInterpolation(np.eye(len(dofs)), rows), response, free_rows @ response)
         return cache[point.support]
 

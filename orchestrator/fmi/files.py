@@ -86,7 +86,7 @@ def binary_problem(fmu) -> str | None:
         return None
     with zipfile.ZipFile(fmu) as z:
         names = z.namelist()
-    folder = "binaries/" + (platform if md.fmiVersion.startswith("2") else _fmi3_platform())
+    folder = "binaries/" + (platform if md.fmiVersion.startswith("2") else fmi3_platform())
     if f"{folder}/{md.coSimulation.modelIdentifier}{sharedLibraryExtension}" in names:
         return None
     has = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
@@ -105,7 +105,7 @@ def unsupported(fmu) -> str | None:
     return None
 
 
-def _fmi3_platform() -> str:
+def fmi3_platform() -> str:
     from fmpy import platform_tuple
 
     return platform_tuple
@@ -214,11 +214,11 @@ def binary_value(value) -> bytes:
         raise ScenarioError(f"a Binary value is written as hex digits, got {value!r}") from None
 
 
-def _text(value) -> str:
+def as_text(value) -> str:
     return value.decode("utf-8", "replace") if isinstance(value, bytes) else str(value)
 
 
-def _raise_status(status):
+def raise_status(status):
     from fmpy.fmi1 import FMICallException
 
     raise FMICallException(function="fmi2", status=status)

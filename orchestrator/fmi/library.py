@@ -3,7 +3,7 @@ library held once per process, the instance freed and the library unloaded once.
 
 from pathlib import Path
 
-from orchestrator.fmi.files import _fmi3_platform, model_description
+from orchestrator.fmi.files import fmi3_platform, model_description
 
 
 def free_and_unload(fmu):
@@ -35,7 +35,7 @@ def library_path(unzipdir, md) -> Path:
     """Where fmpy loads the co-simulation library of the FMU extracted at ``unzipdir`` from."""
     from fmpy import platform, sharedLibraryExtension
 
-    folder = _fmi3_platform() if md.fmiVersion.startswith("3") else platform
+    folder = fmi3_platform() if md.fmiVersion.startswith("3") else platform
     return Path(unzipdir, "binaries", folder, md.coSimulation.modelIdentifier + sharedLibraryExtension)
 
 

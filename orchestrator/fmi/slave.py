@@ -4,7 +4,7 @@ import math
 from pathlib import Path
 
 from orchestrator.errors import ScenarioError
-from orchestrator.fmi.files import (CALLS, DISCARD, ERROR, FATAL, WARNING, _raise_status, _text, binary_value,
+from orchestrator.fmi.files import (CALLS, DISCARD, ERROR, FATAL, WARNING, raise_status, as_text, binary_value,
                                     kind, model_description, shape_of)
 from orchestrator.fmi.library import free_and_unload, hold_pythonfmu_library, library_path
 from orchestrator.system import flat_values
@@ -58,7 +58,7 @@ class FmuSlave:
         self._mode = "instantiated"  # then "initializing" (configure), "stepping" (setup)
 
     def _keep_message(self, message, status=0):
-        text = _text(message)
+        text = as_text(message)
         self.messages.append(text)
         if status == WARNING and text not in self.warnings:  # said once each: the run prints them at the end
             self.warnings.append(text)
@@ -190,7 +190,7 @@ class FmuSlave:
     def _raw_call(self, what, fn, *args):
         status = fn(self.fmu.component, *args)
         if status > 1:  # fmi2Warning / fmi3Warning: anything worse fails
-            self._call(what, _raise_status, status)
+            self._call(what, raise_status, status)
 
     def save(self):
         return self._call("saving state", self.fmu.getFMUState)
@@ -274,7 +274,7 @@ class Fmi2Slave(FmuSlave):
     def get_values(self, vtype: str, refs: list) -> list:
         """The values of ``refs``."""
         if vtype == "String":  # fmpy gives bytes: a CSV wants the text
-            return [_text(x) for x in self._call("reading outputs", self.fmu.getString, refs)]
+            return [as_text(x) for x in self._call("reading outputs", self.fmu.getString, refs)]
         fn, vrs, n, values = self._prepared("Get", vtype, refs)
         self._raw_call("reading outputs", fn, vrs, n, values)
         return values[:]
@@ -323,7 +323,7 @@ class Fmi2Slave(FmuSlave):
                     from orchestrator.errors import Finished
 
                     raise Finished(self.name, t + h)
-                self._call(f"step at t = {t:g} s", _raise_status, status)
+                self._call(f"step at t = {t:g} s", raise_status, status)
         return do_step
 
     def _terminated(self) -> bool:
@@ -411,7 +411,7 @@ class Fmi3Slave(FmuSlave):
             got = self._call("reading outputs", getattr(self.fmu, "get" + CALLS.get(native, native)), picked,
                              self.count(picked))
             if native == "String":
-                got = [_text(x) for x in got]
+                got = [as_text(x) for x in got]
             pos = 0
             for i, r in zip(where, picked):
                 size = self._sizes.get(r, 1)
@@ -471,7 +471,7 @@ class Fmi3Slave(FmuSlave):
         def do_step(t, h):
             status = fn(component, t, h, True, *flags)
             if status > 1:
-                self._call(f"step at t = {t:g} s", _raise_status, status)
+                self._call(f"step at t = {t:g} s", raise_status, status)
             if terminate.value:  # terminateSimulation: the run ends here, normally
                 from orchestrator.errors import Finished
 
