@@ -29,10 +29,9 @@ def _flip(causality: str, role: str) -> str:
 
 
 def _group(variables, prefix):
-    """base name -> {index tuple or (): Variable} for the variables under ``prefix.``: an FMI 2 entry
-    under its index, an FMI 3 array under every index it holds (from 1), a scalar under ()."""
-    import itertools
-
+    """base name -> {index tuple, (), or None: Variable} for the variables under ``prefix.``: an FMI 2 entry
+    under its index (from 1), a scalar under (), an FMI 3 array under None (once: an n x n array of a wide
+    port has millions of entries)."""
     groups = defaultdict(dict)
     for v in variables:
         if not v.name.startswith(prefix + "."):
@@ -42,8 +41,7 @@ def _group(variables, prefix):
         if m:
             groups[m["base"]][tuple(int(i) for i in m["idx"].split(","))] = v
         elif getattr(v, "shape", ()):
-            for idx in itertools.product(*(range(1, d + 1) for d in v.shape)):
-                groups[rest][idx] = v
+            groups[rest][None] = v
         else:
             groups[rest][()] = v
     return groups
@@ -123,7 +121,8 @@ def _shape_text(shape, n):
 
 
 def _port_size(groups):
-    sizes = [max(i[0] for i in groups[b]) for b in (ports.F_EQ0, ports.F_EQ1, ports.F) if b in groups and () not in groups[b]]
+    sizes = [groups[b][None].shape[0] if None in groups[b] else max(i[0] for i in groups[b])
+             for b in (ports.F_EQ0, ports.F_EQ1, ports.F) if b in groups and () not in groups[b]]
     return max(sizes) if sizes else None
 
 
