@@ -7,10 +7,11 @@ import numpy as np
 
 import ports
 
-from fmus.facade import (FMU_FACTORIZATION, INPUT, OUTPUT, STEP, TOOL_OUTPUTS, TOOL_SIZE, DerivedOutputs,
-                         Initialization, Integer, body_material, body_parameters, body_problems, check_step, guarded,
-                         read_config, tool_values_of)
+from fmus.facade import (FMU_FACTORIZATION, INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, TOOL_SIZE,
+                         DerivedOutputs, Initialization, Integer, body_material, body_parameters, body_problems,
+                         check_step, guarded, read_config, tool_values_of)
 from models.bodyconfig import BodyConfig
+from models.reduction import DEFAULT_MODES, REDUCTIONS
 from models.units.coarse import OUTSIDE, WHOLE, WHOLE_ROWS, CoarseUnit
 
 
@@ -45,6 +46,12 @@ class CoarseMesh(DerivedOutputs, Initialization):
         v.text("outside", self, "outside", description="where a region's factors come from: own (factored for it), "
                "whole (from the whole parent's: one solve of the port's width per region) or auto (whole above "
                f"{WHOLE_ROWS} parent DOFs)")
+        self.reduction, self.modes = "none", DEFAULT_MODES
+        v.text("reduction", self, "reduction", description="none: a region's provider steps the parent outside it; "
+               "modal: the outside reduced to its lowest modes and the static response to the port's loads (a "
+               "step costs what the port's size does; statics exact; the basis kept on disk for the next start)")
+        v.scalar("modes", self, "modes", PARAMETER, kind=Integer, low=0,
+                 description="reduction = modal: the vibration modes kept beside the port's static modes")
         v.matrix("region.Z", self, "Z", w, w, OUTPUT, description="equivalent impedance, N s/m")
         v.matrix("region.S", self, "S", w, w, OUTPUT, description="port spring: the parent's static stiffness at "
                  "the port (changes with Z), N/m; the child sees it beside the damper Z - H S / 2")
@@ -116,12 +123,17 @@ class CoarseMesh(DerivedOutputs, Initialization):
         problems = body_problems(self, self.regions, lowest=WHOLE)
         if self.outside not in OUTSIDE:
             problems.append(f"outside must be one of {', '.join(OUTSIDE)}, got {self.outside!r}")
+        if self.reduction not in REDUCTIONS:
+            problems.append(f"reduction must be one of {', '.join(REDUCTIONS)}, got {self.reduction!r}")
+        if self.modes < 0:
+            problems.append(f"modes must be at least 0, got {self.modes}")
         return problems
 
     def _build(self):
         material, damping = body_material(self)
         self.unit = CoarseUnit(self.config.layers(), material, damping, self.step_size, self.width,
-                               region=self.region_index, method=FMU_FACTORIZATION, outside=self.outside)
+                               region=self.region_index, method=FMU_FACTORIZATION, outside=self.outside,
+                               reduction=self.reduction, modes=self.modes)
         if self.prepare == "all":
             self.unit.prepare()  # no assembly mid-run (else each region's at its first switch)
         self.unit.start(0.0)

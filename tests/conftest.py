@@ -22,6 +22,17 @@ _ONE_BLAS_THREAD = threadpool_limits(limits=1)
 ELEMENT_NAMES = list(ELEMENTS)
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _basis_cache(tmp_path_factory):
+    """The reduced bases of a test run in its own folder (models.reduction), not in the user's cache; the
+    FMUs and worker processes the tests start inherit it."""
+    from models.reduction import CACHE_ENV
+
+    if CACHE_ENV not in os.environ:
+        os.environ[CACHE_ENV] = str(tmp_path_factory.mktemp("basis-cache"))
+    yield
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261212)

@@ -8,6 +8,7 @@ from models.fe.solvers import factorize
 from models.newmark import Newmark, effective_matrix
 from models.norton import MeanProvider, Pipeline, spring_from_flexibility
 from models.outside import OutsideFactor
+from models import reduction as reductions
 from models.units.contact import region_surface
 from models.units.handover import ChildStart
 from models.units.whole import WholeBody
@@ -71,6 +72,11 @@ class CoarseUnit:
         outside: how a region's provider gets its factors: "own" (factored for the region), "whole" (from
             the whole parent's, models.outside: a k-column solve instead of two factorizations), or "auto":
             "whole" for a parent of more than WHOLE_ROWS DOFs.
+        reduction: "none" (the default: a region's provider steps the parent outside it) or "modal" (it
+            steps the outside reduced to its ``modes`` lowest vibration modes and the static response to the
+            port's loads, models.reduction: a coarse step then costs what the port's size does, statics stay
+            exact, and the basis is kept on disk for the next start). With "modal" the whole parent, which
+            renders the tool over no region, is factored at the first time the tool leaves every region.
 
     After ``start()`` the outputs hold for [t0, t0 + H]; ``step(port_force, tool_position, release)``
     takes the child's port force at t0 + H, corrects, switches region if the tool asks for it, and
@@ -78,9 +84,18 @@ class CoarseUnit:
     """
 
     def __init__(self, layers, material, damping, H: float, width: int, region: int = 0, method=None,
-                 hysteresis: float = 0.1, outside: str = "auto"):
+                 hysteresis: float = 0.1, outside: str = "auto", reduction: str = "none",
+                 modes: int = reductions.DEFAULT_MODES):
         if outside not in OUTSIDE:
             raise ModelError(f"outside must be one of {', '.join(OUTSIDE)}, got {outside!r}")
+        if reduction not in reductions.REDUCTIONS:
+            raise ModelError(f"reduction must be one of {', '.join(reductions.REDUCTIONS)}, got {reduction!r}")
+        if int(modes) != modes or modes < 0:
+            raise ModelError(f"modes must be a whole number of at least 0, got {modes!r}")
+        self.reduction, self.modes = reduction, int(modes)
+        self._bases = {}  # region -> its ReducedSystem ("modal")
+        self.basis = None  # the active region's ReducedSystem ("modal"), else None
+        self.cache_hits = 0  # regions whose basis came from the disk cache
         self.layers, self.material, self.damping, self.H, self.width = layers, material, damping, H, width
         self.method, self.hysteresis = method, hysteresis
         self.outside = ("whole" if layers.parent.n_dofs > WHOLE_ROWS else "own") if outside == "auto" else outside
@@ -109,7 +124,8 @@ class CoarseUnit:
             _, port, start = self._port_for(region)
             port.stepper.prepare()
             start.prepare()
-        self._whole_body().prepare()
+        if self.reduction == "none":  # reduced, the whole parent's factor waits for the tool to leave the regions
+            self._whole_body().prepare()
         return self
 
     def prepare_pipelines(self):
@@ -143,7 +159,7 @@ class CoarseUnit:
             n = body.port_provider.size
             if n > self.width:
                 raise ModelError(f"region {region} has {n} port DOFs, more than the port width {self.width}")
-            port = self._provider_port(body)
+            port = self._reduced_port(region, body) if self.reduction == "modal" else self._provider_port(body)
             start = ChildStart(body, body.consumer, region_surface(body.region), self.method)
             self._ports[region] = (body, port, start)
         return self._ports[region]
@@ -170,6 +186,23 @@ class CoarseUnit:
         spring = spring_from_flexibility(statics.columns(port_free)[port_free])
         return MeanProvider(stepper, body.port_provider, response=response, gram=response[port_free], spring=spring)
 
+    def _reduced_port(self, region, body) -> MeanProvider:
+        """The region's provider on the outside reduced to its basis (models.reduction), from the disk
+        cache when a basis of the same matrices is there; else built with a factor of the outside's K."""
+        system = body.provider
+
+        def make_solve():
+            return factorize(system.bc.reduce(system.K), self.method).solve
+
+        basis, hit = reductions.cached(system, body.port_provider, make_solve, self.modes)
+        self._bases[region] = basis
+        self.cache_hits += hit
+        return MeanProvider(basis.stepper(self.H, self.method), interpolation=basis.L)
+
+    def _physical(self, x) -> np.ndarray:
+        """The outside's state of every outside DOF from the active provider's (reduced: T q)."""
+        return x if self.basis is None else self.basis.physical(x)
+
     def _whole_statics(self):
         """The whole parent's stiffness factored on its free DOFs (for the regions' port springs when their
         factors come from the whole parent's): once, on first need."""
@@ -182,15 +215,16 @@ class CoarseUnit:
         if not 0 <= region < len(self.layers.regions):
             raise ModelError(f"no child region {region}; there are {len(self.layers.regions)}")
         self.body, self.port, _ = self._port_for(region)
+        self.basis = self._bases.get(region)
         self.active, self.n = region, self.body.port_provider.size
         self.version += 1
         s = self.port.stepper
         dofs = node_dofs(self.body.region.outside_nodes)
         u, v = self.full_u[dofs], self.full_v[dofs]
+        if self.basis is not None:  # the basis's part of the outside's state
+            u, v = self.basis.project(u), self.basis.project(v)
         lam = np.zeros(self.n) if lam is None else lam
-        f = np.zeros(s.n_dofs)
-        f[self.port.port] = lam
-        s.initialize(u, v, f)
+        s.initialize(u, v, self.port.L.T @ lam)
         self.port.force = lam
 
     def region_for(self, position) -> int:
@@ -211,7 +245,7 @@ class CoarseUnit:
         else:
             s, old = self.port.stepper, self.body.region
             outside = node_dofs(old.outside_nodes)
-            self.full_u[outside], self.full_v[outside] = s.u, s.v
+            self.full_u[outside], self.full_v[outside] = self._physical(s.u), self._physical(s.v)
             inner = np.setdiff1d(old.parent_nodes, old.outside_nodes)
             if release is not None:
                 pos = np.searchsorted(old.parent_nodes, inner)
@@ -267,7 +301,7 @@ class CoarseUnit:
         if self.active == WHOLE:
             return self.whole.now()[0].copy()
         u = self.full_u.copy()
-        u[node_dofs(self.body.region.outside_nodes)] = self.outside_u0
+        u[node_dofs(self.body.region.outside_nodes)] = self._physical(self.outside_u0)
         if release_u is not None:
             nodes = self.body.region.parent_nodes
             inner = ~np.isin(nodes, self.body.region.outside_nodes)
@@ -278,7 +312,7 @@ class CoarseUnit:
         """(u, v) at t0 of the active region's parent nodes, ``parent_nodes`` order: the child's start."""
         full_u, full_v = self.full_u.copy(), self.full_v.copy()
         outside = node_dofs(self.body.region.outside_nodes)
-        full_u[outside], full_v[outside] = self.outside_u0, self.outside_v0
+        full_u[outside], full_v[outside] = self._physical(self.outside_u0), self._physical(self.outside_v0)
         dofs = node_dofs(self.body.region.parent_nodes)
         return full_u[dofs], full_v[dofs]
 
@@ -294,8 +328,8 @@ class CoarseUnit:
             return
         s = self.port.stepper
         self.outside_u0, self.outside_v0 = s.u.copy(), s.v.copy()  # the state at t0, before the free step
-        self.u0 = s.u[self.port.port].copy()
-        self.v0 = s.v[self.port.port].copy()
+        self.u0 = self.port.values(s.u)
+        self.v0 = self.port.values(s.v)
         self.f_eq0, self.f_eq1 = self.port.free_step()
 
     def step(self, port_force, tool_position=None, release=None, tool_force=None, tool_f_eq=None):
@@ -324,7 +358,7 @@ class CoarseUnit:
             return None
         pipeline = self._pipeline_of(self.active, self.port)
         s = self.port.stepper
-        return dict(spec=self.port.speculate(keep=True), u_free=s.u[self.port.port].copy(),
+        return dict(spec=self.port.speculate(keep=True), u_free=self.port.values(s.u),
                     held=self.port.force.copy(), pipeline=pipeline, version=self.version)
 
     def padded(self, x) -> np.ndarray:
@@ -378,6 +412,7 @@ class CoarseUnit:
             return
         if state["active"] != self.active:
             self.body, self.port, _ = self._port_for(state["active"])
+            self.basis = self._bases.get(state["active"])
             self.active, self.n = state["active"], self.body.port_provider.size
         s = self.port.stepper
         s.u, s.v, s.a = (np.copy(state[k]) for k in ("u", "v", "a"))

@@ -193,7 +193,8 @@ class Layers:
         from orchestrator import fmi, master
 
         raw, initialize = fmi.FmuSlave._raw_call, master.Master.initialize
-        makers = {name: getattr(fmi.FmuSlave, name) for name in ("_fmi2_do_step", "_fmi3_do_step")}
+        makers = {(cls, name): getattr(cls, name) for cls, name in ((fmi.Fmi2Slave, "_fmi2_do_step"),
+                                                                     (fmi.Fmi3Slave, "_fmi3_do_step"))}
         layers = self
 
         def raw_call(slave, what, fn, *args):
@@ -232,13 +233,13 @@ class Layers:
                     layers._wrap(o)
 
         fmi.FmuSlave._raw_call, master.Master.initialize = raw_call, initialized
-        for name, make in makers.items():
-            setattr(fmi.FmuSlave, name, timed_steps(make))
+        for (cls, name), make in makers.items():
+            setattr(cls, name, timed_steps(make))
 
         def undo():
             fmi.FmuSlave._raw_call, master.Master.initialize = raw, initialize
-            for name, make in makers.items():
-                setattr(fmi.FmuSlave, name, make)
+            for (cls, name), make in makers.items():
+                setattr(cls, name, make)
         return undo
 
     def _wrap(self, facade):
