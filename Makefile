@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo fe-demo test bench fmus venv clean figures units-doc organ large live vendor-three
+.PHONY: demo fe-demo test bench fmus venv clean figures units-doc organ large xlarge live vendor-three
 
 venv: $(STAMP)
 
@@ -34,6 +34,12 @@ organ: $(STAMP)
 large: $(STAMP)
 	$(VENV)/bin/norton-cosim build --config models/bodies/large.toml --out fmus/build/large --no-validate
 	$(VENV)/bin/norton-cosim run models/systems/large.toml --haptic-loop
+
+# The extra-large body (100k parent DOFs): its FMUs, and a deterministic run. The first run builds its
+# coarse mesh's reduced bases (about 6 minutes, 4 GB); the next reads them from the disk cache.
+xlarge: $(STAMP)
+	$(VENV)/bin/norton-cosim build --config models/bodies/xlarge.toml --out fmus/build/xlarge --no-validate
+	$(VENV)/bin/norton-cosim run models/systems/xlarge.toml
 
 # The paper's body on the wall clock, touched from the browser: open the address it prints.
 live: $(FMUS)

@@ -58,6 +58,7 @@ class ReducedSystem:
         self.rayleigh = (float(rayleigh[0]), float(rayleigh[1]))
         self.frequencies = np.asarray(frequencies, dtype=float)
         self._M = sp.csr_matrix(M)
+        self._T32 = None  # T in single precision, for ``shown``, made on first use
 
     @property
     def size(self) -> int:
@@ -75,6 +76,13 @@ class ReducedSystem:
     def physical(self, q) -> np.ndarray:
         """T q: the state of every DOF of the system."""
         return self.T @ q
+
+    def shown(self, q) -> np.ndarray:
+        """T q in single precision (7 digits, half the bytes of T to read), for a field that is only shown or
+        recorded: on a body of 100k DOFs forming it is most of a coarse step's cost."""
+        if self._T32 is None:
+            self._T32 = self.T.astype(np.float32)
+        return (self._T32 @ np.asarray(q, dtype=np.float32)).astype(float)
 
     def project(self, u) -> np.ndarray:
         """q = T^T M u, the basis's part of the physical state ``u`` (exact for a u in the basis)."""

@@ -297,11 +297,13 @@ class CoarseUnit:
 
     def field(self, release_u=None) -> np.ndarray:
         """Displacement of every parent node (n_parent_dofs,), m: the provider's, and inside the active
-        region the child's released values when given (else the last parent values there)."""
+        region the child's released values when given (else the last parent values there). A field to show:
+        on a reduced outside formed in single precision (ReducedSystem.shown)."""
         if self.active == WHOLE:
             return self.whole.now()[0].copy()
         u = self.full_u.copy()
-        u[node_dofs(self.body.region.outside_nodes)] = self._physical(self.outside_u0)
+        shown = self.outside_u0 if self.basis is None else self.basis.shown(self.outside_u0)
+        u[node_dofs(self.body.region.outside_nodes)] = shown
         if release_u is not None:
             nodes = self.body.region.parent_nodes
             inner = ~np.isin(nodes, self.body.region.outside_nodes)
@@ -309,12 +311,20 @@ class CoarseUnit:
         return u
 
     def hand_over(self) -> tuple[np.ndarray, np.ndarray]:
-        """(u, v) at t0 of the active region's parent nodes, ``parent_nodes`` order: the child's start."""
-        full_u, full_v = self.full_u.copy(), self.full_v.copy()
-        outside = node_dofs(self.body.region.outside_nodes)
-        full_u[outside], full_v[outside] = self._physical(self.outside_u0), self._physical(self.outside_v0)
-        dofs = node_dofs(self.body.region.parent_nodes)
-        return full_u[dofs], full_v[dofs]
+        """(u, v) at t0 of the active region's parent nodes, ``parent_nodes`` order: the child's start (the
+        provider's state on those of them it has, reduced: only their rows of T q)."""
+        region = self.body.region
+        dofs = node_dofs(region.parent_nodes)
+        u, v = self.full_u[dofs], self.full_v[dofs]  # copies (fancy indexing)
+        shared = np.isin(region.parent_nodes, region.outside_nodes)
+        where = node_dofs(np.flatnonzero(shared))
+        rows = node_dofs(np.searchsorted(region.outside_nodes, region.parent_nodes[shared]))
+        if self.basis is None:
+            u[where], v[where] = self.outside_u0[rows], self.outside_v0[rows]
+        else:
+            T = self.basis.T[rows]
+            u[where], v[where] = T @ self.outside_u0, T @ self.outside_v0
+        return u, v
 
     # --- stepping ------------------------------------------------------------------------------
     def start(self, t0: float = 0.0):

@@ -48,8 +48,8 @@ sys.path.insert(0, str(ROOT))
 from tests.benchmarks.bench_fe import machine  # noqa: E402
 
 SYSTEMS = ROOT / "models" / "systems"
-BODIES = ("paper", "organ", "large")
-SECONDS = {"paper": 3.0, "organ": 1.0, "large": 1.0}
+BODIES = ("paper", "organ", "large", "xlarge")
+SECONDS = {"paper": 3.0, "organ": 1.0, "large": 1.0, "xlarge": 1.0}
 
 
 class Kernels:
@@ -134,10 +134,10 @@ def description(body: str, scratch: Path) -> Path:
         path.write_text(large_description(scratch))
         return path
     out, config = (ROOT / "fmus" / "build", []) if body == "paper" else (
-        ROOT / "fmus" / "build" / "organ", ["--config", str(ROOT / "models" / "bodies" / "organ.toml")])
+        ROOT / "fmus" / "build" / body, ["--config", str(ROOT / "models" / "bodies" / f"{body}.toml")])
     if not all((out / f"{n}.fmu").is_file() for n in ("CoarseMesh", "FineMesh", "HapticDevice")):
         subprocess.run([CLI, "build", *config, "--out", str(out), "--no-validate"], check=True, capture_output=True)
-    return SYSTEMS / ("palpation.toml" if body == "paper" else "organ.toml")
+    return SYSTEMS / ("palpation.toml" if body == "paper" else f"{body}.toml")
 
 
 def measure(body: str, seconds: float, scratch: Path) -> dict:
