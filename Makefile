@@ -65,7 +65,7 @@ figures: $(STAMP)
 	$(PY) docs/draw_slide.py
 
 units-doc: $(FMUS)
-	$(VENV)/bin/norton-cosim describe $(FMUS) --out docs/units.md
+	$(VENV)/bin/norton-cosim describe $(FMUS) --units-doc --out docs/units.md
 
 fe-demo: $(STAMP)
 	$(PY) -m models.demo --out results/fe-demo

@@ -146,7 +146,7 @@ def cmd_plot(args) -> int:
 def cmd_describe(args) -> int:
     from orchestrator.describe import reference
 
-    text = reference(args.fmu) + "\n"
+    text = reference(args.fmu, units_doc=args.units_doc) + "\n"
     if args.out:
         args.out.write_text(text)
         print(f"wrote {args.out}")
@@ -221,6 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("describe", help="every parameter, input and output of FMUs, as a Markdown reference")
     d.add_argument("fmu", nargs="+", type=Path)
     d.add_argument("--out", type=Path, help="write to this file instead of printing")
+    d.add_argument("--units-doc", action="store_true",
+                   help="under docs/units.md's heading (our default build's units: `make units-doc`)")
     d.set_defaults(func=cmd_describe)
     c = sub.add_parser("check", help="check FMUs: fmpy validation plus the Norton port rules")
     c.add_argument("fmu", nargs="+", type=Path)

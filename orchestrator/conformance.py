@@ -63,6 +63,7 @@ def check_port(variables: list[Variable], prefix: str, role: str) -> list[str]:
     if role not in ROLES:
         return [f"port {prefix}: role must be provider or consumer, got {role!r}"]
     groups = _group(variables, prefix)
+    fmi3 = _fmi3(variables)
     problems = []
     spec = dict(PORT_VARIABLES)
     if prefix == "tool" or "normal" in groups:
@@ -78,7 +79,8 @@ def check_port(variables: list[Variable], prefix: str, role: str) -> list[str]:
         causality = _flip(provider_causality, role)
         entries = groups.get(base)
         if not entries:
-            problems.append(f"{name}: missing ({causality} {vtype}{'' if shape == '1' else ' ' + _shape_text(shape, n)})")
+            problems.append(f"{name}: missing ({causality} {_type_name(vtype, fmi3)}"
+                            f"{'' if shape == '1' else ' ' + _shape_text(shape, n)})")
             continue
         if shape == "1":
             problems += _check_scalar(entries, name, vtype, causality)
@@ -142,10 +144,25 @@ def _check_kind(v: Variable, vtype, causality):
     return [f"{v.name}: {why}" for why in _kind_problems(v, vtype, causality)]
 
 
+# how a problem names a port type in an FMI 3 unit (its own type names; any integer type is accepted)
+FMI3_TYPES = {"Real": "Float64", "Integer": "Int64", "Boolean": "Boolean", "String": "String"}
+
+
+def _fmi3(variables) -> bool:
+    """Whether the variables are an FMI 3 unit's (their own type names are FMI 3's)."""
+    return any(v.native in ("Float64", "Float32") or (v.native or "").startswith(("Int", "UInt")) for v in variables)
+
+
+def _type_name(vtype: str, fmi3: bool) -> str:
+    return FMI3_TYPES.get(vtype, vtype) if fmi3 else vtype
+
+
 def _kind_problems(v: Variable, vtype, causality) -> list[str]:
     problems = []
     if v.type != vtype:
-        problems.append(f"type {v.type}, expected {vtype}")
+        fmi3 = _fmi3([v])
+        wanted = _type_name(vtype, fmi3) + (" (or another integer type)" if fmi3 and vtype == "Integer" else "")
+        problems.append(f"type {v.native if fmi3 and v.native else v.type}, expected {wanted}")
     if v.causality != causality:
         problems.append(f"causality {v.causality}, expected {causality}")
     allowed = ("continuous", "discrete") if vtype == "Real" else ("discrete",)

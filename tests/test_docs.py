@@ -24,6 +24,18 @@ def test_describe_names_sizes_units_and_ranges(tiny):
     assert "| `tool.normal` | Float64 | 3 |" in text  # an FMI 3 array, with its size
 
 
+def test_describe_prints_the_units_doc_heading_only_when_asked(tiny, capsys):
+    # docs/units.md's heading speaks of our default build: not of any FMU a user describes
+    from orchestrator.cli import main
+
+    assert main(["describe", str(tiny["HapticDevice"])]) == 0
+    plain = capsys.readouterr().out
+    assert plain.startswith("## HapticDevice") and "default body" not in plain and "# The units' variables" not in plain
+    assert main(["describe", str(tiny["HapticDevice"]), "--units-doc"]) == 0
+    doc = capsys.readouterr().out
+    assert doc.startswith("# The units' variables") and doc.endswith(plain)
+
+
 def test_describe_reads_an_fmi2_build_the_same_way(tiny2):
     from orchestrator.describe import describe
 

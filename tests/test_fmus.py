@@ -144,7 +144,14 @@ def test_fmi3_port_problems_are_named_per_array(tiny, tmp_path):
         n = dims(ET.fromstring(z.read("modelDescription.xml")), "region.f_eq0")[0]
     missing = broken_copy(tiny["CoarseMesh"], tmp_path / "missing.fmu",
                           lambda root: root.find("ModelVariables").remove(variable(root, "region.f")))
-    assert f"region.f: missing (input Real [{n}])" in check_fmu(missing, PORTS["CoarseMesh"], validate_model=False)
+    assert f"region.f: missing (input Float64 [{n}])" in check_fmu(missing, PORTS["CoarseMesh"], validate_model=False)
+    # FMI 3's own type names, in what is missing and in what is wrong
+
+    def float_version(root):
+        variable(root, "region.version").tag = "Float64"
+    floating = broken_copy(tiny["CoarseMesh"], tmp_path / "floating.fmu", float_version)
+    assert "region.version: type Float64, expected Int64 (or another integer type)" in check_fmu(
+        floating, PORTS["CoarseMesh"], validate_model=False)
 
     def flat_z(root):
         z = variable(root, "region.Z")
