@@ -42,7 +42,10 @@ def cmd_build(args) -> int:
 
 def cmd_check(args) -> int:
     from orchestrator.conformance import check_fmu
+    from orchestrator.errors import ScenarioError
 
+    if args.behaviour and (not args.port or len(args.port) != 1):
+        raise ScenarioError(["--behaviour needs the one port to run the unit on: --port NAME:ROLE (tool:consumer)"])
     status = 0
     for fmu in args.fmu:
         ports = dict(args.port) if args.port else None
@@ -54,7 +57,43 @@ def cmd_check(args) -> int:
                 print(f"  {p}")
         else:
             print(f"{fmu}: conforms")
+        if args.behaviour and not problems:
+            status = max(status, _behaviour(fmu, *args.port[0], args))
     return status
+
+
+def _parameters(items) -> dict:
+    """NAME=VALUE pairs as a dict, each VALUE read as TOML, a bare word (sign, nan) as a string."""
+    import re
+    import tomllib
+
+    from orchestrator.errors import ScenarioError
+
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ScenarioError([f"--parameter {item!r}: expected NAME=VALUE"])
+        word = re.fullmatch(r"[A-Za-z_][\w.-]*", value.strip()) and value.strip() not in ("true", "false")
+        try:
+            out[name.strip()] = value.strip() if word else tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[name.strip()] = value
+    return out
+
+
+def _behaviour(fmu, port, role, args) -> int:
+    from fmus.build import DEFAULT_OUT
+    from orchestrator.behaviour import FAIL, check_behaviour
+
+    findings = check_behaviour(fmu, port, role, args.partners or DEFAULT_OUT, args.seconds,
+                               _parameters(args.parameter))
+    failed = [f for f in findings if f.status == FAIL]
+    print(f"{fmu}: behaviour on {port} as {role}, {args.seconds:g} s against the paper's body: "
+          f"{len(failed)} rule{'s' if len(failed) != 1 else ''} broken")
+    for f in findings:
+        print(f"  {f.line()}")
+    return 1 if failed else 0
 
 
 def cmd_run(args) -> int:
@@ -229,6 +268,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--port", action="append", type=_port, metavar="NAME:ROLE",
                    help="port to check, role provider or consumer (default: the ports the FMU appears to offer)")
     c.add_argument("--ports-only", action="store_true", help="skip fmpy's validation (slow on wide ports)")
+    c.add_argument("--behaviour", action="store_true",
+                   help="also run the unit briefly against reference partners on its --port and report the port "
+                   "rules its behaviour breaks (a consumer of the tool port so far)")
+    c.add_argument("--partners", type=Path, help="folder of the default build's FMUs the unit runs against "
+                   "(default: where `norton-cosim build` writes them)")
+    c.add_argument("--seconds", type=float, default=1.0, help="simulated seconds of the behavioural run (default 1)")
+    c.add_argument("--parameter", action="append", default=[], metavar="NAME=VALUE",
+                   help="a parameter of the unit for the behavioural run (VALUE as in TOML; repeatable)")
     c.set_defaults(func=cmd_check)
     return parser
 

@@ -1,0 +1,204 @@
+"""``norton-cosim check --behaviour``: a unit run briefly against reference partners on one port, and the
+port rules its behaviour breaks (docs/ports.md), one line each.
+
+The interface check (orchestrator.conformance) says whether a unit has the port's variables; this says
+whether it uses them as the contract says. Today it checks a consumer of the tool port (a haptic device)
+against the paper's body (the shipped CoarseMesh and FineMesh FMUs of the default build): the unit runs
+as the device of a palpation system for ``seconds``, with its own default parameters, and its recorded
+force and position are held against the body's normal; then, alone, it steps twice from one saved state.
+What is not checked yet is said, not passed.
+"""
+
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.errors import ScenarioError, SimulationError
+
+PASS, FAIL, SKIP = "pass", "FAIL", "not checked"
+DUT = "unit"  # the checked unit's name in the system it runs in
+PARTNERS = ("CoarseMesh", "FineMesh")  # the default build's FMUs it runs against
+
+
+@dataclass
+class Finding:
+    rule: str
+    status: str
+    detail: str
+
+    def line(self) -> str:
+        return f"{self.status:>11}  {self.rule}: {self.detail}"
+
+
+def _system(fmu: Path, partners: Path, seconds: float, parameters: dict) -> str:
+    """A palpation system with ``fmu`` as its device (its ``parameters`` given): the paper's body, the unit
+    pressing where it will."""
+    import tomli_w
+
+    coarse, fine = (Path(partners) / f"{name}.fmu" for name in PARTNERS)
+    lines = [f"stop_time = {seconds!r}", "output_interval = 0.001", "visual_interval = 1.0", "",
+             "[units.coarse]", f'fmu = "{coarse}"', "step = 0.01", ""]
+    for k in (0, 1):
+        lines += [f"[units.fine{k}]", f'fmu = "{fine}"', "step = 0.001", f"parameters = {{ region_index = {k} }}",
+                  f'active_when = "coarse.active_region == {k}"', ""]
+    lines += [f"[units.{DUT}]", f'fmu = "{fmu}"', "step = 0.00025", ""]
+    if parameters:
+        lines += [f"[units.{DUT}.parameters]", tomli_w.dumps(parameters), ""]
+    links = [("ports", "coarse.region", "fine0.region"), ("ports", "coarse.region", "fine1.region"),
+             ("ports", "fine0.tool", f"{DUT}.tool"), ("ports", "fine1.tool", f"{DUT}.tool"),
+             ("ports", "coarse.handover", "fine0.handover"), ("ports", "coarse.handover", "fine1.handover"),
+             ("ports", "fine0.release", "coarse.release"), ("ports", "fine1.release", "coarse.release"),
+             ("signal", "coarse.active_region", "fine0.active_region"),
+             ("signal", "coarse.active_region", "fine1.active_region")]
+    for kind, a, b in links:
+        lines += ["[[connections]]", f'{kind} = ["{a}", "{b}"]']
+    lines += ["[[connections]]", f'ports = ["coarse.tool", "{DUT}.tool"]', 'active_when = "coarse.active_region == -1"',
+              "", "[record]",
+              f'signals = ["{DUT}.tool.f", "{DUT}.tool.position", "fine0.tool.normal", "fine1.tool.normal", '
+              '"coarse.tool.normal", "coarse.active_region"]', "fields = []", ""]
+    return "\n".join(lines)
+
+
+def _signals(folder: Path) -> dict:
+    import csv
+
+    with open(folder / "signals.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    head = rows[0]
+    values = np.array([[float(x) if x not in ("", "True", "False") else {"True": 1.0, "False": 0.0}.get(x, np.nan)
+                        for x in r] for r in rows[1:]])
+    return {name: values[:, i] for i, name in enumerate(head)}
+
+
+def _vector(signals, name):
+    return np.column_stack([signals[f"{name}[{i}]"] for i in (1, 2, 3)])
+
+
+def consumer_rules(signals: dict) -> list[Finding]:
+    """The force's sign and the position's motion, from a run's signals (``_signals``)."""
+    f, position = _vector(signals, f"{DUT}.tool.f"), _vector(signals, f"{DUT}.tool.position")
+    active = signals["coarse.active_region"]
+    normals = {k: _vector(signals, f"{unit}.tool.normal") for k, unit in ((0, "fine0"), (1, "fine1"), (-1, "coarse"))}
+    normal = np.array([normals.get(int(a), normals[-1])[i] for i, a in enumerate(active)])
+    findings = []
+    finite = np.all(np.isfinite(f)) and np.all(np.isfinite(position))
+    findings.append(Finding("finite outputs", PASS if finite else FAIL,
+                            "tool.f and tool.position stay finite" if finite else
+                            "tool.f or tool.position is NaN or infinite in the recorded rows"))
+    size = np.linalg.norm(f, axis=1)
+    contact = np.isfinite(size) & (size > 1e-6)
+    if not contact.any():
+        findings.append(Finding("force sign", SKIP, "the unit never pressed (tool.f stayed zero): does it touch the "
+                                "body with its default parameters? The sign rule needs a press"))
+    else:
+        along = np.einsum("ij,ij->i", f[contact], normal[contact])
+        out = along > 1e-9 * size[contact]
+        findings.append(Finding("force sign", FAIL if out.any() else PASS,
+                                f"tool.f pushes the body out (along its outward normal) in {int(out.sum())} of "
+                                f"{int(contact.sum())} rows in contact: tool.f is the force of the tool on the body, "
+                                "opposite to the normal when pressing (docs/ports.md, 'Signs')" if out.any() else
+                                f"tool.f presses into the body in all {int(contact.sum())} rows in contact"))
+    moved = np.nanmax(np.ptp(position, axis=0)) > 0
+    varied = np.nanmax(np.ptp(np.where(np.isfinite(f), f, 0.0), axis=0)) > 0
+    if moved:
+        findings.append(Finding("tool.position moves", PASS, "tool.position follows the tool tip"))
+    elif varied:
+        findings.append(Finding("tool.position moves", FAIL, "tool.f changes but tool.position never does: the body "
+                                "picks its contact point and its region from tool.position, the tool tip at the "
+                                "unit's last step (docs/ports.md, 'The tool port adds')"))
+    else:
+        findings.append(Finding("tool.position moves", SKIP, "neither tool.f nor tool.position changed"))
+    return findings
+
+
+def save_restore_rule(fmu: Path, parameters: dict | None = None, steps: int = 40) -> Finding:
+    """The unit alone under fixed tool-port inputs, the body's point 1 mm above its tip (so that it presses):
+    a state saved, the same steps taken twice from it."""
+    from orchestrator.fmi import FmuSlave, model_description
+
+    md = model_description(fmu)
+    can = getattr(md.coSimulation, "canGetAndSetFMUstate", False) if md.coSimulation else False  # (fmpy's spelling)
+    if not can:
+        return Finding("save and restore", SKIP, "the unit does not offer its state (canGetAndSetFMUState)")
+    slave = FmuSlave(fmu, "unit", parameters or None)
+    try:
+        slave.configure(0.0)
+        slave.setup(0.0)
+        h = 0.00025
+        inputs = {"tool.Z": [0.07, 0, 0, 0, 0.07, 0, 0, 0, 0.07], "tool.f_eq0": [0.0, 0.0, 0.0],
+                  "tool.f_eq1": [0.0, 0.0, 0.0], "tool.t0": 0.0, "tool.H": 0.001, "tool.version": 1,
+                  "tool.normal": [0.0, 0.0, 1.0]}
+        if _has(slave, "tool.position") and _has(slave, "tool.x"):  # the body's point 1 mm above the tip: a press
+            tip = np.asarray(slave.get(["tool.position"])["tool.position"], dtype=float).ravel()
+            inputs["tool.x"] = (tip + [0.0, 0.0, 1e-3]).tolist()
+        inputs = {k: v for k, v in inputs.items() if _has(slave, k)}
+        slave.set(inputs)
+        names = [n for n in ("tool.f", "tool.position") if _has(slave, n)]
+        t = 0.0
+        for _ in range(steps // 2):
+            slave.do_step(t, h)
+            t += h
+        state = slave.save()
+        runs = []
+        for _ in range(2):
+            slave.restore(state)
+            tt = t
+            for _ in range(steps // 2):
+                slave.do_step(tt, h)
+                tt += h
+            runs.append(slave.get(names))
+        same = all(np.array_equal(np.asarray(runs[0][n], dtype=float), np.asarray(runs[1][n], dtype=float),
+                                  equal_nan=True) for n in names)
+        return Finding("save and restore", PASS if same else FAIL,
+                       "the same steps from one saved state give the same outputs" if same else
+                       "the same steps from one saved state gave different outputs: its state is not all saved")
+    except Exception as exc:  # an FMU that fails here fails the rule, with its own words
+        return Finding("save and restore", FAIL, f"{type(exc).__name__}: {exc}")
+    finally:
+        try:
+            slave.terminate()
+        except Exception:
+            pass
+
+
+def _has(slave, name) -> bool:
+    try:
+        slave.vr(name)
+        return True
+    except Exception:
+        return False
+
+
+def check_behaviour(fmu, port: str, role: str, partners, seconds: float = 1.0, parameters=None) -> list[Finding]:
+    """The findings for ``fmu`` in ``role`` on ``port``, its ``parameters`` (name -> value) given;
+    ``partners``: the folder of the default build's FMUs."""
+    parameters = dict(parameters or {})
+    fmu, partners = Path(fmu).resolve(), Path(partners).resolve()
+    if (port, role) != ("tool", "consumer"):
+        return [Finding(f"{port} port, {role}", SKIP, "the behavioural check covers a consumer of the tool port (a "
+                        "device) so far; the interface check (norton-cosim check) covers every port and role")]
+    missing = [name for name in PARTNERS if not (partners / f"{name}.fmu").is_file()]
+    if missing:
+        raise ScenarioError([f"the reference partners {', '.join(missing)} are not in {partners}: build them with "
+                             "`norton-cosim build` (or give --partners DIR)"])
+    scratch = Path(tempfile.mkdtemp(prefix="norton_behaviour_"))
+    try:
+        system = scratch / "behaviour.toml"
+        system.write_text(_system(fmu, partners, seconds, parameters))
+        from orchestrator.run import run_system
+
+        try:
+            folder = run_system(system, out=scratch / "run", progress=False)
+        except SimulationError as exc:
+            said = re.sub(r" \(results up to then in [^)]*\)", "", str(exc))  # (a folder deleted below)
+            rule = "finite outputs" if re.search(r"\bnan\b|\binf|finite", said, re.I) else "runs against the paper's body"
+            return [Finding(rule, FAIL, said.splitlines()[0] if said else type(exc).__name__),
+                    save_restore_rule(fmu, parameters)]
+        return consumer_rules(_signals(folder)) + [save_restore_rule(fmu, parameters),
+                                                   Finding("energy at the port", SKIP, "not checked yet")]
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
