@@ -134,8 +134,11 @@ def plot_signals(folder: Path) -> list[Path]:
     units = json.loads(units_file.read_text()) if units_file.is_file() else {}
     types = json.loads(types_file.read_text()) if types_file.is_file() else {}  # (a run written before: none)
     groups = {}
+    # a unit on the wall clock has its own time column (orchestrator.recorders.SignalRecorder): its values
+    # are drawn against it, and the column itself is not a signal
+    own_time = {h[: -len(".time")]: k for k, h in enumerate(header) if k and h.endswith(".time")}
     for k, h in enumerate(header[1:], start=1):
-        if np.isfinite(data[:, k]).any():  # a text column (String, Binary) has nothing to draw
+        if np.isfinite(data[:, k]).any() and k not in own_time.values():  # a text column has nothing to draw
             groups.setdefault(re.sub(r"\[[\d,]+\]$", "", h), []).append((k, h))
     if not groups:
         return []
@@ -151,7 +154,8 @@ def plot_signals(folder: Path) -> list[Path]:
             ax.set_ylabel(f"{name}\nentry", fontsize=8)
             continue
         names = COMPONENTS if len(cols) == 3 else [h[len(name):] for _, h in cols]
-        _draw_lines(ax, t, data, cols, [entry or name for entry in names], types.get(name))
+        x = data[:, own_time[name.split(".", 1)[0]]] if name.split(".", 1)[0] in own_time else t
+        _draw_lines(ax, x, data, cols, [entry or name for entry in names], types.get(name))
         ax.set_ylabel(label, fontsize=8)
         if len(cols) > 1:  # beside the panel, not over its data
             ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.005, 1.0), borderaxespad=0.0)

@@ -98,6 +98,7 @@ class PacedSlave(WorkerSlave):
         self._block = None
         self._report = None
         self.now = None  # the master's simulated time (the end of its last step of this unit)
+        self.last_stamp = None  # the simulated time the values last read belong to (the loop's, not the master's)
         self._origin = None  # (wall clock, simulated time) of the loop's first step
 
     # --- what the master holds ---------------------------------------------------------------------
@@ -177,7 +178,7 @@ class PacedSlave(WorkerSlave):
             if not self.process.is_alive():
                 raise self._died()
             time.sleep(2e-5)
-        _, _, values = self._block.read(i)
+        _, self.last_stamp, values = self._block.read(i)
         kind = _TYPES.get(vtype)
         return values.tolist() if kind is None else [kind(v) for v in values]
 

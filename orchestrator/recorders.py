@@ -16,12 +16,21 @@ from orchestrator.system import elements, expand
 
 class SignalRecorder:
     """Writes the recorded signals to CSV every ``every`` ticks, flushing as it goes. Reads each unit's
-    values of one type with one call."""
+    values of one type with one call.
 
-    def __init__(self, system, path: Path, every: int):
+    ``own_time``: units on the wall clock (orchestrator.paced), whose values read at a tick belong to the
+    simulated time their loop had reached, not the tick's: each gets a column ``<unit>.time`` right after
+    ``time`` with that time, and its values are drawn against it."""
+
+    def __init__(self, system, path: Path, every: int, own_time=()):
         self.every = max(1, every)
         self.columns = []  # (unit, column name): one per entry, an FMI 3 array's too
         self.groups = {}  # (unit, type) -> (value references, the columns of their values)
+        recorded = {unit for unit, _ in system.description.record_signals}
+        self.stamps = {}  # unit on the wall clock -> its time column
+        for unit in sorted(set(own_time) & recorded):
+            self.columns.append((unit, "time"))
+            self.stamps[unit] = len(self.columns)
         for unit, name in system.description.record_signals:
             for n in expand(system.variables[unit], name):
                 v = system.variables[unit][n]
@@ -30,7 +39,7 @@ class SignalRecorder:
                 for entry in elements(v):
                     self.columns.append((unit, entry))
                     cols.append(len(self.columns))
-        units, types = {}, {}
+        units, types = {f"{u}.time": "s" for u in self.stamps}, {f"{u}.time": "Real" for u in self.stamps}
         for unit, name in system.description.record_signals:
             found = [system.variables[unit][n] for n in expand(system.variables[unit], name)]
             if found and found[0].unit:
@@ -71,12 +80,20 @@ class SignalRecorder:
         for (unit, vtype), (refs, cols) in self.groups.items():
             if unit in master.active:
                 entry[1] += 1
-                master.when_settled(unit, lambda slave, vtype=vtype, refs=refs, cols=cols: self._fill(
-                    entry, cols, slave.get_values(vtype, refs)))
+                master.when_settled(unit, lambda slave, unit=unit, vtype=vtype, refs=refs, cols=cols: self._fill(
+                    entry, cols, slave.get_values(vtype, refs), self._stamp(unit, slave)))
         self._fill(entry, [], [])
 
-    def _fill(self, entry, cols, values):
+    def _stamp(self, unit, slave):
+        """(column, the time of the values just read) of a unit on the wall clock, else None."""
+        col = self.stamps.get(unit)
+        return None if col is None else (col, getattr(slave, "last_stamp", None))
+
+    def _fill(self, entry, cols, values, stamp=None):
         row = entry[0]
+        if stamp is not None:
+            col, t = stamp
+            row[col] = row[0] if t is None else t  # None: read before its loop started, at the tick's time
         for col, value in zip(cols, values):
             row[col] = value.hex() if isinstance(value, bytes) else value  # a Binary as hex digits
         entry[1] -= 1

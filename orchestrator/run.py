@@ -148,7 +148,7 @@ def _run(desc, system, slaves, folder, stop_time, execution, real_time, attach, 
     ticks_total = system.tick_of(stop - desc.start_time)
     out_every = system.tick_of(desc.output_interval) if desc.output_interval else 1
     vis_every = system.tick_of(desc.visual_interval) if desc.visual_interval else max(out_every, 1)
-    signals = SignalRecorder(system, folder / "signals.csv", out_every)
+    signals = SignalRecorder(system, folder / "signals.csv", out_every, own_time=on_clock)
     fields = FieldRecorder(system, folder / "fields", vis_every, slaves)
     origin = next(iter(on_clock.values())).clock_origin if on_clock else None
     pacer = RealTimePacer(system, origin, on_clock) if paced else None

@@ -136,6 +136,8 @@ def signal_summary(path: Path) -> dict:
     header, data = read_signals(path)
     out = {}
     for k, name in enumerate(header[1:], start=1):
+        if name.endswith(".time") and name.count(".") == 1:  # a unit's own time (on the wall clock): not a signal
+            continue
         column = data[:, k][np.isfinite(data[:, k])] if data.size else []
         if len(column):
             out[f"peak:{name}"] = float(column[np.argmax(np.abs(column))])

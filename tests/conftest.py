@@ -92,6 +92,20 @@ def tiny2(tmp_path_factory):
     return _fmus(tmp_path_factory, "tiny2", TINY, 2)
 
 
+PRESS_DEVICE = Path(__file__).resolve().parents[1] / "examples" / "units" / "press_device.py"
+
+
+@pytest.fixture(scope="session")
+def press_device(tmp_path_factory):
+    """examples/units/press_device.py built as an FMU (pythonfmu3, with its state), once per test run."""
+    from pythonfmu3.builder import FmuBuilder
+
+    def build(folder):
+        FmuBuilder.build_FMU(PRESS_DEVICE, dest=folder, canGetAndSetFMUState=True)
+
+    return built_once(tmp_path_factory, "press-device", build) / "PressDevice.fmu"
+
+
 @pytest.fixture(scope="session")
 def paper(tmp_path_factory):
     """The four FMUs of the default body (the paper's), built once per test run, not validated."""

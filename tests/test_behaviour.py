@@ -1,23 +1,15 @@
 """The behavioural check (`norton-cosim check --behaviour`, orchestrator/behaviour.py): a device written from
 docs/ports.md alone (examples/units/press_device.py) passes it; each rule it breaks on purpose (its
-``fault`` parameter) is caught by exactly that rule; the shipped device passes."""
+``fault`` parameter) is caught by exactly that rule; the shipped device passes. And, on the wall clock, its
+records carry its own time."""
 
-from pathlib import Path
 
+import numpy as np
 import pytest
 
 from orchestrator.behaviour import FAIL, PASS, SKIP, check_behaviour
-
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "units" / "press_device.py"
+from tests.conftest import PRESS_DEVICE as EXAMPLE
 RULES = ("finite outputs", "force sign", "tool.position moves", "save and restore")
-
-
-@pytest.fixture(scope="module")
-def press_device(tmp_path_factory):
-    from pythonfmu3.builder import FmuBuilder
-
-    folder = tmp_path_factory.mktemp("press")
-    return Path(FmuBuilder.build_FMU(EXAMPLE, dest=folder, canGetAndSetFMUState=True))
 
 
 def _statuses(findings) -> dict:
@@ -68,3 +60,22 @@ def test_the_command_says_each_rule_in_a_line_and_fails_on_a_broken_one(press_de
 def test_another_port_or_role_is_said_not_checked(press_device, paper):
     findings = check_behaviour(press_device, "region", "consumer", paper["CoarseMesh"].parent)
     assert [f.status for f in findings] == [SKIP] and "covers a consumer of the tool port" in findings[0].detail
+
+
+def test_a_device_on_the_wall_clock_is_recorded_at_its_own_time(press_device, paper, tmp_path):
+    # its tip is a known function of its time: recorded beside the time its loop had reached (not the master's
+    # tick, which it may lead), every row's position is that function of the recorded time, exactly
+    from orchestrator.behaviour import _system
+    from orchestrator.recorders import read_signals
+    from orchestrator.run import run_system
+
+    system = tmp_path / "press.toml"
+    system.write_text(_system(press_device, paper["CoarseMesh"].parent, 0.3, {}))
+    for execution, out in (("haptic-loop", tmp_path / "loop"), (None, tmp_path / "deterministic")):
+        run_system(system, out=out, progress=False, execution=execution)
+    header, data = read_signals(tmp_path / "loop" / "signals.csv")
+    own, z = data[:, header.index("unit.time")], data[:, header.index("unit.tool.position[3]")]
+    assert np.all(own >= data[:, 0] - 1e-12) and np.all(np.diff(own) >= 0)  # the master waits for the loop
+    assert np.abs(z - (0.043 - np.minimum(0.02 * own, 0.006))).max() <= 1e-12
+    header, _ = read_signals(tmp_path / "deterministic" / "signals.csv")
+    assert "unit.time" not in header  # stepped by the master: its values are the tick's
