@@ -7,7 +7,7 @@ import numpy as np
 
 import ports
 
-from fmus.facade import (FMU_FACTORIZATION, INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, TOOL_SIZE,
+from fmus.facade import (CALCULATED, FMU_FACTORIZATION, INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, TOOL_SIZE,
                          DerivedOutputs, Initialization, Integer, body_material, body_parameters, body_problems,
                          check_step, guarded, read_config, tool_values_of)
 from models.bodyconfig import BodyConfig
@@ -108,12 +108,18 @@ class CoarseMesh(DerivedOutputs, Initialization):
         v.fields(self, "tool_values", TOOL_OUTPUTS, OUTPUT, depends_on=feed)
         v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed,
                  description="changes whenever tool.Z changes; 0 while a child renders")
+        v.vector(ports.BODY_BOX, self, "body_box", 6, CALCULATED,
+                 description="the body's box: lowest x, y, z, then highest, m")
         v.problems_output(self.check_parameters)
         self.ports = v
         self._position_refs = v.references(feed)
         self._positioned = False  # no tool position given yet: keep the active region
         self._contact_warned = False  # said once
         self._pipelining = False  # the pipelining outputs were read: each step computes them
+
+    @property
+    def body_box(self) -> np.ndarray:
+        return np.concatenate(self.config.box())
 
     def inputs_changed(self, vrs):
         if not self._positioned and not self._position_refs.isdisjoint(vrs):

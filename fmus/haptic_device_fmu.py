@@ -7,8 +7,8 @@ import numpy as np
 
 import ports
 
-from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, TUNABLE, Boolean, Initialization, Integer,
-                         guarded)
+from fmus.facade import (CALCULATED, INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, TUNABLE, Boolean, Initialization,
+                         Integer, guarded)
 from models.units.device import DeviceUnit, trajectory_from_csv
 
 PRESETS = ("press", "press-and-slide", "release")
@@ -76,6 +76,8 @@ class HapticDevice(Initialization):
                  OUTPUT)
         v.scalar("contact", self, "contact", OUTPUT, kind=Boolean)
         v.scalar("saturated", self, "saturated", OUTPUT, kind=Boolean)
+        v.vector(ports.PATH_BOX, self, "operator_box", 6, CALCULATED, description="the box of the operator's path: "
+                 "lowest x, y, z, then highest, m (NaN: the hand is driven live)")
         v.problems_output(self.check_parameters)
         self.ports = v
 
@@ -88,6 +90,18 @@ class HapticDevice(Initialization):
         except ModelError as exc:
             return [str(exc)]
         return []
+
+    @property
+    def operator_box(self) -> np.ndarray:
+        from models.errors import ModelError
+        from models.units.device import path_box
+
+        if self.operator != "script":
+            return np.full(6, np.nan)
+        try:
+            return np.concatenate(path_box(self._make_unit().trajectory))
+        except ModelError:  # parameter_problems says why
+            return np.full(6, np.nan)
 
     def _build(self):
         self.unit = self._make_unit()

@@ -63,6 +63,13 @@ class BodyConfig:
     fixed_nodes: tuple = ()
     region_cells: tuple = ()
 
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lowest, highest) x, y, z of the body, m: its nodes', or the block's from the origin."""
+        if self.nodes:
+            nodes = np.asarray(self.nodes, dtype=float)
+            return nodes.min(axis=0), nodes.max(axis=0)
+        return np.zeros(3), np.asarray(self.size, dtype=float)
+
     @classmethod
     def from_dict(cls, data: dict) -> "BodyConfig":
         known = {k for k in cls.__dataclass_fields__}

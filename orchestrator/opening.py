@@ -110,6 +110,7 @@ def open_system(path, stop_time=None, execution=None, real_time=None):
                 problems += [f"{desc.path}: unit {name}: {p}" for p in slave.parameter_problems()]
             except SimulationError as exc:  # a value the FMU refused
                 problems.append(f"{desc.path}: {exc}")
+        problems += reach_problems(desc, system, slaves) if not problems else []
         if problems:
             raise ScenarioError(problems)
     except CosimError:
@@ -117,6 +118,44 @@ def open_system(path, stop_time=None, execution=None, real_time=None):
             s.terminate()
         raise
     return desc, system, slaves
+
+
+def reach_problems(desc, system, slaves) -> list[str]:
+    """An operator's path (a unit's ports.PATH_BOX) farther from the body (a unit's ports.BODY_BOX) than the
+    body's own size, or below its bottom (through its whole thickness, into what holds it): a path written
+    in another unit, or for another body. One line each, naming both units."""
+    import numpy as np
+
+    def boxes(name):
+        out = {}
+        for unit, slave in slaves.items():
+            if name not in system.variables.get(unit, {}):
+                continue
+            values = np.asarray(slave.get([name])[name], dtype=float).ravel()
+            if values.size == 6 and np.all(np.isfinite(values)):
+                out[unit] = (values[:3], values[3:])
+        return out
+
+    bodies, paths = boxes(ports.BODY_BOX), boxes(ports.PATH_BOX)
+    problems = []
+    for unit, (lo, hi) in paths.items():
+        for body, (b_lo, b_hi) in bodies.items():
+            size = float(np.max(b_hi - b_lo))
+            gap = float(np.linalg.norm(np.maximum(0.0, np.maximum(b_lo - hi, lo - b_hi))))
+            where = f"the operator's path ({_box(lo, hi)})"
+            if gap > size:
+                problems.append(f"{desc.path}: unit {unit}: {where} stays {gap:.3g} m from the body of unit {body} "
+                                f"({_box(b_lo, b_hi)}), farther than the body's size ({size:.3g} m): positions are "
+                                "in m (5 mm is 0.005), and operator.start is where the tool starts")
+            elif lo[2] < b_lo[2]:
+                problems.append(f"{desc.path}: unit {unit}: {where} goes down to z = {lo[2]:.4g} m, below the bottom "
+                                f"of the body of unit {body} (z = {b_lo[2]:.4g} m), through its whole thickness: "
+                                "operator.depth is in m (5 mm is 0.005)")
+    return problems
+
+
+def _box(lo, hi) -> str:
+    return " to ".join("(" + ", ".join(f"{x:.4g}" for x in corner) + ") m" for corner in (lo, hi))
 
 
 def check_units(path):

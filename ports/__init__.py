@@ -51,6 +51,10 @@ REGION_FEED = (T0, H, VERSION, N, F_EQ0, F_EQ1, U, Z, S)
 
 TOOL_PORT, REGION_PORT = "tool", "region"
 
+# where a tool can be and where the body is (calculatedParameters, 6: lowest x, y, z then highest, m): the
+# run refuses an operator's path far from the body or through it (orchestrator.rules.reach_problems)
+BODY_BOX, PATH_BOX = "body.box", "operator.box"
+
 
 def name(port: str, quantity: str) -> str:
     """The variable of ``quantity`` under ``port``: "region.f_eq0"."""

@@ -240,6 +240,11 @@ AT_START = {
                                   "beyond any haptic device's reach"),
     "a trajectory CSV in mm without saying so": (
         edit('"operator.depth" = 0.005', '"operator.csv" = "mm.csv"'), "beyond any haptic device's reach"),
+    # within a device's reach, but not of this body: through it (a depth in cm), or beside it
+    "a press through the whole body": (edit('"operator.depth" = 0.005', '"operator.depth" = 0.5'),
+                                       "below the bottom of the body of unit coarse (z = 0 m), through its whole"),
+    "a path far from the body": (edit('"operator.depth" = 0.005', '"operator.csv" = "far.csv"'),
+                                 "farther than the body's size"),
 }
 
 
@@ -247,6 +252,7 @@ AT_START = {
 def test_check_only_refuses_what_a_run_refuses_at_the_start_with_the_same_message(case, fmus, tmp_path, capsys):
     change, expected = AT_START[case]
     (tmp_path / "mm.csv").write_text("time,x,y,z\n0,35,40,43\n1,45,40,43\n")
+    (tmp_path / "far.csv").write_text("time,x,y,z\n0,0.5,0.4,0.043\n1,0.55,0.4,0.043\n")
     checked = run_broken(tmp_path, capsys, fmus, change, check_only=True)
     ran = run_broken(tmp_path, capsys, fmus, change, check_only=False)
     for rc, err, _ in (checked, ran):

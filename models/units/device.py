@@ -93,7 +93,18 @@ def trajectory_from_csv(path):
     if len(data) < 2 or np.any(np.diff(data[:, 0]) <= 0) or not np.all(np.isfinite(data)):
         raise ModelError(f"{path}: a trajectory needs >= 2 rows of time,x,y,z with increasing time")
     check_workspace(data[:, 1:], f"{path}: the path")
-    return lambda t: np.array([np.interp(t, data[:, 0], data[:, k]) for k in (1, 2, 3)])
+    path = lambda t: np.array([np.interp(t, data[:, 0], data[:, k]) for k in (1, 2, 3)])  # noqa: E731
+    path.times = data[:, 0]  # where it turns (path_box)
+    return path
+
+
+def path_box(trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """(lowest, highest) x, y, z of the operator's reference path, m: at a CSV's rows, or a preset's at
+    every 50 ms of its 3 s."""
+    times = getattr(trajectory, "times", None)
+    times = np.linspace(0.0, 3.0, 61) if times is None else times
+    points = np.array([np.asarray(trajectory(t), dtype=float) for t in times]).reshape(-1, 3)
+    return points.min(axis=0), points.max(axis=0)
 
 
 def _header(line: str, path) -> list | None:
