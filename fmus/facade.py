@@ -72,6 +72,7 @@ class PortVariables:
         self.shapes: dict[str, tuple] = {}
         self._refs: dict[str, list[int]] = {}  # quantity -> its value references
         self._set: set[int] = set()  # the value references a master has set (``was_set``)
+        self._output_refs: set[int] = set()  # the outputs' value references: reading one prepares the outputs
         self._parameters = []  # (owner, attr, offset, size) of every parameter; size None: a scalar
 
     # --- what a build provides: its variable classes and enums, and how it lays out ``fields`` ------
@@ -109,9 +110,11 @@ class PortVariables:
                                           variability=self.VARIABILITY.fixed, description=description, setter=setter))
 
     def _hooked_get(self, get):
-        """The slave's ``get`` (an unbound getter of its FMI base), with ``prepare_outputs`` run first."""
+        """The slave's ``get`` (an unbound getter of its FMI base), with ``prepare_outputs`` run first when an
+        output is among the references read."""
         def hooked(vrs):
-            self._prepare()
+            if not self._output_refs.isdisjoint(vrs):  # (a parameter's read builds nothing)
+                self._prepare()
             return get(self.slave, vrs)
         return hooked
 
@@ -137,6 +140,7 @@ class PortVariables:
     def _declared(self, name, shape, causality, depends_on, refs):
         self.shapes[name], self._refs[name] = tuple(shape), list(refs)
         if causality == OUTPUT:
+            self._output_refs.update(refs)
             self.feedthrough[name] = list(depends_on or [])
 
     def fields(self, owner, attr, specs, causality, depends_on=None) -> dict:

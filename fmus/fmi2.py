@@ -90,7 +90,8 @@ class Fmi2Ports(PortVariables):
         return var
 
     def get_real(self, vrs):
-        self._prepare()
+        if not self._output_refs.isdisjoint(vrs):  # (a parameter's read builds nothing)
+            self._prepare()
         out, block, values = [], None, None
         for k, a, b in self._plan(vrs):
             if k is None:

@@ -55,7 +55,8 @@ class Fmi3Ports(PortVariables):
         return self._plans[key]
 
     def get_float64(self, vrs):
-        self._prepare()
+        if not self._output_refs.isdisjoint(vrs):  # (a parameter's read builds nothing)
+            self._prepare()
         plan = self._plan(vrs)
         if plan is None:
             return self._get64(vrs)

@@ -132,8 +132,8 @@ def test_the_device_steps_on_the_clock_and_renders_the_press(paper, tmp_path):
     assert trace["every"] == pytest.approx(0.01) and len(trace["lateness_max"]) == len(trace["age_max"]) == 150
     assert max(trace["lateness_max"]) == loop["lateness"]["max"] and max(trace["age_max"]) == loop["input_age"]["max"]
     (h1, a), (h2, b) = read_signals(batch / "signals.csv"), read_signals(live / "signals.csv")
-    # the same columns, and on the clock the device's own time beside the master's (docs/design.md, "Records
-    # at their own time"), never behind it
+    # the same columns, and on the clock the device's own time beside the master's (docs/design.md, "Real time:
+    # the device never waits", its records at their own time), never behind it
     assert h2 == h1[:1] + ["device.time"] + h1[1:] and a.shape[0] == b.shape[0]
     own = b[:, 1]
     assert np.all(own >= b[:, 0] - 1e-12)
