@@ -59,34 +59,7 @@ class ChildMesh(DerivedOutputs, Initialization):
                  "cut excites at period 2 steps; 0 is average acceleration")
         v.text("precision", self, "precision", description="double | single: the precision of the step's dense "
                "products (single: about 1e-7 of each, faster)")
-        v.matrix("region.Z", self, "rZ", w, w, INPUT)
-        self.rS = np.zeros((w, w))
-        v.matrix("region.S", self, "rS", w, w, INPUT, description="(optional) the parent's port spring, its static "
-                 "stiffness at the port, N/m; zeros: the child sees the damper Z alone")
-        v.vector(ports.region(ports.F_EQ0), self, "r_f_eq0", w, INPUT)
-        v.vector(ports.region(ports.F_EQ1), self, "r_f_eq1", w, INPUT)
-        v.vector("region.u", self, "r_u", w, INPUT,
-                 description="parent's port displacement at t0 (monitoring: the coupling keeps the sides equal)")
-        v.scalar("region.t0", self, "r_t0", INPUT, description="start of the interval the data hold for, s")
-        v.scalar("region.H", self, "r_H", INPUT, description="length of that interval, s")
-        v.scalar("region.version", self, "r_version", INPUT, kind=Integer, description="changes whenever Z changes")
-        v.scalar("region.n", self, "r_n", INPUT, kind=Integer, description="live port DOFs (the rest is padding)")
-        v.vector("region.f", self, "f_out", w, OUTPUT,
-                 description="port force on the parent, its mean over the interval, N")
-        pipelining = []
-        if v.ARRAYS:  # optional: given by an overlapped parent, whose data then come one interval late
-            self.p_f_spec, self.p_u_free, self.p_held = (np.zeros(w) for _ in range(3))
-            self.p_B1, self.p_D = np.zeros((w, w)), np.zeros((w, w))
-            v.vector("region.f_spec", self, "p_f_spec", w, INPUT,
-                     description="(optional) the parent's next equivalent force from its speculative step, N")
-            v.vector("region.u_free", self, "p_u_free", w, INPUT, description="(optional) its free port "
-                     "displacement at t0 + H, m")
-            v.vector("region.held", self, "p_held", w, INPUT, description="(optional) the port force it held, N")
-            v.matrix("region.B1", self, "p_B1", w, w, INPUT, description="(optional) change of its next equivalent "
-                     "force per change of the port force")
-            v.matrix("region.D", self, "p_D", w, w, INPUT, description="(optional) change of its port displacement "
-                     "per change of the port force, m/N")
-            pipelining = [ports.region(n) for n in ports.PIPELINED]
+        pipelining = self._declare_region_port(v, w)
         tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip, m"),
                                           ("tool.f", (3,), "force of the tool on the body, N"),
                                           ("tool.f_eq", (3,),
@@ -120,6 +93,39 @@ class ChildMesh(DerivedOutputs, Initialization):
         v.problems_output(self.check_parameters)
         self.ports = v
         self._interval_inputs = v.references([n for n in feed if not n.startswith("tool.")])
+
+    def _declare_region_port(self, v, w) -> list[str]:
+        """The region port's variables (the consumer's side, padded to the width ``w``), with the pipelining
+        data an overlapped parent gives; returns the names of those (empty in the FMI 2 build)."""
+        v.matrix("region.Z", self, "rZ", w, w, INPUT)
+        self.rS = np.zeros((w, w))
+        v.matrix("region.S", self, "rS", w, w, INPUT, description="(optional) the parent's port spring, its static "
+                 "stiffness at the port, N/m; zeros: the child sees the damper Z alone")
+        v.vector(ports.region(ports.F_EQ0), self, "r_f_eq0", w, INPUT)
+        v.vector(ports.region(ports.F_EQ1), self, "r_f_eq1", w, INPUT)
+        v.vector("region.u", self, "r_u", w, INPUT,
+                 description="parent's port displacement at t0 (monitoring: the coupling keeps the sides equal)")
+        v.scalar("region.t0", self, "r_t0", INPUT, description="start of the interval the data hold for, s")
+        v.scalar("region.H", self, "r_H", INPUT, description="length of that interval, s")
+        v.scalar("region.version", self, "r_version", INPUT, kind=Integer, description="changes whenever Z changes")
+        v.scalar("region.n", self, "r_n", INPUT, kind=Integer, description="live port DOFs (the rest is padding)")
+        v.vector("region.f", self, "f_out", w, OUTPUT,
+                 description="port force on the parent, its mean over the interval, N")
+        pipelining = []
+        if v.ARRAYS:  # optional: given by an overlapped parent, whose data then come one interval late
+            self.p_f_spec, self.p_u_free, self.p_held = (np.zeros(w) for _ in range(3))
+            self.p_B1, self.p_D = np.zeros((w, w)), np.zeros((w, w))
+            v.vector("region.f_spec", self, "p_f_spec", w, INPUT,
+                     description="(optional) the parent's next equivalent force from its speculative step, N")
+            v.vector("region.u_free", self, "p_u_free", w, INPUT, description="(optional) its free port "
+                     "displacement at t0 + H, m")
+            v.vector("region.held", self, "p_held", w, INPUT, description="(optional) the port force it held, N")
+            v.matrix("region.B1", self, "p_B1", w, w, INPUT, description="(optional) change of its next equivalent "
+                     "force per change of the port force")
+            v.matrix("region.D", self, "p_D", w, w, INPUT, description="(optional) change of its port displacement "
+                     "per change of the port force, m/N")
+            pipelining = [ports.region(n) for n in ports.PIPELINED]
+        return pipelining
 
     def more_variables(self, ports):
         """Extra parameters and outputs of a subclass."""

@@ -52,6 +52,43 @@ class CoarseMesh(DerivedOutputs, Initialization):
                "step costs what the port's size does; statics exact; the basis kept on disk for the next start)")
         v.scalar("modes", self, "modes", PARAMETER, kind=Integer, low=0,
                  description="reduction = modal: the vibration modes kept beside the port's static modes")
+        self._declare_region_port(v, w)
+        v.scalar("overlap.wait", self, "overlap_wait", OUTPUT, kind=Integer, depends_on=["tool.position"],
+                 description="1 when the next step must be waited for (it switches region, or the coarse mesh "
+                 "renders the tool); 0: it may run while the children step (overlap = true)")
+        v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
+        v.vector("port_force_total", self, "port_total", 3, OUTPUT,
+                 description="resultant of the port forces the child exerts on the parent, N")
+        v.scalar("active_region", self, "active_region", OUTPUT, kind=Integer,
+                 description="the region whose child is active; -1: none, the coarse mesh renders the tool")
+        self._declare_handover(v)
+        # the tool port: its outputs serve while the tool is over no child region (active_region = -1),
+        # when the whole parent renders the contact at its own step; its inputs, always
+        tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip: picks the active region, m"),
+                                          ("tool.f", (3,), "force of the tool on the body, N"),
+                                          ("tool.f_eq", (3,), "(optional) the equivalent force tool.f was solved "
+                                           "against, N")], INPUT)
+        self.tool_position, self.tool_force, self.tool_f_eq = tool["tool.position"], tool["tool.f"], tool["tool.f_eq"]
+        feed = ["tool.position"]
+        v.fields(self, "tool_values", TOOL_OUTPUTS, OUTPUT, depends_on=feed)
+        v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed,
+                 description="changes whenever tool.Z changes; 0 while a child renders")
+        v.vector(ports.BODY_BOX, self, "body_box", 6, CALCULATED,
+                 description="the body's box: lowest x, y, z, then highest, m")
+        v.problems_output(self.check_parameters)
+        self.ports = v
+        self._position_refs = v.references(feed)
+        self._positioned = False  # no tool position given yet: keep the active region
+        self._contact_warned = False  # said once
+        self._pipelining = False  # the pipelining outputs were read: each step computes them
+
+    @property
+    def body_box(self) -> np.ndarray:
+        return np.concatenate(self.config.box())
+
+    def _declare_region_port(self, v, w):
+        """The region port's variables (the provider's side, padded to the width ``w``), with the pipelining
+        data an overlapped step publishes."""
         v.matrix("region.Z", self, "Z", w, w, OUTPUT, description="equivalent impedance, N s/m")
         v.matrix("region.S", self, "S", w, w, OUTPUT, description="port spring: the parent's static stiffness at "
                  "the port (changes with Z), N/m; the child sees it beside the damper Z - H S / 2")
@@ -77,14 +114,9 @@ class CoarseMesh(DerivedOutputs, Initialization):
                      description="the next equivalent force's change per change of the port force (with Z)")
             v.matrix("region.D", self, "pipe_D", w, w, OUTPUT,
                      description="the port displacement's change at t0 + H per change of the port force, m/N")
-        v.scalar("overlap.wait", self, "overlap_wait", OUTPUT, kind=Integer, depends_on=["tool.position"],
-                 description="1 when the next step must be waited for (it switches region, or the coarse mesh "
-                 "renders the tool); 0: it may run while the children step (overlap = true)")
-        v.scalar("energy", self, "energy", OUTPUT, description="kinetic + strain energy, J")
-        v.vector("port_force_total", self, "port_total", 3, OUTPUT,
-                 description="resultant of the port forces the child exerts on the parent, N")
-        v.scalar("active_region", self, "active_region", OUTPUT, kind=Integer,
-                 description="the region whose child is active; -1: none, the coarse mesh renders the tool")
+
+    def _declare_handover(self, v):
+        """What a switch hands the new child (its start) and takes back from the old one, and the field."""
         v.vector("handover.u", self, "handover_u", self.n_handover, OUTPUT,
                  description="active region's parent-node displacements for its child's start, m")
         v.vector("handover.v", self, "handover_v", self.n_handover, OUTPUT, description="same, velocities, m/s")
@@ -97,29 +129,6 @@ class CoarseMesh(DerivedOutputs, Initialization):
                  description="region the release values belong to (-1: none)")
         v.vector("field.u", self, "field", self.n_field, OUTPUT,
                  description="displacement of every parent node (node-major x, y, z; read at a visual rate), m")
-        # the tool port: its outputs serve while the tool is over no child region (active_region = -1),
-        # when the whole parent renders the contact at its own step; its inputs, always
-        tool = v.fields(self, "tool_in", [("tool.position", (3,), "tool tip: picks the active region, m"),
-                                          ("tool.f", (3,), "force of the tool on the body, N"),
-                                          ("tool.f_eq", (3,), "(optional) the equivalent force tool.f was solved "
-                                           "against, N")], INPUT)
-        self.tool_position, self.tool_force, self.tool_f_eq = tool["tool.position"], tool["tool.f"], tool["tool.f_eq"]
-        feed = ["tool.position"]
-        v.fields(self, "tool_values", TOOL_OUTPUTS, OUTPUT, depends_on=feed)
-        v.scalar("tool.version", self, "tool_version", OUTPUT, kind=Integer, depends_on=feed,
-                 description="changes whenever tool.Z changes; 0 while a child renders")
-        v.vector(ports.BODY_BOX, self, "body_box", 6, CALCULATED,
-                 description="the body's box: lowest x, y, z, then highest, m")
-        v.problems_output(self.check_parameters)
-        self.ports = v
-        self._position_refs = v.references(feed)
-        self._positioned = False  # no tool position given yet: keep the active region
-        self._contact_warned = False  # said once
-        self._pipelining = False  # the pipelining outputs were read: each step computes them
-
-    @property
-    def body_box(self) -> np.ndarray:
-        return np.concatenate(self.config.box())
 
     def inputs_changed(self, vrs):
         if not self._positioned and not self._position_refs.isdisjoint(vrs):

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+import ports
 from orchestrator.errors import ScenarioError, SimulationError
 
 PASS, FAIL, SKIP = "pass", "FAIL", "not checked"
@@ -129,9 +130,9 @@ def save_restore_rule(fmu: Path, parameters: dict | None = None, steps: int = 40
         slave.configure(0.0)
         slave.setup(0.0)
         h = 0.00025
-        inputs = {"tool.Z": [0.07, 0, 0, 0, 0.07, 0, 0, 0, 0.07], "tool.f_eq0": [0.0, 0.0, 0.0],
-                  "tool.f_eq1": [0.0, 0.0, 0.0], "tool.t0": 0.0, "tool.H": 0.001, "tool.version": 1,
-                  "tool.normal": [0.0, 0.0, 1.0]}
+        q = ports.tool
+        inputs = {q(ports.Z): [0.07, 0, 0, 0, 0.07, 0, 0, 0, 0.07], q(ports.F_EQ0): [0.0] * 3, q(ports.F_EQ1): [0.0] * 3,
+                  q(ports.T0): 0.0, q(ports.H): 0.001, q(ports.VERSION): 1, q(ports.NORMAL): [0.0, 0.0, 1.0]}
         if _has(slave, "tool.position") and _has(slave, "tool.x"):  # the body's point 1 mm above the tip: a press
             tip = np.asarray(slave.get(["tool.position"])["tool.position"], dtype=float).ravel()
             inputs["tool.x"] = (tip + [0.0, 0.0, 1e-3]).tolist()

@@ -263,6 +263,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--units-doc", action="store_true",
                    help="under docs/units.md's heading (our default build's units: `make units-doc`)")
     d.set_defaults(func=cmd_describe)
+    _check_parser(sub)
+    return parser
+
+
+def _check_parser(sub):
+    """``norton-cosim check``'s arguments."""
     c = sub.add_parser("check", help="check FMUs: fmpy validation plus the Norton port rules")
     c.add_argument("fmu", nargs="+", type=Path)
     c.add_argument("--port", action="append", type=_port, metavar="NAME:ROLE",
@@ -277,7 +283,6 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--parameter", action="append", default=[], metavar="NAME=VALUE",
                    help="a parameter of the unit for the behavioural run (VALUE as in TOML; repeatable)")
     c.set_defaults(func=cmd_check)
-    return parser
 
 
 def main(argv=None) -> int:
