@@ -490,14 +490,25 @@ def test_the_page_in_chromium_shows_the_body_and_the_force_when_the_mouse_presse
                 return orange; }""")
             fps = page.evaluate("window.live.fps")
             page.mouse.up()
+            said = page.evaluate("[document.getElementById('status').textContent, document.getElementById('run').textContent]")
+            # Stop says what it does at once, and afterwards that the session stopped and where its results are,
+            # with the buttons off
+            page.click("#stop")
+            stopping = page.evaluate("document.getElementById('status').textContent")
+            page.wait_for_function("document.getElementById('status').textContent.startsWith('stopped')", timeout=60_000)
+            stopped = page.evaluate("""() => [document.getElementById('status').textContent,
+                ['pause', 'reset', 'swap', 'stop'].every(id => document.getElementById(id).disabled)]""")
+            page.screenshot(path=str(ARTIFACTS / "page-stopped.png"))
             browser.close()
         print(f"page: {fps:.0f} frames per second (headless, software GL)")
         assert plot > 20  # the force plot's |F| line rose above zero
-        os.killpg(live.proc.pid, signal.SIGINT)
+        assert said[0] == "connected" and said[1].startswith("run palpation-"), said
+        assert stopping.startswith("stopping: writing the run's results"), stopping
+        assert stopped[1] and "its results are in" in stopped[0], stopped
         code, _, err = live.wait()
     finally:
         live.kill()
-    assert code == 130, err
+    assert code == 0, err
     (run,) = live.runs()
     assert _column(run, "device.rendered_force[3]").max() > 0.03
 

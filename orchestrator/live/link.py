@@ -184,7 +184,8 @@ class LiveLink:
                            if deciders else None)
         geometry = [m for k, sf in enumerate(self.surfaces) for m in sf.geometry(k)]
         hello = {"type": "hello", "device": d, "hand": self.hand.tolist(), "meshes": self._meshes(),
-                 "can_swap": self.hub.can_swap,
+                 "can_swap": self.hub.can_swap, "run": str(self.folder),
+                 "fmus": {u: Path(unit.fmu).stem for u, unit in s.description.units.items()},  # what each unit is
                  "bounds": self._bounds(), "steps": {u: float(s.ticks[u] * s.base_tick) for u in s.ticks}}
         with self.hub.lock:
             self.hub.hello, self.hub.geometry = hello, geometry

@@ -75,6 +75,13 @@ function onHello(hello) {
   [tool, hand, contact].forEach((o, k) => o.scale.setScalar(size * [0.03, 0.03, 0.015][k]));
   live.hello = hello;
   live.plot = [];
+  live.busy = null;
+  depth = 0;  // a new run starts with the tool at its hover height
+  show('depth', '-');
+  const units = Object.entries(hello.fmus || {}).filter(([u, f]) => f !== 'CoarseMesh' && f !== 'HapticDevice');
+  show('run', `run ${(hello.run || '').split('/').pop()}${units.length ? ': ' + units.map(([u, f]) => `${u} ${f}`).join(', ') : ''}`);
+  setStatus('connected', '');
+  buttons(true);
   const swap = document.getElementById('swap');
   swap.disabled = !hello.can_swap;
   swap.title = hello.can_swap ? '' : 'no Cutting.fmu beside the fine units\' FMU';
@@ -136,6 +143,22 @@ function applyDisplacement(m) {  // the newest displacement frame a mesh got sin
 }
 
 function show(id, text) { document.getElementById(id).textContent = text; }
+function setStatus(text, kind) { const s = document.getElementById('status'); s.textContent = text; s.className = kind; }
+function buttons(enabled) {
+  ['pause', 'reset', 'swap', 'stop'].forEach(id => {
+    const b = document.getElementById(id);
+    b.disabled = !enabled || (id === 'swap' && !(live.hello && live.hello.can_swap));
+  });
+}
+// what a reset, a swap or a stop does, said at once: the run's results are written before the next run
+// (or the end), which takes seconds, while the page has nothing new to show
+const DOING = { reset: 'resetting: writing this run\'s results, then a new run starts',
+  swap: 'swapping the fine units: writing this run\'s results, then a run with the others starts',
+  stop: 'stopping: writing the run\'s results' };
+function command(type) {
+  if (DOING[type]) { live.busy = type; setStatus(DOING[type], 'off'); buttons(false); }
+  send({ type });
+}
 
 function onState(s) {  // kept at once; drawn (the scene, the table, the plot) at the next drawing
   live.state = s;
@@ -200,8 +223,13 @@ function drawPlot() {
 
 const ws = new WebSocket(`ws://${location.host}/ws`);
 ws.binaryType = 'arraybuffer';
-ws.onopen = () => { show('status', 'connected'); };
-ws.onclose = () => { const s = document.getElementById('status'); s.textContent = 'disconnected (the run ended)'; s.className = 'off'; };
+ws.onopen = () => { setStatus('connected', ''); };
+ws.onclose = () => {
+  const where = live.hello && live.hello.run ? `; its results are in ${live.hello.run}` : '';
+  setStatus(live.busy === 'stop' ? `stopped${where}` : `disconnected: the session ended${where}`, 'off');
+  buttons(false);
+  live.stopped = true;
+};
 ws.onmessage = (event) => {
   dirty = true;  // what it brings changes the scene: draw it at the next animation frame
   if (typeof event.data !== 'string') return onBinary(event.data);
@@ -248,12 +276,13 @@ renderer.domElement.addEventListener('wheel', (e) => {
   sendPointer(true);
 }, { passive: false });
 document.getElementById('pause').onclick = () => send({ type: live.state && live.state.paused ? 'resume' : 'pause' });
-document.getElementById('reset').onclick = () => send({ type: 'reset' });
-document.getElementById('swap').onclick = () => send({ type: 'swap' });
-document.getElementById('stop').onclick = () => send({ type: 'stop' });
+document.getElementById('reset').onclick = () => command('reset');
+document.getElementById('swap').onclick = () => command('swap');
+document.getElementById('stop').onclick = () => command('stop');
 window.addEventListener('keydown', (e) => {
+  if (live.stopped || live.busy) return;
   if (e.key === ' ') { e.preventDefault(); document.getElementById('pause').click(); }
-  if (e.key === 'r' || e.key === 'R') send({ type: 'reset' });
+  if (e.key === 'r' || e.key === 'R') command('reset');
 });
 
 // Drawn once per animation frame at most, and only when something changed (a message, the camera, the
