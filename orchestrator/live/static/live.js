@@ -45,20 +45,28 @@ function resize() {
 window.addEventListener('resize', resize);
 resize();
 
-function colours(values, n) {  // |u| per node to a blue-green-yellow ramp, scaled by the largest
+function ramp(s) { return [0.27 + 0.72 * s * s, 0.2 + 0.7 * s, 0.5 - 0.35 * s]; }  // 0..1: blue, green, yellow
+function largestOf(values) {
+  let largest = 0;
+  for (let i = 0; i < values.length; i += 3) largest = Math.max(largest, Math.hypot(values[i], values[i + 1], values[i + 2]));
+  return largest;
+}
+function colours(values, n, largest) {  // |u| per node on the ramp, one scale for every mesh: 0 to ``largest``
   const out = new Float32Array(3 * n);
-  let largest = 1e-3 * size;
-  const mags = new Float32Array(n);
   for (let i = 0; i < n; i++) {
-    const m = Math.hypot(values[3 * i], values[3 * i + 1], values[3 * i + 2]);
-    mags[i] = m;
-    if (m > largest) largest = m;
-  }
-  for (let i = 0; i < n; i++) {
-    const s = mags[i] / largest;
-    out[3 * i] = 0.27 + 0.72 * s * s; out[3 * i + 1] = 0.2 + 0.7 * s; out[3 * i + 2] = 0.5 - 0.35 * s;
+    const [r, g, b] = ramp(Math.min(1, Math.hypot(values[3 * i], values[3 * i + 1], values[3 * i + 2]) / largest));
+    out[3 * i] = r; out[3 * i + 1] = g; out[3 * i + 2] = b;
   }
   return out;
+}
+let scale = 0;  // the colour scale's top, m: the largest |u| of the meshes drawn
+function showScale() {
+  const bar = document.getElementById('scale');
+  if (!bar.style.background) {
+    const stops = [0, 0.25, 0.5, 0.75, 1].map(s => `rgb(${ramp(s).map(c => Math.round(255 * c)).join(',')}) ${100 * s}%`);
+    bar.style.background = `linear-gradient(to right, ${stops.join(', ')})`;
+  }
+  show('scale-top', `${(scale * 1e3).toFixed(scale < 1e-3 ? 3 : 2)} mm`);
 }
 
 function onHello(hello) {
@@ -113,7 +121,7 @@ function onBinary(buffer) {
     }
     m.base = new Float32Array(buffer, HEADER, count).slice();
     m.geometry.setAttribute('position', new THREE.BufferAttribute(m.base.slice(), 3));
-    m.geometry.setAttribute('color', new THREE.BufferAttribute(colours(new Float32Array(count), count / 3), 3));
+    m.geometry.setAttribute('color', new THREE.BufferAttribute(colours(new Float32Array(count), count / 3, 1), 3));
     const material = new THREE.MeshStandardMaterial({ vertexColors: true, side: THREE.DoubleSide, roughness: 0.7,
       polygonOffset: !m.info.parent, polygonOffsetFactor: -1 });
     m.object = new THREE.Mesh(m.geometry, material);
@@ -134,12 +142,21 @@ function onBinary(buffer) {
 function applyDisplacement(m) {  // the newest displacement frame a mesh got since the last drawing
   const u = m.pending;
   m.pending = null;
-  if (!u || !m.base || u.length !== m.base.length) return;
+  if (!u || !m.base || u.length !== m.base.length) return false;
   const position = m.geometry.getAttribute('position');
   for (let i = 0; i < u.length; i++) position.array[i] = m.base[i] + u[i];
   position.needsUpdate = true;
-  m.geometry.setAttribute('color', new THREE.BufferAttribute(colours(u, u.length / 3), 3));
+  m.u = u.slice();
+  m.largest = largestOf(u);
   m.geometry.computeVertexNormals();
+  return true;
+}
+function recolour() {  // every drawn mesh on one scale, the largest of them (as deformed.png's one colour bar)
+  const drawn = meshes.filter(x => x.object && x.object.visible && x.u);
+  scale = Math.max(1e-3 * size, ...drawn.map(x => x.largest));  // (a floor: no colour for rounding)
+  drawn.forEach(x => x.geometry.setAttribute('color', new THREE.BufferAttribute(colours(x.u, x.u.length / 3, scale), 3)));
+  live.scale = scale;
+  showScale();
 }
 
 function show(id, text) { document.getElementById(id).textContent = text; }
@@ -291,8 +308,9 @@ window.addEventListener('keydown', (e) => {
 let drawn = 0, since = performance.now();
 function animate() {
   requestAnimationFrame(animate);
-  meshes.forEach(applyDisplacement);
-  if (!stateShown && live.state) { stateShown = true; showState(live.state); }
+  let changed = meshes.map(applyDisplacement).some(x => x);
+  if (!stateShown && live.state) { stateShown = true; showState(live.state); changed = true; }  // (which mesh shows)
+  if (changed) recolour();
   if (controls.update() || dirty) {
     dirty = false;
     renderer.render(scene, camera);
