@@ -128,11 +128,12 @@ class BodyConfig:
         self._check_borders(mesh, regions)
         return MultiLayerMesh(mesh, regions, self.child_element, self.subdivision, fixed)
 
-    def _check_borders(self, mesh, regions):
+    def _check_borders(self, mesh, regions, names=None, fix=None):
         """Two regions that touch along a side must overlap: the coarse unit hands the tool from one to the
         other by its x-y box with a hysteresis, so at a shared edge the old child stays active past its own
         edge, where its fine mesh ends (the README's long block with regions at bricks 1-3 and 4-5: force
-        swings of 9-128 mN against 25-40 mN). A corner in common, or a brick between them, is fine."""
+        swings of 9-128 mN against 25-40 mN). A corner in common, or a brick between them, is fine. ``names``:
+        how each region was given (default its region_origins); ``fix``: what to change."""
         nodes = [np.unique(mesh.cells[r]) for r in regions]
         boxes = [(mesh.nodes[n][:, :2].min(0), mesh.nodes[n][:, :2].max(0)) for n in nodes]
 
@@ -147,12 +148,15 @@ class BodyConfig:
                     continue  # they overlap: the hand-over happens inside both
                 shared = np.intersect1d(nodes[i], nodes[j])
                 side = mesh.nodes[shared][:, :2] if shared.size else np.zeros((0, 2))
-                if (shared.size and np.ptp(side, axis=0).max() > 1e-9 * max(self.size)
+                if (shared.size and np.ptp(side, axis=0).max() > 1e-9 * np.ptp(mesh.nodes, axis=0).max()
                         and not covered(side.mean(0), set(range(len(regions))) - {i, j})):
-                    a, b = self.region_origins[i], self.region_origins[j]
-                    problems.append(f"regions {i} (region_origins {list(a)}) and {j} ({list(b)}) touch along a side "
-                                    "without overlapping, so a slide across it leaves the first child's mesh before "
-                                    "the hand-over: give them a brick in common, or leave a brick between them")
+                    if names is None:
+                        a, b = f"region_origins {list(self.region_origins[i])}", f"{list(self.region_origins[j])}"
+                    else:
+                        a, b = names[i], names[j]
+                    problems.append(f"regions {i} ({a}) and {j} ({b}) touch along a side without overlapping, so a "
+                                    "slide across it leaves the first child's mesh before the hand-over: "
+                                    f"{fix or 'give them a brick in common, or leave a brick between them'}")
         if problems:
             raise ModelError("; ".join(problems))
 
@@ -213,6 +217,14 @@ class BodyConfig:
         if not regions:
             raise ModelError(f"{where}: give at least one child region (region_boxes, region_sets or "
                              'regions = "auto")')
+        if boxes is None:  # (automatic patches overlap by construction)
+            given = [f"region_sets[{k}] {n!r}" for k, n in enumerate(self.region_sets)] if self.region_sets else (
+                [f"region_boxes[{k}]" for k in range(len(regions))] if self.region_boxes else None)
+            try:
+                self._check_borders(mesh, regions, given or [f"region_cells[{k}]" for k in range(len(regions))],
+                                    "give them cells in common (widen a box), or leave a cell between them")
+            except ModelError as exc:
+                raise ModelError(f"{where}: {exc}") from None
         return MultiLayerMesh(mesh, regions, self.child_element, self.subdivision, fixed, tool_boxes=boxes)
 
     def _fixed_faces(self, mesh, where):

@@ -67,6 +67,10 @@ def test_a_tetrahedral_body_from_a_mesh_file_builds_and_is_pressed(tmp_path):
     (("region_boxes = [[[0.025, 0.02, 0.02], [0.075, 0.06, 0.05]]]", "region_boxes = []"),
      "give at least one child region"),
     (('child_element = "Tet10"', 'child_element = "Hex20"'), "a tetrahedral parent needs tetrahedral children"),
+    # two boxes that meet at x = 5 cm without a cell in common: the hand-over would come past the first's edge
+    (("region_boxes = [[[0.025, 0.02, 0.02], [0.075, 0.06, 0.05]]]",
+      "region_boxes = [[[0.01, 0.02, 0.02], [0.05, 0.06, 0.05]], [[0.05, 0.02, 0.02], [0.09, 0.06, 0.05]]]"),
+     "regions 0 (region_boxes[0]) and 1 (region_boxes[1]) touch along a side without overlapping"),
 ])
 def test_mesh_body_mistakes_are_named(tmp_path, change, message):
     _refused(_config(tmp_path, CONFIG.replace(*change)), message)
