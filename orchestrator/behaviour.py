@@ -2,10 +2,14 @@
 port rules its behaviour breaks (docs/ports.md), one line each.
 
 The interface check (orchestrator.conformance) says whether a unit has the port's variables; this says
-whether it uses them as the contract says. Today it checks a consumer of the tool port (a haptic device)
-against the paper's body (the shipped CoarseMesh and FineMesh FMUs of the default build): the unit runs
-as the device of a palpation system for ``seconds``, with its own default parameters, and its recorded
-force and position are held against the body's normal; then, alone, it steps twice from one saved state.
+whether it uses them as the contract says, on the tool port:
+
+- a consumer (a haptic device) runs as the device of a palpation system on the paper's body (the default
+  build's CoarseMesh and FineMesh) for ``seconds``; its recorded force and position are held against the
+  body's normal; then, alone, it steps twice from one saved state;
+- a provider (a body) is pressed 5 mm by the default build's device from 3 mm above its tool.x; its Z must
+  stay symmetric positive definite, change only with its version, and resist the press.
+
 What is not checked yet is said, not passed.
 """
 
@@ -62,6 +66,67 @@ def _system(fmu: Path, partners: Path, seconds: float, parameters: dict) -> str:
               f'signals = ["{DUT}.tool.f", "{DUT}.tool.position", "fine0.tool.normal", "fine1.tool.normal", '
               '"coarse.tool.normal", "coarse.active_region"]', "fields = []", ""]
     return "\n".join(lines)
+
+
+def _provider_system(fmu: Path, partners: Path, seconds: float, parameters: dict, start) -> str:
+    """``fmu`` offering the tool port to the default build's device, which presses 5 mm from ``start``."""
+    import tomli_w
+
+    device = Path(partners) / "HapticDevice.fmu"
+    lines = [f"stop_time = {seconds!r}", "output_interval = 0.001", "", f"[units.{DUT}]", f'fmu = "{fmu}"',
+             "step = 0.001", ""]
+    if parameters:
+        lines += [f"[units.{DUT}.parameters]", tomli_w.dumps(parameters), ""]
+    lines += ["[units.device]", f'fmu = "{device}"', "step = 0.00025", "[units.device.parameters]",
+              '"operator.preset" = "press"', f'"operator.start" = [{start[0]!r}, {start[1]!r}, {start[2]!r}]',
+              '"operator.depth" = 0.005', "", "[[connections]]", f'ports = ["{DUT}.tool", "device.tool"]', "",
+              "[record]", f'signals = ["{DUT}.tool.Z", "{DUT}.tool.version", "device.rendered_force", '
+              '"device.contact"]', "fields = []", ""]
+    return "\n".join(lines)
+
+
+def provider_rules(signals: dict) -> list[Finding]:
+    """Z symmetric positive definite and moving only with the version, and a press resisted."""
+    Z = np.stack([np.column_stack([signals[f"{DUT}.tool.Z[{i},{j}]"] for j in (1, 2, 3)]) for i in (1, 2, 3)], axis=1)
+    version = signals[f"{DUT}.tool.version"]
+    findings = []
+    finite = np.all(np.isfinite(Z))
+    findings.append(Finding("finite outputs", PASS if finite else FAIL,
+                            "tool.Z stays finite" if finite else "tool.Z is NaN or infinite in the recorded rows"))
+    scale = np.abs(Z).max(axis=(1, 2)) + 1e-300
+    asymmetric = np.abs(Z - np.transpose(Z, (0, 2, 1))).max(axis=(1, 2)) > 1e-9 * scale
+    low = np.array([np.linalg.eigvalsh(0.5 * (z + z.T))[0] if np.all(np.isfinite(z)) else np.nan for z in Z])
+    bad = asymmetric | ~(low > 1e-12 * scale)
+    findings.append(Finding("Z symmetric positive definite", FAIL if bad.any() else PASS,
+                            f"tool.Z is not symmetric positive definite in {int(bad.sum())} of {len(Z)} rows: the "
+                            "body seen from the port must be a damper (docs/ports.md, 'A provider's duties')"
+                            if bad.any() else f"in all {len(Z)} rows"))
+    changed = np.abs(np.diff(Z, axis=0)).max(axis=(1, 2)) > 1e-12 * scale[1:]
+    silent = changed & (np.diff(version) == 0)
+    findings.append(Finding("the version rule", FAIL if silent.any() else PASS,
+                            f"tool.Z changed without tool.version changing {int(silent.sum())} times: a consumer "
+                            "takes Z only with a new version (docs/ports.md, 'The version rule')" if silent.any() else
+                            f"tool.Z changed only with tool.version ({int(changed.sum())} changes)"))
+    force = signals["device.rendered_force[3]"]
+    pushed = np.nanmax(np.abs(force)) if np.isfinite(force).any() else 0.0
+    findings.append(Finding("a press is resisted", PASS if pushed > 1e-4 else FAIL,
+                            f"the device, pressing 5 mm in, feels up to {pushed * 1e3:.3g} mN" if pushed > 1e-4 else
+                            "the device pressed 5 mm in and felt no force: the body does not push back"))
+    return findings
+
+
+def _start_above(fmu: Path, parameters: dict) -> list:
+    """3 mm above where the unit's tool.x is before any step (its surface under the tool)."""
+    from orchestrator.fmi import FmuSlave
+
+    slave = FmuSlave(fmu, "unit", parameters or None)
+    try:
+        slave.configure(0.0)
+        slave.setup(0.0)
+        x = np.asarray(slave.get([ports.tool(ports.X)])[ports.tool(ports.X)], dtype=float).ravel()
+    finally:
+        slave.terminate()
+    return [float(x[0]), float(x[1]), float(x[2]) + 0.003]
 
 
 def _signals(folder: Path) -> dict:
@@ -179,17 +244,21 @@ def check_behaviour(fmu, port: str, role: str, partners, seconds: float = 1.0, p
     ``partners``: the folder of the default build's FMUs."""
     parameters = dict(parameters or {})
     fmu, partners = Path(fmu).resolve(), Path(partners).resolve()
-    if (port, role) != ("tool", "consumer"):
-        return [Finding(f"{port} port, {role}", SKIP, "the behavioural check covers a consumer of the tool port (a "
-                        "device) so far; the interface check (norton-cosim check) covers every port and role")]
-    missing = [name for name in PARTNERS if not (partners / f"{name}.fmu").is_file()]
+    if port != "tool" or role not in ("consumer", "provider"):
+        return [Finding(f"{port} port, {role}", SKIP, "the behavioural check covers the tool port (a device, or a "
+                        "body offering it) so far; the interface check (norton-cosim check) covers every port and role")]
+    needed = PARTNERS if role == "consumer" else ("HapticDevice",)
+    missing = [name for name in needed if not (partners / f"{name}.fmu").is_file()]
     if missing:
         raise ScenarioError([f"the reference partners {', '.join(missing)} are not in {partners}: build them with "
                              "`norton-cosim build` (or give --partners DIR)"])
     scratch = Path(tempfile.mkdtemp(prefix="norton_behaviour_"))
     try:
         system = scratch / "behaviour.toml"
-        system.write_text(_system(fmu, partners, seconds, parameters))
+        if role == "provider":
+            system.write_text(_provider_system(fmu, partners, seconds, parameters, _start_above(fmu, parameters)))
+        else:
+            system.write_text(_system(fmu, partners, seconds, parameters))
         from orchestrator.run import run_system
 
         try:
@@ -197,8 +266,12 @@ def check_behaviour(fmu, port: str, role: str, partners, seconds: float = 1.0, p
         except SimulationError as exc:
             said = re.sub(r" \(results up to then in [^)]*\)", "", str(exc))  # (a folder deleted below)
             rule = "finite outputs" if re.search(r"\bnan\b|\binf|finite", said, re.I) else "runs against the paper's body"
-            return [Finding(rule, FAIL, said.splitlines()[0] if said else type(exc).__name__),
-                    save_restore_rule(fmu, parameters)]
+            return [Finding(rule, FAIL, said.splitlines()[0] if said else type(exc).__name__)] + (
+                [save_restore_rule(fmu, parameters)] if role == "consumer" else [])
+        if role == "provider":
+            return provider_rules(_signals(folder)) + [
+                Finding("save and restore", SKIP, "not checked for a provider yet"),
+                Finding("energy at the port", SKIP, "not checked yet")]
         return consumer_rules(_signals(folder)) + [save_restore_rule(fmu, parameters),
                                                    Finding("energy at the port", SKIP, "not checked yet")]
     finally:

@@ -89,7 +89,8 @@ def _behaviour(fmu, port, role, args) -> int:
     findings = check_behaviour(fmu, port, role, args.partners or DEFAULT_OUT, args.seconds,
                                _parameters(args.parameter))
     failed = [f for f in findings if f.status == FAIL]
-    print(f"{fmu}: behaviour on {port} as {role}, {args.seconds:g} s against the paper's body: "
+    partner = "the paper's body" if role == "consumer" else "the default build's device"
+    print(f"{fmu}: behaviour on {port} as {role}, {args.seconds:g} s against {partner}: "
           f"{len(failed)} rule{'s' if len(failed) != 1 else ''} broken")
     for f in findings:
         print(f"  {f.line()}")

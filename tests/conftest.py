@@ -106,6 +106,20 @@ def press_device(tmp_path_factory):
     return built_once(tmp_path_factory, "press-device", build) / "PressDevice.fmu"
 
 
+SPRING_BODY = PRESS_DEVICE.parent / "spring_body.py"
+
+
+@pytest.fixture(scope="session")
+def spring_body(tmp_path_factory):
+    """examples/units/spring_body.py built as an FMU (pythonfmu3, with its state), once per test run."""
+    from pythonfmu3.builder import FmuBuilder
+
+    def build(folder):
+        FmuBuilder.build_FMU(SPRING_BODY, dest=folder, canGetAndSetFMUState=True)
+
+    return built_once(tmp_path_factory, "spring-body", build) / "SpringBody.fmu"
+
+
 @pytest.fixture(scope="session")
 def paper(tmp_path_factory):
     """The four FMUs of the default body (the paper's), built once per test run, not validated."""

@@ -9,6 +9,7 @@ import pytest
 
 from orchestrator.behaviour import FAIL, PASS, SKIP, check_behaviour
 from tests.conftest import PRESS_DEVICE as EXAMPLE
+from tests.conftest import SPRING_BODY as SPRING
 RULES = ("finite outputs", "force sign", "tool.position moves", "save and restore")
 
 
@@ -59,7 +60,7 @@ def test_the_command_says_each_rule_in_a_line_and_fails_on_a_broken_one(press_de
 
 def test_another_port_or_role_is_said_not_checked(press_device, paper):
     findings = check_behaviour(press_device, "region", "consumer", paper["CoarseMesh"].parent)
-    assert [f.status for f in findings] == [SKIP] and "covers a consumer of the tool port" in findings[0].detail
+    assert [f.status for f in findings] == [SKIP] and "covers the tool port" in findings[0].detail
 
 
 def test_a_device_on_the_wall_clock_is_recorded_at_its_own_time(press_device, paper, tmp_path):
@@ -79,3 +80,21 @@ def test_a_device_on_the_wall_clock_is_recorded_at_its_own_time(press_device, pa
     assert np.abs(z - (0.043 - np.minimum(0.02 * own, 0.006))).max() <= 1e-12
     header, _ = read_signals(tmp_path / "deterministic" / "signals.csv")
     assert "unit.time" not in header  # stepped by the master: its values are the tick's
+
+
+PROVIDER_RULES = ("finite outputs", "Z symmetric positive definite", "the version rule", "a press is resisted")
+
+
+def test_a_body_written_from_the_contract_passes_as_the_tool_ports_provider(spring_body, paper):
+    assert not [line for line in SPRING.read_text().splitlines() if line.startswith(("import ", "from ")) and
+                any(p in line for p in ("models", "orchestrator", "fmus", "ports"))]
+    statuses = _statuses(check_behaviour(spring_body, "tool", "provider", paper["CoarseMesh"].parent))
+    assert all(statuses[rule] == PASS for rule in PROVIDER_RULES), statuses
+
+
+@pytest.mark.parametrize("fault, rule", [("asymmetric", "Z symmetric positive definite"),
+                                         ("version", "the version rule"), ("nan", "finite outputs")])
+def test_each_rule_a_body_breaks_is_caught_by_that_rule(spring_body, paper, fault, rule):
+    findings = check_behaviour(spring_body, "tool", "provider", paper["CoarseMesh"].parent,
+                               parameters={"fault": fault})
+    assert {f.rule for f in findings if f.status == FAIL} == {rule}, [f.line() for f in findings]
