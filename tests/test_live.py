@@ -490,6 +490,7 @@ def test_the_page_in_chromium_shows_the_body_and_the_force_when_the_mouse_presse
                 return orange; }""")
             fps = page.evaluate("window.live.fps")
             scale = page.evaluate("[window.live.scale, document.getElementById('scale-top').textContent]")
+            lit = page.evaluate("[window.live.outlines, window.live.lit, window.live.state.active_region]")
             page.mouse.up()
             said = page.evaluate("[document.getElementById('status').textContent, document.getElementById('run').textContent]")
             # Stop says what it does at once, and afterwards that the session stopped and where its results are,
@@ -506,6 +507,7 @@ def test_the_page_in_chromium_shows_the_body_and_the_force_when_the_mouse_presse
         assert said[0] == "connected" and said[1].startswith("run palpation-"), said
         # one colour scale for every mesh, stated: its top the largest displacement drawn (pressed: above its floor)
         assert scale[0] > 1e-4 and scale[1] == f"{scale[0] * 1e3:.{3 if scale[0] < 1e-3 else 2}f} mm", scale
+        assert lit[0] == 2 and lit[1] == [lit[2]], lit  # both regions outlined, the active one lit
         assert stopping.startswith("stopping: writing the run's results"), stopping
         assert stopped[1] and "its results are in" in stopped[0], stopped
         code, _, err = live.wait()

@@ -57,6 +57,26 @@ class Surface:
                    local.reshape(faces.shape).astype(np.uint32), cells, mesh.cell_data.get("region_mask"), region,
                    region if loaded is None else loaded)
 
+    def outlines(self) -> list[dict]:
+        """Each region's outline on this (the parent's) surface, at rest: the edges of its cells' surface
+        triangles that only one of them has ({"region": k, "segments": [x0, y0, z0, x1, y1, z1, ...]})."""
+        from orchestrator.fields import REGION_BITS, in_region
+
+        if self.region_mask is None:
+            return []
+        mask = np.concatenate(self.region_mask)
+        out = []
+        for k in range((mask.shape[1] if mask.ndim > 1 else 1) * REGION_BITS):
+            inside = in_region(self.region_mask, k)
+            if not inside[self.cell_of_triangle].any():  # no such region, or none of its cells on the surface
+                continue
+            tris = self.triangles[inside[self.cell_of_triangle]].astype(np.int64)
+            edges = np.sort(np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]]), axis=1)
+            unique, count = np.unique(edges, axis=0, return_counts=True)
+            rim = unique[count == 1]
+            out.append({"region": k, "segments": np.round(self.points[rim].reshape(-1), 6).tolist()})
+        return out
+
     def geometry(self, index: int) -> list[bytes]:
         return [binary(POINTS, index, self.points.astype(np.float32).ravel()),
                 binary(TRIANGLES, index, self.triangles.ravel())]
@@ -185,6 +205,7 @@ class LiveLink:
         geometry = [m for k, sf in enumerate(self.surfaces) for m in sf.geometry(k)]
         hello = {"type": "hello", "device": d, "hand": self.hand.tolist(), "meshes": self._meshes(),
                  "can_swap": self.hub.can_swap, "run": str(self.folder),
+                 "outlines": self.surfaces[self.parent].outlines() if self.parent is not None else [],
                  "fmus": {u: Path(unit.fmu).stem for u, unit in s.description.units.items()},  # what each unit is
                  "bounds": self._bounds(), "steps": {u: float(s.ticks[u] * s.base_tick) for u in s.ticks}}
         with self.hub.lock:

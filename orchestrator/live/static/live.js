@@ -32,6 +32,8 @@ scene.add(tool, hand, contact, arrow);
 [tool, hand, contact, arrow].forEach(o => { o.visible = false; });
 
 let meshes = [];  // per mesh of hello: { info, base, geometry, object, triangles, visible }
+let outlines = [];  // per region: its outline on the parent's surface (LineSegments), the active one lit
+const OUTLINE = 0x8899aa, ACTIVE = 0xffcc33;
 let top = 0, size = 0.1, depth = 0, pressing = false, pointerXY = null, lastSent = 0, dirty = true;
 let stateShown = true;  // whether live.state has been drawn
 
@@ -83,6 +85,17 @@ function onHello(hello) {
   [tool, hand, contact].forEach((o, k) => o.scale.setScalar(size * [0.03, 0.03, 0.015][k]));
   live.hello = hello;
   live.plot = [];
+  outlines.forEach(o => { scene.remove(o); o.geometry.dispose(); });
+  outlines = (hello.outlines || []).map(({ region, segments }) => {
+    const g = new THREE.BufferGeometry();
+    g.setAttribute('position', new THREE.Float32BufferAttribute(segments, 3));
+    const line = new THREE.LineSegments(g, new THREE.LineBasicMaterial({ color: OUTLINE, depthTest: false }));
+    line.renderOrder = 2;  // over the surface, which deforms under it
+    line.userData.region = region;
+    scene.add(line);
+    return line;
+  });
+  live.outlines = outlines.length;
   live.busy = null;
   depth = 0;  // a new run starts with the tool at its hover height
   show('depth', '-');
@@ -203,6 +216,8 @@ function showState(s) {
     arrow.setLength(length, 0.3 * length, 0.15 * length);
   }
   meshes.forEach((m, k) => { if (m.object && !m.info.parent) m.object.visible = k === s.active_mesh; });
+  outlines.forEach(o => o.material.color.setHex(o.userData.region === s.active_region ? ACTIVE : OUTLINE));
+  live.lit = outlines.filter(o => o.userData.region === s.active_region).map(o => o.userData.region);
   show('time', `${s.time.toFixed(2)} s`);
   show('force', `${(magnitude * 1e3).toFixed(1)} mN`);
   const c = document.getElementById('contact');
