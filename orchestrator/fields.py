@@ -115,14 +115,16 @@ def exaggeration_for(largest_m: float, size_m: float, aim: float = 0.05) -> floa
 
 
 def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exaggeration="auto", highlight=None,
-                     highlight_label="active region", hidden=None, overlay=None, overlay_label="fine mesh"):
+                     highlight_label="active region", hidden=None, overlay=None, overlay_label="fine mesh",
+                     inspect=None):
     """A 3-D picture of the mesh's boundary displaced by ``displacement`` (n, 3) m, coloured by |u|;
     the boundary faces of the cells where ``highlight`` (bool per cell) is set are outlined in red,
     cells where ``hidden`` is set are left out, ``overlay`` = (mesh, displacement) is drawn over them
     (the active child's fine mesh in the coarse mesh's hole), and the tool tip is drawn on top.
     ``exaggeration`` scales the displacement ("auto": exaggeration_for the largest one; 1: true scale),
     written in the title; the colour scale's range is said there too when it is wider than the data (a
-    body barely touched: colour_scale_mm)."""
+    body barely touched: colour_scale_mm). ``inspect(figure, facts)``, when given, sees the drawn figure
+    before it is saved, with what it shows (the largest |u| and the colour scale's top, mm)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -135,7 +137,8 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
             faces, cell_of_face = faces[keep[cell_of_face]], cell_of_face[keep[cell_of_face]]
         u = np.asarray(displacement, dtype=float).reshape(-1, 3)[: len(mesh.points)]
         magnitude = np.linalg.norm(u, axis=1) * 1e3  # mm
-        return (mesh.points + exaggeration * u)[faces] * 100, magnitude[faces].mean(axis=1), cell_of_face
+        peak = float(magnitude[faces].max()) if faces.size else 0.0  # of the nodes drawn
+        return (mesh.points + exaggeration * u)[faces] * 100, magnitude[faces].mean(axis=1), cell_of_face, peak
 
     keep = None if hidden is None else ~np.asarray(hidden, bool)
     if exaggeration == "auto":
@@ -148,19 +151,21 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
         over_hidden = overlay[2] if len(overlay) > 2 else None
         parts.append(surface(overlay[0], overlay[1], None if over_hidden is None else ~np.asarray(over_hidden, bool)))
     lo, hi = mesh.points.min(0) * 100, mesh.points.max(0) * 100
-    largest = max(float(c.max()) if c.size else 0.0 for _, c, _ in parts)
+    # the scale and the title from the nodes drawn (a face is coloured by its nodes' mean, so none is
+    # coloured above the scale, and a sharp dent's peak is not hidden by its faces' means)
+    largest = max(peak for *_, peak in parts)
     top = colour_scale_mm(largest, float((hi - lo).max()) / 100)
     fig = plt.figure(figsize=(7, 5))
     ax = fig.add_subplot(projection="3d")
     ax.computed_zorder = False  # overlays (region outline, tool) stay on top of the body
     cmap = plt.get_cmap("viridis")
-    for k, (xyz, colour, _) in enumerate(parts):
+    for k, (xyz, colour, _, _) in enumerate(parts):
         ax.add_collection3d(Poly3DCollection(xyz, facecolors=cmap(colour / top), edgecolor="k",
                                              linewidths=0.2 if k == 0 else 0.1, zorder=1 + k))
     legend = []
     from matplotlib.lines import Line2D
 
-    xyz, _, cell_of_face = parts[0]
+    xyz, _, cell_of_face, _ = parts[0]
     marked = np.zeros(len(xyz), bool) if highlight is None else np.asarray(highlight, bool)[cell_of_face]
     if marked.any():
         n = xyz.shape[1]  # corners per face: 4 (bricks) or 3 (tetrahedra)
@@ -190,9 +195,28 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
     fig.colorbar(plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, top)), ax=ax, shrink=0.6,
                  pad=0.1, label="|u| (mm)")
     fig.tight_layout()
+    if inspect is not None:
+        fig.canvas.draw()
+        inspect(fig, {"largest_mm": largest, "colour_top_mm": top, "exaggeration": exaggeration})
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def tick_overlaps(fig) -> list[str]:
+    """The tick labels of a drawn figure that overlap another of their axis ("z: 0.0 and 0.5")."""
+    renderer = fig.canvas.get_renderer()
+    out = []
+    for ax in fig.axes:
+        axes = [getattr(ax, f"{n}axis") for n in ("x", "y", "z") if hasattr(ax, f"{n}axis")]
+        for axis in axes:
+            labels = [t for t in axis.get_ticklabels() if t.get_visible() and t.get_text()]
+            boxes = [t.get_window_extent(renderer) for t in labels]
+            for i in range(len(boxes)):
+                for j in range(i + 1, len(boxes)):
+                    if boxes[i].overlaps(boxes[j]):
+                        out.append(f"{axis.axis_name}: {labels[i].get_text()} and {labels[j].get_text()}")
+    return out
 
 
 def last_frames(fields_folder: Path) -> dict:

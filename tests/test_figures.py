@@ -1,9 +1,14 @@
-"""The run's figures say what they show: units on the axes, x, y and z for a 3-vector, and a long
-vector as an image (its legend would overflow)."""
+"""The run's figures say what they show: units on the axes, x, y and z for a 3-vector, a long vector as an
+image (its legend would overflow), and on every shipped body a deformed picture whose scale is its data's
+and whose tick labels do not overlap."""
 
 import json
+from pathlib import Path
 
 import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_signal_panels_name_units_components_and_draw_long_vectors_as_an_image(tmp_path, monkeypatch):
@@ -66,3 +71,32 @@ def test_signals_png_has_a_title_steps_for_integers_and_booleans_and_legends_bes
     plot_signals(tmp_path)
     region = seen["panels"]["coarse.active_region"]
     assert [x.get_text() for x in region.get_yticklabels()] == ["0", "1"]
+
+
+@pytest.mark.parametrize("body", [None, "medium", "large", "xlarge", "organ"])
+def test_deformed_png_on_every_shipped_body_states_its_scale_and_no_tick_labels_overlap(body, tmp_path):
+    # a dent of 3 mm on the body's top: the title's largest |u| and the colour bar's top are the nodes' 3 mm
+    # (not the faces' means), and no axis has tick labels over each other
+    import meshio
+    from PIL import Image
+
+    from fmus.build import load_config, write_field_meshes
+    from orchestrator.fields import deformed_picture, tick_overlaps
+
+    config = load_config(None if body is None else ROOT / "models" / "bodies" / f"{body}.toml")
+    mesh = meshio.read(write_field_meshes(config, tmp_path, "CoarseMesh") / "field.u.vtu")
+    p = mesh.points
+    peak = p[np.argmax(p[:, 2])]
+    u = np.zeros_like(p)
+    u[:, 2] = -0.003 * np.exp(-(np.linalg.norm((p - peak)[:, :2], axis=1) / 0.01) ** 2)
+    seen = {}
+
+    def inspect(fig, facts):
+        seen.update(facts, overlaps=tick_overlaps(fig), title=fig.axes[0].get_title())
+
+    path = deformed_picture(mesh, u, tmp_path / "deformed.png", title=body or "paper", inspect=inspect)
+    assert seen["overlaps"] == [], seen["overlaps"]
+    assert seen["largest_mm"] == pytest.approx(3.0) and seen["colour_top_mm"] == pytest.approx(3.0)
+    scale = "true scale" if seen["exaggeration"] == 1 else f"displacement x{seen['exaggeration']:g}"
+    assert f"({scale}, |u| up to 3 mm)" in seen["title"], seen["title"]
+    assert Image.open(path).size == (770, 550)
