@@ -108,7 +108,11 @@ def build(system, port_dofs, solve, modes: int = DEFAULT_MODES) -> ReducedSystem
     if modes > 0:
         # shift-invert about 0 with K's solve: the lowest modes converge first
         operator = spla.LinearOperator((n_free, n_free), matvec=lambda x: solve(np.asarray(x).ravel()), dtype=float)
-        w2, Phi = spla.eigsh(K, k=modes, M=M, sigma=0.0, which="LM", OPinv=operator)
+        try:
+            w2, Phi = spla.eigsh(K, k=modes, M=M, sigma=0.0, which="LM", OPinv=operator)
+        except spla.ArpackNoConvergence as exc:
+            raise ModelError(f"the outside's {modes} lowest modes did not converge ({exc}): ask for fewer modes, "
+                             'or reduction = "none"') from None
         order = np.argsort(w2)
         w2, Phi = w2[order], Phi[:, order]
         frequencies = np.sqrt(np.maximum(w2, 0.0)) / (2.0 * np.pi)
