@@ -498,6 +498,7 @@ def test_the_page_in_chromium_shows_the_body_and_the_force_when_the_mouse_presse
             page.click("#stop")
             stopping = page.evaluate("document.getElementById('status').textContent")
             page.wait_for_function("document.getElementById('status').textContent.startsWith('stopped')", timeout=60_000)
+            sized = page.evaluate("window.live.lastBusy")
             stopped = page.evaluate("""() => [document.getElementById('status').textContent,
                 ['pause', 'reset', 'swap', 'stop'].every(id => document.getElementById(id).disabled)]""")
             page.screenshot(path=str(ARTIFACTS / "page-stopped.png"))
@@ -509,6 +510,7 @@ def test_the_page_in_chromium_shows_the_body_and_the_force_when_the_mouse_presse
         assert scale[0] > 1e-4 and scale[1] == f"{scale[0] * 1e3:.{3 if scale[0] < 1e-3 else 2}f} mm", scale
         assert lit[0] == 2 and lit[1] == [lit[2]], lit  # both regions outlined, the active one lit
         assert stopping.startswith("stopping: writing the run's results"), stopping
+        assert sized["what"] == "stop" and sized["written_mb"] > 0, sized  # how much it had written, said
         assert stopped[1] and "its results are in" in stopped[0], stopped
         code, _, err = live.wait()
     finally:

@@ -106,6 +106,7 @@ class Hub:
     published: int = 0  # counts publications: a client sends what is newer than what it sent
     watchers: int = 0  # pages connected (the server counts them)
     can_swap: bool = False  # a Cutting (or FineMesh) FMU lies beside a fine unit's: the page's swap works
+    busy: dict | None = None  # a reset, swap or stop under way: what, and how much the run has written (JSON)
 
     def command(self, what: str):
         with self.lock:
@@ -209,7 +210,7 @@ class LiveLink:
                  "fmus": {u: Path(unit.fmu).stem for u, unit in s.description.units.items()},  # what each unit is
                  "bounds": self._bounds(), "steps": {u: float(s.ticks[u] * s.base_tick) for u in s.ticks}}
         with self.hub.lock:
-            self.hub.hello, self.hub.geometry = hello, geometry
+            self.hub.hello, self.hub.geometry, self.hub.busy = hello, geometry, None
             self.hub.visible, self.hub.frames = {}, {}
             self.hub.state = {}  # the last run's figures are not this run's: none until it publishes
             self.hub.run += 1
@@ -283,6 +284,9 @@ class LiveLink:
         elif what in ("reset", "swap", "stop"):
             self.ended_by = what
             self._resume()
+            written = sum(p.stat().st_size for p in self.folder.rglob("*") if p.is_file())
+            with self.hub.lock:  # the page says what is being written while the run closes
+                self.hub.busy = {"type": "busy", "what": what, "written_mb": round(written / 1e6, 1)}
             master.request_stop()
 
     def _resume(self):

@@ -114,13 +114,16 @@ class Server:
         await ws.prepare(request)
         self.hub.watchers += 1  # (only this thread writes it)
         reader = asyncio.ensure_future(self._read(ws))
-        hub, sent_run, sent_published, sent, sent_geometry = self.hub, 0, 0, {}, 0
+        hub, sent_run, sent_published, sent, sent_geometry, sent_busy = self.hub, 0, 0, {}, 0, None
         try:
             while not ws.closed and not reader.done():
                 with hub.lock:
                     run, hello, geometry, version = hub.run, hub.hello, list(hub.geometry), hub.geometry_version
-                    published, state = hub.published, hub.state
+                    published, state, busy = hub.published, hub.state, hub.busy
                     frames, visible, paused = dict(hub.frames), dict(hub.visible), hub.paused
+                if busy is not None and busy is not sent_busy:  # a reset, swap or stop: what is written
+                    await ws.send_str(json.dumps(busy))
+                    sent_busy = busy
                 if run != sent_run and hello:
                     await ws.send_str(json.dumps(hello))
                     for message in geometry:

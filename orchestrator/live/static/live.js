@@ -270,6 +270,12 @@ ws.onmessage = (event) => {
   else if (message.type === 'state') onState(message);
   else if (message.type === 'meshes') message.meshes.forEach((info, k) => { if (meshes[k]) meshes[k].info = info; });
   else if (message.type === 'error') live.errors.push(message.message);
+  else if (message.type === 'busy' && DOING[message.what]) {  // how much the run has written so far
+    live.busy = message.what;
+    live.lastBusy = message;
+    setStatus(`${DOING[message.what]} (${message.written_mb.toFixed(1)} MB so far)`, 'off');
+    buttons(false);
+  }
 };
 function send(message) { if (ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(message)); }
 
