@@ -129,6 +129,8 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import MaxNLocator
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     def surface(mesh, displacement, keep=None):
@@ -163,8 +165,6 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
         ax.add_collection3d(Poly3DCollection(xyz, facecolors=cmap(colour / top), edgecolor="k",
                                              linewidths=0.2 if k == 0 else 0.1, zorder=1 + k))
     legend = []
-    from matplotlib.lines import Line2D
-
     xyz, _, cell_of_face, _ = parts[0]
     marked = np.zeros(len(xyz), bool) if highlight is None else np.asarray(highlight, bool)[cell_of_face]
     if marked.any():
@@ -175,13 +175,7 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
     if overlay is not None:
         legend.append(Line2D([], [], color="k", lw=0.5, label=overlay_label))
     if tool is not None and np.all(np.isfinite(tool)):
-        tool = np.asarray(tool, dtype=float)
-        if exaggeration != 1:  # on the drawn surface: moved as the body point under it is, exaggerated
-            u_all = np.asarray(displacement, dtype=float).reshape(-1, 3)[: len(mesh.points)]
-            near = int(np.argmin(np.linalg.norm((mesh.points - tool)[:, :2], axis=1)))
-            tool = tool + (exaggeration - 1) * u_all[near]
-        legend.append(ax.scatter(*(tool * 100), color="red", edgecolor="k", s=60, depthshade=False,
-                                 zorder=4, label="tool tip"))
+        legend.append(_draw_tool(ax, np.asarray(tool, dtype=float), mesh, displacement, exaggeration))
     if legend:
         ax.legend(handles=legend, loc="upper left", fontsize=8)
     scale = "true scale" if exaggeration == 1 else f"displacement x{exaggeration:g}"
@@ -189,8 +183,6 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
     ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2] + 0.5), xlabel="x (cm)", ylabel="y (cm)",
            zlabel="z (cm)", title=f"{title}\n({scale}, |u| up to {largest:.3g} mm{colours})")
     ax.set_box_aspect(np.maximum(hi - lo, 1e-9))
-    from matplotlib.ticker import MaxNLocator
-
     ax.zaxis.set_major_locator(MaxNLocator(4))  # a flat body's short z axis took a label every 5 mm, overlapping
     fig.colorbar(plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, top)), ax=ax, shrink=0.6,
                  pad=0.1, label="|u| (mm)")
@@ -201,6 +193,15 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _draw_tool(ax, tool, mesh, displacement, exaggeration):
+    """The tool tip on the drawn surface (moved as the body point under it is, exaggerated); its legend."""
+    if exaggeration != 1:
+        u_all = np.asarray(displacement, dtype=float).reshape(-1, 3)[: len(mesh.points)]
+        near = int(np.argmin(np.linalg.norm((mesh.points - tool)[:, :2], axis=1)))
+        tool = tool + (exaggeration - 1) * u_all[near]
+    return ax.scatter(*(tool * 100), color="red", edgecolor="k", s=60, depthshade=False, zorder=4, label="tool tip")
 
 
 def tick_overlaps(fig) -> list[str]:
