@@ -113,8 +113,7 @@ class PortVariables:
         """The slave's ``get`` (an unbound getter of its FMI base), with ``prepare_outputs`` run first when an
         output is among the references read."""
         def hooked(vrs):
-            if not self._output_refs.isdisjoint(vrs):  # (a parameter's read builds nothing)
-                self._prepare()
+            self._prepare(vrs)
             return get(self.slave, vrs)
         return hooked
 
@@ -125,7 +124,11 @@ class PortVariables:
             self._changed(vrs)
         return hooked
 
-    def _prepare(self):
+    def _prepare(self, vrs):
+        """``prepare_outputs`` before a read of ``vrs``, when an output is among them (a parameter's read, even
+        a calculated one, builds nothing)."""
+        if self._output_refs.isdisjoint(vrs):
+            return
         hook = getattr(self.slave, "prepare_outputs", None)
         if hook is not None:
             hook()

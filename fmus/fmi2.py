@@ -90,8 +90,7 @@ class Fmi2Ports(PortVariables):
         return var
 
     def get_real(self, vrs):
-        if not self._output_refs.isdisjoint(vrs):  # (a parameter's read builds nothing)
-            self._prepare()
+        self._prepare(vrs)
         out, block, values = [], None, None
         for k, a, b in self._plan(vrs):
             if k is None:

@@ -55,8 +55,7 @@ class Fmi3Ports(PortVariables):
         return self._plans[key]
 
     def get_float64(self, vrs):
-        if not self._output_refs.isdisjoint(vrs):  # (a parameter's read builds nothing)
-            self._prepare()
+        self._prepare(vrs)
         plan = self._plan(vrs)
         if plan is None:
             return self._get64(vrs)

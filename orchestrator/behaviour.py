@@ -39,50 +39,44 @@ class Finding:
         return f"{self.status:>11}  {self.rule}: {self.detail}"
 
 
+def _unit(fmu, step: float, parameters=None, **more) -> dict:
+    return {"fmu": str(fmu), "step": step} | ({"parameters": dict(parameters)} if parameters else {}) | more
+
+
 def _system(fmu: Path, partners: Path, seconds: float, parameters: dict) -> str:
     """A palpation system with ``fmu`` as its device (its ``parameters`` given): the paper's body, the unit
     pressing where it will."""
     import tomli_w
 
     coarse, fine = (Path(partners) / f"{name}.fmu" for name in PARTNERS)
-    lines = [f"stop_time = {seconds!r}", "output_interval = 0.001", "visual_interval = 1.0", "",
-             "[units.coarse]", f'fmu = "{coarse}"', "step = 0.01", ""]
+    units = {"coarse": _unit(coarse, 0.01)}
     for k in (0, 1):
-        lines += [f"[units.fine{k}]", f'fmu = "{fine}"', "step = 0.001", f"parameters = {{ region_index = {k} }}",
-                  f'active_when = "coarse.active_region == {k}"', ""]
-    lines += [f"[units.{DUT}]", f'fmu = "{fmu}"', "step = 0.00025", ""]
-    if parameters:
-        lines += [f"[units.{DUT}.parameters]", tomli_w.dumps(parameters), ""]
-    links = [("ports", "coarse.region", "fine0.region"), ("ports", "coarse.region", "fine1.region"),
-             ("ports", "fine0.tool", f"{DUT}.tool"), ("ports", "fine1.tool", f"{DUT}.tool"),
-             ("ports", "coarse.handover", "fine0.handover"), ("ports", "coarse.handover", "fine1.handover"),
-             ("ports", "fine0.release", "coarse.release"), ("ports", "fine1.release", "coarse.release"),
-             ("signal", "coarse.active_region", "fine0.active_region"),
-             ("signal", "coarse.active_region", "fine1.active_region")]
-    for kind, a, b in links:
-        lines += ["[[connections]]", f'{kind} = ["{a}", "{b}"]']
-    lines += ["[[connections]]", f'ports = ["coarse.tool", "{DUT}.tool"]', 'active_when = "coarse.active_region == -1"',
-              "", "[record]",
-              f'signals = ["{DUT}.tool.f", "{DUT}.tool.position", "fine0.tool.normal", "fine1.tool.normal", '
-              '"coarse.tool.normal", "coarse.active_region"]', "fields = []", ""]
-    return "\n".join(lines)
+        units[f"fine{k}"] = _unit(fine, 0.001, {"region_index": k}, active_when=f"coarse.active_region == {k}")
+    units[DUT] = _unit(fmu, 0.00025, parameters)
+    connections = [{kind: [a, b]} for kind, a, b in (
+        ("ports", "coarse.region", "fine0.region"), ("ports", "coarse.region", "fine1.region"),
+        ("ports", "fine0.tool", f"{DUT}.tool"), ("ports", "fine1.tool", f"{DUT}.tool"),
+        ("ports", "coarse.handover", "fine0.handover"), ("ports", "coarse.handover", "fine1.handover"),
+        ("ports", "fine0.release", "coarse.release"), ("ports", "fine1.release", "coarse.release"),
+        ("signal", "coarse.active_region", "fine0.active_region"),
+        ("signal", "coarse.active_region", "fine1.active_region"))]
+    connections.append({"ports": ["coarse.tool", f"{DUT}.tool"], "active_when": "coarse.active_region == -1"})
+    signals = [f"{DUT}.tool.f", f"{DUT}.tool.position", "fine0.tool.normal", "fine1.tool.normal", "coarse.tool.normal",
+               "coarse.active_region"]
+    return tomli_w.dumps({"stop_time": seconds, "output_interval": 0.001, "visual_interval": 1.0, "units": units,
+                          "connections": connections, "record": {"signals": signals, "fields": []}})
 
 
 def _provider_system(fmu: Path, partners: Path, seconds: float, parameters: dict, start) -> str:
     """``fmu`` offering the tool port to the default build's device, which presses 5 mm from ``start``."""
     import tomli_w
 
-    device = Path(partners) / "HapticDevice.fmu"
-    lines = [f"stop_time = {seconds!r}", "output_interval = 0.001", "", f"[units.{DUT}]", f'fmu = "{fmu}"',
-             "step = 0.001", ""]
-    if parameters:
-        lines += [f"[units.{DUT}.parameters]", tomli_w.dumps(parameters), ""]
-    lines += ["[units.device]", f'fmu = "{device}"', "step = 0.00025", "[units.device.parameters]",
-              '"operator.preset" = "press"', f'"operator.start" = [{start[0]!r}, {start[1]!r}, {start[2]!r}]',
-              '"operator.depth" = 0.005', "", "[[connections]]", f'ports = ["{DUT}.tool", "device.tool"]', "",
-              "[record]", f'signals = ["{DUT}.tool.Z", "{DUT}.tool.version", "device.rendered_force", '
-              '"device.contact"]', "fields = []", ""]
-    return "\n".join(lines)
+    device = {"operator.preset": "press", "operator.start": [float(x) for x in start], "operator.depth": 0.005}
+    units = {DUT: _unit(fmu, 0.001, parameters), "device": _unit(Path(partners) / "HapticDevice.fmu", 0.00025, device)}
+    signals = [f"{DUT}.tool.Z", f"{DUT}.tool.version", "device.rendered_force", "device.contact"]
+    return tomli_w.dumps({"stop_time": seconds, "output_interval": 0.001, "units": units,
+                          "connections": [{"ports": [f"{DUT}.tool", "device.tool"]}],
+                          "record": {"signals": signals, "fields": []}})
 
 
 def provider_rules(signals: dict) -> list[Finding]:
@@ -130,14 +124,11 @@ def _start_above(fmu: Path, parameters: dict) -> list:
 
 
 def _signals(folder: Path) -> dict:
-    import csv
+    """A run's signals.csv by column name."""
+    from orchestrator.recorders import read_signals
 
-    with open(folder / "signals.csv", newline="") as f:
-        rows = list(csv.reader(f))
-    head = rows[0]
-    values = np.array([[float(x) if x not in ("", "True", "False") else {"True": 1.0, "False": 0.0}.get(x, np.nan)
-                        for x in r] for r in rows[1:]])
-    return {name: values[:, i] for i, name in enumerate(head)}
+    header, values = read_signals(folder / "signals.csv")
+    return {name: values[:, i] for i, name in enumerate(header)}
 
 
 def _vector(signals, name):

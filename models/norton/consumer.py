@@ -137,7 +137,7 @@ class MeanConsumer(ConsumerPort):
                  parts=None, dissipation=0.0, energy_cap=ENERGY_CAP, spring=None, H=None):
         self.energy_cap = float(energy_cap)
         self.spring = None if spring is None else np.asarray(spring, dtype=float)
-        self._spring_H = H
+        self.H = H  # as given, for the damper (port_damper checks it); a float beside a spring, below
         self._Zinv = None  # the damper's inverse, for the budget, on first use
         self.jumps = 0  # intervals whose profile had to start with a jump (statistics)
         super().__init__(M, C, K, h, port_dofs, matrix, bc=bc, method=method, rayleigh=rayleigh,
@@ -146,7 +146,7 @@ class MeanConsumer(ConsumerPort):
 
     def _damper(self) -> np.ndarray:
         """Z, or beside the spring Z - H S / 2."""
-        return self.matrix if self.spring is None else port_damper(self.matrix, self.spring, self._spring_H)
+        return self.matrix if self.spring is None else port_damper(self.matrix, self.spring, self.H)
 
     def _stepper(self, M, C, K, added, port, **options) -> Newmark:
         return Newmark(M, C + added, K, self.h, spring=None if self.spring is None else (port, self.spring), **options)
