@@ -171,7 +171,7 @@ def plot_signals(folder: Path) -> list[Path]:
     timing = folder / "timing.json"
     if timing.is_file():
         units = json.loads(timing.read_text())["units"]
-        fig, ax = plt.subplots(figsize=(6, 3))
+        fig, ax = plt.subplots(figsize=(6, 3.4))
         names = list(units)
         x = np.arange(len(names))
         ax.bar(x - 0.2, [units[u]["nominal_rate_hz"] for u in names], 0.4, label="nominal")
@@ -182,8 +182,10 @@ def plot_signals(folder: Path) -> list[Path]:
         ax.set_xticks(x, labels)
         ax.set_yscale("log")
         ax.set_ylabel("steps per second")
-        ax.legend(fontsize=8)
-        fig.subplots_adjust(left=0.13, right=0.98, top=0.95, bottom=0.17)
+        ax.set_xlabel("unit, and its share of the stepping loop's wall time active", fontsize=8)
+        fig.suptitle(f"{folder.name}: steps per second of each unit", fontsize=9)
+        ax.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.01), ncols=2, borderaxespad=0.0)  # above the bars
+        fig.subplots_adjust(left=0.13, right=0.98, top=0.8, bottom=0.24)
         fig.savefig(folder / "rates.png", dpi=110)
         plt.close(fig)
         written.append(folder / "rates.png")

@@ -173,9 +173,12 @@ def sweep(path, grid, results=Path("results"), out=None, workers=None, scheduler
     units = quantity_units(system, axes, run_dirs)
     (folder / "sweep.json").write_text(json.dumps({"grid": [[list(a.names), list(a.values)] for a in axes],
                                                    "metric": metric, "units": units}, indent=1))
-    plot_summary(folder, axes, points, rows, metric, units)
+    figure = plot_summary(folder, axes, points, rows, metric, units)
     failed = sum(r["status"] != "ok" for r in rows)
     progress(f"done: {len(rows) - failed} ok, {failed} failed; summary in {table}")
+    if figure is None and len(rows) > failed:
+        progress("no summary.png: no recorded signal's peak or range changed across the runs by more than "
+                 "round-off (give one with --metric)")
     return folder
 
 
@@ -288,14 +291,14 @@ def plot_summary(folder: Path, axes, points, rows, metric=None, units=None):
     for p, r in ok:
         key = tuple((a.names[0], p[a.names[0]]) for a in axes[1:])
         lines.setdefault(key, []).append((p[x_name], r.get(metric, math.nan)))
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(8, 4) if len(axes) > 1 else (6, 4))
     for key, xy in lines.items():
         xy.sort()
         ax.plot([a for a, _ in xy], [b for _, b in xy], "o-", label=", ".join(f"{n} = {v}" for n, v in key) or None)
     xlabel, ylabel = summary_labels(axes, metric, units or {})
     ax.set(xlabel=xlabel, ylabel=ylabel, title=f"sweep over {', '.join(a.names[0] for a in axes)}")
-    if len(axes) > 1:
-        ax.legend(fontsize=7)
+    if len(axes) > 1:  # beside the panel, not over its lines
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     out = folder / "summary.png"
     fig.savefig(out, dpi=110)

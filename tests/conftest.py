@@ -127,6 +127,20 @@ def paper(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def organ_fmus(tmp_path_factory):
+    """models/bodies/organ.toml's CoarseMesh, FineMesh and HapticDevice (its gmsh mesh made at build),
+    built once per test run; skipped where gmsh does not load."""
+    pytest.importorskip("gmsh", reason="gmsh (a test extra) does not load here; .ci/run installs the libraries it links")
+    from fmus.build import build_all, load_config
+
+    def build(folder):
+        config = load_config(Path(__file__).resolve().parents[1] / "models" / "bodies" / "organ.toml")
+        build_all(config, folder, names=["CoarseMesh", "FineMesh", "HapticDevice"], progress=lambda *_: None)
+
+    return built_once(tmp_path_factory, "organ", build)
+
+
+@pytest.fixture(scope="session")
 def paper2(tmp_path_factory):
     """The default body's four FMUs built for FMI 2, not validated."""
     return _fmus(tmp_path_factory, "paper2", None, 2)

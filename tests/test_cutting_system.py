@@ -41,6 +41,24 @@ def test_after_the_cut_the_uncut_region_renders_a_smooth_force(paper, tmp_path):
     assert np.abs(np.diff(force[after])).max() < 0.005  # N between recorded rows (5 ms): no chatter
 
 
+def test_the_cutting_runs_figures_show_the_cut_with_the_scale_of_their_data(paper, tmp_path):
+    """Its figures (tests/test_run_figures.py's checks): the cut child no longer active at the end has a
+    picture of its own, without the elements removed, scaled to what is left."""
+    from orchestrator.fields import last_frames
+    from tests.test_run_figures import assert_deformed, check_run, drawn_layers
+
+    run_cutting(paper, tmp_path)
+    folder = tmp_path / "out"
+    seen = check_run(folder, ["signals.png", "rates.png", "deformed.png", "deformed.fine0.png"])
+    assert_deformed(seen["deformed.png"], drawn_layers(folder))
+    mesh, u, t = last_frames(folder / "fields")["fine0.field.u"]
+    removed = np.concatenate(mesh.cell_data["removed"]) != 0
+    assert removed.any()
+    cut = seen["deformed.fine0.png"]
+    assert f"{np.count_nonzero(removed)} elements cut away" in cut["title"]
+    assert_deformed(cut, [(mesh, u, removed)])
+
+
 @pytest.mark.slow
 def test_on_average_acceleration_the_same_run_chatters(paper, tmp_path):
     column, after = run_cutting(paper, tmp_path, extra="numerical_damping = 0.0")

@@ -133,15 +133,12 @@ def test_automatic_regions_put_a_child_under_the_tool_wherever_it_touches():
     assert not misses, misses[:5]
 
 
-def test_the_organ_system_checks_against_its_fmus(tmp_path):
+def test_the_organ_system_checks_against_its_fmus(organ_fmus, tmp_path):
     """models/systems/organ.toml as shipped, against FMUs built from models/bodies/organ.toml: every
     name, size, condition and parameter checks (run --check-only: instantiated, not set up)."""
-    from fmus.build import build_all
     from orchestrator.opening import check_units
 
-    fmus = tmp_path / "organ"
-    build_all(organ_layers()[0], fmus, names=["CoarseMesh", "FineMesh", "HapticDevice"], progress=lambda *_: None)
-    text = (ROOT / "models" / "systems" / "organ.toml").read_text().replace("../../fmus/build/organ/", f"{fmus}/")
+    text = (ROOT / "models" / "systems" / "organ.toml").read_text().replace("../../fmus/build/organ/", f"{organ_fmus}/")
     (tmp_path / "organ.toml").write_text(text)
     check_units(tmp_path / "organ.toml")
     bad = text.replace('region_index = -1, prepare = "on_switch" }  # any region', 'region_index = 66 }  # any region')
