@@ -71,16 +71,21 @@ HEX_FACES = ((0, 4, 7, 3), (1, 2, 6, 5), (0, 1, 5, 4), (3, 7, 6, 2), (0, 3, 2, 1
 TET_FACES = ((0, 2, 1), (0, 1, 3), (1, 2, 3), (0, 3, 2))
 
 
-def boundary_faces(mesh):
-    """(faces of corner node indices on the mesh's boundary: quadrilaterals of bricks or triangles of
-    tetrahedra, the cell each belongs to)."""
+def boundary_faces(mesh, keep=None):
+    """(faces of corner node indices on the boundary of the mesh's cells where ``keep`` (bool per cell;
+    None: all) is set: quadrilaterals of bricks or triangles of tetrahedra, the cell each belongs to). With
+    cells left out (cut away) the faces they shared with the others are boundary: a trench shows its walls."""
     hexes = [c.data[:, :8] for c in mesh.cells if c.type.startswith("hexahedron")]
     cells, loops = (np.concatenate(hexes), HEX_FACES) if hexes else (
         np.concatenate([c.data[:, :4] for c in mesh.cells if c.type.startswith("tetra")]), TET_FACES)
+    cell_of_face = np.repeat(np.arange(len(cells)), len(loops))
     faces = cells[:, np.array(loops)].reshape(-1, len(loops[0]))
+    if keep is not None:
+        kept = np.asarray(keep, bool)[cell_of_face]
+        faces, cell_of_face = faces[kept], cell_of_face[kept]
     _, inverse, counts = np.unique(np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True)
     on_boundary = counts[inverse.ravel()] == 1
-    return faces[on_boundary], np.repeat(np.arange(len(cells)), len(loops))[on_boundary]
+    return faces[on_boundary], cell_of_face[on_boundary]
 
 
 def colour_scale_mm(magnitude_mm: float, size_m: float) -> float:
@@ -134,12 +139,14 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
     def surface(mesh, displacement, keep=None):
-        faces, cell_of_face = boundary_faces(mesh)
-        if keep is not None:
-            faces, cell_of_face = faces[keep[cell_of_face]], cell_of_face[keep[cell_of_face]]
+        faces, cell_of_face = boundary_faces(mesh, keep)
         u = np.asarray(displacement, dtype=float).reshape(-1, 3)[: len(mesh.points)]
         magnitude = np.linalg.norm(u, axis=1) * 1e3  # mm
-        peak = float(magnitude[faces].max()) if faces.size else 0.0  # of the nodes drawn
+        # the largest of the cells drawn, every node of theirs (a quadratic cell's mid-side nodes too: a
+        # Tet10 dent's peak can sit on one, which the faces' corners would miss)
+        cells = np.concatenate([c.data for c in mesh.cells])
+        drawn = cells if keep is None else cells[np.asarray(keep, bool)]
+        peak = float(magnitude[np.unique(drawn)].max()) if drawn.size else 0.0
         return (mesh.points + exaggeration * u)[faces] * 100, magnitude[faces].mean(axis=1), cell_of_face, peak
 
     keep = None if hidden is None else ~np.asarray(hidden, bool)
@@ -153,8 +160,8 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
         over_hidden = overlay[2] if len(overlay) > 2 else None
         parts.append(surface(overlay[0], overlay[1], None if over_hidden is None else ~np.asarray(over_hidden, bool)))
     lo, hi = mesh.points.min(0) * 100, mesh.points.max(0) * 100
-    # the scale and the title from the nodes drawn (a face is coloured by its nodes' mean, so none is
-    # coloured above the scale, and a sharp dent's peak is not hidden by its faces' means)
+    # the scale and the title from the nodes of the cells drawn (a face is coloured by its corners' mean, so
+    # none is coloured above the scale, and a sharp dent's peak is not hidden by its faces' means)
     largest = max(peak for *_, peak in parts)
     top = colour_scale_mm(largest, float((hi - lo).max()) / 100)
     fig = plt.figure(figsize=(7, 5))
@@ -179,13 +186,13 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
     if legend:
         ax.legend(handles=legend, loc="upper left", fontsize=8)
     scale = "true scale" if exaggeration == 1 else f"displacement x{exaggeration:g}"
-    colours = "" if top <= largest * (1 + 1e-9) else f"; colours 0-{top:.3g} mm, the scale's least"
+    colours = "" if top <= largest * (1 + 1e-9) else f"\n(colours 0-{top:.3g} mm, the scale's least)"
     ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2] + 0.5), xlabel="x (cm)", ylabel="y (cm)",
-           zlabel="z (cm)", title=f"{title}\n({scale}, |u| up to {largest:.3g} mm{colours})")
+           zlabel="z (cm)", title=f"{title}\n({scale}, |u| up to {largest:.3g} mm){colours}")
     ax.set_box_aspect(np.maximum(hi - lo, 1e-9))
     ax.zaxis.set_major_locator(MaxNLocator(4))  # a flat body's short z axis took a label every 5 mm, overlapping
     fig.colorbar(plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, top)), ax=ax, shrink=0.6,
-                 pad=0.1, label="|u| (mm)")
+                 pad=0.14, label="|u| (mm)")
     fig.tight_layout()
     if inspect is not None:
         fig.canvas.draw()

@@ -13,6 +13,12 @@ def _facts(fig) -> dict:
     from orchestrator.fields import tick_overlaps
 
     fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    width = fig.bbox.width
+    titles = [fig._suptitle] if fig._suptitle is not None else []
+    titles += [ax.title for ax in fig.axes if ax.get_title()]
+    clipped = [t.get_text() for t in titles if t.get_window_extent(renderer).x0 < 0
+               or t.get_window_extent(renderer).x1 > width]
     title = fig._suptitle.get_text() if fig._suptitle is not None else ""
     panels, bars, legends = [], [], []
     for ax in fig.axes:
@@ -28,13 +34,13 @@ def _facts(fig) -> dict:
             box = legend.get_window_extent(fig.canvas.get_renderer()).transformed(ax.transAxes.inverted())
             legends.append((box.x0, box.x1, box.y0, box.y1))
     return {"title": title, "panels": panels, "colour_bars": bars, "legends": legends,
-            "overlaps": tick_overlaps(fig)}
+            "overlaps": tick_overlaps(fig), "clipped_titles": clipped}
 
 
 @contextlib.contextmanager
 def recorded_figures():
-    """Within it, every figure saved is also described: yields {file name: facts} (facts: title, panels
-    (their axis labels), colour_bars (vmin, vmax, label), legends (boxes in their axes' fraction),
+    """Within it, every figure saved is also described: yields {file name: facts} (facts: title, clipped_titles
+    (those wider than the figure), panels (their axis labels), colour_bars (vmin, vmax, label), legends (boxes in their axes' fraction),
     overlaps (tick labels), size (pixels, of the file written)); a 3-D panel's legend is not among them."""
     import matplotlib.figure
     from PIL import Image
@@ -56,10 +62,11 @@ def recorded_figures():
 
 
 def assert_readable(name: str, facts: dict):
-    """A figure a reader can trust on its face: a title, every panel's axes labelled (a panel sharing the
+    """A figure a reader can trust on its face: a title that fits in it, every panel's axes labelled (a panel sharing the
     x axis of the one below may leave its own blank), no tick labels over each other, a legend outside
     its panel's data where it has one of several entries, at least 600 x 300 pixels."""
     assert facts["title"].strip(), f"{name}: no title"
+    assert not facts["clipped_titles"], f"{name}: a title wider than the figure: {facts['clipped_titles']}"
     for panel in facts["panels"]:
         x, y, *z = panel["labels"]
         assert y.strip() and (x.strip() or panel["shared_x"]) and all(s.strip() for s in z), f"{name}: {panel}"
@@ -78,15 +85,14 @@ def largest_mm_in_title(title: str) -> float:
 
 
 def largest_drawn_mm(layers) -> float:
-    """The largest |u| of the nodes on the boundary of the meshes given ((mesh, displacement, cells left
-    out or None) each), mm: what a deformed picture's colour scale must reach."""
-    from orchestrator.fields import boundary_faces
-
+    """The largest |u| of the nodes of the cells drawn of the meshes given ((mesh, displacement, cells left
+    out or None) each), mm: what a deformed picture's colour scale must reach (under a tool the largest
+    displacement is on the surface, which is what is drawn)."""
     top = 0.0
     for mesh, u, hidden in layers:
-        faces, cell_of_face = boundary_faces(mesh)
+        cells = np.concatenate([c.data for c in mesh.cells])
         if hidden is not None:
-            faces = faces[~np.asarray(hidden, bool)[cell_of_face]]
+            cells = cells[~np.asarray(hidden, bool)]
         magnitude = np.linalg.norm(np.asarray(u, float).reshape(-1, 3)[: len(mesh.points)], axis=1)
-        top = max(top, float(magnitude[faces].max(initial=0.0)) * 1e3)
+        top = max(top, float(magnitude[np.unique(cells)].max(initial=0.0)) * 1e3)
     return top

@@ -153,3 +153,94 @@ def test_what_the_readme_and_the_demo_say_of_the_shipped_systems_is_true():
                        '+           "coarse.active_region", "coarse.energy", "fine0.cut.count"]']
     assert "differ in two lines" in "\n".join(palpation[:3])
     assert "two lines differ" in (ROOT / "README.md").read_text()
+
+
+def test_what_the_readme_says_of_the_shipped_bodies_is_what_they_are():
+    """The README's sizes and counts of the paper's body, the large and the extra-large one, taken from
+    the bodies as built (the organ's: tests/test_organ.py)."""
+    import numpy as np
+
+    from fmus.build import load_config
+    from models.bodyconfig import BodyConfig
+
+    text = " ".join((ROOT / "README.md").read_text().split())
+    paper = BodyConfig.from_dict(load_config(None)).layers()
+    extent = np.ptp(paper.parent.nodes, axis=0) * 100  # cm
+    said = "the paper's body (10 x 8 x 4 cm, 40 Hex20 bricks, soft tissue) is pressed and slid across two fine regions"
+    assert said in text
+    assert [round(float(x)) for x in extent] == [10, 8, 4] and paper.parent.n_elements == 40
+    assert paper.parent.element.name == "Hex20" and len(paper.regions) == 2
+    for name, said in (("large", "`large.toml` (36k DOFs"), ("xlarge", "`xlarge.toml` (100k DOFs")):
+        assert said in text, said
+        n = BodyConfig.from_dict(load_config(ROOT / "models" / "bodies" / f"{name}.toml")).layers().parent.n_dofs
+        assert round(n / 1000) == int(said.split("(")[1].split("k")[0]), (name, n)
+
+
+# a measured figure in prose: a number or a range with a unit of time, a ratio, a size or a share
+MEASURED = r"(?<![\w.])(\d[\d,]*(?:\.\d+)?)(?:-(\d[\d,]*(?:\.\d+)?))?(?:x|%|\s?(?:ms|s|min|GB|MB)|\s/s)(?!\w)"
+
+
+def quoted_figures(text: str) -> list[tuple[str, list[str], list[str]]]:
+    """(paragraph or list item, its measured figures' numbers, its links to files of the repository) for
+    every paragraph of ``text`` (markdown) that states a measured figure (MEASURED)."""
+    import re
+
+    text = re.sub(r"```.*?```", "", text, flags=re.S)
+    chunks = re.split(r"\n(?=- |\| |\n)", text)
+    out = []
+    for chunk in chunks:
+        numbers = [n for pair in re.findall(MEASURED, chunk) for n in pair if n]
+        if numbers:
+            links = [t.partition("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", chunk) if not re.match(r"^[a-z]+:", t)]
+            out.append((" ".join(chunk.split()), numbers, [t for t in links if t.endswith(".md")]))
+    return out
+
+
+def test_every_figure_the_readme_states_is_quoted_from_a_dated_benchmark_file():
+    """Each paragraph or list item of the README's quick start, limits and speed that states a measured
+    figure (a time, a ratio, a size) links to the results file or the docs section it comes from, which
+    has a date, and every number of those figures is in that file (so a figure cannot drift from its
+    measurement, or outlive it, without this failing)."""
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    start, end = readme.index("## Quick start"), readme.index("## Documentation")
+    wrong = []
+    for chunk, numbers, links in quoted_figures(readme[start:end]):
+        if not links:
+            wrong.append(f"no source linked: {chunk[:90]}")
+            continue
+        sources = " ".join(" ".join((ROOT / link).read_text().split()) for link in links)
+        if not re.search(r"20\d\d-\d\d-\d\d", sources):
+            wrong.append(f"its sources have no date: {links}")
+        for number in numbers:
+            if not re.search(rf"(?<![\d.,]){re.escape(number)}(?![\d])", sources):
+                wrong.append(f"{number} is in none of {links}: {chunk[:90]}")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_the_figure_rule_finds_what_a_reader_reads_as_a_measurement():
+    found = quoted_figures("Runs at 0.9-1.3x real time ([ledger](results/benchmarks/ledger.md)).\n\n"
+                           "- a pause of 3.25 s at each region\n- 40 Hex20 bricks, 4 kHz")
+    assert found == [("Runs at 0.9-1.3x real time ([ledger](results/benchmarks/ledger.md)).", ["0.9", "1.3"],
+                      ["results/benchmarks/ledger.md"]), ("- a pause of 3.25 s at each region", ["3.25"], [])]
+
+
+def test_the_readmes_speed_table_is_the_ledgers():
+    """The README's speed table gives, for each shipped system, the loop's real-time factor and the set-up
+    of the ledger's table (results/benchmarks/ledger.md), and the ledger's date."""
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    speed = readme[readme.index("## Speed"):readme.index("## Documentation")]
+    ledger = (ROOT / "results" / "benchmarks" / "ledger.md").read_text()
+    started = re.search(r"Started (20\d\d-\d\d-\d\d \d\d:\d\d) UTC", ledger).group(1)
+    assert f"{started} UTC" in " ".join(speed.split())
+    first = ledger[ledger.index("| body | simulated (s) | set-up (s) | loop (s) | loop, times real time |"):].split("\n\n")[0]
+    rows = {r[0]: r for r in (line.strip("|").split("|") for line in first.splitlines()[2:])}
+    body = {"palpation": "paper", "organ": "organ", "large": "large", "xlarge": "xlarge"}
+    shown = re.findall(r"^\| `(\w+)\.toml`[^|]*\| ([\d.]+) \| ([\d.]+) \|$", speed, flags=re.M)
+    assert sorted(name for name, *_ in shown) == sorted(body)
+    for name, factor, setup in shown:
+        row = [c.strip() for c in rows[f" {body[name]} "]]
+        assert (factor, setup) == (row[4], row[2]), (name, row)  # loop, times real time; set-up (s)

@@ -213,3 +213,13 @@ def test_a_hand_over_on_the_organ_follows_the_monolithic_body():
     assert list(np.unique(region)) == [0, 1] and np.count_nonzero(np.diff(region)) == 1
     assert ref.max() > 0.03  # N: pressing through the switch
     assert np.abs(force - ref).max() < 0.02 * ref.max()
+
+
+def test_what_the_readme_says_of_the_organ_is_what_it_is():
+    """README: "three fused lobes, 6,400 Tet10 DOFs, 66 automatic regions", from the body as built."""
+    text = " ".join((ROOT / "README.md").read_text().split())
+    said = "three fused lobes, 6,400 Tet10 DOFs, 66 automatic regions"
+    assert said in text
+    config, layers = organ_layers()
+    assert layers.parent.element.name == "Tet10" and round(layers.parent.n_dofs, -2) == 6400
+    assert len(layers.regions) == 66 and config["regions"] == "auto"

@@ -29,7 +29,7 @@ import platform
 import subprocess
 import sys
 import tempfile
-from datetime import date
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -101,6 +101,7 @@ def main():
     parser.add_argument("--bodies", nargs="+", default=["paper", "large"], choices=["paper", "large"])
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "benchmarks" / "latency.md")
     args = parser.parse_args()
+    started = datetime.now(timezone.utc)
     subprocess.run([CLI, "build", "--no-validate"], check=True, capture_output=True)
     runs = {}
     with tempfile.TemporaryDirectory() as folder:
@@ -113,15 +114,15 @@ def main():
                 modes = {k: v for k, v in MODES.items() if k != "concurrent real time"}
             runs[body] = {name: run(system, folder / f"{body}{i}", extra, args.seconds)
                           for i, (name, extra) in enumerate(modes.items())}
-    write(args.out, runs, args.seconds)
+    write(args.out, runs, args.seconds, started)
     print(args.out.read_text())
 
 
-def write(path: Path, bodies: dict, seconds: float):
+def write(path: Path, bodies: dict, seconds: float, started: datetime):
     lines = [
         "# Real time: device lateness, data age, rendered force",
         "",
-        f"Measured {date.today()} on {platform.node()} ({os.cpu_count()} cores, Python {platform.python_version()}), "
+        f"Measured {started:%Y-%m-%d %H:%M} UTC on {platform.node()} ({os.cpu_count()} cores, Python {platform.python_version()}), "
         f"BLAS on one thread, by `.venv/bin/python tests/benchmarks/bench_latency.py --seconds {seconds:g}`: "
         f"{seconds:g} s of models/systems/palpation.toml (the paper's body: device 4 kHz, fine 1 kHz, coarse 100 Hz) "
         "and of models/systems/large.toml (36k parent DOFs: coarse 10 Hz), each mode a fresh process, one sitting. "

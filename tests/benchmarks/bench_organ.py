@@ -20,7 +20,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from datetime import date
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -105,7 +105,7 @@ def write(path: Path, f: dict, t_build: float, runs: dict):
     lines = [
         "# The organ-like sample: set-up, per-step costs, real time",
         "",
-        f"Measured {date.today()} on {platform.node()} ({os.cpu_count()} cores, Python "
+        f"Measured {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC on {platform.node()} ({os.cpu_count()} cores, Python "
         f"{platform.python_version()}), BLAS on one thread, by `.venv/bin/python tests/benchmarks/bench_organ.py`.",
         "One sitting; the machine is shared and drifts by up to 3x, so compare within this file only.",
         "",
@@ -118,7 +118,8 @@ def write(path: Path, f: dict, t_build: float, runs: dict):
         "|---|---|",
         f"| gmsh mesh (models/bodies/organ.py, size 0.01) | {f['t_mesh']:.2f} |",
         f"| build configuration (load_config: mesh, sets, regions, port sizes) | {f['t_config']:.2f} |",
-        f"| multi-layer mesh, all regions | {f['t_layers']:.2f} |",
+        f"| multi-layer mesh (kept by the configuration, which made every region's fine mesh for the port sizes) | "
+        f"{f['t_layers']:.2f} |",
         f"| parent stiffness / mass assembly | {f['t_K']:.3f} / {f['t_M']:.3f} |",
         f"| parent stiffness factorization: SuperLU (COLAMD) / cholespy | {f['factor']['splu-colamd']:.3f} / "
         f"{f['factor']['cholespy']:.3f} |",
@@ -128,13 +129,13 @@ def write(path: Path, f: dict, t_build: float, runs: dict):
         "1 kHz, device 4 kHz; prepare = \"on_switch\": each region's matrices at its first switch, inside "
         "the loop), each a fresh `norton-cosim run` process:",
         "",
-        "| execution | set-up s | loop s | loop real-time factor | coarse ms/step | fine ms/step | device ms/step | wall s |",
-        "|---|---|---|---|---|---|---|---|",
+        "| execution | open s | set-up s | loop s | loop real-time factor | coarse ms/step | fine ms/step | device ms/step | wall s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for kind, r in runs.items():
         per = {u: 1e3 * (v["step_seconds"] + v.get("exchange_seconds", 0.0)) / max(1, v["steps"])
                for u, v in r["units"].items()}
-        lines.append(f"| {kind} | {r['setup_seconds']:.1f} | {r['loop_seconds']:.1f} | "
+        lines.append(f"| {kind} | {r['open_seconds']:.1f} | {r['setup_seconds']:.1f} | {r['loop_seconds']:.1f} | "
                      f"{r['loop_real_time_factor']:.2f} | {per.get('coarse', float('nan')):.2f} | "
                      f"{per.get('fine', float('nan')):.2f} | {per.get('device', float('nan')):.3f} | {r['wall']:.1f} |")
     for kind, r in runs.items():
