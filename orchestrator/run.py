@@ -17,6 +17,7 @@ from orchestrator.errors import Finished, Interrupted, ScenarioError, Simulation
 from orchestrator.figures import picture_of, plot_signals
 from orchestrator.master import Master
 from orchestrator.opening import consistency_warnings, on_the_clock, open_system, operator_warnings, stale_warnings
+from orchestrator.passivity import guard_tool_ports, passivity_report
 from orchestrator.protocols import reported
 from orchestrator.recorders import FieldRecorder, SignalRecorder
 from orchestrator.timing import ActiveClock, Progress, RealTimePacer, TimedSlave, unit_rates
@@ -144,6 +145,7 @@ def _run(desc, system, slaves, folder, stop_time, execution, real_time, attach, 
     on_clock = on_the_clock(slaves)
     for slave in on_clock.values():  # a unit on the wall clock ends its loop at the stop time
         slave.stop_time = stop
+    guards = guard_tool_ports(system, slaves, on_clock)  # passivity at the ports of a device on the clock
     timed = {u: TimedSlave(s) for u, s in slaves.items()}
     ticks_total = system.tick_of(stop - desc.start_time)
     out_every = system.tick_of(desc.output_interval) if desc.output_interval else 1
@@ -213,6 +215,7 @@ def _run(desc, system, slaves, folder, stop_time, execution, real_time, attach, 
                 if s.report() is None:
                     s.terminate()
             timing.setdefault("real_time", {})["on_the_clock"] = {u: s.report() for u, s in on_clock.items()}
+            timing["real_time"]["passivity"] = passivity_report(guards)
         if finished is not None:
             timing["ended_by"] = {"unit": finished.unit, "time": finished.time}
         (folder / "timing.json").write_text(json.dumps(timing, indent=1))

@@ -1,0 +1,154 @@
+"""Passivity at the tool port whoever wrote the device (orchestrator/passivity.py): a position-controlled
+device written from docs/ports.md alone (examples/units/press_device.py, no operator spring, not telling
+the body which equivalent it used) presses the undamped tiny body and holds, its inputs held back 1, 5,
+20 and 100 ms, and 5 ms with up to 10 ms of jitter (deterministic delays in simulated time, as a device on
+the wall clock sees a late body). Without the guard the body's energy grows hundreds of times and the
+force reaches newtons; with it the energy stays at the prompt run's and the force under twice the steady
+force."""
+
+import random
+import tomllib
+
+import numpy as np
+import pytest
+import tomli_w
+
+from orchestrator.behaviour import DUT, _system
+from orchestrator.master import Master
+from orchestrator.opening import open_system
+from orchestrator.passivity import guard_tool_ports
+from orchestrator.recorders import SignalRecorder, read_signals
+from tests.test_realtime_loop import DelayedInputs
+
+START = [0.01, 0.01, 0.023]  # m: 3 mm above the tiny body's first region; the press goes 6 mm down, 3 mm in
+
+
+class Jittered(DelayedInputs):
+    """Inputs late by ``delay`` plus up to ``jitter`` s, drawn per move, never overtaking an earlier move
+    (a newest-wins channel)."""
+
+    def __init__(self, slave, delay: float, jitter: float, seed: int = 20261222):
+        super().__init__(slave, delay)
+        self.jitter, self.rng, self.last = jitter, random.Random(seed), 0.0
+
+    def setter(self, vtype, refs):
+        set_ = self.slave.setter(vtype, refs)
+
+        def later(values):
+            self.last = max(self.last, self.now + self.delay + self.rng.uniform(0.0, self.jitter))
+            self.queue.append((self.last, set_, list(values)))
+        return later
+
+
+def press_system(press_device, tiny, folder, seconds=1.0):
+    text = tomllib.loads(_system(press_device, tiny["CoarseMesh"].parent, seconds, {"start": START}))
+    text["body"] = {"alpha": 0.0, "beta": 0.0}  # undamped: what a channel puts in stays
+    text["output_interval"] = 0.00025
+    text["record"]["signals"] += ["coarse.energy", "fine0.energy", "fine1.energy"]
+    path = folder / "press.toml"
+    path.write_text(tomli_w.dumps(text))
+    return path
+
+
+def late_run(path, folder, delay=0.0, jitter=0.0, guarded=True):
+    """The run with the device's inputs late; ``guarded``: its tool ports' providers behind the guard, as
+    a run with the device on the wall clock has them. Returns (time, body energy, force down, reports)."""
+    desc, system, slaves = open_system(path)
+    system.links = [link for link in system.links if link.input.name != "tool.f_eq"]  # a device that does not tell
+    if delay or jitter:
+        slaves[DUT] = Jittered(slaves[DUT], delay, jitter) if jitter else DelayedInputs(slaves[DUT], delay)
+    guards = guard_tool_ports(system, slaves, {DUT}) if guarded else {}
+    folder.mkdir()
+    recorder = SignalRecorder(system, folder / "signals.csv", system.tick_of(desc.output_interval))
+    master = Master(system, slaves, [recorder])
+    try:
+        master.initialize()
+        master.run()
+    finally:
+        recorder.close()
+        master.terminate()
+    header, data = read_signals(folder / "signals.csv")
+    energy = sum(np.nan_to_num(data[:, header.index(f"{u}.energy")]) for u in ("coarse", "fine0", "fine1"))
+    return data[:, 0], energy, -data[:, header.index(f"{DUT}.tool.f[3]")], {u: g.report() for u, g in guards.items()}
+
+
+CASES = {"1 ms": (0.001, 0.0), "5 ms": (0.005, 0.0), "20 ms": (0.02, 0.0), "100 ms": (0.1, 0.0),
+         "5 ms, jitter 10 ms": (0.005, 0.01)}
+
+
+@pytest.fixture(scope="module")
+def pressed(press_device, tiny, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("passivity")
+    path = press_system(press_device, tiny, folder)
+    runs = {"prompt": late_run(path, folder / "prompt", guarded=False),
+            "5 ms unguarded": late_run(path, folder / "control", 0.005, guarded=False)}
+    for name, (delay, jitter) in CASES.items():
+        runs[name] = late_run(path, folder / name.replace(" ", "_").replace(",", ""), delay, jitter)
+    return runs
+
+
+def test_without_the_guard_a_late_device_pumps_energy_into_the_body(pressed):
+    """The control: 5 ms late, the body not told what the device used (measured: 320 times the prompt
+    run's energy and 1.75 N against 56 mN held, 2026-12-22)."""
+    t, e0, f0, _ = pressed["prompt"]
+    _, e, f, _ = pressed["5 ms unguarded"]
+    held = t >= 0.4
+    assert e[held].max() > 10 * e0[held].max() and f.max() > 5 * np.median(f0[held])
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_guard_keeps_the_bodys_energy_and_the_force_of_a_late_device(pressed, case):
+    t, e0, f0, _ = pressed["prompt"]
+    _, e, f, reports = pressed[case]
+    held = t >= 0.4  # the press is over (0.3 s): the tip holds 3 mm in
+    steady = np.median(f0[held])
+    assert steady > 0.03  # N: it presses
+    assert e[held].max() <= 1.02 * e0[held].max(), "the late run's body took in more than the prompt run's"
+    assert f.max() <= 2 * steady, (f.max(), steady)
+    guard = reports["fine0"]
+    assert guard["intervals"] > 900 and guard["active_intervals"] > 0 and guard["dissipated_J"] > 0
+
+
+def test_the_guard_is_where_a_device_on_the_clock_does_not_tell_the_body(press_device, tiny, tmp_path):
+    """guard_tool_ports wraps the tool port's providers of a device on the wall clock, unless the device's
+    tool.f_eq reaches them (their own rule keeps those passive); with no unit on the clock it wraps
+    nothing, so a deterministic run is untouched."""
+    path = press_system(press_device, tiny, tmp_path)
+    _, system, slaves = open_system(path)
+    try:
+        assert guard_tool_ports(system, dict(slaves), set()) == {}
+        assert guard_tool_ports(system, dict(slaves), {DUT}) == {}  # tool.f_eq is linked: the bodies' rule
+        system.links = [link for link in system.links if link.input.name != "tool.f_eq"]
+        guarded = dict(slaves)
+        assert sorted(guard_tool_ports(system, guarded, {DUT})) == ["coarse", "fine0", "fine1"]
+        assert all(guarded[u].slave is slaves[u] for u in ("coarse", "fine0", "fine1"))
+    finally:
+        for slave in slaves.values():
+            slave.terminate()
+
+
+def test_a_run_on_the_haptic_loop_guards_the_port_and_says_what_the_guard_did(press_device, tiny, tmp_path, monkeypatch):
+    import json
+
+    import orchestrator.run as run
+
+    opened = run.open_system
+
+    def not_told(*args, **kwargs):  # the press device as one that does not tell the body what it used
+        desc, system, slaves = opened(*args, **kwargs)
+        system.links = [link for link in system.links if link.input.name != "tool.f_eq"]
+        return desc, system, slaves
+
+    monkeypatch.setattr(run, "open_system", not_told)
+    path = press_system(press_device, tiny, tmp_path, seconds=0.5)
+    folder = run.run_system(path, out=tmp_path / "out", progress=False, execution="haptic-loop")
+    report = json.loads((folder / "timing.json").read_text())["real_time"]["passivity"]
+    assert sorted(report) == ["coarse", "fine0", "fine1"]
+    fine0 = report["fine0"]
+    assert fine0["intervals"] > 100 and fine0["saturated_intervals"] == 0
+    # the body took in about what the device gave: beyond the reserve (2% of what crossed) by what the guard
+    # could not take out while the tip held still (measured 2.9% of what crossed, on time)
+    excess = fine0["body_work_J"] - fine0["device_work_J"]
+    assert fine0["crossed_J"] > 0 and excess <= 0.05 * fine0["crossed_J"], fine0
+    deterministic = run.run_system(path, out=tmp_path / "det", progress=False)
+    assert "real_time" not in json.loads((deterministic / "timing.json").read_text())
