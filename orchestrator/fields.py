@@ -119,6 +119,15 @@ def exaggeration_for(largest_m: float, size_m: float, aim: float = 0.05) -> floa
     return max(1.0, max(k * power for k in (1, 2, 5) if k * power <= want))
 
 
+def largest_of_cells(mesh, values, keep=None) -> float:
+    """The largest of ``values`` (one per node) over every node of the cells where ``keep`` is set (None:
+    all): a quadratic cell's mid-side nodes too, where a Tet10 dent's peak can sit, which the faces'
+    corners would miss."""
+    cells = np.concatenate([c.data for c in mesh.cells])
+    drawn = cells if keep is None else cells[np.asarray(keep, bool)]
+    return float(np.asarray(values)[np.unique(drawn)].max()) if drawn.size else 0.0
+
+
 def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exaggeration="auto", highlight=None,
                      highlight_label="active region", hidden=None, overlay=None, overlay_label="fine mesh",
                      inspect=None):
@@ -142,12 +151,8 @@ def deformed_picture(mesh, displacement, path: Path, tool=None, title="", exagge
         faces, cell_of_face = boundary_faces(mesh, keep)
         u = np.asarray(displacement, dtype=float).reshape(-1, 3)[: len(mesh.points)]
         magnitude = np.linalg.norm(u, axis=1) * 1e3  # mm
-        # the largest of the cells drawn, every node of theirs (a quadratic cell's mid-side nodes too: a
-        # Tet10 dent's peak can sit on one, which the faces' corners would miss)
-        cells = np.concatenate([c.data for c in mesh.cells])
-        drawn = cells if keep is None else cells[np.asarray(keep, bool)]
-        peak = float(magnitude[np.unique(drawn)].max()) if drawn.size else 0.0
-        return (mesh.points + exaggeration * u)[faces] * 100, magnitude[faces].mean(axis=1), cell_of_face, peak
+        return (mesh.points + exaggeration * u)[faces] * 100, magnitude[faces].mean(axis=1), cell_of_face, \
+            largest_of_cells(mesh, magnitude, keep)
 
     keep = None if hidden is None else ~np.asarray(hidden, bool)
     if exaggeration == "auto":

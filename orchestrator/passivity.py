@@ -31,6 +31,8 @@ deterministic runs are unchanged.
 
 import numpy as np
 
+import ports
+
 V_MIN = 1e-3  # m/s: below this speed the damper that takes an excess out is sized as if at this speed
 BETA_MAX = 1e3  # N s/m: the largest damper it adds
 SLACK = 1e-12  # J: an excess smaller than this is rounding, not the channel's
@@ -39,7 +41,7 @@ SLACK = 1e-12  # J: an excess smaller than this is rounding, not the channel's
 # percent of what crosses on the shipped bodies) is not the channel's; 0.05 let a 5 ms late press device
 # reach twice its force, 0.02 did not (docs/performance.md, "Passivity at the tool port")
 RESERVE = 0.02
-NAMES = ("tool.f", "tool.position", "tool.Z", "tool.f_eq1")  # what it reads of the provider
+NAMES = tuple(ports.tool(q) for q in (ports.F, ports.POSITION, ports.Z, ports.F_EQ1))  # what it reads and moves
 
 
 class ToolPortPassivity:
@@ -167,7 +169,7 @@ def guard_tool_ports(system, slaves: dict, on_clock) -> dict:
     a wave, which keeps it passive however late the device's data (docs/design.md, "A late provider: the
     port taken as a wave"); there the guard's accounts, which assume the body takes the force as given,
     would be wrong."""
-    told = {(link.source, link.target) for link in system.links if link.input.name == "tool.f_eq"}
+    told = {(link.source, link.target) for link in system.links if link.input.name == ports.tool(ports.F_EQ)}
     guards = {}
     for provider, consumer in system.port_pairs:
         variables = system.variables.get(provider, {})
