@@ -8,7 +8,8 @@ whether it uses them as the contract says, on the tool port:
   build's CoarseMesh and FineMesh) for ``seconds``; its recorded force and position are held against the
   body's normal; then, alone, it steps twice from one saved state;
 - a provider (a body) is pressed 5 mm by the default build's device from 3 mm above its tool.x; its Z must
-  stay symmetric positive definite, change only with its version, and resist the press.
+  stay symmetric positive definite, change only with its version, and resist the press, and the body must
+  never give back more energy than it was given; then, alone, it steps twice from one saved state.
 
 What is not checked yet is said, not passed.
 """
@@ -73,7 +74,8 @@ def _provider_system(fmu: Path, partners: Path, seconds: float, parameters: dict
 
     device = {"operator.preset": "press", "operator.start": [float(x) for x in start], "operator.depth": 0.005}
     units = {DUT: _unit(fmu, 0.001, parameters), "device": _unit(Path(partners) / "HapticDevice.fmu", 0.00025, device)}
-    signals = [f"{DUT}.tool.Z", f"{DUT}.tool.version", "device.rendered_force", "device.contact"]
+    signals = [f"{DUT}.tool.Z", f"{DUT}.tool.version", f"{DUT}.tool.v", f"{DUT}.tool.f", "device.rendered_force",
+               "device.contact"]
     return tomli_w.dumps({"stop_time": seconds, "output_interval": 0.001, "units": units,
                           "connections": [{"ports": [f"{DUT}.tool", "device.tool"]}],
                           "record": {"signals": signals, "fields": []}})
@@ -106,7 +108,26 @@ def provider_rules(signals: dict) -> list[Finding]:
     findings.append(Finding("a press is resisted", PASS if pushed > 1e-4 else FAIL,
                             f"the device, pressing 5 mm in, feels up to {pushed * 1e3:.3g} mN" if pushed > 1e-4 else
                             "the device pressed 5 mm in and felt no force: the body does not push back"))
-    return findings
+    return findings + [energy_rule(signals)]
+
+
+def energy_rule(signals: dict) -> Finding:
+    """A body at rest at t = 0 gives back at most what it was given: the work of the device's force on the
+    body's contact-point velocity, summed over the intervals (each row: the force of the interval ending
+    there, tool.f, and the body's velocity at that end, tool.v), never falls below zero beyond rounding."""
+    if f"{DUT}.tool.v[1]" not in signals:
+        return Finding("energy at the port", SKIP, "the unit does not publish tool.v")
+    t = signals["time"]
+    power = np.einsum("ij,ij->i", _vector(signals, f"{DUT}.tool.f"), _vector(signals, f"{DUT}.tool.v"))
+    taken = np.cumsum(np.diff(t, prepend=t[0]) * power)  # J the body has taken in by each row
+    if not np.isfinite(taken).all():
+        return Finding("energy at the port", FAIL, "the energy through the port is not finite")
+    low, top = float(taken.min()), float(max(taken.max(), 0.0))
+    if low < -0.01 * top - 1e-12:
+        when = float(t[int(np.argmin(taken))])
+        return Finding("energy at the port", FAIL, f"the body gave back {-low:.3g} J more than it was given (at t = "
+                       f"{when:g} s): it makes energy, and a device pressing it gains it")
+    return Finding("energy at the port", PASS, f"it took in up to {top:.3g} J and never gave back more than it took")
 
 
 def _start_above(fmu: Path, parameters: dict) -> list:
@@ -172,9 +193,9 @@ def consumer_rules(signals: dict) -> list[Finding]:
     return findings
 
 
-def save_restore_rule(fmu: Path, parameters: dict | None = None, steps: int = 40) -> Finding:
-    """The unit alone under fixed tool-port inputs, the body's point 1 mm above its tip (so that it presses):
-    a state saved, the same steps taken twice from it."""
+def save_restore_rule(fmu: Path, parameters: dict | None = None, role: str = "consumer", steps: int = 40) -> Finding:
+    """The unit alone under fixed tool-port inputs (a device: the body's point 1 mm above its tip, so that it
+    presses; a body: pushed down by 50 mN): a state saved, the same steps taken twice from it."""
     from orchestrator.fmi import FmuSlave, model_description
 
     md = model_description(fmu)
@@ -185,16 +206,21 @@ def save_restore_rule(fmu: Path, parameters: dict | None = None, steps: int = 40
     try:
         slave.configure(0.0)
         slave.setup(0.0)
-        h = 0.00025
         q = ports.tool
-        inputs = {q(ports.Z): [0.07, 0, 0, 0, 0.07, 0, 0, 0, 0.07], q(ports.F_EQ0): [0.0] * 3, q(ports.F_EQ1): [0.0] * 3,
-                  q(ports.T0): 0.0, q(ports.H): 0.001, q(ports.VERSION): 1, q(ports.NORMAL): [0.0, 0.0, 1.0]}
-        if _has(slave, "tool.position") and _has(slave, "tool.x"):  # the body's point 1 mm above the tip: a press
-            tip = np.asarray(slave.get(["tool.position"])["tool.position"], dtype=float).ravel()
-            inputs["tool.x"] = (tip + [0.0, 0.0, 1e-3]).tolist()
+        if role == "provider":
+            h, inputs = 0.001, {q(ports.F): [0.0, 0.0, -0.05]}
+            names = [q(n) for n in (ports.U, ports.V, ports.X, ports.F_EQ1) if _has(slave, q(n))]
+        else:
+            h = 0.00025
+            inputs = {q(ports.Z): [0.07, 0, 0, 0, 0.07, 0, 0, 0, 0.07], q(ports.F_EQ0): [0.0] * 3,
+                      q(ports.F_EQ1): [0.0] * 3, q(ports.T0): 0.0, q(ports.H): 0.001, q(ports.VERSION): 1,
+                      q(ports.NORMAL): [0.0, 0.0, 1.0]}
+            if _has(slave, "tool.position") and _has(slave, "tool.x"):  # the body's point 1 mm above the tip
+                tip = np.asarray(slave.get(["tool.position"])["tool.position"], dtype=float).ravel()
+                inputs["tool.x"] = (tip + [0.0, 0.0, 1e-3]).tolist()
+            names = [n for n in ("tool.f", "tool.position") if _has(slave, n)]
         inputs = {k: v for k, v in inputs.items() if _has(slave, k)}
         slave.set(inputs)
-        names = [n for n in ("tool.f", "tool.position") if _has(slave, n)]
         t = 0.0
         for _ in range(steps // 2):
             slave.do_step(t, h)
@@ -260,9 +286,7 @@ def check_behaviour(fmu, port: str, role: str, partners, seconds: float = 1.0, p
             return [Finding(rule, FAIL, said.splitlines()[0] if said else type(exc).__name__)] + (
                 [save_restore_rule(fmu, parameters)] if role == "consumer" else [])
         if role == "provider":
-            return provider_rules(_signals(folder)) + [
-                Finding("save and restore", SKIP, "not checked for a provider yet"),
-                Finding("energy at the port", SKIP, "not checked yet")]
+            return provider_rules(_signals(folder)) + [save_restore_rule(fmu, parameters, "provider")]
         return consumer_rules(_signals(folder)) + [save_restore_rule(fmu, parameters),
                                                    Finding("energy at the port", SKIP, "not checked yet")]
     finally:

@@ -82,7 +82,8 @@ def test_a_device_on_the_wall_clock_is_recorded_at_its_own_time(press_device, pa
     assert "unit.time" not in header  # stepped by the master: its values are the tick's
 
 
-PROVIDER_RULES = ("finite outputs", "Z symmetric positive definite", "the version rule", "a press is resisted")
+PROVIDER_RULES = ("finite outputs", "Z symmetric positive definite", "the version rule", "a press is resisted",
+                  "energy at the port", "save and restore")
 
 
 def test_a_body_written_from_the_contract_passes_as_the_tool_ports_provider(spring_body, paper):
@@ -93,7 +94,8 @@ def test_a_body_written_from_the_contract_passes_as_the_tool_ports_provider(spri
 
 
 @pytest.mark.parametrize("fault, rule", [("asymmetric", "Z symmetric positive definite"),
-                                         ("version", "the version rule"), ("nan", "finite outputs")])
+                                         ("version", "the version rule"), ("nan", "finite outputs"),
+                                         ("energy", "energy at the port"), ("state", "save and restore")])
 def test_each_rule_a_body_breaks_is_caught_by_that_rule(spring_body, paper, fault, rule):
     findings = check_behaviour(spring_body, "tool", "provider", paper["CoarseMesh"].parent,
                                parameters={"fault": fault})

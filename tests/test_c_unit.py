@@ -26,13 +26,15 @@ def c_body(tmp_path_factory):
 
 
 def test_the_c_body_conforms_and_passes_the_behavioural_check(c_body, paper):
-    from orchestrator.behaviour import check_behaviour
+    from orchestrator.behaviour import PASS, check_behaviour
     from orchestrator.conformance import check_port
     from orchestrator.fmi import read_variables
 
     assert check_port(read_variables(c_body), "tool", "provider") == []
+    from tests.test_behaviour import PROVIDER_RULES
+
     statuses = {f.rule: f.status for f in check_behaviour(c_body, "tool", "provider", paper["CoarseMesh"].parent)}
-    assert statuses["a press is resisted"] == "pass" and "broken" not in statuses.values(), statuses
+    assert all(statuses[rule] == PASS for rule in PROVIDER_RULES), statuses
 
 
 def test_the_c_body_joins_a_system_and_gives_the_python_examples_numbers(c_body, spring_body, paper, tmp_path):

@@ -11,7 +11,9 @@ the free step by (lambda - lambda_n) / m~ in acceleration, which is the step it 
 Z never changes, so tool.version stays 1.
 
 ``fault`` breaks one rule on purpose, for the behavioural check's tests: "asymmetric" offers a Z that is not
-symmetric, "version" lets Z change without a new version, "nan" offers NaN from 0.05 s on.
+symmetric, "version" lets Z change without a new version, "nan" offers NaN from 0.05 s on, "energy" turns
+its damper around (it pushes along the point's velocity), "state" leaves its acceleration out of its saved
+state.
 
 Build:  python -m pythonfmu3 build -f examples/units/spring_body.py --handle-state
 Check:  norton-cosim check SpringBody.fmu --port tool:provider --behaviour
@@ -53,7 +55,7 @@ class SpringBody(Fmi3Slave):
             self.register_variable(Float64(name, causality=Fmi3Causality.parameter, variability=Fmi3Variability.tunable,
                                            description=text))
         self.register_variable(String("fault", causality=Fmi3Causality.parameter, variability=Fmi3Variability.tunable,
-                                      description="none, or a rule broken on purpose: asymmetric, version, nan"))
+                                      description="none, or a rule broken on purpose: asymmetric, version, nan, energy, state"))
         vector("tool.Z", Fmi3Causality.output, (3, 3), "Z", "impedance at the contact point, N s/m")
         vector("tool.f_eq0", Fmi3Causality.output, (3,), "f_eq0", "equivalent force at t0, N")
         vector("tool.f_eq1", Fmi3Causality.output, (3,), "f_eq1", "equivalent force at t0 + H, N")
@@ -72,6 +74,8 @@ class SpringBody(Fmi3Slave):
     def _get_fmu_state(self):
         keep = ("time", "u", "v", "a", "force", "Z", "f_eq0", "f_eq1", "t0", "H", "port_version", "x", "v0", "u0",
                 "_free")
+        if self.fault == "state":
+            keep = tuple(k for k in keep if k not in ("a", "_free"))
         return {k: getattr(self, k) for k in keep}
 
     def _set_fmu_state(self, state):
@@ -80,12 +84,13 @@ class SpringBody(Fmi3Slave):
 
     def _step(self, u, v, a, load, H):
         """One average-acceleration step of the point under ``load`` (3,) at its end."""
-        m_eff = self.m + GAMMA * H * self.c + BETA * H * H * self.k
+        c = -self.c if self.fault == "energy" else self.c  # (a damper that pushes: the body makes energy)
+        m_eff = self.m + GAMMA * H * c + BETA * H * H * self.k
         out = []
         for i in range(3):
             u_p = u[i] + H * v[i] + (0.5 - BETA) * H * H * a[i]
             v_p = v[i] + (1 - GAMMA) * H * a[i]
-            a_n = (load[i] - self.c * v_p - self.k * u_p) / m_eff
+            a_n = (load[i] - c * v_p - self.k * u_p) / m_eff
             out.append((u_p + BETA * H * H * a_n, v_p + GAMMA * H * a_n, a_n))
         return [o[0] for o in out], [o[1] for o in out], [o[2] for o in out]
 
