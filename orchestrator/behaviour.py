@@ -6,7 +6,7 @@ whether it uses them as the contract says, on the tool port:
 
 - a consumer (a haptic device) runs as the device of a palpation system on the paper's body (the default
   build's CoarseMesh and FineMesh) for ``seconds``; its recorded force and position are held against the
-  body's normal; then, alone, it steps twice from one saved state;
+  body's normal; then, alone, it steps twice from one saved state, and its force must be affine in f_eq;
 - a provider (a body) is pressed 5 mm by the default build's device from 3 mm above its tool.x; its Z must
   stay symmetric positive definite, change only with its version, and resist the press, and the body must
   never give back more energy than it was given; then, alone, it steps twice from one saved state.
@@ -193,59 +193,114 @@ def consumer_rules(signals: dict) -> list[Finding]:
     return findings
 
 
-def save_restore_rule(fmu: Path, parameters: dict | None = None, role: str = "consumer", steps: int = 40) -> Finding:
-    """The unit alone under fixed tool-port inputs (a device: the body's point 1 mm above its tip, so that it
-    presses; a body: pushed down by 50 mN): a state saved, the same steps taken twice from it."""
-    from orchestrator.fmi import FmuSlave, model_description
+def _offers_state(fmu: Path) -> bool:
+    from orchestrator.fmi import model_description
 
     md = model_description(fmu)
-    can = getattr(md.coSimulation, "canGetAndSetFMUstate", False) if md.coSimulation else False  # (fmpy's spelling)
-    if not can:
-        return Finding("save and restore", SKIP, "the unit does not offer its state (canGetAndSetFMUState)")
+    return bool(getattr(md.coSimulation, "canGetAndSetFMUstate", False)) if md.coSimulation else False  # (fmpy's spelling)
+
+
+def _alone(slave, role: str):
+    """The unit set up alone under fixed tool-port inputs (a device: the body's point 1 mm above its tip, so
+    that it presses; a body: pushed down by 50 mN) and stepped 20 times: (its step, the outputs compared,
+    the inputs given, the time reached)."""
+    slave.configure(0.0)
+    slave.setup(0.0)
+    q = ports.tool
+    if role == "provider":
+        h, inputs = 0.001, {q(ports.F): [0.0, 0.0, -0.05]}
+        names = [q(n) for n in (ports.U, ports.V, ports.X, ports.F_EQ1) if _has(slave, q(n))]
+    else:
+        h = 0.00025
+        inputs = {q(ports.Z): [0.07, 0, 0, 0, 0.07, 0, 0, 0, 0.07], q(ports.F_EQ0): [0.0] * 3,
+                  q(ports.F_EQ1): [0.0] * 3, q(ports.T0): 0.0, q(ports.H): 0.001, q(ports.VERSION): 1,
+                  q(ports.NORMAL): [0.0, 0.0, 1.0]}
+        if _has(slave, "tool.position") and _has(slave, "tool.x"):  # the body's point 1 mm above the tip
+            tip = np.asarray(slave.get(["tool.position"])["tool.position"], dtype=float).ravel()
+            inputs["tool.x"] = (tip + [0.0, 0.0, 1e-3]).tolist()
+        names = [n for n in ("tool.f", "tool.position") if _has(slave, n)]
+    inputs = {k: v for k, v in inputs.items() if _has(slave, k)}
+    slave.set(inputs)
+    t = 0.0
+    for _ in range(20):
+        slave.do_step(t, h)
+        t += h
+    return h, names, inputs, t
+
+
+def _rule_alone(rule: str, fmu: Path, parameters, role: str, check) -> Finding:
+    """``check(slave, h, names, inputs, t)`` -> Finding on the unit set up alone (``_alone``) from a saved
+    state; not checked for a unit that does not offer its state; a unit that fails fails the rule."""
+    from orchestrator.fmi import FmuSlave
+
+    if not _offers_state(fmu):
+        return Finding(rule, SKIP, "the unit does not offer its state (canGetAndSetFMUState)")
     slave = FmuSlave(fmu, "unit", parameters or None)
     try:
-        slave.configure(0.0)
-        slave.setup(0.0)
-        q = ports.tool
-        if role == "provider":
-            h, inputs = 0.001, {q(ports.F): [0.0, 0.0, -0.05]}
-            names = [q(n) for n in (ports.U, ports.V, ports.X, ports.F_EQ1) if _has(slave, q(n))]
-        else:
-            h = 0.00025
-            inputs = {q(ports.Z): [0.07, 0, 0, 0, 0.07, 0, 0, 0, 0.07], q(ports.F_EQ0): [0.0] * 3,
-                      q(ports.F_EQ1): [0.0] * 3, q(ports.T0): 0.0, q(ports.H): 0.001, q(ports.VERSION): 1,
-                      q(ports.NORMAL): [0.0, 0.0, 1.0]}
-            if _has(slave, "tool.position") and _has(slave, "tool.x"):  # the body's point 1 mm above the tip
-                tip = np.asarray(slave.get(["tool.position"])["tool.position"], dtype=float).ravel()
-                inputs["tool.x"] = (tip + [0.0, 0.0, 1e-3]).tolist()
-            names = [n for n in ("tool.f", "tool.position") if _has(slave, n)]
-        inputs = {k: v for k, v in inputs.items() if _has(slave, k)}
-        slave.set(inputs)
-        t = 0.0
-        for _ in range(steps // 2):
-            slave.do_step(t, h)
-            t += h
+        return check(slave, *_alone(slave, role))
+    except Exception as exc:  # an FMU that fails here fails the rule, with its own words
+        return Finding(rule, FAIL, f"{type(exc).__name__}: {exc}")
+    finally:
+        try:
+            slave.terminate()
+        except Exception:
+            pass
+
+
+def save_restore_rule(fmu: Path, parameters: dict | None = None, role: str = "consumer", steps: int = 20) -> Finding:
+    """The unit alone (``_alone``): a state saved, the same steps taken twice from it."""
+    def check(slave, h, names, inputs, t):
         state = slave.save()
         runs = []
         for _ in range(2):
             slave.restore(state)
-            tt = t
-            for _ in range(steps // 2):
-                slave.do_step(tt, h)
-                tt += h
+            for k in range(steps):
+                slave.do_step(t + k * h, h)
             runs.append(slave.get(names))
         same = all(np.array_equal(np.asarray(runs[0][n], dtype=float), np.asarray(runs[1][n], dtype=float),
                                   equal_nan=True) for n in names)
         return Finding("save and restore", PASS if same else FAIL,
                        "the same steps from one saved state give the same outputs" if same else
                        "the same steps from one saved state gave different outputs: its state is not all saved")
-    except Exception as exc:  # an FMU that fails here fails the rule, with its own words
-        return Finding("save and restore", FAIL, f"{type(exc).__name__}: {exc}")
-    finally:
+    return _rule_alone("save and restore", fmu, parameters, role, check)
+
+
+def response_rule(fmu: Path, parameters: dict | None = None, shift: float = -1e-3) -> Finding:
+    """A device alone, pressing (``_alone``, three times afresh: no saved state needed): one more step with
+    f_eq0 and f_eq1 shifted by 0, 1 and 2 times ``shift`` N along the normal (into the body: the contact
+    stays closed). Its force must move, by equal amounts: in contact the force law makes it affine in the
+    equivalent force (docs/ports.md, "The force law")."""
+    from orchestrator.fmi import FmuSlave
+
+    q, rule, forces = ports.tool, "response to f_eq", []
+    for k in range(3):
+        slave = FmuSlave(fmu, "unit", parameters or None)
         try:
-            slave.terminate()
-        except Exception:
-            pass
+            h, names, inputs, t = _alone(slave, "consumer")
+            if q(ports.F_EQ0) not in inputs or q(ports.F) not in names:
+                return Finding(rule, SKIP, "the unit has no tool.f_eq0 input or no tool.f output")
+            shifted = [0.0, 0.0, k * shift]
+            slave.set({q(ports.F_EQ0): shifted, q(ports.F_EQ1): shifted})
+            slave.do_step(t, h)
+            forces.append(np.asarray(slave.get([q(ports.F)])[q(ports.F)], dtype=float).ravel())
+        except Exception as exc:  # an FMU that fails here fails the rule, with its own words
+            return Finding(rule, FAIL, f"{type(exc).__name__}: {exc}")
+        finally:
+            try:
+                slave.terminate()
+            except Exception:
+                pass
+    first, second = forces[1] - forces[0], forces[2] - 2 * forces[1] + forces[0]
+    if not np.linalg.norm(forces[0]) > 0:
+        return Finding(rule, SKIP, "the unit did not press alone, 1 mm into the body's point")
+    if not np.linalg.norm(first) > 1e-3 * abs(shift):
+        return Finding(rule, FAIL, f"tool.f did not move when f_eq moved by {abs(shift) * 1e3:g} mN: the force is not "
+                       "solved against the equivalent (docs/ports.md, 'The force law')")
+    if np.linalg.norm(second) > 1e-6 * np.linalg.norm(first):
+        return Finding(rule, FAIL, "tool.f moved by unequal amounts for equal moves of f_eq: it is not affine in the "
+                       f"equivalent force (docs/ports.md, 'The force law'; {[f.tolist() for f in forces]})")
+    return Finding(rule, PASS, f"tool.f moves by {np.linalg.norm(first) * 1e3:.3g} mN per {abs(shift) * 1e3:g} mN of "
+                   "f_eq, the same each time")
 
 
 def _has(slave, name) -> bool:
@@ -284,10 +339,11 @@ def check_behaviour(fmu, port: str, role: str, partners, seconds: float = 1.0, p
             said = re.sub(r" \(results up to then in [^)]*\)", "", str(exc))  # (a folder deleted below)
             rule = "finite outputs" if re.search(r"\bnan\b|\binf|finite", said, re.I) else "runs against the paper's body"
             return [Finding(rule, FAIL, said.splitlines()[0] if said else type(exc).__name__)] + (
-                [save_restore_rule(fmu, parameters)] if role == "consumer" else [])
+                [save_restore_rule(fmu, parameters), response_rule(fmu, parameters)] if role == "consumer" else [])
         if role == "provider":
             return provider_rules(_signals(folder)) + [save_restore_rule(fmu, parameters, "provider")]
-        return consumer_rules(_signals(folder)) + [save_restore_rule(fmu, parameters),
-                                                   Finding("energy at the port", SKIP, "not checked yet")]
+        return consumer_rules(_signals(folder)) + [save_restore_rule(fmu, parameters), response_rule(fmu, parameters),
+                                                   Finding("energy at the port", SKIP, "not checked for a device yet: "
+                                                           "its operator may put energy in")]
     finally:
         shutil.rmtree(scratch, ignore_errors=True)

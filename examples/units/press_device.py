@@ -12,7 +12,8 @@ interval's steps (the catch-up rule).
 
 ``fault`` breaks one rule on purpose, for the behavioural check's tests: "sign" publishes tool.f with the
 wrong sign, "frozen" never updates tool.position, "nan" publishes NaN from 0.05 s on, "state" leaves the
-tracked contact point out of its saved state.
+tracked contact point out of its saved state, "f_eq" solves its force as if the body offered no equivalent
+force.
 
 Build:  python -m pythonfmu3 build -f examples/units/press_device.py --handle-state
 Check:  norton-cosim check PressDevice.fmu --port tool:consumer --behaviour
@@ -74,7 +75,7 @@ class PressDevice(Fmi3Slave):
         self.register_variable(Float64("depth", causality=Fmi3Causality.parameter, variability=Fmi3Variability.tunable,
                                        description="how far below its start the tip goes, m"))
         self.register_variable(String("fault", causality=Fmi3Causality.parameter, variability=Fmi3Variability.tunable,
-                                      description="none, or a rule broken on purpose: sign, frozen, nan"))
+                                      description="none, or a rule broken on purpose: sign, frozen, nan, state, f_eq"))
         vector("tool.Z", Fmi3Causality.input, (3, 3), "Z", "impedance at the contact point, N s/m")
         vector("tool.f_eq0", Fmi3Causality.input, (3,), "f_eq0", "equivalent force at t0, N")
         vector("tool.f_eq1", Fmi3Causality.input, (3,), "f_eq1", "equivalent force at t0 + H, N")
@@ -123,6 +124,8 @@ class PressDevice(Fmi3Slave):
                     self._point, self._catch = list(self.x), [0.0] * 3
         theta = 1.0 if self.H <= 0 else min(max((t - self.t0) / self.H, 0.0), 1.0)
         f_eq = [(1 - theta) * a + theta * b for a, b in zip(self.f_eq0, self.f_eq1)]
+        if self.fault == "f_eq":  # (solves its force as if the body offered no equivalent force)
+            f_eq = [0.0, 0.0, 0.0]
         Z = [self.Z[0:3], self.Z[3:6], self.Z[6:9]]
         lam = [0.0, 0.0, 0.0]
         if any(Z[i][i] > 0 for i in range(3)):
