@@ -18,6 +18,9 @@ at the end of each of the provider's intervals (length H), never from a model of
                                      the equivalent (Z, f_eq1) the body itself offers for this interval
                                      (docs/ports.md, "The force law")
 
+A body told which equivalent the device used (tool.f_eq) takes the force as a wave, lambda_P = lambda +
+(f_eq1 - f_eq_used) / 2 (docs/ports.md, "Late data"): its account and the damper are on the force it takes.
+
 The channel is passive while E_body <= E_device. When the body has taken in more than the device gave
 (the excess D = E_body - E_device > 0), the force given to the body gets a damper on the body's velocity
 at the same instant: lambda' = lambda - beta v, that is lambda' = (Z + beta I)^-1 (Z lambda + beta f_eq1),
@@ -42,6 +45,7 @@ SLACK = 1e-12  # J: an excess smaller than this is rounding, not the channel's
 # reach twice its force, 0.02 did not (docs/performance.md, "Passivity at the tool port")
 RESERVE = 0.02
 NAMES = tuple(ports.tool(q) for q in (ports.F, ports.POSITION, ports.Z, ports.F_EQ1))  # what it reads and moves
+TOLD = ports.tool(ports.F_EQ)  # the equivalent the device says it solved against, when it says
 
 
 class ToolPortPassivity:
@@ -51,6 +55,8 @@ class ToolPortPassivity:
     def __init__(self, slave, variables: dict, name: str = "", beta_max: float = BETA_MAX, v_min: float = V_MIN):
         self.slave, self.name = slave, name
         self.f, self.x, self.Z, self.f_eq1 = (variables[n] for n in NAMES)
+        self.told = variables.get(TOLD)  # (an optional input of the body)
+        self._used = None  # the equivalent the device says it used for this interval's force
         self.beta_max, self.v_min = float(beta_max), float(v_min)
         self.e_device = self.e_body = self.dissipated = self.largest_excess = self.flow = 0.0
         self.intervals = self.active = self.saturated = 0
@@ -73,6 +79,8 @@ class ToolPortPassivity:
             return {}
         spans, at = {}, 0
         sizes = {self.f.value_reference: self.f.size, self.x.value_reference: self.x.size}
+        if self.told is not None:
+            sizes[self.told.value_reference] = self.told.size
         for r in refs:
             n = sizes.get(r, 1)
             if r in sizes:
@@ -95,6 +103,8 @@ class ToolPortPassivity:
         values = list(values)
         if self.x.value_reference in spans:
             self._tip = np.array(values[spans[self.x.value_reference]], dtype=float)
+        if self.told is not None and self.told.value_reference in spans:
+            self._used = np.array(values[spans[self.told.value_reference]], dtype=float)
         where = spans.get(self.f.value_reference)
         if where is not None:
             self._force = np.array(values[where], dtype=float)
@@ -102,22 +112,27 @@ class ToolPortPassivity:
         return values
 
     def _damped(self, force) -> np.ndarray:
-        """lambda' for the device's ``force``, from the body's equivalent of this interval."""
+        """lambda' for the device's ``force``, from the body's equivalent of this interval. A body told which
+        equivalent the device used takes its force as a wave, lambda_P = lambda + (f_eq1 - f_eq_used) / 2
+        (docs/ports.md, "Late data"): the accounts and the damper are on the force it takes."""
         get = self.slave.get_values
         Z = np.array(get(self.Z.type, [self.Z.value_reference]), dtype=float).reshape(3, 3)
         f_eq = np.array(get(self.f_eq1.type, [self.f_eq1.value_reference]), dtype=float)
-        beta, given = 0.0, force
+        wave = np.zeros(3)
+        if self._used is not None and np.any(force) and np.all(np.isfinite(self._used)):
+            wave = 0.5 * (f_eq - self._used)
+        taken = undamped = force + wave
         if self._excess > max(SLACK, RESERVE * self.flow) and np.trace(Z) > 0:
-            v0 = np.linalg.solve(Z, force - f_eq)
+            v0 = np.linalg.solve(Z, taken - f_eq)
             beta = (self._excess - RESERVE * self.flow) / (self._step * max(float(v0 @ v0), self.v_min ** 2))
             self.saturated += beta > self.beta_max
             beta = min(beta, self.beta_max)
-            given = np.linalg.solve(Z + beta * np.eye(3), Z @ force + beta * f_eq)
+            taken = np.linalg.solve(Z + beta * np.eye(3), Z @ taken + beta * f_eq)
             self.active += 1
         # a provider not rendering the contact (the coarse mesh while a child region is active) offers no
         # equivalent (Z = 0): nothing crosses its port, and the interval is not accounted
-        self._given = (given, np.linalg.solve(Z, given - f_eq)) if np.trace(Z) > 0 else None
-        return given
+        self._given = (taken, np.linalg.solve(Z, taken - f_eq), undamped) if np.trace(Z) > 0 else None
+        return taken - wave
 
     # --- the step --------------------------------------------------------------------------------------
     _step = 1e-3  # H of the interval being stepped (set at each step; a first guess before the first)
@@ -141,12 +156,12 @@ class ToolPortPassivity:
         fresh = self._force is not None and self._given is not None
         follows = self._last is not None and abs(self._last[0] - t) <= 1e-9 * max(1.0, abs(t))
         if fresh and follows and self._tip is not None:
-            given, v = self._given
+            given, v, undamped = self._given
             w = (self._tip - self._last[1]) / h
             self.e_body += h * float(given @ v)
             self.flow += h * abs(float(given @ v))
             self.e_device += h * float(self._force @ w)
-            self.dissipated += h * float((self._force - given) @ v)
+            self.dissipated += h * float((undamped - given) @ v)
             self.intervals += 1
         self._excess = self.e_body - self.e_device
         self.largest_excess = max(self.largest_excess, self._excess)
@@ -164,17 +179,11 @@ class ToolPortPassivity:
 
 def guard_tool_ports(system, slaves: dict, on_clock) -> dict:
     """``slaves`` with every provider of a tool port whose consumer is ``on_clock`` (names) behind a
-    ToolPortPassivity: name -> the guard, for the run's report. A port whose device tells the body which
-    equivalent it solved against (tool.f_eq linked) is left to the body's own rule: it takes that force as
-    a wave, which keeps it passive however late the device's data (docs/design.md, "A late provider: the
-    port taken as a wave"); there the guard's accounts, which assume the body takes the force as given,
-    would be wrong."""
-    told = {(link.source, link.target) for link in system.links if link.input.name == ports.tool(ports.F_EQ)}
+    ToolPortPassivity: name -> the guard, for the run's report."""
     guards = {}
     for provider, consumer in system.port_pairs:
         variables = system.variables.get(provider, {})
-        if (consumer in on_clock and provider not in guards and (consumer, provider) not in told
-                and all(n in variables for n in NAMES)):
+        if consumer in on_clock and provider not in guards and all(n in variables for n in NAMES):
             guards[provider] = slaves[provider] = ToolPortPassivity(slaves[provider], variables, provider)
     return guards
 

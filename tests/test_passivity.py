@@ -50,11 +50,13 @@ def press_system(press_device, tiny, folder, seconds=1.0):
     return path
 
 
-def late_run(path, folder, delay=0.0, jitter=0.0, guarded=True):
+def late_run(path, folder, delay=0.0, jitter=0.0, guarded=True, tells=False):
     """The run with the device's inputs late; ``guarded``: its tool ports' providers behind the guard, as
-    a run with the device on the wall clock has them. Returns (time, body energy, force down, reports)."""
+    a run with the device on the wall clock has them; ``tells``: the body is given the device's tool.f_eq
+    (and takes its force as a wave). Returns (time, body energy, force down, reports)."""
     desc, system, slaves = open_system(path)
-    system.links = [link for link in system.links if link.input.name != "tool.f_eq"]  # a device that does not tell
+    if not tells:  # a device that does not tell the body which equivalent it used
+        system.links = [link for link in system.links if link.input.name != "tool.f_eq"]
     if delay or jitter:
         slaves[DUT] = Jittered(slaves[DUT], delay, jitter) if jitter else DelayedInputs(slaves[DUT], delay)
     guards = guard_tool_ports(system, slaves, {DUT}) if guarded else {}
@@ -83,7 +85,9 @@ def pressed(press_device, tiny, tmp_path_factory):
     runs = {"prompt": late_run(path, folder / "prompt", guarded=False),
             "5 ms unguarded": late_run(path, folder / "control", 0.005, guarded=False)}
     for name, (delay, jitter) in CASES.items():
-        runs[name] = late_run(path, folder / name.replace(" ", "_").replace(",", ""), delay, jitter)
+        for tells in (False, True):
+            runs[name, tells] = late_run(path, folder / f"{name}_{tells}".replace(" ", "_").replace(",", ""), delay,
+                                         jitter, tells=tells)
     return runs
 
 
@@ -96,10 +100,13 @@ def test_without_the_guard_a_late_device_pumps_energy_into_the_body(pressed):
     assert e[held].max() > 10 * e0[held].max() and f.max() > 5 * np.median(f0[held])
 
 
+@pytest.mark.parametrize("tells", [False, True], ids=["not telling", "telling f_eq"])
 @pytest.mark.parametrize("case", list(CASES))
-def test_the_guard_keeps_the_bodys_energy_and_the_force_of_a_late_device(pressed, case):
+def test_the_guard_keeps_the_bodys_energy_and_the_force_of_a_late_device(pressed, case, tells):
+    """Whether or not the device tells the body which equivalent it used (told, the body takes its force as
+    a wave, which alone let this device's energy rise 10% at 1 ms late and double with jitter)."""
     t, e0, f0, _ = pressed["prompt"]
-    _, e, f, reports = pressed[case]
+    _, e, f, reports = pressed[case, tells]
     held = t >= 0.4  # the press is over (0.3 s): the tip holds 3 mm in
     steady = np.median(f0[held])
     assert steady > 0.03  # N: it presses
@@ -109,16 +116,13 @@ def test_the_guard_keeps_the_bodys_energy_and_the_force_of_a_late_device(pressed
     assert guard["intervals"] > 900 and guard["active_intervals"] > 0 and guard["dissipated_J"] > 0
 
 
-def test_the_guard_is_where_a_device_on_the_clock_does_not_tell_the_body(press_device, tiny, tmp_path):
-    """guard_tool_ports wraps the tool port's providers of a device on the wall clock, unless the device's
-    tool.f_eq reaches them (their own rule keeps those passive); with no unit on the clock it wraps
-    nothing, so a deterministic run is untouched."""
+def test_the_guard_is_on_the_ports_of_a_device_on_the_clock_only(press_device, tiny, tmp_path):
+    """guard_tool_ports wraps the tool port's providers of a device on the wall clock, and with no unit on
+    the clock nothing, so a deterministic run is untouched."""
     path = press_system(press_device, tiny, tmp_path)
     _, system, slaves = open_system(path)
     try:
         assert guard_tool_ports(system, dict(slaves), set()) == {}
-        assert guard_tool_ports(system, dict(slaves), {DUT}) == {}  # tool.f_eq is linked: the bodies' rule
-        system.links = [link for link in system.links if link.input.name != "tool.f_eq"]
         guarded = dict(slaves)
         assert sorted(guard_tool_ports(system, guarded, {DUT})) == ["coarse", "fine0", "fine1"]
         assert all(guarded[u].slave is slaves[u] for u in ("coarse", "fine0", "fine1"))
@@ -127,19 +131,11 @@ def test_the_guard_is_where_a_device_on_the_clock_does_not_tell_the_body(press_d
             slave.terminate()
 
 
-def test_a_run_on_the_haptic_loop_guards_the_port_and_says_what_the_guard_did(press_device, tiny, tmp_path, monkeypatch):
+def test_a_run_on_the_haptic_loop_guards_the_port_and_says_what_the_guard_did(press_device, tiny, tmp_path):
     import json
 
     import orchestrator.run as run
 
-    opened = run.open_system
-
-    def not_told(*args, **kwargs):  # the press device as one that does not tell the body what it used
-        desc, system, slaves = opened(*args, **kwargs)
-        system.links = [link for link in system.links if link.input.name != "tool.f_eq"]
-        return desc, system, slaves
-
-    monkeypatch.setattr(run, "open_system", not_told)
     path = press_system(press_device, tiny, tmp_path, seconds=0.5)
     folder = run.run_system(path, out=tmp_path / "out", progress=False, execution="haptic-loop")
     report = json.loads((folder / "timing.json").read_text())["real_time"]["passivity"]

@@ -5,7 +5,9 @@ Run:  .venv/bin/python tests/benchmarks/bench_passivity.py [--out results/benchm
 The press device written from docs/ports.md alone (examples/units/press_device.py: position-controlled, not
 telling the body which equivalent it used) presses the tiny body 3 mm and holds for 1 s, its inputs held
 back by a delay in simulated time (tests/test_passivity.py's runs), with and without the guard, on the
-undamped body and on the damped one. Per run: the body's largest energy while the tip holds, the largest
+undamped body and on the damped one, not telling the body which equivalent it used and telling it; and
+the shipped device on palpation.toml, on time and late, with and without the guard (the FMUs of `make
+fmus`). Per run: the body's largest energy while the tip holds, the largest
 force, the held force's mean and spread, the force against the prompt run without the guard (RMS of the
 difference over RMS of the force), and what the guard did. Deterministic: the figures do not depend on the
 machine (they are not timings).
@@ -38,6 +40,51 @@ def build(folder: Path) -> tuple[Path, dict]:
     return folder / "PressDevice.fmu", {"CoarseMesh": folder / "tiny" / "CoarseMesh.fmu"}
 
 
+def shipped_device_rows(folder: Path) -> list[str]:
+    """palpation.toml on the default build's FMUs (fmus/build, `make fmus`), the device's inputs 0, 1 and 5
+    ms late, with and without the guard."""
+    from orchestrator.master import Master
+    from orchestrator.opening import open_system
+    from orchestrator.passivity import guard_tool_ports
+    from orchestrator.recorders import SignalRecorder, read_signals
+    from tests.test_realtime_loop import DelayedInputs
+
+    text = (ROOT / "models" / "systems" / "palpation.toml").read_text().replace("../../fmus/build/",
+                                                                                 f"{ROOT / 'fmus' / 'build'}/")
+    path = folder / "palpation.toml"
+    path.write_text(text)
+
+    def run(delay, guarded, out):
+        desc, system, slaves = open_system(path)
+        if delay:
+            slaves["device"] = DelayedInputs(slaves["device"], delay)
+        guards = guard_tool_ports(system, slaves, {"device"}) if guarded else {}
+        out.mkdir()
+        recorder = SignalRecorder(system, out / "signals.csv", system.tick_of(desc.output_interval))
+        master = Master(system, slaves, [recorder])
+        try:
+            master.initialize()
+            master.run()
+        finally:
+            recorder.close()
+            master.terminate()
+        header, data = read_signals(out / "signals.csv")
+        return data[:, header.index("device.rendered_force[3]")], {u: g.report() for u, g in guards.items()}
+
+    rows, base = [], None
+    for delay in (0.0, 0.001, 0.005):
+        for guarded in (False, True):
+            f, reports = run(delay, guarded, folder / f"palpation_{delay}_{guarded}")
+            base = f if base is None else base
+            rms = np.sqrt(np.mean((f - base) ** 2)) / np.sqrt(np.mean(base ** 2))
+            did = "; ".join(f"{r['active_intervals']} of {r['intervals']} intervals, {1e6 * r['dissipated_J']:.2f} uJ out"
+                            for u, r in sorted(reports.items()) if r["intervals"]) or "-"
+            rows.append(f"| {'on time' if not delay else f'{1e3 * delay:g} ms late'} | {'yes' if guarded else 'no'} | "
+                        f"{100 * rms:.2f}% | {did} |")
+            print(rows[-1], flush=True)
+    return rows
+
+
 def main():
     import tomllib
 
@@ -53,17 +100,19 @@ def main():
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         press, tiny = build(folder)
-        for body in ("undamped", "damped"):
+        for body, tells in (("undamped", False), ("damped", False), ("undamped", True)):
+            body = f"{body}, telling f_eq" if tells else body
             (folder / body).mkdir()
             path = press_system(press, tiny, folder / body)
-            if body == "damped":
+            if body.startswith("damped"):
                 text = tomllib.loads(path.read_text())
                 text.pop("body")
                 path.write_text(tomli_w.dumps(text))
             reference = None
             for name, delay, jitter in CASES:
                 for guarded in (False, True):
-                    t, e, f, reports = late_run(path, folder / body / f"{delay}_{jitter}_{guarded}", delay, jitter, guarded)
+                    t, e, f, reports = late_run(path, folder / body / f"{delay}_{jitter}_{guarded}", delay, jitter, guarded,
+                                                tells)
                     if reference is None:
                         reference = f
                     held = t >= 0.4
@@ -75,6 +124,7 @@ def main():
                                 f"{1e3 * f.max():.1f} | {1e3 * f[held].mean():.1f} / {1e3 * f[held].std():.2f} | "
                                 f"{100 * rms:.1f}% | {did} |")
                     print(rows[-1], flush=True)
+        shipped = shipped_device_rows(folder)
     lines = ["# Passivity at the tool port: the guard with data late and on time", "",
              f"Run {started:%Y-%m-%d %H:%M} UTC by `.venv/bin/python tests/benchmarks/bench_passivity.py`; deterministic "
              "(delays in simulated time), so the figures do not depend on the machine. The press device "
@@ -83,7 +133,12 @@ def main():
              "its body (on time, no guard).", "",
              "| body | device's inputs | guard | body's largest energy held (uJ) | largest force (mN) | "
              "held force mean / spread (mN) | force RMS against on time, no guard | what the guard did |",
-             "|---|---|---|---:|---:|---:|---:|---|", *rows, ""]
+             "|---|---|---|---:|---:|---:|---:|---|", *rows, "",
+             "The shipped device (HapticDevice: operator spring, the late-data rules, telling f_eq) on "
+             "models/systems/palpation.toml (the paper's body, damped), its inputs held back, with and without the "
+             "guard; RMS: the rendered force against the prompt run without the guard.", "",
+             "| device's inputs | guard | rendered force RMS against on time, no guard | what the guard did (fine0; fine1) |",
+             "|---|---|---:|---|", *shipped, ""]
     args.out.write_text("\n".join(lines))
     print(args.out.read_text())
 
