@@ -19,7 +19,7 @@ at the end of each of the provider's intervals (length H), never from a model of
                                      (docs/ports.md, "The force law")
 
 A body told which equivalent the device used (tool.f_eq) takes the force as a wave, lambda_P = lambda +
-(f_eq1 - f_eq_used) / 2 (docs/ports.md, "Late data"): its account and the damper are on the force it takes.
+(f_eq1 - f_eq_used) / 2 (docs/ports.md, "Rules a consumer must follow"): its account and the damper are on the force it takes.
 
 The channel is passive while E_body <= E_device. When the body has taken in more than the device gave
 (the excess D = E_body - E_device > 0), the force given to the body gets a damper on the body's velocity
@@ -114,7 +114,7 @@ class ToolPortPassivity:
     def _damped(self, force) -> np.ndarray:
         """lambda' for the device's ``force``, from the body's equivalent of this interval. A body told which
         equivalent the device used takes its force as a wave, lambda_P = lambda + (f_eq1 - f_eq_used) / 2
-        (docs/ports.md, "Late data"): the accounts and the damper are on the force it takes."""
+        (docs/ports.md, "Rules a consumer must follow"): the accounts and the damper are on the force it takes."""
         get = self.slave.get_values
         Z = np.array(get(self.Z.type, [self.Z.value_reference]), dtype=float).reshape(3, 3)
         f_eq = np.array(get(self.f_eq1.type, [self.f_eq1.value_reference]), dtype=float)
