@@ -14,11 +14,9 @@ import pytest
 import tomli_w
 
 from orchestrator.behaviour import DUT, _system
-from orchestrator.master import Master
 from orchestrator.opening import open_system
 from orchestrator.passivity import guard_tool_ports
-from orchestrator.recorders import SignalRecorder, read_signals
-from tests.test_realtime_loop import DelayedInputs
+from tests.test_realtime_loop import DelayedInputs, recorded_run
 
 START = [0.01, 0.01, 0.023]  # m: 3 mm above the tiny body's first region; the press goes 6 mm down, 3 mm in
 
@@ -60,16 +58,7 @@ def late_run(path, folder, delay=0.0, jitter=0.0, guarded=True, tells=False):
     if delay or jitter:
         slaves[DUT] = Jittered(slaves[DUT], delay, jitter) if jitter else DelayedInputs(slaves[DUT], delay)
     guards = guard_tool_ports(system, slaves, {DUT}) if guarded else {}
-    folder.mkdir()
-    recorder = SignalRecorder(system, folder / "signals.csv", system.tick_of(desc.output_interval))
-    master = Master(system, slaves, [recorder])
-    try:
-        master.initialize()
-        master.run()
-    finally:
-        recorder.close()
-        master.terminate()
-    header, data = read_signals(folder / "signals.csv")
+    header, data = recorded_run(desc, system, slaves, folder)
     energy = sum(np.nan_to_num(data[:, header.index(f"{u}.energy")]) for u in ("coarse", "fine0", "fine1"))
     return data[:, 0], energy, -data[:, header.index(f"{DUT}.tool.f[3]")], {u: g.report() for u, g in guards.items()}
 

@@ -62,6 +62,12 @@ def _delayed_run(path, folder, delay: float, told: bool = True):
         system.links = [link for link in system.links if link.input.name != "tool.f_eq"]
     if delay:
         slaves["device"] = DelayedInputs(slaves["device"], delay)
+    return recorded_run(desc, system, slaves, folder)
+
+
+def recorded_run(desc, system, slaves, folder):
+    """The master run on ``slaves`` (as the caller wrapped them) with the description's signals recorded into
+    ``folder`` (made here): signals.csv read back, (header, data)."""
     folder.mkdir()
     recorder = SignalRecorder(system, folder / "signals.csv", system.tick_of(desc.output_interval))
     master = Master(system, slaves, [recorder])
@@ -112,7 +118,7 @@ def test_without_the_equivalent_it_used_a_late_device_pumps_energy_into_the_body
     """The control: the same 3 intervals late, the body not given tool.f_eq, takes the device's force as
     it comes, and the delay closes an active loop through the contact (the energy held rose to 2.8e5 times
     the prompt run's, measured 2026-12-20, against 1.0003 times told)."""
-    (h0, base), (h, blind), (_, told) = held_runs[0], held_runs["3-blind"], held_runs[3]
+    (h0, base), (_, blind), (_, told) = held_runs[0], held_runs["3-blind"], held_runs[3]
     held = base[:, 0] >= 1.2
     e0, e_blind, e_told = (_energy(h0, x)[held].max() for x in (base, blind, told))
     assert e_told <= 1.05 * e0 and e_blind > 2 * e0

@@ -43,11 +43,9 @@ def build(folder: Path) -> tuple[Path, dict]:
 def shipped_device_rows(folder: Path) -> list[str]:
     """palpation.toml on the default build's FMUs (fmus/build, `make fmus`), the device's inputs 0, 1 and 5
     ms late, with and without the guard."""
-    from orchestrator.master import Master
     from orchestrator.opening import open_system
     from orchestrator.passivity import guard_tool_ports
-    from orchestrator.recorders import SignalRecorder, read_signals
-    from tests.test_realtime_loop import DelayedInputs
+    from tests.test_realtime_loop import DelayedInputs, recorded_run
 
     text = (ROOT / "models" / "systems" / "palpation.toml").read_text().replace("../../fmus/build/",
                                                                                  f"{ROOT / 'fmus' / 'build'}/")
@@ -59,16 +57,7 @@ def shipped_device_rows(folder: Path) -> list[str]:
         if delay:
             slaves["device"] = DelayedInputs(slaves["device"], delay)
         guards = guard_tool_ports(system, slaves, {"device"}) if guarded else {}
-        out.mkdir()
-        recorder = SignalRecorder(system, out / "signals.csv", system.tick_of(desc.output_interval))
-        master = Master(system, slaves, [recorder])
-        try:
-            master.initialize()
-            master.run()
-        finally:
-            recorder.close()
-            master.terminate()
-        header, data = read_signals(out / "signals.csv")
+        header, data = recorded_run(desc, system, slaves, out)
         return data[:, header.index("device.rendered_force[3]")], {u: g.report() for u, g in guards.items()}
 
     rows, base = [], None
