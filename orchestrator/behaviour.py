@@ -14,6 +14,7 @@ whether it uses them as the contract says, on the tool port:
 What is not checked yet is said, not passed.
 """
 
+import contextlib
 import re
 import shutil
 import tempfile
@@ -228,23 +229,31 @@ def _alone(slave, role: str):
     return h, names, inputs, t
 
 
-def _rule_alone(rule: str, fmu: Path, parameters, role: str, check) -> Finding:
-    """``check(slave, h, names, inputs, t)`` -> Finding on the unit set up alone (``_alone``) from a saved
-    state; not checked for a unit that does not offer its state; a unit that fails fails the rule."""
+@contextlib.contextmanager
+def _opened(fmu: Path, parameters):
+    """The unit as an FmuSlave, terminated afterwards whatever happened."""
     from orchestrator.fmi import FmuSlave
 
-    if not _offers_state(fmu):
-        return Finding(rule, SKIP, "the unit does not offer its state (canGetAndSetFMUState)")
     slave = FmuSlave(fmu, "unit", parameters or None)
     try:
-        return check(slave, *_alone(slave, role))
-    except Exception as exc:  # an FMU that fails here fails the rule, with its own words
-        return Finding(rule, FAIL, f"{type(exc).__name__}: {exc}")
+        yield slave
     finally:
         try:
             slave.terminate()
         except Exception:
             pass
+
+
+def _rule_alone(rule: str, fmu: Path, parameters, role: str, check) -> Finding:
+    """``check(slave, h, names, inputs, t)`` -> Finding on the unit set up alone (``_alone``) from a saved
+    state; not checked for a unit that does not offer its state; a unit that fails fails the rule."""
+    if not _offers_state(fmu):
+        return Finding(rule, SKIP, "the unit does not offer its state (canGetAndSetFMUState)")
+    try:
+        with _opened(fmu, parameters) as slave:
+            return check(slave, *_alone(slave, role))
+    except Exception as exc:  # an FMU that fails here fails the rule, with its own words
+        return Finding(rule, FAIL, f"{type(exc).__name__}: {exc}")
 
 
 def save_restore_rule(fmu: Path, parameters: dict | None = None, role: str = "consumer", steps: int = 20) -> Finding:
@@ -265,31 +274,34 @@ def save_restore_rule(fmu: Path, parameters: dict | None = None, role: str = "co
     return _rule_alone("save and restore", fmu, parameters, role, check)
 
 
-def response_rule(fmu: Path, parameters: dict | None = None, shift: float = -1e-3) -> Finding:
-    """A device alone, pressing (``_alone``, three times afresh: no saved state needed): one more step with
-    f_eq0 and f_eq1 shifted by 0, 1 and 2 times ``shift`` N along the normal (into the body: the contact
-    stays closed). Its force must move, by equal amounts: in contact the force law makes it affine in the
-    equivalent force (docs/ports.md, "The force law")."""
-    from orchestrator.fmi import FmuSlave
-
-    q, rule, forces = ports.tool, "response to f_eq", []
-    for k in range(3):
-        slave = FmuSlave(fmu, "unit", parameters or None)
-        try:
+def _forces_after(fmu: Path, parameters, changes: list[dict]) -> list | None:
+    """For each of ``changes`` (inputs -> values, given to a device set up alone and pressing, ``_alone``,
+    afresh each time: no saved state needed), tool.f after one more step; None when the device lacks one
+    of the inputs or tool.f."""
+    q, forces = ports.tool, []
+    for change in changes:
+        with _opened(fmu, parameters) as slave:
             h, names, inputs, t = _alone(slave, "consumer")
-            if q(ports.F_EQ0) not in inputs or q(ports.F) not in names:
-                return Finding(rule, SKIP, "the unit has no tool.f_eq0 input or no tool.f output")
-            shifted = [0.0, 0.0, k * shift]
-            slave.set({q(ports.F_EQ0): shifted, q(ports.F_EQ1): shifted})
+            if any(name not in inputs for name in change) or q(ports.F) not in names:
+                return None
+            slave.set(change)
             slave.do_step(t, h)
             forces.append(np.asarray(slave.get([q(ports.F)])[q(ports.F)], dtype=float).ravel())
-        except Exception as exc:  # an FMU that fails here fails the rule, with its own words
-            return Finding(rule, FAIL, f"{type(exc).__name__}: {exc}")
-        finally:
-            try:
-                slave.terminate()
-            except Exception:
-                pass
+    return forces
+
+
+def response_rule(fmu: Path, parameters: dict | None = None, shift: float = -1e-3) -> Finding:
+    """A device alone, pressing: one more step with f_eq0 and f_eq1 shifted by 0, 1 and 2 times ``shift`` N
+    along the normal (into the body: the contact stays closed). Its force must move, by equal amounts: in
+    contact the force law makes it affine in the equivalent force (docs/ports.md, "The force law")."""
+    q, rule = ports.tool, "response to f_eq"
+    try:
+        forces = _forces_after(fmu, parameters, [{q(ports.F_EQ0): [0.0, 0.0, k * shift], q(ports.F_EQ1): [0.0, 0.0, k * shift]}
+                                                 for k in range(3)])
+    except Exception as exc:  # an FMU that fails here fails the rule, with its own words
+        return Finding(rule, FAIL, f"{type(exc).__name__}: {exc}")
+    if forces is None:
+        return Finding(rule, SKIP, "the unit has no tool.f_eq0 input or no tool.f output")
     first, second = forces[1] - forces[0], forces[2] - 2 * forces[1] + forces[0]
     if not np.linalg.norm(forces[0]) > 0:
         return Finding(rule, SKIP, "the unit did not press alone, 1 mm into the body's point")
@@ -301,6 +313,33 @@ def response_rule(fmu: Path, parameters: dict | None = None, shift: float = -1e-
                        f"equivalent force (docs/ports.md, 'The force law'; {[f.tolist() for f in forces]})")
     return Finding(rule, PASS, f"tool.f moves by {np.linalg.norm(first) * 1e3:.3g} mN per {abs(shift) * 1e3:g} mN of "
                    "f_eq, the same each time")
+
+
+def impedance_rule(fmu: Path, parameters: dict | None = None, scale: float = 1.5) -> Finding:
+    """A device alone, pressing: one more step with a new tool.version and its Z as it was, or ``scale``
+    times stiffer (the version rule: a consumer takes Z with a new version). Its force must change with Z:
+    a device that keeps its first Z renders a body that no longer exists."""
+    q, rule = ports.tool, "response to Z"
+    # (_alone gives Z = 0.07 I with version 1; both steps come with version 2, so that only Z differs)
+    try:
+        forces = _forces_after(fmu, parameters, [{q(ports.Z): [z, 0, 0, 0, z, 0, 0, 0, z], q(ports.VERSION): 2}
+                                                 for z in (0.07, 0.07 * scale)])
+    except Exception as exc:  # an FMU that fails here fails the rule, with its own words
+        return Finding(rule, FAIL, f"{type(exc).__name__}: {exc}")
+    if forces is None:
+        return Finding(rule, SKIP, "the unit has no tool.Z or tool.version input or no tool.f output")
+    if not np.linalg.norm(forces[0]) > 0:
+        return Finding(rule, SKIP, "the unit did not press alone, 1 mm into the body's point")
+    moved = np.linalg.norm(forces[1] - forces[0])
+    if not moved > 1e-6 * np.linalg.norm(forces[0]):
+        return Finding(rule, FAIL, f"tool.f did not change when Z became {scale:g} times stiffer with a new tool.version: "
+                       "take Z whenever the version changes (docs/ports.md, 'The version rule')")
+    return Finding(rule, PASS, f"tool.f changes by {moved * 1e3:.3g} mN when Z becomes {scale:g} times stiffer")
+
+
+def _alone_rules(fmu: Path, parameters) -> list[Finding]:
+    """The rules a device is held to alone: save and restore, the response to f_eq and to Z."""
+    return [save_restore_rule(fmu, parameters), response_rule(fmu, parameters), impedance_rule(fmu, parameters)]
 
 
 def _has(slave, name) -> bool:
@@ -339,11 +378,10 @@ def check_behaviour(fmu, port: str, role: str, partners, seconds: float = 1.0, p
             said = re.sub(r" \(results up to then in [^)]*\)", "", str(exc))  # (a folder deleted below)
             rule = "finite outputs" if re.search(r"\bnan\b|\binf|finite", said, re.I) else "runs against the paper's body"
             return [Finding(rule, FAIL, said.splitlines()[0] if said else type(exc).__name__)] + (
-                [save_restore_rule(fmu, parameters), response_rule(fmu, parameters)] if role == "consumer" else [])
+                _alone_rules(fmu, parameters) if role == "consumer" else [])
         if role == "provider":
             return provider_rules(_signals(folder)) + [save_restore_rule(fmu, parameters, "provider")]
-        return consumer_rules(_signals(folder)) + [save_restore_rule(fmu, parameters), response_rule(fmu, parameters),
-                                                   Finding("energy at the port", SKIP, "not checked for a device yet: "
-                                                           "its operator may put energy in")]
+        return consumer_rules(_signals(folder)) + _alone_rules(fmu, parameters) + [
+            Finding("energy at the port", SKIP, "not checked for a device yet: its operator may put energy in")]
     finally:
         shutil.rmtree(scratch, ignore_errors=True)

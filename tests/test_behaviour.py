@@ -10,7 +10,7 @@ import pytest
 from orchestrator.behaviour import FAIL, PASS, SKIP, check_behaviour
 from tests.conftest import PRESS_DEVICE as EXAMPLE
 from tests.conftest import SPRING_BODY as SPRING
-RULES = ("finite outputs", "force sign", "tool.position moves", "save and restore", "response to f_eq")
+RULES = ("finite outputs", "force sign", "tool.position moves", "save and restore", "response to f_eq", "response to Z")
 
 
 def _statuses(findings) -> dict:
@@ -31,7 +31,7 @@ def test_the_example_device_passes_every_rule_against_the_papers_body(press_devi
 
 @pytest.mark.parametrize("fault, rule", [("sign", "force sign"), ("frozen", "tool.position moves"),
                                          ("nan", "finite outputs"), ("state", "save and restore"),
-                                         ("f_eq", "response to f_eq")])
+                                         ("f_eq", "response to f_eq"), ("Z", "response to Z")])
 def test_each_broken_rule_is_caught_by_that_rule(press_device, paper, fault, rule):
     findings = check_behaviour(press_device, "tool", "consumer", paper["CoarseMesh"].parent,
                                parameters={"fault": fault})

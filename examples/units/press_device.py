@@ -13,7 +13,7 @@ interval's steps (the catch-up rule).
 ``fault`` breaks one rule on purpose, for the behavioural check's tests: "sign" publishes tool.f with the
 wrong sign, "frozen" never updates tool.position, "nan" publishes NaN from 0.05 s on, "state" leaves the
 tracked contact point out of its saved state, "f_eq" solves its force as if the body offered no equivalent
-force.
+force, "Z" keeps the first Z it was given.
 
 Build:  python -m pythonfmu3 build -f examples/units/press_device.py --handle-state
 Check:  norton-cosim check PressDevice.fmu --port tool:consumer --behaviour
@@ -57,6 +57,7 @@ class PressDevice(Fmi3Slave):
         self.f, self.f_eq, self.position = [0.0] * 3, [0.0] * 3, list(self.start)
         self._point, self._seen, self._catch = None, None, [0.0] * 3
         self._reported = list(self.start)
+        self._first_Z = None
 
         def vector(name, causality, shape, attr, description, variability=None):
             setter = None if causality == Fmi3Causality.output else (lambda v, a=attr: setattr(self, a, list(v)))
@@ -75,7 +76,7 @@ class PressDevice(Fmi3Slave):
         self.register_variable(Float64("depth", causality=Fmi3Causality.parameter, variability=Fmi3Variability.tunable,
                                        description="how far below its start the tip goes, m"))
         self.register_variable(String("fault", causality=Fmi3Causality.parameter, variability=Fmi3Variability.tunable,
-                                      description="none, or a rule broken on purpose: sign, frozen, nan, state, f_eq"))
+                                      description="none, or a rule broken on purpose: sign, frozen, nan, state, f_eq, Z"))
         vector("tool.Z", Fmi3Causality.input, (3, 3), "Z", "impedance at the contact point, N s/m")
         vector("tool.f_eq0", Fmi3Causality.input, (3,), "f_eq0", "equivalent force at t0, N")
         vector("tool.f_eq1", Fmi3Causality.input, (3,), "f_eq1", "equivalent force at t0 + H, N")
@@ -126,7 +127,10 @@ class PressDevice(Fmi3Slave):
         f_eq = [(1 - theta) * a + theta * b for a, b in zip(self.f_eq0, self.f_eq1)]
         if self.fault == "f_eq":  # (solves its force as if the body offered no equivalent force)
             f_eq = [0.0, 0.0, 0.0]
-        Z = [self.Z[0:3], self.Z[3:6], self.Z[6:9]]
+        if self.fault == "Z" and self._first_Z is None:  # (keeps the first Z it was given)
+            self._first_Z = list(self.Z)
+        Z = self._first_Z if self.fault == "Z" else self.Z
+        Z = [Z[0:3], Z[3:6], Z[6:9]]
         lam = [0.0, 0.0, 0.0]
         if any(Z[i][i] > 0 for i in range(3)):
             Zi_n, Zi_f = solve3(Z, n), solve3(Z, f_eq)  # Z^-1 n, Z^-1 f_eq
