@@ -34,20 +34,17 @@ def run_cutting(paper, tmp_path, extra=""):
 
 
 def test_after_the_cut_the_uncut_region_renders_a_smooth_force(paper, tmp_path):
+    """And its figures (tests/test_run_figures.py's checks): the cut child no longer active at the end has a
+    picture of its own, without the elements removed, scaled to what is left."""
+    from orchestrator.fields import last_frames
+    from tests.test_run_figures import assert_deformed, check_run, drawn_layers
+
     column, after = run_cutting(paper, tmp_path)
     force = column["device.rendered_force[3]"]
     assert np.nanmax(column["fine0.cut.count"]) > 0  # it cut (empty while fine0 is inactive)
     assert force[after].min() > 0.015  # N: in contact to the end
     assert np.abs(np.diff(force[after])).max() < 0.005  # N between recorded rows (5 ms): no chatter
 
-
-def test_the_cutting_runs_figures_show_the_cut_with_the_scale_of_their_data(paper, tmp_path):
-    """Its figures (tests/test_run_figures.py's checks): the cut child no longer active at the end has a
-    picture of its own, without the elements removed, scaled to what is left."""
-    from orchestrator.fields import last_frames
-    from tests.test_run_figures import assert_deformed, check_run, drawn_layers
-
-    run_cutting(paper, tmp_path)
     folder = tmp_path / "out"
     seen = check_run(folder, ["signals.png", "rates.png", "deformed.png", "deformed.fine0.png"])
     assert_deformed(seen["deformed.png"], drawn_layers(folder))

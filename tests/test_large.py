@@ -49,9 +49,10 @@ def test_on_the_haptic_loop_the_recorded_tool_path_is_the_operators_at_its_own_t
     from orchestrator.run import run_system
 
     text = SYSTEM.read_text().replace("../../fmus/build/large/", f"{large_fmus}/")
-    # 1.6 s: the press (1 s) and the start of the slide; region 0 alone is prepared (the tool stays over it)
+    # 1.6 s: the press (1 s) and the start of the slide; region 0 alone is prepared (the tool stays over it),
+    # its basis of 10 modes (7 s less to build than 40, in a test whose subject is the records' times)
     text = text.replace("stop_time = 3.0", "stop_time = 1.6").replace(
-        'parameters = { reduction = "modal", modes = 40 }', 'parameters = { reduction = "modal", modes = 40, prepare = "on_switch" }')
+        'parameters = { reduction = "modal", modes = 40 }', 'parameters = { reduction = "modal", modes = 10, prepare = "on_switch" }')
     text = text.replace('fields = ["coarse.field.u", "fine0.field.u", "fine1.field.u"]', "fields = []")
     (tmp_path / "large.toml").write_text(text)
     batch = read_signals(run_system(tmp_path / "large.toml", out=tmp_path / "batch", progress=False) / "signals.csv")

@@ -65,6 +65,7 @@ def late_run(path, folder, delay=0.0, jitter=0.0, guarded=True, tells=False):
 
 CASES = {"1 ms": (0.001, 0.0), "5 ms": (0.005, 0.0), "20 ms": (0.02, 0.0), "100 ms": (0.1, 0.0),
          "5 ms, jitter 10 ms": (0.005, 0.01)}
+TOLD_CASES = ("1 ms", "5 ms, jitter 10 ms")  # telling the body too: where the wave rule alone fell short most
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +75,7 @@ def pressed(press_device, tiny, tmp_path_factory):
     runs = {"prompt": late_run(path, folder / "prompt", guarded=False),
             "5 ms unguarded": late_run(path, folder / "control", 0.005, guarded=False)}
     for name, (delay, jitter) in CASES.items():
-        for tells in (False, True):
+        for tells in (False, True) if name in TOLD_CASES else (False,):
             runs[name, tells] = late_run(path, folder / f"{name}_{tells}".replace(" ", "_").replace(",", ""), delay,
                                          jitter, tells=tells)
     return runs
@@ -89,8 +90,8 @@ def test_without_the_guard_a_late_device_pumps_energy_into_the_body(pressed):
     assert e[held].max() > 10 * e0[held].max() and f.max() > 5 * np.median(f0[held])
 
 
-@pytest.mark.parametrize("tells", [False, True], ids=["not telling", "telling f_eq"])
-@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("case, tells", [(c, False) for c in CASES] + [(c, True) for c in TOLD_CASES],
+                         ids=[c for c in CASES] + [f"{c}, telling f_eq" for c in TOLD_CASES])
 def test_the_guard_keeps_the_bodys_energy_and_the_force_of_a_late_device(pressed, case, tells):
     """Whether or not the device tells the body which equivalent it used (told, the body takes its force as
     a wave, which alone let this device's energy rise 10% at 1 ms late and double with jitter)."""

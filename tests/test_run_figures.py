@@ -1,5 +1,5 @@
-"""The figures of real runs, as a reader sees them: palpation, organ and a sweep (cutting's are checked
-in test_cutting_system, on the run it makes anyway). Each figure has a title, labelled axes, no tick
+"""The figures of real runs, as a reader sees them: palpation and organ (cutting's are checked in
+test_cutting_system and a sweep's in test_sweep, on the runs they make anyway). Each figure has a title, labelled axes, no tick
 labels over each other and legends beside their data; deformed.png's colour bar runs from 0 to the
 largest |u| of the nodes drawn, the figure the title states."""
 
@@ -94,24 +94,13 @@ def test_organ_figures_have_ticks_apart_and_the_scale_of_their_data(organ_fmus, 
     assert largest_mm_in_title(seen["deformed.png"]["title"]) > 0.1  # pressed
 
 
-def test_a_sweeps_summary_names_its_axes_with_units_and_keeps_its_legend_off_the_data(tiny, tmp_path, capsys):
+def test_a_sweep_that_moves_nothing_recorded_draws_no_summary_and_says_why(tiny, tmp_path, capsys):
+    """(A sweep's summary.png itself is checked in tests/test_sweep.py, on the sweep it runs anyway.)"""
     from orchestrator.cli import main
     from tests.test_run import system_text
 
     path = tmp_path / "system.toml"
-    path.write_text(system_text(tiny, 0.01, 0.8))
-    with recorded_figures() as seen:
-        assert main(["sweep", str(path), "--grid", "body.E=3e3,8e3", "--grid", "body.nu=0.3,0.45",
-                     "--workers", "2", "--out", str(tmp_path / "sweep")]) == 0
-    facts = seen["summary.png"]
-    assert_readable("summary.png", facts)
-    (panel,) = facts["panels"]
-    xlabel, ylabel = panel["labels"]
-    assert xlabel == "body.E (Pa)" and ylabel.endswith("(N)"), panel
-    assert facts["legends"], "two lines, one per nu: a legend"
-
-    # a grid that moves nothing recorded (the tool never reaches the body): no figure, and the sweep says why
-    path.write_text(system_text(tiny, 0.01, 0.3))
+    path.write_text(system_text(tiny, 0.01, 0.3))  # the tool never reaches the body
     with recorded_figures() as seen:
         assert main(["sweep", str(path), "--grid", "body.E=3e3,8e3", "--out", str(tmp_path / "still")]) == 0
     assert "no summary.png: no recorded signal's peak or range changed" in capsys.readouterr().out

@@ -9,6 +9,7 @@ import pytest
 from orchestrator.cli import main
 from orchestrator.errors import ScenarioError
 from orchestrator.sweep import combinations, parse_grid, sweep
+from tests.figure_facts import assert_readable, recorded_figures
 from tests.test_run import system_text
 
 FORCE = "peak:device.tool.f[3]"
@@ -36,9 +37,17 @@ def test_local_sweep_runs_every_point_and_a_failure_is_a_row(tiny, tmp_path, cap
     path.write_text(system_text(tiny, 0.01, 0.8))
     out = tmp_path / "sweep"
     # nu = 0.5 is impossible: that run fails, the others go on
-    rc = main(["sweep", str(path), "--grid", "coarse.E,fine0.E=3e3,8e3", "--grid", "fine0.nu=0.3,0.5",
-               "--workers", "2", "--out", str(out)])
+    with recorded_figures() as seen:
+        rc = main(["sweep", str(path), "--grid", "coarse.E,fine0.E=3e3,8e3", "--grid", "fine0.nu=0.3,0.5",
+                   "--workers", "2", "--out", str(out)])
     assert rc == 0 and "4 runs" in capsys.readouterr().out
+    # its figure as a reader sees it (tests/figure_facts.py): the swept parameters and the metric with their
+    # units on the axes, a legend for the other axis's lines, beside them
+    facts = seen["summary.png"]
+    assert_readable("summary.png", facts)
+    (panel,) = facts["panels"]
+    assert panel["labels"][0] == "coarse.E, fine0.E (Pa)" and panel["labels"][1].endswith("(N)"), panel
+    assert facts["legends"]
     rows = read_summary(out)
     assert [r["run"] for r in rows] == ["run_000", "run_001", "run_002", "run_003"]
     failed = [r for r in rows if r["status"] != "ok"]
