@@ -13,6 +13,7 @@ from fmus.facade import (INPUT, OUTPUT, PARAMETER, STEP, TOOL_OUTPUTS, DerivedOu
                          tool_values_of)
 from models.bodyconfig import BodyConfig
 from models.units.child import FOLLOW, RegionChild
+from models.units.contact import DeviceWatch
 from models.units.fine import CHILD_DISSIPATION
 
 
@@ -48,6 +49,7 @@ class ChildMesh(DerivedOutputs, Initialization):
         self.release_region = -1
         self.child = None  # the units and the region served (models.units.child.RegionChild), made at set-up
         self._tool = None
+        self._watch = DeviceWatch()  # what the device's inputs show of a broken port rule, said once each
         v = self.Ports(self)
         self.regions = self.config.n_regions
         body_parameters(v, self, 1e-3, "which child region this mesh refines (-1: any, the parent's active one)",
@@ -220,7 +222,10 @@ class ChildMesh(DerivedOutputs, Initialization):
     def _step(self, t, h):
         check_step(h, self.step_size)
         self.time = t
-        self._tool_out()
+        tool = self._tool_out()
+        if tool is not self._tool_idle:
+            for message in self._watch.see(t, h, self.tool_force, self.tool_position, tool[ports.NORMAL]):
+                self.log_warning(message)
         f_eq = self.tool_f_eq if self.ports.was_set("tool.f_eq") else None  # optional: a consumer may not give it
         self.unit.step(t, self.tool_position, self.tool_force, f_eq)
         self._tool = None

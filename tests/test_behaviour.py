@@ -101,3 +101,32 @@ def test_each_rule_a_body_breaks_is_caught_by_that_rule(spring_body, paper, faul
     findings = check_behaviour(spring_body, "tool", "provider", paper["CoarseMesh"].parent,
                                parameters={"fault": fault})
     assert {f.rule for f in findings if f.status == FAIL} == {rule}, [f.line() for f in findings]
+
+
+def test_a_run_warns_of_a_device_whose_force_pulls_or_whose_tip_never_moves(press_device, paper, tmp_path, capsys):
+    """Not only `check --behaviour`: a run itself says, once, when the body's unit sees the device's force
+    pull it (a sign error) or the device push with its tip where it started (a tip never published)."""
+    from orchestrator.behaviour import _system
+    from orchestrator.run import run_system
+
+    said = {"sign": "points out of the body, along its outward normal", "frozen": "with tool.position where it started"}
+    for fault in ("sign", "frozen", "none"):
+        path = tmp_path / f"{fault}.toml"
+        path.write_text(_system(press_device, paper["CoarseMesh"].parent, 0.6, {"fault": fault}))
+        run_system(path, out=tmp_path / fault, progress=False)
+        err = capsys.readouterr().err
+        for kind, text in said.items():
+            assert (text in err) == (kind == fault), (fault, err)
+        if fault != "none":
+            assert err.count(said[fault]) == 1  # once
+
+
+def test_the_device_watch_says_each_broken_rule_once_and_nothing_of_a_good_device():
+    from models.units.contact import DeviceWatch
+
+    up, h = [0.0, 0.0, 1.0], 1e-3
+    watch = DeviceWatch(frozen_after=0.01)
+    said = [m for k in range(30) for m in watch.see(k * h, h, [0.0, 0.0, 0.02], [0.01, 0.01, 0.02], up)]
+    assert len(said) == 2 and "points out of the body" in said[0] and "where it started" in said[1]
+    good = DeviceWatch(frozen_after=0.01)  # pushes in, its tip moving down, then holding still
+    assert not [m for k in range(30) for m in good.see(k * h, h, [0.0, 0.0, -0.02], [0.01, 0.01, 0.02 - min(k, 5) * 1e-4], up)]

@@ -338,3 +338,42 @@ def region_surface(region, faces=None) -> ToolSurface:
     mesh = region.mesh
     faces = mesh.boundary_faces() if faces is None else faces
     return ToolSurface(mesh, faces, region.interior_nodes, np.union1d(region.interface_nodes, region.fixed_nodes))
+
+
+class DeviceWatch:
+    """What a body's unit can see of a device breaking the tool port's rules, from the inputs it is given
+    (docs/ports.md): a force that pulls the body (tool.f along the body's outward normal; a tool pushes in),
+    and a tip that has not moved from where it started while the device has been pushing for
+    ``frozen_after`` s (the body picks its contact point, and the coarse mesh its region, from the tip).
+    ``see`` returns each message once, for the unit's log; nothing is changed."""
+
+    def __init__(self, frozen_after: float = 0.2):
+        self.frozen_after = float(frozen_after)
+        self._first = None  # the tip at the first step
+        self._pushing = 0.0  # s pushed with the tip where it started
+        self._said = set()
+
+    def see(self, t: float, h: float, force, position, normal) -> list[str]:
+        force, position = np.asarray(force, dtype=float), np.asarray(position, dtype=float)
+        out = []
+        if self._first is None:
+            self._first = position.copy()
+        size = float(np.linalg.norm(force))
+        if size > 1e-9 and "sign" not in self._said:
+            along = float(force @ np.asarray(normal, dtype=float))
+            if along > 0.5 * size:
+                self._said.add("sign")
+                out.append(f"at t = {t:g} s the device's tool.f ({size * 1e3:.3g} mN) points out of the body, along its "
+                           "outward normal: the force of a tool on the body pushes in, so its sign is likely wrong "
+                           "(docs/ports.md, 'Signs')")
+        if self._first is not None and "frozen" not in self._said:
+            if not np.array_equal(position, self._first):
+                self._first = np.full(3, np.nan)  # it moved: nothing more to watch (NaN equals nothing)
+            elif size > 1e-9:
+                self._pushing += h
+                if self._pushing >= self.frozen_after - 1e-12:
+                    self._said.add("frozen")
+                    out.append(f"by t = {t + h:g} s the device has pushed for {self._pushing:g} s with tool.position "
+                               "where it started: the body picks its contact point and region from it, so the device "
+                               "must publish its tip as it moves (docs/ports.md, 'The quantities')")
+        return out
