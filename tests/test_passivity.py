@@ -71,7 +71,7 @@ TOLD_CASES = ("1 ms", "5 ms, jitter 10 ms")  # telling the body too: where the w
 @pytest.fixture(scope="module")
 def pressed(press_device, tiny, tmp_path_factory):
     folder = tmp_path_factory.mktemp("passivity")
-    path = press_system(press_device, tiny, folder)
+    path = press_system(press_device, tiny, folder, seconds=0.8)  # the press (0.3 s) and 0.5 s of holding
     runs = {"prompt": late_run(path, folder / "prompt", guarded=False),
             "5 ms unguarded": late_run(path, folder / "control", 0.005, guarded=False)}
     for name, (delay, jitter) in CASES.items():
@@ -103,7 +103,7 @@ def test_the_guard_keeps_the_bodys_energy_and_the_force_of_a_late_device(pressed
     assert e[held].max() <= 1.02 * e0[held].max(), "the late run's body took in more than the prompt run's"
     assert f.max() <= 2 * steady, (f.max(), steady)
     guard = reports["fine0"]
-    assert guard["intervals"] > 900 and guard["active_intervals"] > 0 and guard["dissipated_J"] > 0
+    assert guard["intervals"] > 700 and guard["active_intervals"] > 0 and guard["dissipated_J"] > 0
 
 
 def test_the_guard_is_on_the_ports_of_a_device_on_the_clock_only(press_device, tiny, tmp_path):

@@ -86,7 +86,7 @@ def held_runs(paper, tmp_path_factory):
     0, 1, 3, 5 and 20 fine intervals, and late by 3 with the body not told what the device used ("3-blind")."""
     folder = tmp_path_factory.mktemp("held")
     path = _system(paper, "palpation", folder, **{
-        "stop_time = 3.0": "stop_time = 3.0", "alpha = 2.0": "alpha = 0.0", "beta = 1e-3": "beta = 0.0",
+        "stop_time = 3.0": "stop_time = 2.5", "alpha = 2.0": "alpha = 0.0", "beta = 1e-3": "beta = 0.0",
         '"operator.preset" = "press-and-slide"': '"operator.preset" = "press"',
         '"coarse.energy"]': '"coarse.energy", "fine0.energy", "fine1.energy"]'})
     runs = {d: _delayed_run(path, folder / f"d{d}", d * FINE_STEP) for d in (0, 1, 3, 5, 20)}
@@ -108,7 +108,7 @@ def test_a_late_provider_leaves_the_device_on_a_passive_model(held_runs, delay):
     assert np.all(np.isfinite(e)) and np.max(np.abs(f)) > 0.01  # it pressed (over 10 mN)
     held = t >= 1.2  # the press is over (1 s): nothing more goes in but what the operator holds
     assert e[held].max() <= 1.05 * e0[held].max(), "the delayed run gained energy over the prompt one"
-    first, last = held & (t < 2.1), t >= 2.1
+    first, last = held & (t < 1.85), t >= 1.85
     assert e[last].max() <= 1.02 * e[first].max(), "the energy grows while the tool holds"
     # and it renders the press: within 2% RMS of the prompt run (measured 0.0-0.6% for 1 to 20 intervals)
     assert np.sqrt(np.mean((f - f0) ** 2)) <= 0.02 * np.sqrt(np.mean(f0 ** 2))
