@@ -274,30 +274,51 @@ def save_restore_rule(fmu: Path, parameters: dict | None = None, role: str = "co
     return _rule_alone("save and restore", fmu, parameters, role, check)
 
 
-def _forces_after(fmu: Path, parameters, changes: list[dict]) -> list | None:
-    """For each of ``changes`` (inputs -> values, given to a device set up alone and pressing, ``_alone``,
-    afresh each time: no saved state needed), tool.f after one more step; None when the device lacks one
-    of the inputs or tool.f."""
-    q, forces = ports.tool, []
+def _forces_after(fmu: Path, parameters, changes: list[dict], restores: bool = False) -> list | None:
+    """For each of ``changes`` (inputs -> values, given to a device set up alone and pressing, ``_alone``),
+    tool.f after one more step; None when the device lacks one of the inputs or tool.f. ``restores``: the
+    device's saved state is known to be whole (its save and restore rule passed), so one instance serves,
+    put back to its saved state before each change; else each change gets an instance of its own, set up
+    afresh (a device whose state is not all saved would otherwise fail these rules too)."""
+    q = ports.tool
+
+    def set_up(slave):
+        h, names, inputs, t = _alone(slave, "consumer")
+        return (h, t) if all(n in inputs for c in changes for n in c) and q(ports.F) in names else None
+
+    def step_with(slave, change, h, t):
+        slave.set(change)
+        slave.do_step(t, h)
+        return np.asarray(slave.get([q(ports.F)])[q(ports.F)], dtype=float).ravel()
+
+    if restores:
+        with _opened(fmu, parameters) as slave:
+            ready = set_up(slave)
+            if ready is None:
+                return None
+            state, forces = slave.save(), []
+            for change in changes:
+                slave.restore(state)
+                forces.append(step_with(slave, change, *ready))
+            return forces
+    forces = []
     for change in changes:
         with _opened(fmu, parameters) as slave:
-            h, names, inputs, t = _alone(slave, "consumer")
-            if any(name not in inputs for name in change) or q(ports.F) not in names:
+            ready = set_up(slave)
+            if ready is None:
                 return None
-            slave.set(change)
-            slave.do_step(t, h)
-            forces.append(np.asarray(slave.get([q(ports.F)])[q(ports.F)], dtype=float).ravel())
+            forces.append(step_with(slave, change, *ready))
     return forces
 
 
-def response_rule(fmu: Path, parameters: dict | None = None, shift: float = -1e-3) -> Finding:
+def response_rule(fmu: Path, parameters: dict | None = None, shift: float = -1e-3, restores: bool = False) -> Finding:
     """A device alone, pressing: one more step with f_eq0 and f_eq1 shifted by 0, 1 and 2 times ``shift`` N
     along the normal (into the body: the contact stays closed). Its force must move, by equal amounts: in
     contact the force law makes it affine in the equivalent force (docs/ports.md, "The force law")."""
     q, rule = ports.tool, "response to f_eq"
     try:
         forces = _forces_after(fmu, parameters, [{q(ports.F_EQ0): [0.0, 0.0, k * shift], q(ports.F_EQ1): [0.0, 0.0, k * shift]}
-                                                 for k in range(3)])
+                                                 for k in range(3)], restores)
     except Exception as exc:  # an FMU that fails here fails the rule, with its own words
         return Finding(rule, FAIL, f"{type(exc).__name__}: {exc}")
     if forces is None:
@@ -315,7 +336,7 @@ def response_rule(fmu: Path, parameters: dict | None = None, shift: float = -1e-
                    "f_eq, the same each time")
 
 
-def impedance_rule(fmu: Path, parameters: dict | None = None, scale: float = 1.5) -> Finding:
+def impedance_rule(fmu: Path, parameters: dict | None = None, scale: float = 1.5, restores: bool = False) -> Finding:
     """A device alone, pressing: one more step with a new tool.version and its Z as it was, or ``scale``
     times stiffer (the version rule: a consumer takes Z with a new version). Its force must change with Z:
     a device that keeps its first Z renders a body that no longer exists."""
@@ -323,7 +344,7 @@ def impedance_rule(fmu: Path, parameters: dict | None = None, scale: float = 1.5
     # (_alone gives Z = 0.07 I with version 1; both steps come with version 2, so that only Z differs)
     try:
         forces = _forces_after(fmu, parameters, [{q(ports.Z): [z, 0, 0, 0, z, 0, 0, 0, z], q(ports.VERSION): 2}
-                                                 for z in (0.07, 0.07 * scale)])
+                                                 for z in (0.07, 0.07 * scale)], restores)
     except Exception as exc:  # an FMU that fails here fails the rule, with its own words
         return Finding(rule, FAIL, f"{type(exc).__name__}: {exc}")
     if forces is None:
@@ -338,8 +359,11 @@ def impedance_rule(fmu: Path, parameters: dict | None = None, scale: float = 1.5
 
 
 def _alone_rules(fmu: Path, parameters) -> list[Finding]:
-    """The rules a device is held to alone: save and restore, the response to f_eq and to Z."""
-    return [save_restore_rule(fmu, parameters), response_rule(fmu, parameters), impedance_rule(fmu, parameters)]
+    """The rules a device is held to alone: save and restore, the response to f_eq and to Z (from one saved
+    state when the first passed, else from fresh instances)."""
+    saved = save_restore_rule(fmu, parameters)
+    restores = saved.status == PASS
+    return [saved, response_rule(fmu, parameters, restores=restores), impedance_rule(fmu, parameters, restores=restores)]
 
 
 def _has(slave, name) -> bool:
