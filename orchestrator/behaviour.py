@@ -133,15 +133,10 @@ def energy_rule(signals: dict) -> Finding:
 
 def _start_above(fmu: Path, parameters: dict) -> list:
     """3 mm above where the unit's tool.x is before any step (its surface under the tool)."""
-    from orchestrator.fmi import FmuSlave
-
-    slave = FmuSlave(fmu, "unit", parameters or None)
-    try:
+    with _opened(fmu, parameters) as slave:
         slave.configure(0.0)
         slave.setup(0.0)
         x = np.asarray(slave.get([ports.tool(ports.X)])[ports.tool(ports.X)], dtype=float).ravel()
-    finally:
-        slave.terminate()
     return [float(x[0]), float(x[1]), float(x[2]) + 0.003]
 
 

@@ -154,7 +154,8 @@ def plot_signals(folder: Path) -> list[Path]:
             ax.set_ylabel(f"{name}\nentry", fontsize=8)
             continue
         names = COMPONENTS if len(cols) == 3 else [h[len(name):] for _, h in cols]
-        x = data[:, own_time[name.split(".", 1)[0]]] if name.split(".", 1)[0] in own_time else t
+        owner = name.split(".", 1)[0]
+        x = data[:, own_time[owner]] if owner in own_time else t
         _draw_lines(ax, x, data, cols, [entry or name for entry in names], types.get(name))
         ax.set_ylabel(label, fontsize=8)
         if len(cols) > 1:  # beside the panel, not over its data

@@ -62,7 +62,7 @@ class ToolPortPassivity:
         self.intervals = self.active = self.saturated = 0
         self._excess = 0.0  # D before the interval being stepped
         self._force = self._tip = None  # the device's lambda and tip handed over for this interval
-        self._given = None  # (lambda', v) given to the body this interval
+        self._given = None  # (lambda' the body takes, its velocity v, lambda taken without the damper)
         self._last = None  # (end time, tip) of the last interval accounted
         if hasattr(slave, "start_step"):  # a unit stepped in the background is guarded the same way
             self.start_step, self.finish_step = self._start_step, self._finish_step
@@ -115,9 +115,9 @@ class ToolPortPassivity:
         """lambda' for the device's ``force``, from the body's equivalent of this interval. A body told which
         equivalent the device used takes its force as a wave, lambda_P = lambda + (f_eq1 - f_eq_used) / 2
         (docs/ports.md, "Rules a consumer must follow"): the accounts and the damper are on the force it takes."""
-        get = self.slave.get_values
-        Z = np.array(get(self.Z.type, [self.Z.value_reference]), dtype=float).reshape(3, 3)
-        f_eq = np.array(get(self.f_eq1.type, [self.f_eq1.value_reference]), dtype=float)
+        offered = np.array(self.slave.get_values(self.Z.type, [self.Z.value_reference, self.f_eq1.value_reference]),
+                           dtype=float)  # (one read: both Float64)
+        Z, f_eq = offered[:9].reshape(3, 3), offered[9:12]
         wave = np.zeros(3)
         if self._used is not None and np.any(force) and np.all(np.isfinite(self._used)):
             wave = 0.5 * (f_eq - self._used)

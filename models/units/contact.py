@@ -350,6 +350,7 @@ class DeviceWatch:
     def __init__(self, frozen_after: float = 0.2):
         self.frozen_after = float(frozen_after)
         self._first = None  # the tip at the first step
+        self._moved = False  # the tip has left it: nothing more to watch there
         self._pushing = 0.0  # s pushed with the tip where it started
         self._said = set()
 
@@ -366,9 +367,9 @@ class DeviceWatch:
                 out.append(f"at t = {t:g} s the device's tool.f ({size * 1e3:.3g} mN) points out of the body, along its "
                            "outward normal: the force of a tool on the body pushes in, so its sign is likely wrong "
                            "(docs/ports.md, 'Signs')")
-        if self._first is not None and "frozen" not in self._said:
+        if not self._moved and "frozen" not in self._said:
             if not np.array_equal(position, self._first):
-                self._first = np.full(3, np.nan)  # it moved: nothing more to watch (NaN equals nothing)
+                self._moved = True
             elif size > 1e-9:
                 self._pushing += h
                 if self._pushing >= self.frozen_after - 1e-12:
