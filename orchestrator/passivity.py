@@ -200,3 +200,58 @@ def passivity_report(guards: dict) -> dict:
                   f"({r['beta_max']:g} N s/m) in {r['saturated_intervals']} of {r['intervals']} intervals: there the "
                   "device's late data may have put energy into the body", file=sys.stderr)
     return reports
+
+
+class HandPassivity:
+    """Passivity at the hand of a device across the UDP bridge (orchestrator/live/bridge.py): a one-port
+    observer and controller on the force each reply asks the device to render, from that force and the
+    hand's position and velocity the device reports, never from a model of the device or the body.
+
+    The device renders a reply's force until the next datagram, so the hand's work on the simulation is
+    known exactly once the next datagram says where the hand went: E += -F_prev . (x - x_prev), F the force
+    on the hand. A round trip late, a stiff contact can push the hand in phase with its motion and give it
+    energy. Before each reply its force F is checked against the account as the hand moves on at v for dt
+    (the last interval): when E - dt F . v < 0, it gets a damper on the hand's velocity, F' = F - alpha v,
+    alpha = -(E - dt F . v) / (dt max(|v|^2, v_min^2)), at most alpha_max. What the prediction misses
+    the exact account catches at the next datagram. The reply's Norton model (Z, f_eq) is left as it is: a
+    device that renders between datagrams from it keeps its own loop passive (docs/live.md)."""
+
+    def __init__(self, alpha_max: float = 50.0, v_min: float = V_MIN, gap: float = 0.05):
+        self.alpha_max, self.v_min, self.gap = float(alpha_max), float(v_min), float(gap)
+        self.energy = 0.0  # J the hand has put into the simulation
+        self.replies = self.damped = self.saturated = 0
+        self.taken = 0.0  # J the damper took out, as predicted
+        self._last = None  # (device time, hand position, force rendered since)
+        self._simulated = None
+
+    def force(self, t: float, position, velocity, force, simulated: float) -> np.ndarray:
+        """The force to render from a datagram at device time ``t`` with the hand at ``position`` and
+        ``velocity``, the simulation's ``force`` from its step at ``simulated`` s (its time going back:
+        a new run, a new account)."""
+        x, v, force = (np.asarray(a, dtype=float) for a in (position, velocity, force))
+        self.replies += 1
+        if self._simulated is not None and simulated < self._simulated:
+            self.energy, self._last = 0.0, None
+        self._simulated = simulated
+        dt = 0.0 if self._last is None else t - self._last[0]
+        if self._last is not None and 0.0 < dt <= self.gap:
+            self.energy -= float(self._last[2] @ (x - self._last[1]))
+        elif self._last is not None:  # a pause in the datagrams (or time going back): the hand was not
+            self.energy, dt = max(self.energy, 0.0), 0.0  # rendered to meanwhile; a debt is forgiven
+        if not np.all(np.isfinite(force)):
+            self._last = (t, x, np.zeros(3))
+            return force  # nothing to render yet
+        predicted = self.energy - dt * float(force @ v)
+        if dt > 0.0 and predicted < -SLACK:
+            alpha = -predicted / (dt * max(float(v @ v), self.v_min ** 2))
+            self.saturated += alpha > self.alpha_max
+            alpha = min(alpha, self.alpha_max)
+            force = force - alpha * v
+            self.taken += alpha * float(v @ v) * dt
+            self.damped += 1
+        self._last = (t, x, force)
+        return force
+
+    def report(self) -> list:
+        """[replies, damped, saturated, J taken out]: the bridge's shared row."""
+        return [float(self.replies), float(self.damped), float(self.saturated), self.taken]

@@ -7,6 +7,7 @@ or a device would, and asserts on what it sent back and on what the run recorded
 import asyncio
 import json
 import os
+import re
 import select
 import signal
 import socket
@@ -392,7 +393,7 @@ def test_a_device_drives_the_body_through_the_udp_bridge_at_1_khz(live_palpation
         assert client.returncode == 0, client.stdout + client.stderr
         helpers = _children(live.proc.pid)  # the bridge's process (and multiprocessing's resource tracker)
         os.killpg(live.proc.pid, signal.SIGINT)
-        code, _, err = live.wait()
+        code, out, err = live.wait()
     finally:
         live.kill()
     deadline = time.monotonic() + 10  # (the resource tracker ends when it sees its pipe close)
@@ -413,6 +414,9 @@ def test_a_device_drives_the_body_through_the_udp_bridge_at_1_khz(live_palpation
     (run,) = live.runs()
     assert _column(run, "device.tool.position[3]").min() < 0.04 - 0.001  # the tool followed the device in
     assert "bridge" in (run / "run.toml").read_text()
+    # every reply went through the hand's passivity controller, which says what it did as the session ends
+    said = re.search(r"the bridge's passivity controller damped (\d+) of (\d+) replies", out)
+    assert said and int(said[2]) >= got["answered"] and int(said[1]) <= int(said[2]), out
 
 
 def test_the_bridge_protocol_round_trips_and_refuses_what_is_not_a_request():

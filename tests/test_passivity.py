@@ -15,7 +15,7 @@ import tomli_w
 
 from orchestrator.behaviour import DUT, _system
 from orchestrator.opening import open_system
-from orchestrator.passivity import guard_tool_ports
+from orchestrator.passivity import HandPassivity, guard_tool_ports
 from tests.test_realtime_loop import DelayedInputs, recorded_run
 
 START = [0.01, 0.01, 0.023]  # m: 3 mm above the tiny body's first region; the press goes 6 mm down, 3 mm in
@@ -137,3 +137,54 @@ def test_a_run_on_the_haptic_loop_guards_the_port_and_says_what_the_guard_did(pr
     assert fine0["crossed_J"] > 0 and np.isfinite(fine0["body_work_J"] - fine0["device_work_J"])
     deterministic = run.run_system(path, out=tmp_path / "det", progress=False)
     assert "real_time" not in json.loads((deterministic / "timing.json").read_text())
+
+
+# --- the hand across the UDP bridge (orchestrator.passivity.HandPassivity) ------------------------------
+
+def _bounce(guard: bool, delay_ms: int, seconds: float = 3.0, dt: float = 1e-3):
+    """A hand of 0.2 kg on an arm's spring that pulls it 3 mm into a stiff wall (2 kN/m) which the simulation
+    renders a round trip late: the force of each datagram from the hand's position ``delay_ms`` datagrams
+    before, held until the next (as a device renders a reply). Returns the hand's energy at the start, its
+    largest when clear of the wall, the largest work the simulation ever did on the hand, and the guard."""
+    m, arm, rest, wall = 0.2, 20.0, -0.003, 2000.0
+    x, v = np.array([0.0, 0.0, 0.004]), np.zeros(3)
+    seen = [x.copy()] * (delay_ms + 1)
+    hand = HandPassivity() if guard else None
+    energy = lambda: 0.5 * m * float(v @ v) + 0.5 * arm * (x[2] - rest) ** 2  # noqa: E731
+    start, clear, work, most = energy(), [], 0.0, 0.0
+    for n in range(int(seconds / dt)):
+        force = np.array([0.0, 0.0, wall * max(0.0, -seen[-1 - delay_ms][2])])
+        if hand is not None:
+            force = hand.force(n * dt, x, v, force, n * dt)
+        before = x.copy()
+        v = v + dt * (force + [0.0, 0.0, -arm * (x[2] - rest)]) / m
+        x = x + dt * v
+        work += float(force @ (x - before))
+        most = max(most, work)
+        seen.append(x.copy())
+        if x[2] > 0:
+            clear.append(energy())
+    return start, max(clear), most, hand
+
+
+@pytest.mark.parametrize("delay_ms", [1, 5])
+def test_the_bridges_guard_keeps_a_late_stiff_contact_from_giving_the_hand_energy(delay_ms):
+    start, clear, work, hand = _bounce(False, delay_ms)
+    assert clear > 2 * start and work > start  # the control: the late wall throws the hand harder each time
+    start, clear, work, hand = _bounce(True, delay_ms)
+    assert clear <= 1.02 * start and work <= 0.02 * start, (clear / start, work / start)
+    replies, damped, saturated, taken = hand.report()
+    assert replies == 3000 and 0 < damped < replies and taken > 0
+
+
+def test_the_bridges_guard_leaves_a_force_alone_while_the_hand_gives_and_starts_afresh_with_a_new_run():
+    hand = HandPassivity()
+    for n in range(50):  # the hand pushes down into a force that pushes up: it does work, nothing to do
+        x = [0.0, 0.0, -1e-4 * n]
+        assert hand.force(n * 1e-3, x, [0, 0, -0.1], [0.0, 0.0, 0.3], n * 1e-3).tolist() == [0.0, 0.0, 0.3]
+    assert hand.energy > 0 and hand.damped == 0
+    hand.force(0.06, [0, 0, -0.005], [0, 0, 0.1], [0.0, 0.0, 0.3], 0.0)  # the run started again
+    assert hand.energy == 0.0
+    # a force pushing the hand on along its motion, with no account to pay for it, is damped at once
+    got = hand.force(0.061, [0, 0, -0.0049], [0, 0, 0.1], [0.0, 0.0, 0.3], 0.001)
+    assert got[2] < 0.3

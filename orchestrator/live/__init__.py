@@ -109,7 +109,18 @@ def live(path, port: int = 8765, results=Path("results"), operator: str | None =
     finally:
         server.stop()
         if bridge is not None:
+            say(_hand_guard_line(bridge.guard_report()), flush=True)
             bridge.stop()
+
+
+def _hand_guard_line(report: dict) -> str:
+    """The session's last word on the bridge's passivity controller (orchestrator.passivity.HandPassivity)."""
+    line = (f"live: the bridge's passivity controller damped {report['damped']} of {report['replies']} replies, "
+            f"taking {report['taken_J'] * 1e3:.3g} mJ from the force rendered to the hand")
+    if report["saturated"]:
+        line += (f"; in {report['saturated']} it needed more than its largest damper: there the hand may have been "
+                 "given energy")
+    return line
 
 
 def main_live(args) -> int:

@@ -9,8 +9,9 @@ simulated instant was due on the session's clock: a body behind the clock shows 
 The UDP end runs in a process of its own: in a thread beside the master, the thousand wake-ups a
 second took the master's interpreter lock often enough that the master fell behind the clock (2 s at
 worst in 10 s, against 40 ms without the bridge; results/benchmarks/live.md). It meets the master in a
-shared block with two seqlock rows (orchestrator.paced.Slots): the hand (written by the bridge at
-each datagram) and the device's latest step (written by the master when a datagram has come since).
+shared block with three seqlock rows (orchestrator.paced.Slots): the hand (written by the bridge at
+each datagram), the device's latest step (written by the master when a datagram has come since) and
+what the hand's passivity controller did (written by the bridge: docs/live.md, "Passivity at the hand").
 """
 
 import math
@@ -35,7 +36,9 @@ REQUEST_MAGIC = b"NCB1"
 REPLY = struct.Struct("<4sId d 3d 3d 9d 3d 3d d d 3d 3d d")
 REPLY_MAGIC = b"NCR2"  # (NCR1: without the age)
 SNAPSHOT = 31  # the reply's numbers after the sequence
-HAND, DEVICE = 0, 1  # the shared block's rows: [sequence, x, y, z] and the SNAPSHOT numbers
+HAND, DEVICE, GUARD = 0, 1, 2  # the shared block's rows: [sequence, x, y, z], the SNAPSHOT numbers, and what
+# the hand's passivity controller did (orchestrator.passivity.HandPassivity.report)
+FORCE = slice(2, 5)  # where the force to render sits among the SNAPSHOT numbers
 NAN3 = [math.nan] * 3
 # the tool port's quantities a reply carries, in its order, each with what stands for it before a step (named
 # once here: a reply is made at each datagram)
@@ -88,18 +91,19 @@ class Bridge:
     """The master's end: starts the UDP process, and gives the master the hand (``hand()``, None when
     no datagram came since it last asked) and takes its device steps (``publish``)."""
 
-    def __init__(self, port: int = 8766):
+    def __init__(self, port: int = 8766, guard: bool = True):
         from orchestrator.paced import Slots
 
-        sizes = [4, SNAPSHOT]
+        sizes = [4, SNAPSHOT, 4]
         self._shm = shared_memory.SharedMemory(create=True, size=Slots.nbytes(sizes))
         self.slots = Slots(sizes, self._shm.buf)
         self.slots.array[:] = 0.0
         self.slots.write(DEVICE, math.nan, snapshot_values({}))
+        self.slots.write(GUARD, 0.0, [0.0] * 4)
         self._seen = self.slots.rows[HAND][0]
         context = multiprocessing.get_context("spawn")
         here, there = context.Pipe()
-        self.process = context.Process(target=_serve, args=(there, self._shm.name, sizes, port, os.getpid()),
+        self.process = context.Process(target=_serve, args=(there, self._shm.name, sizes, port, os.getpid(), guard),
                                        name="live-bridge", daemon=True)
         self.process.start()
         there.close()
@@ -125,6 +129,12 @@ class Bridge:
         (time.perf_counter, one clock for every process of the machine)."""
         self.slots.write(DEVICE, due, values)
 
+    def guard_report(self) -> dict:
+        """What the hand's passivity controller did so far (zeros without it)."""
+        _, _, values = self.slots.read(GUARD)
+        replies, damped, saturated, taken = values
+        return {"replies": int(replies), "damped": int(damped), "saturated": int(saturated), "taken_J": float(taken)}
+
     def stop(self):
         if self.process.is_alive():
             self.process.terminate()
@@ -137,9 +147,11 @@ class Bridge:
         self._shm.unlink()
 
 
-def _serve(conn, name: str, sizes: list, port: int, parent: int):
-    """The bridge process: answer each datagram from the DEVICE row, put its position in the HAND row."""
+def _serve(conn, name: str, sizes: list, port: int, parent: int, guard: bool = True):
+    """The bridge process: answer each datagram from the DEVICE row, put its position in the HAND row; the
+    force to render through the hand's passivity controller (``guard``)."""
     from orchestrator.paced import Slots
+    from orchestrator.passivity import HandPassivity
     from orchestrator.workers import die_with_parent
 
     die_with_parent(parent)
@@ -154,15 +166,19 @@ def _serve(conn, name: str, sizes: list, port: int, parent: int):
         return
     conn.send(("ok", sock.getsockname()[1]))
     conn.close()
+    hand = HandPassivity() if guard else None
     while True:
         data, address = sock.recvfrom(2048)
         parsed = parse_request(data) if address[0] == "127.0.0.1" else None
         if parsed is None:
             continue
-        seq, _, position, _ = parsed
+        seq, t, position, velocity = parsed
         slots.write(HAND, 0.0, [float(seq), *position])
         _, due, values = slots.read(DEVICE)  # the device's step the previous datagram asked for
         age = time.perf_counter() - due  # (NaN before the first)
+        if hand is not None:
+            values[FORCE] = hand.force(t, position, velocity, values[FORCE], values[0])
+            slots.write(GUARD, 0.0, hand.report())
         try:
             sock.sendto(REPLY.pack(REPLY_MAGIC, seq, *values.tolist(), age), address)
         except OSError:
