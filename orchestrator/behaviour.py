@@ -1,17 +1,21 @@
 """``norton-cosim check --behaviour``: a unit run briefly against reference partners on one port, and the
-port rules its behaviour breaks (docs/ports.md), one line each.
+port rules its behaviour breaks (docs/ports.md, "Checking a unit"), one line each.
 
 The interface check (orchestrator.conformance) says whether a unit has the port's variables; this says
-whether it uses them as the contract says, on the tool port:
+whether it uses them as the contract says:
 
-- a consumer (a haptic device) runs as the device of a palpation system on the paper's body (the default
-  build's CoarseMesh and FineMesh) for ``seconds``; its recorded force and position are held against the
-  body's normal; then, alone, it steps twice from one saved state, and its force must be affine in f_eq;
-- a provider (a body) is pressed 5 mm by the default build's device from 3 mm above its tool.x; its Z must
-  stay symmetric positive definite, change only with its version, and resist the press, and the body must
-  never give back more energy than it was given; then, alone, it steps twice from one saved state.
+- a consumer of the tool port (a haptic device) runs as the device of a palpation system on the paper's
+  body (the default build's CoarseMesh and FineMesh) for ``seconds``; its recorded force and position are
+  held against the body's normal; then, alone, it steps twice from one saved state, and its force must be
+  affine in f_eq and follow Z;
+- a provider of the tool port with no region port (a body) is pressed 5 mm by the default build's device
+  from 3 mm above its tool.x; its Z must stay symmetric positive definite, change only with its version,
+  and resist the press, and the body must never give back more energy than it was given; then, alone, it
+  steps twice from one saved state;
+- a unit with a region port takes its seat in the palpation system (orchestrator.seats), where the region
+  port's rules are read as it runs, and its tool port's as above.
 
-What is not checked yet is said, not passed.
+What is not checked is said, not passed.
 """
 
 import contextlib
@@ -25,10 +29,9 @@ import numpy as np
 
 import ports
 from orchestrator.errors import ScenarioError, SimulationError
+from orchestrator.seats import DUT, PARTNERS  # the checked unit's name; the body's FMUs
 
 PASS, FAIL, SKIP = "pass", "FAIL", "not checked"
-DUT = "unit"  # the checked unit's name in the system it runs in
-PARTNERS = ("CoarseMesh", "FineMesh")  # the default build's FMUs it runs against
 
 
 @dataclass
@@ -48,25 +51,10 @@ def _unit(fmu, step: float, parameters=None, **more) -> dict:
 def _system(fmu: Path, partners: Path, seconds: float, parameters: dict) -> str:
     """A palpation system with ``fmu`` as its device (its ``parameters`` given): the paper's body, the unit
     pressing where it will."""
-    import tomli_w
+    from orchestrator.seats import palpation
 
-    coarse, fine = (Path(partners) / f"{name}.fmu" for name in PARTNERS)
-    units = {"coarse": _unit(coarse, 0.01)}
-    for k in (0, 1):
-        units[f"fine{k}"] = _unit(fine, 0.001, {"region_index": k}, active_when=f"coarse.active_region == {k}")
-    units[DUT] = _unit(fmu, 0.00025, parameters)
-    connections = [{kind: [a, b]} for kind, a, b in (
-        ("ports", "coarse.region", "fine0.region"), ("ports", "coarse.region", "fine1.region"),
-        ("ports", "fine0.tool", f"{DUT}.tool"), ("ports", "fine1.tool", f"{DUT}.tool"),
-        ("ports", "coarse.handover", "fine0.handover"), ("ports", "coarse.handover", "fine1.handover"),
-        ("ports", "fine0.release", "coarse.release"), ("ports", "fine1.release", "coarse.release"),
-        ("signal", "coarse.active_region", "fine0.active_region"),
-        ("signal", "coarse.active_region", "fine1.active_region"))]
-    connections.append({"ports": ["coarse.tool", f"{DUT}.tool"], "active_when": "coarse.active_region == -1"})
-    signals = [f"{DUT}.tool.f", f"{DUT}.tool.position", "fine0.tool.normal", "fine1.tool.normal", "coarse.tool.normal",
-               "coarse.active_region"]
-    return tomli_w.dumps({"stop_time": seconds, "output_interval": 0.001, "visual_interval": 1.0, "units": units,
-                          "connections": connections, "record": {"signals": signals, "fields": []}})
+    signals = [f"{DUT}.tool.f", f"{DUT}.tool.position", "fine0.tool.normal", "fine1.tool.normal", "coarse.tool.normal"]
+    return palpation("device", fmu, partners, seconds, parameters, None, signals)
 
 
 def _provider_system(fmu: Path, partners: Path, seconds: float, parameters: dict, start) -> str:
@@ -107,8 +95,8 @@ def provider_rules(signals: dict) -> list[Finding]:
     force = signals["device.rendered_force[3]"]
     pushed = np.nanmax(np.abs(force)) if np.isfinite(force).any() else 0.0
     findings.append(Finding("a press is resisted", PASS if pushed > 1e-4 else FAIL,
-                            f"the device, pressing 5 mm in, feels up to {pushed * 1e3:.3g} mN" if pushed > 1e-4 else
-                            "the device pressed 5 mm in and felt no force: the body does not push back"))
+                            f"the device, pressing in, feels up to {pushed * 1e3:.3g} mN" if pushed > 1e-4 else
+                            "the device pressed into it and felt no force: the body does not push back"))
     return findings + [energy_rule(signals)]
 
 
@@ -369,38 +357,94 @@ def _has(slave, name) -> bool:
         return False
 
 
+def _seat(fmu, port: str, role: str) -> str:
+    from orchestrator.fmi import read_variables
+    from orchestrator.seats import seat_of
+
+    return seat_of({v.name: v.causality for v in read_variables(fmu)}, port, role)
+
+
+def against(fmu, port: str, role: str) -> str:
+    """What the unit runs against, for the report's first line."""
+    return {"device": "the paper's body", "alone": "the default build's device"}.get(
+        _seat(fmu, port, role), "the paper's palpation system, in its seat")
+
+
 def check_behaviour(fmu, port: str, role: str, partners, seconds: float = 1.0, parameters=None) -> list[Finding]:
     """The findings for ``fmu`` in ``role`` on ``port``, its ``parameters`` (name -> value) given;
     ``partners``: the folder of the default build's FMUs."""
     parameters = dict(parameters or {})
     fmu, partners = Path(fmu).resolve(), Path(partners).resolve()
-    if port != "tool" or role not in ("consumer", "provider"):
-        return [Finding(f"{port} port, {role}", SKIP, "the behavioural check covers the tool port (a device, or a "
-                        "body offering it) so far; the interface check (norton-cosim check) covers every port and role")]
-    needed = PARTNERS if role == "consumer" else ("HapticDevice",)
+    if port not in ("tool", "region") or role not in ("consumer", "provider"):
+        return [Finding(f"{port} port, {role}", SKIP, "the behavioural check covers the tool port and the region port, "
+                        "as consumer or provider; the interface check (norton-cosim check) covers every port and role")]
+    seat = _seat(fmu, port, role)
+    if port == "region" and seat != {"consumer": "fine0", "provider": "coarse"}[role]:
+        return [Finding(f"region port, {role}", FAIL, f"the unit has no region port as {role} (it takes "
+                        f"{ports.region(ports.Z if role == 'consumer' else ports.F)}): see norton-cosim check")]
+    needed = {"device": PARTNERS, "alone": ("HapticDevice",)}.get(seat, PARTNERS + ("HapticDevice",))
     missing = [name for name in needed if not (partners / f"{name}.fmu").is_file()]
     if missing:
         raise ScenarioError([f"the reference partners {', '.join(missing)} are not in {partners}: build them with "
                              "`norton-cosim build` (or give --partners DIR)"])
     scratch = Path(tempfile.mkdtemp(prefix="norton_behaviour_"))
     try:
+        if seat in ("fine0", "coarse"):
+            return _seated(fmu, partners, seconds, parameters, seat, port, scratch)
         system = scratch / "behaviour.toml"
-        if role == "provider":
+        if seat == "alone":
             system.write_text(_provider_system(fmu, partners, seconds, parameters, _start_above(fmu, parameters)))
         else:
             system.write_text(_system(fmu, partners, seconds, parameters))
-        from orchestrator.run import run_system
-
-        try:
-            folder = run_system(system, out=scratch / "run", progress=False)
-        except SimulationError as exc:
-            said = re.sub(r" \(results up to then in [^)]*\)", "", str(exc))  # (a folder deleted below)
-            rule = "finite outputs" if re.search(r"\bnan\b|\binf|finite", said, re.I) else "runs against the paper's body"
-            return [Finding(rule, FAIL, said.splitlines()[0] if said else type(exc).__name__)] + (
-                _alone_rules(fmu, parameters) if role == "consumer" else [])
-        if role == "provider":
+        folder = _run(system, scratch)
+        if isinstance(folder, Finding):
+            return [folder] + (_alone_rules(fmu, parameters) if role == "consumer" else [])
+        if seat == "alone":
             return provider_rules(_signals(folder)) + [save_restore_rule(fmu, parameters, "provider")]
         return consumer_rules(_signals(folder)) + _alone_rules(fmu, parameters) + [
-            Finding("energy at the port", SKIP, "not checked for a device yet: its operator may put energy in")]
+            Finding("energy at the port", SKIP, "not judged for a device: its operator puts energy in by design, and "
+                    "nothing at the port tells that work from energy the device makes (docs/ports.md, 'Checking a "
+                    "unit'); on the wall clock the master's passivity guard keeps the port passive")]
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _run(system: Path, scratch: Path, attach=None):
+    """The run folder of ``system``, or the Finding that says how it failed."""
+    from orchestrator.run import run_system
+
+    try:
+        return run_system(system, out=scratch / "run", progress=False, attach=attach)
+    except SimulationError as exc:
+        said = re.sub(r" \(results up to then in [^)]*\)", "", str(exc))  # (a folder deleted below)
+        rule = "finite outputs" if re.search(r"\bnan\b|\binf|finite", said, re.I) else "runs against the paper's body"
+        return Finding(rule, FAIL, said.splitlines()[0] if said else type(exc).__name__)
+
+
+def _seated(fmu: Path, partners: Path, seconds: float, parameters: dict, seat: str, port: str, scratch: Path) -> list:
+    """A unit with a region port, in its seat of the palpation system (orchestrator.seats), pressed by the
+    device 5 mm over region 0, or, for a coarse mesh checked on the tool port, where no region is."""
+    from orchestrator.seats import OVER_NO_REGION, OVER_REGION_0, RegionWatch, palpation
+
+    spot = OVER_NO_REGION if (seat, port) == ("coarse", "tool") else OVER_REGION_0
+    device = {"operator.preset": "press", "operator.start": spot, "operator.depth": 0.004}
+    recorded = [f"{DUT}.tool.{q}" for q in (ports.Z, ports.VERSION, ports.V, ports.F)] + [
+        "device.rendered_force", "device.contact"] if port == "tool" else []
+    system = scratch / "behaviour.toml"
+    system.write_text(palpation(seat, fmu, partners, seconds, parameters, device, recorded))
+    provider, consumer = ("coarse", DUT) if seat == "fine0" else (DUT, "fine0")
+    watches = []
+
+    def attach(desc, resolved, slaves, pacer, folder):
+        watches.append(RegionWatch(resolved, slaves, provider, consumer, DUT, seconds))
+        return watches
+
+    folder = _run(system, scratch, attach)
+    if isinstance(folder, Finding):
+        return [folder]
+    watched = watches[0].findings(Finding, PASS, FAIL, SKIP)
+    if port == "region":
+        return watched
+    signals = _signals(folder)  # the tool port's rows where the unit renders the contact
+    renders = signals["coarse.active_region"] == 0 if seat == "fine0" else signals[f"{DUT}.active_region"] == -1
+    return provider_rules({k: v[renders] for k, v in signals.items()}) + watched[-1:]

@@ -84,12 +84,12 @@ def _parameters(items) -> dict:
 
 def _behaviour(fmu, port, role, args) -> int:
     from fmus.build import DEFAULT_OUT
-    from orchestrator.behaviour import FAIL, check_behaviour
+    from orchestrator.behaviour import FAIL, against, check_behaviour
 
     findings = check_behaviour(fmu, port, role, args.partners or DEFAULT_OUT, args.seconds,
                                _parameters(args.parameter))
     failed = [f for f in findings if f.status == FAIL]
-    partner = "the paper's body" if role == "consumer" else "the default build's device"
+    partner = against(fmu, port, role)
     print(f"{fmu}: behaviour on {port} as {role}, {args.seconds:g} s against {partner}: "
           f"{len(failed)} rule{'s' if len(failed) != 1 else ''} broken")
     for f in findings:

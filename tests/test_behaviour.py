@@ -59,9 +59,26 @@ def test_the_command_says_each_rule_in_a_line_and_fails_on_a_broken_one(press_de
     assert "--behaviour needs the one port" in capsys.readouterr().err
 
 
-def test_another_port_or_role_is_said_not_checked(press_device, paper):
+def test_another_port_is_said_not_checked_and_a_device_has_no_region_port(press_device, paper):
+    findings = check_behaviour(press_device, "handover", "consumer", paper["CoarseMesh"].parent)
+    assert [f.status for f in findings] == [SKIP] and "covers the tool port and the region port" in findings[0].detail
     findings = check_behaviour(press_device, "region", "consumer", paper["CoarseMesh"].parent)
-    assert [f.status for f in findings] == [SKIP] and "covers the tool port" in findings[0].detail
+    assert [f.status for f in findings] == [FAIL] and "no region port as consumer" in findings[0].detail
+
+
+@pytest.mark.parametrize("unit, port, role", [("FineMesh", "region", "consumer"), ("CoarseMesh", "region", "provider"),
+                                              ("FineMesh", "tool", "provider"), ("CoarseMesh", "tool", "provider")])
+def test_the_shipped_meshes_pass_in_their_seats_of_the_palpation_system(paper, unit, port, role):
+    findings = check_behaviour(paper[unit], port, role, paper["CoarseMesh"].parent, seconds=0.5)
+    statuses = _statuses(findings)
+    assert set(statuses.values()) == {PASS}, [f.line() for f in findings]
+    expected = {"region": {"finite outputs", "energy at the port", "save and restore"} | (
+        {"Z symmetric positive definite", "the version rule"} if role == "provider" else set()),
+        "tool": {"finite outputs", "Z symmetric positive definite", "the version rule", "a press is resisted",
+                 "energy at the port", "save and restore"}}[port]
+    assert set(statuses) == expected
+    if port == "tool":  # it rendered the press itself: the coarse mesh where no region is, the child over its own
+        assert "feels up to" in next(f.detail for f in findings if f.rule == "a press is resisted")
 
 
 def test_a_device_on_the_wall_clock_is_recorded_at_its_own_time(press_device, paper, tmp_path):
@@ -130,3 +147,89 @@ def test_the_device_watch_says_each_broken_rule_once_and_nothing_of_a_good_devic
     assert len(said) == 2 and "points out of the body" in said[0] and "where it started" in said[1]
     good = DeviceWatch(frozen_after=0.01)  # pushes in, its tip moving down, then holding still
     assert not [m for k in range(30) for m in good.see(k * h, h, [0.0, 0.0, -0.02], [0.01, 0.01, 0.02 - min(k, 5) * 1e-4], up)]
+
+
+# --- the region port's rules (orchestrator.seats.RegionWatch), on stand-ins that each break one ------------
+
+class _Var:
+    def __init__(self, causality, vtype="Real"):
+        self.causality, self.type = causality, vtype
+
+
+class _SpringBed:
+    """A region provider of 3 port DOFs: a spring k to ground with a damper c, stepped by the trapezoidal
+    rule with the mean port force (passive, exactly: the work of f on the port's displacement is the
+    spring's energy plus the damper's loss); ``fault`` breaks one rule."""
+
+    def __init__(self, fault=None, k=20.0, c=0.5, H=0.01):
+        self.fault, self.k, self.c, self.H = fault, k, c, H
+        self.u, self.f, self.version, self.steps = np.zeros(3), np.zeros(3), 1, 0
+
+    def Z(self):
+        z = (self.c + 0.5 * self.k * self.H) * np.eye(3)
+        if self.fault == "asymmetric":
+            z[0, 1] += 0.1
+        if self.fault == "silent":  # stiffer after ten steps, the version kept
+            z *= 1.0 + (self.steps >= 10)
+        if self.fault == "nan" and self.steps == 7:
+            z[1, 1] = np.nan
+        return z
+
+    def do_step(self, t, h):
+        f = -self.f if self.fault == "active" else self.f  # (active: it moves along the force it resists)
+        a, b = 1.0 / h + self.k / (2 * self.c), 1.0 / h - self.k / (2 * self.c)
+        self.u = (b * self.u + f / self.c) / a
+        self.steps += 1
+
+    def get(self, names):
+        values = {"region.Z": self.Z().ravel(), "region.version": [self.version], "region.u": self.u.copy(),
+                  "region.f": self.f.copy()}
+        return {n: values[n] for n in names}
+
+    def save(self):
+        return (self.u.copy(), self.steps)
+
+    def restore(self, state):
+        if self.fault != "state":  # (state: it keeps where it was instead)
+            self.u, self.steps = state[0].copy(), state[1]
+
+
+class _Master:
+    active = frozenset({"provider", "consumer"})
+
+    def time_of(self, T):
+        return T * 1e-3
+
+
+def _watched(fault=None, checked="provider", seconds=0.2):
+    from orchestrator.behaviour import Finding
+    from orchestrator.seats import RegionWatch
+
+    class System:
+        ticks, base_tick = {"provider": 10, "consumer": 1}, 1e-3
+        variables = {"provider": {n: _Var(c) for n, c in (("region.Z", "output"), ("region.version", "output"),
+                                                          ("region.u", "output"), ("region.f", "input"))},
+                     "consumer": {}}
+    bed = _SpringBed(fault)
+    watch = RegionWatch(System, {"provider": bed, "consumer": object()}, "provider", "consumer", checked, seconds)
+    master = _Master()
+    for T in range(1, int(round(seconds / 1e-3)) + 1):
+        bed.f = np.array([0.0, 0.0, -0.05 * min(1.0, T * 1e-3 / 0.1)])  # a press over 0.1 s, then held
+        if not T % 10:
+            bed.do_step(T * 1e-3 - 0.01, 0.01)
+        watch.on_tick(master, T)
+    return _statuses(watch.findings(Finding, PASS, FAIL, SKIP))
+
+
+@pytest.mark.parametrize("fault, rule", [("asymmetric", "Z symmetric positive definite"), ("silent", "the version rule"),
+                                         ("nan", "finite outputs"), ("active", "energy at the port"),
+                                         ("state", "save and restore")])
+def test_each_rule_a_region_provider_breaks_is_caught_by_that_rule(fault, rule):
+    assert set(_watched().values()) == {PASS}  # the stand-in as it should be passes every rule
+    statuses = _watched(fault)
+    assert statuses[rule] == FAIL and [r for r, s in statuses.items() if s == FAIL] == [rule], statuses
+
+
+def test_a_region_consumer_that_pushes_its_provider_with_nothing_pushing_it_makes_energy():
+    # nothing comes into the consumer through a tool port, yet its port force does work on the provider
+    assert _watched(checked="consumer")["energy at the port"] == FAIL
