@@ -13,6 +13,7 @@ from fmus.facade import (CALCULATED, FMU_FACTORIZATION, INPUT, OUTPUT, PARAMETER
 from models.bodyconfig import BodyConfig
 from models.reduction import DEFAULT_MODES, REDUCTIONS
 from models.units.coarse import OUTSIDE, WHOLE, WHOLE_ROWS, CoarseUnit
+from models.units.contact import DeviceWatch
 
 
 class CoarseMesh(DerivedOutputs, Initialization):
@@ -80,6 +81,7 @@ class CoarseMesh(DerivedOutputs, Initialization):
         self._position_refs = v.references(feed)
         self._positioned = False  # no tool position given yet: keep the active region
         self._contact_warned = False  # said once
+        self._watch = DeviceWatch()  # what the device's inputs show of a broken port rule, said once each
         self._pipelining = False  # the pipelining outputs were read: each step computes them
 
     @property
@@ -181,6 +183,7 @@ class CoarseMesh(DerivedOutputs, Initialization):
             release = (self.release_u[:k], self.release_v[:k])
         position = self._position()
         self._warn_of_coarse_contact()
+        self._watch_device(t, h)
         switches = u.switches
         f_eq = self.tool_f_eq.copy() if self.ports.was_set("tool.f_eq") else None  # optional
         u.step(self.f_in, position, release, self.tool_force.copy(), f_eq)
@@ -202,6 +205,17 @@ class CoarseMesh(DerivedOutputs, Initialization):
                              "force differs from a child's by tens of percent; docs/design.md, 'Where no child region "
                              "is')")
             self._contact_warned = True
+
+    def _watch_device(self, t, h):
+        """Where the coarse mesh renders the contact, what the device's inputs show of a broken port rule
+        (models.units.contact.DeviceWatch, as a child's facade does), said once each."""
+        u = self.unit
+        if u.active != WHOLE or not np.any(self.tool_force):
+            return
+        tool = u.tool_outputs(self.tool_position.copy())  # (this interval's, as the device had them)
+        if tool:
+            for message in self._watch.see(t, h, self.tool_force, self.tool_position, tool[ports.NORMAL]):
+                self.log_warning(message)
 
     def _publish(self):
         """Outputs of the new interval: the port's every step, Z when the port changed; the rest

@@ -125,6 +125,7 @@ def test_a_run_warns_of_a_device_whose_force_pulls_or_whose_tip_never_moves(pres
     pull it (a sign error) or the device push with its tip where it started (a tip never published)."""
     from orchestrator.behaviour import _system
     from orchestrator.run import run_system
+    from orchestrator.seats import OVER_NO_REGION
 
     said = {"sign": "points out of the body, along its outward normal", "frozen": "with tool.position where it started"}
     for fault in ("sign", "frozen", "none"):
@@ -136,6 +137,12 @@ def test_a_run_warns_of_a_device_whose_force_pulls_or_whose_tip_never_moves(pres
             assert (text in err) == (kind == fault), (fault, err)
         if fault != "none":
             assert err.count(said[fault]) == 1  # once
+    # where no child region is, the coarse mesh renders the contact, and watches the device the same way
+    path = tmp_path / "coarse.toml"
+    path.write_text(_system(press_device, paper["CoarseMesh"].parent, 0.6, {"fault": "sign", "start": OVER_NO_REGION}))
+    run_system(path, out=tmp_path / "coarse", progress=False)
+    err = capsys.readouterr().err
+    assert err.count(said["sign"]) == 1 and "where no child region is" in err, err
 
 
 def test_the_device_watch_says_each_broken_rule_once_and_nothing_of_a_good_device():
