@@ -187,8 +187,8 @@ class RegionWatch:
         if provider:
             out.append(Finding("Z symmetric positive definite", FAIL if self.not_spd else PASS,
                                f"region.Z is not symmetric positive definite over the live DOFs at {self.not_spd} of "
-                               f"{self.rows} steps: the provider seen from the port must be a damper (docs/ports.md, "
-                               "'A provider's duties')" if self.not_spd else f"at all {self.rows} steps"))
+                               f"{self.rows} steps: the provider seen from the port must be a damper "
+                               "(docs/ports.md, 'A provider's duties')" if self.not_spd else f"at all {self.rows} steps"))
             out.append(Finding("the version rule", FAIL if self.silent else PASS,
                                f"region.Z or region.S changed without region.version changing {self.silent} times: a "
                                "consumer takes them only with a new version (docs/ports.md, 'The version rule')"
