@@ -227,6 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     lv.add_argument("--stop-time", type=float, default=600.0, help="simulated seconds per run (default 600)")
     lv.add_argument("--results", type=Path, default=Path("results"), help="where the run folders go")
     lv.add_argument("--fps", type=float, default=30.0, help="page updates per second (default 30)")
+    lv.add_argument("--sequential", action="store_true", help="step the device with the master (it waits for the "
+                    "body; replay.toml gives the run again exactly) instead of on the wall clock (the haptic loop)")
     lv.set_defaults(func=cmd_live)
     w = sub.add_parser("sweep", help="run a description for every combination of a parameter grid")
     w.add_argument("file", type=Path)

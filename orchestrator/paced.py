@@ -10,7 +10,16 @@ loop (``_loop``) and the two sides meet only in a shared memory block:
   getter, or the recorders' reads), each a float64 row ``[seq, stamp, values...]``. A writer makes seq
   odd, writes, makes it even; a reader copies and takes the copy only when seq was even and unchanged
   around it (a seqlock: nobody ever waits on a lock, and nobody sees half a write);
-- a control row: the loop's simulated time, its stop flag, its steps taken.
+- a control row: the loop's simulated time, its stop flag, its steps taken, a pause flag (``pause``:
+  the live session's pause holds the loop too, and its clock moves on by the pause, so that nothing is
+  late after it), the master's time, and how far the loop's clock has moved on.
+
+``max_lead`` (a live session): the loop never runs more than that far ahead of the master. When the body
+falls behind the clock the device holds until the master is halfway back, and its clock moves on by the
+hold: the session drops the lost time, as a sequential live session does, instead of rendering data
+ever older (a body at half real time left the device's data seconds old within a minute). Without it
+(a batch run on the haptic loop) the device keeps the clock whatever happens, and the data's age says
+how far behind the body is.
 
 The master's writes take effect at the device's next step; the master's reads wait until the device has
 reached the master's time (it always gets there: it runs on the clock), so the master cannot run ahead of
@@ -34,7 +43,9 @@ from orchestrator.errors import SimulationError
 from orchestrator.workers import WorkerSlave
 
 SLEEP_MARGIN = 3e-4  # s: sleep until this long before a step is due, then spin (time.sleep overshoots)
-CONTROL = 3  # control row: [loop's simulated time, stop flag, steps taken]
+CONTROL = 7  # control row: [loop's simulated time, stop flag, steps taken, pause flag, the master's time,
+# how far the loop's clock has moved on (pauses and dropped time, s), of which dropped]
+LOOP_T, STOP, STEPS, PAUSE, MASTER_T, SHIFT, DROPPED = range(CONTROL)
 LEAD = 0.02  # s between the master's start of the loop and its first step (the worker's wake-up)
 WAIT_TIMEOUT = 30.0  # s of wall time the master waits for the loop to reach its time before it gives up
 TRACE_EVERY = 0.01  # s of simulated time per entry of the loop's trace (the worst lateness and age in it)
@@ -92,6 +103,7 @@ class PacedSlave(WorkerSlave):
     def __init__(self, path, name: str, parameters: dict | None = None):
         super().__init__(path, name, parameters)
         self.stop_time = None
+        self.max_lead = None  # s the loop may run ahead of the master (None: no bound)
         self._slots = []  # (kind "in" / "out", vtype, refs, key for the worker)
         self._index = {}  # (kind, vtype, refs) -> slot
         self._shm = None
@@ -140,6 +152,7 @@ class PacedSlave(WorkerSlave):
         if self._block is None:
             self._start(t, h)
         self.now = t + h
+        self._block.control[MASTER_T] = self.now
 
     # --- the loop, from the master's side ---------------------------------------------------------
     def _start(self, t: float, h: float):
@@ -147,17 +160,37 @@ class PacedSlave(WorkerSlave):
         self._shm = shared_memory.SharedMemory(create=True, size=Slots.nbytes(sizes))
         self._block = Slots(sizes, self._shm.buf)
         self._block.array[:] = 0.0
-        self._block.control[0] = t
+        self._block.control[LOOP_T] = t
         for i, (kind, vtype, refs, _) in enumerate(self._slots):  # what the outputs are now
             if kind == "out":
                 self._block.write(i, t, self._call("get", self._slots[i][3]))
         layout = [(kind, key, vtype) for kind, vtype, _, key in self._slots]
         self._origin = (time.perf_counter() + LEAD, t)
-        self._conn.send(("run", (loop, (self._shm.name, sizes, layout, t, h, self.stop_time, self._origin[0]))))
+        self._block.control[MASTER_T] = t
+        self._conn.send(("run", (loop, (self._shm.name, sizes, layout, t, h, self.stop_time, self._origin[0],
+                                        self.max_lead))))
+
+    def pause(self, held: bool):
+        """Hold the loop (``held``) or let it go on: its clock moves on by the time it was held."""
+        if self._block is not None:
+            self._block.control[PAUSE] = 1.0 if held else 0.0
+
+    @property
+    def loop_time(self) -> float | None:
+        """The simulated time the loop has reached (the end of its last step), once it started."""
+        return None if self._block is None else float(self._block.control[LOOP_T])
 
     def clock_origin(self):
-        """(wall clock, simulated time) at the loop's first step, once it started: the run's clock."""
-        return self._origin
+        """(wall clock, simulated time) of the loop's clock, once it started: the run's clock (its first step,
+        moved on by the pauses and the time dropped since)."""
+        if self._origin is None or self._block is None:
+            return self._origin
+        return (self._origin[0] + float(self._block.control[SHIFT]), self._origin[1])
+
+    @property
+    def dropped(self) -> float:
+        """s of lost time the loop dropped (max_lead), so far."""
+        return 0.0 if self._block is None else float(self._block.control[DROPPED])
 
     def _write(self, i, values):
         self._block.write(i, self.now, values)
@@ -165,15 +198,15 @@ class PacedSlave(WorkerSlave):
     def _read(self, i, vtype):
         """The slot's values once the loop has reached the master's time."""
         control, deadline = self._block.control, None
-        while control[0] < self.now - 1e-12 and not control[1]:
+        while control[LOOP_T] < self.now - 1e-12 and not control[STOP]:
             if deadline is None:
                 deadline = time.perf_counter() + WAIT_TIMEOUT
             elif time.perf_counter() > deadline:
-                raise SimulationError(f"unit {self.name}: its loop stopped at t = {control[0]:g} s")
+                raise SimulationError(f"unit {self.name}: its loop stopped at t = {control[LOOP_T]:g} s")
             if self._conn.poll(0):  # the loop ended (an error, or its stop time)
                 self._reply_of_loop()
-                if control[0] < self.now - 1e-12:
-                    raise SimulationError(f"unit {self.name}: its loop ended at t = {control[0]:g} s, "
+                if control[LOOP_T] < self.now - 1e-12:
+                    raise SimulationError(f"unit {self.name}: its loop ended at t = {control[LOOP_T]:g} s, "
                                           f"before t = {self.now:g} s")
             if not self.process.is_alive():
                 raise self._died()
@@ -193,7 +226,7 @@ class PacedSlave(WorkerSlave):
 
     def terminate(self):
         if self._block is not None and self._report is None:
-            self._block.control[1] = 1.0  # stop
+            self._block.control[STOP] = 1.0  # stop
             try:
                 if self._conn.poll(10.0):
                     self._reply_of_loop()
@@ -212,15 +245,29 @@ class PacedSlave(WorkerSlave):
 def loop(slave, prepared: dict, args) -> dict:
     """The worker's side: step ``slave`` on the wall clock until told to stop (or its stop time). Returns
     what it measured."""
-    name, sizes, layout, t0, h, stop_time, wall0 = args
+    name, sizes, layout, t0, h, stop_time, wall0, max_lead = args
     shm = shared_memory.SharedMemory(name=name)
     try:
-        return _run(slave, prepared, Slots(sizes, shm.buf), layout, t0, h, stop_time, wall0)
+        return _run(slave, prepared, Slots(sizes, shm.buf), layout, t0, h, stop_time, wall0, max_lead)
     finally:
         shm.close()
 
 
-def _run(slave, prepared, block, layout, t0, h, stop_time, wall0) -> dict:
+def _hold(control, clock, until, drops: bool) -> float:
+    """Wait while ``until()`` is false and nobody asked the loop to stop, moving the clock on as it waits
+    (so that the master's clock, which follows it, never counts the wait as lateness); the time waited."""
+    last = start = clock()
+    while not until() and not control[STOP]:
+        time.sleep(0.002)
+        now = clock()
+        control[SHIFT] += now - last
+        if drops:
+            control[DROPPED] += now - last
+        last = now
+    return last - start
+
+
+def _run(slave, prepared, block, layout, t0, h, stop_time, wall0, max_lead=None) -> dict:
     inputs = [(i, prepared[key], _TYPES.get(vtype))
               for i, (kind, key, vtype) in enumerate(layout) if kind == "in"]
     outputs = [(i, prepared[key]) for i, (kind, key, _) in enumerate(layout) if kind == "out"]
@@ -232,7 +279,13 @@ def _run(slave, prepared, block, layout, t0, h, stop_time, wall0) -> dict:
     busy, cpu0 = 0.0, time.process_time()
     k = 0
     per_entry = max(1, int(round(TRACE_EVERY / h)))
-    while k < n_max and not control[1]:
+    while k < n_max and not control[STOP]:
+        if control[PAUSE]:  # held (a live session's pause): the clock stands still meanwhile
+            wall0 += _hold(control, clock, lambda: not control[PAUSE], False)
+            continue
+        if max_lead is not None and t0 + k * h - control[MASTER_T] > max_lead:  # the body fell behind: drop it
+            wall0 += _hold(control, clock, lambda: t0 + k * h - control[MASTER_T] <= 0.5 * max_lead, True)
+            continue
         due = wall0 + k * h
         now = clock()
         if now < due - SLEEP_MARGIN:
@@ -252,11 +305,11 @@ def _run(slave, prepared, block, layout, t0, h, stop_time, wall0) -> dict:
         for i, get in outputs:
             block.write(i, t + h, get())
         k += 1
-        control[0], control[2] = t + h, k
+        control[LOOP_T], control[STEPS] = t + h, k
         if inputs:
             age.append(t + h - max(stamps.values()))
         busy += clock() - start
-    return {"steps": k, "step": h, "busy_seconds": busy, "cpu_seconds": time.process_time() - cpu0, "lateness": percentiles(lateness),
+    return {"steps": k, "step": h, "dropped_seconds": float(control[DROPPED]), "busy_seconds": busy, "cpu_seconds": time.process_time() - cpu0, "lateness": percentiles(lateness),
             "late_steps": int(np.sum(np.asarray(lateness) > h)), "input_age": percentiles(age),
             "input_delay": percentiles(delays), "trace": _trace(lateness, age, t0, h, per_entry)}
 

@@ -70,12 +70,13 @@ class RealTimePacer:
         self.system = system
         self.start = None
         self.on_clock = set(on_clock)  # units that keep the clock themselves: their lateness is their own
+        self._clocks = [u for u in on_clock.values()] if isinstance(on_clock, dict) else []  # (their slaves)
         self.origin = origin  # () -> (wall, simulated) time the clock started at, when a unit on the clock set it
         self.sleeps = origin is None
         self.lags = array("d")  # per tick after the first: how late the master finished it, s (0: early)
         self.misses = {u: 0 for u in system.ticks if u not in self.on_clock}
         self.worst_lag = 0.0
-        self.drop_lost_time, self.dropped = False, 0.0
+        self.drop_lost_time, self._dropped = False, 0.0
         self._active = frozenset()  # the units active over the interval that ends at this tick
 
     def on_tick(self, master, tick):
@@ -83,9 +84,9 @@ class RealTimePacer:
         # master.active is already the next interval's: a unit that becomes active at this tick did not step
         # to it, so its deadline is not counted (the misses would exceed the steps)
         stepped, self._active = self._active, master.active
-        if self.origin is not None and self.origin() is not None:  # the device's loop keeps the clock
-            self.start = self.origin()[0] - (self.origin()[1] - master.time_of(0))
-            self.origin = None
+        if self.origin is not None and self.origin() is not None:  # the device's loop keeps the clock (moved on
+            wall, simulated = self.origin()  # by its pauses and the time it dropped: read at every tick)
+            self.start = wall - (simulated - master.time_of(0))
         if self.start is None:
             self.start = now
             return
@@ -105,7 +106,12 @@ class RealTimePacer:
                     self.misses[u] += 1
             if self.drop_lost_time and self.sleeps:  # (a unit on the clock keeps it: nothing to drop here)
                 self.start += lag
-                self.dropped += lag
+                self._dropped += lag
+
+    @property
+    def dropped(self) -> float:
+        """s of lost time given up: by this pacer (drop_lost_time), and by a unit on the clock (max_lead)."""
+        return self._dropped + sum(getattr(u, "dropped", 0.0) for u in self._clocks)
 
     def due(self, master, tick) -> float | None:
         """The wall time (time.perf_counter) at which tick ``tick``'s simulated time is due on this clock,

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.live.link import DISPLACEMENT, FRAME, POINTS, TRIANGLES
+from orchestrator.live.link import DISPLACEMENT, FRAME, MAX_LEAD, POINTS, TRIANGLES
 from orchestrator.recorders import read_signals
 from orchestrator.run import run_system
 from tests.test_concurrent import _alive, _children, crasher  # noqa: F401 (crasher: a fixture)
@@ -130,7 +130,9 @@ def live_palpation(paper, tmp_path):
 
 
 def test_a_page_presses_and_slides_pauses_swaps_and_the_run_replays_exactly(live_palpation, tmp_path):
-    live = Live(live_palpation, tmp_path / "results", "--stop-time", "120")
+    # --sequential: the device waits for the body, so the replay is exact (on the wall clock, the default, the
+    # device's data are as old as the body is late, which no replay without the clock reproduces)
+    live = Live(live_palpation, tmp_path / "results", "--stop-time", "120", "--sequential")
     seen = {}
 
     async def conversation(page):
@@ -219,11 +221,18 @@ def test_a_child_following_the_active_region_is_drawn_with_the_region_it_serves(
     assert seen["first"] == 0 and seen["then"]["region"] == 1 and seen["then"]["nodes"] > 0
 
 
-def test_reset_starts_the_run_again_from_the_start(live_palpation, tmp_path):
-    live = Live(live_palpation, tmp_path / "results", "--stop-time", "120")
+def test_reset_starts_the_run_again_from_the_start_and_a_pause_holds_the_device_on_the_clock(live_palpation, tmp_path):
+    live = Live(live_palpation, tmp_path / "results", "--stop-time", "120")  # the device on the wall clock
+    PAUSE = 3.0  # s
 
     async def conversation(page):
         await page.until(lambda: page.hello and page.state and page.state["time"] > 0.3)
+        await page.say("pause")
+        await page.until(lambda: page.state["paused"])
+        end = time.monotonic() + PAUSE
+        await page.until(lambda: time.monotonic() > end)
+        await page.say("resume")
+        await page.until(lambda: not page.state["paused"] and page.state["time"] > 0.6)
         await page.say("reset")
         await page.until(lambda: page.hellos == 2 and page.state is not None)
         restarted = page.state["time"]
@@ -240,6 +249,14 @@ def test_reset_starts_the_run_again_from_the_start(live_palpation, tmp_path):
     first, second = live.runs()
     assert restarted < _column(first, "time")[-1]
     assert _column(second, "time")[0] == 0.0
+    # the device stepped on the wall clock, and held still while the session was paused: had its loop run on,
+    # the body would have come back from the pause at least 3 s behind it, with data that old (on a busy
+    # machine the body is behind the clock anyway: its data were 0.3 s old at p50 and 0.8 s at most here)
+    timing = json.loads((first / "timing.json").read_text())
+    assert 'execution = "haptic-loop"' in (first / "run.toml").read_text()
+    device = timing["real_time"]["on_the_clock"]["device"]
+    assert device["steps"] > 0 and device["input_age"]["max"] < PAUSE - 0.5, device["input_age"]
+    assert "device" not in timing["real_time"].get("passivity", {}) and timing["real_time"]["passivity"]  # guarded
 
 
 def test_ctrl_c_stops_the_session_with_its_run_kept_and_the_port_closed(live_palpation, tmp_path):
@@ -407,10 +424,12 @@ def test_a_device_drives_the_body_through_the_udp_bridge_at_1_khz(live_palpation
     assert code == 130, err
     assert got["sent"] > 1000 and got["answered"] > 0.5 * got["sent"]  # one reply per datagram, nearly all
     assert got["contact_replies"] > 0 and got["largest_force"] > 0.05  # it pressed, and felt the body
-    # the replies say how old the body's data are; behind the clock the session drops the time lost, so they
-    # are not seconds old (the run paced in debt was: 11.7 s behind, while the round trip said 0.17 ms)
+    # the replies say how old the body's data are; behind the clock the session drops the time lost (the
+    # device on the clock waits for a body more than MAX_LEAD behind), so they are not seconds old (the run
+    # paced in debt was: 11.7 s behind, while the round trip said 0.17 ms; the device on the clock without
+    # the bound rendered data 3.9 s old at p50 in this test)
     age = got["data_age_ms"]
-    assert 0.0 <= age["p50"] <= age["p99"] <= age["max"] and age["p50"] < 200.0
+    assert 0.0 <= age["p50"] <= age["p99"] <= age["max"] < 3e3 * MAX_LEAD, age
     (run,) = live.runs()
     assert _column(run, "device.tool.position[3]").min() < 0.04 - 0.001  # the tool followed the device in
     assert "bridge" in (run / "run.toml").read_text()

@@ -1,7 +1,8 @@
 """`norton-cosim live`: a system run on the wall clock, touched from a browser page or a device bridge.
 
-The session runs the system with the master in the main thread (sequential real time: one process),
-the web server in a thread, the UDP bridge in a process of its own. Each run (the first, and a new one after the page's
+The session runs the system with the device on the wall clock in a worker (the haptic loop; with
+``sequential``, in the master's process in sequential real time), the master in the main thread, the web
+server in a thread, the UDP bridge in a process of its own. Each run (the first, and a new one after the page's
 reset or swap) is a run folder like a batch run's, with operator.csv (the hand's path) and replay.toml
 (the same run again from that path, without the clock) beside it.
 """
@@ -16,8 +17,10 @@ OPERATORS = ("mouse", "bridge", "script")
 SWAPS = {"FineMesh.fmu": "Cutting.fmu", "Cutting.fmu": "FineMesh.fmu"}  # what the page's swap exchanges
 
 
-def variant(desc, system, stop: float, operator: str, swapped: bool, folder: Path, device: str) -> Path:
-    """The description as the live session runs it: ``operator`` on the device (its hand starting at
+def variant(desc, system, stop: float, operator: str, swapped: bool, folder: Path, device: str,
+            sequential: bool = False) -> Path:
+    """The description as the live session runs it: the device on the wall clock (the haptic loop), or
+    stepped by the master (``sequential``); ``operator`` on the device (its hand starting at
     operator.start), every fine unit's FMU exchanged for the cutting unit's (or back) when ``swapped``,
     paths absolute. Written into ``folder``; returns its path."""
     import tomli_w
@@ -25,7 +28,7 @@ def variant(desc, system, stop: float, operator: str, swapped: bool, folder: Pat
     from orchestrator.writing import resolved_description
 
     data = resolved_description(desc, system, stop, True)
-    data["execution"] = "sequential"
+    data["execution"] = "sequential" if sequential else "haptic-loop"
     parameters = data["units"][device].setdefault("parameters", {})
     parameters["operator"] = operator
     if operator != "script":
@@ -47,9 +50,10 @@ def can_swap(desc) -> bool:
 
 
 def live(path, port: int = 8765, results=Path("results"), operator: str | None = None, stop_time: float = 600.0,
-         udp_port: int | None = None, fps: float = 30.0, say=print) -> list[Path]:
+         udp_port: int | None = None, fps: float = 30.0, say=print, sequential: bool = False) -> list[Path]:
     """Run ``path`` live until its stop time, the page's stop or Ctrl-C (Interrupted). Returns the run
-    folders, one per run of the session (a reset or a swap starts another)."""
+    folders, one per run of the session (a reset or a swap starts another). The device steps on the wall
+    clock (the haptic loop) unless ``sequential``."""
     from orchestrator.live.link import Hub, LiveLink, device_unit
     from orchestrator.live.server import Server
     from orchestrator.opening import check_system
@@ -78,7 +82,7 @@ def live(path, port: int = 8765, results=Path("results"), operator: str | None =
         with tempfile.TemporaryDirectory(prefix="norton-live-") as work:
             say(f"live: open http://127.0.0.1:{server.port}/ (Ctrl-C stops; results in {results}/)"
                 + (f"; device bridge on udp://127.0.0.1:{bridge.port}" if bridge else ""), flush=True)
-            current = variant(desc, system, stop_time, operator, swapped, Path(work), device)
+            current = variant(desc, system, stop_time, operator, swapped, Path(work), device, sequential)
             while True:
                 links = []
 
@@ -100,7 +104,7 @@ def live(path, port: int = 8765, results=Path("results"), operator: str | None =
                        if dropped > 0.05 else ""), flush=True)
                 if ended == "swap" and hub.can_swap:
                     swapped = not swapped
-                    current = variant(desc, system, stop_time, operator, swapped, Path(work), device)
+                    current = variant(desc, system, stop_time, operator, swapped, Path(work), device, sequential)
                 elif ended == "swap":
                     say(f"live: no {' or '.join(SWAPS)} beside this description's FMUs to swap with: the run starts "
                         "again as it was", flush=True)
@@ -127,7 +131,7 @@ def main_live(args) -> int:
     """The CLI's `live` (orchestrator/cli.py)."""
     try:
         live(args.system, port=args.port, results=Path(args.results), operator=args.operator,
-             stop_time=args.stop_time, udp_port=args.udp_port, fps=args.fps)
+             stop_time=args.stop_time, udp_port=args.udp_port, fps=args.fps, sequential=args.sequential)
     except Interrupted as exc:
         print(f"live: {exc}", file=sys.stderr)
         return 130

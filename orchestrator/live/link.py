@@ -21,6 +21,9 @@ from orchestrator.batches import prepared
 from orchestrator.protocols import resources_of
 
 HAND_SPEED = 0.1  # m/s: the hand follows the pointer at most this fast, so a jump of the pointer is no jump
+# s: a device on the wall clock runs at most this far ahead of the body; farther, it waits for the body to
+# come halfway back and the session drops the time (orchestrator.paced, max_lead): its data are never older
+MAX_LEAD = 0.1
 FRAME = struct.Struct("<IIId")  # binary message header: kind, mesh index, count, simulated time
 POINTS, TRIANGLES, VISIBLE, DISPLACEMENT = 1, 2, 3, 4  # binary message kinds (docs/live.md)
 
@@ -147,6 +150,9 @@ class LiveLink:
         self.hub, self.system, self.pacer, self.fps, self.bridge = hub, system, pacer, fps, bridge
         if pacer is not None:  # behind the clock, the session goes on from now: it never races to catch up
             pacer.drop_lost_time = True
+        device = device_unit(system)
+        if device is not None and hasattr(slaves[device], "max_lead"):  # a device on the wall clock waits
+            slaves[device].max_lead = MAX_LEAD  # for a body that fell this far behind, and drops the time
         self.folder = Path(folder)
         self.speed = 10 * HAND_SPEED if bridge is not None else HAND_SPEED  # a real device's hand is smooth, faster
         self.device = device_unit(system)
@@ -169,7 +175,7 @@ class LiveLink:
         self.hand = None
         self.csv = open(folder / "operator.csv", "w")
         self.csv.write("time,x,y,z\n")
-        self.last_row = None  # (time, hand) of the last row written
+        self.last_row = None  # (time, hand) of the last row, held until a later one comes (it may be replaced)
         self.next_publish = 0.0
         self.shown = {}  # mesh index -> the hidden-cells key its VISIBLE message was made for
         self.lags_seen = 0
@@ -274,8 +280,15 @@ class LiveLink:
             self.next_publish = now + 1.0 / self.fps
             self._publish(master, tick)
 
+    def _hold_device(self, master, held: bool):
+        """A device stepping on the wall clock (the haptic loop) pauses with the session."""
+        slave = master.slaves[self.device]
+        if hasattr(slave, "pause"):
+            slave.pause(held)
+
     def _command(self, master, what):
         if what == "pause" and self.pause_started is None:
+            self._hold_device(master, True)
             self.pause_started = time.perf_counter()
             with self.hub.lock:
                 self.hub.paused = True
@@ -294,6 +307,8 @@ class LiveLink:
             return
         paused = time.perf_counter() - self.pause_started
         self.pause_started = None
+        if self.master is not None:
+            self._hold_device(self.master, False)
         if self.pacer is not None and self.pacer.start is not None:
             self.pacer.start += paused  # the clock stood still meanwhile: no lateness from the pause
         with self.hub.lock:
@@ -317,17 +332,25 @@ class LiveLink:
             return
         reach = self.speed * h
         hand = pointer.copy() if distance <= reach else self.hand + step * (reach / distance)
-        t = master.time_of(tick)
-        self._row(t, self.hand)  # the hand held until now, then the new one from the next step's end
-        self._row(master.time_of(tick + self.every), hand)
+        # the hand held until now, then the new one from the next step's end: now is the device's time, which
+        # on the wall clock (the haptic loop) is its loop's, ahead of the master's, and its next step takes it
+        t = getattr(master.slaves[self.device], "loop_time", None)
+        t = master.time_of(tick) if t is None else t
+        self._row(t, self.hand)
+        self._row(t + h, hand)
         self.hand = hand
         self.set_hand(hand.tolist())
 
     def _row(self, t, hand):
-        if self.last_row is not None and t <= self.last_row[0]:
+        last = self.last_row
+        if last is not None and t < last[0]:
             return
-        self.csv.write(",".join(repr(float(x)) for x in (t, *hand)) + "\n")
+        if last is not None and t > last[0]:  # (at the same time, the newer hand replaces it: on the wall clock
+            self._write_row(*last)  # the master may move the hand twice before the device's next step)
         self.last_row = (t, hand.copy())
+
+    def _write_row(self, t, hand):
+        self.csv.write(",".join(repr(float(x)) for x in (t, *hand)) + "\n")
 
     def _tool(self) -> dict:
         """The device's tool inputs (Z, f_eq0, ...): name -> its values."""
@@ -423,6 +446,9 @@ class LiveLink:
             self.hub.published += 1
 
     def close(self):
+        if self.last_row is not None:
+            self._write_row(*self.last_row)
+            self.last_row = None
         self.csv.close()
         if self.master is not None:
             write_replay(self.folder, self.device, self.master.time_of(self.master.tick))
