@@ -4,10 +4,11 @@ frame rate of the page in headless Chromium.
 Run:  .venv/bin/python tests/benchmarks/bench_live.py [--out results/benchmarks/live.md]
 (needs the FMUs: `make fmus`; Chromium at /usr/bin/chromium for the page's row)
 
-On models/systems/palpation.toml, each row a `norton-cosim live` process of its own (sequential real
-time, one BLAS thread):
+On models/systems/palpation.toml, each row a `norton-cosim live` process of its own (one BLAS thread):
 - bridge: the reference client (orchestrator/live/client.py) at 1 kHz for 10 s, pressing 6 mm down:
-  round trip p50 / p99 / max, datagrams answered, and the device lateness the run recorded meanwhile;
+  round trip p50 / p99 / max, datagrams answered, the age of the body's data in the replies, the time the
+  session dropped, and the device lateness the run recorded meanwhile; with the device on the wall clock
+  (the default) and with `--sequential` (the device stepped by the master, its lateness the master's lag);
 - page updates: a WebSocket client counts the state messages and bytes it gets in 10 s (the server
   publishes at --fps 30);
 - browser: the page's own frames per second (requestAnimationFrame) in headless Chromium with software
@@ -43,8 +44,15 @@ def stop(live) -> dict:
 
 
 def lag_of(timing: dict) -> str:
-    late = timing["real_time"]["master_lag"]
+    """The device's lateness: its loop's on the wall clock, else the master's lag (it steps with the master)."""
+    clock = timing["real_time"].get("on_the_clock", {})
+    late = clock["device"]["lateness"] if "device" in clock else timing["real_time"]["master_lag"]
     return f"{1e3 * late['p50']:.2f} / {1e3 * late['p99.9']:.1f} / {1e3 * late['max']:.1f} ms"
+
+
+def age_of(bridge: dict) -> str:
+    age = bridge["data_age_ms"]
+    return f"{age['p50']:.1f} / {age['p99']:.1f} / {age['max']:.1f} ms"
 
 
 def baseline_rows(work: Path, seconds=10.0) -> tuple[dict, dict]:
@@ -58,11 +66,12 @@ def baseline_rows(work: Path, seconds=10.0) -> tuple[dict, dict]:
     return (json.loads((work / "batch" / "timing.json").read_text()), json.loads((script / "timing.json").read_text()))
 
 
-def bridge_row(work: Path) -> dict:
-    live = Live(SYSTEM, work / "bridge", "--operator", "bridge", "--udp-port", "0", "--stop-time", "600")
+def bridge_row(work: Path, *options) -> dict:
+    live = Live(SYSTEM, work / ("bridge" + "".join(options)), "--operator", "bridge", "--udp-port", "0", "--stop-time",
+                "600", *options)
     try:
         _talk(live.port, lambda page: page.until(lambda: page.state is not None))
-        out = work / "bridge.json"
+        out = work / ("bridge" + "".join(options) + ".json")
         subprocess.run([sys.executable, "-m", "orchestrator.live.client", "--port", str(live.udp), "--rate", "1000",
                         "--seconds", "10", "--json", str(out)], check=True, cwd=ROOT, env=ENV, capture_output=True)
         timing = stop(live)
@@ -128,32 +137,40 @@ def main():
     work.mkdir(parents=True)
     started = datetime.now(timezone.utc)
     batch, script = baseline_rows(work)
-    bridge, updates, page = bridge_row(work), updates_row(work), browser_row(work)
-    trip = bridge["round_trip_ms"]
+    bridge, sequential = bridge_row(work), bridge_row(work, "--sequential")
+    updates, page = updates_row(work), browser_row(work)
+    trip, trip_s = bridge["round_trip_ms"], sequential["round_trip_ms"]
     lines = [
         "# The live session: device bridge, page updates, page frame rate",
         "",
         f"{started:%Y-%m-%d %H:%M} UTC, {platform.node()} ({os.cpu_count()} cores, Python {platform.python_version()}); "
         "`.venv/bin/python tests/benchmarks/bench_live.py`, one sitting. models/systems/palpation.toml, "
-        "`norton-cosim live` (sequential real time: every unit in one process, the master paced to the clock).",
+        "`norton-cosim live`: the device on the wall clock (the default: the haptic loop, at most 0.1 s ahead of "
+        "the body), or `--sequential` (every unit in one process, the master paced to the clock).",
         "",
-        "| measured | value |",
-        "|---|---:|",
-        f"| bridge: datagrams answered at 1 kHz for 10 s | {bridge['answered']} of {bridge['sent']} |",
-        f"| bridge: round trip p50 / p99 / max | {trip['p50']:.2f} / {trip['p99']:.2f} / {trip['max']:.1f} ms |",
-        f"| bridge: replies in contact, largest force | {bridge['contact_replies']}, {bridge['largest_force']:.3f} N |",
-        f"| device lateness meanwhile (master lag) p50 / p99.9 / max | {lag_of(bridge['timing'])} |",
-        f"| the same in `norton-cosim run --real-time`, 10 s, no live session | {lag_of(batch)} |",
-        f"| the same in `live --operator script`, 10 s, no page | {lag_of(script)} |",
-        f"| page updates (state messages) per second, `--fps 30` | {updates['states_per_s']:.1f} |",
-        f"| WebSocket traffic to one page | {updates['kB_per_s']:.0f} kB/s |",
+        "| measured | device on the wall clock | `--sequential` |",
+        "|---|---:|---:|",
+        f"| bridge: datagrams answered at 1 kHz for 10 s | {bridge['answered']} of {bridge['sent']} | "
+        f"{sequential['answered']} of {sequential['sent']} |",
+        f"| bridge: round trip p50 / p99 / max | {trip['p50']:.2f} / {trip['p99']:.2f} / {trip['max']:.1f} ms | "
+        f"{trip_s['p50']:.2f} / {trip_s['p99']:.2f} / {trip_s['max']:.1f} ms |",
+        f"| bridge: the body's data in the replies, age p50 / p99 / max | {age_of(bridge)} | {age_of(sequential)} |",
+        f"| bridge: time the session dropped behind the clock | {bridge['timing']['real_time']['dropped_seconds']:.2f} s | "
+        f"{sequential['timing']['real_time']['dropped_seconds']:.2f} s |",
+        f"| bridge: replies in contact, largest force | {bridge['contact_replies']}, {bridge['largest_force']:.3f} N | "
+        f"{sequential['contact_replies']}, {sequential['largest_force']:.3f} N |",
+        f"| device lateness meanwhile p50 / p99.9 / max | {lag_of(bridge['timing'])} | {lag_of(sequential['timing'])} |",
+        f"| the same in `live --operator script`, 10 s, no page | {lag_of(script)} | - |",
+        f"| the same in `norton-cosim run --real-time` (sequential), 10 s, no live session | - | {lag_of(batch)} |",
+        f"| page updates (state messages) per second, `--fps 30` | {updates['states_per_s']:.1f} | - |",
+        f"| WebSocket traffic to one page | {updates['kB_per_s']:.0f} kB/s | - |",
     ]
     if page:
         lines += [f"| page drawings per second (on a change only), headless Chromium, software GL: run stepping | "
-                  f"{page['running_fps']:.0f} |",
-                  f"| the same, run paused (nothing changes) | {page['paused_fps']:.0f} |"]
+                  f"{page['running_fps']:.0f} | - |",
+                  f"| the same, run paused (nothing changes) | {page['paused_fps']:.0f} | - |"]
     else:
-        lines += ["| page frames per second | not measured: no playwright or Chromium |"]
+        lines += ["| page frames per second | not measured: no playwright or Chromium | - |"]
     lines += ["", "The round trip is the bridge process's: it answers each datagram at once from the last device step "
               "the master published (it never waits for a step), so it measures the loopback and that process, not "
               "the simulation. The same day with the bridge in a thread of the master's process (commit a120421) "
