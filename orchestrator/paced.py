@@ -14,9 +14,10 @@ loop (``_loop``) and the two sides meet only in a shared memory block:
   the live session's pause holds the loop too, and its clock moves on by the pause, so that nothing is
   late after it), the master's time, and how far the loop's clock has moved on.
 
-``max_lead`` (a live session): the loop never runs more than that far ahead of the master. When the body
-falls behind the clock the device holds until the master is halfway back, and its clock moves on by the
-hold: the session drops the lost time, as a sequential live session does, instead of rendering data
+``max_lead`` (a live session): the loop never runs more than that far ahead of the master, and a step
+more than LATE_DROP late (the device's process got no CPU) moves its clock on by the lateness instead of
+taking the missed steps back to back. When the body falls behind the clock the device holds until the
+master is halfway back, and its clock moves on by the hold: the session drops the lost time, as a sequential live session does, instead of rendering data
 ever older (a body at half real time left the device's data seconds old within a minute). Without it
 (a batch run on the haptic loop) the device keeps the clock whatever happens, and the data's age says
 how far behind the body is.
@@ -49,6 +50,7 @@ LOOP_T, STOP, STEPS, PAUSE, MASTER_T, SHIFT, DROPPED = range(CONTROL)
 LEAD = 0.02  # s between the master's start of the loop and its first step (the worker's wake-up)
 WAIT_TIMEOUT = 30.0  # s of wall time the master waits for the loop to reach its time before it gives up
 TRACE_EVERY = 0.01  # s of simulated time per entry of the loop's trace (the worst lateness and age in it)
+LATE_DROP = 0.01  # s: with max_lead, a loop later than this drops the lateness instead of catching it up
 
 
 _TYPES = {"Integer": int, "Boolean": bool}  # the shared block holds float64; what an FMU takes back
@@ -288,6 +290,11 @@ def _run(slave, prepared, block, layout, t0, h, stop_time, wall0, max_lead=None)
             continue
         due = wall0 + k * h
         now = clock()
+        if max_lead is not None and now - due > LATE_DROP:  # late (the CPU was elsewhere): go on from now, not
+            wall0 += now - due  # with the missed steps back to back (a live session drops lost time)
+            control[SHIFT] += now - due
+            control[DROPPED] += now - due
+            due = now
         if now < due - SLEEP_MARGIN:
             time.sleep(due - SLEEP_MARGIN - now)
         while clock() < due:

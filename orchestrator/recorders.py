@@ -39,6 +39,12 @@ class SignalRecorder:
                 for entry in elements(v):
                     self.columns.append((unit, entry))
                     cols.append(len(self.columns))
+        # a unit on the clock is stamped by the read of one group of its values, its Real ones where it has them:
+        # read group by group, it may step between two reads, and the row's time must be its position's (the
+        # last group's stamp, the Boolean contact's, put the large body's recorded slide 95 um off its own time
+        # in a busy suite, where the reader can wait milliseconds between two reads)
+        self._timed = {u: min((t for g, t in self.groups if g == u), key=lambda t: t != "Real") for u in self.stamps
+                       if any(g == u for g, _ in self.groups)}
         units, types = {f"{u}.time": "s" for u in self.stamps}, {f"{u}.time": "Real" for u in self.stamps}
         for unit, name in system.description.record_signals:
             found = [system.variables[unit][n] for n in expand(system.variables[unit], name)]
@@ -80,8 +86,10 @@ class SignalRecorder:
         for (unit, vtype), (refs, cols) in self.groups.items():
             if unit in master.active:
                 entry[1] += 1
-                master.when_settled(unit, lambda slave, unit=unit, vtype=vtype, refs=refs, cols=cols: self._fill(
-                    entry, cols, slave.get_values(vtype, refs), self._stamp(unit, slave)))
+                timed = self._timed.get(unit) == vtype
+                master.when_settled(unit, lambda slave, unit=unit, vtype=vtype, refs=refs, cols=cols, timed=timed:
+                                    self._fill(entry, cols, slave.get_values(vtype, refs),
+                                               self._stamp(unit, slave) if timed else None))
         self._fill(entry, [], [])
 
     def _stamp(self, unit, slave):
