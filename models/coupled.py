@@ -17,6 +17,7 @@ import scipy.sparse as sp
 
 from models.errors import LoadError, ModelError
 from models.fe import Dirichlet, Material, RayleighDamping, mass, stiffness
+from models.fe.assembly import stiffness_and_mass
 from models.multilayer import ChildRegion, MultiLayerMesh
 from models.newmark import Newmark
 
@@ -54,7 +55,7 @@ def parent_matrices(parent, material):
     """(K, M) of every element of ``parent``, assembled on first need and kept while the mesh lives."""
     per_material = _PARENT_MATRICES.setdefault(parent, {})
     if material not in per_material:
-        per_material[material] = (stiffness(parent, material), mass(parent, material))
+        per_material[material] = stiffness_and_mass(parent, material)
     return per_material[material]
 
 

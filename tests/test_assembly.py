@@ -85,3 +85,14 @@ def test_subset_assembly_adds_up_to_the_whole():
     whole = stiffness(mesh, MATERIAL)
     parts = stiffness(mesh, MATERIAL, elements=left) + stiffness(mesh, MATERIAL, elements=right)
     assert abs(whole - parts).max() < 1e-12 * abs(whole).max()
+
+
+def test_stiffness_and_mass_in_one_pass_are_the_two_apart_and_the_mass_stores_no_zeros():
+    from models.fe import Material, box_mesh, mass, stiffness
+    from models.fe.assembly import stiffness_and_mass
+
+    mesh, material = box_mesh("Hex20", 2, 2, 1), Material(E=5e3, nu=0.45, rho=1000.0)
+    K, M = stiffness_and_mass(mesh, material)
+    assert abs(K - stiffness(mesh, material)).max() == 0.0 and abs(M - mass(mesh, material)).max() == 0.0
+    assert M.nnz == 3 * len({(a, b) for cell in mesh.cells.tolist() for a in cell for b in cell})  # equal components
+    assert abs(M - M.T).max() <= 1e-15 * abs(M).max() * 10 and np.all(M.diagonal() > 0)  # (as before: rounding)

@@ -46,27 +46,51 @@ def _scatter(cells, blocks, n_dofs):
     return sp.csr_matrix((blocks.ravel(), (rows, cols)), shape=(n_dofs, n_dofs))
 
 
-def stiffness(mesh: Mesh, material: Material, elements=None, quadrature_order=None) -> sp.csr_matrix:
-    """Stiffness matrix K (n_dofs x n_dofs, N/m), over all elements or the given element indices."""
-    cells = _select(mesh, elements)
-    _, G, wdet = _geometry(mesh, cells, quadrature_order)
+def _stiffness(cells, G, wdet, material, n_dofs) -> sp.csr_matrix:
     ne, nq, na, _ = G.shape
     Gf = G.reshape(ne, nq, 3 * na)
     A = np.matmul((Gf * wdet[:, :, None]).transpose(0, 2, 1), Gf).reshape(ne, na, 3, na, 3)
     lam, mu = material.lame
     trace = np.einsum("eakbk->eab", A)
-    Ke = lam * A + mu * A.swapaxes(2, 4)
-    Ke += mu * trace[:, :, None, :, None] * np.eye(3)[None, None, :, None, :]
-    return _scatter(cells, Ke, mesh.n_dofs)
+    Ke = A.swapaxes(2, 4) * mu  # (in place from here: each temporary is as large as K's blocks)
+    Ke += lam * A
+    for i in range(3):
+        Ke[:, :, i, :, i] += mu * trace
+    return _scatter(cells, Ke, n_dofs)
+
+
+def _mass(cells, N, wdet, material, n_dofs) -> sp.csr_matrix:
+    """The consistent mass from its scalar blocks: only the entries of equal components (a third of
+    the element's DOF pairs; the others are zeros and are not stored)."""
+    m = material.rho * np.matmul((wdet[:, :, None] * N[None]).transpose(0, 2, 1), N)  # (a BLAS product, not einsum)
+    ne, na = m.shape[:2]
+    rows = np.repeat(3 * cells, na, axis=1)  # (ne, na * na): node a of each pair
+    cols = np.tile(3 * cells, (1, na))  # node b
+    values = np.broadcast_to(m.reshape(ne, na * na, 1), (ne, na * na, 3)).ravel()
+    component = np.arange(3)
+    return sp.csr_matrix((values, ((rows[:, :, None] + component).ravel(), (cols[:, :, None] + component).ravel())),
+                         shape=(n_dofs, n_dofs))
+
+
+def stiffness(mesh: Mesh, material: Material, elements=None, quadrature_order=None) -> sp.csr_matrix:
+    """Stiffness matrix K (n_dofs x n_dofs, N/m), over all elements or the given element indices."""
+    cells = _select(mesh, elements)
+    _, G, wdet = _geometry(mesh, cells, quadrature_order)
+    return _stiffness(cells, G, wdet, material, mesh.n_dofs)
 
 
 def mass(mesh: Mesh, material: Material, elements=None, quadrature_order=None) -> sp.csr_matrix:
     """Consistent mass matrix M (n_dofs x n_dofs, kg)."""
     cells = _select(mesh, elements)
     N, _, wdet = _geometry(mesh, cells, quadrature_order)
-    m = material.rho * np.matmul((wdet[:, :, None] * N[None]).transpose(0, 2, 1), N)  # (a BLAS product, not einsum)
-    Me = m[:, :, None, :, None] * np.eye(3)[None, None, :, None, :]
-    return _scatter(cells, Me, mesh.n_dofs)
+    return _mass(cells, N, wdet, material, mesh.n_dofs)
+
+
+def stiffness_and_mass(mesh: Mesh, material: Material, elements=None, quadrature_order=None):
+    """(K, M) as ``stiffness`` and ``mass`` give them, from one pass over the elements' geometry."""
+    cells = _select(mesh, elements)
+    N, G, wdet = _geometry(mesh, cells, quadrature_order)
+    return _stiffness(cells, G, wdet, material, mesh.n_dofs), _mass(cells, N, wdet, material, mesh.n_dofs)
 
 
 def face_traction(mesh: Mesh, faces: FaceSet, traction) -> np.ndarray:
