@@ -139,3 +139,18 @@ def test_a_coarse_unit_refuses_an_unknown_reduction_and_negative_modes():
         CoarseUnit(layers(), SOFT_TISSUE, DAMPED, 0.01, 135, reduction="fancy")
     with pytest.raises(ModelError, match="modes must be a whole number of at least 0"):
         CoarseUnit(layers(), SOFT_TISSUE, DAMPED, 0.01, 135, reduction="modal", modes=-1)
+
+
+def test_the_bases_from_the_whole_parents_factor_are_those_from_each_outsides_own(monkeypatch):
+    """outside = "whole" (a large parent): every region's basis is solved through one factor of the whole
+    parent's K (models.outside) instead of one of its own outside's: the same basis, up to rounding and the
+    sign of each column."""
+    monkeypatch.setenv(CACHE_ENV, "off")
+    units = {o: CoarseUnit(layers(), SOFT_TISSUE, DAMPED, 0.01, 135, reduction="modal", modes=8, outside=o).prepare()
+             for o in ("own", "whole")}
+    assert units["whole"]._parent_k is not None and units["own"]._parent_k is None  # (each took its own way)
+    for region in (0, 1):
+        own, whole = (units[o]._bases[region] for o in ("own", "whole"))
+        assert np.allclose(whole.stiffness, own.stiffness, rtol=1e-9, atol=1e-9 * own.stiffness.max())
+        sign = np.sign(np.einsum("ij,ij->j", own.T, whole.T))
+        assert np.abs(whole.T * sign - own.T).max() <= 1e-7 * np.abs(own.T).max()

@@ -103,6 +103,7 @@ class CoarseUnit:
         self._relaxations = {}  # (new region's body, old region's inner nodes) -> what _relax solves with
         self._pipelines = {}  # region -> its port's Pipeline (B1, D), formed on first need
         self._statics = None  # the whole parent's K factor (outside = "whole"), for the port springs
+        self._parent_k = None  # the same without the whole body, for the reduced bases (_parent_statics)
         n_dofs = layers.parent.n_dofs
         self.full_u, self.full_v = np.zeros(n_dofs), np.zeros(n_dofs)
         self.boxes = xy_boxes(layers)
@@ -192,6 +193,10 @@ class CoarseUnit:
         system = body.provider
 
         def make_solve():
+            if self.outside == "whole":  # one factor of the whole parent's K serves every region's outside
+                factor, whole_free = self._parent_statics()  # (models.outside; on the large body each
+                outside_free = node_dofs(body.region.outside_nodes)[system.bc.free]  # outside's own took 16 s)
+                return OutsideFactor(factor, whole_free, outside_free, body.region_matrices[0]).solve
             return factorize(system.bc.reduce(system.K), self.method).solve
 
         basis, hit = reductions.cached(system, body.port_provider, make_solve, self.modes)
@@ -202,6 +207,19 @@ class CoarseUnit:
     def _physical(self, x) -> np.ndarray:
         """The outside's state of every outside DOF from the active provider's (reduced: T q)."""
         return x if self.basis is None else self.basis.physical(x)
+
+    def _parent_statics(self):
+        """(the whole parent's K factored on its free DOFs, those DOFs), without the whole body's stepper
+        (whose effective matrix it would factor too): once, on first need, for the reduced outsides' bases."""
+        if self._parent_k is None:
+            from models.coupled import parent_matrices
+            from models.fe import Dirichlet
+
+            parent = self.layers.parent
+            bc = Dirichlet(parent.n_dofs, node_dofs(self.layers.parent_fixed_nodes()))
+            K, _ = parent_matrices(parent, self.material)
+            self._parent_k = (factorize(bc.reduce(K), self.method), bc.free)
+        return self._parent_k
 
     def _whole_statics(self):
         """The whole parent's stiffness factored on its free DOFs (for the regions' port springs when their
