@@ -121,7 +121,7 @@ def test_the_guard_is_on_the_ports_of_a_device_on_the_clock_only(press_device, t
             slave.terminate()
 
 
-def test_a_run_on_the_haptic_loop_guards_the_port_and_says_what_the_guard_did(press_device, tiny, tmp_path):
+def test_a_run_on_the_haptic_loop_guards_the_port_and_says_what_the_guard_did(press_device, tiny, tmp_path, capsys):
     import json
 
     import orchestrator.run as run
@@ -131,9 +131,13 @@ def test_a_run_on_the_haptic_loop_guards_the_port_and_says_what_the_guard_did(pr
     report = json.loads((folder / "timing.json").read_text())["real_time"]["passivity"]
     assert sorted(report) == ["coarse", "fine0", "fine1"]
     fine0 = report["fine0"]
-    assert fine0["intervals"] > 100 and fine0["saturated_intervals"] == 0
+    assert fine0["intervals"] > 100 and fine0["saturated_intervals"] <= fine0["active_intervals"] <= fine0["intervals"]
     # (how much it had to do depends on how late the data were, that is on the machine's load: the figures
-    # of a run are in results/benchmarks/passivity.md's deterministic runs, not asserted here)
+    # of a run are in results/benchmarks/passivity.md's deterministic runs, not asserted here; in a busy
+    # suite the data of this undamped body were once late enough to saturate it in 21 of 499 intervals,
+    # and a run where it saturates says so)
+    warned = "the passivity controller at its tool port needed more than its largest damper" in capsys.readouterr().err
+    assert warned == any(r["saturated_intervals"] for r in report.values())
     assert fine0["crossed_J"] > 0 and np.isfinite(fine0["body_work_J"] - fine0["device_work_J"])
     deterministic = run.run_system(path, out=tmp_path / "det", progress=False)
     assert "real_time" not in json.loads((deterministic / "timing.json").read_text())
