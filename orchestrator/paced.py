@@ -17,10 +17,10 @@ loop (``_loop``) and the two sides meet only in a shared memory block:
 ``max_lead`` (a live session): the loop never runs more than that far ahead of the master, and a step
 more than LATE_DROP late (the device's process got no CPU) moves its clock on by the lateness instead of
 taking the missed steps back to back. When the body falls behind the clock the device holds until the
-master is halfway back, and its clock moves on by the hold: the session drops the lost time, as a sequential live session does, instead of rendering data
-ever older (a body at half real time left the device's data seconds old within a minute). Without it
-(a batch run on the haptic loop) the device keeps the clock whatever happens, and the data's age says
-how far behind the body is.
+master is halfway back, and its clock moves on by the hold: the session drops the lost time, as a
+sequential live session does, instead of rendering data ever older (in the bridge's test they were 3.9
+s old at p50 after 10 s). Without it (a batch run on the haptic loop) the device keeps the clock
+whatever happens, and the data's age says how far behind the body is.
 
 The master's writes take effect at the device's next step; the master's reads wait until the device has
 reached the master's time (it always gets there: it runs on the clock), so the master cannot run ahead of
