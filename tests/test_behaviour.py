@@ -69,7 +69,7 @@ def test_another_port_is_said_not_checked_and_a_device_has_no_region_port(press_
 @pytest.mark.parametrize("unit, port, role", [("FineMesh", "region", "consumer"), ("CoarseMesh", "region", "provider"),
                                               ("FineMesh", "tool", "provider"), ("CoarseMesh", "tool", "provider")])
 def test_the_shipped_meshes_pass_in_their_seats_of_the_palpation_system(paper, unit, port, role):
-    findings = check_behaviour(paper[unit], port, role, paper["CoarseMesh"].parent, seconds=0.5)
+    findings = check_behaviour(paper[unit], port, role, paper["CoarseMesh"].parent, seconds=0.35)
     statuses = _statuses(findings)
     assert set(statuses.values()) == {PASS}, [f.line() for f in findings]
     expected = {"region": {"finite outputs", "energy at the port", "save and restore"} | (

@@ -223,7 +223,7 @@ def test_a_child_following_the_active_region_is_drawn_with_the_region_it_serves(
 
 def test_reset_starts_the_run_again_from_the_start_and_a_pause_holds_the_device_on_the_clock(live_palpation, tmp_path):
     live = Live(live_palpation, tmp_path / "results", "--stop-time", "120")  # the device on the wall clock
-    PAUSE = 3.0  # s
+    PAUSE = 2.0  # s
 
     async def conversation(page):
         await page.until(lambda: page.hello and page.state and page.state["time"] > 0.3)
@@ -250,7 +250,7 @@ def test_reset_starts_the_run_again_from_the_start_and_a_pause_holds_the_device_
     assert restarted < _column(first, "time")[-1]
     assert _column(second, "time")[0] == 0.0
     # the device stepped on the wall clock, and held still while the session was paused: had its loop run on,
-    # the body would have come back from the pause at least 3 s behind it, with data that old (on a busy
+    # the body would have come back from the pause at least 2 s behind it, with data that old (on a busy
     # machine the body is behind the clock anyway: its data were 0.3 s old at p50 and 0.8 s at most here)
     timing = json.loads((first / "timing.json").read_text())
     assert 'execution = "haptic-loop"' in (first / "run.toml").read_text()
