@@ -22,30 +22,18 @@ import contextlib
 import re
 import shutil
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 import ports
 from orchestrator.errors import ScenarioError, SimulationError
-from orchestrator.seats import DUT, PARTNERS  # the checked unit's name; the body's FMUs
+from orchestrator.findings import ENERGY, FAIL, PASS, SKIP, Finding, energy_finding  # noqa: F401 (re-exported)
+from orchestrator.seats import DUT, PARTNERS, unit_entry  # the checked unit's name; the body's FMUs
 
-PASS, FAIL, SKIP = "pass", "FAIL", "not checked"
-
-
-@dataclass
-class Finding:
-    rule: str
-    status: str
-    detail: str
-
-    def line(self) -> str:
-        return f"{self.status:>11}  {self.rule}: {self.detail}"
-
-
-def _unit(fmu, step: float, parameters=None, **more) -> dict:
-    return {"fmu": str(fmu), "step": step} | ({"parameters": dict(parameters)} if parameters else {}) | more
+# what a provider of the tool port is held to, recorded (provider_rules)
+PROVIDER_SIGNALS = [f"{DUT}.tool.Z", f"{DUT}.tool.version", f"{DUT}.tool.v", f"{DUT}.tool.f", "device.rendered_force",
+                    "device.contact"]
 
 
 def _system(fmu: Path, partners: Path, seconds: float, parameters: dict) -> str:
@@ -62,12 +50,11 @@ def _provider_system(fmu: Path, partners: Path, seconds: float, parameters: dict
     import tomli_w
 
     device = {"operator.preset": "press", "operator.start": [float(x) for x in start], "operator.depth": 0.005}
-    units = {DUT: _unit(fmu, 0.001, parameters), "device": _unit(Path(partners) / "HapticDevice.fmu", 0.00025, device)}
-    signals = [f"{DUT}.tool.Z", f"{DUT}.tool.version", f"{DUT}.tool.v", f"{DUT}.tool.f", "device.rendered_force",
-               "device.contact"]
+    units = {DUT: unit_entry(fmu, 0.001, parameters),
+             "device": unit_entry(Path(partners) / "HapticDevice.fmu", 0.00025, device)}
     return tomli_w.dumps({"stop_time": seconds, "output_interval": 0.001, "units": units,
                           "connections": [{"ports": [f"{DUT}.tool", "device.tool"]}],
-                          "record": {"signals": signals, "fields": []}})
+                          "record": {"signals": PROVIDER_SIGNALS, "fields": []}})
 
 
 def provider_rules(signals: dict) -> list[Finding]:
@@ -105,18 +92,14 @@ def energy_rule(signals: dict) -> Finding:
     body's contact-point velocity, summed over the intervals (each row: the force of the interval ending
     there, tool.f, and the body's velocity at that end, tool.v), never falls below zero beyond rounding."""
     if f"{DUT}.tool.v[1]" not in signals:
-        return Finding("energy at the port", SKIP, "the unit does not publish tool.v")
+        return Finding(ENERGY, SKIP, "the unit does not publish tool.v")
     t = signals["time"]
     power = np.einsum("ij,ij->i", _vector(signals, f"{DUT}.tool.f"), _vector(signals, f"{DUT}.tool.v"))
     taken = np.cumsum(np.diff(t, prepend=t[0]) * power)  # J the body has taken in by each row
     if not np.isfinite(taken).all():
-        return Finding("energy at the port", FAIL, "the energy through the port is not finite")
-    low, top = float(taken.min()), float(max(taken.max(), 0.0))
-    if low < -0.01 * top - 1e-12:
-        when = float(t[int(np.argmin(taken))])
-        return Finding("energy at the port", FAIL, f"the body gave back {-low:.3g} J more than it was given (at t = "
-                       f"{when:g} s): it makes energy, and a device pressing it gains it")
-    return Finding("energy at the port", PASS, f"it took in up to {top:.3g} J and never gave back more than it took")
+        return Finding(ENERGY, FAIL, "the energy through the port is not finite")
+    return energy_finding(float(taken.min()), float(max(taken.max(), 0.0)), float(t[int(np.argmin(taken))]),
+                          "the body")
 
 
 def _start_above(fmu: Path, parameters: dict) -> list:
@@ -402,7 +385,7 @@ def check_behaviour(fmu, port: str, role: str, partners, seconds: float = 1.0, p
         if seat == "alone":
             return provider_rules(_signals(folder)) + [save_restore_rule(fmu, parameters, "provider")]
         return consumer_rules(_signals(folder)) + _alone_rules(fmu, parameters) + [
-            Finding("energy at the port", SKIP, "not judged for a device: its operator puts energy in by design, and "
+            Finding(ENERGY, SKIP, "not judged for a device: its operator puts energy in by design, and "
                     "nothing at the port tells that work from energy the device makes (docs/ports.md, 'Checking a "
                     "unit'); on the wall clock the master's passivity guard keeps the port passive")]
     finally:
@@ -423,15 +406,15 @@ def _run(system: Path, scratch: Path, attach=None):
 
 def _seated(fmu: Path, partners: Path, seconds: float, parameters: dict, seat: str, port: str, scratch: Path) -> list:
     """A unit with a region port, in its seat of the palpation system (orchestrator.seats), pressed by the
-    device 5 mm over region 0, or, for a coarse mesh checked on the tool port, where no region is."""
+    device 4 mm from 0.5 mm above region 0, or, for a coarse mesh checked on the tool port, where no region
+    is."""
     from orchestrator.seats import OVER_NO_REGION, OVER_REGION_0, RegionWatch, palpation
 
     spot = OVER_NO_REGION if (seat, port) == ("coarse", "tool") else OVER_REGION_0
     device = {"operator.preset": "press", "operator.start": spot, "operator.depth": 0.004}
-    recorded = [f"{DUT}.tool.{q}" for q in (ports.Z, ports.VERSION, ports.V, ports.F)] + [
-        "device.rendered_force", "device.contact"] if port == "tool" else []
     system = scratch / "behaviour.toml"
-    system.write_text(palpation(seat, fmu, partners, seconds, parameters, device, recorded))
+    system.write_text(palpation(seat, fmu, partners, seconds, parameters, device,
+                                PROVIDER_SIGNALS if port == "tool" else ()))
     provider, consumer = ("coarse", DUT) if seat == "fine0" else (DUT, "fine0")
     watches = []
 
@@ -442,7 +425,7 @@ def _seated(fmu: Path, partners: Path, seconds: float, parameters: dict, seat: s
     folder = _run(system, scratch, attach)
     if isinstance(folder, Finding):
         return [folder]
-    watched = watches[0].findings(Finding, PASS, FAIL, SKIP)
+    watched = watches[0].findings()
     if port == "region":
         return watched
     signals = _signals(folder)  # the tool port's rows where the unit renders the contact

@@ -43,8 +43,10 @@ class SignalRecorder:
         # read group by group, it may step between two reads, and the row's time must be its position's (the
         # last group's stamp, the Boolean contact's, put the large body's recorded slide 95 um off its own time
         # in a busy suite, where the reader can wait milliseconds between two reads)
-        self._timed = {u: min((t for g, t in self.groups if g == u), key=lambda t: t != "Real") for u in self.stamps
-                       if any(g == u for g, _ in self.groups)}
+        self._timed = {}
+        for unit, vtype in self.groups:
+            if unit in self.stamps and (unit not in self._timed or vtype == "Real"):
+                self._timed[unit] = vtype
         units, types = {f"{u}.time": "s" for u in self.stamps}, {f"{u}.time": "Real" for u in self.stamps}
         for unit, name in system.description.record_signals:
             found = [system.variables[unit][n] for n in expand(system.variables[unit], name)]

@@ -3,9 +3,9 @@ port's rules, read while that system runs (docs/ports.md, "Checking a unit").
 
 A unit with the region port's consumer side (it takes ``region.Z``) sits where the paper's first fine mesh
 does, serving region 0, and a unit with its provider side (it takes ``region.f``) where the coarse mesh
-does; the default build's units fill the other seats and the default build's device presses 5 mm over the
-seat's part of the body (region 0; for a coarse mesh, a spot that no region covers, so that it renders the
-contact). Whatever port is checked, the unit then has every partner its other ports need, as in a run.
+does; the default build's units fill the other seats and the default build's device presses 4 mm from
+0.5 mm above the seat's part of the body (region 0; for a coarse mesh checked on the tool port, a spot that
+no region covers, so that it renders the contact). Whatever port is checked, the unit then has every partner its other ports need, as in a run.
 
 The region port's rules are read by an observer of that run (``RegionWatch``) at every step of the port's
 provider, since a region's impedance is too wide to record: ``region.Z`` finite and symmetric positive
@@ -18,12 +18,17 @@ checked unit twice from one saved state and compares its outputs, then puts it b
 import numpy as np
 
 import ports
+from orchestrator.findings import ENERGY, FAIL, PASS, SKIP, Finding, energy_finding
 
 DUT = "unit"  # the checked unit's name in the system it runs in
 PARTNERS = ("CoarseMesh", "FineMesh")  # the default build's FMUs the body is made of
 OVER_REGION_0 = [0.035, 0.04, 0.0405]  # m: 0.5 mm above the paper's block (top at 0.04), over region 0 only
 OVER_NO_REGION = [0.09, 0.04, 0.0405]  # m: the same over a brick no region covers (regions span x 0.02-0.08)
-SEATS = ("device", "fine0", "coarse")
+
+
+def unit_entry(fmu, step: float, parameters=None, **more) -> dict:
+    """A unit's table of a system description: its FMU, step, parameters (when any) and ``more``."""
+    return {"fmu": str(fmu), "step": step} | ({"parameters": dict(parameters)} if parameters else {}) | more
 
 
 def seat_of(variables: dict, port: str, role: str) -> str:
@@ -54,9 +59,7 @@ def palpation(seat: str, fmu, partners, seconds: float, parameters: dict, device
     device_fmu = Path(partners) / "HapticDevice.fmu"
 
     def unit(name, path, step, given=None, **more):
-        chosen = parameters if names[name] == DUT else given
-        fmu_path = fmu if names[name] == DUT else path
-        return {"fmu": str(fmu_path), "step": step} | ({"parameters": dict(chosen)} if chosen else {}) | more
+        return unit_entry(fmu, step, parameters, **more) if names[name] == DUT else unit_entry(path, step, given, **more)
 
     c, d = names["coarse"], names["device"]
     units = {c: unit("coarse", coarse, 0.01)}
@@ -96,7 +99,7 @@ class RegionWatch:
         self.not_finite = self.not_spd = self.silent = self.changes = 0
         self.work = self.tool_work = 0.0
         self.low = self.top = 0.0
-        self.when_low = None
+        self.when_low = 0.0  # s: when the energy taken in was least
         self._last = None  # (u, Z, S, version) at the last provider step
         self.probe = None  # the save-and-restore finding's (same, detail), once probed
 
@@ -178,8 +181,8 @@ class RegionWatch:
     def close(self):
         pass
 
-    def findings(self, Finding, PASS, FAIL, SKIP) -> list:
-        """The region port's findings (orchestrator.behaviour.Finding) for the checked unit's side."""
+    def findings(self) -> list[Finding]:
+        """The region port's findings for the checked unit's side."""
         provider = self.checked == self.provider_name
         out = [Finding("finite outputs", FAIL if self.not_finite else PASS,
                        f"region.Z, region.u or region.f not finite at {self.not_finite} of {self.rows} of the provider's "
@@ -196,13 +199,9 @@ class RegionWatch:
                                f"({self.changes} changes)"))
         whose = "the provider" if provider else "the consumer (through its region and tool ports)"
         if self.top <= 0.0 and self.low == 0.0:
-            out.append(Finding("energy at the port", SKIP, "no energy crossed the region port: was the region touched?"))
-        elif self.low < -0.01 * self.top - 1e-12:
-            out.append(Finding("energy at the port", FAIL, f"{whose} gave back {-self.low:.3g} J more than it was given "
-                               f"(at t = {self.when_low:g} s): it makes energy"))
+            out.append(Finding(ENERGY, SKIP, "no energy crossed the region port: was the region touched?"))
         else:
-            out.append(Finding("energy at the port", PASS, f"{whose} took in up to {self.top:.3g} J and never gave back "
-                               "more than it took"))
+            out.append(energy_finding(self.low, self.top, self.when_low, whose))
         if self.probe is None:
             out.append(Finding("save and restore", SKIP, "the run ended before the middle of its time"))
         elif self.probe[0] is None:

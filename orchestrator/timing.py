@@ -70,7 +70,7 @@ class RealTimePacer:
         self.system = system
         self.start = None
         self.on_clock = set(on_clock)  # units that keep the clock themselves: their lateness is their own
-        self._clocks = [u for u in on_clock.values()] if isinstance(on_clock, dict) else []  # (their slaves)
+        self._clocks = list(on_clock.values()) if isinstance(on_clock, dict) else []  # (their slaves)
         self.origin = origin  # () -> (wall, simulated) time the clock started at, when a unit on the clock set it
         self.sleeps = origin is None
         self.lags = array("d")  # per tick after the first: how late the master finished it, s (0: early)
@@ -84,8 +84,9 @@ class RealTimePacer:
         # master.active is already the next interval's: a unit that becomes active at this tick did not step
         # to it, so its deadline is not counted (the misses would exceed the steps)
         stepped, self._active = self._active, master.active
-        if self.origin is not None and self.origin() is not None:  # the device's loop keeps the clock (moved on
-            wall, simulated = self.origin()  # by its pauses and the time it dropped: read at every tick)
+        clock = self.origin() if self.origin is not None else None
+        if clock is not None:  # the device's loop keeps the clock (moved on by its pauses and the time it
+            wall, simulated = clock  # dropped: read at every tick)
             self.start = wall - (simulated - master.time_of(0))
         if self.start is None:
             self.start = now

@@ -209,7 +209,6 @@ class _Master:
 
 
 def _watched(fault=None, checked="provider", seconds=0.2):
-    from orchestrator.behaviour import Finding
     from orchestrator.seats import RegionWatch
 
     class System:
@@ -225,7 +224,7 @@ def _watched(fault=None, checked="provider", seconds=0.2):
         if not T % 10:
             bed.do_step(T * 1e-3 - 0.01, 0.01)
         watch.on_tick(master, T)
-    return _statuses(watch.findings(Finding, PASS, FAIL, SKIP))
+    return _statuses(watch.findings())
 
 
 @pytest.mark.parametrize("fault, rule", [("asymmetric", "Z symmetric positive definite"), ("silent", "the version rule"),

@@ -148,7 +148,7 @@ def test_the_bases_from_the_whole_parents_factor_are_those_from_each_outsides_ow
     monkeypatch.setenv(CACHE_ENV, "off")
     units = {o: CoarseUnit(layers(), SOFT_TISSUE, DAMPED, 0.01, 135, reduction="modal", modes=8, outside=o).prepare()
              for o in ("own", "whole")}
-    assert units["whole"]._parent_k is not None and units["own"]._parent_k is None  # (each took its own way)
+    assert units["whole"]._statics is not None and units["own"]._statics is None  # (each took its own way)
     for region in (0, 1):
         own, whole = (units[o]._bases[region] for o in ("own", "whole"))
         assert np.allclose(whole.stiffness, own.stiffness, rtol=1e-9, atol=1e-9 * own.stiffness.max())

@@ -102,8 +102,7 @@ class CoarseUnit:
         self._ports: dict[int, tuple] = {}
         self._relaxations = {}  # (new region's body, old region's inner nodes) -> what _relax solves with
         self._pipelines = {}  # region -> its port's Pipeline (B1, D), formed on first need
-        self._statics = None  # the whole parent's K factor (outside = "whole"), for the port springs
-        self._parent_k = None  # the same without the whole body, for the reduced bases (_parent_statics)
+        self._statics = None  # the whole parent's K factor and its free DOFs (outside = "whole"), _whole_statics
         n_dofs = layers.parent.n_dofs
         self.full_u, self.full_v = np.zeros(n_dofs), np.zeros(n_dofs)
         self.boxes = xy_boxes(layers)
@@ -183,7 +182,7 @@ class CoarseUnit:
         port_free = np.searchsorted(system.bc.free, body.port_provider)  # the port among the free DOFs
         response = effective.columns(port_free)
         # the port's spring, the outside's static stiffness at the port, from the whole parent's K factor
-        statics = OutsideFactor(self._whole_statics(), whole.bc.free, outside_free, K_region)
+        statics = OutsideFactor(*self._whole_statics(), outside_free, K_region)
         spring = spring_from_flexibility(statics.columns(port_free)[port_free])
         return MeanProvider(stepper, body.port_provider, response=response, gram=response[port_free], spring=spring)
 
@@ -193,10 +192,11 @@ class CoarseUnit:
         system = body.provider
 
         def make_solve():
-            if self.outside == "whole":  # one factor of the whole parent's K serves every region's outside
-                factor, whole_free = self._parent_statics()  # (models.outside; on the large body each
-                outside_free = node_dofs(body.region.outside_nodes)[system.bc.free]  # outside's own took 16 s)
-                return OutsideFactor(factor, whole_free, outside_free, body.region_matrices[0]).solve
+            # one factor of the whole parent's K serves every region's outside (models.outside): on the large
+            # body each outside's own factor took 16 s
+            if self.outside == "whole":
+                outside_free = node_dofs(body.region.outside_nodes)[system.bc.free]
+                return OutsideFactor(*self._whole_statics(), outside_free, body.region_matrices[0]).solve
             return factorize(system.bc.reduce(system.K), self.method).solve
 
         basis, hit = reductions.cached(system, body.port_provider, make_solve, self.modes)
@@ -208,25 +208,18 @@ class CoarseUnit:
         """The outside's state of every outside DOF from the active provider's (reduced: T q)."""
         return x if self.basis is None else self.basis.physical(x)
 
-    def _parent_statics(self):
-        """(the whole parent's K factored on its free DOFs, those DOFs), without the whole body's stepper
-        (whose effective matrix it would factor too): once, on first need, for the reduced outsides' bases."""
-        if self._parent_k is None:
+    def _whole_statics(self):
+        """(the whole parent's K factored on its free DOFs, those DOFs): once, on first need, for the regions'
+        port springs (outside = "whole") and their reduced bases. From the parent's K itself, not the whole
+        body's stepper, whose effective matrix a reduced outside would not need factored too."""
+        if self._statics is None:
             from models.coupled import parent_matrices
             from models.fe import Dirichlet
 
             parent = self.layers.parent
             bc = Dirichlet(parent.n_dofs, node_dofs(self.layers.parent_fixed_nodes()))
             K, _ = parent_matrices(parent, self.material)
-            self._parent_k = (factorize(bc.reduce(K), self.method), bc.free)
-        return self._parent_k
-
-    def _whole_statics(self):
-        """The whole parent's stiffness factored on its free DOFs (for the regions' port springs when their
-        factors come from the whole parent's): once, on first need."""
-        if self._statics is None:
-            whole = self._whole_body().stepper
-            self._statics = factorize(whole.bc.reduce(whole.K), self.method)
+            self._statics = (factorize(bc.reduce(K), self.method), bc.free)
         return self._statics
 
     def _activate(self, region, lam):

@@ -91,7 +91,7 @@ class Bridge:
     """The master's end: starts the UDP process, and gives the master the hand (``hand()``, None when
     no datagram came since it last asked) and takes its device steps (``publish``)."""
 
-    def __init__(self, port: int = 8766, guard: bool = True):
+    def __init__(self, port: int = 8766):
         from orchestrator.paced import Slots
 
         sizes = [4, SNAPSHOT, 4]
@@ -103,7 +103,7 @@ class Bridge:
         self._seen = self.slots.rows[HAND][0]
         context = multiprocessing.get_context("spawn")
         here, there = context.Pipe()
-        self.process = context.Process(target=_serve, args=(there, self._shm.name, sizes, port, os.getpid(), guard),
+        self.process = context.Process(target=_serve, args=(there, self._shm.name, sizes, port, os.getpid()),
                                        name="live-bridge", daemon=True)
         self.process.start()
         there.close()
@@ -130,7 +130,7 @@ class Bridge:
         self.slots.write(DEVICE, due, values)
 
     def guard_report(self) -> dict:
-        """What the hand's passivity controller did so far (zeros without it)."""
+        """What the hand's passivity controller did so far."""
         _, _, values = self.slots.read(GUARD)
         replies, damped, saturated, taken = values
         return {"replies": int(replies), "damped": int(damped), "saturated": int(saturated), "taken_J": float(taken)}
@@ -147,9 +147,9 @@ class Bridge:
         self._shm.unlink()
 
 
-def _serve(conn, name: str, sizes: list, port: int, parent: int, guard: bool = True):
+def _serve(conn, name: str, sizes: list, port: int, parent: int):
     """The bridge process: answer each datagram from the DEVICE row, put its position in the HAND row; the
-    force to render through the hand's passivity controller (``guard``)."""
+    force to render through the hand's passivity controller."""
     from orchestrator.paced import Slots
     from orchestrator.passivity import HandPassivity
     from orchestrator.workers import die_with_parent
@@ -166,7 +166,7 @@ def _serve(conn, name: str, sizes: list, port: int, parent: int, guard: bool = T
         return
     conn.send(("ok", sock.getsockname()[1]))
     conn.close()
-    hand = HandPassivity() if guard else None
+    hand = HandPassivity()
     while True:
         data, address = sock.recvfrom(2048)
         parsed = parse_request(data) if address[0] == "127.0.0.1" else None
@@ -176,9 +176,8 @@ def _serve(conn, name: str, sizes: list, port: int, parent: int, guard: bool = T
         slots.write(HAND, 0.0, [float(seq), *position])
         _, due, values = slots.read(DEVICE)  # the device's step the previous datagram asked for
         age = time.perf_counter() - due  # (NaN before the first)
-        if hand is not None:
-            values[FORCE] = hand.force(t, position, velocity, values[FORCE], values[0])
-            slots.write(GUARD, 0.0, hand.report())
+        values[FORCE] = hand.force(t, position, velocity, values[FORCE], values[0])
+        slots.write(GUARD, 0.0, hand.report())
         try:
             sock.sendto(REPLY.pack(REPLY_MAGIC, seq, *values.tolist(), age), address)
         except OSError:

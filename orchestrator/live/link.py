@@ -150,12 +150,11 @@ class LiveLink:
         self.hub, self.system, self.pacer, self.fps, self.bridge = hub, system, pacer, fps, bridge
         if pacer is not None:  # behind the clock, the session goes on from now: it never races to catch up
             pacer.drop_lost_time = True
-        device = device_unit(system)
-        if device is not None and hasattr(slaves[device], "max_lead"):  # a device on the wall clock waits
-            slaves[device].max_lead = MAX_LEAD  # for a body that fell this far behind, and drops the time
         self.folder = Path(folder)
         self.speed = 10 * HAND_SPEED if bridge is not None else HAND_SPEED  # a real device's hand is smooth, faster
         self.device = device_unit(system)
+        if self.device is not None and hasattr(slaves[self.device], "max_lead"):  # a device on the wall clock
+            slaves[self.device].max_lead = MAX_LEAD  # waits for a body that fell this far behind, drops the time
         self.every = system.ticks[self.device] if self.device else 1
         self.surfaces: list[Surface] = []
         self.resources = {}  # surface index -> its unit's resources (where a follower's meshes are)
